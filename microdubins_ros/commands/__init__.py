@@ -1,0 +1,1 @@
+"""Subcommands of the ``microdubins`` CLI, one module each."""

@@ -1,0 +1,55 @@
+"""Build script: an ordinary ament_python package that also installs with pip."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "microdubins_ros"
+
+ROS_WHEELS = [
+    "ros-jazzy-rclpy",
+    "ros-jazzy-common-interfaces",
+    "ros-jazzy-rmw-fastrtps-cpp",
+]
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "bench"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    package_data={PACKAGE: ["config/*.yaml"]},
+    include_package_data=True,
+    python_requires=">=3.10",
+    install_requires=[
+        "numpy>=1.24",
+        "scipy>=1.10",
+        "pyyaml>=6",
+        "matplotlib>=3.7",
+        "mcap>=1.1",
+        "mcap-ros2-support>=0.5",
+        "zstandard>=0.21",
+        "lz4>=4",
+    ],
+    extras_require={
+        # ROS 2 Jazzy from PyPI wheels; a sourced ROS 2 install provides these instead.
+        "ros": ROS_WHEELS,
+        "test": ["pytest>=7", "rosbags>=0.10"],
+        "bench": ["casadi>=3.6"],
+    },
+    zip_safe=True,
+    maintainer="microdubins_ros maintainers",
+    maintainer_email="maintainers@microdubins.invalid",
+    description="Switching-control stack for under-actuated Dubins micro-robots (ROS 2 Jazzy).",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "microdubins = microdubins_ros.cli:main",
+            "simulator_node = microdubins_ros.nodes.simulator:main",
+            "planner_node = microdubins_ros.nodes.planner:main",
+            "recorder_node = microdubins_ros.nodes.recorder:main",
+        ],
+    },
+)
