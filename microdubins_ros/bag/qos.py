@@ -1,0 +1,156 @@
+"""QoS profiles as rosbag2 stores them (metadata v9 YAML) and its record-side adaptation rule.
+
+ROS-free: the node converts rclpy profiles to :class:`QosProfile`; this module only models,
+serializes and parses them, so the file layer can be tested without rclpy.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Iterable, Sequence
+
+import yaml
+
+INFINITE_SEC = 9223372036
+INFINITE_NSEC = 854775807
+
+# rmw enum values (v8 metadata stores these integers; v9 stores the names).
+HISTORY = ("system_default", "keep_last", "keep_all", "unknown")
+RELIABILITY = ("system_default", "reliable", "best_effort", "unknown", "best_available")
+DURABILITY = ("system_default", "transient_local", "volatile", "unknown", "best_available")
+LIVELINESS = ("system_default", "automatic", "manual_by_node", "manual_by_topic", "unknown",
+              "best_available")
+
+
+@dataclass(frozen=True)
+class Duration:
+    """An rmw_time_t: seconds and nanoseconds; the default is rmw's 'infinite'."""
+
+    sec: int = INFINITE_SEC
+    nsec: int = INFINITE_NSEC
+
+    @classmethod
+    def from_ns(cls, ns: int) -> "Duration":
+        """From integer nanoseconds (rclpy's Duration.nanoseconds)."""
+        return cls(int(ns) // 1_000_000_000, int(ns) % 1_000_000_000)
+
+    def to_ns(self) -> int:
+        """Integer nanoseconds."""
+        return self.sec * 1_000_000_000 + self.nsec
+
+    def is_infinite(self) -> bool:
+        """True for rmw's infinite duration (or anything longer)."""
+        return self.to_ns() >= INFINITE_SEC * 1_000_000_000 + INFINITE_NSEC
+
+
+@dataclass(frozen=True)
+class QosProfile:
+    """One publisher's offered QoS, with the field names and defaults of rosbag2's YAML."""
+
+    history: str = "unknown"
+    depth: int = 0
+    reliability: str = "reliable"
+    durability: str = "volatile"
+    deadline: Duration = field(default_factory=Duration)
+    lifespan: Duration = field(default_factory=Duration)
+    liveliness: str = "automatic"
+    liveliness_lease_duration: Duration = field(default_factory=Duration)
+    avoid_ros_namespace_conventions: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict in rosbag2's key order (v9: policy names as strings)."""
+        return asdict(self)
+
+
+def _policy(value: Any, names: Sequence[str]) -> str:
+    if isinstance(value, bool):
+        raise ValueError(f"bad QoS policy value {value!r}")
+    if isinstance(value, int):
+        if 0 <= value < len(names):
+            return names[value]
+        raise ValueError(f"bad QoS policy value {value!r}")
+    text = str(value).strip().lower()
+    if text not in names:
+        raise ValueError(f"bad QoS policy value {value!r}")
+    return text
+
+
+def _duration(value: Any) -> Duration:
+    if not isinstance(value, dict):
+        return Duration()
+    return Duration(int(value.get("sec", INFINITE_SEC)), int(value.get("nsec", INFINITE_NSEC)))
+
+
+def profile_from_dict(data: dict[str, Any]) -> QosProfile:
+    """Parse one profile from v8 (integers) or v9 (names) YAML data."""
+    return QosProfile(
+        history=_policy(data.get("history", "unknown"), HISTORY),
+        depth=int(data.get("depth", 0)),
+        reliability=_policy(data.get("reliability", "reliable"), RELIABILITY),
+        durability=_policy(data.get("durability", "volatile"), DURABILITY),
+        deadline=_duration(data.get("deadline")),
+        lifespan=_duration(data.get("lifespan")),
+        liveliness=_policy(data.get("liveliness", "automatic"), LIVELINESS),
+        liveliness_lease_duration=_duration(data.get("liveliness_lease_duration")),
+        avoid_ros_namespace_conventions=bool(data.get("avoid_ros_namespace_conventions", False)),
+    )
+
+
+def parse_profiles(value: Any) -> list[QosProfile]:
+    """Profiles from a channel's YAML string or a metadata.yaml nested list ('' → [])."""
+    if isinstance(value, str):
+        value = yaml.safe_load(value) if value.strip() else []
+    if not value:
+        return []
+    if not isinstance(value, list):
+        raise ValueError("offered_qos_profiles is not a list")
+    return [profile_from_dict(item) for item in value]
+
+
+def _profile_lines(profile: QosProfile) -> list[str]:
+    lines = [f"history: {profile.history}", f"depth: {profile.depth}",
+             f"reliability: {profile.reliability}", f"durability: {profile.durability}"]
+    for name in ("deadline", "lifespan"):
+        dur: Duration = getattr(profile, name)
+        lines += [f"{name}:", f"  sec: {dur.sec}", f"  nsec: {dur.nsec}"]
+    dur = profile.liveliness_lease_duration
+    lines += [f"liveliness: {profile.liveliness}", "liveliness_lease_duration:",
+              f"  sec: {dur.sec}", f"  nsec: {dur.nsec}",
+              f"avoid_ros_namespace_conventions: {str(profile.avoid_ros_namespace_conventions).lower()}"]
+    return lines
+
+
+def dump_profiles(profiles: Iterable[QosProfile]) -> str:
+    """The channel-metadata string rosbag2 writes (yaml-cpp block style, no final newline)."""
+    out: list[str] = []
+    for profile in profiles:
+        lines = _profile_lines(profile)
+        out.append("- " + lines[0])
+        out.extend("  " + line for line in lines[1:])
+    return "\n".join(out) if out else "[]"
+
+
+def _effectively_same(a: QosProfile, b: QosProfile) -> bool:
+    return (a.reliability, a.durability, a.deadline, a.liveliness,
+            a.liveliness_lease_duration) == (b.reliability, b.durability, b.deadline,
+                                             b.liveliness, b.liveliness_lease_duration)
+
+
+def adapt_request(offers: Sequence[QosProfile], depth: int = 10) -> QosProfile:
+    """rosbag2's subscription QoS rule: reliable / transient_local only if every offer is."""
+    reliable = not offers or all(p.reliability == "reliable" for p in offers)
+    latched = bool(offers) and all(p.durability == "transient_local" for p in offers)
+    return QosProfile(history="keep_last", depth=depth,
+                      reliability="reliable" if reliable else "best_effort",
+                      durability="transient_local" if latched else "volatile",
+                      deadline=Duration(0, 0), lifespan=Duration(0, 0),
+                      liveliness="system_default", liveliness_lease_duration=Duration(0, 0))
+
+
+def playback_profile(offers: Sequence[QosProfile], depth: int = 10) -> QosProfile:
+    """rosbag2's player rule: re-offer the recorded profile (keep_last depth) when all offers
+    agree on the compatibility policies, else rosbag2's default reliable/volatile offer."""
+    if offers and all(_effectively_same(offers[0], p) for p in offers):
+        return replace(offers[0], history="keep_last", depth=depth)
+    return QosProfile(history="keep_last", depth=depth, reliability="reliable",
+                      durability="volatile", deadline=Duration(0, 0), lifespan=Duration(0, 0),
+                      liveliness="system_default", liveliness_lease_duration=Duration(0, 0))
