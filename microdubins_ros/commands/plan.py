@@ -1,0 +1,48 @@
+"""Plan a minimum-time switching schedule for one robot (paper IV-A).
+
+Example (the paper's): microdubins plan --start 0 0 0 --goal 4 4 --p 3 --json
+ALPHA is the paper's angle; the REP 103 yaw is ALPHA - pi/2.
+"""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from ..model import RobotParams, RobotState
+from ..planner import plan_min_time
+from .common import add_robot_arguments, dump_json
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--start", nargs=3, type=float, required=True, metavar=("X", "Y", "ALPHA"),
+                        help="start position [m] and paper angle alpha [rad]")
+    parser.add_argument("--goal", nargs=2, type=float, required=True, metavar=("X", "Y"),
+                        help="goal point [m]")
+    add_robot_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    robot = RobotParams(args.radius, args.charge_to_mass)
+    start = RobotState(*args.start)
+    res = plan_min_time(start, args.goal, robot, args.p, field_magnitude=args.field,
+                        free_first=args.free_first, method=args.method)
+    if args.plot and res.success:
+        from ..plotting import plot_schedule
+        plot_schedule(args.plot, start.as_array(), [robot.radius], [robot.charge_to_mass], res.schedule,
+                      args.field, goals=np.array([args.goal]),
+                      title=f"minimum time T = {res.T:.4g} s, p = {res.p}")
+    if args.json:
+        out = res.to_dict()
+        if args.plot and res.success:
+            out["plot"] = args.plot
+        print(dump_json(out))
+    elif res.success:
+        print(f"T = {res.T:.6g} s with p = {res.p} (Dubins bound {res.dubins_bound:.6g} s, "
+              f"gap {100 * res.gap:.3g} %)")
+        print(f"first direction {res.first_sign:+d}; theta = {np.round(res.theta, 4).tolist()}")
+        print(f"switch times [s] = {np.round(res.switch_times, 4).tolist()}")
+        print(f"terminal residual {res.residual:.3g} m; {res.message}")
+    else:
+        print(res.message)
+    return 0 if res.success else 1
