@@ -10,6 +10,10 @@ from typing import Sequence
 COMMANDS: dict[str, str] = {
     "plan": "microdubins_ros.commands.plan",
     "rendezvous": "microdubins_ros.commands.rendezvous",
+    "record": "microdubins_ros.commands.record",
+    "replay": "microdubins_ros.commands.replay",
+    "bag": "microdubins_ros.commands.bag",
+    "plot": "microdubins_ros.commands.plot",
 }
 
 

@@ -1,0 +1,32 @@
+"""Inspect or repair a bag: ``info`` (like ``ros2 bag info``) and ``reindex`` (after a crash)."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Sub-subcommands info and reindex, each taking one bag path."""
+    sub = parser.add_subparsers(dest="bag_command", required=True,
+                                parser_class=type(parser))
+    info = sub.add_parser("info", help="files, size, duration, times, topics, counts")
+    info.add_argument("bag", help="bag folder or .mcap file")
+    reindex = sub.add_parser("reindex", help="rebuild damaged files and metadata.yaml "
+                             "from what is on disk (after SIGKILL or power loss)")
+    reindex.add_argument("bag", help="bag folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print info or reindex; bag errors propagate as ValueError (one line, exit 2)."""
+    if args.bag_command == "info":
+        from microdubins_ros.bag.info import info_text
+        from microdubins_ros.bag.reader import BagReader
+        with BagReader(args.bag) as bag:
+            print(info_text(bag))
+        return 0
+    from microdubins_ros.bag.reindex import reindex
+    for report in reindex(args.bag):
+        action = "rebuilt" if report.rewritten else "intact"
+        print(f"{report.path.name}: {action}, {report.messages} messages")
+    print(f"wrote {args.bag}/metadata.yaml", file=sys.stderr)
+    return 0

@@ -1,0 +1,195 @@
+"""Replay a bag: republish the recorded CDR bytes with their original timing and QoS.
+
+Plays bags written by this stack and MCAP bags written by rosbag2 (a folder or a bare
+.mcap). Each topic is re-offered with its recorded QoS (rosbag2's player rule), so latched
+(transient_local) topics stay latched.
+
+Matching: before the first message the player waits until every subscriber that the ROS
+graph shows on a replayed topic has matched its publisher (then 0.25 s more for the other
+side to match), for at most --match-timeout seconds; so a subscriber that is already
+listening receives every message. --wait-for-subscribers [TOPIC ...] additionally waits
+(up to --wait-timeout) until those topics (all if none named) have a subscriber at all.
+Reliable topics are flushed (wait for acknowledgements) before exit.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from microdubins_ros.bag.errors import BagError
+from microdubins_ros.bag.playback import PlaybackClock, sleep_until
+from microdubins_ros.bag.qos import playback_profile
+from microdubins_ros.bag.reader import BagReader
+
+CLOCK_TOPIC = "/clock"
+SETTLE_S = 0.25
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags named as in ``ros2 bag play``."""
+    parser.add_argument("bag", help="bag folder or .mcap file")
+    parser.add_argument("-r", "--rate", type=float, default=1.0, help="playback rate (> 0)")
+    parser.add_argument("-l", "--loop", action="store_true", help="play again and again")
+    parser.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
+                        help="replay only these topics")
+    parser.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+                        help="skip the first S seconds of the bag")
+    parser.add_argument("--clock", nargs="?", type=float, const=40.0, default=None,
+                        metavar="HZ", help="publish /clock from bag time at HZ (default 40); "
+                        "the bag's own /clock is not replayed")
+    parser.add_argument("-d", "--delay", type=float, default=0.0, metavar="S",
+                        help="sleep S seconds after matching, before the first message")
+    parser.add_argument("--wait-for-subscribers", nargs="*", default=None, metavar="TOPIC",
+                        help="wait until these topics (all replayed if none given) have a "
+                             "subscriber")
+    parser.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
+                        help="give up waiting for subscribers after S s (exit 2)")
+    parser.add_argument("--match-timeout", type=float, default=2.0, metavar="S",
+                        help="longest wait for known subscribers to match (default 2 s)")
+
+
+@dataclass
+class _Out:
+    publisher: Any
+    reliable: bool
+
+
+def _validate(args: argparse.Namespace) -> None:
+    if not args.rate > 0:
+        raise ValueError("--rate must be > 0")
+    if args.start_offset < 0 or args.delay < 0:
+        raise ValueError("--start-offset and --delay must be >= 0")
+    if args.clock is not None and not args.clock > 0:
+        raise ValueError("--clock rate must be > 0")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Open the bag (errors exit 2 before ROS starts), then play it."""
+    _validate(args)
+    bag = BagReader(args.bag)
+    try:
+        return _play(bag, args)
+    finally:
+        bag.close()
+
+
+def _topics_to_play(bag: BagReader, args: argparse.Namespace) -> list[str]:
+    names = list(bag.topics) if args.topics is None else [
+        t if t.startswith("/") else "/" + t for t in args.topics]
+    missing = [t for t in names if t not in bag.topics]
+    if missing:
+        raise BagError(f"topic not in bag: {missing[0]}")
+    if args.clock is not None:
+        names = [t for t in names if t != CLOCK_TOPIC]
+    return names
+
+
+def _play(bag: BagReader, args: argparse.Namespace) -> int:
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
+    from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
+
+    from microdubins_ros.nodes.recorder import message_class, qos_to_rclpy
+
+    names = _topics_to_play(bag, args)
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("player")
+    try:
+        outs: dict[str, _Out] = {}
+        for name in names:
+            topic = bag.topics[name]
+            try:
+                cls = message_class(topic.type)
+            except (ImportError, AttributeError):
+                print(f"replay: skipping {name}: type {topic.type} not installed",
+                      file=sys.stderr)
+                continue
+            qos = playback_profile(topic.offered_qos_profiles)
+            outs[name] = _Out(node.create_publisher(cls, name, qos_to_rclpy(qos)),
+                              qos.reliability == "reliable")
+        clock_pub = None
+        if args.clock is not None:
+            clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(
+                depth=1, history=HistoryPolicy.KEEP_LAST,
+                reliability=ReliabilityPolicy.BEST_EFFORT,
+                durability=DurabilityPolicy.VOLATILE))
+        if args.wait_for_subscribers is not None:
+            _wait_for_subscribers(node, outs, args.wait_for_subscribers, args.wait_timeout)
+        _wait_for_matching(node, outs, args.match_timeout)
+        if args.delay:
+            time.sleep(args.delay)
+        played = _loop(bag, outs, clock_pub, args)
+        for out in outs.values():
+            if out.reliable:
+                out.publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=2.0))
+        if clock_pub is not None:
+            time.sleep(0.05)
+        print(f"replay: published {played} messages on {len(outs)} topics", file=sys.stderr)
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _wait_for_subscribers(node: Any, outs: dict[str, _Out], topics: list[str],
+                          timeout: float) -> None:
+    wanted = [t if t.startswith("/") else "/" + t for t in topics] or list(outs)
+    unknown = [t for t in wanted if t not in outs]
+    if unknown:
+        raise BagError(f"--wait-for-subscribers: {unknown[0]} is not replayed")
+    deadline = time.monotonic() + timeout
+    while True:
+        waiting = [t for t in wanted if outs[t].publisher.get_subscription_count() == 0]
+        if not waiting:
+            return
+        if time.monotonic() > deadline:
+            raise BagError(f"no subscriber on {waiting[0]} after {timeout:g} s")
+        time.sleep(0.02)
+
+
+def _wait_for_matching(node: Any, outs: dict[str, _Out], timeout: float) -> None:
+    """Until every subscriber in the graph has matched our publisher (bounded), then settle."""
+    deadline = time.monotonic() + timeout
+    time.sleep(0.05)
+    while time.monotonic() < deadline:
+        pending = [t for t, o in outs.items()
+                   if o.publisher.get_subscription_count() < node.count_subscribers(t)]
+        if not pending:
+            break
+        time.sleep(0.02)
+    if any(o.publisher.get_subscription_count() for o in outs.values()):
+        time.sleep(SETTLE_S)
+
+
+def _loop(bag: BagReader, outs: dict[str, _Out], clock_pub: Any,
+          args: argparse.Namespace) -> int:
+    from rosgraph_msgs.msg import Clock
+    start_ns = bag.start_ns + int(args.start_offset * 1e9)
+    clock = PlaybackClock(origin_ns=start_ns, rate=args.rate)
+    period = 1.0 / args.clock if args.clock else 0.0
+    next_tick = [0.0]
+
+    def tick() -> None:
+        if clock_pub is None or clock.now() < next_tick[0]:
+            return
+        ns = clock.bag_time_ns()
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
+        clock_pub.publish(msg)
+        next_tick[0] = clock.now() + period
+
+    played = 0
+    while True:
+        clock.start()
+        next_tick[0] = 0.0
+        for message in bag.messages(topics=list(outs), start_ns=start_ns):
+            sleep_until(clock.target(message.log_time_ns), between=tick)
+            tick()
+            outs[message.topic].publisher.publish(message.data)
+            played += 1
+        if not args.loop:
+            return played

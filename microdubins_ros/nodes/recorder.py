@@ -1,0 +1,320 @@
+"""Recorder node: raw subscriptions to the chosen topics, written untouched to an MCAP bag.
+
+Run: ``python -m microdubins_ros.nodes.recorder --ros-args --params-file config/recorder.yaml``.
+The file layer is :mod:`microdubins_ros.bag`; this node only discovers topics, subscribes
+with rosbag2's QoS rule, stamps messages and publishes ``~/status`` (DiagnosticArray).
+"""
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.duration import Duration as RosDuration
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
+
+from microdubins_ros.bag.errors import BagError
+from microdubins_ros.bag.msgdefs import installed_type_hash
+from microdubins_ros.bag.qos import Duration, QosProfile, adapt_request
+from microdubins_ros.bag.selection import TopicSelection
+from microdubins_ros.bag.writer import BagWriter, check_new_bag_folder
+
+NODE_NAME = "recorder"
+STATUS_TOPIC = "~/status"
+
+
+def _name(enum_value: Any) -> str:
+    return enum_value.name.lower()
+
+
+def qos_from_rclpy(profile: QoSProfile) -> QosProfile:
+    """An offered rclpy profile (from the graph) as the bag layer's QosProfile."""
+    return QosProfile(
+        history=_name(profile.history), depth=int(profile.depth),
+        reliability=_name(profile.reliability), durability=_name(profile.durability),
+        deadline=Duration.from_ns(profile.deadline.nanoseconds),
+        lifespan=Duration.from_ns(profile.lifespan.nanoseconds),
+        liveliness=_name(profile.liveliness),
+        liveliness_lease_duration=Duration.from_ns(profile.liveliness_lease_duration.nanoseconds),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def _duration(value: Duration) -> RosDuration:
+    return RosDuration() if value.to_ns() == 0 or value.is_infinite() \
+        else RosDuration(nanoseconds=value.to_ns())
+
+
+def qos_to_rclpy(profile: QosProfile) -> QoSProfile:
+    """A bag-layer QosProfile as an rclpy QoSProfile ('unknown' history becomes keep_last)."""
+    history = HistoryPolicy.KEEP_ALL if profile.history == "keep_all" else HistoryPolicy.KEEP_LAST
+    return QoSProfile(
+        history=history, depth=max(1, profile.depth),
+        reliability=ReliabilityPolicy[profile.reliability.upper()]
+        if profile.reliability != "unknown" else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy[profile.durability.upper()]
+        if profile.durability != "unknown" else DurabilityPolicy.VOLATILE,
+        deadline=_duration(profile.deadline), lifespan=_duration(profile.lifespan),
+        liveliness=LivelinessPolicy[profile.liveliness.upper()]
+        if profile.liveliness not in ("unknown", "manual_by_node")
+        else LivelinessPolicy.SYSTEM_DEFAULT,
+        liveliness_lease_duration=_duration(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
+
+
+def message_class(type_name: str) -> type:
+    """Import the Python class of ``pkg/msg/Type``; ImportError/AttributeError if absent."""
+    parts = type_name.split("/")
+    if len(parts) != 3:
+        raise ImportError(f"not a pkg/msg/Type name: {type_name}")
+    return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
+
+
+def default_bag_name() -> str:
+    """rosbag2's default folder name: rosbag2_YYYY_MM_DD-HH_MM_SS."""
+    return time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+
+
+@dataclass
+class _Counter:
+    topic_id: int
+    received: int = 0
+    lost: int = 0          # reported lost by the middleware (message_lost event)
+    dropped: int = 0       # received but not written (no valid sim clock yet, write error)
+
+
+class _TopicSink:
+    """The two-argument raw callback for one topic (a bound method, not a closure)."""
+
+    def __init__(self, recorder: "Recorder", counter: _Counter) -> None:
+        self.recorder = recorder
+        self.counter = counter
+
+    def __call__(self, data: bytes, info: dict[str, Any]) -> None:
+        self.recorder.on_message(self.counter, data, info)
+
+    def lost(self, info: Any) -> None:
+        self.counter.lost += int(getattr(info, "total_count_change", 0))
+
+
+def _descriptor(text: str, **kw: Any) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, **kw)
+
+
+class Recorder(Node):
+    """Records selected topics into a rosbag2-compatible MCAP bag folder."""
+
+    def __init__(self, parameter_overrides: Sequence[Parameter] = ()) -> None:
+        super().__init__(NODE_NAME, parameter_overrides=list(parameter_overrides))
+        p = self._declare_parameters()
+        self.selection = TopicSelection(
+            topics=p["topics"], regex=p["regex"], exclude_regex=p["exclude_regex"],
+            exclude_topics=p["exclude_topics"], all=p["all"],
+            include_hidden=p["include_hidden_topics"],
+            always_exclude=[self.resolve_topic_name(STATUS_TOPIC)])
+        self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.qos_depth = int(p["qos_depth"])
+        self.output = p["output"] or default_bag_name()
+        custom = dict(kv.split("=", 1) for kv in p["custom_data"] if "=" in kv)
+        self.writer = BagWriter(self.output, max_bag_size=p["max_bag_size"],
+                                max_bag_duration_s=p["max_bag_duration"],
+                                compression=p["compression"], chunk_max_age_s=p["chunk_max_age"],
+                                custom_data=custom)
+        self.writer.open()
+        self.counters: dict[str, _Counter] = {}
+        self._raw_subs: list[Any] = []
+        self._warned: set[str] = set()
+        self.status_pub = self.create_publisher(
+            DiagnosticArray, STATUS_TOPIC,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.create_timer(p["topic_polling_interval"], self.discover)
+        self.create_timer(min(0.25, p["chunk_max_age"] / 2), self.writer.flush_stale_chunk)
+        self.create_timer(p["status_period"], self.publish_status)
+        self.get_logger().info(f"recording to '{self.output}'")
+        self.discover()
+
+    def _declare_parameters(self) -> dict[str, Any]:
+        pos = FloatingPointRange(from_value=0.01, to_value=3600.0)
+        specs: list[tuple[str, Any, ParameterDescriptor]] = [
+            ("output", "", _descriptor("bag folder to create (default rosbag2_<date>)")),
+            ("topics", [""], _descriptor("topics to record (exact names)")),
+            ("regex", "", _descriptor("also record topics matching this regex (search)")),
+            ("exclude_regex", "", _descriptor("never record topics matching this regex")),
+            ("exclude_topics", [""], _descriptor("never record these topics")),
+            ("all", False, _descriptor("record every topic (hidden ones need include_hidden)")),
+            ("include_hidden_topics", False, _descriptor("also record /_hidden topics")),
+            ("max_bag_size", 0, _descriptor("split when a file reaches this many bytes (0 off)",
+                                            integer_range=[IntegerRange(from_value=0,
+                                                                        to_value=2**62)])),
+            ("max_bag_duration", 0.0, _descriptor("split after this many seconds (0 off)",
+                                                  floating_point_range=[FloatingPointRange(
+                                                      from_value=0.0, to_value=1e9)])),
+            ("compression", "none", _descriptor("MCAP chunk compression: none, zstd or lz4")),
+            ("topic_polling_interval", 0.1, _descriptor("graph re-check period, s",
+                                                        floating_point_range=[pos])),
+            ("chunk_max_age", 0.5, _descriptor("close an MCAP chunk at least this often, s",
+                                               floating_point_range=[pos])),
+            ("status_period", 1.0, _descriptor("~/status publish period, s",
+                                               floating_point_range=[pos])),
+            ("qos_depth", 1000, _descriptor("subscription keep_last depth",
+                                            integer_range=[IntegerRange(from_value=1,
+                                                                        to_value=100000)])),
+            ("custom_data", [""], _descriptor("key=value pairs stored in metadata")),
+        ]
+        values: dict[str, Any] = {}
+        for name, default, descriptor in specs:
+            value = self.declare_parameter(name, default, descriptor).value
+            if isinstance(default, list):
+                value = [v for v in (value or []) if v]
+            values[name] = value
+        values["compression"] = str(values["compression"]).lower()
+        return values
+
+    # ---- discovery ----------------------------------------------------------------------
+    def discover(self) -> None:
+        """Subscribe to every wanted topic that has publishers and is not recorded yet."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.counters or not self.selection.wants(topic):
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue
+            self._subscribe(topic, types[0], publishers)
+
+    def _subscribe(self, topic: str, type_name: str, publishers: list[Any]) -> None:
+        try:
+            cls = message_class(type_name)
+        except (ImportError, AttributeError):
+            if topic not in self._warned:
+                self._warned.add(topic)
+                self.get_logger().warning(f"skipping {topic}: type {type_name} not installed")
+            return
+        offers = [qos_from_rclpy(pub.qos_profile) for pub in publishers]
+        hashes = {str(pub.topic_type_hash) for pub in publishers}
+        type_hash = hashes.pop() if len(hashes) == 1 else installed_type_hash(type_name)
+        if not type_hash.startswith("RIHS01_"):
+            type_hash = installed_type_hash(type_name)
+        topic_id = self.writer.add_topic(topic, type_name, offers, type_hash)
+        counter = _Counter(topic_id)
+        self.counters[topic] = counter
+        sink = _TopicSink(self, counter)
+        request = adapt_request(offers, depth=self.qos_depth)
+        sub = self.create_subscription(
+            cls, topic, sink, qos_to_rclpy(request), raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=sink.lost))
+        self._raw_subs.append(sub)
+        self.get_logger().info(
+            f"subscribed to {topic} [{type_name}] {request.reliability}/{request.durability}")
+
+    # ---- messages -----------------------------------------------------------------------
+    def on_message(self, counter: _Counter, data: bytes, info: dict[str, Any]) -> None:
+        """Write one raw message: log time = receive time (sim: ROS clock), publish = source."""
+        counter.received += 1
+        source = int(info.get("source_timestamp") or 0)
+        if self.use_sim_time:
+            log_time = self.get_clock().now().nanoseconds
+            if log_time <= 0:     # no /clock yet: dropped (as rosbag2 Jazzy does), counted
+                counter.dropped += 1
+                return
+        else:
+            log_time = int(info.get("received_timestamp") or 0) or time.time_ns()
+        try:
+            self.writer.write(counter.topic_id, data, log_time, source)
+        except (BagError, OSError) as exc:
+            counter.dropped += 1
+            if "write" not in self._warned:
+                self._warned.add("write")
+                self.get_logger().error(f"write failed: {exc}")
+
+    # ---- status and shutdown ------------------------------------------------------------
+    def totals(self) -> tuple[int, int]:
+        """(messages written, messages lost or dropped) over all topics."""
+        written = sum(c.received - c.dropped for c in self.counters.values())
+        return written, sum(c.lost + c.dropped for c in self.counters.values())
+
+    def publish_status(self) -> None:
+        """Publish ~/status: one DiagnosticStatus with totals and per-topic counts."""
+        written, lost = self.totals()
+        status = DiagnosticStatus(name=f"{self.get_name()}: bag {self.writer.name}",
+                                  hardware_id=self.get_fully_qualified_name())
+        status.level = DiagnosticStatus.WARN if lost else DiagnosticStatus.OK
+        status.message = f"recording {len(self.counters)} topics, {lost} lost or dropped"
+        status.values = [KeyValue(key="output", value=str(self.output)),
+                         KeyValue(key="file", value=str(self.writer.file_paths[-1].name)),
+                         KeyValue(key="messages", value=str(written)),
+                         KeyValue(key="lost_or_dropped", value=str(lost))]
+        for topic, c in sorted(self.counters.items()):
+            status.values.append(KeyValue(key=f"{topic}",
+                                          value=f"{c.received - c.dropped} written, "
+                                                f"{c.lost} lost, {c.dropped} dropped"))
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.status_pub.publish(msg)
+
+    def finish(self) -> None:
+        """Close the bag (summary + metadata.yaml) and log per-topic counts."""
+        self.writer.close()
+        written, lost = self.totals()
+        parts = [f"{t}: {c.received - c.dropped}"
+                 + (f" (+{c.lost} lost, {c.dropped} dropped)" if c.lost or c.dropped else "")
+                 for t, c in sorted(self.counters.items())]
+        self.get_logger().info(f"bag '{self.output}' closed: {written} messages, {lost} lost or "
+                               f"dropped; " + ("; ".join(parts) or "no topics"))
+
+
+class _Stop:
+    """SIGINT/SIGTERM set a flag; the spin loop then closes the bag cleanly."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        signal.signal(signal.SIGINT, self)
+        signal.signal(signal.SIGTERM, self)
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.requested = True
+
+
+def run(args: Sequence[str] | None = None,
+        parameter_overrides: Sequence[Parameter] = ()) -> int:
+    """Run the recorder until SIGINT/SIGTERM or ROS shutdown; returns the exit status."""
+    rclpy.init(args=list(args) if args is not None else None,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop = _Stop()
+    node: Recorder | None = None
+    try:
+        try:
+            node = Recorder(parameter_overrides)
+        except BagError as exc:
+            print(f"recorder: error: {exc}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.requested and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        return 0
+    finally:
+        if node is not None:
+            node.finish()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """Console entry point (``recorder_node``)."""
+    sys.exit(run(args if args is not None else sys.argv))
+
+
+if __name__ == "__main__":
+    main()
