@@ -1,0 +1,211 @@
+"""Planner benchmark (run by hand): ours vs SLSQP and CasADi/IPOPT on a seeded random suite.
+
+    .venv/bin/pip install -e ".[bench]"      # CasADi, for the peer
+    .venv/bin/python bench/bench_planner.py --write docs/benchmarks.md
+
+Suite: random single-robot instances (start angle, reachable goal, p in 2..8) and random
+two-robot rendezvous instances (identical robots, p in 2..8).  Every method solves the same
+time-scaled NLP; the best T any method found per instance is the reference, and a method
+"reaches the optimum" on an instance when its T is within 1e-6 of that reference.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from microdubins_ros.model import RobotState
+from microdubins_ros.planner import plan_min_time, smallest_p
+from microdubins_ros.rendezvous import common_displacement, plan_rendezvous
+from microdubins_ros.time_scaling import (TWO_PI, meeting_constraint, multistart, random_seeds,
+                                          single_robot_constraint)
+
+TOL = 1e-6
+
+
+@dataclass
+class Instance:
+    kind: str                     # "single" or "rendezvous"
+    p: int
+    states0: np.ndarray           # (N, 3)
+    goal: np.ndarray | None       # (2,) for single
+
+    def signs(self) -> np.ndarray:
+        return 1.0 - 2.0 * (np.arange(2 * self.p) % 2)
+
+    def constraint(self):
+        if self.kind == "single":
+            return single_robot_constraint(*self.states0[0], *self.goal, self.signs())
+        return meeting_constraint(self.states0, np.ones(2), np.ones(2), self.signs())
+
+
+def make_suite(n_single: int, n_rdv: int, seed: int) -> list[Instance]:
+    rng = np.random.default_rng(seed)
+    suite: list[Instance] = []
+    while len(suite) < n_single:
+        p = int(rng.integers(2, 9))
+        a0 = rng.uniform(-math.pi, math.pi)
+        g = rng.uniform(-2.5 * p, 2.5 * p, 2)
+        if math.hypot(*g) > 1e-6 and smallest_p(0, 0, a0, *g) <= p:
+            suite.append(Instance("single", p, np.array([[0.0, 0.0, a0]]), g))
+    while len(suite) < n_single + n_rdv:
+        p = int(rng.integers(2, 9))
+        s = np.array([[0.0, 0.0, rng.uniform(-math.pi, math.pi)],
+                      [*rng.uniform(-2.0 * p, 2.0 * p, 2), rng.uniform(-math.pi, math.pi)]])
+        d = common_displacement([RobotState(*r) for r in s], [1.0, 1.0])
+        if d is not None and smallest_p(0, 0, 0, d.real, d.imag) <= p:
+            suite.append(Instance("rendezvous", p, s, None))
+    return suite
+
+
+def ours(inst: Instance) -> tuple[float, float]:
+    t = time.perf_counter()
+    if inst.kind == "single":
+        r = plan_min_time(inst.states0[0], inst.goal, p=inst.p)
+    else:
+        r = plan_rendezvous([RobotState(*s) for s in inst.states0], p=inst.p)
+    dt = time.perf_counter() - t
+    return (r.T if r.success else math.inf), dt
+
+
+def slsqp(inst: Instance, starts: int, rng: np.random.Generator) -> tuple[float, float]:
+    seeds = random_seeds(2 * inst.p, starts, rng, math.pi)
+    t = time.perf_counter()
+    out = multistart(inst.constraint(), 2 * inst.p, seeds, TWO_PI)
+    dt = time.perf_counter() - t
+    return (out.T if out.success else math.inf), dt
+
+
+class CasadiPeer:
+    """The same time-scaled NLP in CasADi (closed-form arcs, exact derivatives) with IPOPT."""
+
+    def __init__(self) -> None:
+        import casadi as ca
+        self.ca = ca
+        self.solvers: dict[tuple[str, int], object] = {}
+
+    def _solver(self, kind: str, p: int):
+        key = (kind, p)
+        if key in self.solvers:
+            return self.solvers[key]
+        ca = self.ca
+        th = ca.SX.sym("theta", 2 * p)
+        par = ca.SX.sym("par", 6)
+
+        def end(x, y, a):
+            for i in range(2 * p):
+                s = 1.0 if i % 2 == 0 else -1.0
+                da = s * th[i]
+                chord = 2.0 * ca.sin(0.5 * th[i])
+                mid = a + 0.5 * da
+                x, y, a = x + chord * ca.sin(mid), y - chord * ca.cos(mid), a + da
+            return ca.vertcat(x, y)
+
+        if kind == "single":
+            g = end(par[0], par[1], par[2]) - par[3:5]
+        else:
+            g = end(par[0], par[1], par[2]) - end(par[3], par[4], par[5])
+        nlp = {"x": th, "p": par, "f": ca.sum1(th), "g": g}
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.tol": 1e-9, "ipopt.max_iter": 200}
+        self.solvers[key] = ca.nlpsol("s", "ipopt", nlp, opts)
+        return self.solvers[key]
+
+    def solve(self, inst: Instance, starts: int, rng: np.random.Generator) -> tuple[float, float]:
+        solver = self._solver(inst.kind, inst.p)
+        par = (np.r_[inst.states0[0], inst.goal, 0.0] if inst.kind == "single"
+               else inst.states0.reshape(-1))
+        con = inst.constraint()
+        seeds = random_seeds(2 * inst.p, starts, rng, math.pi)
+        best = math.inf
+        t = time.perf_counter()
+        for x0 in seeds:
+            sol = solver(x0=x0, p=par, lbx=0.0, ubx=TWO_PI, lbg=0.0, ubg=0.0)
+            status = solver.stats()["return_status"]
+            x = np.asarray(sol["x"]).reshape(-1)
+            # IPOPT can return θ < 0 or an infeasible point with a non-success status: check.
+            if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+                continue
+            if np.any(x < -1e-9) or np.max(np.abs(con(np.clip(x, 0, None))[0])) > 1e-8:
+                continue
+            best = min(best, float(x.sum()))
+        return best, time.perf_counter() - t
+
+
+def run(args: argparse.Namespace) -> str:
+    suite = make_suite(args.single, args.rendezvous, args.seed)
+    methods: dict[str, list[tuple[float, float]]] = {}
+    rng = np.random.default_rng(args.seed + 1)
+
+    for inst in suite[:5]:
+        ours(inst)  # warm-up (imports, caches)
+    methods["ours (closed form)"] = [ours(i) for i in suite]
+    methods["SLSQP, 1 start"] = [slsqp(i, 1, rng) for i in suite]
+    methods[f"SLSQP, {args.ref_starts} starts (reference)"] = [slsqp(i, args.ref_starts, rng) for i in suite]
+    try:
+        peer = CasadiPeer()
+        for inst in suite:
+            peer._solver(inst.kind, inst.p)  # build outside the timing
+        methods["CasADi/IPOPT, 1 start"] = [peer.solve(i, 1, rng) for i in suite]
+        methods["CasADi/IPOPT, 10 starts"] = [peer.solve(i, 10, rng) for i in suite]
+    except ImportError:
+        print("casadi not installed: pip install -e '.[bench]' for the peer", file=sys.stderr)
+
+    best = np.min(np.array([[t for t, _ in m] for m in methods.values()]), axis=0)
+    lines = []
+    for kind in ("single", "rendezvous"):
+        idx = [k for k, i in enumerate(suite) if i.kind == kind]
+        lines.append(f"\n{kind} ({len(idx)} instances, p = 2..8)\n")
+        lines.append("| method | median [ms] | p90 [ms] | reaches best T (±1e-6) | worst T − best |")
+        lines.append("|---|---:|---:|---:|---:|")
+        for name, res in methods.items():
+            T = np.array([res[k][0] for k in idx])
+            dt = np.array([res[k][1] for k in idx]) * 1e3
+            diff = T - best[idx]
+            hit = np.mean(diff <= TOL) * 100
+            worst = np.max(diff)
+            lines.append(f"| {name} | {np.median(dt):.3f} | {np.percentile(dt, 90):.3f} | {hit:.1f} % | "
+                         f"{'inf (failed)' if not math.isfinite(worst) else f'{worst:.2e}'} |")
+    ours_ms = np.median([t for _, t in methods["ours (closed form)"]]) * 1e3
+    text = "\n".join(lines)
+    if "CasADi/IPOPT, 10 starts" in methods:
+        peer_ms = np.median([t for _, t in methods["CasADi/IPOPT, 10 starts"]]) * 1e3
+        text += (f"\n\nSpeed-up of ours over the ten-start CasADi peer (medians, whole suite): "
+                 f"{peer_ms / ours_ms:.0f}x ({peer_ms:.2f} ms vs {ours_ms:.3f} ms).")
+    per_p = []
+    for p in range(2, 9):
+        d = [methods["ours (closed form)"][k][1] * 1e3 for k, i in enumerate(suite) if i.p == p]
+        per_p.append(f"p={p}: {np.median(d):.3f}")
+    text += "\nOurs, median ms by p: " + ", ".join(per_p) + "."
+    return text
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--single", type=int, default=200)
+    ap.add_argument("--rendezvous", type=int, default=100)
+    ap.add_argument("--ref-starts", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--write", metavar="FILE", help="also write the table into this Markdown file")
+    args = ap.parse_args()
+    t0 = time.time()
+    text = run(args)
+    header = (f"## Planner (issue: foundation)\n\nCommand: `.venv/bin/python bench/bench_planner.py "
+              f"--single {args.single} --rendezvous {args.rendezvous} --ref-starts {args.ref_starts} "
+              f"--seed {args.seed}`\nMachine: {platform.processor() or platform.machine()}, "
+              f"Python {platform.python_version()}, 2 cores; wall time {time.time() - t0:.0f} s.\n")
+    print(header + text)
+    if args.write:
+        with open(args.write, "w", encoding="utf-8") as f:
+            f.write("# Benchmarks\n\nFigures below were produced by the commands shown, on this project's "
+                    "2-core machine. Run them by hand; they are not part of the test suite.\n\n")
+            f.write(header + text + "\n")
+
+
+if __name__ == "__main__":
+    main()
