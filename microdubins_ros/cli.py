@@ -10,6 +10,12 @@ from typing import Sequence
 COMMANDS: dict[str, str] = {
     "plan": "microdubins_ros.commands.plan",
     "rendezvous": "microdubins_ros.commands.rendezvous",
+    "launch": "microdubins_ros.commands.launch",
+    "demo": "microdubins_ros.commands.demo",
+    "goal": "microdubins_ros.commands.goal",
+    "rendezvous-request": "microdubins_ros.commands.rendezvous_request",
+    "topics": "microdubins_ros.commands.topics",
+    "echo": "microdubins_ros.commands.echo",
     "record": "microdubins_ros.commands.record",
     "replay": "microdubins_ros.commands.replay",
     "bag": "microdubins_ros.commands.bag",

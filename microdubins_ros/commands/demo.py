@@ -1,0 +1,103 @@
+"""The paper's example end to end: launch the stack, send the goal, wait, print T and the error.
+
+Uses the bundled config (start (0, 0), α = 0, R = 1 m, q/m = 1 C/kg, |B| = 1 T, p = 3, goal
+(4, 4)) unless --config names another; the config's ``launch.demo`` block sets the goal, the
+robot and the timeout, and any node enabled in it (e.g. the recorder) runs alongside.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from typing import Any, Callable
+
+from ..launch import LaunchConfig, Launcher, load_config
+from ..nodes.tool_args import positive_float, ros_env
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", help="launch YAML (default: the bundled config/default.yaml)")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument("--timeout", type=positive_float, help="wall seconds (default: launch.demo.timeout)")
+    parser.add_argument("--quiet", action="store_true", help="do not show the nodes' log lines")
+
+
+def demo_settings(config: LaunchConfig) -> tuple[tuple[float, float], str | None, float]:
+    """(goal, robot, timeout) from the config's ``launch.demo`` block."""
+    demo = config.extra.get("demo", {}) or {}
+    goal = demo.get("goal", [4.0, 4.0])
+    if not (isinstance(goal, list) and len(goal) == 2 and all(isinstance(v, (int, float)) for v in goal)):
+        raise ValueError("launch.demo.goal must be [x, y]")
+    return (float(goal[0]), float(goal[1])), demo.get("robot"), float(demo.get("timeout", 60.0))
+
+
+def run_demo(config: LaunchConfig, timeout: float | None = None, log: Any = None,
+             on_ready: Callable[[Any, Launcher], None] | None = None) -> dict[str, Any]:
+    """Launch ``config``, send its demo goal, wait for the verdict; the summary dict.
+
+    ``on_ready(client, launcher)`` runs once the stack answers, before the goal is sent (a hook
+    for extensions such as recording).  Everything started here is stopped before returning.
+    """
+    ros_env()
+    from ..nodes.client import StackClient
+    goal, robot, default_timeout = demo_settings(config)
+    timeout = timeout or default_timeout
+    launcher = Launcher(config, out=log if log is not None else sys.stderr)
+    wall0 = time.monotonic()
+    launcher.start()
+    supervisor = threading.Thread(target=launcher.run, daemon=True)
+    supervisor.start()
+    summary: dict[str, Any] = {"goal": list(goal), "robot": robot, "config": config.source}
+    client = StackClient("microdubins_demo")
+    try:
+        if not client.wait_ready(timeout):
+            raise RuntimeError("the stack did not come up (no poses or no planner)")
+        if on_ready is not None:
+            on_ready(client, launcher)
+        gid = client.send_goal(goal[0], goal[1], robot if robot else None)
+        verdict = client.verdict(gid, max(1.0, timeout - (time.monotonic() - wall0)))
+        if verdict is None:
+            raise RuntimeError(f"no verdict within {timeout:g} s")
+        t_end = int(round(float(verdict.get("t_end", "0")) * 1e9))
+        client.wait_for(lambda: client.poses is not None and client.poses.stamp_ns >= t_end, 5.0)
+        poses = client.poses
+        names_robot = verdict.get("robot", "")
+        names = config.node_params("simulator").get("robot_names", ["robot1"])
+        k = names.index(names_robot) if names_robot in names else 0
+        err = float("nan")
+        if poses is not None:
+            import numpy as np
+            err = float(np.hypot(*(poses.xy[k] - np.asarray(goal))))
+            summary["final_position"] = [float(v) for v in poses.xy[k]]
+        summary |= {"state": verdict.get("state"), "robot": names_robot,
+                    "T": float(verdict.get("T", "nan")), "final_error": err,
+                    "dubins_bound": float(verdict.get("dubins_bound", "nan")),
+                    "gap": float(verdict.get("gap", "nan")), "p": int(float(verdict.get("p", "0"))),
+                    "planner_final_error": float(verdict.get("final_error", "nan")),
+                    "arrival_time": float(verdict.get("arrival_time", "nan")),
+                    "reason": verdict.get("reason", ""), "wall_time": time.monotonic() - wall0}
+        return summary
+    finally:
+        client.close()
+        launcher.request_stop()
+        supervisor.join(timeout=config.stop_timeout + 2.0)
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    import io
+    log = io.StringIO() if args.quiet else sys.stderr
+    try:
+        summary = run_demo(config, args.timeout, log)
+    except RuntimeError as exc:
+        print(f"microdubins demo: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"state {summary['state']}: T = {summary['T']:.6f} s (Dubins bound "
+              f"{summary['dubins_bound']:.6f} s, gap {100 * summary['gap']:.2f} %, p = {summary['p']}), "
+              f"final error {summary['final_error']:.3e} m at goal ({summary['goal'][0]:g}, {summary['goal'][1]:g})")
+    return 0 if summary["state"] == "arrived" else 1

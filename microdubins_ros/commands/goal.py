@@ -1,0 +1,39 @@
+"""Send a goal to the planner; with --wait, exit 0 on arrival and 1 on failure or timeout.
+
+Without --robot the goal goes to /goal_pose (the planner's active robot), with --robot NAME to
+/NAME/goal.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ..nodes.tool_args import finite_float, positive_float, ros_env
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("x", type=finite_float, help="goal x [m] (map frame)")
+    parser.add_argument("y", type=finite_float, help="goal y [m]")
+    parser.add_argument("--robot", help="robot name (default: the planner's active robot)")
+    parser.add_argument("--wait", action="store_true", help="wait for the planner's verdict")
+    parser.add_argument("--timeout", type=positive_float, default=60.0, help="wall seconds (default 60)")
+
+
+def run(args: argparse.Namespace) -> int:
+    ros_env()
+    from ..nodes.client import StackClient
+    with StackClient("microdubins_goal") as client:
+        if not client.wait_ready(min(args.timeout, 20.0)):
+            print("microdubins goal: no planner/simulator found", file=sys.stderr)
+            return 1
+        gid = client.send_goal(args.x, args.y, args.robot)
+        print(f"goal ({args.x:g}, {args.y:g}) sent, goal_id {gid}", file=sys.stderr)
+        if not args.wait:
+            return 0
+        verdict = client.verdict(gid, args.timeout)
+        if verdict is None:
+            print(f"microdubins goal: no verdict within {args.timeout:g} s", file=sys.stderr)
+            return 1
+        print(json.dumps(verdict))
+        return 0 if verdict.get("state") == "arrived" else 1

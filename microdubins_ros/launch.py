@@ -1,0 +1,280 @@
+"""A small Python launcher: each node is its own process with ``--ros-args --params-file``.
+
+The launch configuration is one YAML file holding both the launcher settings (a ``launch:``
+block) and ordinary ROS 2 parameter blocks (every other top-level key, e.g. ``/**``,
+``simulator``, ``planner``), which are written unchanged to a temporary params file given to
+every node.  Children run in their own process groups; SIGINT/SIGTERM to the launcher are
+forwarded to them, and after ``stop_timeout`` seconds any survivor is SIGKILLed.  A node that
+dies is restarted if it has ``respawn: true``; otherwise the others are stopped and the launcher
+exits with status 1.  ROS-free: only the children import rclpy.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable, TextIO
+
+import yaml
+
+log = logging.getLogger(__name__)
+
+DEFAULT_CONFIG = "default.yaml"
+
+
+class ConfigError(ValueError):
+    """The launch configuration is invalid (one-line message)."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node to launch."""
+
+    name: str
+    module: str
+    enabled: bool = True
+    respawn: bool = False
+    respawn_delay: float = 0.5
+    respawn_max: int = 0  # 0 = unlimited
+    args: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class LaunchConfig:
+    """The parsed launch file: nodes, ROS parameter blocks and extra sections (e.g. ``demo``)."""
+
+    nodes: tuple[NodeSpec, ...]
+    params: dict[str, Any]
+    stop_timeout: float = 5.0
+    extra: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+    @property
+    def enabled(self) -> tuple[NodeSpec, ...]:
+        return tuple(n for n in self.nodes if n.enabled)
+
+    def node_params(self, name: str) -> dict[str, Any]:
+        """Parameters a node gets from the ``/**`` block and its own block (own wins)."""
+        out: dict[str, Any] = {}
+        for key in ("/**", name, f"/{name}"):
+            out.update((self.params.get(key) or {}).get("ros__parameters", {}) or {})
+        return out
+
+
+def bundled_config(name: str = DEFAULT_CONFIG) -> Path:
+    """Path of a config shipped with the package (package data; works editable or installed)."""
+    ref = resources.files("microdubins_ros") / "config" / name
+    path = Path(str(ref))
+    if path.is_file():
+        return path
+    repo = Path(__file__).resolve().parent.parent / "config" / name  # source checkout fallback
+    if repo.is_file():
+        return repo
+    raise ConfigError(f"bundled config {name!r} not found")
+
+
+def _bool(where: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ConfigError(f"{where} must be true or false, got {v!r}")
+    return v
+
+
+def _number(where: str, v: Any, lo: float = 0.0) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= lo:
+        raise ConfigError(f"{where} must be a number >= {lo:g}, got {v!r}")
+    return float(v)
+
+
+def parse_config(data: Any, source: str = "<config>") -> LaunchConfig:
+    """Validate a loaded launch YAML document."""
+    if not isinstance(data, dict) or not isinstance(data.get("launch"), dict):
+        raise ConfigError(f"{source}: needs a top-level 'launch:' mapping")
+    launch = dict(data["launch"])
+    nodes_raw = launch.pop("nodes", None)
+    if not isinstance(nodes_raw, dict) or not nodes_raw:
+        raise ConfigError(f"{source}: launch.nodes must map node names to settings")
+    delay = _number("launch.respawn_delay", launch.pop("respawn_delay", 0.5))
+    stop_timeout = _number("launch.stop_timeout", launch.pop("stop_timeout", 5.0))
+    nodes = []
+    for name, spec in nodes_raw.items():
+        where = f"launch.nodes.{name}"
+        if not isinstance(name, str) or not name.isidentifier():
+            raise ConfigError(f"{where}: node names must be identifiers")
+        spec = dict(spec or {})
+        module = spec.pop("module", None)
+        if not isinstance(module, str) or not module:
+            raise ConfigError(f"{where}.module must name a Python module")
+        args = spec.pop("args", []) or []
+        if not isinstance(args, list) or not all(isinstance(a, (str, int, float)) for a in args):
+            raise ConfigError(f"{where}.args must be a list of strings")
+        node = NodeSpec(name, module, _bool(f"{where}.enabled", spec.pop("enabled", True)),
+                        _bool(f"{where}.respawn", spec.pop("respawn", False)),
+                        _number(f"{where}.respawn_delay", spec.pop("respawn_delay", delay)),
+                        int(_number(f"{where}.respawn_max", spec.pop("respawn_max", 0))),
+                        tuple(str(a) for a in args))
+        if spec:
+            raise ConfigError(f"{where}: unknown settings {', '.join(map(str, spec))}")
+        nodes.append(node)
+    params = {k: v for k, v in data.items() if k != "launch"}
+    for key, block in params.items():
+        if not isinstance(block, dict) or not isinstance(block.get("ros__parameters", {}), dict) \
+                or set(block) - {"ros__parameters"}:
+            raise ConfigError(f"{source}: block {key!r} must hold only 'ros__parameters:'")
+    return LaunchConfig(tuple(nodes), params, stop_timeout, launch, source)
+
+
+def load_config(path: str | os.PathLike[str] | None = None) -> LaunchConfig:
+    """Read and validate a launch file (the bundled default when ``path`` is None)."""
+    p = Path(path) if path is not None else bundled_config()
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read config {str(p)!r}: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: invalid YAML: {str(exc).splitlines()[0]}") from None
+    return parse_config(data, str(p))
+
+
+def write_params(config: LaunchConfig, directory: str | os.PathLike[str]) -> Path:
+    """Write the ROS parameter blocks as a params file in ``directory``; its path."""
+    path = Path(directory) / "params.yaml"
+    path.write_text(yaml.safe_dump(config.params, sort_keys=False))
+    return path
+
+
+def launch_env(base: dict[str, str] | None = None) -> dict[str, str]:
+    """Environment of the children: DDS on loopback unless the user chose otherwise."""
+    env = dict(os.environ if base is None else base)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class _Child:
+    """A running node process and its log-forwarding thread."""
+
+    def __init__(self, spec: NodeSpec, params: Path, env: dict[str, str], sink: Callable[[str], None]):
+        self.spec = spec
+        cmd = [sys.executable, "-m", spec.module, *spec.args,
+               "--ros-args", "--params-file", str(params), "-r", f"__node:={spec.name}"]
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        self.thread = threading.Thread(target=self._pump, args=(sink,), daemon=True)
+        self.thread.start()
+
+    def _pump(self, sink: Callable[[str], None]) -> None:
+        assert self.proc.stdout is not None
+        for raw in iter(self.proc.stdout.readline, b""):
+            sink(f"[{self.spec.name}] {raw.decode(errors='replace').rstrip()}")
+        self.proc.stdout.close()
+
+    def signal(self, sig: int) -> None:
+        try:
+            os.killpg(self.proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+class Launcher:
+    """Starts, watches, respawns and stops the nodes of a ``LaunchConfig``."""
+
+    def __init__(self, config: LaunchConfig, out: TextIO | None = None,
+                 env: dict[str, str] | None = None) -> None:
+        self.config = config
+        self.env = launch_env(env)
+        self._out = out if out is not None else sys.stdout
+        self._out_lock = threading.Lock()
+        self._tmp = tempfile.TemporaryDirectory(prefix="microdubins-launch-")
+        self.params_file = write_params(config, self._tmp.name)
+        self.children: dict[str, _Child] = {}
+        self.respawns: dict[str, int] = {}
+        self._due: dict[str, float] = {}
+        self._stop = threading.Event()
+        self.exit_code: int | None = None
+
+    def _sink(self, line: str) -> None:
+        with self._out_lock:
+            self._out.write(line + "\n")
+            self._out.flush()
+
+    def start(self) -> None:
+        """Start every enabled node."""
+        if not self.config.enabled:
+            raise ConfigError("no node is enabled")
+        for spec in self.config.enabled:
+            self._spawn(spec)
+
+    def _spawn(self, spec: NodeSpec) -> None:
+        self.children[spec.name] = _Child(spec, self.params_file, self.env, self._sink)
+        self._sink(f"[launch] started {spec.name} (pid {self.children[spec.name].proc.pid})")
+
+    def request_stop(self, *_: Any) -> None:
+        """Ask ``run`` to stop every node (safe from a signal handler)."""
+        self._stop.set()
+
+    def poll(self) -> int | None:
+        """One supervision step: respawn or fail on dead nodes; an exit code when finished."""
+        now = time.monotonic()
+        for name, child in list(self.children.items()):
+            rc = child.proc.poll()
+            if rc is None or name in self._due:
+                continue
+            spec = child.spec
+            used = self.respawns.get(name, 0)
+            if spec.respawn and (spec.respawn_max == 0 or used < spec.respawn_max):
+                self._sink(f"[launch] {name} exited with status {rc}; respawning in {spec.respawn_delay:g} s")
+                self.respawns[name] = used + 1
+                self._due[name] = now + spec.respawn_delay
+            else:
+                self._sink(f"[launch] {name} exited with status {rc}; stopping the others")
+                return 1
+        for name, due in list(self._due.items()):
+            if now >= due:
+                del self._due[name]
+                self._spawn(self.children[name].spec)
+        return None
+
+    def run(self, period: float = 0.05) -> int:
+        """Supervise until a stop request or an unrecoverable death; stop all; exit status."""
+        code = 0
+        while not self._stop.wait(period):
+            rc = self.poll()
+            if rc is not None:
+                code = rc
+                break
+        self.stop()
+        self.exit_code = code
+        return code
+
+    def stop(self) -> None:
+        """SIGINT every child; SIGKILL whatever is still alive after ``stop_timeout``."""
+        self._due.clear()
+        for child in self.children.values():
+            if child.proc.poll() is None:
+                child.signal(signal.SIGINT)
+        deadline = time.monotonic() + max(0.1, self.config.stop_timeout - 0.5)
+        for child in self.children.values():
+            try:
+                child.proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self._sink(f"[launch] {child.spec.name} did not stop in time: SIGKILL")
+        for child in self.children.values():
+            if child.proc.poll() is None:
+                child.signal(signal.SIGKILL)
+            child.proc.wait()
+            child.thread.join(timeout=1.0)
+        self._tmp.cleanup()
+
+    def pids(self) -> dict[str, int]:
+        """Process ids of the running children."""
+        return {n: c.proc.pid for n, c in self.children.items() if c.proc.poll() is None}

@@ -1,0 +1,199 @@
+"""A client of the running stack for the CLI tools, the demo and the tests.
+
+Owns a private rclpy context and spins it on a background thread; keeps the latest robot
+poses, the planner's diagnostics and the applied field changes, and sends goals.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import MagneticField
+from std_srvs.srv import SetBool, Trigger
+
+from . import qos
+from .cdr import decode_pose_array, yaw_from_quaternion
+from .common import stamp_ns, to_stamp
+
+
+@dataclass(frozen=True)
+class Poses:
+    """Robot poses at one instant: stamp [ns], positions (N, 2) [m], yaws (N,) [rad]."""
+
+    stamp_ns: int
+    xy: np.ndarray
+    yaw: np.ndarray
+
+
+class StackClient:
+    """Talks to the simulator and the planner from any (non-ROS) program."""
+
+    def __init__(self, name: str = "microdubins_client", use_sim_time: bool = True) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = Node(name, context=self.context,
+                         parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
+        self._cv = threading.Condition()
+        self.poses: Poses | None = None
+        self.event_poses: list[Poses] = []
+        self.diagnostics: list[dict[str, str]] = []
+        self.applied: list[tuple[int, float]] = []
+        n = self.node
+        n.create_subscription(PoseArray, "/robots/poses", self._on_poses, qos.STATE, raw=True)
+        n.create_subscription(PoseArray, "/robots/poses_at_events", self._on_event, qos.EVENTS, raw=True)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos.DIAGNOSTICS)
+        n.create_subscription(MagneticField, "/field/applied", self._on_applied, qos.EVENTS)
+        self.goal_pub = n.create_publisher(PoseStamped, "/goal_pose", qos.GOAL)
+        self.point_pub = n.create_publisher(PointStamped, "/clicked_point", qos.GOAL)
+        self.field_pub = n.create_publisher(MagneticField, "/field", qos.FIELD)
+        self._robot_pubs: dict[str, object] = {}
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(n)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except Exception:  # context shut down under us
+            pass
+
+    # -- callbacks ---------------------------------------------------------------------------
+    @staticmethod
+    def _decode(data: bytes) -> Poses:
+        t, _, p = decode_pose_array(data)
+        return Poses(t, p[:, :2].copy(), yaw_from_quaternion(p[:, 3:7]))
+
+    def _on_poses(self, data: bytes) -> None:
+        with self._cv:
+            p = self._decode(data)
+            if self.poses is None or p.stamp_ns >= self.poses.stamp_ns:
+                self.poses = p
+            self._cv.notify_all()
+
+    def _on_event(self, data: bytes) -> None:
+        with self._cv:
+            self.event_poses.append(self._decode(data))
+            self._cv.notify_all()
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        with self._cv:
+            for st in msg.status:
+                if st.name == "microdubins/planner":
+                    self.diagnostics.append({kv.key: kv.value for kv in st.values})
+            del self.diagnostics[:-2000]
+            self._cv.notify_all()
+
+    def _on_applied(self, msg: MagneticField) -> None:
+        with self._cv:
+            self.applied.append((stamp_ns(msg.header.stamp), float(msg.magnetic_field.z)))
+            self._cv.notify_all()
+
+    # -- waiting -----------------------------------------------------------------------------
+    def wait_for(self, predicate: Callable[[], object], timeout: float) -> object:
+        """Wait until ``predicate()`` (called under the lock) is truthy; its value, or None."""
+        deadline = time.monotonic() + timeout
+        with self._cv:
+            while True:
+                v = predicate()
+                if v:
+                    return v
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cv.wait(min(left, 0.1))
+
+    def wait_ready(self, timeout: float = 20.0) -> bool:
+        """Poses flowing, clock running, and a planner subscribed to goals."""
+        ok = self.wait_for(lambda: self.poses is not None and self.diagnostics, timeout)
+        deadline = time.monotonic() + timeout
+        while ok and self.goal_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        while ok and self.node.get_clock().now().nanoseconds == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return bool(ok) and self.goal_pub.get_subscription_count() > 0
+
+    def verdict(self, goal_id: str, timeout: float,
+                states: tuple[str, ...] = ("arrived", "failed", "cancelled")) -> dict[str, str] | None:
+        """The first diagnostics of ``goal_id`` in one of ``states`` (None on timeout)."""
+        def find():
+            for d in self.diagnostics:
+                if d.get("goal_id") == goal_id and d.get("state") in states:
+                    return d
+            return None
+        return self.wait_for(find, timeout)
+
+    # -- actions -----------------------------------------------------------------------------
+    def _stamp(self) -> int:
+        """A unique goal stamp: sim now (or wall time before any /clock), strictly increasing."""
+        t = self.node.get_clock().now().nanoseconds or time.time_ns()
+        self._last = max(t, getattr(self, "_last", 0) + 1)
+        return self._last
+
+    def send_goal(self, x: float, y: float, robot: str | None = None, frame_id: str = "map") -> str:
+        """Publish a goal (PoseStamped on /goal_pose, or PointStamped on /<robot>/goal); its goal_id."""
+        t = self._stamp()
+        if robot is None:
+            msg = PoseStamped()
+            msg.pose.position.x, msg.pose.position.y = float(x), float(y)
+            msg.pose.orientation.w = 1.0
+            pub = self.goal_pub
+        else:
+            msg = PointStamped()
+            msg.point.x, msg.point.y = float(x), float(y)
+            if robot not in self._robot_pubs:
+                self._robot_pubs[robot] = self.node.create_publisher(PointStamped, f"/{robot}/goal", qos.GOAL)
+                deadline = time.monotonic() + 5.0
+                while self._robot_pubs[robot].get_subscription_count() == 0 and time.monotonic() < deadline:
+                    time.sleep(0.02)
+            pub = self._robot_pubs[robot]
+        to_stamp(t, msg.header.stamp)
+        msg.header.frame_id = frame_id
+        pub.publish(msg)
+        return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+
+    def call(self, service: str, kind=Trigger, data: bool | None = None, timeout: float = 10.0):
+        """Call a Trigger or SetBool service; the response, or None on timeout."""
+        cli = self.node.create_client(kind, service)
+        try:
+            if not cli.wait_for_service(timeout_sec=timeout):
+                return None
+            req = kind.Request()
+            if data is not None:
+                req.data = data
+            fut = cli.call_async(req)
+            deadline = time.monotonic() + timeout
+            while not fut.done() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            return fut.result() if fut.done() else None
+        finally:
+            self.node.destroy_client(cli)
+
+    def close(self) -> None:
+        """Stop spinning and shut the private context down."""
+        try:
+            self.context.try_shutdown()
+        finally:
+            self._thread.join(timeout=2.0)
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+
+    def __enter__(self) -> "StackClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+__all__ = ["StackClient", "Poses", "SetBool", "Trigger"]

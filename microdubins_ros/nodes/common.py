@@ -1,0 +1,118 @@
+"""Helpers shared by the nodes: typed parameter declaration, the robot fleet, node main()."""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from ..model import alpha_from_yaw
+
+NS_PER_S = 1_000_000_000
+
+
+def declare(node: Node, name: str, default: Any, description: str,
+            lo: float | None = None, hi: float | None = None, step: float = 0.0) -> Any:
+    """Declare a read-only-by-convention parameter with a typed default and range; return its value."""
+    desc = ParameterDescriptor(description=description)
+    if lo is not None and hi is not None:
+        if isinstance(default, bool):
+            pass
+        elif isinstance(default, int):
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=int(step))]
+        elif isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
+                                                            step=float(step))]
+    return node.declare_parameter(name, default, desc).value
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """The configured robots: names, initial states (N, 3: x, y, α), radii, q/m."""
+
+    names: list[str]
+    initial: np.ndarray
+    radius: np.ndarray
+    charge_to_mass: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        """Index of robot ``name``; KeyError with the known names if absent."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"unknown robot {name!r} (known: {', '.join(self.names)})") from None
+
+
+def _column(name: str, values: Sequence[float], n: int) -> np.ndarray:
+    a = np.asarray(list(values), dtype=float)
+    if a.size == 1:
+        a = np.full(n, a[0])
+    if a.size != n:
+        raise ValueError(f"parameter {name} has {a.size} entries for {n} robots")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"parameter {name} must be finite")
+    return a
+
+
+def declare_fleet(node: Node) -> Fleet:
+    """Declare the parallel robot array parameters shared by simulator and planner."""
+    names = declare(node, "robot_names", ["robot1"], "Robot names (topic namespaces), one per robot.")
+    n = len(names)
+    if n == 0 or len(set(names)) != n or not all(isinstance(s, str) and s.isidentifier() for s in names):
+        raise ValueError("robot_names must be unique identifiers, at least one")
+    x = _column("robot_x", declare(node, "robot_x", [0.0], "Initial x of each robot [m] (map frame)."), n)
+    y = _column("robot_y", declare(node, "robot_y", [0.0], "Initial y of each robot [m]."), n)
+    yaw = _column("robot_yaw", declare(node, "robot_yaw", [-0.5 * math.pi],
+                                       "Initial REP 103 heading of each robot [rad]; alpha = yaw + pi/2."), n)
+    radius = _column("robot_radius", declare(node, "robot_radius", [1.0],
+                                             "Turning radius R of each robot [m], > 0 (one value = all)."), n)
+    qm = _column("robot_charge_to_mass", declare(node, "robot_charge_to_mass", [1.0],
+                                                 "Charge-to-mass ratio q/m of each robot [C/kg], > 0."), n)
+    if np.any(radius <= 0) or np.any(qm <= 0):
+        raise ValueError("robot_radius and robot_charge_to_mass must be > 0")
+    initial = np.stack([x, y, np.asarray(alpha_from_yaw(yaw))], axis=-1)
+    return Fleet(list(names), initial, radius, qm)
+
+
+def stamp_ns(stamp: Any) -> int:
+    """builtin_interfaces/Time → integer nanoseconds."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def to_stamp(t_ns: int, msg_stamp: Any) -> Any:
+    """Fill a builtin_interfaces/Time from integer nanoseconds (returns it)."""
+    msg_stamp.sec, msg_stamp.nanosec = divmod(int(t_ns), NS_PER_S)
+    return msg_stamp
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+    """Standard main(): init, spin, clean shutdown on Ctrl-C / SIGTERM, exit status."""
+    rclpy.init(args=list(args) if args is not None else sys.argv)
+    node = None
+    status = 0
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:  # bad configuration: one line, not a traceback
+        (node.get_logger() if node else rclpy.logging.get_logger("microdubins")).fatal(str(exc))
+        status = 2
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status

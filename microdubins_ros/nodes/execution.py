@@ -1,0 +1,151 @@
+"""The planner node's ROS-free logic: requests, plans on the sim clock, and arrival checks.
+
+A ``Request`` (a goal for one robot, or a rendezvous of several) is turned into an
+``ActivePlan``: the core planner's schedule placed on the sim clock at ``t_start``, planned from
+the states predicted at ``t_start``, as a list of timed field commands ending with field off.
+"""
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ..model import RobotParams, RobotState
+from ..planner import plan_min_time
+from ..propagation import sample, schedule_field
+from ..rendezvous import plan_rendezvous
+from ..schedule import Schedule
+from .common import NS_PER_S
+
+
+@dataclass(frozen=True)
+class Request:
+    """What to plan: a goal (x, y) for ``robots[0]``, or a rendezvous of ``robots`` (goal None)."""
+
+    kind: str  # "goal" | "rendezvous"
+    robots: tuple[int, ...]
+    goal: tuple[float, float] | None
+    goal_id: str
+    replans: int = 0
+
+
+@dataclass
+class ActivePlan:
+    """A plan placed on the sim clock."""
+
+    plan_id: int
+    request: Request
+    t_start_ns: int
+    schedule: Schedule  # seconds
+    start_states: np.ndarray  # (N, 3) predicted at t_start, every robot
+    commands: list[tuple[int, float]]  # (stamp ns, Bz)
+    info: dict = field(default_factory=dict)  # T, dubins_bound, gap, p, residual, ...
+
+    @property
+    def t_end_ns(self) -> int:
+        return self.commands[-1][0]
+
+    @property
+    def target(self) -> tuple[float, float]:
+        """The goal, or the planned meeting point."""
+        return self.request.goal if self.request.goal is not None else self.info["meeting_point"]
+
+
+class PlanningError(Exception):
+    """The planner could not produce a usable plan (reason in the message)."""
+
+
+def plan_commands(schedule: Schedule, t_start_ns: int, field_magnitude: float) -> list[tuple[int, float]]:
+    """Timed field commands of a schedule [s] starting at ``t_start_ns``; the last turns the field off."""
+    return [(t_start_ns + int(round(t * NS_PER_S)), float(s) * field_magnitude)
+            for t, s in schedule.field_changes()]
+
+
+def solve(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+          p: int | str, field_magnitude: float) -> tuple[Schedule, dict]:
+    """Run the core planner for ``request`` from ``starts`` (N, 3); (schedule [s], info) or PlanningError."""
+    idx = list(request.robots)
+    try:
+        if request.kind == "goal":
+            j = idx[0]
+            res = plan_min_time(RobotState(*starts[j]), request.goal,
+                                RobotParams(float(radius[j]), float(charge_to_mass[j])), p,
+                                field_magnitude=field_magnitude)
+            info = {"T": res.T, "dubins_bound": res.dubins_bound, "gap": res.gap, "p": res.p,
+                    "residual": res.residual}
+        else:
+            res = plan_rendezvous([RobotState(*starts[j]) for j in idx],
+                                  [RobotParams(float(radius[j]), float(charge_to_mass[j])) for j in idx], p,
+                                  field_magnitude=field_magnitude)
+            info = {"T": res.T, "dubins_bound": res.dubins_bound, "p": res.p, "residual": res.residual,
+                    "meeting_point": tuple(float(v) for v in res.meeting_point)}
+            info["gap"] = (res.T - res.dubins_bound) / res.dubins_bound if res.dubins_bound > 0 else math.nan
+    except ValueError as exc:
+        raise PlanningError(str(exc)) from None
+    if not res.success:
+        raise PlanningError(f"solver failed: {res.message}")
+    sched = res.schedule
+    if not np.all(np.isfinite(sched.durations)) or not math.isfinite(res.T) or sched.total_time <= 0.0:
+        raise PlanningError("solver returned a non-finite or empty schedule")
+    return sched, info
+
+
+def final_error(plan: ActivePlan, positions: np.ndarray) -> float:
+    """Distance of the robot to its goal, or the largest distance between meeting robots [m]."""
+    pts = positions[list(plan.request.robots)]
+    if plan.request.kind == "goal":
+        return float(np.hypot(*(pts[0] - np.asarray(plan.request.goal))))
+    d = pts[:, None, :] - pts[None, :, :]
+    return float(np.sqrt((d ** 2).sum(-1)).max())
+
+
+def predicted_paths(plan: ActivePlan, radius: np.ndarray, charge_to_mass: np.ndarray,
+                    field_magnitude: float, robots: Sequence[int], per_segment: int = 32
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times [ns] (K,) and predicted states (K, len(robots), 3) along the plan."""
+    idx = list(robots)
+    d, bz = schedule_field(plan.schedule, field_magnitude)
+    t, s = sample(plan.start_states[idx], radius[idx], charge_to_mass[idx], d, bz, per_segment=per_segment)
+    return plan.t_start_ns + np.round(t * NS_PER_S).astype(np.int64), s
+
+
+class LatestSlot:
+    """A one-element mailbox: ``put`` replaces what is there (floods coalesce, latest wins)."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._item: object | None = None
+        self._closed = False
+
+    def put(self, item: object, only_if_empty: bool = False) -> bool:
+        """Store ``item`` (dropping an unconsumed one unless ``only_if_empty``); True if stored."""
+        with self._cv:
+            if only_if_empty and self._item is not None:
+                return False
+            self._item = item
+            self._cv.notify()
+            return True
+
+    def take(self, timeout: float | None = None) -> object | None:
+        """Wait for and remove the item; None on timeout or close."""
+        with self._cv:
+            if self._item is None and not self._closed:
+                self._cv.wait(timeout)
+            item, self._item = self._item, None
+            return item
+
+    def pending(self) -> bool:
+        with self._cv:
+            return self._item is not None
+
+    def clear(self) -> None:
+        with self._cv:
+            self._item = None
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify_all()

@@ -1,0 +1,103 @@
+"""Time-ordered field commands: the supersede rule shared by the simulator and the planner.
+
+A command is (stamp [ns], Bz [T]).  The rule (documented in docs/ros-interface.md):
+
+* a stamp at or before "now" (including 0) takes effect on receipt, and drops every pending
+  command;
+* a future stamp first drops every pending command stamped at or after it, then is queued.
+
+So a new plan, whose first command is stamped at its start time, supersedes all commands of the
+plan it preempts that have not yet taken effect, with no plan id needed.  ROS-free.
+"""
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..propagation import arc
+
+
+@dataclass
+class FieldQueue:
+    """Pending future field commands, sorted by stamp."""
+
+    stamps: list[int] = field(default_factory=list)
+    values: list[float] = field(default_factory=list)
+
+    def push(self, stamp_ns: int, bz: float, now_ns: int) -> bool:
+        """Insert a command by the supersede rule; True if it takes effect now (stamp <= now)."""
+        if stamp_ns <= now_ns:
+            self.clear()
+            return True
+        k = bisect.bisect_left(self.stamps, stamp_ns)
+        del self.stamps[k:], self.values[k:]
+        self.stamps.append(int(stamp_ns))
+        self.values.append(float(bz))
+        return False
+
+    def pop_due(self, t_ns: int) -> list[tuple[int, float]]:
+        """Remove and return, in order, the commands stamped at or before ``t_ns``."""
+        k = bisect.bisect_right(self.stamps, t_ns)
+        due = list(zip(self.stamps[:k], self.values[:k]))
+        del self.stamps[:k], self.values[:k]
+        return due
+
+    def clear(self) -> None:
+        """Drop every pending command."""
+        self.stamps.clear()
+        self.values.clear()
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+
+@dataclass
+class FieldTimeline:
+    """The field as commanded over time (past and future), to predict robot states exactly."""
+
+    stamps: list[int] = field(default_factory=lambda: [0])
+    values: list[float] = field(default_factory=lambda: [0.0])
+
+    def command(self, stamp_ns: int, bz: float) -> None:
+        """Record a command by the same supersede rule the simulator applies."""
+        k = bisect.bisect_left(self.stamps, stamp_ns)
+        del self.stamps[k:], self.values[k:]
+        self.stamps.append(int(stamp_ns))
+        self.values.append(float(bz))
+
+    def bz_at(self, t_ns: int) -> float:
+        """Field in effect at ``t_ns`` (a command takes effect at its stamp)."""
+        k = bisect.bisect_right(self.stamps, t_ns) - 1
+        return self.values[k] if k >= 0 else 0.0
+
+    def off_after(self, t_ns: int) -> bool:
+        """True if the field is off at ``t_ns`` and stays off (robots stand still from then on)."""
+        if self.bz_at(t_ns) != 0.0:
+            return False
+        k = bisect.bisect_right(self.stamps, t_ns)
+        return all(v == 0.0 for v in self.values[k:])
+
+    def segments(self, t0_ns: int, t1_ns: int) -> list[tuple[float, float]]:
+        """(duration [s], Bz) pieces covering [t0, t1]."""
+        if t1_ns <= t0_ns:
+            return []
+        k = bisect.bisect_right(self.stamps, t0_ns)
+        cuts = [t0_ns] + [s for s in self.stamps[k:] if s < t1_ns] + [t1_ns]
+        return [((b - a) * 1e-9, self.bz_at(a)) for a, b in zip(cuts[:-1], cuts[1:])]
+
+    def predict(self, states: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+                t0_ns: int, t1_ns: int) -> np.ndarray:
+        """States (N, 3) at t1 from states at t0 under the commanded field (exact arcs)."""
+        s = np.array(states, dtype=float)
+        for dt, bz in self.segments(t0_ns, t1_ns):
+            if bz != 0.0:
+                s = arc(s, radius, np.asarray(charge_to_mass) * bz * dt)
+        return s
+
+    def prune(self, before_ns: int) -> None:
+        """Forget commands superseded before ``before_ns`` (keeps the one in effect then)."""
+        k = bisect.bisect_right(self.stamps, before_ns) - 1
+        if k > 0:
+            del self.stamps[:k], self.values[:k]

@@ -1,0 +1,342 @@
+"""Planner node: turns goals into timed /field commands, executes them and reports on /diagnostics.
+
+Goals come from /goal_pose (RViz/Foxglove "2D Goal Pose"), /clicked_point ("Publish Point") and
+/<name>/goal; /rendezvous makes the configured robots meet; /cancel turns the field off.  Each
+plan starts at now + ``command_lead_time`` from the state predicted at that instant under the
+field already commanded; all its commands are published at once with their future stamps.
+Planning runs on a worker thread fed by a latest-wins slot, so callbacks never block and goal
+floods coalesce.  Interface reference: docs/ros-interface.md.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
+from nav_msgs.msg import Path
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import MagneticField
+from std_srvs.srv import Trigger
+
+from ..model import alpha_from_yaw, yaw_from_alpha
+from . import qos
+from .cdr import decode_pose_array, quaternion_from_yaw, yaw_from_quaternion
+from .common import NS_PER_S, declare, declare_fleet, run_node, stamp_ns, to_stamp
+from .execution import (ActivePlan, LatestSlot, PlanningError, Request, final_error,
+                        plan_commands, predicted_paths, solve)
+from .field_queue import FieldTimeline
+
+LEVELS = {"idle": DiagnosticStatus.OK, "planning": DiagnosticStatus.OK, "executing": DiagnosticStatus.OK,
+          "arrived": DiagnosticStatus.OK, "cancelled": DiagnosticStatus.OK, "failed": DiagnosticStatus.ERROR}
+
+
+class Planner(Node):
+    """Minimum-time goals and rendezvous for Dubins micro-robots, closed-loop over /robots/poses."""
+
+    def __init__(self) -> None:
+        super().__init__("planner")
+        if not self.has_parameter("use_sim_time") or not self.get_parameter("use_sim_time").value:
+            self.get_logger().warn("use_sim_time is false: the simulator's /clock will not be used")
+        self.fleet = declare_fleet(self)
+        self.field_magnitude = declare(self, "field_magnitude", 1.0, "|B| applied as Bz = ±|B| [T], > 0.",
+                                       1e-12, 1e6)
+        p = declare(self, "p", 0, "Switch budget: at most 2p-1 switches; 0 = auto (smallest near-optimal).",
+                    0, 64)
+        self.p: int | str = p if p > 0 else "auto"
+        self.tolerance = declare(self, "goal_tolerance", 1e-3, "Arrival tolerance on the final error [m].",
+                                 0.0, 1e6)
+        self.lead = declare(self, "command_lead_time", 0.3,
+                            "Sim time between planning and the first field command [s].", 0.0, 1e3)
+        active = declare(self, "active_robot", "", "Robot steered by /goal_pose and /clicked_point ('' = first).")
+        self.active = self.fleet.index(active) if active else 0
+        rdv = declare(self, "rendezvous_robots", [""], "Robots /rendezvous makes meet (empty or [''] = all).")
+        rdv = [r for r in rdv if r]
+        self.rendezvous = tuple(self.fleet.index(r) for r in rdv) if rdv else tuple(range(self.fleet.n))
+        goal_topic = declare(self, "goal_topic", "/goal_pose", "PoseStamped goal topic (RViz 2D Goal Pose).")
+        self.frames = {declare(self, "frame_id", "map", "Fixed frame of goals and paths."), ""}
+        self.closed_loop = declare(self, "closed_loop", True, "Replan from measured states on deviation.")
+        self.replan_threshold = declare(self, "replan_threshold", 0.02,
+                                        "Deviation from the prediction that triggers a replan [m].", 0.0, 1e6)
+        self.replan_min_remaining = declare(self, "replan_min_remaining", 0.5,
+                                            "No deviation replan this close to the plan's end [s].", 0.0, 1e6)
+        self.max_replans = declare(self, "max_replans", 10, "Replans per goal before reporting failure.",
+                                   0, 10_000)
+        self.max_paths = declare(self, "max_plan_paths", 32, "Publish /<name>/plan for at most this many robots.",
+                                 0, 100_000)
+        self.stop_on_start = declare(self, "stop_field_on_start", True,
+                                     "Turn the field off when the planner (re)starts.")
+
+        self.lock = threading.Lock()
+        self.timeline = FieldTimeline()
+        self.measured: tuple[int, np.ndarray] | None = None  # (stamp ns, (N, 3) x y alpha)
+        self.plan: ActivePlan | None = None
+        self.plan_count = 0
+        self.status: dict[str, str] = {"state": "idle"}
+        self.slot = LatestSlot()
+        self._sent_stop = not self.stop_on_start
+
+        self.field_pub = self.create_publisher(MagneticField, "/field", qos.FIELD)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.plan_pub = self.create_publisher(Path, "/plan", qos.PLAN)
+        self.path_pubs = [self.create_publisher(Path, f"/{n}/plan", qos.PLAN)
+                          for n in self.fleet.names[:self.max_paths]] if self.fleet.n <= self.max_paths else []
+        self.create_subscription(PoseArray, "/robots/poses", self._on_poses, qos.STATE, raw=True)
+        self.create_subscription(PoseArray, "/robots/poses_at_events", self._on_poses, qos.EVENTS, raw=True)
+        self.create_subscription(PoseStamped, goal_topic, self._on_goal_pose, qos.GOAL)
+        self.create_subscription(PointStamped, "/clicked_point", self._on_point, qos.GOAL)
+        for k, name in enumerate(self.fleet.names[:self.max_paths]):
+            self.create_subscription(PointStamped, f"/{name}/goal",
+                                     lambda m, k=k: self._on_point(m, robot=k), qos.GOAL)
+        self.create_service(Trigger, "/rendezvous", self._on_rendezvous)
+        self.create_service(Trigger, "/cancel", self._on_cancel)
+        self.create_timer(1.0, self._publish_status, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
+        self.worker.start()
+        self._publish_status()
+
+    # -- inputs (executor thread; never block) -----------------------------------------------
+    def _on_poses(self, data: bytes) -> None:
+        t, frame, poses = decode_pose_array(data)
+        if poses.shape[0] != self.fleet.n:
+            return
+        states = np.empty((poses.shape[0], 3))
+        states[:, :2] = poses[:, :2]
+        states[:, 2] = np.asarray(alpha_from_yaw(yaw_from_quaternion(poses[:, 3:7])))
+        with self.lock:
+            if self.measured is not None and t < self.measured[0]:
+                return
+            self.measured = (t, states)
+            plan = self.plan
+        if not self._sent_stop and self.field_pub.get_subscription_count() > 0:
+            self._sent_stop = True
+            self._command([(0, 0.0)])
+        if plan is not None and self.status.get("state") == "executing":
+            self._check_execution(plan, t, states)
+
+    def _on_goal_pose(self, msg: PoseStamped) -> None:
+        self._goal(msg.header, msg.pose.position.x, msg.pose.position.y, self.active)
+
+    def _on_point(self, msg: PointStamped, robot: int | None = None) -> None:
+        self._goal(msg.header, msg.point.x, msg.point.y, self.active if robot is None else robot)
+
+    def _goal(self, header, x: float, y: float, robot: int) -> None:
+        gid = f"{header.stamp.sec}.{header.stamp.nanosec:09d}"
+        base = {"goal_id": gid, "kind": "goal", "robot": self.fleet.names[robot],
+                "goal_x": f"{x:.9g}", "goal_y": f"{y:.9g}"}
+        if not (math.isfinite(x) and math.isfinite(y)):
+            self._report("failed", base, reason=f"goal ({x}, {y}) is not finite")
+        elif header.frame_id not in self.frames:
+            self._report("failed", base, reason=f"goal frame {header.frame_id!r} is not the fixed frame")
+        else:
+            self.slot.put(Request("goal", (robot,), (float(x), float(y)), gid))
+
+    def _on_rendezvous(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if len(self.rendezvous) < 2:
+            response.success, response.message = False, "rendezvous needs at least two robots"
+            return response
+        self.plan_count += 1
+        gid = f"rendezvous-{self.get_clock().now().nanoseconds}"
+        self.slot.put(Request("rendezvous", self.rendezvous, None, gid))
+        names = ", ".join(self.fleet.names[j] for j in self.rendezvous)
+        response.success, response.message = True, f"planning a rendezvous of {names} (goal_id {gid})"
+        return response
+
+    def _on_cancel(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.slot.clear()
+        with self.lock:
+            plan, self.plan = self.plan, None
+        self._command([(0, 0.0)])
+        self._report("cancelled", self._plan_fields(plan) if plan else {}, reason="cancelled by /cancel")
+        response.success, response.message = True, "field off"
+        return response
+
+    # -- execution monitoring ----------------------------------------------------------------
+    def _check_execution(self, plan: ActivePlan, t: int, states: np.ndarray) -> None:
+        """Arrival at the plan's end; deviation-triggered replans while it runs."""
+        fleet = self.fleet
+        if t >= plan.t_end_ns:
+            err = final_error(plan, states[:, :2])
+            fields = self._plan_fields(plan) | {"final_error": f"{err:.9g}",
+                                                "arrival_time": f"{(t - plan.t_start_ns) / NS_PER_S:.9f}"}
+            if err <= self.tolerance:
+                with self.lock:
+                    self.plan = None
+                self._report("arrived", fields)
+            elif self.closed_loop and plan.request.replans < self.max_replans:
+                self._replan(plan, fields, f"final error {err:.3g} m > tolerance")
+            else:
+                with self.lock:
+                    self.plan = None
+                self._report("failed", fields, reason=f"final error {err:.3g} m > tolerance {self.tolerance:g} m")
+            return
+        if not self.closed_loop or t < plan.t_start_ns:
+            return
+        if (plan.t_end_ns - t) / NS_PER_S < self.replan_min_remaining:
+            return
+        idx = list(plan.request.robots)
+        with self.lock:
+            pred = self.timeline.predict(plan.start_states[idx], fleet.radius[idx],
+                                         fleet.charge_to_mass[idx], plan.t_start_ns, t)
+        dev = float(np.hypot(*(pred[:, :2] - states[idx, :2]).T).max())
+        if dev > self.replan_threshold and plan.request.replans < self.max_replans:
+            self._replan(plan, self._plan_fields(plan), f"deviation {dev:.3g} m")
+
+    def _replan(self, plan: ActivePlan, fields: dict, why: str) -> None:
+        r = plan.request
+        if self.slot.put(Request(r.kind, r.robots, r.goal, r.goal_id, r.replans + 1), only_if_empty=True):
+            self.get_logger().info(f"replanning goal {r.goal_id}: {why}")
+            self.status["state"] = "replanning"
+
+    # -- planning (worker thread) ------------------------------------------------------------
+    def _work(self) -> None:
+        while rclpy_ok(self):
+            req = self.slot.take(timeout=0.5)
+            if req is None:
+                continue
+            try:
+                self._plan(req)
+            except PlanningError as exc:
+                self._report("failed", self._request_fields(req), reason=str(exc))
+            except Exception as exc:  # keep serving whatever happens
+                self.get_logger().error(f"planning crashed: {exc!r}")
+                self._report("failed", self._request_fields(req), reason=f"internal error: {exc!r}")
+
+    def _plan(self, req: Request) -> None:
+        wall0 = time.perf_counter()
+        if req.replans == 0:
+            self._report("planning", self._request_fields(req))
+        deadline = time.monotonic() + 5.0
+        while self.measured is None or self.get_clock().now().nanoseconds == 0:
+            if time.monotonic() > deadline or self.slot.pending():
+                raise PlanningError("no robot state or clock received yet")
+            time.sleep(0.01)
+        fleet = self.fleet
+        lead = max(self.lead, 1e-3)
+        for _attempt in range(5):
+            now = self.get_clock().now().nanoseconds
+            with self.lock:
+                t_meas, states = self.measured
+                t_start = max(now, t_meas) + int(lead * NS_PER_S)
+                static = self.timeline.off_after(t_meas)
+                starts = self.timeline.predict(states, fleet.radius, fleet.charge_to_mass, t_meas, t_start)
+            schedule, info = solve(req, starts, fleet.radius, fleet.charge_to_mass, self.p, self.field_magnitude)
+            if self.slot.pending():
+                return  # superseded while planning: the newer request wins
+            now = self.get_clock().now().nanoseconds
+            if static:  # robots stand still: the start may slide to now + lead
+                t_start = max(t_start, now + int(lead * NS_PER_S))
+            elif now + int(0.5 * lead * NS_PER_S) > t_start:
+                lead *= 2.0  # robots moved on while we planned: plan further ahead
+                continue
+            break
+        else:
+            raise PlanningError("could not plan ahead of the moving robots (raise command_lead_time)")
+        with self.lock:
+            self.plan_count += 1
+            plan = ActivePlan(self.plan_count, req, t_start, schedule, starts,
+                              plan_commands(schedule, t_start, self.field_magnitude), info)
+            plan.info["planning_ms"] = (time.perf_counter() - wall0) * 1e3
+            self.plan = plan
+            for stamp, bz in plan.commands:
+                self.timeline.command(stamp, bz)
+            self.timeline.prune(t_meas)
+        self._command(plan.commands, record=False)
+        self._report("executing", self._plan_fields(plan))
+        self._publish_paths(plan)
+
+    # -- outputs -----------------------------------------------------------------------------
+    def _command(self, commands: list[tuple[int, float]], record: bool = True) -> None:
+        """Publish timed field commands (and record them in the timeline unless done already)."""
+        if record:
+            now = self.get_clock().now().nanoseconds
+            with self.lock:
+                for stamp, bz in commands:
+                    self.timeline.command(max(stamp, now), bz)
+        for stamp, bz in commands:
+            msg = MagneticField()
+            to_stamp(stamp, msg.header.stamp)
+            msg.header.frame_id = "map"
+            msg.magnetic_field.z = float(bz)
+            self.field_pub.publish(msg)
+
+    def _publish_paths(self, plan: ActivePlan) -> None:
+        robots = list(range(len(self.path_pubs))) or list(plan.request.robots)
+        times, states = predicted_paths(plan, self.fleet.radius, self.fleet.charge_to_mass,
+                                        self.field_magnitude, robots)
+        yaw = np.asarray(yaw_from_alpha(states[..., 2]))
+        quat = quaternion_from_yaw(yaw)
+        paths = []
+        for col, j in enumerate(robots):
+            path = Path()
+            to_stamp(plan.t_start_ns, path.header.stamp)
+            path.header.frame_id = "map"
+            for k in range(times.size):
+                ps = PoseStamped()
+                to_stamp(int(times[k]), ps.header.stamp)
+                ps.header.frame_id = "map"
+                ps.pose.position.x, ps.pose.position.y = float(states[k, col, 0]), float(states[k, col, 1])
+                (ps.pose.orientation.x, ps.pose.orientation.y,
+                 ps.pose.orientation.z, ps.pose.orientation.w) = (float(v) for v in quat[k, col])
+                path.poses.append(ps)
+            paths.append((j, path))
+        for j, path in paths:
+            if j == plan.request.robots[0]:
+                self.plan_pub.publish(path)
+            if j < len(self.path_pubs):
+                self.path_pubs[j].publish(path)
+
+    def _request_fields(self, req: Request) -> dict[str, str]:
+        f = {"goal_id": req.goal_id, "kind": req.kind,
+             "robot": ",".join(self.fleet.names[j] for j in req.robots), "replans": str(req.replans)}
+        if req.goal is not None:
+            f |= {"goal_x": f"{req.goal[0]:.9g}", "goal_y": f"{req.goal[1]:.9g}"}
+        return f
+
+    def _plan_fields(self, plan: ActivePlan) -> dict[str, str]:
+        f = self._request_fields(plan.request)
+        f |= {"plan_id": str(plan.plan_id), "t_start": f"{plan.t_start_ns / NS_PER_S:.9f}",
+              "t_end": f"{plan.t_end_ns / NS_PER_S:.9f}", "target_x": f"{plan.target[0]:.9g}",
+              "target_y": f"{plan.target[1]:.9g}", "switches": str(len(plan.commands) - 2)}
+        for k in ("T", "dubins_bound", "gap", "p", "residual", "planning_ms"):
+            if k in plan.info:
+                f[k] = f"{plan.info[k]:.12g}"
+        return f
+
+    def _report(self, state: str, fields: dict[str, str], reason: str = "") -> None:
+        self.status = {"state": state} | fields | ({"reason": reason} if reason else {})
+        log = self.get_logger().error if state == "failed" else self.get_logger().info
+        log(f"{state}: " + (reason or ", ".join(f"{k}={v}" for k, v in fields.items() if k in
+                                                ("goal_id", "T", "final_error"))))
+        self._publish_status()
+
+    def _publish_status(self) -> None:
+        status = dict(self.status)
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(name="microdubins/planner", hardware_id="planner",
+                              level=LEVELS.get(status["state"], DiagnosticStatus.OK), message=status["state"])
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in status.items()]
+        msg.status = [st]
+        self.diag_pub.publish(msg)
+
+    def close(self) -> None:
+        """Stop the worker thread."""
+        self.slot.close()
+
+
+def rclpy_ok(node: Node) -> bool:
+    """True while the node's context is alive."""
+    return node.context.ok()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the planner node until Ctrl-C or SIGTERM."""
+    return run_node(Planner, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,110 @@
+"""The simulator's ROS-free core: N robots, one field, exact arcs between field changes.
+
+Time is integer nanoseconds of sim time.  ``advance(t)`` applies every queued field change due
+by ``t`` exactly at its stamp (the state is integrated in closed form up to the change, then the
+new field is used), so the state at any instant is exact whatever the publish rate.  The
+optional disturbance is process noise, drawn per integration piece and only while the field is
+on (a robot at rest stays at rest): a turn-rate error ``N(0, σ_u²)`` [rad/s] held constant over
+the piece (so the arc is still exact), and a position random walk ``N(0, σ_p² dt)`` per axis.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..propagation import arc
+from .field_queue import FieldQueue
+
+
+@dataclass
+class Disturbance:
+    """Process noise; zero standard deviations switch it off."""
+
+    turn_rate_std: float = 0.0  # rad/s
+    position_std: float = 0.0  # m / sqrt(s)
+    seed: int = 0
+
+    @property
+    def enabled(self) -> bool:
+        return self.turn_rate_std > 0.0 or self.position_std > 0.0
+
+
+@dataclass
+class FieldEvent:
+    """A field change that took effect: when, the new Bz, and the states at that instant."""
+
+    stamp_ns: int
+    bz: float
+    states: np.ndarray
+
+
+@dataclass
+class SimCore:
+    """Vectorised state (N, 3: x, y, α) of every robot and the field acting on them."""
+
+    initial: np.ndarray
+    radius: np.ndarray
+    charge_to_mass: np.ndarray
+    disturbance: Disturbance = field(default_factory=Disturbance)
+    t_ns: int = 0
+    bz: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.initial = np.array(self.initial, dtype=float).reshape(-1, 3)
+        n = self.initial.shape[0]
+        self.radius = np.broadcast_to(np.asarray(self.radius, dtype=float), (n,)).copy()
+        self.charge_to_mass = np.broadcast_to(np.asarray(self.charge_to_mass, dtype=float), (n,)).copy()
+        if np.any(self.radius <= 0) or np.any(self.charge_to_mass <= 0):
+            raise ValueError("radius and charge_to_mass must be > 0")
+        if not np.all(np.isfinite(self.initial)):
+            raise ValueError("initial states must be finite")
+        self.state = self.initial.copy()
+        self.queue = FieldQueue()
+        self.rng = np.random.default_rng(self.disturbance.seed)
+
+    @property
+    def n(self) -> int:
+        return int(self.state.shape[0])
+
+    def command(self, stamp_ns: int, bz: float) -> FieldEvent | None:
+        """Receive a field command; returns the event if it took effect immediately."""
+        if not np.isfinite(bz):
+            raise ValueError(f"Bz must be finite, got {bz}")
+        if self.queue.push(stamp_ns, bz, self.t_ns):
+            return self._apply(self.t_ns, bz)
+        return None
+
+    def advance(self, t_ns: int) -> list[FieldEvent]:
+        """Move every robot to sim time ``t_ns``, applying due field changes at their stamps."""
+        if t_ns < self.t_ns:
+            raise ValueError("sim time cannot go backwards")
+        events = []
+        for stamp, bz in self.queue.pop_due(t_ns):
+            self._integrate(stamp)
+            events.append(self._apply(stamp, bz))
+        self._integrate(t_ns)
+        return events
+
+    def reset(self) -> None:
+        """Back to the initial states with the field off and nothing pending (time runs on)."""
+        self.state = self.initial.copy()
+        self.queue.clear()
+        self.bz = 0.0
+
+    def _apply(self, stamp_ns: int, bz: float) -> FieldEvent:
+        self.bz = float(bz)
+        return FieldEvent(stamp_ns, self.bz, self.state.copy())
+
+    def _integrate(self, t_ns: int) -> None:
+        dt = (t_ns - self.t_ns) * 1e-9
+        self.t_ns = max(self.t_ns, t_ns)
+        if dt <= 0.0 or self.bz == 0.0:
+            return
+        rate = self.charge_to_mass * self.bz
+        d = self.disturbance
+        if d.turn_rate_std > 0.0:
+            rate = rate + self.rng.normal(0.0, d.turn_rate_std, self.n)
+        self.state = arc(self.state, self.radius, rate * dt)
+        if d.position_std > 0.0:
+            self.state[:, :2] += self.rng.normal(0.0, d.position_std * np.sqrt(dt), (self.n, 2))

@@ -1,0 +1,31 @@
+"""Argument types and environment defaults of the ROS command-line tools (ROS-free)."""
+from __future__ import annotations
+
+import math
+import os
+
+from argparse import ArgumentTypeError as UsageError
+
+
+def ros_env() -> None:
+    """Keep DDS on loopback unless the user chose a discovery range."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite float."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise UsageError(f"not a number: {text!r}") from None
+    if not math.isfinite(v):
+        raise UsageError(f"must be finite: {text!r}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite float > 0."""
+    v = finite_float(text)
+    if v <= 0:
+        raise UsageError(f"must be > 0: {text!r}")
+    return v
