@@ -77,6 +77,7 @@ class Planner(Node):
         self.plan_count = 0
         self.status: dict[str, str] = {"state": "idle"}
         self.slot = LatestSlot()
+        self.generation = 0  # bumped by /cancel: in-flight planning results are then dropped
         self._sent_stop = not self.stop_on_start
 
         self.field_pub = self.create_publisher(MagneticField, "/field", qos.FIELD)
@@ -148,6 +149,7 @@ class Planner(Node):
     def _on_cancel(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.slot.clear()
         with self.lock:
+            self.generation += 1
             plan, self.plan = self.plan, None
         self._command([(0, 0.0)])
         self._report("cancelled", self._plan_fields(plan) if plan else {}, reason="cancelled by /cancel")
@@ -215,6 +217,7 @@ class Planner(Node):
                 raise PlanningError("no robot state or clock received yet")
             time.sleep(0.01)
         fleet = self.fleet
+        generation = self.generation
         lead = max(self.lead, 1e-3)
         for _attempt in range(5):
             now = self.get_clock().now().nanoseconds
@@ -236,6 +239,8 @@ class Planner(Node):
         else:
             raise PlanningError("could not plan ahead of the moving robots (raise command_lead_time)")
         with self.lock:
+            if generation != self.generation:
+                return  # cancelled while planning
             self.plan_count += 1
             plan = ActivePlan(self.plan_count, req, t_start, schedule, starts,
                               plan_commands(schedule, t_start, self.field_magnitude), info)
@@ -244,7 +249,7 @@ class Planner(Node):
             for stamp, bz in plan.commands:
                 self.timeline.command(stamp, bz)
             self.timeline.prune(t_meas)
-        self._command(plan.commands, record=False)
+            self._command(plan.commands, record=False)  # under the lock: /cancel comes after
         self._report("executing", self._plan_fields(plan))
         self._publish_paths(plan)
 
@@ -308,9 +313,12 @@ class Planner(Node):
 
     def _report(self, state: str, fields: dict[str, str], reason: str = "") -> None:
         self.status = {"state": state} | fields | ({"reason": reason} if reason else {})
-        log = self.get_logger().error if state == "failed" else self.get_logger().info
-        log(f"{state}: " + (reason or ", ".join(f"{k}={v}" for k, v in fields.items() if k in
-                                                ("goal_id", "T", "final_error"))))
+        text = f"{state}: " + ", ".join(f"{k}={v}" for k, v in fields.items()
+                                        if k in ("goal_id", "T", "final_error")) + (f": {reason}" if reason else "")
+        if state == "failed":
+            self.get_logger().error(text)
+        else:
+            self.get_logger().info(text)
         self._publish_status()
 
     def _publish_status(self) -> None:

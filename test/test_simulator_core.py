@@ -1,0 +1,122 @@
+"""ROS-free parts of the simulator: the field-command queue, exact integration, CDR poses."""
+import math
+
+import numpy as np
+import pytest
+
+from microdubins_ros.nodes.cdr import decode_pose_array, encode_pose_array, yaw_from_quaternion
+from microdubins_ros.nodes.field_queue import FieldQueue, FieldTimeline
+from microdubins_ros.nodes.sim_core import Disturbance, SimCore
+from microdubins_ros.propagation import propagate
+from microdubins_ros.schedule import Schedule
+
+S = 1_000_000_000
+THETA3 = [3.14159265, 0.92729522, 0.92729522, 0.92729522, 0.92729522, 0.92729522]
+
+
+def test_queue_orders_and_supersedes():
+    q = FieldQueue()
+    assert not q.push(3 * S, 1.0, now_ns=S)
+    assert not q.push(5 * S, -1.0, now_ns=S)
+    assert not q.push(7 * S, 0.0, now_ns=S)
+    # a new plan stamped at 4 s drops everything at or after 4 s
+    assert not q.push(4 * S, -1.0, now_ns=S)
+    assert list(zip(q.stamps, q.values)) == [(3 * S, 1.0), (4 * S, -1.0)]
+    assert q.pop_due(3 * S) == [(3 * S, 1.0)]
+    # a past or zero stamp applies now and clears what is pending
+    assert q.push(0, 0.0, now_ns=3 * S) and len(q) == 0
+
+
+def test_sim_applies_commands_exactly_at_stamps_whatever_the_ticks():
+    sched = Schedule.from_theta(THETA3)
+    expected = propagate(np.zeros((1, 3)), 1.0, 1.0, sched.durations, sched.signs.astype(float))[0]
+    t0 = 2 * S
+    finals = []
+    for tick in (0.013, 0.25, 3.0):
+        sim = SimCore(np.zeros((1, 3)), 1.0, 1.0, t_ns=S)
+        for t, s in sched.field_changes():
+            assert sim.command(t0 + int(round(t * S)), float(s)) is None  # all in the future
+        events = []
+        t = S
+        while t < 12 * S:
+            t = min(12 * S, t + int(tick * S))
+            events += sim.advance(t)
+        assert [e.stamp_ns for e in events] == [t0 + int(round(t * S)) for t, _ in sched.field_changes()]
+        assert events[-1].bz == 0.0
+        np.testing.assert_allclose(events[-1].states[0], expected, atol=1e-12)
+        finals.append(sim.state[0].copy())
+    np.testing.assert_allclose(finals[0], finals[2], atol=1e-12)
+    assert math.hypot(finals[0][0] - 4, finals[0][1] - 4) < 1e-6  # θ rounded to 8 digits
+
+
+def test_sim_many_robots_and_per_robot_rates():
+    n = 1000
+    rng = np.random.default_rng(1)
+    x0 = np.column_stack([rng.normal(size=(n, 2)), rng.uniform(-3, 3, n)])
+    radius, qm = rng.uniform(0.5, 2, n), rng.uniform(0.5, 2, n)
+    sim = SimCore(x0, radius, qm, t_ns=0)
+    sim.command(S, 2.0)
+    sim.command(3 * S, -1.0)
+    sim.command(4 * S, 0.0)
+    sim.advance(10 * S)
+    want = propagate(x0, radius, qm, np.array([1.0, 2.0, 1.0]), np.array([0.0, 2.0, -1.0]))
+    np.testing.assert_allclose(sim.state, want, atol=1e-12)
+
+
+def test_reset_and_immediate_command():
+    sim = SimCore(np.zeros((2, 3)), 1.0, 1.0, t_ns=S)
+    ev = sim.command(0, 1.0)
+    assert ev is not None and ev.stamp_ns == S
+    sim.command(5 * S, 0.0)
+    sim.advance(2 * S)
+    assert not np.allclose(sim.state, 0.0)
+    sim.reset()
+    assert np.allclose(sim.state, 0.0) and sim.bz == 0.0 and len(sim.queue) == 0
+    sim.advance(6 * S)
+    assert np.allclose(sim.state, 0.0)  # the pending field-off was dropped and field stays off
+    with pytest.raises(ValueError):
+        sim.command(0, math.nan)
+
+
+def test_disturbance_is_seeded_and_only_while_moving():
+    def run(seed):
+        sim = SimCore(np.zeros((3, 3)), 1.0, 1.0, Disturbance(0.1, 0.01, seed), t_ns=0)
+        sim.command(0, 1.0)
+        for k in range(1, 11):
+            sim.advance(k * S // 10)
+        sim.command(0, 0.0)
+        at_stop = sim.state.copy()
+        sim.advance(5 * S)
+        assert np.array_equal(sim.state, at_stop)
+        return at_stop
+    a, b, c = run(1), run(1), run(2)
+    assert np.array_equal(a, b) and not np.allclose(a, c)
+    assert not np.allclose(a[0], a[1])  # robots get independent noise
+
+
+def test_timeline_predicts_like_the_simulator():
+    tl = FieldTimeline()
+    sim = SimCore(np.array([[0.5, -1.0, 0.3]]), 1.5, 0.7, t_ns=0)
+    for stamp, bz in [(S, 1.0), (2 * S, -1.0), (4 * S, 1.0), (3 * S, 1.0), (5 * S, 0.0)]:
+        tl.command(stamp, bz)
+        sim.command(stamp, bz)
+    sim.advance(4 * S + S // 3)
+    pred = tl.predict(np.array([[0.5, -1.0, 0.3]]), np.array([1.5]), np.array([0.7]), 0, 4 * S + S // 3)
+    np.testing.assert_allclose(pred, sim.state, atol=1e-12)
+    assert tl.bz_at(3 * S) == 1.0 and tl.off_after(5 * S) and not tl.off_after(4 * S)
+
+
+def test_pose_array_cdr_round_trip_matches_rclpy():
+    from geometry_msgs.msg import PoseArray
+    from rclpy.serialization import deserialize_message, serialize_message
+    rng = np.random.default_rng(0)
+    for frame, n in [("map", 0), ("map", 5), ("", 2), ("world", 3)]:
+        xy, yaw = rng.normal(size=(n, 2)), rng.uniform(-3, 3, n)
+        data = encode_pose_array(12 * S + 34, frame, xy, yaw)
+        msg = deserialize_message(data, PoseArray)
+        assert msg.header.frame_id == frame and msg.header.stamp.sec == 12 and msg.header.stamp.nanosec == 34
+        assert len(msg.poses) == n
+        t, f, poses = decode_pose_array(serialize_message(msg))
+        assert (t, f) == (12 * S + 34, frame)
+        np.testing.assert_allclose(poses[:, :2], xy)
+        np.testing.assert_allclose(np.cos(yaw_from_quaternion(poses[:, 3:]) - yaw), 1.0)

@@ -1,0 +1,144 @@
+"""Preemption, cancel, reset, bad goals and goal floods against one running stack."""
+import math
+import time
+
+import numpy as np
+import pytest
+
+from microdubins_ros.nodes.client import StackClient, SetBool
+from stack_helpers import Stack, alive, rss_kib, stack_config
+
+S = 1e9
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    with Stack(stack_config(), tmp_path_factory.mktemp("robust")) as st:
+        yield st
+
+
+@pytest.fixture(scope="module")
+def client(stack):
+    with StackClient("test_robust") as c:
+        assert c.wait_ready(30), stack.log()
+        yield c
+
+
+def state_of(client, gid, state, timeout=20):
+    return client.verdict(gid, timeout, states=(state,))
+
+
+def at_rest(client, seconds=0.3):
+    """Robot positions now and ``seconds`` later (wall)."""
+    a = client.poses.xy.copy()
+    time.sleep(seconds)
+    return a, client.poses.xy.copy()
+
+
+def test_nan_and_unreachable_goals_are_reported_and_the_node_keeps_serving(stack, client):
+    planner = stack.node_pid("planner")
+    bad = client.send_goal(math.nan, 4.0)
+    v = client.verdict(bad, 10)
+    assert v is not None and v["state"] == "failed" and "finite" in v["reason"], v
+    far = client.send_goal(1000.0, 0.0)  # out of reach with p = 3
+    v = client.verdict(far, 10)
+    assert v is not None and v["state"] == "failed" and "reach" in v["reason"], v
+    wrong = client.send_goal(1.0, 1.0, frame_id="odom")
+    v = client.verdict(wrong, 10)
+    assert v is not None and v["state"] == "failed" and "frame" in v["reason"], v
+    ok = client.send_goal(2.0, 3.0)
+    v = client.verdict(ok, 30)
+    assert v is not None and v["state"] == "arrived", v
+    assert math.hypot(*(client.poses.xy[0] - [2.0, 3.0])) < 1e-6
+    assert stack.node_pid("planner") == planner and alive(planner)
+
+
+def test_new_goal_preempts_the_running_one(stack, client):
+    a = client.send_goal(-4.0, 4.0)
+    va = state_of(client, a, "executing")
+    assert va is not None
+    # let it run a bit (sim time), then preempt
+    t_a_start = round(float(va["t_start"]) * S)
+    assert client.wait_for(lambda: client.poses.stamp_ns > t_a_start + 2 * S, 10)
+    b = client.send_goal(3.0, -2.0)
+    vb = client.verdict(b, 30)
+    assert vb is not None and vb["state"] == "arrived", vb
+    assert client.verdict(a, 0.1, states=("arrived",)) is None  # A never completed
+    t_b_start, t_b_end = round(float(vb["t_start"]) * S), round(float(vb["t_end"]) * S)
+    assert t_b_start < round(float(va["t_end"]) * S)
+    assert client.wait_for(lambda: client.poses.stamp_ns > t_b_end, 5)
+    assert math.hypot(*(client.poses.xy[0] - [3.0, -2.0])) < 1e-6
+    # no command of A took effect after B started: exactly B's switches, then off at B's end
+    after = [(t, bz) for t, bz in client.applied if t >= t_b_start]
+    assert len(after) == int(vb["switches"]) + 2 and after[-1] == (t_b_end, 0.0)
+    assert abs((t_b_end - t_b_start) / S - float(vb["T"])) < 1e-6
+
+
+def test_cancel_turns_the_field_off_and_drops_pending_commands(stack, client):
+    g = client.send_goal(-3.0, -3.0)
+    v = state_of(client, g, "executing")
+    assert v is not None
+    t_start, t_end = round(float(v["t_start"]) * S), round(float(v["t_end"]) * S)
+    assert client.wait_for(lambda: client.poses.stamp_ns > t_start + S, 10)
+    resp = client.call("/cancel")
+    assert resp is not None and resp.success
+    assert client.verdict(g, 5, states=("cancelled",)) is not None
+    # wait (in sim time) past the cancelled plan's end: the robot stays where it stopped
+    assert client.wait_for(lambda: client.poses.stamp_ns > t_end + S, 10)
+    a, b = at_rest(client)
+    assert np.array_equal(a, b)
+    assert math.hypot(*(b[0] - [-3.0, -3.0])) > 0.1
+    after = [(t, bz) for t, bz in client.applied if t > t_start]
+    off = next(k for k, (_, bz) in enumerate(after) if bz == 0.0)  # the cancel
+    assert after[off][0] < t_end
+    assert all(bz == 0.0 for _, bz in after[off:])  # none of the plan's pending commands ran
+
+
+def test_pause_and_reset(stack, client):
+    g = client.send_goal(3.0, 3.0)
+    assert state_of(client, g, "executing") is not None
+    assert client.call("/pause", SetBool, data=True).success
+    time.sleep(0.1)
+    t_paused = client.poses.stamp_ns
+    a, b = at_rest(client, 0.3)
+    assert client.poses.stamp_ns == t_paused and np.array_equal(a, b)  # clock and robots frozen
+    assert client.call("/pause", SetBool, data=False).success
+    assert client.wait_for(lambda: client.poses.stamp_ns > t_paused, 5)
+    assert client.call("/cancel").success  # first, or the closed loop replans after the reset
+    resp = client.call("/reset")
+    assert resp is not None and resp.success
+    assert client.wait_for(lambda: np.allclose(client.poses.xy[0], [0.0, 0.0], atol=1e-12), 5)
+    assert abs(client.poses.yaw[0] + math.pi / 2) < 1e-12
+    t = client.poses.stamp_ns
+    assert client.wait_for(lambda: client.poses.stamp_ns > t + 2 * S, 5)
+    assert np.allclose(client.poses.xy[0], [0.0, 0.0], atol=1e-12)  # no stale command moved it
+
+
+def test_goal_flood_latest_wins_with_flat_memory(stack, client):
+    planner = stack.node_pid("planner")
+    warm = client.send_goal(1.0, 2.0)
+    assert client.verdict(warm, 30) is not None
+    rss0 = rss_kib(planner)
+    rng = np.random.default_rng(7)
+    goals = rng.uniform(-5, 5, (1000, 2))
+    goals[-1] = (-2.0, 3.5)
+    t0 = time.monotonic()
+    ids = []
+    for k, (x, y) in enumerate(goals):  # paced over one second
+        ids.append(client.send_goal(float(x), float(y)))
+        ahead = t0 + k / 1000 - time.monotonic()
+        if ahead > 0:
+            time.sleep(ahead)
+    assert time.monotonic() - t0 < 1.3
+    v = client.verdict(ids[-1], 30)
+    assert v is not None and v["state"] == "arrived", v
+    t_end = round(float(v["t_end"]) * S)
+    assert client.wait_for(lambda: client.poses.stamp_ns > t_end, 5)
+    assert math.hypot(*(client.poses.xy[0] - [-2.0, 3.5])) < 1e-6
+    arrived = {d["goal_id"] for d in client.diagnostics if d.get("state") == "arrived"}
+    assert not arrived & set(ids[:-1])  # every earlier goal was superseded before arriving
+    planned = {d["goal_id"] for d in client.diagnostics if d.get("state") == "executing"} & set(ids)
+    assert len(planned) < 1000  # floods coalesce: most goals were never planned
+    rss1 = rss_kib(planner)
+    assert rss1 - rss0 < 8 * 1024, (rss0, rss1)  # < 8 MiB growth
+    print(f"planner RSS {rss0} KiB -> {rss1} KiB; {len(planned)} of 1000 goals planned")
