@@ -201,11 +201,36 @@ def main() -> None:
               f"Python {platform.python_version()}, 2 cores; wall time {time.time() - t0:.0f} s.\n")
     print(header + text)
     if args.write:
-        with open(args.write, "w", encoding="utf-8") as f:
-            f.write("# Benchmarks\n\nFigures below were produced by the commands shown, on this project's "
-                    "2-core machine. Run them by hand; they are not part of the test suite.\n\n")
-            f.write(header + text + "\n")
+        write_section(args.write, header + text + NOTES)
 
+
+NOTES = """
+Reading the table: every method solves the same time-scaled NLP (θ ≥ 0, 2p arcs, first
+direction +1); "best T" is the smallest T any method found on that instance, and a method
+reaches it when its T is within 1e-6.  Starts for SLSQP and IPOPT are uniform in [0, π]^2p.
+IPOPT results count only with status Solve_Succeeded / Solved_To_Acceptable_Level, θ ≥ 0 and
+a terminal residual below 1e-8 (it returned "Infeasible_Problem_Detected" on about 8 % of
+starts in a 40-instance check).  Our closed form is global by construction (see
+`microdubins_ros/min_time_exact.py`); the table checks that claim against every other method.
+"""
+
+BEGIN, END = "<!-- planner:begin -->", "<!-- planner:end -->"
+
+
+def write_section(path: str, body: str) -> None:
+    """Replace this benchmark's section of the Markdown file (other sections are kept)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            old = f.read()
+    except FileNotFoundError:
+        old = "# Benchmarks\n\nRun by hand, on this project's 2-core machine; not part of the tests.\n"
+    block = f"{BEGIN}\n{body}\n{END}"
+    if BEGIN in old and END in old:
+        new = old[:old.index(BEGIN)] + block + old[old.index(END) + len(END):]
+    else:
+        new = old.rstrip("\n") + "\n\n" + block + "\n"
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(new)
 
 if __name__ == "__main__":
     main()
