@@ -14,6 +14,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Sequence
@@ -59,9 +60,12 @@ class Processes:
             if proc.poll() is None:
                 proc.kill()
             try:
-                proc.communicate(timeout=10)
-            except (subprocess.TimeoutExpired, ValueError):
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
                 pass
+            for stream in (proc.stdout, proc.stderr):
+                if stream is not None and getattr(proc, "stderr_lines", None) is None:
+                    stream.close()
 
     def start(self, args: Sequence[str], **kw: object) -> subprocess.Popen[str]:
         """Start ``args`` with the ROS environment, capturing text stdout/stderr."""
@@ -71,11 +75,38 @@ class Processes:
         return proc
 
 
+def _reader(proc: subprocess.Popen[str]) -> list[str]:
+    """Start (once) a thread that collects the child's stderr lines; returns the list."""
+    lines: list[str] | None = getattr(proc, "stderr_lines", None)
+    if lines is None:
+        lines = []
+        assert proc.stderr is not None
+        stream = proc.stderr
+
+        def pump() -> None:
+            for line in stream:
+                lines.append(line)
+        thread = threading.Thread(target=pump, daemon=True)
+        thread.start()
+        proc.stderr_lines = lines          # type: ignore[attr-defined]
+        proc.stderr_thread = thread        # type: ignore[attr-defined]
+    return lines
+
+
 def stop(proc: subprocess.Popen[str], sig: int = signal.SIGINT,
          timeout: float = 15.0) -> tuple[int, str, str]:
     """Send ``sig``, wait, and return (returncode, stdout, stderr); kills on timeout."""
     if proc.poll() is None:
         proc.send_signal(sig)
+    if getattr(proc, "stderr_lines", None) is not None:
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+        proc.stderr_thread.join(timeout=5)  # type: ignore[attr-defined]
+        out = proc.stdout.read() if proc.stdout else ""
+        return proc.returncode, out, "".join(proc.stderr_lines)  # type: ignore[attr-defined]
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -91,23 +122,21 @@ def cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
 
 
 def wait_for_line(proc: subprocess.Popen[str], text: str, timeout: float = 15.0) -> str:
-    """Read the child's stderr until a line containing ``text`` (or fail)."""
-    assert proc.stderr is not None
-    os.set_blocking(proc.stderr.fileno(), False)
+    """Wait until the child's stderr contains ``text`` (or fail); returns stderr so far."""
+    lines = _reader(proc)
     deadline = time.monotonic() + timeout
-    seen = ""
     while time.monotonic() < deadline:
-        chunk = proc.stderr.read()
-        if chunk:
-            seen += chunk
-            if text in seen:
-                os.set_blocking(proc.stderr.fileno(), True)
-                return seen
+        seen = "".join(lines)
+        if text in seen:
+            return seen
         if proc.poll() is not None:
+            time.sleep(0.1)
+            seen = "".join(lines)
+            if text in seen:
+                return seen
             break
         time.sleep(0.02)
-    os.set_blocking(proc.stderr.fileno(), True)
-    raise AssertionError(f"no {text!r} from child; got: {seen[-2000:]}")
+    raise AssertionError(f"no {text!r} from child; got: {''.join(lines)[-2000:]}")
 
 
 # ---- deterministic test messages (shared by the publisher and the tests) -------------------
@@ -145,7 +174,7 @@ def latched_message() -> object:
     return DiagnosticArray(status=[DiagnosticStatus(name="fleet", message="latched hello")])
 
 
-def _publish(count: int, period: float, wait: float) -> int:
+def _publish(count: int, period: float, wait: float, need: Sequence[str] | None) -> int:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -163,8 +192,9 @@ def _publish(count: int, period: float, wait: float) -> int:
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         pubs = {t: node.create_publisher(message_class(ty), t, qos) for t, ty in TOPICS.items()}
         deadline = time.monotonic() + wait
-        while any(p.get_subscription_count() == 0 for p in pubs.values()) or \
-                latched.get_subscription_count() == 0:
+        needed = [pubs[t] if t in pubs else latched for t in need] if need else \
+            [*pubs.values(), latched]
+        while any(p.get_subscription_count() == 0 for p in needed):
             if time.monotonic() > deadline:
                 print("publisher: no subscriber", file=sys.stderr)
                 return 3
@@ -178,7 +208,7 @@ def _publish(count: int, period: float, wait: float) -> int:
             target = start + (i + 1) * period
             while time.perf_counter() < target:
                 time.sleep(max(0.0, min(0.005, target - time.perf_counter())))
-        for pub in list(pubs.values()) + [latched]:
+        for pub in needed:
             pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5))
         print("publisher: done", file=sys.stderr, flush=True)
         time.sleep(0.2)
@@ -195,5 +225,6 @@ if __name__ == "__main__":
     pub.add_argument("--count", type=int, default=50)
     pub.add_argument("--period", type=float, default=0.01)
     pub.add_argument("--wait", type=float, default=20.0)
+    pub.add_argument("--need", nargs="*", default=None, help="topics that must be matched")
     ns = parser.parse_args()
-    sys.exit(_publish(ns.count, ns.period, ns.wait))
+    sys.exit(_publish(ns.count, ns.period, ns.wait, ns.need))

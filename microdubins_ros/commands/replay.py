@@ -4,11 +4,13 @@ Plays bags written by this stack and MCAP bags written by rosbag2 (a folder or a
 .mcap). Each topic is re-offered with its recorded QoS (rosbag2's player rule), so latched
 (transient_local) topics stay latched.
 
-Matching: before the first message the player waits until every subscriber that the ROS
-graph shows on a replayed topic has matched its publisher (then 0.25 s more for the other
-side to match), for at most --match-timeout seconds; so a subscriber that is already
-listening receives every message. --wait-for-subscribers [TOPIC ...] additionally waits
-(up to --wait-timeout) until those topics (all if none named) have a subscriber at all.
+Matching: before the first message the player gives DDS discovery --discovery-wait seconds
+(default 3 s: on loopback Fast DDS sometimes needs up to ~2.5 s to discover a participant
+that started earlier), then waits until every subscriber that the ROS graph shows on a
+replayed topic has matched its publisher, plus 0.25 s for the subscriber's side to match
+(at most --match-timeout s); so a subscriber that is already listening receives every
+message. --wait-for-subscribers [TOPIC ...] instead waits (up to --wait-timeout)
+until those topics (all if none named) have a matched subscriber, then starts at once.
 Reliable topics are flushed (wait for acknowledgements) before exit.
 """
 from __future__ import annotations
@@ -47,8 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "subscriber")
     parser.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
                         help="give up waiting for subscribers after S s (exit 2)")
-    parser.add_argument("--match-timeout", type=float, default=2.0, metavar="S",
-                        help="longest wait for known subscribers to match (default 2 s)")
+    parser.add_argument("--match-timeout", type=float, default=3.0, metavar="S",
+                        help="longest wait for known subscribers to match (default 3 s)")
+    parser.add_argument("--discovery-wait", type=float, default=3.0, metavar="S",
+                        help="time given to DDS discovery before the first message "
+                             "(default 3 s; skipped with --wait-for-subscribers)")
 
 
 @dataclass
@@ -119,7 +124,8 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
                 durability=DurabilityPolicy.VOLATILE))
         if args.wait_for_subscribers is not None:
             _wait_for_subscribers(node, outs, args.wait_for_subscribers, args.wait_timeout)
-        _wait_for_matching(node, outs, args.match_timeout)
+        _wait_for_matching(node, outs, args.match_timeout,
+                           0.0 if args.wait_for_subscribers is not None else args.discovery_wait)
         if args.delay:
             time.sleep(args.delay)
         played = _loop(bag, outs, clock_pub, args)
@@ -151,14 +157,16 @@ def _wait_for_subscribers(node: Any, outs: dict[str, _Out], topics: list[str],
         time.sleep(0.02)
 
 
-def _wait_for_matching(node: Any, outs: dict[str, _Out], timeout: float) -> None:
-    """Until every subscriber in the graph has matched our publisher (bounded), then settle."""
-    deadline = time.monotonic() + timeout
-    time.sleep(0.05)
-    while time.monotonic() < deadline:
+def _wait_for_matching(node: Any, outs: dict[str, _Out], timeout: float,
+                       discovery: float) -> None:
+    """Give discovery ``discovery`` s, then wait until every subscriber the graph shows has
+    matched our publisher (at most ``timeout`` s in all), then let the other side settle."""
+    start = time.monotonic()
+    while True:
+        elapsed = time.monotonic() - start
         pending = [t for t, o in outs.items()
                    if o.publisher.get_subscription_count() < node.count_subscribers(t)]
-        if not pending:
+        if (not pending and elapsed >= discovery) or elapsed >= max(timeout, discovery):
             break
         time.sleep(0.02)
     if any(o.publisher.get_subscription_count() for o in outs.values()):

@@ -1,0 +1,69 @@
+"""SIGKILL mid-recording, then ``bag reindex``: every message of a finished chunk survives."""
+from __future__ import annotations
+
+import io
+import signal
+import time
+from pathlib import Path
+
+from mcap.records import Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from microdubins_ros.bag.reader import BagReader
+from ros_helpers import PYTHON, Processes, cli, stop, wait_for_line
+
+
+def finished_chunk_messages(data: bytes) -> int:
+    """Messages inside the complete chunks of a (possibly cut) file snapshot."""
+    count = 0
+    try:
+        for record in StreamReader(io.BytesIO(data), emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                count += sum(isinstance(r, Message) for r in breakup_chunk(record))
+    except Exception:  # noqa: BLE001 - the cut tail
+        pass
+    return count
+
+
+def test_sigkill_then_reindex(tmp_path: Path) -> None:
+    bag = tmp_path / "killed"
+    with Processes() as procs:
+        rec = procs.start([PYTHON, "-m", "microdubins_ros.nodes.recorder", "--ros-args",
+                           "-p", f"output:={bag}", "-p", "topics:=[/robots/poses,/field]",
+                           "-p", "chunk_max_age:=0.2", "-p", "topic_polling_interval:=0.05"])
+        wait_for_line(rec, "recording to")
+        pub = procs.start([PYTHON, "test/ros_helpers.py", "publish", "--count", "2000",
+                           "--period", "0.002", "--need", "/robots/poses", "/field"])
+        wait_for_line(pub, "publishing")
+        time.sleep(1.5)
+        snapshot = (bag / "killed_0.mcap").read_bytes()
+        time.sleep(0.05)
+        rec.send_signal(signal.SIGKILL)
+        rec.wait(timeout=10)
+        stop(pub, signal.SIGTERM)
+    assert not (bag / "metadata.yaml").exists()
+    before = finished_chunk_messages(snapshot)
+    assert before > 100, "recorder should have closed chunks by age within 1.5 s"
+    info = cli("bag", "info", str(bag))
+    assert info.returncode == 2 and "reindex" in info.stderr and len(info.stderr.splitlines()) == 1
+
+    result = cli("bag", "reindex", str(bag))
+    assert result.returncode == 0, result.stderr
+    assert (bag / "metadata.yaml").exists()
+    with BagReader(bag) as reader:
+        messages = list(reader.messages())
+        assert reader.message_count == len(messages) >= before
+    per_topic: dict[str, int] = {}
+    from mcap_ros2.decoder import DecoderFactory  # decode to check the order and values
+    from mcap.records import Schema
+    for m in messages:
+        per_topic[m.topic] = per_topic.get(m.topic, 0) + 1
+    assert set(per_topic) == {"/robots/poses", "/field"}
+    with BagReader(bag) as reader:
+        topic = reader.topics["/robots/poses"]
+        decode = DecoderFactory().decoder_for("cdr", Schema(
+            id=1, name=topic.type, encoding=topic.schema_encoding,
+            data=topic.schema_text.encode()))
+        xs = [decode(m.data).poses[1].position.x for m in reader.messages(["/robots/poses"])]
+    assert xs == [0.001 * i + 1 for i in range(len(xs))]   # a gap-free prefix, in order
+    assert cli("bag", "info", str(bag)).returncode == 0

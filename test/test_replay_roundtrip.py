@@ -1,0 +1,130 @@
+"""Replay to a subscriber that is already listening: every message arrives, values equal,
+original gaps kept; with --clock, /clock follows bag time (the bag's own /clock is not sent)."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+
+from microdubins_ros.bag.qos import QosProfile
+from microdubins_ros.bag.writer import BagWriter
+from ros_helpers import PYTHON, Processes, latched_message, make_messages, stop
+from test_recorder_roundtrip import assert_same
+
+N = 30
+GAP_NS = 20_000_000
+T0 = 1_700_000_000_000_000_000
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("replay") / "play"
+    with BagWriter(folder) as w:
+        poses = w.add_topic("/robots/poses", "geometry_msgs/msg/PoseArray",
+                            [QosProfile(reliability="reliable", durability="volatile")])
+        status = w.add_topic("/robots/status", "diagnostic_msgs/msg/DiagnosticArray",
+                             [QosProfile(reliability="reliable", durability="transient_local")])
+        clock = w.add_topic("/clock", "rosgraph_msgs/msg/Clock",
+                            [QosProfile(reliability="best_effort")])
+        w.write(status, serialize_message(latched_message()), T0, T0)
+        bogus = Clock()
+        bogus.clock.sec = 42
+        w.write(clock, serialize_message(bogus), T0 + 1, T0)
+        for i in range(N):
+            w.write(poses, serialize_message(make_messages(i)["/robots/poses"]),
+                    T0 + (i + 1) * GAP_NS, T0 + i)
+    return folder
+
+
+class Listener:
+    """Subscribes in this process (private context) and keeps what arrives, with times."""
+
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("replay_listener", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.got: dict[str, list[tuple[float, Any]]] = {}
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        for topic, cls, qos in [("/robots/poses", PoseArray, reliable),
+                                ("/robots/status", DiagnosticArray, latched),
+                                ("/clock", Clock, QoSProfile(
+                                    depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))]:
+            self.node.create_subscription(cls, topic, self._keep(topic), qos)
+
+    def _keep(self, topic: str):
+        def callback(msg: Any) -> None:
+            self.got.setdefault(topic, []).append((time.perf_counter(), msg))
+        return callback
+
+    def spin_while(self, proc: Any, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while proc.poll() is None and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def listener():
+    lis = Listener()
+    try:
+        yield lis
+    finally:
+        lis.close()
+
+
+def replay(listener: Listener, bag: Path, *extra: str) -> tuple[int, str]:
+    with Processes() as procs:
+        proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "replay", str(bag), *extra])
+        listener.spin_while(proc, timeout=30)
+        rc, _, err = stop(proc, timeout=10)
+    return rc, err
+
+
+def test_every_message_arrives_with_timing(listener: Listener, bag: Path) -> None:
+    rc, err = replay(listener, bag)
+    assert rc == 0, err
+    poses = listener.got.get("/robots/poses", [])
+    assert len(poses) == N, err
+    for i, (_, msg) in enumerate(poses):
+        assert_same(msg, make_messages(i)["/robots/poses"], f"poses[{i}]")
+    assert_same(listener.got["/robots/status"][0][1], latched_message())
+    gaps = [b[0] - a[0] for a, b in zip(poses, poses[1:])]
+    assert abs(sum(gaps) - (N - 1) * GAP_NS / 1e9) < 0.1, gaps
+    assert "/clock" in listener.got   # without --clock the bag's /clock is replayed as data
+    assert listener.got["/clock"][0][1].clock.sec == 42
+
+
+def test_clock_from_bag_time(listener: Listener, bag: Path) -> None:
+    rc, err = replay(listener, bag, "--clock", "100", "--rate", "2", "--topics",
+                     "/robots/poses", "/clock", "--wait-for-subscribers", "/robots/poses")
+    assert rc == 0, err
+    assert len(listener.got.get("/robots/poses", [])) == N
+    clocks = [m.clock.sec * 10**9 + m.clock.nanosec for _, m in listener.got.get("/clock", [])]
+    assert len(clocks) >= 5, clocks
+    assert all(c != 42 * 10**9 for c in clocks)
+    assert clocks == sorted(clocks)
+    assert T0 <= clocks[0] and clocks[-1] <= T0 + (N + 10) * GAP_NS
+    poses = listener.got["/robots/poses"]
+    span = poses[-1][0] - poses[0][0]
+    assert abs(span - (N - 1) * GAP_NS / 1e9 / 2) < 0.08, span   # rate 2 halves the gaps
