@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -49,7 +49,6 @@ class PlanResult:
     start: tuple[float, float, float] = (0.0, 0.0, 0.0)
     goal: tuple[float, float] = (0.0, 0.0)
     fixed_first_T: float | None = None
-    extra: dict = field(default_factory=dict)
 
     @property
     def durations(self) -> np.ndarray:
@@ -80,7 +79,6 @@ class PlanResult:
         }
         if self.fixed_first_T is not None:
             d["fixed_first_T"] = self.fixed_first_T
-        d.update(self.extra)
         return d
 
 
@@ -102,7 +100,8 @@ def smallest_p(x0: float, y0: float, alpha0: float, gx: float, gy: float,
     """Smallest p whose 2p arcs reach the goal (unit radius): from the ring R ≤ |G − C1| ≤ (2k+1)R."""
     best = math.inf
     for s in (1, -1):
-        d = math.hypot(gx - start_centre(x0, y0, alpha0, s)[0], gy - start_centre(x0, y0, alpha0, s)[1])
+        cx, cy = start_centre(x0, y0, alpha0, s)
+        d = math.hypot(gx - cx, gy - cy)
         if d < 1.0 - 1e-12:
             continue
         k = max(1, math.ceil((d - 1.0) / 2.0 - 1e-12))
