@@ -102,7 +102,8 @@ def cmdline(pid: int) -> str:
 class Stack:
     """The launcher and its nodes as processes; a context manager that always cleans up."""
 
-    def __init__(self, config: dict[str, Any], workdir: Path) -> None:
+    def __init__(self, config: dict[str, Any], workdir: Path, **env: str) -> None:
+        self.env = stack_env(**env)
         self.workdir = Path(workdir)
         self.config_path = self.workdir / "launch.yaml"
         self.config_path.write_text(yaml.safe_dump(config, sort_keys=False))
@@ -114,7 +115,7 @@ class Stack:
         self._log = open(self.log_path, "wb")
         self.proc = subprocess.Popen([PYTHON, "-m", "microdubins_ros.cli", "launch", str(self.config_path)],
                                      stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     env=stack_env(), cwd=ROOT, start_new_session=True)
+                                     env=self.env, cwd=ROOT, start_new_session=True)
         return self
 
     def node_pid(self, module_suffix: str, timeout: float = 10.0) -> int:

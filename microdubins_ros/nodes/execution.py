@@ -43,6 +43,7 @@ class ActivePlan:
     start_states: np.ndarray  # (N, 3) predicted at t_start, every robot
     commands: list[tuple[int, float]]  # (stamp ns, Bz)
     info: dict = field(default_factory=dict)  # T, dubins_bound, gap, p, residual, ...
+    replan_requested: bool = False  # set once a replan of this plan is queued
 
     @property
     def t_end_ns(self) -> int:

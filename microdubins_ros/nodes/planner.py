@@ -115,7 +115,7 @@ class Planner(Node):
         if not self._sent_stop and self.field_pub.get_subscription_count() > 0:
             self._sent_stop = True
             self._command([(0, 0.0)])
-        if plan is not None and self.status.get("state") == "executing":
+        if plan is not None and not plan.replan_requested:
             self._check_execution(plan, t, states)
 
     def _on_goal_pose(self, msg: PoseStamped) -> None:
@@ -190,8 +190,8 @@ class Planner(Node):
     def _replan(self, plan: ActivePlan, fields: dict, why: str) -> None:
         r = plan.request
         if self.slot.put(Request(r.kind, r.robots, r.goal, r.goal_id, r.replans + 1), only_if_empty=True):
+            plan.replan_requested = True
             self.get_logger().info(f"replanning goal {r.goal_id}: {why}")
-            self.status["state"] = "replanning"
 
     # -- planning (worker thread) ------------------------------------------------------------
     def _work(self) -> None:
@@ -202,6 +202,8 @@ class Planner(Node):
             try:
                 self._plan(req)
             except PlanningError as exc:
+                with self.lock:
+                    self.plan = None
                 self._report("failed", self._request_fields(req), reason=str(exc))
             except Exception as exc:  # keep serving whatever happens
                 self.get_logger().error(f"planning crashed: {exc!r}")
