@@ -1,0 +1,171 @@
+"""Recorder benchmark (run by hand): sustained zero-drop throughput vs a bare mcap loop, and
+replay timing accuracy. Usage: ``python bench/bench_recorder.py [--quick]``.
+
+Each case publishes raw CDR at a fixed rate from a child process to the real recorder node
+(another child process) on loopback, then counts what the bag holds.
+"""
+from __future__ import annotations
+
+import argparse
+import io
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", str(60 + os.getpid() % 40))
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+
+PUBLISHER = r'''
+import sys, time, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from geometry_msgs.msg import PoseArray, Pose
+from rclpy.serialization import serialize_message
+n_poses, rate, count = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+rclpy.init(); node = rclpy.create_node("bench_pub")
+pub = node.create_publisher(PoseArray, "/bench", QoSProfile(depth=1000,
+      reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST))
+data = serialize_message(PoseArray(poses=[Pose() for _ in range(n_poses)]))
+while pub.get_subscription_count() == 0: time.sleep(0.01)
+time.sleep(0.5)
+t0 = time.perf_counter()
+for i in range(count):
+    target = t0 + i / rate
+    while time.perf_counter() < target: pass
+    pub.publish(data)
+elapsed = time.perf_counter() - t0
+pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+print(f"{count} {elapsed:.4f} {len(data)}", flush=True)
+time.sleep(0.3)
+'''
+
+
+def record_case(n_poses: int, rate: float, count: int) -> tuple[int, int, float, int]:
+    """(published, recorded, publish seconds, message bytes) for one fixed-rate run."""
+    from microdubins_ros.bag.reader import BagReader
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "b"
+        rec = subprocess.Popen([sys.executable, "-m", "microdubins_ros.nodes.recorder",
+                                "--ros-args", "-p", f"output:={bag}", "-p", "topics:=[/bench]",
+                                "-p", "qos_depth:=5000"], env=ENV,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            out = subprocess.run([sys.executable, "-c", PUBLISHER, str(n_poses), str(rate),
+                                  str(count)], env=ENV, capture_output=True, text=True,
+                                 timeout=300).stdout.split()
+            time.sleep(0.5)
+        finally:
+            rec.send_signal(signal.SIGINT)
+            rec.wait(timeout=60)
+        with BagReader(bag) as reader:
+            recorded = reader.topics["/bench"].message_count if "/bench" in reader.topics else 0
+    return int(out[0]), recorded, float(out[1]), int(out[2])
+
+
+def bare_loop(size: int, count: int) -> float:
+    """Messages per second of mcap.Writer alone writing the same bytes to a file."""
+    from mcap.writer import CompressionType, Writer
+    data = bytes(size)
+    with tempfile.TemporaryDirectory() as tmp:
+        with open(Path(tmp) / "bare.mcap", "wb") as f:
+            w = Writer(f, chunk_size=768 * 1024, compression=CompressionType.NONE)
+            w.start("ros2", "bare")
+            s = w.register_schema("geometry_msgs/msg/PoseArray", "ros2msg", b"")
+            c = w.register_channel("/bench", "cdr", s)
+            t0 = time.perf_counter()
+            for i in range(count):
+                w.add_message(c, i, data, i)
+            w.finish()
+            return count / (time.perf_counter() - t0)
+
+
+def sweep(n_poses: int, rates: list[float], seconds: float) -> tuple[float, int]:
+    """Highest rate with zero drops; prints each run."""
+    best, size = 0.0, 0
+    for rate in rates:
+        count = int(rate * seconds)
+        pub, rec, elapsed, size = record_case(n_poses, rate, count)
+        achieved = pub / elapsed
+        print(f"  poses={n_poses} target={rate:.0f}/s achieved={achieved:.0f}/s "
+              f"published={pub} recorded={rec} drops={pub - rec}", flush=True)
+        if rec == pub:
+            best = max(best, achieved)
+        else:
+            break
+    return best, size
+
+
+def replay_timing(n: int) -> list[float]:
+    """|replayed gap - recorded gap| in ms for n messages with random 1-20 ms gaps."""
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    from microdubins_ros.bag.writer import BagWriter
+    from microdubins_ros.bag.qos import QosProfile
+    rng = random.Random(1)
+    gaps = [rng.uniform(0.001, 0.02) for _ in range(n - 1)]
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "r"
+        with BagWriter(bag) as w:
+            t = w.add_topic("/bench", "geometry_msgs/msg/PoseArray", [QosProfile()])
+            stamp = 10**18
+            data = serialize_message(PoseArray())
+            w.write(t, data, stamp, stamp)
+            for g in gaps:
+                stamp += int(g * 1e9)
+                w.write(t, data, stamp, stamp)
+        rclpy.init()
+        node = rclpy.create_node("bench_listener")
+        times: list[int] = []
+        node.create_subscription(PoseArray, "/bench",
+                                 lambda m, info: times.append(info["received_timestamp"]),
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        proc = subprocess.Popen([sys.executable, "-m", "microdubins_ros.cli", "replay", str(bag),
+                                 "--wait-for-subscribers"], env=ENV, stderr=subprocess.DEVNULL)
+        while proc.poll() is None or len(times) < n:
+            rclpy.spin_once(node, timeout_sec=0.01)
+            if proc.poll() is not None and len(times) < n:
+                for _ in range(50):
+                    rclpy.spin_once(node, timeout_sec=0.01)
+                break
+        node.destroy_node()
+        rclpy.try_shutdown()
+    recv = [(b - a) / 1e9 for a, b in zip(times, times[1:])]
+    return [abs(r - g) * 1e3 for r, g in zip(recv, gaps)] if len(times) == n else []
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    secs = 2.0 if args.quick else 5.0
+    print("small messages (PoseArray, 1 pose):")
+    small_rate, small_size = sweep(1, [5000, 10000, 20000, 30000], secs)
+    bare_small = bare_loop(small_size, 100_000)
+    print(f"  best zero-drop {small_rate:.0f} msg/s; bare mcap loop {bare_small:.0f} msg/s; "
+          f"ratio {small_rate / bare_small:.2f}")
+    print("large messages (PoseArray, 18724 poses = ~1 MB):")
+    large_rate, large_size = sweep(18724, [25, 50, 100, 150], secs)
+    bare_large = bare_loop(large_size, 300)
+    mb = large_size / 1e6
+    print(f"  best zero-drop {large_rate * mb:.0f} MB/s; bare mcap loop {bare_large * mb:.0f}"
+          f" MB/s; ratio {large_rate / bare_large:.2f}")
+    print("replay timing (500 messages, random 1-20 ms gaps, rate 1):")
+    spread = sorted(replay_timing(500))
+    if spread:
+        p = lambda q: spread[min(len(spread) - 1, int(q * len(spread)))]  # noqa: E731
+        print(f"  |gap error| p50 {p(0.5):.3f} ms, p99 {p(0.99):.3f} ms, max {spread[-1]:.3f} ms")
+    else:
+        print("  listener missed messages")
+
+
+if __name__ == "__main__":
+    main()
