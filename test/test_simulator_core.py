@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from microdubins_ros.nodes.cdr import decode_pose_array, encode_pose_array, yaw_from_quaternion
+from microdubins_ros.nodes.cdr import (decode_pose_array, encode_pose_array, encode_pose_stamped_many,
+                                       yaw_from_quaternion)
 from microdubins_ros.nodes.field_queue import FieldQueue, FieldTimeline
 from microdubins_ros.nodes.sim_core import Disturbance, SimCore
 from microdubins_ros.propagation import propagate
@@ -120,3 +121,15 @@ def test_pose_array_cdr_round_trip_matches_rclpy():
         assert (t, f) == (12 * S + 34, frame)
         np.testing.assert_allclose(poses[:, :2], xy)
         np.testing.assert_allclose(np.cos(yaw_from_quaternion(poses[:, 3:]) - yaw), 1.0)
+
+
+def test_pose_stamped_cdr_matches_rclpy():
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import deserialize_message
+    xy, yaw = np.array([[1.0, 2.0], [-3.0, 0.5]]), np.array([0.3, -2.0])
+    for frame in ("map", "", "world"):
+        msgs = [deserialize_message(b, PoseStamped) for b in encode_pose_stamped_many(5 * S + 7, frame, xy, yaw)]
+        for k, m in enumerate(msgs):
+            assert m.header.frame_id == frame and (m.header.stamp.sec, m.header.stamp.nanosec) == (5, 7)
+            assert (m.pose.position.x, m.pose.position.y, m.pose.position.z) == (xy[k, 0], xy[k, 1], 0.0)
+            assert abs(2 * math.atan2(m.pose.orientation.z, m.pose.orientation.w) - yaw[k]) < 1e-12

@@ -65,3 +65,18 @@ def decode_pose_array(data: bytes) -> tuple[int, str, np.ndarray]:
         off += _pad(off, 8)
     poses = np.frombuffer(body, dtype="<f8", count=7 * n, offset=off).reshape(n, 7)
     return sec * 1_000_000_000 + nsec, frame, poses
+
+
+def encode_pose_stamped_many(stamp_ns: int, frame_id: str, xy: np.ndarray, yaw: np.ndarray) -> list[bytes]:
+    """Serialized geometry_msgs/PoseStamped, one per robot, all with the same header."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    name = frame_id.encode() + b"\x00"
+    head = struct.pack("<iII", sec, nsec, len(name)) + name
+    head = _ENCAPSULATION + head + b"\x00" * _pad(len(head), 8)
+    arr = np.zeros((len(yaw), 7))
+    arr[:, 0:2] = xy
+    h = 0.5 * np.asarray(yaw, dtype=float)
+    arr[:, 5] = np.sin(h)
+    arr[:, 6] = np.cos(h)
+    buf = arr.tobytes()
+    return [head + buf[56 * k:56 * (k + 1)] for k in range(len(yaw))]

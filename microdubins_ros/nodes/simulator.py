@@ -18,7 +18,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from ..model import yaw_from_alpha
 from . import qos
-from .cdr import encode_pose_array, quaternion_from_yaw
+from .cdr import encode_pose_array, encode_pose_stamped_many
 from .common import NS_PER_S, declare, declare_fleet, run_node, stamp_ns, to_stamp
 from .sim_core import Disturbance, FieldEvent, SimCore
 
@@ -133,16 +133,8 @@ class Simulator(Node):
         if event:
             self.poses_pub.publish(data)
         if self.robot_pubs:
-            q = quaternion_from_yaw(yaw)
-            for k, pub in enumerate(self.robot_pubs):
-                m = PoseStamped()
-                to_stamp(t_ns, m.header.stamp)
-                m.header.frame_id = self.frame_id
-                m.pose.position.x, m.pose.position.y = float(states[k, 0]), float(states[k, 1])
-                (m.pose.orientation.x, m.pose.orientation.y,
-                 m.pose.orientation.z, m.pose.orientation.w) = (float(v) for v in q[k])
-                pub.publish(m)
-
+            for pub, msg in zip(self.robot_pubs, encode_pose_stamped_many(t_ns, self.frame_id, states[:, :2], yaw)):
+                pub.publish(msg)
 
 def main(args: list[str] | None = None) -> int:
     """Run the simulator node until Ctrl-C or SIGTERM."""

@@ -1,0 +1,179 @@
+"""Simulator cost per step vs robot count, and the real node's CPU use at 10,000 robots / 50 Hz.
+
+Run by hand (figures go to docs/benchmarks-stack.md):
+
+    ROS_DOMAIN_ID=31 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python bench/bench_simulator.py
+
+Part 1 times, in this process, one simulator step for 1, 100 and 10,000 robots: the exact arc
+update (``SimCore.advance``), the PoseArray serialisation as numpy-built CDR bytes, and, for
+comparison, building a ``PoseArray`` of Python ``Pose`` objects and serializing it.  Part 2
+starts the simulator node as its own process (50 Hz, real time, field on) with a subscriber
+in this process, and reports the node's CPU time / wall time over the measurement window.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from microdubins_ros.nodes.cdr import encode_pose_array, quaternion_from_yaw
+from microdubins_ros.nodes.sim_core import SimCore
+
+S = 1_000_000_000
+
+
+def time_it(fn, repeat: int) -> float:
+    """Median seconds of ``fn()`` over ``repeat`` runs."""
+    out = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return float(np.median(out))
+
+
+def step_costs(n: int, repeat: int) -> dict[str, float]:
+    """Median ms per step of each simulator stage for ``n`` robots."""
+    from geometry_msgs.msg import Pose, PoseArray
+    from rclpy.serialization import serialize_message
+    rng = np.random.default_rng(0)
+    sim = SimCore(np.column_stack([rng.normal(size=(n, 2)), rng.uniform(-3, 3, n)]), 1.0, 1.0)
+    sim.command(0, 1.0)
+    t = [0]
+
+    def advance():
+        t[0] += S // 50
+        sim.advance(t[0])
+
+    def encode():
+        yaw = sim.state[:, 2] - 0.5 * math.pi
+        encode_pose_array(t[0], "map", sim.state[:, :2], yaw)
+
+    def python_msg():
+        msg = PoseArray()
+        msg.header.frame_id = "map"
+        q = quaternion_from_yaw(sim.state[:, 2] - 0.5 * math.pi)
+        poses = []
+        for k in range(n):
+            p = Pose()
+            p.position.x, p.position.y = float(sim.state[k, 0]), float(sim.state[k, 1])
+            p.orientation.z, p.orientation.w = float(q[k, 2]), float(q[k, 3])
+            poses.append(p)
+        msg.poses = poses
+        serialize_message(msg)
+
+    return {"advance_ms": 1e3 * time_it(advance, repeat), "encode_cdr_ms": 1e3 * time_it(encode, repeat),
+            "python_posearray_ms": 1e3 * time_it(python_msg, max(3, repeat // 20))}
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of ``pid`` [s]."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def node_cpu(n: int, rate: float, seconds: float) -> dict[str, float]:
+    """Run the simulator node with ``n`` robots; CPU/wall of the node and the received rate."""
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import MagneticField
+    from microdubins_ros.nodes import qos
+
+    rng = np.random.default_rng(1)
+    params = {"simulator": {"ros__parameters": {
+        "robot_names": [f"r{k}" for k in range(n)],
+        "robot_x": rng.uniform(-10, 10, n).tolist(), "robot_y": rng.uniform(-10, 10, n).tolist(),
+        "robot_yaw": rng.uniform(-3, 3, n).tolist(), "robot_radius": [1.0], "robot_charge_to_mass": [1.0],
+        "publish_rate": rate, "real_time_factor": 1.0}}}
+    tmp = tempfile.TemporaryDirectory()
+    pfile = Path(tmp.name) / "params.yaml"
+    pfile.write_text(yaml.safe_dump(params))
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = subprocess.Popen([sys.executable, "-m", "microdubins_ros.nodes.simulator", "--ros-args",
+                             "--params-file", str(pfile)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    ctx = Context()
+    rclpy.init(context=ctx, args=[])
+    node = Node("bench_sim_sub", context=ctx)
+    got = []
+    node.create_subscription(PoseArray, "/robots/poses", lambda d: got.append((time.monotonic(), len(d))),
+                             qos.STATE, raw=True)
+    from rosgraph_msgs.msg import Clock
+    clocks = []
+    node.create_subscription(Clock, "/clock", lambda d: clocks.append(1), qos.CLOCK, raw=True)
+    field = node.create_publisher(MagneticField, "/field", qos.FIELD)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    stop = threading.Event()
+    th = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)],
+                          daemon=True)
+    th.start()
+    try:
+        deadline = time.monotonic() + 60
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if not got:
+            raise RuntimeError("no poses from the simulator")
+        while field.get_subscription_count() == 0:
+            time.sleep(0.05)
+        field.publish(MagneticField())  # stamp 0 = now; Bz = 0 -> set 1 below
+        msg = MagneticField()
+        msg.magnetic_field.z = 1.0
+        field.publish(msg)
+        time.sleep(2.0)  # warm up
+        c0, w0, k0, q0 = cpu_seconds(proc.pid), time.monotonic(), len(got), len(clocks)
+        time.sleep(seconds)
+        c1, w1, k1, q1 = cpu_seconds(proc.pid), time.monotonic(), len(got), len(clocks)
+        return {"robots": n, "rate_hz": rate, "cpu_over_wall": (c1 - c0) / (w1 - w0),
+                "received_hz": (k1 - k0) / (w1 - w0), "clock_hz": (q1 - q0) / (w1 - w0), "message_bytes": got[-1][1]}
+    finally:
+        stop.set()
+        th.join(2)
+        ex.shutdown()
+        node.destroy_node()
+        ctx.try_shutdown()
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        tmp.cleanup()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=200)
+    parser.add_argument("--seconds", type=float, default=10.0, help="node measurement window")
+    parser.add_argument("--skip-node", action="store_true")
+    parser.add_argument("--robots", type=int, nargs="+", default=[1, 100, 10_000], help="node runs")
+    args = parser.parse_args()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    print("robots  advance[ms]  encode CDR[ms]  Python PoseArray+serialize[ms]")
+    for n in (1, 100, 10_000):
+        c = step_costs(n, args.repeat)
+        print(f"{n:6d}  {c['advance_ms']:11.4f}  {c['encode_cdr_ms']:14.4f}  {c['python_posearray_ms']:14.3f}")
+    if not args.skip_node:
+        for n in args.robots:
+            r = node_cpu(n, 50.0, args.seconds)
+            print(f"node: {r['robots']} robots at {r['rate_hz']:g} Hz: CPU/wall = {r['cpu_over_wall']:.3f} cores, "
+                  f"poses received {r['received_hz']:.1f} Hz (/clock {r['clock_hz']:.1f} Hz), "
+                  f"{r['message_bytes']} B per PoseArray")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
