@@ -28,7 +28,8 @@ import sys, time, rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from geometry_msgs.msg import PoseArray, Pose
 from rclpy.serialization import serialize_message
-n_poses, rate, count = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+n_poses, rate, count, burst = (int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]),
+                               int(sys.argv[4]))
 rclpy.init(); node = rclpy.create_node("bench_pub")
 pub = node.create_publisher(PoseArray, "/bench", QoSProfile(depth=1000,
       reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST))
@@ -36,10 +37,18 @@ data = serialize_message(PoseArray(poses=[Pose() for _ in range(n_poses)]))
 while pub.get_subscription_count() == 0: time.sleep(0.01)
 time.sleep(0.5)
 t0 = time.perf_counter()
-for i in range(count):
-    target = t0 + i / rate
-    while time.perf_counter() < target: pass
-    pub.publish(data)
+publish = pub.publish
+if burst <= 1:                      # steady: busy-wait each message's due time (one core)
+    for i in range(count):
+        target = t0 + i / rate
+        while time.perf_counter() < target: pass
+        publish(data)
+else:                               # bursts of `burst` messages, sleeping in between
+    for first in range(0, count, burst):
+        delay = t0 + first / rate - time.perf_counter()
+        if delay > 0: time.sleep(delay)
+        for i in range(min(burst, count - first)):
+            publish(data)
 elapsed = time.perf_counter() - t0
 pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
 print(f"{count} {elapsed:.4f} {len(data)}", flush=True)
@@ -47,18 +56,22 @@ time.sleep(0.3)
 '''
 
 
-def record_case(n_poses: int, rate: float, count: int) -> tuple[int, int, float, int]:
+QOS_DEPTH = 1000     # the recorder's default qos_depth; --qos-depth changes it
+
+
+def record_case(n_poses: int, rate: float, count: int,
+                burst: int = 1) -> tuple[int, int, float, int]:
     """(published, recorded, publish seconds, message bytes) for one fixed-rate run."""
     from microdubins_ros.bag.reader import BagReader
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "b"
         rec = subprocess.Popen([sys.executable, "-m", "microdubins_ros.nodes.recorder",
                                 "--ros-args", "-p", f"output:={bag}", "-p", "topics:=[/bench]",
-                                "-p", "qos_depth:=5000"], env=ENV,
+                                "-p", f"qos_depth:={QOS_DEPTH}"], env=ENV,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             out = subprocess.run([sys.executable, "-c", PUBLISHER, str(n_poses), str(rate),
-                                  str(count)], env=ENV, capture_output=True, text=True,
+                                  str(count), str(burst)], env=ENV, capture_output=True, text=True,
                                  timeout=300).stdout.split()
             time.sleep(0.5)
         finally:
@@ -86,14 +99,17 @@ def bare_loop(size: int, count: int) -> float:
             return count / (time.perf_counter() - t0)
 
 
-def sweep(n_poses: int, rates: list[float], seconds: float) -> tuple[float, int]:
-    """Highest rate with zero drops; prints each run."""
+def sweep(n_poses: int, rates: list[float], seconds: float,
+          burst_s: float = 0.0) -> tuple[float, int]:
+    """Highest rate with zero drops; prints each run. ``burst_s`` > 0: the publisher sends
+    rate * burst_s messages back to back every burst_s seconds and sleeps in between."""
     best, size = 0.0, 0
     for rate in rates:
         count = int(rate * seconds)
-        pub, rec, elapsed, size = record_case(n_poses, rate, count)
+        burst = max(1, int(rate * burst_s))
+        pub, rec, elapsed, size = record_case(n_poses, rate, count, burst)
         achieved = pub / elapsed
-        print(f"  poses={n_poses} target={rate:.0f}/s achieved={achieved:.0f}/s "
+        print(f"  poses={n_poses} target={rate:.0f}/s burst={burst} achieved={achieved:.0f}/s "
               f"published={pub} recorded={rec} drops={pub - rec}", flush=True)
         if rec == pub:
             best = max(best, achieved)
@@ -145,19 +161,33 @@ def replay_timing(n: int) -> list[float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--cases", nargs="+", default=["small", "large", "replay"],
+                        choices=["small", "large", "replay"])
+    parser.add_argument("--small-rates", nargs="+", type=float,
+                        default=[5000, 10000, 20000, 30000])
+    parser.add_argument("--large-rates", nargs="+", type=float, default=[25, 50, 100, 150])
+    parser.add_argument("--burst-ms", type=float, default=0.0,
+                        help="small case: publish in bursts every this many ms (0: steady)")
+    parser.add_argument("--qos-depth", type=int, default=QOS_DEPTH,
+                        help="recorder qos_depth (default: the recorder's default, 1000)")
     args = parser.parse_args()
+    globals()["QOS_DEPTH"] = args.qos_depth
     secs = 2.0 if args.quick else 5.0
-    print("small messages (PoseArray, 1 pose):")
-    small_rate, small_size = sweep(1, [5000, 10000, 20000, 30000], secs)
-    bare_small = bare_loop(small_size, 100_000)
-    print(f"  best zero-drop {small_rate:.0f} msg/s; bare mcap loop {bare_small:.0f} msg/s; "
-          f"ratio {small_rate / bare_small:.2f}")
-    print("large messages (PoseArray, 18724 poses = ~1 MB):")
-    large_rate, large_size = sweep(18724, [25, 50, 100, 150], secs)
-    bare_large = bare_loop(large_size, 300)
-    mb = large_size / 1e6
-    print(f"  best zero-drop {large_rate * mb:.0f} MB/s; bare mcap loop {bare_large * mb:.0f}"
-          f" MB/s; ratio {large_rate / bare_large:.2f}")
+    if "small" in args.cases:
+        print("small messages (PoseArray, 1 pose):")
+        small_rate, small_size = sweep(1, args.small_rates, secs, args.burst_ms / 1e3)
+        bare_small = bare_loop(small_size, 100_000)
+        print(f"  best zero-drop {small_rate:.0f} msg/s; bare mcap loop {bare_small:.0f} msg/s;"
+              f" ratio {small_rate / bare_small:.2f}")
+    if "large" in args.cases:
+        print("large messages (PoseArray, 18724 poses = ~1 MB):")
+        large_rate, large_size = sweep(18724, args.large_rates, secs)
+        bare_large = bare_loop(large_size, 300)
+        mb = large_size / 1e6
+        print(f"  best zero-drop {large_rate * mb:.0f} MB/s; bare mcap loop "
+              f"{bare_large * mb:.0f} MB/s; ratio {large_rate / bare_large:.2f}")
+    if "replay" not in args.cases:
+        return
     print("replay timing (500 messages, random 1-20 ms gaps, rate 1):")
     spread = sorted(replay_timing(500))
     if spread:

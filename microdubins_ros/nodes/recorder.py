@@ -18,6 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration as RosDuration
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -32,6 +33,7 @@ from microdubins_ros.bag.selection import TopicSelection
 from microdubins_ros.bag.writer import BagWriter, check_new_bag_folder
 
 NODE_NAME = "recorder"
+DRAIN_MAX = 5000     # messages taken per executor callback at most
 STATUS_TOPIC = "~/status"
 
 
@@ -95,14 +97,74 @@ class _Counter:
 
 
 class _TopicSink:
-    """The two-argument raw callback for one topic (a bound method, not a closure)."""
+    """The two-argument raw callback for one topic (a bound method, not a closure).
+
+    The executor hands over one message per callback, at a cost of tens of µs of Python per
+    dispatch; so after writing it the sink drains the subscription itself with
+    ``take_message`` (what the executor calls) until the queue is empty or ``DRAIN_MAX``
+    messages were taken (so timers and the stop flag are still served under a flood).
+    """
 
     def __init__(self, recorder: "Recorder", counter: _Counter) -> None:
         self.recorder = recorder
         self.counter = counter
+        self.subscription: Any = None      # set once created; None = no draining
 
     def __call__(self, data: bytes, info: dict[str, Any]) -> None:
-        self.recorder.on_message(self.counter, data, info)
+        if self.recorder.use_sim_time:
+            self.recorder.on_message(self.counter, data, info)
+            self._drain_slow()
+        else:
+            self._drain_fast(data, info)
+
+    def _drain_fast(self, data: bytes, info: dict[str, Any]) -> None:
+        """Wall-clock recording: log time = received timestamp; per message only the take,
+        two dict lookups and the writer call (pre-bound, no per-message allocation here)."""
+        counter = self.counter
+        sub = self.subscription
+        taken = 0
+        try:
+            write = self.recorder.writer.write
+            topic_id = counter.topic_id
+            if sub is None:
+                taken = 1
+                write(topic_id, data, info["received_timestamp"] or time.time_ns(),
+                      info["source_timestamp"] or 0)
+                return
+            handle = sub.handle
+            with handle:    # keeps the handle alive for the whole drain (one enter/exit)
+                take, msg_type = handle.take_message, sub.msg_type
+                while True:
+                    taken += 1
+                    write(topic_id, data, info["received_timestamp"] or time.time_ns(),
+                          info["source_timestamp"] or 0)
+                    if taken >= DRAIN_MAX:
+                        return
+                    got = take(msg_type, True)
+                    if got is None:
+                        return
+                    data, info = got
+        except (BagError, OSError) as exc:      # the failed message; the rest stay queued
+            counter.dropped += 1
+            self.recorder.write_failed(exc)
+        except InvalidHandle:                   # subscription destroyed (shutdown)
+            pass
+        finally:
+            counter.received += taken
+
+    def _drain_slow(self) -> None:
+        sub = self.subscription
+        if sub is None:
+            return
+        try:
+            with sub.handle:
+                for _ in range(DRAIN_MAX - 1):
+                    got = sub.handle.take_message(sub.msg_type, True)
+                    if got is None:
+                        return
+                    self.recorder.on_message(self.counter, got[0], got[1])
+        except InvalidHandle:
+            return
 
     def lost(self, info: Any) -> None:
         self.counter.lost += int(getattr(info, "total_count_change", 0))
@@ -214,6 +276,7 @@ class Recorder(Node):
         sub = self.create_subscription(
             cls, topic, sink, qos_to_rclpy(request), raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=sink.lost))
+        sink.subscription = sub
         self._raw_subs.append(sub)
         self.get_logger().info(
             f"subscribed to {topic} [{type_name}] {request.reliability}/{request.durability}")
@@ -234,9 +297,13 @@ class Recorder(Node):
             self.writer.write(counter.topic_id, data, log_time, source)
         except (BagError, OSError) as exc:
             counter.dropped += 1
-            if "write" not in self._warned:
-                self._warned.add("write")
-                self.get_logger().error(f"write failed: {exc}")
+            self.write_failed(exc)
+
+    def write_failed(self, exc: Exception) -> None:
+        """Log the first write error (each failed message is counted as dropped)."""
+        if "write" not in self._warned:
+            self._warned.add("write")
+            self.get_logger().error(f"write failed: {exc}")
 
     # ---- status and shutdown ------------------------------------------------------------
     def totals(self) -> tuple[int, int]:
