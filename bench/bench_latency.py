@@ -40,39 +40,43 @@ def run(p: int, goals: int, period: float) -> dict[str, float]:
     sup = threading.Thread(target=launcher.run, daemon=True)
     sup.start()
     client = StackClient("bench_latency")
-    arrivals: list[float] = []
-    client.node.create_subscription(MagneticField, "/field", lambda m: arrivals.append(time.perf_counter()),
-                                    qos.FIELD)
+    arrivals: list[tuple[int, int]] = []  # (source timestamp, received timestamp) [ns, CLOCK_REALTIME]
+    client.node.create_subscription(
+        MagneticField, "/field",
+        lambda m, info: arrivals.append((info["source_timestamp"], time.time_ns())), qos.FIELD)
     try:
         if not client.wait_ready(30):
             raise RuntimeError("stack did not come up")
         time.sleep(1.0)
         rng = np.random.default_rng(p)
-        lat, rejected = [], 0
+        lat, sent, rejected = [], [], 0
         for _ in range(goals):
             here = client.poses.xy[0]
             ang, dist = rng.uniform(0, 2 * np.pi), rng.uniform(2.0, 5.0)
             n0 = len(arrivals)
-            t0 = time.perf_counter()
+            t0 = time.time_ns()
             client.send_goal(here[0] + dist * np.cos(ang), here[1] + dist * np.sin(ang))
-            deadline = t0 + period
+            deadline = time.perf_counter() + period
             while len(arrivals) == n0 and time.perf_counter() < deadline:
                 time.sleep(0.0002)
             if len(arrivals) > n0:
-                lat.append(1e3 * (arrivals[n0] - t0))
+                lat.append(1e-6 * (arrivals[n0][1] - t0))
+                sent.append(1e-6 * (arrivals[n0][0] - t0))
             else:
                 rejected += 1
             left = deadline - time.perf_counter()
             if left > 0:
                 time.sleep(left)
-        a = np.array(lat)
+        a, b = np.array(lat), np.array(sent)
         pm = np.array([float(d["planning_ms"]) for d in client.diagnostics
                        if d.get("state") == "executing" and "planning_ms" in d])
         if os.environ.get("BENCH_VERBOSE"):
             print("worst latencies", np.sort(a)[-8:], "planner-side planning_ms worst", np.sort(pm)[-8:],
                   "median", np.median(pm))
         return {"p": p, "n": a.size, "rejected": rejected, "median_ms": float(np.median(a)),
-                "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+                "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max()),
+                "pub_median_ms": float(np.median(b)), "pub_p99_ms": float(np.percentile(b, 99)),
+                "pub_max_ms": float(b.max())}
     finally:
         client.close()
         launcher.request_stop()
@@ -86,10 +90,13 @@ def main() -> int:
     parser.add_argument("--p", type=int, nargs="+", default=[1, 2, 3, 4])
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    print(" p  goals  rejected  median[ms]  p99[ms]  max[ms]")
+    print("latency from goal publish to: first /field command received by this process | published by"
+          " the planner (DDS source timestamp)")
+    print(" p  goals  no-cmd  received: median  p99    max   | published: median  p99    max  [ms]")
     for p in args.p:
         r = run(p, args.goals, args.period)
-        print(f"{r['p']:2d}  {r['n']:5d}  {r['rejected']:8d}  {r['median_ms']:10.2f}  {r['p99_ms']:7.2f}  {r['max_ms']:7.2f}")
+        print(f"{r['p']:2d}  {r['n']:5d}  {r['rejected']:6d}  {r['median_ms']:16.2f} {r['p99_ms']:6.2f} {r['max_ms']:6.1f}"
+              f"   | {r['pub_median_ms']:17.2f} {r['pub_p99_ms']:6.2f} {r['pub_max_ms']:6.1f}")
     return 0
 
 

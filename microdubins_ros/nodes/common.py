@@ -1,6 +1,7 @@
 """Helpers shared by the nodes: typed parameter declaration, the robot fleet, node main()."""
 from __future__ import annotations
 
+import gc
 import math
 import sys
 from dataclasses import dataclass
@@ -102,6 +103,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     status = 0
     try:
         node = factory()
+        gc.freeze()  # start-up objects (rclpy, numpy, scipy) out of the collector: no 50 ms gen-2 pauses
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
