@@ -157,6 +157,7 @@ def launch_env(base: dict[str, str] | None = None) -> dict[str, str]:
     env = dict(os.environ if base is None else base)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
+    env["MICRODUBINS_PARENT_PID"] = str(os.getpid())  # nodes stop themselves if we die
     return env
 
 

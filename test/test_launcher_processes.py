@@ -75,3 +75,12 @@ def test_a_node_ignoring_sigint_is_killed_within_the_stop_timeout(tmp_path):
         assert code == 0 and time.monotonic() - t0 < 5.0
         assert not alive(pid)
         assert "SIGKILL" in stack.log()
+
+
+def test_nodes_stop_themselves_when_the_launcher_is_killed(tmp_path):
+    with Stack(stack_config(), tmp_path) as stack:
+        pids = [stack.node_pid("simulator"), stack.node_pid("planner")]
+        time.sleep(1.5)
+        os.killpg(stack.proc.pid, signal.SIGKILL)  # the launcher's own group: it cannot forward anything
+        stack.proc.wait(5)
+        assert wait_until(lambda: not any(alive(p) for p in pids), 5.0), [p for p in pids if alive(p)]

@@ -3,7 +3,11 @@ from __future__ import annotations
 
 import gc
 import math
+import os
+import signal
 import sys
+import threading
+import time
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -96,9 +100,30 @@ def to_stamp(t_ns: int, msg_stamp: Any) -> Any:
     return msg_stamp
 
 
+PARENT_ENV = "MICRODUBINS_PARENT_PID"
+
+
+def watch_parent(period: float = 0.5) -> None:
+    """If started by the launcher (``MICRODUBINS_PARENT_PID``), SIGINT ourselves when it dies.
+
+    A SIGKILLed launcher cannot forward signals; this keeps its nodes from living on as orphans.
+    """
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not parent.isdigit():
+        return
+
+    def loop() -> None:
+        while os.getppid() == int(parent):
+            time.sleep(period)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=loop, name="parent-watch", daemon=True).start()
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Standard main(): init, spin, clean shutdown on Ctrl-C / SIGTERM, exit status."""
     rclpy.init(args=list(args) if args is not None else sys.argv)
+    watch_parent()
     node = None
     status = 0
     try:

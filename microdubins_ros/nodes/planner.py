@@ -139,7 +139,6 @@ class Planner(Node):
         if len(self.rendezvous) < 2:
             response.success, response.message = False, "rendezvous needs at least two robots"
             return response
-        self.plan_count += 1
         gid = f"rendezvous-{self.get_clock().now().nanoseconds}"
         self.slot.put(Request("rendezvous", self.rendezvous, None, gid))
         names = ", ".join(self.fleet.names[j] for j in self.rendezvous)
