@@ -118,44 +118,136 @@ def sweep(n_poses: int, rates: list[float], seconds: float,
     return best, size
 
 
-def replay_timing(n: int) -> list[float]:
-    """|replayed gap - recorded gap| in ms for n messages with random 1-20 ms gaps."""
+def replay_bag(folder: Path, n: int, n_poses: int) -> list[float]:
+    """Write a bag of n PoseArray messages (``n_poses`` poses) with random 1-20 ms gaps;
+    returns the gaps in seconds."""
+    from geometry_msgs.msg import Pose, PoseArray
+    from rclpy.serialization import serialize_message
+    from microdubins_ros.bag.qos import QosProfile
+    from microdubins_ros.bag.writer import BagWriter
+    rng = random.Random(1)
+    gaps = [rng.uniform(0.001, 0.02) for _ in range(n - 1)]
+    with BagWriter(folder) as w:
+        t = w.add_topic("/bench", "geometry_msgs/msg/PoseArray", [QosProfile()])
+        stamp = 10**18
+        data = serialize_message(PoseArray(poses=[Pose() for _ in range(n_poses)]))
+        w.write(t, data, stamp, stamp)
+        for g in gaps:
+            stamp += int(g * 1e9)
+            w.write(t, data, stamp, stamp)
+    return gaps
+
+
+def replay_timing(n: int, n_poses: int = 0, realtime: int = 0) -> list[float]:
+    """|replayed gap - recorded gap| in ms, seen by a listener's DDS receive timestamps, for
+    n messages with random 1-20 ms gaps (PoseArray with ``n_poses`` poses: 0 = one 28 kB
+    chunk in all; 2000 = 112 kB each, a new 768 KiB chunk every 7 messages)."""
     import rclpy
     from geometry_msgs.msg import PoseArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.serialization import serialize_message
-    from microdubins_ros.bag.writer import BagWriter
-    from microdubins_ros.bag.qos import QosProfile
-    rng = random.Random(1)
-    gaps = [rng.uniform(0.001, 0.02) for _ in range(n - 1)]
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "r"
-        with BagWriter(bag) as w:
-            t = w.add_topic("/bench", "geometry_msgs/msg/PoseArray", [QosProfile()])
-            stamp = 10**18
-            data = serialize_message(PoseArray())
-            w.write(t, data, stamp, stamp)
-            for g in gaps:
-                stamp += int(g * 1e9)
-                w.write(t, data, stamp, stamp)
+        gaps = replay_bag(bag, n, n_poses)
         rclpy.init()
         node = rclpy.create_node("bench_listener")
         times: list[int] = []
         node.create_subscription(PoseArray, "/bench",
                                  lambda m, info: times.append(info["received_timestamp"]),
-                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+                                 raw=True)
         proc = subprocess.Popen([sys.executable, "-m", "microdubins_ros.cli", "replay", str(bag),
-                                 "--wait-for-subscribers"], env=ENV, stderr=subprocess.DEVNULL)
-        while proc.poll() is None or len(times) < n:
-            rclpy.spin_once(node, timeout_sec=0.01)
-            if proc.poll() is not None and len(times) < n:
-                for _ in range(50):
-                    rclpy.spin_once(node, timeout_sec=0.01)
-                break
-        node.destroy_node()
-        rclpy.try_shutdown()
+                                 "--wait-for-subscribers", "--realtime-priority",
+                                  str(realtime)], env=ENV, stderr=subprocess.DEVNULL)
+        try:
+            while proc.poll() is None or len(times) < n:
+                rclpy.spin_once(node, timeout_sec=0.01)
+                if proc.poll() is not None and len(times) < n:
+                    for _ in range(50):
+                        rclpy.spin_once(node, timeout_sec=0.01)
+                    break
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+            node.destroy_node()
+            rclpy.try_shutdown()
     recv = [(b - a) / 1e9 for a, b in zip(times, times[1:])]
     return [abs(r - g) * 1e3 for r, g in zip(recv, gaps)] if len(times) == n else []
+
+
+def player_lateness(n: int, n_poses: int, realtime: int = 0,
+                    read_ahead: bool = True) -> list[float]:
+    """The player loop alone (no DDS): ms between each message's due time and the moment
+    the loop hands it to publish, reading the bag through the read-ahead thread (or, with
+    ``read_ahead=False``, inline on the same thread, as the player did before)."""
+    from microdubins_ros.bag.playback import PlaybackClock, play, sleep_until
+    from microdubins_ros.bag.reader import BagReader
+    late: list[float] = []
+    now = time.perf_counter_ns
+    with tempfile.TemporaryDirectory() as tmp:
+        replay_bag(Path(tmp) / "r", n, n_poses)
+        with BagReader(Path(tmp) / "r") as bag:
+            clock = PlaybackClock(origin_ns=bag.start_ns)
+            if read_ahead:
+                play(bag.messages,
+                     lambda m: late.append((now() - clock.target_ns(m.log_time_ns)) / 1e6),
+                     lambda m: m.log_time_ns, clock, size=lambda m: len(m.data),
+                     realtime_priority=realtime, warn=print)
+            else:
+                clock.start()
+                for m in bag.messages():
+                    sleep_until(clock.target_ns(m.log_time_ns))
+                    late.append((now() - clock.target_ns(m.log_time_ns)) / 1e6)
+    return late
+
+
+def percentiles(values: list[float]) -> str:
+    spread = sorted(values)
+    p = lambda q: spread[min(len(spread) - 1, int(q * len(spread)))]  # noqa: E731
+    return f"p50 {p(0.5):.3f} ms, p99 {p(0.99):.3f} ms, max {spread[-1]:.3f} ms"
+
+
+class StallWatch:
+    """Context for timing numbers: a child process that sleeps 1 ms at a time and counts
+    wake-ups later than 0.5 / 1 ms (CPU contention, vCPU steal) while a case runs."""
+
+    SCRIPT = r'''
+import sys, time
+n = time.perf_counter_ns
+late = [0, 0]
+wakes = 0
+end = n() + int(float(sys.argv[1]) * 1e9)
+try:
+    while n() < end:
+        t = n(); time.sleep(0.001); d = n() - t - 1_000_000; wakes += 1
+        late[0] += d > 500_000; late[1] += d > 1_000_000
+except KeyboardInterrupt:
+    pass
+print(wakes, late[0], late[1], flush=True)
+'''
+
+    def __init__(self, seconds: float = 600.0) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-c", self.SCRIPT, str(seconds)],
+                                     stdout=subprocess.PIPE, text=True)
+        self.t0 = time.monotonic()
+        self.result = ""
+
+    def stop(self) -> None:
+        self.proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = self.proc.communicate(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        self.result = out
+
+    def report(self) -> str:
+        parts = self.result.split()
+        if len(parts) != 3:
+            return "stall watch: no result"
+        wakes, late05, late1 = (int(x) for x in parts)
+        return (f"meanwhile a 1 ms sleep loop woke >0.5 ms late {late05}x and >1 ms late "
+                f"{late1}x in {wakes} sleeps")
 
 
 def main() -> None:
@@ -170,6 +262,8 @@ def main() -> None:
                         help="small case: publish in bursts every this many ms (0: steady)")
     parser.add_argument("--qos-depth", type=int, default=QOS_DEPTH,
                         help="recorder qos_depth (default: the recorder's default, 1000)")
+    parser.add_argument("--realtime-priority", type=int, default=0, metavar="P",
+                        help="replay: also measure with the player under SCHED_FIFO P")
     args = parser.parse_args()
     globals()["QOS_DEPTH"] = args.qos_depth
     secs = 2.0 if args.quick else 5.0
@@ -188,13 +282,25 @@ def main() -> None:
               f"{bare_large * mb:.0f} MB/s; ratio {large_rate / bare_large:.2f}")
     if "replay" not in args.cases:
         return
-    print("replay timing (500 messages, random 1-20 ms gaps, rate 1):")
-    spread = sorted(replay_timing(500))
-    if spread:
-        p = lambda q: spread[min(len(spread) - 1, int(q * len(spread)))]  # noqa: E731
-        print(f"  |gap error| p50 {p(0.5):.3f} ms, p99 {p(0.99):.3f} ms, max {spread[-1]:.3f} ms")
-    else:
-        print("  listener missed messages")
+    for n_poses, label in [(0, "empty PoseArray, one chunk"),
+                           (2000, "112 kB PoseArray, a new chunk every 7 messages")]:
+        print(f"replay timing (500 messages, {label}, random 1-20 ms gaps, rate 1):")
+        for rt in ([0, args.realtime_priority] if args.realtime_priority else [0]):
+            how = f"--realtime-priority {rt}" if rt else "default scheduling"
+            stalls = StallWatch()
+            spread = replay_timing(500, n_poses, rt)
+            late = player_lateness(500, n_poses, rt)
+            stalls.stop()
+            print(f"  {how}: listener |gap error| {percentiles(spread)}" if spread
+                  else f"  {how}: listener missed messages")
+            print(f"  {how}: player loop alone (no DDS), publish lateness {percentiles(late)}")
+            print(f"  ({stalls.report()})")
+        if n_poses:
+            late = player_lateness(500, n_poses, args.realtime_priority, read_ahead=False)
+            how = f"--realtime-priority {args.realtime_priority}, " \
+                if args.realtime_priority else ""
+            print(f"  {how}player loop alone, NO read-ahead (reading inline, as before): "
+                  f"publish lateness {percentiles(late)}")
 
 
 if __name__ == "__main__":

@@ -1,21 +1,44 @@
-"""Replay timing without ROS: map bag log times to monotonic wall times at a rate, and back."""
+"""Replay timing without ROS: bag log times mapped to monotonic wall times (integer ns) at a
+rate, an accurate sleep, and a read-ahead thread so the publishing loop never parses.
+
+Timing: :func:`sleep_until` sleeps in slices until ``spin_ns`` (0.5 ms) before the deadline,
+then busy-waits on ``time.perf_counter_ns`` (``time.sleep`` alone overshoots by 0.05-1 ms).
+
+Reading: :class:`ReadAhead` iterates the bag in a background thread into a buffer bounded
+by message count and bytes. Parsing a new MCAP chunk (decompression plus record parsing in
+Python) takes milliseconds; done on the publishing thread it delayed the next publish by
+that much. Because both threads share the GIL, :func:`fine_gil_switching` lowers the
+interpreter's switch interval while playing, so the publisher gets the GIL back within
+~0.1 ms when it wakes up while the reader is parsing.
+"""
 from __future__ import annotations
 
+import os
+import sys
+import threading
 import time
+from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Generic, Iterable, Iterator, TypeVar
 
-SPIN_S = 0.002     # busy-wait the last 2 ms: time.sleep alone overshoots by ~0.1-1 ms
+SPIN_NS = 500_000          # busy-wait the last 0.5 ms
+SLICE_NS = 10_000_000      # coarse sleeps at most 10 ms (the `between` hook runs each slice)
+SWITCH_INTERVAL_S = 0.0001  # GIL switch interval while playing (CPython default: 5 ms)
+
+T = TypeVar("T")
 
 
 @dataclass
 class PlaybackClock:
-    """Bag time ``origin_ns`` plays at wall time ``start()``; ``rate`` scales every gap."""
+    """Bag time ``origin_ns`` plays at wall time ``start()``; ``rate`` scales every gap.
+
+    All times are integer nanoseconds of ``now_ns`` (``time.perf_counter_ns``)."""
 
     origin_ns: int
     rate: float = 1.0
-    now: Callable[[], float] = time.perf_counter
-    _wall0: float = field(default=0.0, init=False)
+    now_ns: Callable[[], int] = time.perf_counter_ns
+    _wall0: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
         if not self.rate > 0:
@@ -23,30 +46,222 @@ class PlaybackClock:
 
     def start(self) -> None:
         """Start (or restart, when looping) playback at the current wall time."""
-        self._wall0 = self.now()
+        self._wall0 = self.now_ns()
 
-    def target(self, log_time_ns: int) -> float:
-        """Wall time (same clock as ``now``) at which a message of this log time is due."""
-        return self._wall0 + (log_time_ns - self.origin_ns) / 1e9 / self.rate
+    def target_ns(self, log_time_ns: int) -> int:
+        """Wall time (``now_ns`` clock) at which a message of this log time is due."""
+        offset = log_time_ns - self.origin_ns
+        return self._wall0 + (offset if self.rate == 1.0 else int(offset / self.rate))
 
     def bag_time_ns(self) -> int:
         """The bag time that corresponds to now (for /clock)."""
-        return self.origin_ns + int((self.now() - self._wall0) * self.rate * 1e9)
+        elapsed = self.now_ns() - self._wall0
+        return self.origin_ns + (elapsed if self.rate == 1.0 else int(elapsed * self.rate))
 
 
-def sleep_until(deadline: float, now: Callable[[], float] = time.perf_counter,
-                between: Callable[[], None] | None = None, slice_s: float = 0.01) -> None:
-    """Sleep until ``deadline`` (coarse sleeps, then a short spin); ``between`` runs each slice."""
+def sleep_until(deadline_ns: int, now_ns: Callable[[], int] = time.perf_counter_ns,
+                between: Callable[[], None] | None = None, spin_ns: int = SPIN_NS,
+                slice_ns: int = SLICE_NS, sleep: Callable[[float], None] = time.sleep) -> None:
+    """Sleep until ``deadline_ns``: coarse sleeps (``between`` runs before each) until
+    ``spin_ns`` before it, then a busy-wait on ``now_ns``."""
     while True:
-        remaining = deadline - now()
+        remaining = deadline_ns - now_ns()
         if remaining <= 0:
             return
-        if between is not None:
-            between()
-            remaining = deadline - now()
-        if remaining > SPIN_S:
-            time.sleep(min(slice_s, remaining - SPIN_S))
-        elif remaining > 0:
-            while now() < deadline:
-                pass
-            return
+        if remaining > spin_ns:
+            if between is not None:
+                between()
+                remaining = deadline_ns - now_ns()
+            if remaining > spin_ns:
+                sleep(min(slice_ns, remaining - spin_ns) / 1e9)
+                continue
+        while now_ns() < deadline_ns:
+            pass
+        return
+
+
+@contextmanager
+def fine_gil_switching(interval_s: float = SWITCH_INTERVAL_S) -> Iterator[None]:
+    """Lower ``sys.setswitchinterval`` for the block (restored after)."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(min(old, interval_s))
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
+@contextmanager
+def realtime_thread(priority: int, warn: Callable[[str], None] | None = None) -> Iterator[bool]:
+    """Run the calling thread under SCHED_FIFO ``priority`` (1-99) for the block, so other
+    processes cannot preempt the publishing loop; threads started earlier keep their policy.
+    Needs CAP_SYS_NICE (or an rtprio limit); without it ``warn`` is told and nothing changes.
+    Yields whether it is in effect. ``priority`` 0 = off."""
+    if not priority:
+        yield False
+        return
+    try:
+        old_policy, old_param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError, ValueError) as exc:
+        if warn is not None:
+            warn(f"cannot use real-time priority {priority}: {exc}")
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        try:
+            os.sched_setscheduler(0, old_policy, old_param)
+        except OSError:
+            pass
+
+
+class PassEnd:
+    """Marker yielded by :class:`ReadAhead` after each complete pass over the source."""
+
+    def __repr__(self) -> str:
+        return "PASS_END"
+
+
+PASS_END = PassEnd()
+
+
+class ReadAhead(Generic[T]):
+    """Iterate ``source()`` in a daemon thread, ahead of the consumer.
+
+    The buffer holds at most ``max_items`` items and (beyond the first item) ``max_bytes``
+    bytes as counted by ``size``. With ``loop`` the source is read again and again; each
+    pass ends with :data:`PASS_END`. An exception in the thread is raised by :meth:`get`.
+    Use as a context manager (or call :meth:`close`) so the thread always stops.
+    """
+
+    def __init__(self, source: Callable[[], Iterable[T]], *, loop: bool = False,
+                 max_items: int = 20_000, max_bytes: int = 64 << 20,
+                 size: Callable[[T], int] = lambda item: 0) -> None:
+        self._source = source
+        self._loop = loop
+        self._max_items = max(1, max_items)
+        self._max_bytes = max_bytes
+        self._size = size
+        self._buffer: deque[tuple[T | PassEnd, int]] = deque()
+        self._bytes = 0
+        self._cond = threading.Condition()
+        self._finished = False
+        self._error: BaseException | None = None
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="bag-read-ahead", daemon=True)
+        self._thread.start()
+
+    def __enter__(self) -> "ReadAhead[T]":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _full(self) -> bool:
+        return bool(self._buffer) and (len(self._buffer) >= self._max_items
+                                       or self._bytes >= self._max_bytes)
+
+    def _low(self) -> bool:
+        return (len(self._buffer) <= self._max_items // 2
+                and self._bytes <= self._max_bytes // 2)
+
+    def _put(self, item: T | PassEnd, nbytes: int) -> bool:
+        with self._cond:
+            if self._full():          # full: wait until half empty, then refill in one go
+                while not self._low() and not self._stop:
+                    self._cond.wait()
+            if self._stop:
+                return False
+            self._buffer.append((item, nbytes))
+            self._bytes += nbytes
+            self._cond.notify_all()
+            return True
+
+    def _run(self) -> None:
+        size = self._size
+        try:
+            while True:
+                for item in self._source():
+                    if not self._put(item, size(item)):
+                        return
+                if not self._put(PASS_END, 0) or not self._loop:
+                    return
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
+            with self._cond:
+                self._error = exc
+        finally:
+            with self._cond:
+                self._finished = True
+                self._cond.notify_all()
+
+    def get(self) -> T | PassEnd | None:
+        """The next item, :data:`PASS_END`, or None when the source is exhausted."""
+        with self._cond:
+            while not self._buffer:
+                if self._finished:
+                    if self._error is not None:
+                        raise self._error
+                    return None
+                self._cond.wait()
+            item, nbytes = self._buffer.popleft()
+            self._bytes -= nbytes
+            if self._low() or not self._buffer:
+                self._cond.notify_all()
+            return item
+
+    def __iter__(self) -> Iterator[T | PassEnd]:
+        while True:
+            item = self.get()
+            if item is None:
+                return
+            yield item
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop the thread (it finishes the item it is reading) and wait for it."""
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+
+
+def play(messages: Callable[[], Iterable[T]], publish: Callable[[T], None],
+         log_time: Callable[[T], int], clock: PlaybackClock, *, loop: bool = False,
+         between: Callable[[], None] | None = None, on_pass: Callable[[], None] | None = None,
+         max_items: int = 20_000, max_bytes: int = 64 << 20,
+         size: Callable[[T], int] = lambda item: 0, realtime_priority: int = 0,
+         warn: Callable[[str], None] | None = None) -> int:
+    """Publish every item of ``messages()`` at ``clock.target_ns(log_time(item))``; returns
+    how many. A :class:`ReadAhead` thread reads; this thread only sleeps and publishes.
+    ``between`` runs during sleeps and before each publish (the /clock publisher);
+    ``on_pass`` after each (re)start of the clock. With ``loop`` it plays until interrupted
+    (or a pass turns out empty). ``realtime_priority`` > 0 runs this thread (not the reader)
+    under SCHED_FIFO, see :func:`realtime_thread`."""
+    played = 0
+    with fine_gil_switching(), ReadAhead(messages, loop=loop, max_items=max_items,
+                                         max_bytes=max_bytes, size=size) as source, \
+            realtime_thread(realtime_priority, warn):
+        item = source.get()        # the clock starts once the first item is at hand
+        clock.start()
+        if on_pass is not None:
+            on_pass()
+        pass_start = 0
+        while item is not None:
+            if item is PASS_END:
+                if not loop or played == pass_start:
+                    break
+                pass_start = played
+                item = source.get()
+                clock.start()
+                if on_pass is not None:
+                    on_pass()
+                continue
+            sleep_until(clock.target_ns(log_time(item)), between=between)  # type: ignore[arg-type]
+            if between is not None:
+                between()
+            publish(item)          # type: ignore[arg-type]
+            played += 1
+            item = source.get()
+    return played

@@ -22,12 +22,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from microdubins_ros.bag.errors import BagError
-from microdubins_ros.bag.playback import PlaybackClock, sleep_until
+from microdubins_ros.bag.playback import PlaybackClock, play
 from microdubins_ros.bag.qos import playback_profile
-from microdubins_ros.bag.reader import BagReader
+from microdubins_ros.bag.reader import BagReader, RawMessage
 
 CLOCK_TOPIC = "/clock"
 SETTLE_S = 0.25
+READ_AHEAD_MESSAGES = 20_000      # read-ahead buffer bounds (whichever is reached first)
+READ_AHEAD_BYTES = 64 << 20
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,6 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="give up waiting for subscribers after S s (exit 2)")
     parser.add_argument("--match-timeout", type=float, default=3.0, metavar="S",
                         help="longest wait for known subscribers to match (default 3 s)")
+    parser.add_argument("--realtime-priority", type=int, default=0, metavar="P",
+                        help="run the publishing loop under SCHED_FIFO priority P (1-99; needs "
+                             "CAP_SYS_NICE): other processes then cannot delay it (default 0: "
+                             "off)")
     parser.add_argument("--discovery-wait", type=float, default=3.0, metavar="S",
                         help="time given to DDS discovery before the first message "
                              "(default 3 s; skipped with --wait-for-subscribers)")
@@ -69,6 +75,8 @@ def _validate(args: argparse.Namespace) -> None:
         raise ValueError("--start-offset and --delay must be >= 0")
     if args.clock is not None and not args.clock > 0:
         raise ValueError("--clock rate must be > 0")
+    if not 0 <= args.realtime_priority <= 99:
+        raise ValueError("--realtime-priority must be 0..99")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -175,29 +183,34 @@ def _wait_for_matching(node: Any, outs: dict[str, _Out], timeout: float,
 
 def _loop(bag: BagReader, outs: dict[str, _Out], clock_pub: Any,
           args: argparse.Namespace) -> int:
+    """Publish every message at its due time (:func:`~microdubins_ros.bag.playback.play`:
+    a read-ahead thread reads and parses the bag; this thread only sleeps and publishes)."""
     from rosgraph_msgs.msg import Clock
     start_ns = bag.start_ns + int(args.start_offset * 1e9)
     clock = PlaybackClock(origin_ns=start_ns, rate=args.rate)
-    period = 1.0 / args.clock if args.clock else 0.0
-    next_tick = [0.0]
+    period_ns = int(1e9 / args.clock) if args.clock else 0
+    next_tick = [0]
+    publishers = {name: out.publisher.publish for name, out in outs.items()}
+    topics = list(outs)
 
     def tick() -> None:
-        if clock_pub is None or clock.now() < next_tick[0]:
+        if clock.now_ns() < next_tick[0]:
             return
         ns = clock.bag_time_ns()
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
         clock_pub.publish(msg)
-        next_tick[0] = clock.now() + period
+        next_tick[0] = clock.now_ns() + period_ns
 
-    played = 0
-    while True:
-        clock.start()
-        next_tick[0] = 0.0
-        for message in bag.messages(topics=list(outs), start_ns=start_ns):
-            sleep_until(clock.target(message.log_time_ns), between=tick)
-            tick()
-            outs[message.topic].publisher.publish(message.data)
-            played += 1
-        if not args.loop:
-            return played
+    def restart() -> None:
+        next_tick[0] = 0
+
+    def publish(message: RawMessage) -> None:
+        publishers[message.topic](message.data)
+
+    return play(lambda: bag.messages(topics=topics, start_ns=start_ns), publish,
+                lambda m: m.log_time_ns, clock, loop=args.loop,
+                between=tick if clock_pub is not None else None, on_pass=restart,
+                max_items=READ_AHEAD_MESSAGES, max_bytes=READ_AHEAD_BYTES,
+                size=lambda m: len(m.data), realtime_priority=args.realtime_priority,
+                warn=lambda text: print(f"replay: warning: {text}", file=sys.stderr))
