@@ -5,6 +5,7 @@ import sys
 
 import pytest
 
+from microdubins_ros.nodes.client import StackClient
 from stack_helpers import ROOT, Stack, stack_config, stack_env
 
 
@@ -16,6 +17,8 @@ def microdubins(*args, timeout=60):
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
     with Stack(stack_config(), tmp_path_factory.mktemp("cli")) as st:
+        with StackClient("test_cli_ready") as client:  # both nodes up before any tool runs
+            assert client.wait_ready(30), st.log()
         yield st
 
 
@@ -45,6 +48,8 @@ def test_goal_wait_exits_0_on_arrival_and_1_on_failure(stack):
     assert r.returncode == 1 and json.loads(r.stdout)["state"] == "failed", r
     r = microdubins("goal", "1", "1", "--robot", "robot1", "--wait", "--timeout", "30")
     assert r.returncode == 0, r
+    r = microdubins("goal", "1", "1", "--robot", "ghost", "--wait", "--timeout", "30")
+    assert r.returncode == 1 and "unknown robot 'ghost'" in r.stderr, r
 
 
 def test_rendezvous_request_needs_two_robots(stack):
@@ -53,14 +58,14 @@ def test_rendezvous_request_needs_two_robots(stack):
 
 
 def test_topics_lists_names_and_types(stack):
-    r = microdubins("topics")
+    r = microdubins("topics", "--wait", "3")
     assert r.returncode == 0, r
     lines = set(r.stdout.splitlines())
     for line in ["/clock [rosgraph_msgs/msg/Clock]", "/robots/poses [geometry_msgs/msg/PoseArray]",
                  "/field [sensor_msgs/msg/MagneticField]", "/diagnostics [diagnostic_msgs/msg/DiagnosticArray]",
                  "/goal_pose [geometry_msgs/msg/PoseStamped]", "/robot1/pose [geometry_msgs/msg/PoseStamped]",
                  "/plan [nav_msgs/msg/Path]"]:
-        assert line in lines, r.stdout
+        assert line in lines, (r.stdout, stack.log()[-2000:])
 
 
 def test_echo_once_prints_yaml(stack):

@@ -53,6 +53,13 @@ def test_nan_and_unreachable_goals_are_reported_and_the_node_keeps_serving(stack
     assert stack.node_pid("planner") == planner and alive(planner)
 
 
+def test_clicked_point_is_a_goal_for_the_active_robot(stack, client):
+    gid = client.send_point(-1.5, 2.5)
+    v = client.verdict(gid, 30)
+    assert v is not None and v["state"] == "arrived" and v["robot"] == "robot1", v
+    assert math.hypot(*(client.poses.xy[0] - [-1.5, 2.5])) < 1e-6
+
+
 def test_new_goal_preempts_the_running_one(stack, client):
     a = client.send_goal(-4.0, 4.0)
     va = state_of(client, a, "executing")

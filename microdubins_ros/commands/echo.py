@@ -62,6 +62,8 @@ def _scalar(v: Any, max_items: int) -> str:
         return repr(v) if v == "" or v.strip() != v or ":" in v else v
     if isinstance(v, float):
         return repr(v)
+    if isinstance(v, bytes):  # byte / uint8 fields (e.g. DiagnosticStatus.level) as numbers
+        return str(v[0]) if len(v) == 1 else "[" + ", ".join(str(b) for b in v) + "]"
     return str(v)
 
 

@@ -27,7 +27,11 @@ def run(args: argparse.Namespace) -> int:
         if not client.wait_ready(min(args.timeout, 20.0)):
             print("microdubins goal: no planner/simulator found", file=sys.stderr)
             return 1
-        gid = client.send_goal(args.x, args.y, args.robot)
+        try:
+            gid = client.send_goal(args.x, args.y, args.robot)
+        except LookupError as exc:
+            print(f"microdubins goal: {exc}", file=sys.stderr)
+            return 1
         print(f"goal ({args.x:g}, {args.y:g}) sent, goal_id {gid}", file=sys.stderr)
         if not args.wait:
             return 0

@@ -7,8 +7,8 @@ from ..nodes.tool_args import positive_float, ros_env
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--wait", type=positive_float, default=1.5,
-                        help="seconds of discovery before listing (default 1.5)")
+    parser.add_argument("--wait", type=positive_float, default=2.0,
+                        help="seconds of discovery before listing (default 2)")
     parser.add_argument("--no-types", action="store_true", help="names only")
 
 

@@ -142,7 +142,10 @@ class StackClient:
         return self._last
 
     def send_goal(self, x: float, y: float, robot: str | None = None, frame_id: str = "map") -> str:
-        """Publish a goal (PoseStamped on /goal_pose, or PointStamped on /<robot>/goal); its goal_id."""
+        """Publish a goal (PoseStamped on /goal_pose, or PointStamped on /<robot>/goal); its goal_id.
+
+        Raises LookupError if no planner subscribes to /<robot>/goal within 5 s.
+        """
         t = self._stamp()
         if robot is None:
             msg = PoseStamped()
@@ -158,9 +161,20 @@ class StackClient:
                 while self._robot_pubs[robot].get_subscription_count() == 0 and time.monotonic() < deadline:
                     time.sleep(0.02)
             pub = self._robot_pubs[robot]
+            if pub.get_subscription_count() == 0:
+                raise LookupError(f"nobody subscribes to /{robot}/goal: unknown robot {robot!r}?")
         to_stamp(t, msg.header.stamp)
         msg.header.frame_id = frame_id
         pub.publish(msg)
+        return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+
+    def send_point(self, x: float, y: float, frame_id: str = "map") -> str:
+        """Publish a PointStamped on /clicked_point (RViz "Publish Point"); its goal_id."""
+        msg = PointStamped()
+        msg.point.x, msg.point.y = float(x), float(y)
+        to_stamp(self._stamp(), msg.header.stamp)
+        msg.header.frame_id = frame_id
+        self.point_pub.publish(msg)
         return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
 
     def call(self, service: str, kind=Trigger, data: bool | None = None, timeout: float = 10.0):
