@@ -45,7 +45,9 @@ def test_single_robot_goal_is_reached_exactly_at_T(tmp_path):
 
 def test_two_robot_rendezvous_meets_within_1e_6_R(tmp_path):
     robots = [("robot1", 0.0, 0.0, 0.0), ("robot2", 7.0, 0.0, math.pi / 3)]
-    cfg = stack_config(robots, planner={"active_robot": "robot1"})
+    # the paper's angles given directly as alpha (robot_alpha overrides robot_yaw)
+    cfg = stack_config(robots, planner={"active_robot": "robot1"}, robot_alpha=[0.0, math.pi / 3],
+                       robot_yaw=[0.0, 0.0])
     with Stack(cfg, tmp_path) as stack, StackClient("test_rendezvous") as client:
         assert client.wait_ready(30), stack.log()
         resp = client.call("/rendezvous")
@@ -61,3 +63,11 @@ def test_two_robot_rendezvous_meets_within_1e_6_R(tmp_path):
         assert np.hypot(xy[0, 0] - float(v["target_x"]), xy[0, 1] - float(v["target_y"])) < 1e-6 * R
         # both robots moved (neither sat still while the other came to it)
         assert np.hypot(*xy[0]) > 1.0 and np.hypot(*(xy[1] - [7.0, 0.0])) > 1.0
+        # a goal for the second robot by name (/robot2/goal): it, not robot1, ends on the goal
+        gid = client.send_goal(5.0, 9.0, robot="robot2")
+        v = client.verdict(gid, 30)
+        assert v is not None and v["state"] == "arrived" and v["robot"] == "robot2", v
+        t_end = round(float(v["t_end"]) * S)
+        assert client.wait_for(lambda: client.poses.stamp_ns > t_end, 5)
+        assert np.hypot(*(client.poses.xy[1] - [5.0, 9.0])) < 1e-6 * R
+        assert np.hypot(*(client.poses.xy[0] - [5.0, 9.0])) > 1e-3  # robot1 moved along, elsewhere

@@ -16,6 +16,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from ..model import alpha_from_yaw
 
@@ -79,13 +80,18 @@ def declare_fleet(node: Node) -> Fleet:
     y = _column("robot_y", declare(node, "robot_y", [0.0], "Initial y of each robot [m]."), n)
     yaw = _column("robot_yaw", declare(node, "robot_yaw", [-0.5 * math.pi],
                                        "Initial REP 103 heading of each robot [rad]; alpha = yaw + pi/2."), n)
+    alpha_given = node.declare_parameter(
+        "robot_alpha", Parameter.Type.DOUBLE_ARRAY,
+        ParameterDescriptor(description="Optional: initial paper angle alpha of each robot [rad]; "
+                                        "overrides robot_yaw when set.")).value
     radius = _column("robot_radius", declare(node, "robot_radius", [1.0],
                                              "Turning radius R of each robot [m], > 0 (one value = all)."), n)
     qm = _column("robot_charge_to_mass", declare(node, "robot_charge_to_mass", [1.0],
                                                  "Charge-to-mass ratio q/m of each robot [C/kg], > 0."), n)
     if np.any(radius <= 0) or np.any(qm <= 0):
         raise ValueError("robot_radius and robot_charge_to_mass must be > 0")
-    initial = np.stack([x, y, np.asarray(alpha_from_yaw(yaw))], axis=-1)
+    alpha = _column("robot_alpha", alpha_given, n) if alpha_given is not None else alpha_from_yaw(yaw)
+    initial = np.stack([x, y, np.asarray(alpha)], axis=-1)
     return Fleet(list(names), initial, radius, qm)
 
 
