@@ -12,6 +12,9 @@ import yaml
 
 INFINITE_SEC = 9223372036
 INFINITE_NSEC = 854775807
+# Foxy-era bags store each rmw's own "infinite" (rosbag2 translates them on read too):
+# Fast DDS {0x7FFFFFFF s, 0xFFFFFFFF ns}, Connext {0x7FFFFFFF s, 0x7FFFFFFF ns}.
+FOXY_INFINITE = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF)}
 
 # rmw enum values (v8 metadata stores these integers; v9 stores the names).
 HISTORY = ("system_default", "keep_last", "keep_all", "unknown")
@@ -77,7 +80,12 @@ def _policy(value: Any, names: Sequence[str]) -> str:
 def _duration(value: Any) -> Duration:
     if not isinstance(value, dict):
         return Duration()
-    return Duration(int(value.get("sec", INFINITE_SEC)), int(value.get("nsec", INFINITE_NSEC)))
+    sec, nsec = int(value.get("sec", INFINITE_SEC)), int(value.get("nsec", INFINITE_NSEC))
+    if (sec, nsec) in FOXY_INFINITE:
+        return Duration()
+    if nsec >= 1_000_000_000:     # not normalized (only seen in the Foxy values above)
+        sec, nsec = sec + nsec // 1_000_000_000, nsec % 1_000_000_000
+    return Duration(sec, nsec)
 
 
 def profile_from_dict(data: dict[str, Any]) -> QosProfile:

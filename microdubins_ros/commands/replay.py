@@ -89,14 +89,27 @@ def run(args: argparse.Namespace) -> int:
         bag.close()
 
 
+def _absolute(name: str) -> str:
+    return name if name.startswith("/") else "/" + name
+
+
 def _topics_to_play(bag: BagReader, args: argparse.Namespace) -> list[str]:
-    names = list(bag.topics) if args.topics is None else [
-        t if t.startswith("/") else "/" + t for t in args.topics]
-    missing = [t for t in names if t not in bag.topics]
-    if missing:
-        raise BagError(f"topic not in bag: {missing[0]}")
+    """Bag topic names to replay. Old rosbag2 bags may store relative names (``chatter``);
+    ``--topics`` matches them with or without the leading slash."""
+    if args.topics is None:
+        names = list(bag.topics)
+    else:
+        by_absolute = {_absolute(t): t for t in bag.topics}
+        names = []
+        for wanted in args.topics:
+            if wanted in bag.topics:
+                names.append(wanted)
+            elif _absolute(wanted) in by_absolute:
+                names.append(by_absolute[_absolute(wanted)])
+            else:
+                raise BagError(f"topic not in bag: {_absolute(wanted)}")
     if args.clock is not None:
-        names = [t for t in names if t != CLOCK_TOPIC]
+        names = [t for t in names if _absolute(t) != CLOCK_TOPIC]
     return names
 
 
@@ -151,10 +164,11 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
 
 def _wait_for_subscribers(node: Any, outs: dict[str, _Out], topics: list[str],
                           timeout: float) -> None:
-    wanted = [t if t.startswith("/") else "/" + t for t in topics] or list(outs)
-    unknown = [t for t in wanted if t not in outs]
+    by_absolute = {_absolute(t): t for t in outs}
+    unknown = [_absolute(t) for t in topics if _absolute(t) not in by_absolute]
     if unknown:
         raise BagError(f"--wait-for-subscribers: {unknown[0]} is not replayed")
+    wanted = [by_absolute[_absolute(t)] for t in topics] or list(outs)
     deadline = time.monotonic() + timeout
     while True:
         waiting = [t for t in wanted if outs[t].publisher.get_subscription_count() == 0]
@@ -173,7 +187,7 @@ def _wait_for_matching(node: Any, outs: dict[str, _Out], timeout: float,
     while True:
         elapsed = time.monotonic() - start
         pending = [t for t, o in outs.items()
-                   if o.publisher.get_subscription_count() < node.count_subscribers(t)]
+                   if o.publisher.get_subscription_count() < node.count_subscribers(_absolute(t))]
         if (not pending and elapsed >= discovery) or elapsed >= max(timeout, discovery):
             break
         time.sleep(0.02)

@@ -75,12 +75,37 @@ def qos_to_rclpy(profile: QosProfile) -> QoSProfile:
         avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
 
 
+_SRV_PARTS = ("_Event", "_Request", "_Response")
+_ACTION_PARTS = {"_FeedbackMessage": ("FeedbackMessage",),
+                 "_SendGoal_Event": ("SendGoalService", "Event"),
+                 "_GetResult_Event": ("GetResultService", "Event")}
+
+
 def message_class(type_name: str) -> type:
-    """Import the Python class of ``pkg/msg/Type``; ImportError/AttributeError if absent."""
+    """Import the Python class of a topic type; ImportError/AttributeError if absent.
+
+    Understands ``pkg/msg/Type``, the pre-Foxy ``pkg/Type``, service types as rosbag2
+    Jazzy records service events (``pkg/srv/Name_Event``, also ``_Request``/``_Response``:
+    rclpy's ``pkg.srv.Name.Event``) and the action topic types ``pkg/action/Name_...``."""
     parts = type_name.split("/")
-    if len(parts) != 3:
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(parts):
         raise ImportError(f"not a pkg/msg/Type name: {type_name}")
-    return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
+    package, kind, name = parts
+    module = importlib.import_module(f"{package}.{kind}")
+    if kind == "srv":
+        for suffix in _SRV_PARTS:
+            if name.endswith(suffix) and not hasattr(module, name):
+                return getattr(getattr(module, name[:-len(suffix)]), suffix[1:])
+    if kind == "action":
+        for suffix, path in _ACTION_PARTS.items():
+            if name.endswith(suffix) and not hasattr(module, name):
+                cls = getattr(getattr(module, name[:-len(suffix)]), "Impl")
+                for attr in path:
+                    cls = getattr(cls, attr)
+                return cls
+    return getattr(module, name)
 
 
 def default_bag_name() -> str:
