@@ -13,6 +13,7 @@ reach for small p) produce no command and are counted separately.
 from __future__ import annotations
 
 import argparse
+import sys
 import copy
 import os
 import threading
@@ -35,7 +36,7 @@ def run(p: int, goals: int, period: float) -> dict[str, float]:
     cfg = copy.deepcopy(yaml.safe_load(bundled_config().read_text()))
     cfg["simulator"]["ros__parameters"]["real_time_factor"] = 1.0
     cfg["planner"]["ros__parameters"].update({"p": p, "command_lead_time": 0.05, "closed_loop": False})
-    launcher = Launcher(parse_config(cfg, "bench"), out=io.StringIO())
+    launcher = Launcher(parse_config(cfg, "bench"), out=(sys.stderr if os.environ.get("BENCH_VERBOSE") else io.StringIO()))
     launcher.start()
     sup = threading.Thread(target=launcher.run, daemon=True)
     sup.start()

@@ -318,6 +318,8 @@ class Planner(Node):
                                         if k in ("goal_id", "T", "final_error")) + (f": {reason}" if reason else "")
         if state == "failed":
             self.get_logger().error(text)
+        elif state == "planning":  # on the goal-to-command path: no stdout + /rosout cost
+            self.get_logger().debug(text)
         else:
             self.get_logger().info(text)
         self._publish_status()
