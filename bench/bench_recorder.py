@@ -82,6 +82,20 @@ def record_case(n_poses: int, rate: float, count: int,
     return int(out[0]), recorded, float(out[1]), int(out[2])
 
 
+def writer_loop(size: int, count: int) -> float:
+    """Messages per second of our BagWriter.write (the recorder's per-message file work)."""
+    from microdubins_ros.bag.qos import QosProfile
+    from microdubins_ros.bag.writer import BagWriter
+    data = bytes(size)
+    with tempfile.TemporaryDirectory() as tmp:
+        with BagWriter(Path(tmp) / "w") as w:
+            t = w.add_topic("/bench", "geometry_msgs/msg/PoseArray", [QosProfile()])
+            t0 = time.perf_counter()
+            for i in range(count):
+                w.write(t, data, i, i)
+            return count / (time.perf_counter() - t0)
+
+
 def bare_loop(size: int, count: int) -> float:
     """Messages per second of mcap.Writer alone writing the same bytes to a file."""
     from mcap.writer import CompressionType, Writer
@@ -271,15 +285,19 @@ def main() -> None:
         print("small messages (PoseArray, 1 pose):")
         small_rate, small_size = sweep(1, args.small_rates, secs, args.burst_ms / 1e3)
         bare_small = bare_loop(small_size, 100_000)
+        ours = writer_loop(small_size, 100_000)
         print(f"  best zero-drop {small_rate:.0f} msg/s; bare mcap loop {bare_small:.0f} msg/s;"
-              f" ratio {small_rate / bare_small:.2f}")
+              f" ratio {small_rate / bare_small:.2f}; BagWriter.write alone {ours:.0f} msg/s "
+              f"(ratio {ours / bare_small:.2f})")
     if "large" in args.cases:
         print("large messages (PoseArray, 18724 poses = ~1 MB):")
         large_rate, large_size = sweep(18724, args.large_rates, secs)
         bare_large = bare_loop(large_size, 300)
+        ours_large = writer_loop(large_size, 300)
         mb = large_size / 1e6
         print(f"  best zero-drop {large_rate * mb:.0f} MB/s; bare mcap loop "
-              f"{bare_large * mb:.0f} MB/s; ratio {large_rate / bare_large:.2f}")
+              f"{bare_large * mb:.0f} MB/s; ratio {large_rate / bare_large:.2f}; BagWriter alone "
+              f"{ours_large * mb:.0f} MB/s (ratio {ours_large / bare_large:.2f})")
     if "replay" not in args.cases:
         return
     for n_poses, label in [(0, "empty PoseArray, one chunk"),

@@ -6,6 +6,7 @@ with rosbag2's QoS rule, stamps messages and publishes ``~/status`` (DiagnosticA
 """
 from __future__ import annotations
 
+import gc
 import importlib
 import signal
 import sys
@@ -393,6 +394,10 @@ def run(args: Sequence[str] | None = None,
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        # Everything built so far lives until exit: keep it out of the cyclic GC, whose full
+        # collections otherwise take ~25 ms, long enough to overflow a subscription history
+        # at high message rates.
+        gc.freeze()
         while not stop.requested and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
         return 0
