@@ -13,7 +13,7 @@ S = 1e9
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    with Stack(stack_config(), tmp_path_factory.mktemp("robust")) as st:
+    with Stack(stack_config(simulator={"real_time_factor": 10.0}), tmp_path_factory.mktemp("robust")) as st:
         yield st
 
 
@@ -67,7 +67,13 @@ def test_new_goal_preempts_the_running_one(stack, client):
     # let it run a bit (sim time), then preempt
     t_a_start = round(float(va["t_start"]) * S)
     assert client.wait_for(lambda: client.poses.stamp_ns > t_a_start + 2 * S, 10)
+    # freeze sim time so that the preemption lands mid-plan however loaded the machine is
+    assert client.call("/pause", SetBool, data=True).success
+    time.sleep(0.1)
+    assert client.poses.stamp_ns < round(float(va["t_end"]) * S)
     b = client.send_goal(3.0, -2.0)
+    assert state_of(client, b, "executing") is not None
+    assert client.call("/pause", SetBool, data=False).success
     vb = client.verdict(b, 30)
     assert vb is not None and vb["state"] == "arrived", vb
     assert client.verdict(a, 0.1, states=("arrived",)) is None  # A never completed
@@ -87,8 +93,11 @@ def test_cancel_turns_the_field_off_and_drops_pending_commands(stack, client):
     assert v is not None
     t_start, t_end = round(float(v["t_start"]) * S), round(float(v["t_end"]) * S)
     assert client.wait_for(lambda: client.poses.stamp_ns > t_start + S, 10)
+    assert client.call("/pause", SetBool, data=True).success  # cancel mid-plan, even under load
+    time.sleep(0.1)
     resp = client.call("/cancel")
     assert resp is not None and resp.success
+    assert client.call("/pause", SetBool, data=False).success
     assert client.verdict(g, 5, states=("cancelled",)) is not None
     # wait (in sim time) past the cancelled plan's end: the robot stays where it stopped
     assert client.wait_for(lambda: client.poses.stamp_ns > t_end + S, 10)
