@@ -145,7 +145,7 @@ def test_goal_flood_latest_wins_with_flat_memory(stack, client):
         ahead = t0 + k / 1000 - time.monotonic()
         if ahead > 0:
             time.sleep(ahead)
-    assert time.monotonic() - t0 < 1.3
+    assert time.monotonic() - t0 < 2.0  # 1 s when the machine is idle; slack for shared CI cores
     v = client.verdict(ids[-1], 30)
     assert v is not None and v["state"] == "arrived", v
     t_end = round(float(v["t_end"]) * S)

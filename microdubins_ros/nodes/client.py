@@ -57,6 +57,7 @@ class StackClient:
         self.point_pub = n.create_publisher(PointStamped, "/clicked_point", qos.GOAL)
         self.field_pub = n.create_publisher(MagneticField, "/field", qos.FIELD)
         self._robot_pubs: dict[str, object] = {}
+        self._clients: dict[tuple[str, type], object] = {}
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(n)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -178,21 +179,24 @@ class StackClient:
         return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
 
     def call(self, service: str, kind=Trigger, data: bool | None = None, timeout: float = 10.0):
-        """Call a Trigger or SetBool service; the response, or None on timeout."""
-        cli = self.node.create_client(kind, service)
-        try:
-            if not cli.wait_for_service(timeout_sec=timeout):
-                return None
-            req = kind.Request()
-            if data is not None:
-                req.data = data
-            fut = cli.call_async(req)
-            deadline = time.monotonic() + timeout
-            while not fut.done() and time.monotonic() < deadline:
-                time.sleep(0.01)
-            return fut.result() if fut.done() else None
-        finally:
-            self.node.destroy_client(cli)
+        """Call a Trigger or SetBool service; the response, or None on timeout.
+
+        Service clients are kept, so only the first call to a service waits for discovery.
+        """
+        key = (service, kind)
+        cli = self._clients.get(key)
+        if cli is None:
+            cli = self._clients[key] = self.node.create_client(kind, service)
+        if not cli.wait_for_service(timeout_sec=timeout):
+            return None
+        req = kind.Request()
+        if data is not None:
+            req.data = data
+        fut = cli.call_async(req)
+        deadline = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.002)
+        return fut.result() if fut.done() else None
 
     def close(self) -> None:
         """Stop spinning and shut the private context down."""
