@@ -138,10 +138,10 @@ class Stack:
         self._log.flush()
         return self.log_path.read_text(errors="replace")
 
-    def interrupt(self, timeout: float = 10.0) -> int | None:
-        """SIGINT the launcher only (as Ctrl-C would); its exit status, or None if still running."""
+    def interrupt(self, timeout: float = 10.0, sig: int = signal.SIGINT) -> int | None:
+        """Signal the launcher only (SIGINT as Ctrl-C would); its exit status, or None if still running."""
         self.children()
-        self.proc.send_signal(signal.SIGINT)
+        self.proc.send_signal(sig)
         try:
             return self.proc.wait(timeout)
         except subprocess.TimeoutExpired:

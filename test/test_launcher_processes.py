@@ -3,6 +3,8 @@ import os
 import signal
 import time
 
+import pytest
+
 from microdubins_ros.nodes.client import StackClient
 from stack_helpers import Stack, alive, stack_config
 
@@ -47,12 +49,13 @@ def test_a_dead_node_without_respawn_stops_the_rest_and_exits_non_zero(tmp_path)
         assert "simulator exited" in stack.log()
 
 
-def test_sigint_stops_every_child_within_5_s(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sigint_or_sigterm_stops_every_child_within_5_s(tmp_path, sig):
     with Stack(stack_config(), tmp_path) as stack:
         pids = [stack.node_pid("simulator"), stack.node_pid("planner")]
         time.sleep(2.0)  # nodes up and spinning
         t0 = time.monotonic()
-        code = stack.interrupt(timeout=6.0)
+        code = stack.interrupt(timeout=6.0, sig=sig)
         elapsed = time.monotonic() - t0
         assert code == 0, stack.log()
         assert elapsed < 5.0, elapsed
