@@ -26,8 +26,6 @@ import yaml
 def run(p: int, goals: int, period: float) -> dict[str, float]:
     """Latencies [ms] of ``goals`` goals with switch budget ``p``."""
     import io
-    import rclpy
-    from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import MagneticField
     from microdubins_ros.launch import Launcher, bundled_config, parse_config
     from microdubins_ros.nodes import qos

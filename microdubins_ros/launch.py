@@ -10,7 +10,6 @@ exits with status 1.  ROS-free: only the children import rclpy.
 """
 from __future__ import annotations
 
-import logging
 import os
 import signal
 import subprocess
@@ -25,7 +24,6 @@ from typing import Any, Callable, TextIO
 
 import yaml
 
-log = logging.getLogger(__name__)
 
 DEFAULT_CONFIG = "default.yaml"
 

@@ -2,7 +2,6 @@
 import math
 
 import numpy as np
-import pytest
 
 from microdubins_ros.nodes.client import StackClient
 from stack_helpers import Stack, stack_config

@@ -14,7 +14,7 @@ import threading
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
@@ -22,16 +22,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import Trigger
 
-from ..model import alpha_from_yaw, yaw_from_alpha
-from . import qos
-from .cdr import decode_pose_array, quaternion_from_yaw, yaw_from_quaternion
-from .common import NS_PER_S, declare, declare_fleet, run_node, stamp_ns, to_stamp
+from ..model import alpha_from_yaw
+from . import messages, qos
+from .cdr import decode_pose_array, yaw_from_quaternion
+from .common import NS_PER_S, declare, declare_fleet, run_node
 from .execution import (ActivePlan, LatestSlot, PlanningError, Request, final_error,
                         plan_commands, predicted_paths, solve)
 from .field_queue import FieldTimeline
-
-LEVELS = {"idle": DiagnosticStatus.OK, "planning": DiagnosticStatus.OK, "executing": DiagnosticStatus.OK,
-          "arrived": DiagnosticStatus.OK, "cancelled": DiagnosticStatus.OK, "failed": DiagnosticStatus.ERROR}
 
 
 class Planner(Node):
@@ -57,7 +54,8 @@ class Planner(Node):
         rdv = [r for r in rdv if r]
         self.rendezvous = tuple(self.fleet.index(r) for r in rdv) if rdv else tuple(range(self.fleet.n))
         goal_topic = declare(self, "goal_topic", "/goal_pose", "PoseStamped goal topic (RViz 2D Goal Pose).")
-        self.frames = {declare(self, "frame_id", "map", "Fixed frame of goals and paths."), ""}
+        self.frame_id = declare(self, "frame_id", "map", "Fixed frame of goals and paths.")
+        self.frames = {self.frame_id, ""}
         self.closed_loop = declare(self, "closed_loop", True, "Replan from measured states on deviation.")
         self.replan_threshold = declare(self, "replan_threshold", 0.02,
                                         "Deviation from the prediction that triggers a replan [m].", 0.0, 1e6)
@@ -263,33 +261,13 @@ class Planner(Node):
                 for stamp, bz in commands:
                     self.timeline.command(max(stamp, now), bz)
         for stamp, bz in commands:
-            msg = MagneticField()
-            to_stamp(stamp, msg.header.stamp)
-            msg.header.frame_id = "map"
-            msg.magnetic_field.z = float(bz)
-            self.field_pub.publish(msg)
+            self.field_pub.publish(messages.field_command(stamp, bz, self.frame_id))
 
     def _publish_paths(self, plan: ActivePlan) -> None:
         robots = list(range(len(self.path_pubs))) or list(plan.request.robots)
         times, states = predicted_paths(plan, self.fleet.radius, self.fleet.charge_to_mass,
                                         self.field_magnitude, robots)
-        yaw = np.asarray(yaw_from_alpha(states[..., 2]))
-        quat = quaternion_from_yaw(yaw)
-        paths = []
-        for col, j in enumerate(robots):
-            path = Path()
-            to_stamp(plan.t_start_ns, path.header.stamp)
-            path.header.frame_id = "map"
-            for k in range(times.size):
-                ps = PoseStamped()
-                to_stamp(int(times[k]), ps.header.stamp)
-                ps.header.frame_id = "map"
-                ps.pose.position.x, ps.pose.position.y = float(states[k, col, 0]), float(states[k, col, 1])
-                (ps.pose.orientation.x, ps.pose.orientation.y,
-                 ps.pose.orientation.z, ps.pose.orientation.w) = (float(v) for v in quat[k, col])
-                path.poses.append(ps)
-            paths.append((j, path))
-        for j, path in paths:
+        for j, path in zip(robots, messages.paths(plan.t_start_ns, times, states, self.frame_id)):
             if j == plan.request.robots[0]:
                 self.plan_pub.publish(path)
             if j < len(self.path_pubs):
@@ -325,14 +303,7 @@ class Planner(Node):
         self._publish_status()
 
     def _publish_status(self) -> None:
-        status = dict(self.status)
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(name="microdubins/planner", hardware_id="planner",
-                              level=LEVELS.get(status["state"], DiagnosticStatus.OK), message=status["state"])
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in status.items()]
-        msg.status = [st]
-        self.diag_pub.publish(msg)
+        self.diag_pub.publish(messages.diagnostics(dict(self.status), self.get_clock().now().to_msg()))
 
     def close(self) -> None:
         """Stop the worker thread."""
