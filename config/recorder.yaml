@@ -2,9 +2,9 @@
 recorder:
   ros__parameters:
     output: ""                    # bag folder to create; "" = rosbag2_YYYY_MM_DD-HH_MM_SS
-    topics: ["/robots/poses", "/field", "/goal_pose", "/clicked_point", "/planner/path",
-             "/diagnostics"]
-    regex: "^/[^/]+/goal$"        # also per-robot goals
+    topics: ["/clock", "/robots/poses", "/robots/poses_at_events", "/field", "/field/applied",
+             "/goal_pose", "/clicked_point", "/plan", "/diagnostics"]
+    regex: "^/[^/]+/(goal|plan)$" # also per-robot goals and plans
     exclude_regex: ""
     exclude_topics: [""]
     all: false

@@ -1,8 +1,11 @@
-"""Robot trajectories, goals and field switches read from a bag, for plotting (no rclpy).
+"""Robot trajectories, goals, plans and field switches read from a bag, for plotting (no rclpy).
 
 Messages are decoded from the bag's own schema text with ``mcap_ros2``, so this works on
-any machine with the bag alone. Times are header stamps (log time when a stamp is zero),
-in seconds from the first pose or field sample.
+any machine with the bag alone.  Times are header stamps (the simulator's clock).  A message
+with a zero stamp ("apply on receipt", e.g. a cancel) is placed at the newest stamp seen before
+it in log-time order, so wall-clock log times never mix with sim-time stamps.  Times in
+:class:`RunData` are seconds from the first field change (the start of the first plan), or
+from the first pose when the field never changed.
 """
 from __future__ import annotations
 
@@ -17,28 +20,45 @@ from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.reader import BagReader, TopicSummary
 
 POSES_TOPIC = "/robots/poses"
+EVENT_POSES_TOPIC = "/robots/poses_at_events"
 FIELD_TOPIC = "/field"
+APPLIED_FIELD_TOPIC = "/field/applied"
 GOAL_POSE_TOPIC = "/goal_pose"
 CLICKED_POINT_TOPIC = "/clicked_point"
+PLAN_TOPIC = "/plan"
 _ROBOT_GOAL = re.compile(r"^/([^/]+)/goal$")
+_ROBOT_POSE = re.compile(r"^/([^/]+)/pose$")
+_ROBOT_PLAN = re.compile(r"^/([^/]+)/plan$")
+
+POSE_ARRAY = "geometry_msgs/msg/PoseArray"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+MAGNETIC_FIELD = "sensor_msgs/msg/MagneticField"
+PATH = "nav_msgs/msg/Path"
+
+Point = tuple[float, float]
 
 
 @dataclass
 class RunData:
-    """What the plot shows: per-robot paths, goals, field sign steps and switch instants."""
+    """What the plot shows: per-robot paths, goals, plans, field sign steps and switch points."""
 
-    times: list[float] = field(default_factory=list)               # pose sample times, s
-    paths: list[list[tuple[float, float]]] = field(default_factory=list)   # per robot
+    names: list[str] = field(default_factory=list)                 # per robot
+    times: list[list[float]] = field(default_factory=list)         # per robot sample times, s
+    paths: list[list[Point]] = field(default_factory=list)         # per robot samples, m
     goals: list[tuple[str, float, float]] = field(default_factory=list)   # (label, x, y)
-    field_times: list[float] = field(default_factory=list)
+    plans: list[tuple[str, list[Point]]] = field(default_factory=list)    # last plan per topic
+    field_times: list[float] = field(default_factory=list)         # s, each change of sign
     field_signs: list[int] = field(default_factory=list)
-    switch_times: list[float] = field(default_factory=list)
+    field_source: str = ""                                         # topic the steps come from
+    switch_times: list[float] = field(default_factory=list)        # s, sign changes after the first
+    switch_points: list[list[Point]] = field(default_factory=list)  # per robot, at switch_times
+    end_time: float = 0.0                                          # s, last sample of anything
 
 
-def _stamp(msg: Any, log_ns: int) -> int:
+def _stamp_ns(msg: Any) -> int:
     stamp = getattr(getattr(msg, "header", None), "stamp", None)
-    ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec) if stamp is not None else 0
-    return ns if ns > 0 else log_ns
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec) if stamp is not None else 0
 
 
 def _decoder(topic: TopicSummary) -> Callable[[bytes], Any]:
@@ -55,65 +75,107 @@ def sign(value: float) -> int:
     return (value > 0) - (value < 0)
 
 
-def load_run(bag: BagReader) -> RunData:
-    """Collect poses, goals and field samples from a bag into a :class:`RunData`."""
-    wanted: dict[str, str] = {}
+def _roles(bag: BagReader) -> dict[str, str]:
+    """Which topics the plot reads, and as what."""
+    roles: dict[str, str] = {}
     for name, topic in bag.topics.items():
-        if name == POSES_TOPIC and topic.type == "geometry_msgs/msg/PoseArray":
-            wanted[name] = "poses"
-        elif name == FIELD_TOPIC and topic.type == "sensor_msgs/msg/MagneticField":
-            wanted[name] = "field"
-        elif name == GOAL_POSE_TOPIC and topic.type == "geometry_msgs/msg/PoseStamped":
-            wanted[name] = "goal_pose"
-        elif topic.type == "geometry_msgs/msg/PointStamped" and (
+        kind = {(POSES_TOPIC, POSE_ARRAY): "poses", (EVENT_POSES_TOPIC, POSE_ARRAY): "events",
+                (FIELD_TOPIC, MAGNETIC_FIELD): "field", (APPLIED_FIELD_TOPIC, MAGNETIC_FIELD): "applied",
+                (GOAL_POSE_TOPIC, POSE_STAMPED): "goal_pose"}.get((name, topic.type))
+        if kind is None and topic.type == POINT_STAMPED and (
                 name == CLICKED_POINT_TOPIC or _ROBOT_GOAL.match(name)):
-            wanted[name] = "point"
-    if "poses" not in wanted.values():
-        raise BagError(f"{bag.path}: no {POSES_TOPIC} (geometry_msgs/msg/PoseArray) to plot")
-    decoders = {name: _decoder(bag.topics[name]) for name in wanted}
-    poses: list[tuple[int, list[tuple[float, float]]]] = []
-    fields: list[tuple[int, int]] = []
+            kind = "point"
+        elif kind is None and topic.type == POSE_STAMPED and _ROBOT_POSE.match(name):
+            kind = "robot_pose"
+        elif kind is None and topic.type == PATH and (name == PLAN_TOPIC or _ROBOT_PLAN.match(name)):
+            kind = "plan"
+        if kind is not None:
+            roles[name] = kind
+    if "poses" not in roles.values():
+        raise BagError(f"{bag.path}: no {POSES_TOPIC} ({POSE_ARRAY}) to plot")
+    return roles
+
+
+def _robot_names(count: int, poses: list[tuple[int, list[Point]]],
+                 firsts: dict[str, tuple[int, Point]]) -> list[str]:
+    """Name each PoseArray index after the ``/<name>/pose`` topic that matches it in time and place."""
+    names = [f"robot {i}" for i in range(count)]
+    by_stamp = {t: points for t, points in poses}
+    for name, (t, (x, y)) in firsts.items():
+        points = by_stamp.get(t, [])
+        hits = [i for i, (px, py) in enumerate(points) if abs(px - x) < 1e-9 and abs(py - y) < 1e-9]
+        if len(hits) == 1:
+            names[hits[0]] = name
+    return names
+
+
+def load_run(bag: BagReader) -> RunData:
+    """Collect poses, goals, plans and field changes from a bag into a :class:`RunData`."""
+    roles = _roles(bag)
+    decoders = {name: _decoder(bag.topics[name]) for name in roles}
+    poses: list[tuple[int, list[Point]]] = []
+    events: list[tuple[int, list[Point]]] = []
+    fields: dict[str, list[tuple[int, int]]] = {"field": [], "applied": []}
+    firsts: dict[str, tuple[int, Point]] = {}
+    plans: dict[str, list[Point]] = {}
     run = RunData()
-    for message in bag.messages(topics=list(wanted)):
-        kind = wanted[message.topic]
+    latest = 0  # newest stamp seen so far, in log order: the clock of "on receipt"
+    for message in bag.messages(topics=list(roles)):
+        kind = roles[message.topic]
         msg = decoders[message.topic](message.data)
-        if kind == "poses":
-            poses.append((_stamp(msg, message.log_time_ns),
-                          [(p.position.x, p.position.y) for p in msg.poses]))
-        elif kind == "field":
-            fields.append((_stamp(msg, message.log_time_ns), sign(msg.magnetic_field.z)))
+        stamp = _stamp_ns(msg)
+        latest = max(latest, stamp) if kind in ("poses", "events", "robot_pose") else latest
+        t = stamp if stamp > 0 else latest
+        if kind in ("poses", "events"):
+            (poses if kind == "poses" else events).append(
+                (t, [(p.position.x, p.position.y) for p in msg.poses]))
+        elif kind in ("field", "applied"):
+            fields[kind].append((t, sign(msg.magnetic_field.z)))
+        elif kind == "robot_pose":
+            name = _ROBOT_POSE.match(message.topic).group(1)
+            firsts.setdefault(name, (t, (msg.pose.position.x, msg.pose.position.y)))
+        elif kind == "plan":
+            plans[message.topic] = [(p.pose.position.x, p.pose.position.y) for p in msg.poses]
         elif kind == "goal_pose":
             run.goals.append((message.topic, msg.pose.position.x, msg.pose.position.y))
         else:
             match = _ROBOT_GOAL.match(message.topic)
-            label = f"{match.group(1)} goal" if match else message.topic
-            run.goals.append((label, msg.point.x, msg.point.y))
-    poses.sort(key=lambda item: item[0])
-    fields.sort(key=lambda item: item[0])
-    starts = [t for t, _ in poses[:1]] + [t for t, _ in fields[:1]]
-    t0 = min(starts) if starts else 0
-    robots = max((len(p) for _, p in poses), default=0)
-    run.paths = [[] for _ in range(robots)]
-    for t, points in poses:
-        run.times.append((t - t0) / 1e9)
+            run.goals.append((f"{match.group(1)} goal" if match else message.topic,
+                              msg.point.x, msg.point.y))
+    run.field_source = APPLIED_FIELD_TOPIC if fields["applied"] else FIELD_TOPIC
+    steps = sorted(fields["applied"] or fields["field"])
+    changes: list[tuple[int, int]] = []
+    for t, s in steps:
+        if not changes or s != changes[-1][1]:
+            changes.append((t, s))
+    if changes and changes[0][1] == 0:
+        changes = changes[1:]  # "off" while already off (e.g. the planner's start-up stop)
+    samples = sorted(poses + events, key=lambda item: item[0])
+    t0 = changes[0][0] if changes else (samples[0][0] if samples else 0)
+    count = max((len(p) for _, p in samples), default=0)
+    run.names = _robot_names(count, poses, firsts)
+    run.times = [[] for _ in range(count)]
+    run.paths = [[] for _ in range(count)]
+    for t, points in samples:
         for i, point in enumerate(points):
+            run.times[i].append((t - t0) / 1e9)
             run.paths[i].append(point)
-    previous: int | None = None
-    for t, s in fields:
-        if previous is not None and s == previous:
-            continue
-        run.field_times.append((t - t0) / 1e9)
-        run.field_signs.append(s)
-        if previous is not None:
-            run.switch_times.append((t - t0) / 1e9)
-        previous = s
+    run.field_times = [(t - t0) / 1e9 for t, _ in changes]
+    run.field_signs = [s for _, s in changes]
+    run.switch_times = run.field_times[1:]
+    run.switch_points = [[p for p in (position_at(run, i, t) for t in run.switch_times) if p]
+                         for i in range(count)]
+    topics = sorted(plans)
+    per_robot = [t for t in topics if t != PLAN_TOPIC]
+    run.plans = [(t, plans[t]) for t in (per_robot or topics) if plans[t]]
+    last = [t for t, _ in samples[-1:]] + [t for t, _ in changes[-1:]]
+    run.end_time = (max(last) - t0) / 1e9 if last else 0.0
     return run
 
 
-def position_at(run: RunData, robot: int, t: float) -> tuple[float, float] | None:
-    """A robot's position at time ``t`` by linear interpolation of its samples."""
-    path = run.paths[robot]
-    times = run.times[:len(path)]
+def position_at(run: RunData, robot: int, t: float) -> Point | None:
+    """A robot's position at time ``t``: the exact sample there, else linear interpolation."""
+    path, times = run.paths[robot], run.times[robot]
     if not path:
         return None
     if t <= times[0]:

@@ -1,19 +1,23 @@
-"""The paper's example end to end: launch the stack, send the goal, wait, print T and the error.
+"""The paper's example end to end: launch the stack, record it, send the goal, print T and the error.
 
 Uses the bundled config (start (0, 0), α = 0, R = 1 m, q/m = 1 C/kg, |B| = 1 T, p = 3, goal
 (4, 4)) unless --config names another; the config's ``launch.demo`` block sets the goal, the
-robot and the timeout, and any node enabled in it (e.g. the recorder) runs alongside.
+robot and the timeout.  The recorder node records every topic of the run to a bag folder
+(``OUTPUT_DIR/demo_<date-time>/``) and the plot of that bag is written beside it (``….png``).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
+from dataclasses import replace
+from pathlib import Path
 from typing import Any, Callable
 
-from ..launch import LaunchConfig, Launcher, load_config
+from ..launch import LaunchConfig, Launcher, NodeSpec, load_config
 from ..nodes.tool_args import positive_float, ros_env
 
 
@@ -22,6 +26,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--timeout", type=positive_float, help="wall seconds (default: launch.demo.timeout)")
     parser.add_argument("--quiet", action="store_true", help="do not show the nodes' log lines")
+    parser.add_argument("--output-dir", default="out", metavar="DIR",
+                        help="where the bag folder and its plot go (default: ./out)")
+    parser.add_argument("--no-record", action="store_true",
+                        help="run without the recorder (no bag, no plot)")
+
+
+RECORDER = "recorder"
+RECORDER_MODULE = "microdubins_ros.nodes.recorder"
+#: Topics the recorder must be subscribed to before the goal is sent (the rest is picked up too).
+MUST_RECORD = ("/robots/poses", "/field", "/field/applied", "/diagnostics", "/plan", "/clock")
+
+
+def new_bag_path(output_dir: Path, now: time.struct_time | None = None) -> Path:
+    """``output_dir/demo_YYYY_MM_DD-HH_MM_SS`` (rosbag2's naming), with ``_N`` if it exists."""
+    base = output_dir / time.strftime("demo_%Y_%m_%d-%H_%M_%S", now or time.localtime())
+    path, n = base, 1
+    while path.exists() or path.with_suffix(".png").exists():
+        path, n = base.with_name(f"{base.name}_{n}"), n + 1
+    return path
+
+
+def with_recorder(config: LaunchConfig, bag: Path) -> LaunchConfig:
+    """``config`` with the recorder node enabled, recording every topic into ``bag``."""
+    nodes = [n for n in config.nodes if n.name != RECORDER]
+    old = next((n for n in config.nodes if n.name == RECORDER), None)
+    nodes.append(replace(old, enabled=True) if old else NodeSpec(RECORDER, RECORDER_MODULE))
+    params = dict(config.params)
+    block = dict((params.get(RECORDER) or {}).get("ros__parameters", {}) or {})
+    block |= {"output": str(bag), "all": True}
+    params[RECORDER] = {"ros__parameters": block}
+    return replace(config, nodes=tuple(nodes), params=params)
+
+
+def wait_recording(client: Any, robot: str | None, timeout: float) -> None:
+    """Block until the recorder subscribes to the stack's topics and matches the goal publisher."""
+    goal_pub = client.goal_publisher(robot)
+    topics = [*MUST_RECORD, goal_pub.topic_name]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if client.node_subscribes(RECORDER, topics) and goal_pub.get_subscription_count() >= 2:
+            time.sleep(0.2)  # let the other processes' publishers match the new subscriptions
+            return
+        time.sleep(0.05)
+    raise RuntimeError(f"the recorder did not subscribe to {', '.join(topics)} within {timeout:g} s")
 
 
 def demo_settings(config: LaunchConfig) -> tuple[tuple[float, float], str | None, float]:
@@ -85,13 +133,44 @@ def run_demo(config: LaunchConfig, timeout: float | None = None, log: Any = None
         supervisor.join(timeout=config.stop_timeout + 2.0)
 
 
+def run_recorded_demo(config: LaunchConfig, output_dir: Path, timeout: float | None = None,
+                      log: Any = None) -> dict[str, Any]:
+    """:func:`run_demo` with the recorder on; adds ``bag`` and ``plot`` to the summary."""
+    from .plot import plot_bag
+    bag = new_bag_path(output_dir)
+    config = with_recorder(config, bag)
+    _, robot, default_timeout = demo_settings(config)
+    summary = run_demo(config, timeout, log,
+                       on_ready=lambda client, _: wait_recording(client, robot, timeout or default_timeout))
+    if not (bag / "metadata.yaml").is_file():
+        raise RuntimeError(f"the recorder left no finished bag in {bag}")
+    plot = bag.with_suffix(".png")
+    plot_bag(bag, plot, f"microdubins demo: goal ({summary['goal'][0]:g}, {summary['goal'][1]:g})")
+    return summary | {"bag": str(bag), "plot": str(plot)}
+
+
+def prepare_output_dir(path: Path) -> Path:
+    """Create ``path`` if needed; ValueError (exit 2, one line) when it cannot hold a bag."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create output folder '{path}': {exc.strerror}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ValueError(f"output folder '{path}' is not writable")
+    return path
+
+
 def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)
+    output_dir = None if args.no_record else prepare_output_dir(Path(args.output_dir))
     import io
     log = io.StringIO() if args.quiet else sys.stderr
     try:
-        summary = run_demo(config, args.timeout, log)
-    except RuntimeError as exc:
+        if output_dir is None:
+            summary = run_demo(config, args.timeout, log)
+        else:
+            summary = run_recorded_demo(config, output_dir, args.timeout, log)
+    except (RuntimeError, OSError) as exc:
         print(f"microdubins demo: {exc}", file=sys.stderr)
         return 1
     if args.json:
@@ -100,4 +179,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"state {summary['state']}: T = {summary['T']:.6f} s (Dubins bound "
               f"{summary['dubins_bound']:.6f} s, gap {100 * summary['gap']:.2f} %, p = {summary['p']}), "
               f"final error {summary['final_error']:.3e} m at goal ({summary['goal'][0]:g}, {summary['goal'][1]:g})")
+        if "bag" in summary:
+            print(f"bag:  {summary['bag']}")
+            print(f"plot: {summary['plot']}")
     return 0 if summary["state"] == "arrived" else 1

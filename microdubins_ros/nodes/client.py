@@ -142,26 +142,40 @@ class StackClient:
         self._last = max(t, getattr(self, "_last", 0) + 1)
         return self._last
 
+    def goal_publisher(self, robot: str | None = None):
+        """The publisher of goals for ``robot`` (``/goal_pose`` when None), created on first use.
+
+        A new ``/<robot>/goal`` publisher waits up to 5 s for a subscriber to match.
+        """
+        if robot is None:
+            return self.goal_pub
+        if robot not in self._robot_pubs:
+            self._robot_pubs[robot] = self.node.create_publisher(PointStamped, f"/{robot}/goal", qos.GOAL)
+            deadline = time.monotonic() + 5.0
+            while self._robot_pubs[robot].get_subscription_count() == 0 and time.monotonic() < deadline:
+                time.sleep(0.02)
+        return self._robot_pubs[robot]
+
+    def node_subscribes(self, node_name: str, topics: list[str]) -> bool:
+        """True when the graph shows ``node_name`` subscribed to every topic of ``topics``."""
+        return all(any(info.node_name == node_name
+                       for info in self.node.get_subscriptions_info_by_topic(topic))
+                   for topic in topics)
+
     def send_goal(self, x: float, y: float, robot: str | None = None, frame_id: str = "map") -> str:
         """Publish a goal (PoseStamped on /goal_pose, or PointStamped on /<robot>/goal); its goal_id.
 
         Raises LookupError if no planner subscribes to /<robot>/goal within 5 s.
         """
         t = self._stamp()
+        pub = self.goal_publisher(robot)
         if robot is None:
             msg = PoseStamped()
             msg.pose.position.x, msg.pose.position.y = float(x), float(y)
             msg.pose.orientation.w = 1.0
-            pub = self.goal_pub
         else:
             msg = PointStamped()
             msg.point.x, msg.point.y = float(x), float(y)
-            if robot not in self._robot_pubs:
-                self._robot_pubs[robot] = self.node.create_publisher(PointStamped, f"/{robot}/goal", qos.GOAL)
-                deadline = time.monotonic() + 5.0
-                while self._robot_pubs[robot].get_subscription_count() == 0 and time.monotonic() < deadline:
-                    time.sleep(0.02)
-            pub = self._robot_pubs[robot]
             if pub.get_subscription_count() == 0:
                 raise LookupError(f"nobody subscribes to /{robot}/goal: unknown robot {robot!r}?")
         to_stamp(t, msg.header.stamp)
