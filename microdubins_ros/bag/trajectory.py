@@ -97,15 +97,21 @@ def _roles(bag: BagReader) -> dict[str, str]:
 
 
 def _robot_names(count: int, poses: list[tuple[int, list[Point]]],
-                 firsts: dict[str, tuple[int, Point]]) -> list[str]:
-    """Name each PoseArray index after the ``/<name>/pose`` topic that matches it in time and place."""
+                 singles: dict[str, dict[int, Point]]) -> list[str]:
+    """Name each PoseArray index after the ``/<name>/pose`` topic that matches it in time and place.
+
+    The first stamp both topics hold decides (either may have lost messages: best effort).
+    """
     names = [f"robot {i}" for i in range(count)]
-    by_stamp = {t: points for t, points in poses}
-    for name, (t, (x, y)) in firsts.items():
-        points = by_stamp.get(t, [])
-        hits = [i for i, (px, py) in enumerate(points) if abs(px - x) < 1e-9 and abs(py - y) < 1e-9]
-        if len(hits) == 1:
-            names[hits[0]] = name
+    for name, samples in singles.items():
+        for t, points in poses:
+            if t in samples:
+                x, y = samples[t]
+                hits = [i for i, (px, py) in enumerate(points)
+                        if abs(px - x) < 1e-9 and abs(py - y) < 1e-9]
+                if len(hits) == 1:
+                    names[hits[0]] = name
+                break
     return names
 
 
@@ -116,7 +122,7 @@ def load_run(bag: BagReader) -> RunData:
     poses: list[tuple[int, list[Point]]] = []
     events: list[tuple[int, list[Point]]] = []
     fields: dict[str, list[tuple[int, int]]] = {"field": [], "applied": []}
-    firsts: dict[str, tuple[int, Point]] = {}
+    singles: dict[str, dict[int, Point]] = {}
     plans: dict[str, list[Point]] = {}
     run = RunData()
     latest = 0  # newest stamp seen so far, in log order: the clock of "on receipt"
@@ -133,7 +139,7 @@ def load_run(bag: BagReader) -> RunData:
             fields[kind].append((t, sign(msg.magnetic_field.z)))
         elif kind == "robot_pose":
             name = _ROBOT_POSE.match(message.topic).group(1)
-            firsts.setdefault(name, (t, (msg.pose.position.x, msg.pose.position.y)))
+            singles.setdefault(name, {})[t] = (msg.pose.position.x, msg.pose.position.y)
         elif kind == "plan":
             plans[message.topic] = [(p.pose.position.x, p.pose.position.y) for p in msg.poses]
         elif kind == "goal_pose":
@@ -153,7 +159,7 @@ def load_run(bag: BagReader) -> RunData:
     samples = sorted(poses + events, key=lambda item: item[0])
     t0 = changes[0][0] if changes else (samples[0][0] if samples else 0)
     count = max((len(p) for _, p in samples), default=0)
-    run.names = _robot_names(count, poses, firsts)
+    run.names = _robot_names(count, poses, singles)
     run.times = [[] for _ in range(count)]
     run.paths = [[] for _ in range(count)]
     for t, points in samples:
