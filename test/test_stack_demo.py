@@ -49,15 +49,15 @@ def test_demo_json_runs_the_papers_example_and_records_it(tmp_path):
 
     # What the plot draws: the exact switch points are where the plan's arcs meet.
     from microdubins_ros.bag.reader import BagReader
-    from microdubins_ros.bag.trajectory import load_run
+    from microdubins_ros.bag.trajectory import load_run, position_at
     with BagReader(bag) as reader:
         run = load_run(reader)
     assert run.names == ["robot1"] and run.field_source == "/field/applied"
     assert run.field_signs == [1, -1, 1, -1, 1, -1, 0]          # p = 3: six arcs, then off
     assert abs(run.field_times[-1] - summary["T"]) < 1e-6       # off exactly at T
-    assert len(run.switch_points[0]) == 6 and run.plans and run.plans[0][0] == "/robot1/plan"
-    end = run.switch_points[0][-1]
-    assert math.hypot(end[0] - 4.0, end[1] - 4.0) < 1e-6       # the last "switch" is field-off at the goal
+    assert len(run.switch_points[0]) == 5 and run.plans and run.plans[0][0] == "/robot1/plan"
+    end = position_at(run, 0, run.field_times[-1])              # exact pose sample at field-off
+    assert math.hypot(end[0] - 4.0, end[1] - 4.0) < 1e-6
 
 
 def test_demo_with_another_config(tmp_path):

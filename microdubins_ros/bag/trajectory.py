@@ -51,8 +51,9 @@ class RunData:
     field_times: list[float] = field(default_factory=list)         # s, each change of sign
     field_signs: list[int] = field(default_factory=list)
     field_source: str = ""                                         # topic the steps come from
-    switch_times: list[float] = field(default_factory=list)        # s, sign changes after the first
+    switch_times: list[float] = field(default_factory=list)        # s, +1 <-> -1 reversals
     switch_points: list[list[Point]] = field(default_factory=list)  # per robot, at switch_times
+    stop_points: list[list[Point]] = field(default_factory=list)    # per robot, where the field went off
     end_time: float = 0.0                                          # s, last sample of anything
 
 
@@ -168,9 +169,12 @@ def load_run(bag: BagReader) -> RunData:
             run.paths[i].append(point)
     run.field_times = [(t - t0) / 1e9 for t, _ in changes]
     run.field_signs = [s for _, s in changes]
-    run.switch_times = run.field_times[1:]
+    run.switch_times = [t for t, s, before in zip(run.field_times[1:], run.field_signs[1:],
+                                                  run.field_signs) if s != 0 and before != 0]
     run.switch_points = [[p for p in (position_at(run, i, t) for t in run.switch_times) if p]
                          for i in range(count)]
+    stops = [t for t, s in zip(run.field_times, run.field_signs) if s == 0]
+    run.stop_points = [[p for p in (position_at(run, i, t) for t in stops) if p] for i in range(count)]
     topics = sorted(plans)
     per_robot = [t for t in topics if t != PLAN_TOPIC]
     run.plans = [(t, plans[t]) for t in (per_robot or topics) if plans[t]]

@@ -59,6 +59,9 @@ def draw(data, out: Path, title: str) -> None:
         if data.switch_points[i]:
             sx, sy = zip(*data.switch_points[i])
             ax.plot(sx, sy, "x", color="k", ms=7, mew=1.5, label="field switch" if i == 0 else None)
+        if data.stop_points[i]:
+            sx, sy = zip(*data.stop_points[i])
+            ax.plot(sx, sy, "s", mfc="none", mec=c, ms=9, mew=1.5, label="field off" if i == 0 else None)
     for j, (label, x, y) in enumerate(data.goals):
         ax.plot(x, y, "*", color="tab:red", ms=14, mec="k", label="goal" if j == 0 else None)
         ax.annotate(label, (x, y), textcoords="offset points", xytext=(6, 6), fontsize=8)
