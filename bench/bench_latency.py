@@ -1,6 +1,6 @@
 """Goal-to-first-field-command latency of the planner node, median and p99, for p = 1..4.
 
-Run by hand (figures go to docs/benchmarks-stack.md):
+Run by hand (figures go to docs/benchmarks.md, section "Stack"):
 
     ROS_DOMAIN_ID=32 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python bench/bench_latency.py
 

@@ -1,6 +1,6 @@
 """Simulator cost per step vs robot count, and the real node's CPU use at 10,000 robots / 50 Hz.
 
-Run by hand (figures go to docs/benchmarks-stack.md):
+Run by hand (figures go to docs/benchmarks.md, section "Stack"):
 
     ROS_DOMAIN_ID=31 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python bench/bench_simulator.py
 
