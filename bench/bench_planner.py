@@ -88,6 +88,9 @@ class CasadiPeer:
         import casadi as ca
         self.ca = ca
         self.solvers: dict[tuple[str, int], object] = {}
+        self.exits: dict[tuple[str, bool], int] = {}   # (IPOPT return status, valid point) → starts
+        self.iters: list[int] = []                       # IPOPT iterations of every start
+        self.wall = 0.0                                  # timed seconds of every start
 
     def _solver(self, kind: str, p: int):
         key = (kind, p)
@@ -111,30 +114,50 @@ class CasadiPeer:
         else:
             g = end(par[0], par[1], par[2]) - end(par[3], par[4], par[5])
         nlp = {"x": th, "p": par, "f": ca.sum1(th), "g": g}
+        # bound_relax_factor 0: by default IPOPT relaxes θ ≥ 0 to θ ≥ −1e-8, so every optimum
+        # with a zero-length arc (most of them) came back with θ ≈ −1e-8 and failed the θ ≥ −1e-9
+        # check below.  tol 1e-8 is IPOPT's default (T only has to match within 1e-6; the
+        # residual is checked on the point); multipliers are not needed.
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.tol": 1e-9, "ipopt.max_iter": 200}
+                "ipopt.bound_relax_factor": 0.0, "ipopt.tol": 1e-8, "ipopt.max_iter": 200,
+                "calc_lam_p": False, "calc_lam_x": False}
         self.solvers[key] = ca.nlpsol("s", "ipopt", nlp, opts)
         return self.solvers[key]
 
+    @staticmethod
+    def _par(inst: Instance) -> np.ndarray:
+        return (np.r_[inst.states0[0], inst.goal, 0.0] if inst.kind == "single"
+                else inst.states0.reshape(-1))
+
+    def warm_up(self, inst: Instance) -> None:
+        """Build the solver of (kind, p) and run it once, outside the timing."""
+        self._solver(inst.kind, inst.p)(x0=np.full(2 * inst.p, 1.0), p=self._par(inst),
+                                         lbx=0.0, ubx=TWO_PI, lbg=0.0, ubg=0.0)
+
     def solve(self, inst: Instance, starts: int, rng: np.random.Generator) -> tuple[float, float]:
         solver = self._solver(inst.kind, inst.p)
-        par = (np.r_[inst.states0[0], inst.goal, 0.0] if inst.kind == "single"
-               else inst.states0.reshape(-1))
-        con = inst.constraint()
+        par = self._par(inst)
         seeds = random_seeds(2 * inst.p, starts, rng, math.pi)
-        best = math.inf
+        out = []
         t = time.perf_counter()
         for x0 in seeds:
             sol = solver(x0=x0, p=par, lbx=0.0, ubx=TWO_PI, lbg=0.0, ubg=0.0)
-            status = solver.stats()["return_status"]
-            x = np.asarray(sol["x"]).reshape(-1)
-            # IPOPT can return θ < 0 or an infeasible point with a non-success status: check.
-            if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-                continue
-            if np.any(x < -1e-9) or np.max(np.abs(con(np.clip(x, 0, None))[0])) > 1e-8:
-                continue
-            best = min(best, float(x.sum()))
-        return best, time.perf_counter() - t
+            st = solver.stats()
+            out.append((np.asarray(sol["x"]).reshape(-1), st["return_status"]))
+            self.iters.append(int(st["iter_count"]))
+        dt = time.perf_counter() - t
+        self.wall += dt
+        # The point is checked, not the exit status: IPOPT can return θ < 0 or an infeasible
+        # point (e.g. "Infeasible_Problem_Detected"); a valid point counts whatever the status.
+        con = inst.constraint()
+        best = math.inf
+        for x, status in out:
+            ok = (np.all(np.isfinite(x)) and x.min() >= -1e-9 and x.max() <= TWO_PI + 1e-9
+                  and np.max(np.abs(con(np.clip(x, 0.0, None))[0])) <= 1e-8)
+            self.exits[(status, bool(ok))] = self.exits.get((status, bool(ok)), 0) + 1
+            if ok:
+                best = min(best, float(np.clip(x, 0.0, None).sum()))
+        return best, dt
 
 
 def run(args: argparse.Namespace) -> str:
@@ -147,10 +170,12 @@ def run(args: argparse.Namespace) -> str:
     methods["ours (closed form)"] = [ours(i) for i in suite]
     methods["SLSQP, 1 start"] = [slsqp(i, 1, rng) for i in suite]
     methods[f"SLSQP, {args.ref_starts} starts (reference)"] = [slsqp(i, args.ref_starts, rng) for i in suite]
+    peer = None
     try:
         peer = CasadiPeer()
         for inst in suite:
-            peer._solver(inst.kind, inst.p)  # build outside the timing
+            if (inst.kind, inst.p) not in peer.solvers:
+                peer.warm_up(inst)  # build once per (kind, p) and run once, outside the timing
         methods["CasADi/IPOPT, 1 start"] = [peer.solve(i, 1, rng) for i in suite]
         methods["CasADi/IPOPT, 10 starts"] = [peer.solve(i, 10, rng) for i in suite]
     except ImportError:
@@ -177,6 +202,17 @@ def run(args: argparse.Namespace) -> str:
         peer_ms = np.median([t for _, t in methods["CasADi/IPOPT, 10 starts"]]) * 1e3
         text += (f"\n\nSpeed-up of ours over the ten-start CasADi peer (medians, whole suite): "
                  f"{peer_ms / ours_ms:.0f}x ({peer_ms:.2f} ms vs {ours_ms:.3f} ms).")
+    if peer is not None and peer.iters:
+        n = len(peer.iters)
+        exits = {}
+        for (status, ok), k in peer.exits.items():
+            tot, val = exits.get(status, (0, 0))
+            exits[status] = (tot + k, val + (k if ok else 0))
+        text += (f"\nIPOPT over all {n} starts: " + ", ".join(
+            f"{st} {100 * tot / n:.1f} % (valid {val})" for st, (tot, val) in
+            sorted(exits.items(), key=lambda e: -e[1][0])) +
+                 f"; median {np.median(peer.iters):.0f} iterations per start, "
+                 f"{peer.wall * 1e3 / max(sum(peer.iters), 1):.3f} ms per iteration on average.")
     per_p = []
     for p in range(2, 9):
         d = [methods["ours (closed form)"][k][1] * 1e3 for k, i in enumerate(suite) if i.p == p]
@@ -208,9 +244,10 @@ NOTES = """
 Reading the table: every method solves the same time-scaled NLP (θ ≥ 0, 2p arcs, first
 direction +1); "best T" is the smallest T any method found on that instance, and a method
 reaches it when its T is within 1e-6.  Starts for SLSQP and IPOPT are uniform in [0, π]^2p.
-IPOPT results count only with status Solve_Succeeded / Solved_To_Acceptable_Level, θ ≥ 0 and
-a terminal residual below 1e-8 (it returned "Infeasible_Problem_Detected" on about 8 % of
-starts in a 40-instance check).  Our closed form is global by construction (see
+IPOPT (one nlpsol per kind and p, built and run once before the timing, then called with new x0
+and parameters; exact AD derivatives; bound_relax_factor 0, tol 1e-8, print_level 0): a start
+counts when its point is finite, 0 ≤ θ ≤ 2π within 1e-9 and its terminal residual is below 1e-8,
+whatever the exit status.  Our closed form is global by construction (see
 `microdubins_ros/min_time_exact.py`); the table checks that claim against every other method.
 """
 

@@ -12,7 +12,7 @@ tcpdump -i "$IFACE" -n -U -w "$PCAP" udp 2>/dev/null &
 TD=$!
 trap 'kill $TD 2>/dev/null || true; rm -f "$PCAP"' EXIT
 sleep 1
-bash scripts/run-tests.sh -q "$@" | tail -n 1
+bash scripts/run-tests.sh "$@" | tail -n 1
 sleep 1
 kill -INT $TD; wait $TD 2>/dev/null || true
 RTPS=$(tcpdump -n -r "$PCAP" 'udp[8:4] = 0x52545053' 2>/dev/null | wc -l)
