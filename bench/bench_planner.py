@@ -247,7 +247,11 @@ reaches it when its T is within 1e-6.  Starts for SLSQP and IPOPT are uniform in
 IPOPT (one nlpsol per kind and p, built and run once before the timing, then called with new x0
 and parameters; exact AD derivatives; bound_relax_factor 0, tol 1e-8, print_level 0): a start
 counts when its point is finite, 0 ≤ θ ≤ 2π within 1e-9 and its terminal residual is below 1e-8,
-whatever the exit status.  Our closed form is global by construction (see
+whatever the exit status.  The issue's orientation for CasADi/IPOPT (about 4 ms and two thirds
+from one start, 40 ms and 98 % from ten) is for its own suite; this suite has p = 2..8, goals up
+to ±2.5p, rendezvous pairs up to ±2p apart and starts U[0, π]^2p, and IPOPT runs with MUMPS
+(HSL's ma27 needs libhsl.so, which is not installed), at the cost per iteration printed above.
+Our closed form is global by construction (see
 `microdubins_ros/min_time_exact.py`); the table checks that claim against every other method.
 """
 
