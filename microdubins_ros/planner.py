@@ -25,8 +25,31 @@ from .time_scaling import TWO_PI, multistart, random_seeds, single_robot_constra
 METHODS = ("exact", "sqp")
 
 
+class ScheduleSummary:
+    """Views shared by the planners' results (which hold ``T``, ``schedule``, ``dubins_bound``)."""
+
+    T: float
+    schedule: Schedule
+    dubins_bound: float
+
+    @property
+    def durations(self) -> np.ndarray:
+        """Segment durations [s], one per θ_i."""
+        return self.schedule.durations
+
+    @property
+    def switch_times(self) -> np.ndarray:
+        """t_1..t_{2p−1} [s] (coinciding where some θ_i = 0)."""
+        return self.schedule.switch_times
+
+    @property
+    def gap(self) -> float:
+        """T / Dubins bound − 1: how far the switched optimum is above the unconstrained one."""
+        return self.T / self.dubins_bound - 1.0 if self.dubins_bound > 0 else math.nan
+
+
 @dataclass
-class PlanResult:
+class PlanResult(ScheduleSummary):
     """A minimum-time schedule, in the shape of ``scipy.optimize.OptimizeResult``.
 
     ``T``, ``durations``, ``switch_times`` and ``dubins_bound`` are in seconds; ``theta`` is the
@@ -49,21 +72,6 @@ class PlanResult:
     start: tuple[float, float, float] = (0.0, 0.0, 0.0)
     goal: tuple[float, float] = (0.0, 0.0)
     fixed_first_T: float | None = None
-
-    @property
-    def durations(self) -> np.ndarray:
-        """Segment durations [s], one per θ_i."""
-        return self.schedule.durations
-
-    @property
-    def switch_times(self) -> np.ndarray:
-        """t_1..t_{2p−1} [s] (coinciding where some θ_i = 0)."""
-        return self.schedule.switch_times
-
-    @property
-    def gap(self) -> float:
-        """T / Dubins bound − 1: how far the switched optimum is above the unconstrained one."""
-        return self.T / self.dubins_bound - 1.0 if self.dubins_bound > 0 else math.nan
 
     def to_dict(self) -> dict:
         """JSON-ready summary (floats, lists)."""

@@ -20,14 +20,14 @@ from typing import Sequence
 import numpy as np
 
 from .model import RobotParams, RobotState, finite, positive
-from .planner import PlanResult, _check_p, plan_min_time
+from .planner import PlanResult, ScheduleSummary, _check_p, plan_min_time
 from .propagation import propagate
 from .schedule import Schedule
 from .time_scaling import TWO_PI, meeting_constraint, multistart, random_seeds
 
 
 @dataclass
-class RendezvousResult:
+class RendezvousResult(ScheduleSummary):
     """Minimum-time meeting: the schedule (seconds), meeting point and per-robot end states."""
 
     success: bool
@@ -44,18 +44,6 @@ class RendezvousResult:
     method: str
     solve_time: float = 0.0
     reduced: PlanResult | None = None
-
-    @property
-    def durations(self) -> np.ndarray:
-        return self.schedule.durations
-
-    @property
-    def switch_times(self) -> np.ndarray:
-        return self.schedule.switch_times
-
-    @property
-    def gap(self) -> float:
-        return self.T / self.dubins_bound - 1.0 if self.dubins_bound > 0 else math.nan
 
     def to_dict(self) -> dict:
         """JSON-ready summary."""

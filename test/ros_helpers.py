@@ -139,6 +139,35 @@ def wait_for_line(proc: subprocess.Popen[str], text: str, timeout: float = 15.0)
     raise AssertionError(f"no {text!r} from child; got: {''.join(lines)[-2000:]}")
 
 
+class PrivateNode:
+    """A node in its own rclpy context with its own executor, for listeners in a test."""
+
+    def __init__(self, name: str) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_while(self, proc: subprocess.Popen[str], timeout: float) -> None:
+        """Spin until ``proc`` exits (or ``timeout``), then half a second more for stragglers."""
+        deadline = time.monotonic() + timeout
+        while proc.poll() is None and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self) -> None:
+        import rclpy
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
 # ---- deterministic test messages (shared by the publisher and the tests) -------------------
 
 def make_messages(i: int) -> dict[str, object]:

@@ -11,12 +11,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import rclpy
 from mcap.writer import CompressionType, IndexType, Writer
 from rcl_interfaces.msg import Log
 from rcl_interfaces.srv import GetParameters
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
@@ -24,7 +21,7 @@ from std_msgs.msg import String
 from microdubins_ros.bag.qos import parse_profiles
 from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.nodes.recorder import message_class
-from ros_helpers import PYTHON, Processes, cli, stop
+from ros_helpers import PYTHON, PrivateNode, Processes, cli, stop
 from test_recorder_roundtrip import assert_same
 
 T0 = 1_585_866_235_112_411_371
@@ -179,16 +176,12 @@ def test_file_without_summary_is_scanned(tmp_path: Path) -> None:
             [serialize_message(String(data=str(i))) for i in range(7)]
 
 
-class Listener:
+class Listener(PrivateNode):
     """A private-context subscriber per topic (a transient_local one for /old_log, which
     only matches if the player re-offers the recorded transient_local durability)."""
 
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("compat_listener", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__("compat_listener")
         self.got: dict[str, list[Any]] = {}
         for topic, type_name, _, _ in TOPICS:
             durability = DurabilityPolicy.TRANSIENT_LOCAL if topic == "/old_log" \
@@ -199,19 +192,6 @@ class Listener:
             self.node.create_subscription(
                 message_class(type_name), name,
                 lambda msg, name=name: self.got.setdefault(name, []).append(msg), qos)
-
-    def spin_while(self, proc: Any, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while proc.poll() is None and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def test_replay_legacy_bag(legacy: Path) -> None:

@@ -7,18 +7,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
 from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.writer import BagWriter
-from ros_helpers import PYTHON, Processes, latched_message, make_messages, stop
+from ros_helpers import PYTHON, PrivateNode, Processes, latched_message, make_messages, stop
 from test_recorder_roundtrip import assert_same
 
 N = 30
@@ -46,15 +43,11 @@ def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder
 
 
-class Listener:
+class Listener(PrivateNode):
     """Subscribes in this process (private context) and keeps what arrives, with times."""
 
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("replay_listener", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__("replay_listener")
         self.got: dict[str, list[tuple[float, Any]]] = {}
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -69,19 +62,6 @@ class Listener:
         def callback(msg: Any) -> None:
             self.got.setdefault(topic, []).append((time.perf_counter(), msg))
         return callback
-
-    def spin_while(self, proc: Any, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while proc.poll() is None and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture

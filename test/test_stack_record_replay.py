@@ -23,8 +23,6 @@ from geometry_msgs.msg import PointStamped, PoseArray
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from nav_msgs.msg import Path as PathMsg
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader as RosbagsReader
@@ -34,7 +32,7 @@ from sensor_msgs.msg import MagneticField
 from microdubins_ros.commands.demo import wait_recording
 from microdubins_ros.nodes import qos
 from microdubins_ros.nodes.client import StackClient
-from ros_helpers import PYTHON, Processes, stop
+from ros_helpers import PYTHON, PrivateNode, Processes, stop
 from stack_helpers import Stack, stack_config
 from test_recorder_roundtrip import assert_same
 
@@ -48,20 +46,17 @@ POSES = "/robots/poses"
 POSES_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
-class Collector:
-    """Raw subscriptions in a private context; keeps the bytes received while ``on`` is set."""
+class Collector(PrivateNode):
+    """Raw subscriptions in a private context, spun by a thread; keeps the bytes received
+    while ``on`` is set."""
 
     def __init__(self, name: str, topics: dict[str, tuple[type, Any]]) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(name, context=self.context)
+        super().__init__(name)
         self.types = {topic: cls for topic, (cls, _) in topics.items()}
         self.got: dict[str, list[bytes]] = {topic: [] for topic in topics}
         self.on = threading.Event()
         for topic, (cls, profile) in topics.items():
             self.node.create_subscription(cls, topic, self._keep(topic), profile, raw=True)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -82,10 +77,9 @@ class Collector:
         return [deserialize_message(raw, self.types[topic]) for raw in self.got[topic]]
 
     def close(self) -> None:
-        rclpy.try_shutdown(context=self.context)
+        rclpy.try_shutdown(context=self.context)   # ends the spinning thread first
         self._thread.join(timeout=2.0)
-        self.executor.shutdown()
-        self.node.destroy_node()
+        super().close()
 
 
 def stamp_ns(msg: Any) -> int:

@@ -4,6 +4,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from typing import Any, Callable
+
+import numpy as np
 
 
 def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,3 +37,26 @@ def dump_json(obj: dict) -> str:
             return [clean(x) for x in v]
         return v
     return json.dumps(clean(obj))
+
+
+def report(args: argparse.Namespace, res: Any, draw: Callable[[], None], headline: str,
+           residual: str) -> int:
+    """Draw (``--plot``), then print ``res`` as JSON or text; exit status 0 on success, else 1.
+
+    ``headline`` is the first text line and ``residual`` names the residual in the last one.
+    """
+    if args.plot and res.success:
+        draw()
+    if args.json:
+        out = res.to_dict()
+        if args.plot and res.success:
+            out["plot"] = args.plot
+        print(dump_json(out))
+    elif res.success:
+        print(headline)
+        print(f"first direction {res.first_sign:+d}; theta = {np.round(res.theta, 4).tolist()}")
+        print(f"switch times [s] = {np.round(res.switch_times, 4).tolist()}")
+        print(f"{residual} {res.residual:.3g} m; {res.message}")
+    else:
+        print(res.message)
+    return 0 if res.success else 1

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..model import RobotParams, RobotState
 from ..planner import plan_min_time
-from .common import add_robot_arguments, dump_json
+from .common import add_robot_arguments, report
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,22 +27,12 @@ def run(args: argparse.Namespace) -> int:
     start = RobotState(*args.start)
     res = plan_min_time(start, args.goal, robot, args.p, field_magnitude=args.field,
                         free_first=args.free_first, method=args.method)
-    if args.plot and res.success:
+
+    def draw() -> None:
         from ..plotting import plot_schedule
         plot_schedule(args.plot, start.as_array(), [robot.radius], [robot.charge_to_mass], res.schedule,
                       args.field, goals=np.array([args.goal]),
                       title=f"minimum time T = {res.T:.4g} s, p = {res.p}")
-    if args.json:
-        out = res.to_dict()
-        if args.plot and res.success:
-            out["plot"] = args.plot
-        print(dump_json(out))
-    elif res.success:
-        print(f"T = {res.T:.6g} s with p = {res.p} (Dubins bound {res.dubins_bound:.6g} s, "
-              f"gap {100 * res.gap:.3g} %)")
-        print(f"first direction {res.first_sign:+d}; theta = {np.round(res.theta, 4).tolist()}")
-        print(f"switch times [s] = {np.round(res.switch_times, 4).tolist()}")
-        print(f"terminal residual {res.residual:.3g} m; {res.message}")
-    else:
-        print(res.message)
-    return 0 if res.success else 1
+    headline = (f"T = {res.T:.6g} s with p = {res.p} (Dubins bound {res.dubins_bound:.6g} s, "
+                f"gap {100 * res.gap:.3g} %)" if res.success else "")
+    return report(args, res, draw, headline, "terminal residual")

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..model import RobotParams, RobotState
 from ..rendezvous import plan_rendezvous
-from .common import add_robot_arguments, dump_json
+from .common import add_robot_arguments, report
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,23 +27,13 @@ def run(args: argparse.Namespace) -> int:
     robot = RobotParams(args.radius, args.charge_to_mass)
     res = plan_rendezvous(starts, robot, args.p, field_magnitude=args.field,
                           free_first=args.free_first, method=args.method)
-    if args.plot and res.success:
+
+    def draw() -> None:
         from ..plotting import plot_schedule
         plot_schedule(args.plot, np.array([s.as_array() for s in starts]), [robot.radius] * len(starts),
                       [robot.charge_to_mass] * len(starts), res.schedule, args.field,
                       goals=np.array([res.meeting_point]),
                       title=f"rendezvous T = {res.T:.4g} s, p = {res.p}")
-    if args.json:
-        out = res.to_dict()
-        if args.plot and res.success:
-            out["plot"] = args.plot
-        print(dump_json(out))
-    elif res.success:
-        print(f"T = {res.T:.6g} s with p = {res.p}; meeting point "
-              f"({res.meeting_point[0]:.6g}, {res.meeting_point[1]:.6g}) m")
-        print(f"first direction {res.first_sign:+d}; theta = {np.round(res.theta, 4).tolist()}")
-        print(f"switch times [s] = {np.round(res.switch_times, 4).tolist()}")
-        print(f"largest distance at T {res.residual:.3g} m; {res.message}")
-    else:
-        print(res.message)
-    return 0 if res.success else 1
+    headline = (f"T = {res.T:.6g} s with p = {res.p}; meeting point "
+                f"({res.meeting_point[0]:.6g}, {res.meeting_point[1]:.6g}) m" if res.success else "")
+    return report(args, res, draw, headline, "largest distance at T")
