@@ -19,12 +19,14 @@
   <depend>nav_msgs</depend>
   <depend>rosgraph_msgs</depend>
   <depend>diagnostic_msgs</depend>
-  <depend>visualization_msgs</depend>
+  <depend>rcl_interfaces</depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
+  <!-- mcap and mcap-ros2-support have no rosdep keys: `pip install mcap mcap-ros2-support` -->
 
   <test_depend>python3-pytest</test_depend>
 
