@@ -13,6 +13,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 import rclpy
+import rclpy.executors
+import rclpy.signals
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -126,16 +128,38 @@ def watch_parent(period: float = 0.5) -> None:
     threading.Thread(target=loop, name="parent-watch", daemon=True).start()
 
 
-def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Standard main(): init, spin, clean shutdown on Ctrl-C / SIGTERM, exit status."""
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+class StopRequest:
+    """SIGINT/SIGTERM only set a flag, checked by the spin loop between callbacks.
+
+    rclpy's own handler shuts the context down from another thread, which can fail a
+    ``take_message`` in progress (a RuntimeError from the bindings) instead of stopping cleanly.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        signal.signal(signal.SIGINT, self)
+        signal.signal(signal.SIGTERM, self)
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.requested = True
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
+             period: float = 0.1) -> int:
+    """Standard main(): init, spin until SIGINT/SIGTERM (within ``period`` s), clean shutdown."""
+    rclpy.init(args=list(args) if args is not None else sys.argv,
+               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    stop = StopRequest()
     watch_parent()
     node = None
     status = 0
     try:
         node = factory()
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
         gc.freeze()  # start-up objects (rclpy, numpy, scipy) out of the collector: no 50 ms gen-2 pauses
-        rclpy.spin(node)
+        while not stop.requested and rclpy.ok():
+            executor.spin_once(timeout_sec=period)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:  # bad configuration: one line, not a traceback

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import gc
 import importlib
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -32,6 +31,7 @@ from microdubins_ros.bag.msgdefs import installed_type_hash
 from microdubins_ros.bag.qos import Duration, QosProfile, adapt_request
 from microdubins_ros.bag.selection import TopicSelection
 from microdubins_ros.bag.writer import BagWriter, check_new_bag_folder
+from microdubins_ros.nodes.common import StopRequest
 
 NODE_NAME = "recorder"
 DRAIN_MAX = 5000     # messages taken per executor callback at most
@@ -367,24 +367,12 @@ class Recorder(Node):
                                f"dropped; " + ("; ".join(parts) or "no topics"))
 
 
-class _Stop:
-    """SIGINT/SIGTERM set a flag; the spin loop then closes the bag cleanly."""
-
-    def __init__(self) -> None:
-        self.requested = False
-        signal.signal(signal.SIGINT, self)
-        signal.signal(signal.SIGTERM, self)
-
-    def __call__(self, signum: int, frame: Any) -> None:
-        self.requested = True
-
-
 def run(args: Sequence[str] | None = None,
         parameter_overrides: Sequence[Parameter] = ()) -> int:
     """Run the recorder until SIGINT/SIGTERM or ROS shutdown; returns the exit status."""
     rclpy.init(args=list(args) if args is not None else None,
                signal_handler_options=SignalHandlerOptions.NO)
-    stop = _Stop()
+    stop = StopRequest()
     node: Recorder | None = None
     try:
         try:
