@@ -26,6 +26,8 @@ APPLIED_FIELD_TOPIC = "/field/applied"
 GOAL_POSE_TOPIC = "/goal_pose"
 CLICKED_POINT_TOPIC = "/clicked_point"
 PLAN_TOPIC = "/plan"
+DIAGNOSTICS_TOPIC = "/diagnostics"
+PLANNER_STATUS = "microdubins/planner"
 _ROBOT_GOAL = re.compile(r"^/([^/]+)/goal$")
 _ROBOT_POSE = re.compile(r"^/([^/]+)/pose$")
 _ROBOT_PLAN = re.compile(r"^/([^/]+)/plan$")
@@ -35,6 +37,7 @@ POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"
 MAGNETIC_FIELD = "sensor_msgs/msg/MagneticField"
 PATH = "nav_msgs/msg/Path"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 
 Point = tuple[float, float]
 
@@ -82,7 +85,8 @@ def _roles(bag: BagReader) -> dict[str, str]:
     for name, topic in bag.topics.items():
         kind = {(POSES_TOPIC, POSE_ARRAY): "poses", (EVENT_POSES_TOPIC, POSE_ARRAY): "events",
                 (FIELD_TOPIC, MAGNETIC_FIELD): "field", (APPLIED_FIELD_TOPIC, MAGNETIC_FIELD): "applied",
-                (GOAL_POSE_TOPIC, POSE_STAMPED): "goal_pose"}.get((name, topic.type))
+                (GOAL_POSE_TOPIC, POSE_STAMPED): "goal_pose",
+                (DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY): "status"}.get((name, topic.type))
         if kind is None and topic.type == POINT_STAMPED and (
                 name == CLICKED_POINT_TOPIC or _ROBOT_GOAL.match(name)):
             kind = "point"
@@ -116,6 +120,20 @@ def _robot_names(count: int, poses: list[tuple[int, list[Point]]],
     return names
 
 
+def _meeting_points(msg: Any) -> list[tuple[str, float, float]]:
+    """Meeting points of rendezvous plans, from the planner's status (goals come as messages)."""
+    points = []
+    for status in msg.status:
+        values = {kv.key: kv.value for kv in status.values}
+        if status.name == PLANNER_STATUS and values.get("kind") == "rendezvous" \
+                and values.get("state") == "executing":
+            try:
+                points.append(("meeting point", float(values["target_x"]), float(values["target_y"])))
+            except (KeyError, ValueError):
+                pass
+    return points
+
+
 def load_run(bag: BagReader) -> RunData:
     """Collect poses, goals, plans and field changes from a bag into a :class:`RunData`."""
     roles = _roles(bag)
@@ -143,6 +161,10 @@ def load_run(bag: BagReader) -> RunData:
             singles.setdefault(name, {})[t] = (msg.pose.position.x, msg.pose.position.y)
         elif kind == "plan":
             plans[message.topic] = [(p.pose.position.x, p.pose.position.y) for p in msg.poses]
+        elif kind == "status":
+            for point in _meeting_points(msg):
+                if point not in run.goals:
+                    run.goals.append(point)
         elif kind == "goal_pose":
             run.goals.append((message.topic, msg.pose.position.x, msg.pose.position.y))
         else:

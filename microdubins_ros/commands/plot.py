@@ -63,7 +63,8 @@ def draw(data, out: Path, title: str) -> None:
             sx, sy = zip(*data.stop_points[i])
             ax.plot(sx, sy, "s", mfc="none", mec=c, ms=9, mew=1.5, label="field off" if i == 0 else None)
     for j, (label, x, y) in enumerate(data.goals):
-        ax.plot(x, y, "*", color="tab:red", ms=14, mec="k", label="goal" if j == 0 else None)
+        ax.plot(x, y, "*", color="tab:red", ms=14, mec="k", zorder=4,
+                label="goal / meeting point" if j == 0 else None)
         ax.annotate(label, (x, y), textcoords="offset points", xytext=(6, 6), fontsize=8)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
