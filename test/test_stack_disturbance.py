@@ -4,7 +4,9 @@ Noise (simulator): turn-rate error N(0, 0.05²) rad/s redrawn every integration 
 sim time) and a position random walk of 0.005 m/√s, both only while the field is on.  Left
 uncorrected this drifts by about 0.1-0.3 m over the 7.8 s manoeuvre.  The planner replans when
 the measured pose deviates by more than 0.02 m from its prediction, and again if the final
-error exceeds the tolerance; tolerance: 0.05 m (= 0.05 R).
+error exceeds the tolerance; tolerance: 0.05 m (= 0.05 R).  The noise is redrawn per tick, and
+ticks follow the wall clock, so runs differ: 4-22 replans were seen per goal, hence a budget
+of max_replans = 60 (with 20, one CI run in a few failed after 20 replans at 0.07 m).
 """
 import math
 
@@ -21,7 +23,7 @@ S = 1e9
 def test_noisy_robot_ends_within_tolerance(tmp_path, seed):
     cfg = stack_config(simulator={"disturbance_turn_rate_std": 0.05, "disturbance_position_std": 0.005,
                                   "disturbance_seed": seed},
-                       planner={"goal_tolerance": TOLERANCE, "replan_threshold": 0.02, "max_replans": 20})
+                       planner={"goal_tolerance": TOLERANCE, "replan_threshold": 0.02, "max_replans": 60})
     with Stack(cfg, tmp_path) as stack, StackClient("test_noise") as client:
         assert client.wait_ready(30), stack.log()
         gid = client.send_goal(4.0, 4.0)
