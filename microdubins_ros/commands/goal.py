@@ -6,18 +6,17 @@ Without --robot the goal goes to /goal_pose (the planner's active robot), with -
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
-from ..nodes.tool_args import finite_float, positive_float, ros_env
+from ..nodes.tool_args import finite_float, ros_env
+from .verdict import add_wait_arguments, report_verdict
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("x", type=finite_float, help="goal x [m] (map frame)")
     parser.add_argument("y", type=finite_float, help="goal y [m]")
     parser.add_argument("--robot", help="robot name (default: the planner's active robot)")
-    parser.add_argument("--wait", action="store_true", help="wait for the planner's verdict")
-    parser.add_argument("--timeout", type=positive_float, default=60.0, help="wall seconds (default 60)")
+    add_wait_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,11 +32,4 @@ def run(args: argparse.Namespace) -> int:
             print(f"microdubins goal: {exc}", file=sys.stderr)
             return 1
         print(f"goal ({args.x:g}, {args.y:g}) sent, goal_id {gid}", file=sys.stderr)
-        if not args.wait:
-            return 0
-        verdict = client.verdict(gid, args.timeout)
-        if verdict is None:
-            print(f"microdubins goal: no verdict within {args.timeout:g} s", file=sys.stderr)
-            return 1
-        print(json.dumps(verdict))
-        return 0 if verdict.get("state") == "arrived" else 1
+        return report_verdict(client, gid, args.timeout, "microdubins goal") if args.wait else 0

@@ -2,16 +2,15 @@
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import sys
 
-from ..nodes.tool_args import positive_float, ros_env
+from ..nodes.tool_args import ros_env
+from .verdict import add_wait_arguments, report_verdict
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--wait", action="store_true", help="wait for the planner's verdict")
-    parser.add_argument("--timeout", type=positive_float, default=60.0, help="wall seconds (default 60)")
+    add_wait_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -31,9 +30,5 @@ def run(args: argparse.Namespace) -> int:
         if not args.wait:
             return 0
         m = re.search(r"goal_id (\S+)\)", resp.message)
-        verdict = client.verdict(m.group(1), args.timeout) if m else None
-        if verdict is None:
-            print(f"microdubins rendezvous-request: no verdict within {args.timeout:g} s", file=sys.stderr)
-            return 1
-        print(json.dumps(verdict))
-        return 0 if verdict.get("state") == "arrived" else 1
+        return report_verdict(client, m.group(1) if m else None, args.timeout,
+                              "microdubins rendezvous-request")

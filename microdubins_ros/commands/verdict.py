@@ -1,0 +1,25 @@
+"""``--wait``/``--timeout`` of the goal-sending tools and the planner's verdict as an exit status."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from ..nodes.tool_args import positive_float
+
+
+def add_wait_arguments(parser: argparse.ArgumentParser) -> None:
+    """--wait and --timeout."""
+    parser.add_argument("--wait", action="store_true", help="wait for the planner's verdict")
+    parser.add_argument("--timeout", type=positive_float, default=60.0, help="wall seconds (default 60)")
+
+
+def report_verdict(client: Any, goal_id: str | None, timeout: float, prog: str) -> int:
+    """Wait for ``goal_id``'s verdict, print it as JSON; 0 on arrival, 1 on failure or timeout."""
+    verdict = client.verdict(goal_id, timeout) if goal_id else None
+    if verdict is None:
+        print(f"{prog}: no verdict within {timeout:g} s", file=sys.stderr)
+        return 1
+    print(json.dumps(verdict))
+    return 0 if verdict.get("state") == "arrived" else 1
