@@ -61,12 +61,12 @@ def test_clicked_point_is_a_goal_for_the_active_robot(stack, client):
 
 
 def test_new_goal_preempts_the_running_one(stack, client):
-    a = client.send_goal(-4.0, 4.0)
-    va = state_of(client, a, "executing")
+    a = client.send_goal(4.0, -4.0)  # far (T > 9 s from any heading at the previous goal):
+    va = state_of(client, a, "executing")  # a loaded machine may pause it seconds late
     assert va is not None
     # let it run a bit (sim time), then preempt
     t_a_start = round(float(va["t_start"]) * S)
-    assert client.wait_for(lambda: client.poses.stamp_ns > t_a_start + 2 * S, 10)
+    assert client.wait_for(lambda: client.poses.stamp_ns > t_a_start + 1 * S, 10)
     # freeze sim time so that the preemption lands mid-plan however loaded the machine is
     assert client.call("/pause", SetBool, data=True).success
     time.sleep(0.1)
