@@ -28,6 +28,13 @@ def state_of(client, gid, state, timeout=20):
     return client.verdict(gid, timeout, states=(state,))
 
 
+def position_after(client, verdict):
+    """The robot's position from the first /robots/poses after the verdict's t_end."""
+    t_end = round(float(verdict["t_end"]) * S)
+    assert client.wait_for(lambda: client.poses.stamp_ns > t_end, 5)
+    return client.poses.xy[0]
+
+
 def at_rest(client, seconds=0.3):
     """Robot positions now and ``seconds`` later (wall)."""
     a = client.poses.xy.copy()
@@ -49,7 +56,7 @@ def test_nan_and_unreachable_goals_are_reported_and_the_node_keeps_serving(stack
     ok = client.send_goal(2.0, 3.0)
     v = client.verdict(ok, 30)
     assert v is not None and v["state"] == "arrived", v
-    assert math.hypot(*(client.poses.xy[0] - [2.0, 3.0])) < 1e-6
+    assert math.hypot(*(position_after(client, v) - [2.0, 3.0])) < 1e-6
     assert stack.node_pid("planner") == planner and alive(planner)
 
 
@@ -57,7 +64,7 @@ def test_clicked_point_is_a_goal_for_the_active_robot(stack, client):
     gid = client.send_point(-1.5, 2.5)
     v = client.verdict(gid, 30)
     assert v is not None and v["state"] == "arrived" and v["robot"] == "robot1", v
-    assert math.hypot(*(client.poses.xy[0] - [-1.5, 2.5])) < 1e-6
+    assert math.hypot(*(position_after(client, v) - [-1.5, 2.5])) < 1e-6
 
 
 def test_new_goal_preempts_the_running_one(stack, client):
