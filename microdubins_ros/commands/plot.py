@@ -48,7 +48,8 @@ def draw(data, out: Path, title: str) -> None:
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, (topic, plan) in enumerate(data.plans):
         xs, ys = zip(*plan)
-        ax.plot(xs, ys, "--", color="k", lw=0.9, zorder=3, label="planned (/plan)" if k == 0 else None)
+        ax.plot(xs, ys, "--", color="k", lw=0.9, zorder=3,
+                label=f"planned ({topic if len(data.plans) == 1 else '/<name>/plan'})" if k == 0 else None)
     for i, path in enumerate(data.paths):
         if not path:
             continue
