@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from microdubins_ros.model import RobotState
-from microdubins_ros.planner import plan_min_time, smallest_p
-from microdubins_ros.rendezvous import common_displacement, plan_rendezvous
-from microdubins_ros.time_scaling import (TWO_PI, meeting_constraint, multistart, random_seeds,
+from microdubins_ros.core.model import RobotState
+from microdubins_ros.core.planner import plan_min_time, smallest_p
+from microdubins_ros.core.rendezvous import common_displacement, plan_rendezvous
+from microdubins_ros.core.time_scaling import (TWO_PI, meeting_constraint, multistart, random_seeds,
                                           single_robot_constraint)
 
 TOL = 1e-6

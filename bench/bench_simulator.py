@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from microdubins_ros.nodes.cdr import encode_pose_array, quaternion_from_yaw
-from microdubins_ros.nodes.sim_core import SimCore
+from microdubins_ros.core.cdr import encode_pose_array, quaternion_from_yaw
+from microdubins_ros.core.sim_core import SimCore
 
 S = 1_000_000_000
 

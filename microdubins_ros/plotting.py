@@ -5,8 +5,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .propagation import boundary_states, sample
-from .schedule import Schedule
+from .core.propagation import boundary_states, sample
+from .core.schedule import Schedule
 
 
 def _figure():

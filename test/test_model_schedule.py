@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from microdubins_ros.model import RobotParams, RobotState, alpha_from_yaw, circle_centre, yaw_from_alpha
-from microdubins_ros.propagation import arc
-from microdubins_ros.schedule import Schedule
+from microdubins_ros.core.model import RobotParams, RobotState, alpha_from_yaw, circle_centre, yaw_from_alpha
+from microdubins_ros.core.propagation import arc
+from microdubins_ros.core.schedule import Schedule
 
 
 def test_yaw_is_alpha_minus_half_pi():

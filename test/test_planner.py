@@ -7,10 +7,10 @@ import sys
 import numpy as np
 import pytest
 
-from microdubins_ros.dubins import dubins_point_bound
-from microdubins_ros.model import RobotParams, RobotState
-from microdubins_ros.planner import plan_min_time, smallest_p
-from microdubins_ros.time_scaling import (multistart, random_seeds, single_robot_constraint,
+from microdubins_ros.core.dubins import dubins_point_bound
+from microdubins_ros.core.model import RobotParams, RobotState
+from microdubins_ros.core.planner import plan_min_time, smallest_p
+from microdubins_ros.core.time_scaling import (multistart, random_seeds, single_robot_constraint,
                                           end_points_and_jacobian)
 
 # Paper IV-A: (0, 0), α0 = 0 → (4, 4), R = 1.

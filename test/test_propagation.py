@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from microdubins_ros.propagation import boundary_states, propagate, sample, states_at
+from microdubins_ros.core.propagation import boundary_states, propagate, sample, states_at
 
 
 def _ode_final(state0, radius, qm, durations, bz):

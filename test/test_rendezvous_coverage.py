@@ -4,11 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from microdubins_ros.coverage import coverage_schedule
-from microdubins_ros.model import RobotParams, RobotState
-from microdubins_ros.propagation import propagate
-from microdubins_ros.rendezvous import meeting_angle, meeting_point_on_bisector, plan_rendezvous
-from microdubins_ros.time_scaling import meeting_constraint, multistart, random_seeds
+from microdubins_ros.core.coverage import coverage_schedule
+from microdubins_ros.core.model import RobotParams, RobotState
+from microdubins_ros.core.propagation import propagate
+from microdubins_ros.core.rendezvous import meeting_angle, meeting_point_on_bisector, plan_rendezvous
+from microdubins_ros.core.time_scaling import meeting_constraint, multistart, random_seeds
 
 PAPER_PAIR = [RobotState(0.0, 0.0, 0.0), RobotState(7.0, 0.0, math.pi / 3)]
 PAPER_RENDEZVOUS = {
@@ -105,7 +105,7 @@ def test_coverage_lands_on_random_targets(seed):
 def test_coverage_is_feasible_not_better_than_optimal():
     start, goal = RobotState(0, 0, 0), (4.0, 4.0)
     sch = coverage_schedule(start, goal, 1.0)
-    from microdubins_ros.planner import plan_min_time
+    from microdubins_ros.core.planner import plan_min_time
     n_arcs = len(sch.compressed())
     opt = plan_min_time(start, goal, p=math.ceil(n_arcs / 2), free_first=True)
     assert opt.T <= sch.total_time + 1e-9

@@ -4,12 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from microdubins_ros.nodes.cdr import (decode_pose_array, encode_pose_array, encode_pose_stamped_many,
+from microdubins_ros.core.cdr import (decode_pose_array, encode_pose_array, encode_pose_stamped_many,
                                        yaw_from_quaternion)
-from microdubins_ros.nodes.field_queue import FieldQueue, FieldTimeline
-from microdubins_ros.nodes.sim_core import Disturbance, SimCore
-from microdubins_ros.propagation import propagate
-from microdubins_ros.schedule import Schedule
+from microdubins_ros.core.field_queue import FieldQueue, FieldTimeline
+from microdubins_ros.core.sim_core import Disturbance, SimCore
+from microdubins_ros.core.propagation import propagate
+from microdubins_ros.core.schedule import Schedule
 
 S = 1_000_000_000
 THETA3 = [3.14159265, 0.92729522, 0.92729522, 0.92729522, 0.92729522, 0.92729522]

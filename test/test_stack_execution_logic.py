@@ -3,9 +3,9 @@ import threading
 
 import numpy as np
 
-from microdubins_ros.nodes.execution import (ActivePlan, LatestSlot, PlanningError, Request, final_error,
+from microdubins_ros.core.execution import (ActivePlan, LatestSlot, PlanningError, Request, final_error,
                                              plan_commands, solve)
-from microdubins_ros.schedule import Schedule
+from microdubins_ros.core.schedule import Schedule
 
 S = 1_000_000_000
 

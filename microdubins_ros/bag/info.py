@@ -4,6 +4,7 @@ from __future__ import annotations
 import time
 
 from microdubins_ros.bag.reader import BagReader
+from microdubins_ros.core.units import NS_PER_S
 
 
 def human_size(size: int) -> str:
@@ -18,7 +19,7 @@ def human_size(size: int) -> str:
 
 def format_time(ns: int) -> str:
     """Local date plus seconds.nanoseconds since the epoch."""
-    sec, nsec = divmod(ns, 1_000_000_000)
+    sec, nsec = divmod(ns, NS_PER_S)
     date = time.strftime("%b %d %Y %H:%M:%S", time.localtime(sec))
     return f"{date}.{nsec:09d} ({sec}.{nsec:09d})"
 
@@ -35,7 +36,7 @@ def info_text(bag: BagReader) -> str:
     distro = bag.metadata.ros_distro if bag.metadata else ""
     lines.append("ROS Distro:".ljust(pad) + (distro or "unknown"))
     duration = bag.end_ns - bag.start_ns
-    lines.append("Duration:".ljust(pad) + f"{duration / 1e9:.9f}s")
+    lines.append("Duration:".ljust(pad) + f"{duration / NS_PER_S:.9f}s")
     lines.append("Start:".ljust(pad) + format_time(bag.start_ns))
     lines.append("End:".ljust(pad) + format_time(bag.end_ns))
     lines.append("Messages:".ljust(pad) + str(bag.message_count))

@@ -10,6 +10,8 @@ from typing import Any, Iterable, Sequence
 
 import yaml
 
+from microdubins_ros.core.units import NS_PER_S
+
 INFINITE_SEC = 9223372036
 INFINITE_NSEC = 854775807
 # Foxy-era bags store each rmw's own "infinite" (rosbag2 translates them on read too):
@@ -34,15 +36,15 @@ class Duration:
     @classmethod
     def from_ns(cls, ns: int) -> "Duration":
         """From integer nanoseconds (rclpy's Duration.nanoseconds)."""
-        return cls(int(ns) // 1_000_000_000, int(ns) % 1_000_000_000)
+        return cls(int(ns) // NS_PER_S, int(ns) % NS_PER_S)
 
     def to_ns(self) -> int:
         """Integer nanoseconds."""
-        return self.sec * 1_000_000_000 + self.nsec
+        return self.sec * NS_PER_S + self.nsec
 
     def is_infinite(self) -> bool:
         """True for rmw's infinite duration (or anything longer)."""
-        return self.to_ns() >= INFINITE_SEC * 1_000_000_000 + INFINITE_NSEC
+        return self.to_ns() >= INFINITE_SEC * NS_PER_S + INFINITE_NSEC
 
 
 @dataclass(frozen=True)
@@ -83,8 +85,8 @@ def _duration(value: Any) -> Duration:
     sec, nsec = int(value.get("sec", INFINITE_SEC)), int(value.get("nsec", INFINITE_NSEC))
     if (sec, nsec) in FOXY_INFINITE:
         return Duration()
-    if nsec >= 1_000_000_000:     # not normalized (only seen in the Foxy values above)
-        sec, nsec = sec + nsec // 1_000_000_000, nsec % 1_000_000_000
+    if nsec >= NS_PER_S:     # not normalized (only seen in the Foxy values above)
+        sec, nsec = sec + nsec // NS_PER_S, nsec % NS_PER_S
     return Duration(sec, nsec)
 
 

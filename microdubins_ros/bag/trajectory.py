@@ -18,6 +18,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.reader import BagReader, TopicSummary
+from microdubins_ros.core.units import NS_PER_S
 
 POSES_TOPIC = "/robots/poses"
 EVENT_POSES_TOPIC = "/robots/poses_at_events"
@@ -62,7 +63,7 @@ class RunData:
 
 def _stamp_ns(msg: Any) -> int:
     stamp = getattr(getattr(msg, "header", None), "stamp", None)
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec) if stamp is not None else 0
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec) if stamp is not None else 0
 
 
 def _decoder(topic: TopicSummary) -> Callable[[bytes], Any]:
@@ -187,9 +188,9 @@ def load_run(bag: BagReader) -> RunData:
     run.paths = [[] for _ in range(count)]
     for t, points in samples:
         for i, point in enumerate(points):
-            run.times[i].append((t - t0) / 1e9)
+            run.times[i].append((t - t0) / NS_PER_S)
             run.paths[i].append(point)
-    run.field_times = [(t - t0) / 1e9 for t, _ in changes]
+    run.field_times = [(t - t0) / NS_PER_S for t, _ in changes]
     run.field_signs = [s for _, s in changes]
     run.switch_times = [t for t, s, before in zip(run.field_times[1:], run.field_signs[1:],
                                                   run.field_signs) if s != 0 and before != 0]
@@ -201,7 +202,7 @@ def load_run(bag: BagReader) -> RunData:
     per_robot = [t for t in topics if t != PLAN_TOPIC]
     run.plans = [(t, plans[t]) for t in (per_robot or topics) if plans[t]]
     last = [t for t, _ in samples[-1:]] + [t for t, _ in changes[-1:]]
-    run.end_time = (max(last) - t0) / 1e9 if last else 0.0
+    run.end_time = (max(last) - t0) / NS_PER_S if last else 0.0
     return run
 
 

@@ -20,6 +20,7 @@ from microdubins_ros.bag.metadata import (BagMetadata, FileInfo, TopicInfo, seri
                                           write_metadata_file)
 from microdubins_ros.bag.msgdefs import MessageDefinition, message_definition
 from microdubins_ros.bag.qos import QosProfile, dump_profiles
+from microdubins_ros.core.units import NS_PER_S
 
 PROFILE = "ros2"
 LIBRARY = "microdubins_ros (mcap-python)"
@@ -78,7 +79,7 @@ class BagWriter:
         self.folder = Path(folder)
         self.name = self.folder.name or "bag"
         self.max_bag_size = int(max_bag_size)
-        self.max_bag_duration_ns = int(max_bag_duration_s * 1e9)
+        self.max_bag_duration_ns = int(max_bag_duration_s * NS_PER_S)
         self.compression = compression or "none"
         self.chunk_size = int(chunk_size)
         self.chunk_max_age_s = float(chunk_max_age_s)

@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..launch import LaunchConfig, Launcher, NodeSpec, load_config
-from ..nodes.tool_args import positive_float, ros_env
+from ..core.units import to_ns
+from .tool_args import positive_float, ros_env
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -108,7 +109,7 @@ def run_demo(config: LaunchConfig, timeout: float | None = None, log: Any = None
         verdict = client.verdict(gid, max(1.0, timeout - (time.monotonic() - wall0)))
         if verdict is None:
             raise RuntimeError(f"no verdict within {timeout:g} s")
-        t_end = int(round(float(verdict.get("t_end", "0")) * 1e9))
+        t_end = to_ns(float(verdict.get("t_end", "0")))
         client.wait_for(lambda: client.poses is not None and client.poses.stamp_ns >= t_end, 5.0)
         poses = client.poses
         names_robot = verdict.get("robot", "")

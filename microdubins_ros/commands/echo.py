@@ -6,7 +6,7 @@ import sys
 import time
 from typing import Any
 
-from ..nodes.tool_args import positive_float, ros_env
+from .tool_args import positive_float, ros_env
 from ..cli import UsageError
 
 
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     ros_env()
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from ..nodes.graph import import_type, make_node
+    from .graph import import_type, make_node
     topic = args.topic if args.topic.startswith("/") else "/" + args.topic
     ctx, node = make_node("microdubins_echo")
     executor = SingleThreadedExecutor(context=ctx)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..nodes.tool_args import finite_float, ros_env
+from .tool_args import finite_float, ros_env
 from .verdict import add_wait_arguments, report_verdict
 
 

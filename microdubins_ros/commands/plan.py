@@ -9,8 +9,8 @@ import argparse
 
 import numpy as np
 
-from ..model import RobotParams, RobotState
-from ..planner import plan_min_time
+from ..core.model import RobotParams, RobotState
+from ..core.planner import plan_min_time
 from .common import add_robot_arguments, report
 
 

@@ -9,8 +9,8 @@ import argparse
 
 import numpy as np
 
-from ..model import RobotParams, RobotState
-from ..rendezvous import plan_rendezvous
+from ..core.model import RobotParams, RobotState
+from ..core.rendezvous import plan_rendezvous
 from .common import add_robot_arguments, report
 
 

@@ -5,7 +5,7 @@ import argparse
 import re
 import sys
 
-from ..nodes.tool_args import ros_env
+from .tool_args import ros_env
 from .verdict import add_wait_arguments, report_verdict
 
 

@@ -25,6 +25,7 @@ from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.playback import PlaybackClock, play
 from microdubins_ros.bag.qos import playback_profile
 from microdubins_ros.bag.reader import BagReader, RawMessage
+from microdubins_ros.core.units import NS_PER_S
 
 CLOCK_TOPIC = "/clock"
 SETTLE_S = 0.25
@@ -200,9 +201,9 @@ def _loop(bag: BagReader, outs: dict[str, _Out], clock_pub: Any,
     """Publish every message at its due time (:func:`~microdubins_ros.bag.playback.play`:
     a read-ahead thread reads and parses the bag; this thread only sleeps and publishes)."""
     from rosgraph_msgs.msg import Clock
-    start_ns = bag.start_ns + int(args.start_offset * 1e9)
+    start_ns = bag.start_ns + int(args.start_offset * NS_PER_S)
     clock = PlaybackClock(origin_ns=start_ns, rate=args.rate)
-    period_ns = int(1e9 / args.clock) if args.clock else 0
+    period_ns = int(NS_PER_S / args.clock) if args.clock else 0
     next_tick = [0]
     publishers = {name: out.publisher.publish for name, out in outs.items()}
     topics = list(outs)
@@ -212,7 +213,7 @@ def _loop(bag: BagReader, outs: dict[str, _Out], clock_pub: Any,
             return
         ns = clock.bag_time_ns()
         msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
+        msg.clock.sec, msg.clock.nanosec = divmod(ns, NS_PER_S)
         clock_pub.publish(msg)
         next_tick[0] = clock.now_ns() + period_ns
 

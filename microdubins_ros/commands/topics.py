@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..nodes.tool_args import positive_float, ros_env
+from .tool_args import positive_float, ros_env
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -14,7 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     ros_env()
-    from ..nodes.graph import discover, make_node
+    from .graph import discover, make_node
     ctx, node = make_node("microdubins_topics")
     try:
         topics = discover(node, args.wait)

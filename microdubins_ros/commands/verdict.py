@@ -6,7 +6,7 @@ import json
 import sys
 from typing import Any
 
-from ..nodes.tool_args import positive_float
+from .tool_args import positive_float
 
 
 def add_wait_arguments(parser: argparse.ArgumentParser) -> None:

@@ -22,7 +22,7 @@ from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
 
 from . import qos
-from .cdr import decode_pose_array, yaw_from_quaternion
+from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from .common import stamp_ns, to_stamp
 
 

@@ -20,9 +20,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..model import alpha_from_yaw
+from ..core.model import alpha_from_yaw
 
-NS_PER_S = 1_000_000_000
+from ..core.units import NS_PER_S
 
 
 def declare(node: Node, name: str, default: Any, description: str,

@@ -7,8 +7,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from sensor_msgs.msg import MagneticField
 
-from ..model import yaw_from_alpha
-from .cdr import quaternion_from_yaw
+from ..core.model import yaw_from_alpha
+from ..core.cdr import quaternion_from_yaw
 from .common import to_stamp
 
 STATUS_NAME = "microdubins/planner"

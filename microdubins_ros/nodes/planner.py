@@ -22,13 +22,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import Trigger
 
-from ..model import alpha_from_yaw
+from ..core.model import alpha_from_yaw
 from . import messages, qos
-from .cdr import decode_pose_array, yaw_from_quaternion
+from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from .common import NS_PER_S, declare, declare_fleet, run_node
-from .execution import (ActivePlan, LatestSlot, PlanningError, Request, final_error,
+from ..core.execution import (ActivePlan, LatestSlot, PlanningError, Request, final_error,
                         plan_commands, predicted_paths, solve)
-from .field_queue import FieldTimeline
+from ..core.field_queue import FieldTimeline
 
 
 class Planner(Node):

@@ -16,11 +16,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
 
-from ..model import yaw_from_alpha
+from ..core.model import yaw_from_alpha
 from . import qos
-from .cdr import encode_pose_array, encode_pose_stamped_many
+from ..core.cdr import encode_pose_array, encode_pose_stamped_many
 from .common import NS_PER_S, declare, declare_fleet, run_node, stamp_ns, to_stamp
-from .sim_core import Disturbance, FieldEvent, SimCore
+from ..core.sim_core import Disturbance, FieldEvent, SimCore
 
 
 class Simulator(Node):

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..propagation import arc
+from .propagation import arc
 
 
 @dataclass

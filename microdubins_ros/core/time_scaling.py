@@ -18,8 +18,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .propagation import arc
+from .units import TWO_PI
 
-TWO_PI = 2.0 * math.pi
 
 
 def end_points_and_jacobian(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray,

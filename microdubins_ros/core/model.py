@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-HALF_PI = 0.5 * math.pi
-TWO_PI = 2.0 * math.pi
+from .units import HALF_PI, TWO_PI
+
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:

@@ -18,8 +18,8 @@ import numpy as np
 
 from .model import RobotState, finite, positive
 from .schedule import Schedule
+from .units import TWO_PI
 
-TWO_PI = 2.0 * math.pi
 
 
 def _angle_on(centre: np.ndarray, point: np.ndarray, sign: int) -> float:

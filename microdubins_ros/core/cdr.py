@@ -10,6 +10,8 @@ import struct
 
 import numpy as np
 
+from .units import NS_PER_S
+
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR little endian
 
 
@@ -33,7 +35,7 @@ def _pad(n: int, align: int) -> int:
 
 def encode_pose_array(stamp_ns: int, frame_id: str, xy: np.ndarray, yaw: np.ndarray) -> bytes:
     """Serialized PoseArray (z = 0, yaw-only orientations) from positions (N, 2) and yaws (N,)."""
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    sec, nsec = divmod(int(stamp_ns), NS_PER_S)
     name = frame_id.encode() + b"\x00"
     body = struct.pack("<iII", sec, nsec, len(name)) + name
     body += b"\x00" * _pad(len(body), 4)
@@ -64,12 +66,12 @@ def decode_pose_array(data: bytes) -> tuple[int, str, np.ndarray]:
     if n:
         off += _pad(off, 8)
     poses = np.frombuffer(body, dtype="<f8", count=7 * n, offset=off).reshape(n, 7)
-    return sec * 1_000_000_000 + nsec, frame, poses
+    return sec * NS_PER_S + nsec, frame, poses
 
 
 def encode_pose_stamped_many(stamp_ns: int, frame_id: str, xy: np.ndarray, yaw: np.ndarray) -> list[bytes]:
     """Serialized geometry_msgs/PoseStamped, one per robot, all with the same header."""
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    sec, nsec = divmod(int(stamp_ns), NS_PER_S)
     name = frame_id.encode() + b"\x00"
     head = struct.pack("<iII", sec, nsec, len(name)) + name
     head = _ENCAPSULATION + head + b"\x00" * _pad(len(head), 8)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..propagation import arc
+from .propagation import arc
 from .field_queue import FieldQueue
 
 

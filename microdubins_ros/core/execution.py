@@ -13,12 +13,12 @@ from typing import Sequence
 
 import numpy as np
 
-from ..model import RobotParams, RobotState
-from ..planner import plan_min_time
-from ..propagation import sample, schedule_field
-from ..rendezvous import plan_rendezvous
-from ..schedule import Schedule
-from .common import NS_PER_S
+from .model import RobotParams, RobotState
+from .planner import plan_min_time
+from .propagation import sample, schedule_field
+from .rendezvous import plan_rendezvous
+from .schedule import Schedule
+from .units import NS_PER_S
 
 
 @dataclass(frozen=True)

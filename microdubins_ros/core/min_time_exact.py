@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-TWO_PI = 2.0 * math.pi
+from .units import TWO_PI
+
 _ON_CIRCLE_TOL = 1e-12
 
 
