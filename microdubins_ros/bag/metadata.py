@@ -5,8 +5,7 @@ file's ``rosbag2`` metadata record as ``serialized_metadata``, as rosbag2_storag
 """
 from __future__ import annotations
 
-import json
-import re
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,15 @@ STORAGE_ID = "mcap"
 ROS_DISTRO = "jazzy"
 METADATA_FILE = "metadata.yaml"
 ROOT_KEY = "rosbag2_bagfile_information"
+
+
+class _Quoted(str):
+    """A free-text string (custom_data) that is always written double-quoted."""
+
+
+# custom_data is user text: quoted, or YAML 1.2 readers (rosbags) read 1e3 or 0o17 as numbers
+yaml.SafeDumper.add_representer(
+    _Quoted, lambda dumper, text: dumper.represent_scalar("tag:yaml.org,2002:str", text, style='"'))
 
 
 @dataclass
@@ -83,71 +91,24 @@ class BagMetadata:
                        "starting_time": {"nanoseconds_since_epoch": f.starting_time_ns},
                        "duration": {"nanoseconds": f.duration_ns},
                        "message_count": f.message_count} for f in self.files],
-            "custom_data": dict(self.custom_data) or None,
+            "custom_data": {_Quoted(k): _Quoted(v) for k, v in self.custom_data.items()} or None,
             "ros_distro": self.ros_distro,
         }
 
 
-# ---- a small yaml-cpp-like block emitter (stable, readable, round-trips through PyYAML) ----
-
-_PLAIN = re.compile(r"^[A-Za-z_/][A-Za-z0-9_/.\-]*$")
-_RESERVED = {"true", "false", "yes", "no", "on", "off", "null", "~", "y", "n"}
-
-
-def _scalar(value: Any) -> str:
-    if value is None:
-        return "~"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    text = str(value)
-    if _PLAIN.match(text) and text.lower() not in _RESERVED:
-        return text
-    return json.dumps(text, ensure_ascii=False)
-
-
-def _emit(value: Any, indent: int, out: list[str]) -> None:
-    pad = " " * indent
-    if isinstance(value, dict):
-        for key, item in value.items():
-            if isinstance(item, dict) and item:
-                out.append(f"{pad}{key}:")
-                _emit(item, indent + 2, out)
-            elif isinstance(item, list) and item:
-                out.append(f"{pad}{key}:")
-                _emit(item, indent + 2, out)
-            else:
-                empty = "[]" if isinstance(item, list) else "{}" if isinstance(item, dict) \
-                    else _scalar(item)
-                out.append(f"{pad}{key}: {empty}")
-    elif isinstance(value, list):
-        for item in value:
-            if isinstance(item, (dict, list)) and item:
-                sub: list[str] = []
-                _emit(item, indent + 2, sub)
-                first = sub[0][indent + 2:]
-                out.append(f"{pad}- {first}")
-                out.extend(sub[1:])
-            else:
-                out.append(f"{pad}- {_scalar(item)}")
-
-
-def dump_yaml(node: dict[str, Any]) -> str:
-    """Block-style YAML text for a mapping, ending in a newline."""
-    out: list[str] = []
-    _emit(node, 0, out)
-    return "\n".join(out) + "\n"
+def _yaml_text(node: dict[str, Any]) -> str:
+    """Block-style YAML in the mapping's (rosbag2's) key order; long values unfolded, as yaml-cpp."""
+    return yaml.safe_dump(node, sort_keys=False, allow_unicode=True, width=math.inf)
 
 
 def serialized_metadata(meta: BagMetadata) -> str:
     """The ``serialized_metadata`` value of the MCAP ``rosbag2`` metadata record."""
-    return dump_yaml(meta.to_node())
+    return _yaml_text(meta.to_node())
 
 
 def metadata_file_text(meta: BagMetadata) -> str:
     """The full ``metadata.yaml`` text."""
-    return dump_yaml({ROOT_KEY: meta.to_node()})
+    return _yaml_text({ROOT_KEY: meta.to_node()})
 
 
 def write_metadata_file(folder: Path, meta: BagMetadata) -> None:

@@ -116,27 +116,9 @@ def parse_profiles(value: Any) -> list[QosProfile]:
     return [profile_from_dict(item) for item in value]
 
 
-def _profile_lines(profile: QosProfile) -> list[str]:
-    lines = [f"history: {profile.history}", f"depth: {profile.depth}",
-             f"reliability: {profile.reliability}", f"durability: {profile.durability}"]
-    for name in ("deadline", "lifespan"):
-        dur: Duration = getattr(profile, name)
-        lines += [f"{name}:", f"  sec: {dur.sec}", f"  nsec: {dur.nsec}"]
-    dur = profile.liveliness_lease_duration
-    lines += [f"liveliness: {profile.liveliness}", "liveliness_lease_duration:",
-              f"  sec: {dur.sec}", f"  nsec: {dur.nsec}",
-              f"avoid_ros_namespace_conventions: {str(profile.avoid_ros_namespace_conventions).lower()}"]
-    return lines
-
-
 def dump_profiles(profiles: Iterable[QosProfile]) -> str:
-    """The channel-metadata string rosbag2 writes (yaml-cpp block style, no final newline)."""
-    out: list[str] = []
-    for profile in profiles:
-        lines = _profile_lines(profile)
-        out.append("- " + lines[0])
-        out.extend("  " + line for line in lines[1:])
-    return "\n".join(out) if out else "[]"
+    """The channel-metadata string rosbag2 writes (block style, no final newline, '[]' if none)."""
+    return yaml.safe_dump([p.to_dict() for p in profiles], sort_keys=False).removesuffix("\n")
 
 
 def _effectively_same(a: QosProfile, b: QosProfile) -> bool:
