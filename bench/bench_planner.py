@@ -15,7 +15,7 @@ import math
 import platform
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -57,7 +57,7 @@ def make_suite(n_single: int, n_rdv: int, seed: int) -> list[Instance]:
         p = int(rng.integers(2, 9))
         s = np.array([[0.0, 0.0, rng.uniform(-math.pi, math.pi)],
                       [*rng.uniform(-2.0 * p, 2.0 * p, 2), rng.uniform(-math.pi, math.pi)]])
-        d = common_displacement([RobotState(*r) for r in s], [1.0, 1.0])
+        d = common_displacement(np.asarray(s, dtype=float), np.array([1.0, 1.0]))
         if d is not None and smallest_p(0, 0, 0, d.real, d.imag) <= p:
             suite.append(Instance("rendezvous", p, s, None))
     return suite

@@ -7,7 +7,6 @@ Each case publishes raw CDR at a fixed rate from a child process to the real rec
 from __future__ import annotations
 
 import argparse
-import io
 import os
 import random
 import signal

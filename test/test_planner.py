@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from microdubins_ros.core.dubins import dubins_point_bound
-from microdubins_ros.core.model import RobotParams, RobotState
+from microdubins_ros.core.model import RobotParams
 from microdubins_ros.core.planner import plan_min_time, smallest_p
 from microdubins_ros.core.time_scaling import (multistart, random_seeds, single_robot_constraint,
                                           end_points_and_jacobian)

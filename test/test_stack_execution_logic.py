@@ -2,12 +2,13 @@
 import threading
 
 import numpy as np
+import pytest
 
 from microdubins_ros.core.execution import (ActivePlan, LatestSlot, PlanningError, Request, final_error,
                                              plan_commands, solve)
 from microdubins_ros.core.schedule import Schedule
+from microdubins_ros.core.units import NS_PER_S as S
 
-S = 1_000_000_000
 
 
 def test_commands_are_stamped_at_the_switch_times_and_end_with_field_off():
@@ -19,15 +20,19 @@ def test_commands_are_stamped_at_the_switch_times_and_end_with_field_off():
 def test_solve_reports_failures_as_planning_errors():
     starts = np.zeros((1, 3))
     one = np.ones(1)
-    sched, info = solve(Request("goal", (0,), (4.0, 4.0), "g"), starts, one, one, 3, 1.0)
-    assert abs(info["T"] - 7.778) < 1e-3 and abs(sched.total_time - info["T"]) < 1e-9
-    for goal in [(1000.0, 0.0), (0.0, 0.0)]:  # out of reach for p = 3; goal on the start
-        try:
+    res = solve(Request("goal", (0,), (4.0, 4.0), "g"), starts, one, one, 3, 1.0)
+    assert abs(res.T - 7.778) < 1e-3 and abs(res.schedule.total_time - res.T) < 1e-9
+    for goal, match in [((1000.0, 0.0), "smallest p that reaches it"), ((0.0, 0.0), "coincides")]:
+        with pytest.raises(PlanningError, match=match):  # out of reach for p = 3; goal on the start
             solve(Request("goal", (0,), goal, "g"), starts, one, one, 3, 1.0)
-        except PlanningError as exc:
-            assert str(exc)
-        else:
-            raise AssertionError(f"{goal} should fail")
+
+
+def test_solve_dispatches_rendezvous_through_the_registry():
+    starts = np.array([[0.0, 0.0, 0.0], [7.0, 0.0, np.pi / 3]])
+    res = solve(Request("rendezvous", (0, 1), None, "r"), starts, np.ones(2), np.ones(2), 3, 1.0)
+    assert res.method == "exact" and abs(res.T - 9.84) < 5e-3 and res.residual < 1e-8
+    hetero = solve(Request("rendezvous", (0, 1), None, "r"), starts, np.ones(2), np.array([1.0, 1.3]), 3, 1.0)
+    assert hetero.method == "sqp" and hetero.residual < 1e-7
 
 
 def test_final_error_for_goals_and_rendezvous():
@@ -36,8 +41,8 @@ def test_final_error_for_goals_and_rendezvous():
                       np.zeros((3, 3)), [(0, 1.0), (S, 0.0)])
     assert final_error(goal, pos) == 1.0
     meet = ActivePlan(2, Request("rendezvous", (0, 2), None, "r"), 0, Schedule.from_theta([1.0]),
-                      np.zeros((3, 3)), [(0, 1.0), (S, 0.0)], {"meeting_point": (1.0, 1.5)})
-    assert final_error(meet, pos) == 1.0 and meet.target == (1.0, 1.5)
+                      np.zeros((3, 3)), [(0, 1.0), (S, 0.0)])
+    assert final_error(meet, pos) == 1.0
 
 
 def test_latest_slot_coalesces_and_wakes_the_worker():

@@ -8,9 +8,12 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..core.planning import methods
 
-def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
-    """--radius, --charge-to-mass, --field, --p, --free-first, --method, --json, --plot."""
+
+def add_robot_arguments(parser: argparse.ArgumentParser, kind: str) -> None:
+    """--radius, --charge-to-mass, --field, --p, --free-first, --method (the registry's planners of
+    ``kind``), --json, --plot."""
     parser.add_argument("--p", default="auto", metavar="P",
                         help="switch budget: at most 2P-1 switches, or 'auto' (default)")
     parser.add_argument("--radius", type=float, default=1.0, metavar="R", help="circle radius R [m] (1)")
@@ -20,8 +23,9 @@ def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
                         help="field magnitude |B| [T] (1)")
     parser.add_argument("--free-first", action="store_true",
                         help="let the first field direction be -1 too (the paper fixes +1)")
-    parser.add_argument("--method", choices=("exact", "sqp"), default="exact",
-                        help="exact: closed-form global optimum; sqp: time-scaled SLSQP, 10 starts")
+    parser.add_argument("--method", choices=("auto", *methods(kind)), default="auto",
+                        help="auto: the first planner that applies (exact when it does); exact: "
+                             "closed-form global optimum; sqp: the paper's time-scaled SLSQP from random starts")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--plot", metavar="FILE.png", help="draw the trajectories to a PNG")
 

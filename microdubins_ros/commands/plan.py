@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start position [m] and paper angle alpha [rad]")
     parser.add_argument("--goal", nargs=2, type=float, required=True, metavar=("X", "Y"),
                         help="goal point [m]")
-    add_robot_arguments(parser)
+    add_robot_arguments(parser, "goal")
 
 
 def run(args: argparse.Namespace) -> int:

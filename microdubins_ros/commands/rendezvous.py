@@ -17,7 +17,7 @@ from .common import add_robot_arguments, report
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", nargs=3, type=float, action="append", required=True,
                         metavar=("X", "Y", "ALPHA"), help="a robot's start (repeat for each robot)")
-    add_robot_arguments(parser)
+    add_robot_arguments(parser, "rendezvous")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -13,10 +13,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .model import RobotParams, RobotState
-from .planner import plan_min_time
+from .field_queue import FieldTimeline
+from .planning import PlanResult, Problem
+from .planning import solve as plan_problem
 from .propagation import sample, schedule_field
-from .rendezvous import plan_rendezvous
 from .schedule import Schedule
 from .units import NS_PER_S
 
@@ -42,7 +42,8 @@ class ActivePlan:
     schedule: Schedule  # seconds
     start_states: np.ndarray  # (N, 3) predicted at t_start, every robot
     commands: list[tuple[int, float]]  # (stamp ns, Bz)
-    info: dict = field(default_factory=dict)  # T, dubins_bound, gap, p, residual, ...
+    result: PlanResult | None = None  # what the core planner returned (T, bound, gap, p, ...)
+    planning_ms: float = math.nan  # wall time from the request to the commands
     replan_requested: bool = False  # set once a replan of this plan is queued
 
     @property
@@ -52,7 +53,7 @@ class ActivePlan:
     @property
     def target(self) -> tuple[float, float]:
         """The goal, or the planned meeting point."""
-        return self.request.goal if self.request.goal is not None else self.info["meeting_point"]
+        return self.request.goal if self.request.goal is not None else self.result.meeting_point
 
 
 class PlanningError(Exception):
@@ -65,33 +66,26 @@ def plan_commands(schedule: Schedule, t_start_ns: int, field_magnitude: float) -
             for t, s in schedule.field_changes()]
 
 
-def solve(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
-          p: int | str, field_magnitude: float) -> tuple[Schedule, dict]:
-    """Run the core planner for ``request`` from ``starts`` (N, 3); (schedule [s], info) or PlanningError."""
+def problem_for(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+                field_magnitude: float) -> Problem:
+    """The core planner's ``Problem`` for ``request``: its robots' rows of the fleet arrays."""
     idx = list(request.robots)
+    goals = None if request.goal is None else np.array([request.goal], dtype=float)
+    return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goals)
+
+
+def solve(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+          p: int | str, field_magnitude: float) -> PlanResult:
+    """Plan ``request`` from ``starts`` (N, 3) through the planner registry; PlanningError if unusable."""
     try:
-        if request.kind == "goal":
-            j = idx[0]
-            res = plan_min_time(RobotState(*starts[j]), request.goal,
-                                RobotParams(float(radius[j]), float(charge_to_mass[j])), p,
-                                field_magnitude=field_magnitude)
-            info = {"T": res.T, "dubins_bound": res.dubins_bound, "gap": res.gap, "p": res.p,
-                    "residual": res.residual}
-        else:
-            res = plan_rendezvous([RobotState(*starts[j]) for j in idx],
-                                  [RobotParams(float(radius[j]), float(charge_to_mass[j])) for j in idx], p,
-                                  field_magnitude=field_magnitude)
-            info = {"T": res.T, "dubins_bound": res.dubins_bound, "p": res.p, "residual": res.residual,
-                    "meeting_point": tuple(float(v) for v in res.meeting_point)}
-            info["gap"] = (res.T - res.dubins_bound) / res.dubins_bound if res.dubins_bound > 0 else math.nan
+        res = plan_problem(problem_for(request, starts, radius, charge_to_mass, field_magnitude), p=p)
     except ValueError as exc:
         raise PlanningError(str(exc)) from None
     if not res.success:
         raise PlanningError(f"solver failed: {res.message}")
-    sched = res.schedule
-    if not np.all(np.isfinite(sched.durations)) or not math.isfinite(res.T) or sched.total_time <= 0.0:
+    if not np.all(np.isfinite(res.durations)) or not math.isfinite(res.T) or res.schedule.total_time <= 0.0:
         raise PlanningError("solver returned a non-finite or empty schedule")
-    return sched, info
+    return res
 
 
 def final_error(plan: ActivePlan, positions: np.ndarray) -> float:
@@ -150,3 +144,17 @@ class LatestSlot:
         with self._cv:
             self._closed = True
             self._cv.notify_all()
+
+
+@dataclass
+class PlannerState:
+    """What the planner node knows, shared by its executor and worker threads under ``lock``."""
+
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    timeline: FieldTimeline = field(default_factory=FieldTimeline)  # the field as commanded
+    measured: tuple[int, np.ndarray] | None = None  # latest (stamp ns, (N, 3) x y α)
+    plan: ActivePlan | None = None  # the plan being executed
+    plan_count: int = 0
+    generation: int = 0  # bumped by /cancel: in-flight planning results are then dropped
+    sent_stop: bool = False  # the start-up field-off command went out
+    status: dict[str, str] = field(default_factory=lambda: {"state": "idle"})  # last reported

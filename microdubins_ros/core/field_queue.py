@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .propagation import arc
+from .units import NS_PER_S
 
 
 @dataclass
@@ -85,7 +86,7 @@ class FieldTimeline:
             return []
         k = bisect.bisect_right(self.stamps, t0_ns)
         cuts = [t0_ns] + [s for s in self.stamps[k:] if s < t1_ns] + [t1_ns]
-        return [((b - a) * 1e-9, self.bz_at(a)) for a, b in zip(cuts[:-1], cuts[1:])]
+        return [((b - a) / NS_PER_S, self.bz_at(a)) for a, b in zip(cuts[:-1], cuts[1:])]
 
     def predict(self, states: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
                 t0_ns: int, t1_ns: int) -> np.ndarray:

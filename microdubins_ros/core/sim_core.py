@@ -9,12 +9,15 @@ the piece (so the arc is still exact), and a position random walk ``N(0, σ_p² 
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
 from .propagation import arc
 from .field_queue import FieldQueue
+from .units import NS_PER_S
 
 
 @dataclass
@@ -97,7 +100,7 @@ class SimCore:
         return FieldEvent(stamp_ns, self.bz, self.state.copy())
 
     def _integrate(self, t_ns: int) -> None:
-        dt = (t_ns - self.t_ns) * 1e-9
+        dt = (t_ns - self.t_ns) / NS_PER_S
         self.t_ns = max(self.t_ns, t_ns)
         if dt <= 0.0 or self.bz == 0.0:
             return
@@ -108,3 +111,23 @@ class SimCore:
         self.state = arc(self.state, self.radius, rate * dt)
         if d.position_std > 0.0:
             self.state[:, :2] += self.rng.normal(0.0, d.position_std * np.sqrt(dt), (self.n, 2))
+
+
+class ScaledClock:
+    """Sim time that runs ``real_time_factor`` × wall time (monotonic) and can be paused."""
+
+    def __init__(self, real_time_factor: float, start_ns: int,
+                 wall: Callable[[], float] = time.monotonic) -> None:
+        self.rtf = float(real_time_factor)
+        self.paused = False
+        self._wall_fn = wall
+        self._wall = wall()
+        self._sim_s = start_ns / NS_PER_S
+
+    def now_ns(self, not_before_ns: int = 0) -> int:
+        """Advance by the scaled wall time since the last call; sim time [ns], never below ``not_before_ns``."""
+        wall = self._wall_fn()
+        if not self.paused:
+            self._sim_s += (wall - self._wall) * self.rtf
+        self._wall = wall
+        return max(not_before_ns, int(round(self._sim_s * NS_PER_S)))

@@ -23,7 +23,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from . import qos
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
-from .common import stamp_ns, to_stamp
+from .messages import stamp_ns, to_stamp
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,7 @@
-"""Builders of the planner's outgoing messages: predicted paths and diagnostics."""
+"""Message helpers of the nodes: stamps from/to nanoseconds, the planner's paths, commands, diagnostics."""
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -9,11 +11,22 @@ from sensor_msgs.msg import MagneticField
 
 from ..core.model import yaw_from_alpha
 from ..core.cdr import quaternion_from_yaw
-from .common import to_stamp
+from ..core.units import NS_PER_S
 
 STATUS_NAME = "microdubins/planner"
 LEVELS = {"idle": DiagnosticStatus.OK, "planning": DiagnosticStatus.OK, "executing": DiagnosticStatus.OK,
           "arrived": DiagnosticStatus.OK, "cancelled": DiagnosticStatus.OK, "failed": DiagnosticStatus.ERROR}
+
+
+def stamp_ns(stamp: Any) -> int:
+    """builtin_interfaces/Time → integer nanoseconds."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def to_stamp(t_ns: int, msg_stamp: Any) -> Any:
+    """Fill a builtin_interfaces/Time from integer nanoseconds (returns it)."""
+    msg_stamp.sec, msg_stamp.nanosec = divmod(int(t_ns), NS_PER_S)
+    return msg_stamp
 
 
 def field_command(stamp_ns: int, bz: float, frame_id: str = "map") -> MagneticField:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -22,13 +23,57 @@ from rclpy.node import Node
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import Trigger
 
-from ..core.model import alpha_from_yaw
-from . import messages, qos
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
-from .common import NS_PER_S, declare, declare_fleet, run_node
-from ..core.execution import (ActivePlan, LatestSlot, PlanningError, Request, final_error,
-                        plan_commands, predicted_paths, solve)
-from ..core.field_queue import FieldTimeline
+from ..core.execution import (ActivePlan, LatestSlot, PlannerState, PlanningError, Request, final_error,
+                              plan_commands, predicted_paths, solve)
+from ..core.fleet import Fleet
+from ..core.model import alpha_from_yaw
+from ..core.units import NS_PER_S
+from . import messages, qos
+from .parameters import FleetParameters, declare_parameters, param
+from .runner import run_node
+
+
+@dataclass(frozen=True)
+class PlannerParameters(FleetParameters):
+    """The planner's parameters (all read at start-up)."""
+
+    field_magnitude: float = param(1.0, "|B| applied as Bz = ±|B| [T], > 0.", lo=1e-12, hi=1e6)
+    p: int = param(0, "Switch budget: at most 2p-1 switches; 0 = auto (smallest near-optimal).", lo=0, hi=64)
+    goal_tolerance: float = param(1e-3, "Arrival tolerance on the final error [m].", lo=0.0, hi=1e6)
+    command_lead_time: float = param(0.3, "Sim time between planning and the first field command [s].",
+                                     lo=0.0, hi=1e3)
+    active_robot: str = param("", "Robot steered by /goal_pose and /clicked_point ('' = first).")
+    rendezvous_robots: list[str] = param([""], "Robots /rendezvous makes meet (empty or [''] = all).")
+    goal_topic: str = param("/goal_pose", "PoseStamped goal topic (RViz 2D Goal Pose).")
+    frame_id: str = param("map", "Fixed frame of goals and paths.")
+    closed_loop: bool = param(True, "Replan from measured states on deviation.")
+    replan_threshold: float = param(0.02, "Deviation from the prediction that triggers a replan [m].",
+                                    lo=0.0, hi=1e6)
+    replan_min_remaining: float = param(0.5, "No deviation replan this close to the plan's end [s].",
+                                        lo=0.0, hi=1e6)
+    max_replans: int = param(10, "Replans per goal before reporting failure.", lo=0, hi=10_000)
+    max_plan_paths: int = param(32, "Publish /<name>/plan for at most this many robots.", lo=0, hi=100_000)
+    stop_field_on_start: bool = param(True, "Turn the field off when the planner (re)starts.")
+
+    @property
+    def switch_budget(self) -> int | str:
+        """p for the core planners: the number, or "auto" for 0."""
+        return self.p if self.p > 0 else "auto"
+
+    @property
+    def frames(self) -> set[str]:
+        """Accepted goal frames: the fixed frame, or none given."""
+        return {self.frame_id, ""}
+
+    def active_index(self, fleet: Fleet) -> int:
+        """Index of the robot of /goal_pose and /clicked_point (KeyError if unknown)."""
+        return fleet.index(self.active_robot) if self.active_robot else 0
+
+    def rendezvous_indices(self, fleet: Fleet) -> tuple[int, ...]:
+        """Indices of the robots /rendezvous brings together (all when none are named)."""
+        named = [r for r in self.rendezvous_robots if r]
+        return tuple(fleet.index(r) for r in named) if named else tuple(range(fleet.n))
 
 
 class Planner(Node):
@@ -38,56 +83,22 @@ class Planner(Node):
         super().__init__("planner")
         if not self.has_parameter("use_sim_time") or not self.get_parameter("use_sim_time").value:
             self.get_logger().warn("use_sim_time is false: the simulator's /clock will not be used")
-        self.fleet = declare_fleet(self)
-        self.field_magnitude = declare(self, "field_magnitude", 1.0, "|B| applied as Bz = ±|B| [T], > 0.",
-                                       1e-12, 1e6)
-        p = declare(self, "p", 0, "Switch budget: at most 2p-1 switches; 0 = auto (smallest near-optimal).",
-                    0, 64)
-        self.p: int | str = p if p > 0 else "auto"
-        self.tolerance = declare(self, "goal_tolerance", 1e-3, "Arrival tolerance on the final error [m].",
-                                 0.0, 1e6)
-        self.lead = declare(self, "command_lead_time", 0.3,
-                            "Sim time between planning and the first field command [s].", 0.0, 1e3)
-        active = declare(self, "active_robot", "", "Robot steered by /goal_pose and /clicked_point ('' = first).")
-        self.active = self.fleet.index(active) if active else 0
-        rdv = declare(self, "rendezvous_robots", [""], "Robots /rendezvous makes meet (empty or [''] = all).")
-        rdv = [r for r in rdv if r]
-        self.rendezvous = tuple(self.fleet.index(r) for r in rdv) if rdv else tuple(range(self.fleet.n))
-        goal_topic = declare(self, "goal_topic", "/goal_pose", "PoseStamped goal topic (RViz 2D Goal Pose).")
-        self.frame_id = declare(self, "frame_id", "map", "Fixed frame of goals and paths.")
-        self.frames = {self.frame_id, ""}
-        self.closed_loop = declare(self, "closed_loop", True, "Replan from measured states on deviation.")
-        self.replan_threshold = declare(self, "replan_threshold", 0.02,
-                                        "Deviation from the prediction that triggers a replan [m].", 0.0, 1e6)
-        self.replan_min_remaining = declare(self, "replan_min_remaining", 0.5,
-                                            "No deviation replan this close to the plan's end [s].", 0.0, 1e6)
-        self.max_replans = declare(self, "max_replans", 10, "Replans per goal before reporting failure.",
-                                   0, 10_000)
-        self.max_paths = declare(self, "max_plan_paths", 32, "Publish /<name>/plan for at most this many robots.",
-                                 0, 100_000)
-        self.stop_on_start = declare(self, "stop_field_on_start", True,
-                                     "Turn the field off when the planner (re)starts.")
-
-        self.lock = threading.Lock()
-        self.timeline = FieldTimeline()
-        self.measured: tuple[int, np.ndarray] | None = None  # (stamp ns, (N, 3) x y alpha)
-        self.plan: ActivePlan | None = None
-        self.plan_count = 0
-        self.status: dict[str, str] = {"state": "idle"}
+        self.params = p = declare_parameters(self, PlannerParameters)
+        self.fleet = fleet = p.fleet()
+        self.active, self.rendezvous = p.active_index(fleet), p.rendezvous_indices(fleet)
+        self.state = PlannerState(sent_stop=not p.stop_field_on_start)
         self.slot = LatestSlot()
-        self.generation = 0  # bumped by /cancel: in-flight planning results are then dropped
-        self._sent_stop = not self.stop_on_start
+        n_paths = fleet.n if fleet.n <= p.max_plan_paths else 0
 
         self.field_pub = self.create_publisher(MagneticField, "/field", qos.FIELD)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.plan_pub = self.create_publisher(Path, "/plan", qos.PLAN)
-        self.path_pubs = [self.create_publisher(Path, f"/{n}/plan", qos.PLAN)
-                          for n in self.fleet.names[:self.max_paths]] if self.fleet.n <= self.max_paths else []
+        self.path_pubs = [self.create_publisher(Path, f"/{n}/plan", qos.PLAN) for n in fleet.names[:n_paths]]
         self.create_subscription(PoseArray, "/robots/poses", self._on_poses, qos.STATE, raw=True)
         self.create_subscription(PoseArray, "/robots/poses_at_events", self._on_poses, qos.EVENTS, raw=True)
-        self.create_subscription(PoseStamped, goal_topic, self._on_goal_pose, qos.GOAL)
+        self.create_subscription(PoseStamped, p.goal_topic, self._on_goal_pose, qos.GOAL)
         self.create_subscription(PointStamped, "/clicked_point", self._on_point, qos.GOAL)
-        for k, name in enumerate(self.fleet.names[:self.max_paths]):
+        for k, name in enumerate(fleet.names[:p.max_plan_paths]):
             self.create_subscription(PointStamped, f"/{name}/goal",
                                      lambda m, k=k: self._on_point(m, robot=k), qos.GOAL)
         self.create_service(Trigger, "/rendezvous", self._on_rendezvous)
@@ -105,13 +116,13 @@ class Planner(Node):
         states = np.empty((poses.shape[0], 3))
         states[:, :2] = poses[:, :2]
         states[:, 2] = np.asarray(alpha_from_yaw(yaw_from_quaternion(poses[:, 3:7])))
-        with self.lock:
-            if self.measured is not None and t < self.measured[0]:
+        with self.state.lock:
+            if self.state.measured is not None and t < self.state.measured[0]:
                 return
-            self.measured = (t, states)
-            plan = self.plan
-        if not self._sent_stop and self.field_pub.get_subscription_count() > 0:
-            self._sent_stop = True
+            self.state.measured = (t, states)
+            plan = self.state.plan
+        if not self.state.sent_stop and self.field_pub.get_subscription_count() > 0:
+            self.state.sent_stop = True
             self._command([(0, 0.0)])
         if plan is not None and not plan.replan_requested:
             self._check_execution(plan, t, states)
@@ -128,7 +139,7 @@ class Planner(Node):
                 "goal_x": f"{x:.9g}", "goal_y": f"{y:.9g}"}
         if not (math.isfinite(x) and math.isfinite(y)):
             self._report("failed", base, reason=f"goal ({x}, {y}) is not finite")
-        elif header.frame_id not in self.frames:
+        elif header.frame_id not in self.params.frames:
             self._report("failed", base, reason=f"goal frame {header.frame_id!r} is not the fixed frame")
         else:
             self.slot.put(Request("goal", (robot,), (float(x), float(y)), gid))
@@ -145,9 +156,9 @@ class Planner(Node):
 
     def _on_cancel(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.slot.clear()
-        with self.lock:
-            self.generation += 1
-            plan, self.plan = self.plan, None
+        with self.state.lock:
+            self.state.generation += 1
+            plan, self.state.plan = self.state.plan, None
         self._command([(0, 0.0)])
         self._report("cancelled", self._plan_fields(plan) if plan else {}, reason="cancelled by /cancel")
         response.success, response.message = True, "field off"
@@ -161,27 +172,27 @@ class Planner(Node):
             err = final_error(plan, states[:, :2])
             fields = self._plan_fields(plan) | {"final_error": f"{err:.9g}",
                                                 "arrival_time": f"{(t - plan.t_start_ns) / NS_PER_S:.9f}"}
-            if err <= self.tolerance:
-                with self.lock:
-                    self.plan = None
+            if err <= self.params.goal_tolerance:
+                with self.state.lock:
+                    self.state.plan = None
                 self._report("arrived", fields)
-            elif self.closed_loop and plan.request.replans < self.max_replans:
+            elif self.params.closed_loop and plan.request.replans < self.params.max_replans:
                 self._replan(plan, fields, f"final error {err:.3g} m > tolerance")
             else:
-                with self.lock:
-                    self.plan = None
-                self._report("failed", fields, reason=f"final error {err:.3g} m > tolerance {self.tolerance:g} m")
+                with self.state.lock:
+                    self.state.plan = None
+                self._report("failed", fields, reason=f"final error {err:.3g} m > tolerance {self.params.goal_tolerance:g} m")
             return
-        if not self.closed_loop or t < plan.t_start_ns:
+        if not self.params.closed_loop or t < plan.t_start_ns:
             return
-        if (plan.t_end_ns - t) / NS_PER_S < self.replan_min_remaining:
+        if (plan.t_end_ns - t) / NS_PER_S < self.params.replan_min_remaining:
             return
         idx = list(plan.request.robots)
-        with self.lock:
-            pred = self.timeline.predict(plan.start_states[idx], fleet.radius[idx],
+        with self.state.lock:
+            pred = self.state.timeline.predict(plan.start_states[idx], fleet.radius[idx],
                                          fleet.charge_to_mass[idx], plan.t_start_ns, t)
         dev = float(np.hypot(*(pred[:, :2] - states[idx, :2]).T).max())
-        if dev > self.replan_threshold and plan.request.replans < self.max_replans:
+        if dev > self.params.replan_threshold and plan.request.replans < self.params.max_replans:
             self._replan(plan, self._plan_fields(plan), f"deviation {dev:.3g} m")
 
     def _replan(self, plan: ActivePlan, fields: dict, why: str) -> None:
@@ -199,8 +210,8 @@ class Planner(Node):
             try:
                 self._plan(req)
             except PlanningError as exc:
-                with self.lock:
-                    self.plan = None
+                with self.state.lock:
+                    self.state.plan = None
                 self._report("failed", self._request_fields(req), reason=str(exc))
             except Exception as exc:  # keep serving whatever happens
                 self.get_logger().error(f"planning crashed: {exc!r}")
@@ -211,21 +222,22 @@ class Planner(Node):
         if req.replans == 0:
             self._report("planning", self._request_fields(req))
         deadline = time.monotonic() + 5.0
-        while self.measured is None or self.get_clock().now().nanoseconds == 0:
+        while self.state.measured is None or self.get_clock().now().nanoseconds == 0:
             if time.monotonic() > deadline or self.slot.pending():
                 raise PlanningError("no robot state or clock received yet")
             time.sleep(0.01)
         fleet = self.fleet
-        generation = self.generation
-        lead = max(self.lead, 1e-3)
+        generation = self.state.generation
+        lead = max(self.params.command_lead_time, 1e-3)
         for _attempt in range(5):
             now = self.get_clock().now().nanoseconds
-            with self.lock:
-                t_meas, states = self.measured
+            with self.state.lock:
+                t_meas, states = self.state.measured
                 t_start = max(now, t_meas) + int(lead * NS_PER_S)
-                static = self.timeline.off_after(t_meas)
-                starts = self.timeline.predict(states, fleet.radius, fleet.charge_to_mass, t_meas, t_start)
-            schedule, info = solve(req, starts, fleet.radius, fleet.charge_to_mass, self.p, self.field_magnitude)
+                static = self.state.timeline.off_after(t_meas)
+                starts = self.state.timeline.predict(states, fleet.radius, fleet.charge_to_mass, t_meas, t_start)
+            result = solve(req, starts, fleet.radius, fleet.charge_to_mass, self.params.switch_budget,
+                           self.params.field_magnitude)
             if self.slot.pending():
                 return  # superseded while planning: the newer request wins
             now = self.get_clock().now().nanoseconds
@@ -237,17 +249,17 @@ class Planner(Node):
             break
         else:
             raise PlanningError("could not plan ahead of the moving robots (raise command_lead_time)")
-        with self.lock:
-            if generation != self.generation:
+        with self.state.lock:
+            if generation != self.state.generation:
                 return  # cancelled while planning
-            self.plan_count += 1
-            plan = ActivePlan(self.plan_count, req, t_start, schedule, starts,
-                              plan_commands(schedule, t_start, self.field_magnitude), info)
-            plan.info["planning_ms"] = (time.perf_counter() - wall0) * 1e3
-            self.plan = plan
+            self.state.plan_count += 1
+            plan = ActivePlan(self.state.plan_count, req, t_start, result.schedule, starts,
+                              plan_commands(result.schedule, t_start, self.params.field_magnitude), result,
+                              (time.perf_counter() - wall0) * 1e3)
+            self.state.plan = plan
             for stamp, bz in plan.commands:
-                self.timeline.command(stamp, bz)
-            self.timeline.prune(t_meas)
+                self.state.timeline.command(stamp, bz)
+            self.state.timeline.prune(t_meas)
             self._command(plan.commands, record=False)  # under the lock: /cancel comes after
         self._report("executing", self._plan_fields(plan))
         self._publish_paths(plan)
@@ -257,17 +269,17 @@ class Planner(Node):
         """Publish timed field commands (and record them in the timeline unless done already)."""
         if record:
             now = self.get_clock().now().nanoseconds
-            with self.lock:
+            with self.state.lock:
                 for stamp, bz in commands:
-                    self.timeline.command(max(stamp, now), bz)
+                    self.state.timeline.command(max(stamp, now), bz)
         for stamp, bz in commands:
-            self.field_pub.publish(messages.field_command(stamp, bz, self.frame_id))
+            self.field_pub.publish(messages.field_command(stamp, bz, self.params.frame_id))
 
     def _publish_paths(self, plan: ActivePlan) -> None:
         robots = list(range(len(self.path_pubs))) or list(plan.request.robots)
         times, states = predicted_paths(plan, self.fleet.radius, self.fleet.charge_to_mass,
-                                        self.field_magnitude, robots)
-        for j, path in zip(robots, messages.paths(plan.t_start_ns, times, states, self.frame_id)):
+                                        self.params.field_magnitude, robots)
+        for j, path in zip(robots, messages.paths(plan.t_start_ns, times, states, self.params.frame_id)):
             if j == plan.request.robots[0]:
                 self.plan_pub.publish(path)
             if j < len(self.path_pubs):
@@ -285,13 +297,15 @@ class Planner(Node):
         f |= {"plan_id": str(plan.plan_id), "t_start": f"{plan.t_start_ns / NS_PER_S:.9f}",
               "t_end": f"{plan.t_end_ns / NS_PER_S:.9f}", "target_x": f"{plan.target[0]:.9g}",
               "target_y": f"{plan.target[1]:.9g}", "switches": str(len(plan.commands) - 2)}
-        for k in ("T", "dubins_bound", "gap", "p", "residual", "planning_ms"):
-            if k in plan.info:
-                f[k] = f"{plan.info[k]:.12g}"
+        r = plan.result
+        if r is not None:
+            f |= {"T": f"{r.T:.12g}", "dubins_bound": f"{r.dubins_bound:.12g}", "lower_bound": f"{r.lower_bound:.12g}",
+                  "gap": f"{r.gap:.12g}", "p": str(r.p), "residual": f"{r.residual:.12g}", "method": r.method}
+        f["planning_ms"] = f"{plan.planning_ms:.12g}"
         return f
 
     def _report(self, state: str, fields: dict[str, str], reason: str = "") -> None:
-        self.status = {"state": state} | fields | ({"reason": reason} if reason else {})
+        self.state.status = {"state": state} | fields | ({"reason": reason} if reason else {})
         text = f"{state}: " + ", ".join(f"{k}={v}" for k, v in fields.items()
                                         if k in ("goal_id", "T", "final_error")) + (f": {reason}" if reason else "")
         if state == "failed":
@@ -303,7 +317,7 @@ class Planner(Node):
         self._publish_status()
 
     def _publish_status(self) -> None:
-        self.diag_pub.publish(messages.diagnostics(dict(self.status), self.get_clock().now().to_msg()))
+        self.diag_pub.publish(messages.diagnostics(dict(self.state.status), self.get_clock().now().to_msg()))
 
     def close(self) -> None:
         """Stop the worker thread."""

@@ -6,32 +6,29 @@ with rosbag2's QoS rule, stamps messages and publishes ``~/status`` (DiagnosticA
 """
 from __future__ import annotations
 
-import gc
+import functools
 import importlib
 import sys
 import time
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration as RosDuration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
-from rclpy.signals import SignalHandlerOptions
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.msgdefs import installed_type_hash
 from microdubins_ros.bag.qos import Duration, QosProfile, adapt_request
 from microdubins_ros.bag.selection import TopicSelection
-from microdubins_ros.bag.writer import BagWriter, check_new_bag_folder
-from microdubins_ros.nodes.common import StopRequest
+from microdubins_ros.bag.writer import BagWriter
+from microdubins_ros.nodes.parameters import declare_parameters, param
+from microdubins_ros.nodes.runner import run_node
 
 NODE_NAME = "recorder"
 DRAIN_MAX = 5000     # messages taken per executor callback at most
@@ -196,8 +193,30 @@ class _TopicSink:
         self.counter.lost += int(getattr(info, "total_count_change", 0))
 
 
-def _descriptor(text: str, **kw: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, **kw)
+def _nonempty(values: Sequence[str]) -> list[str]:
+    """A string-array parameter without its empty placeholders (ROS has no empty-list default)."""
+    return [v for v in (values or []) if v]
+
+
+@dataclass(frozen=True)
+class RecorderParameters:
+    """The recorder's parameters (all read at start-up), named after ``ros2 bag record``'s options."""
+
+    output: str = param("", "bag folder to create (default rosbag2_<date>)")
+    topics: list[str] = param([""], "topics to record (exact names)")
+    regex: str = param("", "also record topics matching this regex (search)")
+    exclude_regex: str = param("", "never record topics matching this regex")
+    exclude_topics: list[str] = param([""], "never record these topics")
+    all: bool = param(False, "record every topic (hidden ones need include_hidden_topics)")
+    include_hidden_topics: bool = param(False, "also record /_hidden topics")
+    max_bag_size: int = param(0, "split when a file reaches this many bytes (0 off)", lo=0, hi=2**62)
+    max_bag_duration: float = param(0.0, "split after this many seconds (0 off)", lo=0.0, hi=1e9)
+    compression: str = param("none", "MCAP chunk compression: none, zstd or lz4")
+    topic_polling_interval: float = param(0.1, "graph re-check period, s", lo=0.01, hi=3600.0)
+    chunk_max_age: float = param(0.5, "close an MCAP chunk at least this often, s", lo=0.01, hi=3600.0)
+    status_period: float = param(1.0, "~/status publish period, s", lo=0.01, hi=3600.0)
+    qos_depth: int = param(1000, "subscription keep_last depth", lo=1, hi=100000)
+    custom_data: list[str] = param([""], "key=value pairs stored in metadata")
 
 
 class Recorder(Node):
@@ -205,20 +224,16 @@ class Recorder(Node):
 
     def __init__(self, parameter_overrides: Sequence[Parameter] = ()) -> None:
         super().__init__(NODE_NAME, parameter_overrides=list(parameter_overrides))
-        p = self._declare_parameters()
+        self.params = p = declare_parameters(self, RecorderParameters)
         self.selection = TopicSelection(
-            topics=p["topics"], regex=p["regex"], exclude_regex=p["exclude_regex"],
-            exclude_topics=p["exclude_topics"], all=p["all"],
-            include_hidden=p["include_hidden_topics"],
+            topics=_nonempty(p.topics), regex=p.regex, exclude_regex=p.exclude_regex,
+            exclude_topics=_nonempty(p.exclude_topics), all=p.all, include_hidden=p.include_hidden_topics,
             always_exclude=[self.resolve_topic_name(STATUS_TOPIC)])
         self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
-        self.qos_depth = int(p["qos_depth"])
-        self.output = p["output"] or default_bag_name()
-        custom = dict(kv.split("=", 1) for kv in p["custom_data"] if "=" in kv)
-        self.writer = BagWriter(self.output, max_bag_size=p["max_bag_size"],
-                                max_bag_duration_s=p["max_bag_duration"],
-                                compression=p["compression"], chunk_max_age_s=p["chunk_max_age"],
-                                custom_data=custom)
+        self.output = p.output or default_bag_name()
+        self.writer = BagWriter(self.output, max_bag_size=p.max_bag_size, max_bag_duration_s=p.max_bag_duration,
+                                compression=p.compression.lower(), chunk_max_age_s=p.chunk_max_age,
+                                custom_data=dict(kv.split("=", 1) for kv in _nonempty(p.custom_data) if "=" in kv))
         self.writer.open()
         self.counters: dict[str, _Counter] = {}
         self._raw_subs: list[Any] = []
@@ -227,48 +242,11 @@ class Recorder(Node):
             DiagnosticArray, STATUS_TOPIC,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        self.create_timer(p["topic_polling_interval"], self.discover)
-        self.create_timer(min(0.25, p["chunk_max_age"] / 2), self.writer.flush_stale_chunk)
-        self.create_timer(p["status_period"], self.publish_status)
+        self.create_timer(p.topic_polling_interval, self.discover)
+        self.create_timer(min(0.25, p.chunk_max_age / 2), self.writer.flush_stale_chunk)
+        self.create_timer(p.status_period, self.publish_status)
         self.get_logger().info(f"recording to '{self.output}'")
         self.discover()
-
-    def _declare_parameters(self) -> dict[str, Any]:
-        pos = FloatingPointRange(from_value=0.01, to_value=3600.0)
-        specs: list[tuple[str, Any, ParameterDescriptor]] = [
-            ("output", "", _descriptor("bag folder to create (default rosbag2_<date>)")),
-            ("topics", [""], _descriptor("topics to record (exact names)")),
-            ("regex", "", _descriptor("also record topics matching this regex (search)")),
-            ("exclude_regex", "", _descriptor("never record topics matching this regex")),
-            ("exclude_topics", [""], _descriptor("never record these topics")),
-            ("all", False, _descriptor("record every topic (hidden ones need include_hidden)")),
-            ("include_hidden_topics", False, _descriptor("also record /_hidden topics")),
-            ("max_bag_size", 0, _descriptor("split when a file reaches this many bytes (0 off)",
-                                            integer_range=[IntegerRange(from_value=0,
-                                                                        to_value=2**62)])),
-            ("max_bag_duration", 0.0, _descriptor("split after this many seconds (0 off)",
-                                                  floating_point_range=[FloatingPointRange(
-                                                      from_value=0.0, to_value=1e9)])),
-            ("compression", "none", _descriptor("MCAP chunk compression: none, zstd or lz4")),
-            ("topic_polling_interval", 0.1, _descriptor("graph re-check period, s",
-                                                        floating_point_range=[pos])),
-            ("chunk_max_age", 0.5, _descriptor("close an MCAP chunk at least this often, s",
-                                               floating_point_range=[pos])),
-            ("status_period", 1.0, _descriptor("~/status publish period, s",
-                                               floating_point_range=[pos])),
-            ("qos_depth", 1000, _descriptor("subscription keep_last depth",
-                                            integer_range=[IntegerRange(from_value=1,
-                                                                        to_value=100000)])),
-            ("custom_data", [""], _descriptor("key=value pairs stored in metadata")),
-        ]
-        values: dict[str, Any] = {}
-        for name, default, descriptor in specs:
-            value = self.declare_parameter(name, default, descriptor).value
-            if isinstance(default, list):
-                value = [v for v in (value or []) if v]
-            values[name] = value
-        values["compression"] = str(values["compression"]).lower()
-        return values
 
     # ---- discovery ----------------------------------------------------------------------
     def discover(self) -> None:
@@ -298,7 +276,7 @@ class Recorder(Node):
         counter = _Counter(topic_id)
         self.counters[topic] = counter
         sink = _TopicSink(self, counter)
-        request = adapt_request(offers, depth=self.qos_depth)
+        request = adapt_request(offers, depth=self.params.qos_depth)
         sub = self.create_subscription(
             cls, topic, sink, qos_to_rclpy(request), raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=sink.lost))
@@ -356,8 +334,8 @@ class Recorder(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         self.status_pub.publish(msg)
 
-    def finish(self) -> None:
-        """Close the bag (summary + metadata.yaml) and log per-topic counts."""
+    def close(self) -> None:
+        """Close the bag (summary + metadata.yaml) and log per-topic counts (on every exit path)."""
         self.writer.close()
         written, lost = self.totals()
         parts = [f"{t}: {c.received - c.dropped}"
@@ -367,38 +345,14 @@ class Recorder(Node):
                                f"dropped; " + ("; ".join(parts) or "no topics"))
 
 
-def run(args: Sequence[str] | None = None,
-        parameter_overrides: Sequence[Parameter] = ()) -> int:
+def run(args: Sequence[str] | None = None, parameter_overrides: Sequence[Parameter] = ()) -> int:
     """Run the recorder until SIGINT/SIGTERM or ROS shutdown; returns the exit status."""
-    rclpy.init(args=list(args) if args is not None else None,
-               signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopRequest()
-    node: Recorder | None = None
-    try:
-        try:
-            node = Recorder(parameter_overrides)
-        except BagError as exc:
-            print(f"recorder: error: {exc}", file=sys.stderr)
-            return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        # Everything built so far lives until exit: keep it out of the cyclic GC, whose full
-        # collections otherwise take ~25 ms, long enough to overflow a subscription history
-        # at high message rates.
-        gc.freeze()
-        while not stop.requested and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-        return 0
-    finally:
-        if node is not None:
-            node.finish()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(functools.partial(Recorder, parameter_overrides), args)
 
 
 def main(args: Sequence[str] | None = None) -> None:
     """Console entry point (``recorder_node``)."""
-    sys.exit(run(args if args is not None else sys.argv))
+    sys.exit(run(args))
 
 
 if __name__ == "__main__":

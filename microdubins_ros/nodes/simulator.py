@@ -6,7 +6,7 @@ on /field take effect exactly at their stamps (see ``field_queue`` for the super
 """
 from __future__ import annotations
 
-import time
+from dataclasses import dataclass
 
 import numpy as np
 from geometry_msgs.msg import PoseArray, PoseStamped
@@ -17,10 +17,37 @@ from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
 
 from ..core.model import yaw_from_alpha
-from . import qos
 from ..core.cdr import encode_pose_array, encode_pose_stamped_many
-from .common import NS_PER_S, declare, declare_fleet, run_node, stamp_ns, to_stamp
-from ..core.sim_core import Disturbance, FieldEvent, SimCore
+from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore
+from ..core.units import to_ns
+from . import qos
+from .messages import stamp_ns, to_stamp
+from .parameters import FleetParameters, declare_parameters, param
+from .runner import run_node
+
+
+@dataclass(frozen=True)
+class SimulatorParameters(FleetParameters):
+    """The simulator's parameters (all read at start-up)."""
+
+    field_magnitude: float = param(1.0, "|B| [T] used by the planner; the simulator uses the received Bz.",
+                                   lo=0.0, hi=1e6)
+    publish_rate: float = param(50.0, "Ticks per wall second: /clock and pose publish rate [Hz].",
+                                lo=0.1, hi=1000.0)
+    real_time_factor: float = param(1.0, "Sim seconds per wall second.", lo=0.001, hi=1000.0)
+    frame_id: str = param("map", "Frame of every published pose.")
+    per_robot_pose_max: int = param(100, "Publish /<name>/pose only when there are at most this many robots.",
+                                    lo=0, hi=1_000_000)
+    start_time: float = param(1.0, "Sim time at start-up [s] (0 is 'unset' in ROS).", lo=0.0, hi=1e9)
+    disturbance_turn_rate_std: float = param(
+        0.0, "Std of the turn-rate error while the field is on [rad/s]; 0 = off.", lo=0.0, hi=100.0)
+    disturbance_position_std: float = param(
+        0.0, "Position random walk while the field is on [m/sqrt(s)]; 0 = off.", lo=0.0, hi=100.0)
+    disturbance_seed: int = param(0, "Seed of the disturbance generator.", lo=0, hi=2**31 - 1)
+
+    def disturbance(self) -> Disturbance:
+        """The configured process noise."""
+        return Disturbance(self.disturbance_turn_rate_std, self.disturbance_position_std, self.disturbance_seed)
 
 
 class Simulator(Node):
@@ -28,44 +55,23 @@ class Simulator(Node):
 
     def __init__(self) -> None:
         super().__init__("simulator")
-        self.fleet = declare_fleet(self)
-        self.field_magnitude = declare(self, "field_magnitude", 1.0,
-                                       "|B| [T] used by the planner; the simulator uses the received Bz.",
-                                       0.0, 1e6)
-        rate = declare(self, "publish_rate", 50.0, "Ticks per wall second: /clock and pose publish rate [Hz].",
-                       0.1, 1000.0)
-        self.rtf = declare(self, "real_time_factor", 1.0, "Sim seconds per wall second.", 0.001, 1000.0)
-        self.frame_id = declare(self, "frame_id", "map", "Frame of every published pose.")
-        self.per_robot_max = declare(self, "per_robot_pose_max", 100,
-                                     "Publish /<name>/pose only when there are at most this many robots.",
-                                     0, 1_000_000)
-        self.start_time = declare(self, "start_time", 1.0, "Sim time at start-up [s] (0 is 'unset' in ROS).",
-                                  0.0, 1e9)
-        dist = Disturbance(
-            turn_rate_std=declare(self, "disturbance_turn_rate_std", 0.0,
-                                  "Std of the turn-rate error while the field is on [rad/s]; 0 = off.", 0.0, 100.0),
-            position_std=declare(self, "disturbance_position_std", 0.0,
-                                 "Position random walk while the field is on [m/sqrt(s)]; 0 = off.", 0.0, 100.0),
-            seed=declare(self, "disturbance_seed", 0, "Seed of the disturbance generator.", 0, 2**31 - 1))
-        self.core = SimCore(self.fleet.initial, self.fleet.radius, self.fleet.charge_to_mass, dist,
-                            t_ns=int(round(self.start_time * NS_PER_S)))
-        self.paused = False
-        self._wall = time.monotonic()
-        self._sim_s = self.core.t_ns / NS_PER_S
+        self.params = p = declare_parameters(self, SimulatorParameters)
+        self.fleet = fleet = p.fleet()
+        self.core = SimCore(fleet.initial, fleet.radius, fleet.charge_to_mass, p.disturbance(),
+                            t_ns=to_ns(p.start_time))
+        self.clock = ScaledClock(p.real_time_factor, self.core.t_ns)
 
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
         self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
         self.event_pub = self.create_publisher(PoseArray, "/robots/poses_at_events", qos.EVENTS)
         self.applied_pub = self.create_publisher(MagneticField, "/field/applied", qos.EVENTS)
-        self.robot_pubs = []
-        if self.fleet.n <= self.per_robot_max:
-            self.robot_pubs = [self.create_publisher(PoseStamped, f"/{n}/pose", qos.STATE)
-                               for n in self.fleet.names]
+        self.robot_pubs = [self.create_publisher(PoseStamped, f"/{n}/pose", qos.STATE)
+                           for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
         self.create_subscription(MagneticField, "/field", self._on_field, qos.FIELD)
         self.create_service(Trigger, "/reset", self._on_reset)
         self.create_service(SetBool, "/pause", self._on_pause)
-        self.create_timer(1.0 / rate, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f"{self.fleet.n} robots, {rate:g} Hz, real-time factor {self.rtf:g}")
+        self.create_timer(1.0 / p.publish_rate, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"{fleet.n} robots, {p.publish_rate:g} Hz, real-time factor {p.real_time_factor:g}")
         self._publish_state(self.core.t_ns, self.core.state)
 
     # -- callbacks ---------------------------------------------------------------------------
@@ -83,17 +89,9 @@ class Simulator(Node):
         if event is not None:
             self._publish_event(event)
 
-    def _sim_now(self) -> int:
-        """Advance the sim clock by the scaled wall time since the last call; sim time [ns]."""
-        wall = time.monotonic()
-        if not self.paused:
-            self._sim_s += (wall - self._wall) * self.rtf
-        self._wall = wall
-        return max(self.core.t_ns, int(round(self._sim_s * NS_PER_S)))
-
     def _advance(self) -> int:
         """Integrate to the current sim time, publishing the exact states of due field changes."""
-        t = self._sim_now()
+        t = self.clock.now_ns(self.core.t_ns)
         for event in self.core.advance(t):
             self._publish_event(event)
         return t
@@ -112,8 +110,8 @@ class Simulator(Node):
         return response
 
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        self.paused = bool(request.data)
-        response.success, response.message = True, "paused" if self.paused else "running"
+        self.clock.paused = bool(request.data)
+        response.success, response.message = True, "paused" if self.clock.paused else "running"
         return response
 
     # -- output ------------------------------------------------------------------------------
@@ -121,19 +119,19 @@ class Simulator(Node):
         """Echo an applied field change and the exact states at that instant."""
         msg = MagneticField()
         to_stamp(event.stamp_ns, msg.header.stamp)
-        msg.header.frame_id = self.frame_id
+        msg.header.frame_id = self.params.frame_id
         msg.magnetic_field.z = event.bz
         self.applied_pub.publish(msg)
         self._publish_state(event.stamp_ns, event.states, event=True)
 
     def _publish_state(self, t_ns: int, states: np.ndarray, event: bool = False) -> None:
         yaw = np.asarray(yaw_from_alpha(states[:, 2]))
-        data = encode_pose_array(t_ns, self.frame_id, states[:, :2], yaw)
+        data = encode_pose_array(t_ns, self.params.frame_id, states[:, :2], yaw)
         (self.event_pub if event else self.poses_pub).publish(data)
         if event:
             self.poses_pub.publish(data)
         if self.robot_pubs:
-            for pub, msg in zip(self.robot_pubs, encode_pose_stamped_many(t_ns, self.frame_id, states[:, :2], yaw)):
+            for pub, msg in zip(self.robot_pubs, encode_pose_stamped_many(t_ns, self.params.frame_id, states[:, :2], yaw)):
                 pub.publish(msg)
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,10 @@
+"""Planners behind one interface: ``solve(Problem(...), method)`` → ``PlanResult``.
+
+``registry.PLANNERS`` maps (problem kind, method) to a planner module; see docs/planners.md
+for how to add one.
+"""
+from .problem import Options, Problem, check_p
+from .registry import PLANNERS, methods, planner_for, solve
+from .result import PlanResult
+
+__all__ = ["Options", "Problem", "PlanResult", "PLANNERS", "check_p", "methods", "planner_for", "solve"]

@@ -1,0 +1,36 @@
+"""One robot to a point by the paper's method: time-scaled NLP solved by SLSQP from random starts.
+
+Local: each start finds a local optimum; ``Options.starts`` random starts (seeded) and both
+first directions with ``free_first``.  The exact planner (``point_exact``) is the reference.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..time_scaling import multistart, random_seeds, single_robot_constraint
+from ..units import TWO_PI
+from .point_exact import plan_with, supports
+from .problem import Options, Problem
+from .result import PlanResult
+from .switch_budget import Attempt
+
+METHOD = "sqp"
+__all__ = ["METHOD", "plan", "supports"]  # supports: the same problems as the exact planner
+
+
+def slsqp(unit: tuple[float, float, float, float, float], p: int, options: Options) -> Attempt:
+    """Best feasible SLSQP solution over the random starts (θ in scaled time)."""
+    best: Attempt | None = None
+    for first in ((1, -1) if options.free_first else (1,)):
+        signs = first * (1.0 - 2.0 * (np.arange(2 * p) % 2))
+        con = single_robot_constraint(*unit, signs)
+        seeds = random_seeds(2 * p, options.starts, np.random.default_rng(options.seed))
+        out = multistart(con, 2 * p, seeds, TWO_PI)
+        if out.success and (best is None or out.T < best.T):
+            best = Attempt(out.theta, first, out.T, out.nit, out.message)
+    return best or Attempt.none(p, "SLSQP found no feasible point")
+
+
+def plan(problem: Problem, options: Options) -> PlanResult:
+    """Minimum-time schedule for one robot by time-scaled SLSQP (local; best of the starts)."""
+    return plan_with(problem, options, METHOD, lambda unit, p: slsqp(unit, p, options))

@@ -1,0 +1,114 @@
+"""What a planner is asked: robots, their start states and targets under one field; and how.
+
+A ``Problem`` is the same for every planner: ``starts`` (N, 3) in the paper's (x, y, α),
+per-robot radius R and q/m, the field magnitude |B|, and ``goals`` (N, 2) when each robot has a
+target point (None for a rendezvous).  ``Options`` holds the switch budget and solver settings.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..model import RobotParams, RobotState
+
+KINDS = ("goal", "rendezvous")
+
+
+def check_p(p: int | str, name: str = "p") -> int | str:
+    """A switch budget: a whole number >= 1, or "auto"; ValueError otherwise."""
+    if isinstance(p, str):
+        if p.strip().lower() == "auto":
+            return "auto"
+        try:
+            p = int(p)
+        except ValueError:
+            raise ValueError(f"{name} must be a whole number >= 1 or 'auto', got {p!r}") from None
+    if isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 1:
+        raise ValueError(f"{name} must be a whole number >= 1 or 'auto', got {p!r}")
+    return int(p)
+
+
+@dataclass(frozen=True)
+class Options:
+    """Switch budget p (at most 2p − 1 switches, or "auto": the smallest p that reaches the
+    target, raised while T improves by more than ``p_tol`` up to ``p_max``), first direction
+    freedom, and the random starts of local solvers."""
+
+    p: int | str = "auto"
+    p_max: int = 12
+    p_tol: float = 1e-3
+    free_first: bool = False
+    starts: int = 10
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "p", check_p(self.p))
+        p_max = check_p(self.p_max, "p_max")
+        if p_max == "auto":
+            raise ValueError("p_max must be a whole number >= 1")
+        object.__setattr__(self, "p_max", p_max)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Robots under one shared field: start states, parameters and (optional) target points."""
+
+    kind: str
+    starts: np.ndarray
+    radius: np.ndarray
+    charge_to_mass: np.ndarray
+    field_magnitude: float = 1.0
+    goals: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"problem kind must be one of {', '.join(KINDS)}, got {self.kind!r}")
+        s = np.array(self.starts, dtype=float).reshape(-1, 3)
+        n = s.shape[0]
+        r = np.broadcast_to(np.asarray(self.radius, dtype=float), (n,)).copy()
+        qm = np.broadcast_to(np.asarray(self.charge_to_mass, dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(s)):
+            raise ValueError("start states must be finite")
+        if not (np.all(np.isfinite(r)) and np.all(r > 0)):
+            raise ValueError("radius must be > 0")
+        if not (np.all(np.isfinite(qm)) and np.all(qm > 0)):
+            raise ValueError("charge_to_mass must be > 0")
+        b = float(self.field_magnitude)
+        if not (np.isfinite(b) and b > 0):
+            raise ValueError(f"field magnitude must be > 0, got {b:g}")
+        object.__setattr__(self, "starts", s)
+        object.__setattr__(self, "radius", r)
+        object.__setattr__(self, "charge_to_mass", qm)
+        object.__setattr__(self, "field_magnitude", b)
+        if self.goals is not None:
+            g = np.array(self.goals, dtype=float).reshape(-1, 2)
+            if g.shape[0] != n:
+                raise ValueError(f"{n} robots but {g.shape[0]} goals")
+            if not np.all(np.isfinite(g)):
+                raise ValueError("goals must be finite")
+            object.__setattr__(self, "goals", g)
+
+    @property
+    def n(self) -> int:
+        return int(self.starts.shape[0])
+
+    @property
+    def omega(self) -> np.ndarray:
+        """Each robot's turn rate |u| = (q/m)|B| [rad/s]."""
+        return self.charge_to_mass * self.field_magnitude
+
+    def robot(self, j: int) -> RobotParams:
+        return RobotParams(float(self.radius[j]), float(self.charge_to_mass[j]))
+
+    def state(self, j: int) -> RobotState:
+        return RobotState(*map(float, self.starts[j]))
+
+    @classmethod
+    def of_robots(cls, kind: str, starts: Sequence[RobotState], robots: Sequence[RobotParams],
+                  field_magnitude: float = 1.0, goals: np.ndarray | None = None) -> "Problem":
+        """From model objects (one RobotParams per start)."""
+        return cls(kind, np.array([[s.x, s.y, s.alpha] for s in starts]),
+                   np.array([r.radius for r in robots]), np.array([r.charge_to_mass for r in robots]),
+                   field_magnitude, goals)
