@@ -1,7 +1,11 @@
-"""Pictures of planned schedules in the manner of the paper's Figs. 9 and 10 (matplotlib, Agg)."""
+"""Every picture of the package (matplotlib, Agg): planned schedules in the manner of the paper's
+Figs. 9 and 10 (``plot_schedule``, for ``plan``/``rendezvous --plot``) and recorded runs
+(``plot_bag``, for ``microdubins plot`` and the demo).  Both have the x-y plane above and the
+field direction sign(Bz) over time below (``field_axes``)."""
 from __future__ import annotations
 
-from typing import Sequence
+from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -9,25 +13,38 @@ from .core.propagation import boundary_states, sample
 from .core.schedule import Schedule
 
 
-def _figure():
+def _figure(size: tuple[float, float], ratios: tuple[float, float]) -> tuple[Any, Any, Any, Any]:
+    """(pyplot, figure, x-y axes, field axes) on the Agg backend (no display needed)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, (ax, axf) = plt.subplots(2, 1, figsize=(7.5, 9.0), gridspec_kw={"height_ratios": [3.2, 1]})
+    fig, (ax, axf) = plt.subplots(2, 1, figsize=size, gridspec_kw={"height_ratios": list(ratios)})
     return plt, fig, ax, axf
 
 
-def field_panel(axf, schedule: Schedule) -> None:
-    """Step plot of the field direction sign(Bz) over time."""
-    events = schedule.field_changes()
-    t = [e[0] for e in events]
-    s = [e[1] for e in events]
-    axf.step(t + [t[-1] * 1.05 + 1e-9], s + [0], where="post", color="k", lw=1.5)
+def field_axes(axf: Any, xlabel: str, ylabel: str) -> None:
+    """The field panel's frame: sign(Bz) ∈ {−1, 0, +1} labelled CW / off / CCW."""
     axf.set_ylim(-1.5, 1.5)
     axf.set_yticks([-1, 0, 1], ["−1 (CW)", "0 (off)", "+1 (CCW)"])
-    axf.set_xlabel("time [s]")
-    axf.set_ylabel("sign(Bz)")
-    axf.grid(alpha=0.3)
+    axf.set_xlabel(xlabel)
+    axf.set_ylabel(ylabel)
+    axf.grid(True, alpha=0.3)
+
+
+def xy_axes(ax: Any, title: str, fontsize: int) -> None:
+    """The x-y panel's frame: metres, equal aspect, legend."""
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=fontsize)
+    ax.set_title(title, fontsize=11)
+
+
+def _save(plt: Any, fig: Any, path: str | Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def plot_schedule(path: str, states0: np.ndarray, radius: Sequence[float] | np.ndarray,
@@ -35,7 +52,7 @@ def plot_schedule(path: str, states0: np.ndarray, radius: Sequence[float] | np.n
                   field_magnitude: float, goals: np.ndarray | None = None,
                   names: Sequence[str] | None = None, title: str = "") -> str:
     """Draw every robot's trajectory, start, switch points and goal(s), plus the field panel."""
-    plt, fig, ax, axf = _figure()
+    plt, fig, ax, axf = _figure((7.5, 9.0), (3.2, 1))
     states0 = np.atleast_2d(np.asarray(states0, dtype=float))
     bz = schedule.signs.astype(float) * field_magnitude
     _, traj = sample(states0, radius, charge_to_mass, schedule.durations, bz, per_segment=200)
@@ -56,14 +73,59 @@ def plot_schedule(path: str, states0: np.ndarray, radius: Sequence[float] | np.n
     if goals is not None:
         g = np.atleast_2d(goals)
         ax.plot(g[:, 0], g[:, 1], "r*", ms=16, label="goal / meeting point")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=9)
-    ax.set_title(title)
-    field_panel(axf, schedule)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    xy_axes(ax, title, 9)
+    events = schedule.field_changes()
+    t, sign = [e[0] for e in events], [e[1] for e in events]
+    axf.step(t + [t[-1] * 1.05 + 1e-9], sign + [0], where="post", color="k", lw=1.5)
+    field_axes(axf, "time [s]", "sign(Bz)")
+    _save(plt, fig, path)
     return path
+
+
+def plot_bag(bag_path: str | Path, out: Path, title: str) -> None:
+    """Read the run recorded in ``bag_path`` and draw it to ``out``."""
+    from microdubins_ros.bag.reader import BagReader
+    from microdubins_ros.bag.trajectory import load_run
+    with BagReader(str(bag_path)) as bag:
+        data = load_run(bag)
+    draw_run(data, out, title)
+
+
+def draw_run(data: Any, out: str | Path, title: str) -> None:
+    """Render :class:`RunData` to a PNG (Agg backend): the x-y plane above, sign(Bz) below."""
+    plt, fig, ax, axf = _figure((8, 9.5), (3, 1))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (topic, plan) in enumerate(data.plans):
+        xs, ys = zip(*plan)
+        ax.plot(xs, ys, "--", color="k", lw=0.9, zorder=3,
+                label=f"planned ({topic if len(data.plans) == 1 else '/<name>/plan'})" if k == 0 else None)
+    for i, path in enumerate(data.paths):
+        if not path:
+            continue
+        c = colors[i % len(colors)]
+        xs, ys = zip(*path)
+        ax.plot(xs, ys, "-", color=c, lw=1.8, label=f"{data.names[i]} (/robots/poses)")
+        ax.plot(xs[0], ys[0], "o", color=c, ms=8, mec="k", label="start" if i == 0 else None)
+        if data.switch_points[i]:
+            sx, sy = zip(*data.switch_points[i])
+            ax.plot(sx, sy, "x", color="k", ms=7, mew=1.5, label="field switch" if i == 0 else None)
+        if data.stop_points[i]:
+            sx, sy = zip(*data.stop_points[i])
+            ax.plot(sx, sy, "s", mfc="none", mec=c, ms=9, mew=1.5, label="field off" if i == 0 else None)
+    for j, (label, x, y) in enumerate(data.goals):
+        ax.plot(x, y, "*", color="tab:red", ms=14, mec="k", zorder=4,
+                label="goal / meeting point" if j == 0 else None)
+        ax.annotate(label, (x, y), textcoords="offset points", xytext=(6, 6), fontsize=8)
+    xy_axes(ax, f"{title}\ntrajectories ({len(data.paths)} robots, {len(data.switch_times)} switches)", 8)
+
+    if data.field_times:
+        end = max(data.end_time, data.field_times[-1])
+        t = [min(0.0, data.field_times[0])] + list(data.field_times) + [end]
+        s = [0] + list(data.field_signs) + [data.field_signs[-1]]
+        axf.step(t, s, where="post", color="tab:purple", lw=1.6, label=f"sign(Bz) ({data.field_source})")
+        axf.set_xlim(-0.02 * end, end * 1.02 + 1e-9)
+        axf.legend(loc="upper right", fontsize=8)
+    else:
+        axf.text(0.5, 0.5, "no /field messages", ha="center", va="center", transform=axf.transAxes)
+    field_axes(axf, "time since the first field change [s]", "field direction")
+    _save(plt, fig, out)

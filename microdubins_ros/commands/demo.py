@@ -137,7 +137,7 @@ def run_demo(config: LaunchConfig, timeout: float | None = None, log: Any = None
 def run_recorded_demo(config: LaunchConfig, output_dir: Path, timeout: float | None = None,
                       log: Any = None) -> dict[str, Any]:
     """:func:`run_demo` with the recorder on; adds ``bag`` and ``plot`` to the summary."""
-    from .plot import plot_bag
+    from ..plotting import plot_bag
     bag = new_bag_path(output_dir)
     config = with_recorder(config, bag)
     _, robot, default_timeout = demo_settings(config)
