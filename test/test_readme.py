@@ -1,22 +1,33 @@
-"""README's Python snippets run and print what README says they print."""
+"""The ```python blocks of README.md and docs/planners.md run and print what their comments say.
+
+Every ``print(...)  # expected`` line must print exactly ``expected``; ```py blocks are
+skeletons and are not run.
+"""
 import pathlib
 import re
 import subprocess
 import sys
 
-README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", ROOT / "docs" / "planners.md"]
 
 
-def test_python_snippets_run_and_match_comments():
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(encoding="utf-8"), re.S)
-    assert blocks
-    for code in blocks:
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+def blocks(path: pathlib.Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", path.read_text(encoding="utf-8"), re.S)
+
+
+@pytest.mark.parametrize("path", DOCS, ids=lambda p: p.name)
+def test_python_blocks_run_and_print_what_they_say(path):
+    found = blocks(path)
+    assert found, f"no ```python block in {path.name}"
+    for code in found:
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
         assert out.returncode == 0, out.stderr
+        prints = [line for line in code.splitlines() if line.startswith("print(")]
         printed = out.stdout.splitlines()
-        expected = [line.split("# ", 1)[1].strip() for line in code.splitlines()
-                    if line.startswith("print(") and "# " in line]
-        lines = [l for l, c in zip(printed, [c for c in code.splitlines() if c.startswith("print(")])
-                 if "# " in c]
-        for want, got in zip(expected, lines):
-            assert got.strip() == want, (want, got)
+        assert len(printed) == len(prints), (prints, printed)  # one line per print: nothing missing
+        for statement, got in zip(prints, printed):
+            if "  # " in statement:
+                assert got.strip() == statement.split("  # ", 1)[1].strip(), statement
