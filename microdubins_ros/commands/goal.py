@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .tool_args import finite_float, ros_env
-from .verdict import add_wait_arguments, report_verdict
+from .tool_args import finite_float
+from .verdict import add_wait_arguments, report_verdict, stack_client
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,11 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    ros_env()
-    from ..nodes.client import StackClient
-    with StackClient("microdubins_goal") as client:
-        if not client.wait_ready(min(args.timeout, 20.0)):
-            print("microdubins goal: no planner/simulator found", file=sys.stderr)
+    with stack_client("microdubins_goal", args.timeout, "microdubins goal") as client:
+        if client is None:
             return 1
         try:
             gid = client.send_goal(args.x, args.y, args.robot)

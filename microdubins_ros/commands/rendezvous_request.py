@@ -5,8 +5,7 @@ import argparse
 import re
 import sys
 
-from .tool_args import ros_env
-from .verdict import add_wait_arguments, report_verdict
+from .verdict import add_wait_arguments, report_verdict, stack_client
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -14,11 +13,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    ros_env()
-    from ..nodes.client import StackClient
-    with StackClient("microdubins_rendezvous") as client:
-        if not client.wait_ready(min(args.timeout, 20.0)):
-            print("microdubins rendezvous-request: no planner/simulator found", file=sys.stderr)
+    with stack_client("microdubins_rendezvous", args.timeout, "microdubins rendezvous-request") as client:
+        if client is None:
             return 1
         resp = client.call("/rendezvous", timeout=min(args.timeout, 10.0))
         if resp is None:

@@ -1,12 +1,14 @@
-"""``--wait``/``--timeout`` of the goal-sending tools and the planner's verdict as an exit status."""
+"""The goal-sending tools' shared parts: ``--wait``/``--timeout``, a client of the running stack,
+and the planner's verdict as an exit status."""
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-from typing import Any
+from contextlib import contextmanager
+from typing import Any, Iterator
 
-from .tool_args import positive_float
+from .tool_args import positive_float, ros_env
 
 
 def add_wait_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,3 +25,16 @@ def report_verdict(client: Any, goal_id: str | None, timeout: float, prog: str) 
         return 1
     print(json.dumps(verdict))
     return 0 if verdict.get("state") == "arrived" else 1
+
+
+@contextmanager
+def stack_client(node_name: str, timeout: float, prog: str) -> Iterator[Any | None]:
+    """A ``StackClient`` once the planner and simulator answer; None (after one line) if they do not."""
+    ros_env()
+    from ..nodes.client import StackClient
+    with StackClient(node_name) as client:
+        if client.wait_ready(min(timeout, 20.0)):
+            yield client
+        else:
+            print(f"{prog}: no planner/simulator found", file=sys.stderr)
+            yield None

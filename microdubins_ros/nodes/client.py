@@ -26,6 +26,19 @@ from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from .messages import stamp_ns, to_stamp
 
 
+def spin_in_background(executor: SingleThreadedExecutor, context: Context, period: float = 0.05) -> threading.Thread:
+    """Spin ``executor`` on a daemon thread until ``context`` is shut down (which ends it)."""
+    def spin() -> None:
+        try:
+            while context.ok():
+                executor.spin_once(timeout_sec=period)
+        except Exception:  # context shut down under us
+            pass
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    return thread
+
+
 @dataclass(frozen=True)
 class Poses:
     """Robot poses at one instant: stamp [ns], positions (N, 2) [m], yaws (N,) [rad]."""
@@ -60,15 +73,7 @@ class StackClient:
         self._clients: dict[tuple[str, type], object] = {}
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(n)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            while self.context.ok():
-                self.executor.spin_once(timeout_sec=0.05)
-        except Exception:  # context shut down under us
-            pass
+        self._thread = spin_in_background(self.executor, self.context)
 
     # -- callbacks ---------------------------------------------------------------------------
     @staticmethod
@@ -228,4 +233,4 @@ class StackClient:
         self.close()
 
 
-__all__ = ["StackClient", "Poses", "SetBool", "Trigger"]
+__all__ = ["StackClient", "Poses", "SetBool", "Trigger", "spin_in_background"]
