@@ -67,13 +67,22 @@ class PlannerParameters(FleetParameters):
         return {self.frame_id, ""}
 
     def active_index(self, fleet: Fleet) -> int:
-        """Index of the robot of /goal_pose and /clicked_point (KeyError if unknown)."""
-        return fleet.index(self.active_robot) if self.active_robot else 0
+        """Index of the robot of /goal_pose and /clicked_point (ValueError if unknown)."""
+        return _robot_index(fleet, self.active_robot, "active_robot") if self.active_robot else 0
 
     def rendezvous_indices(self, fleet: Fleet) -> tuple[int, ...]:
         """Indices of the robots /rendezvous brings together (all when none are named)."""
         named = [r for r in self.rendezvous_robots if r]
-        return tuple(fleet.index(r) for r in named) if named else tuple(range(fleet.n))
+        return tuple(_robot_index(fleet, r, "rendezvous_robots") for r in named) if named \
+            else tuple(range(fleet.n))
+
+
+def _robot_index(fleet: Fleet, name: str, parameter: str) -> int:
+    """``fleet.index(name)`` as a configuration error naming the parameter."""
+    try:
+        return fleet.index(name)
+    except KeyError as exc:
+        raise ValueError(f"{parameter}: {exc.args[0]}") from None
 
 
 class Planner(Node):
