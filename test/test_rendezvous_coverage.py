@@ -109,3 +109,12 @@ def test_coverage_is_feasible_not_better_than_optimal():
     n_arcs = len(sch.compressed())
     opt = plan_min_time(start, goal, p=math.ceil(n_arcs / 2), free_first=True)
     assert opt.T <= sch.total_time + 1e-9
+
+
+def test_heterogeneous_auto_p_raises_p_while_it_pays():
+    robots = [RobotParams(1.0, 1.0), RobotParams(1.0, 1.3)]
+    auto = plan_rendezvous(PAPER_PAIR, robots, "auto", p_max=6)
+    assert auto.success and auto.method == "sqp" and 1 <= auto.p <= 6
+    if auto.p < 6:  # stopped because one more p gained no more than p_tol (or found nothing better)
+        more = plan_rendezvous(PAPER_PAIR, robots, auto.p + 1)
+        assert not (more.success and auto.T - more.T > 1e-3 * auto.T)
