@@ -6,10 +6,13 @@ block) and ordinary ROS 2 parameter blocks (every other top-level key, e.g. ``/*
 every node.  Children run in their own process groups; SIGINT/SIGTERM to the launcher are
 forwarded to them, and after ``stop_timeout`` seconds any survivor is SIGKILLed.  A node that
 dies is restarted if it has ``respawn: true``; otherwise the others are stopped and the launcher
-exits with status 1.  ROS-free: only the children import rclpy.
+exits with status 1.  A node that exits with status 2 refused its configuration: it is never
+respawned, the others are stopped and the launcher exits with status 2.  ROS-free: only the
+children import rclpy.
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 import signal
 import subprocess
@@ -26,6 +29,8 @@ import yaml
 
 
 DEFAULT_CONFIG = "default.yaml"
+#: Exit status of a node that refused its configuration (``nodes/runner.CONFIG_ERROR``).
+CONFIG_ERROR = 2
 
 
 class ConfigError(ValueError):
@@ -110,6 +115,7 @@ def parse_config(data: Any, source: str = "<config>") -> LaunchConfig:
         module = spec.pop("module", None)
         if not isinstance(module, str) or not module:
             raise ConfigError(f"{where}.module must name a Python module")
+
         args = spec.pop("args", []) or []
         if not isinstance(args, list) or not all(isinstance(a, (str, int, float)) for a in args):
             raise ConfigError(f"{where}.args must be a list of strings")
@@ -126,7 +132,18 @@ def parse_config(data: Any, source: str = "<config>") -> LaunchConfig:
         if not isinstance(block, dict) or not isinstance(block.get("ros__parameters", {}), dict) \
                 or set(block) - {"ros__parameters"}:
             raise ConfigError(f"{source}: block {key!r} must hold only 'ros__parameters:'")
+    for node in nodes:
+        if node.enabled and not _module_exists(node.module):
+            raise ConfigError(f"{source}: launch.nodes.{node.name}.module: no Python module named {node.module!r}")
     return LaunchConfig(tuple(nodes), params, stop_timeout, launch, source)
+
+
+def _module_exists(name: str) -> bool:
+    """True if ``name`` can be imported (without importing it)."""
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def load_config(path: str | os.PathLike[str] | None = None) -> LaunchConfig:
@@ -164,7 +181,7 @@ class _Child:
 
     def __init__(self, spec: NodeSpec, params: Path, env: dict[str, str], sink: Callable[[str], None]):
         self.spec = spec
-        cmd = [sys.executable, "-m", spec.module, *spec.args,
+        cmd = [sys.executable, "-m", "microdubins_ros.launch_child", spec.module, *spec.args,
                "--ros-args", "--params-file", str(params), "-r", f"__node:={spec.name}"]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, env=env, start_new_session=True)
@@ -195,6 +212,7 @@ class Launcher:
         self._out_lock = threading.Lock()
         self._tmp = tempfile.TemporaryDirectory(prefix="microdubins-launch-")
         self.params_file = write_params(config, self._tmp.name)
+        self.env["MICRODUBINS_RUN_DIR"] = self._tmp.name  # outlives respawns (nodes/runner.RUN_DIR_ENV)
         self.children: dict[str, _Child] = {}
         self.respawns: dict[str, int] = {}
         self._due: dict[str, float] = {}
@@ -213,8 +231,9 @@ class Launcher:
         for spec in self.config.enabled:
             self._spawn(spec)
 
-    def _spawn(self, spec: NodeSpec) -> None:
-        self.children[spec.name] = _Child(spec, self.params_file, self.env, self._sink)
+    def _spawn(self, spec: NodeSpec, respawn: bool = False) -> None:
+        env = self.env | {"MICRODUBINS_RESPAWN": "1"} if respawn else self.env
+        self.children[spec.name] = _Child(spec, self.params_file, env, self._sink)
         self._sink(f"[launch] started {spec.name} (pid {self.children[spec.name].proc.pid})")
 
     def request_stop(self, *_: Any) -> None:
@@ -230,6 +249,10 @@ class Launcher:
                 continue
             spec = child.spec
             used = self.respawns.get(name, 0)
+            if rc == CONFIG_ERROR:
+                self._sink(f"[launch] {name} refused its configuration (exit status 2, see its line "
+                           "above); stopping the others")
+                return CONFIG_ERROR
             if spec.respawn and (spec.respawn_max == 0 or used < spec.respawn_max):
                 self._sink(f"[launch] {name} exited with status {rc}; respawning in {spec.respawn_delay:g} s")
                 self.respawns[name] = used + 1
@@ -240,7 +263,7 @@ class Launcher:
         for name, due in list(self._due.items()):
             if now >= due:
                 del self._due[name]
-                self._spawn(self.children[name].spec)
+                self._spawn(self.children[name].spec, respawn=True)
         return None
 
     def run(self, period: float = 0.05) -> int:

@@ -9,9 +9,17 @@ from microdubins_ros.core.cdr import (decode_pose_array, encode_pose_array, enco
 from microdubins_ros.core.field_queue import FieldQueue, FieldTimeline
 from microdubins_ros.core.sim_core import Disturbance, SimCore
 from microdubins_ros.core.propagation import propagate
+from microdubins_ros.core.model import wrap_angle
 from microdubins_ros.core.schedule import Schedule
+from microdubins_ros.core.units import NS_PER_S
 
-S = 1_000_000_000
+S = NS_PER_S
+
+
+def same_states(actual: np.ndarray, expected: np.ndarray, atol: float = 1e-12) -> None:
+    """States (…, 3) equal, α compared modulo 2π (the simulator keeps α in [−π, π))."""
+    np.testing.assert_allclose(actual[..., :2], expected[..., :2], atol=atol)
+    np.testing.assert_allclose(wrap_angle(actual[..., 2] - expected[..., 2]), 0.0, atol=atol)
 THETA3 = [3.14159265, 0.92729522, 0.92729522, 0.92729522, 0.92729522, 0.92729522]
 
 
@@ -44,9 +52,9 @@ def test_sim_applies_commands_exactly_at_stamps_whatever_the_ticks():
             events += sim.advance(t)
         assert [e.stamp_ns for e in events] == [t0 + int(round(t * S)) for t, _ in sched.field_changes()]
         assert events[-1].bz == 0.0
-        np.testing.assert_allclose(events[-1].states[0], expected, atol=1e-12)
+        same_states(events[-1].states[0], expected)
         finals.append(sim.state[0].copy())
-    np.testing.assert_allclose(finals[0], finals[2], atol=1e-12)
+    same_states(finals[0], finals[2])
     assert math.hypot(finals[0][0] - 4, finals[0][1] - 4) < 1e-6  # θ rounded to 8 digits
 
 
@@ -61,7 +69,7 @@ def test_sim_many_robots_and_per_robot_rates():
     sim.command(4 * S, 0.0)
     sim.advance(10 * S)
     want = propagate(x0, radius, qm, np.array([1.0, 2.0, 1.0]), np.array([0.0, 2.0, -1.0]))
-    np.testing.assert_allclose(sim.state, want, atol=1e-12)
+    same_states(sim.state, want)
 
 
 def test_reset_and_immediate_command():
@@ -103,7 +111,7 @@ def test_timeline_predicts_like_the_simulator():
         sim.command(stamp, bz)
     sim.advance(4 * S + S // 3)
     pred = tl.predict(np.array([[0.5, -1.0, 0.3]]), np.array([1.5]), np.array([0.7]), 0, 4 * S + S // 3)
-    np.testing.assert_allclose(pred, sim.state, atol=1e-12)
+    same_states(pred, sim.state)
     assert tl.bz_at(3 * S) == 1.0 and tl.off_after(5 * S) and not tl.off_after(4 * S)
 
 
@@ -133,3 +141,27 @@ def test_pose_stamped_cdr_matches_rclpy():
             assert m.header.frame_id == frame and (m.header.stamp.sec, m.header.stamp.nanosec) == (5, 7)
             assert (m.pose.position.x, m.pose.position.y, m.pose.position.z) == (xy[k, 0], xy[k, 1], 0.0)
             assert abs(2 * math.atan2(m.pose.orientation.z, m.pose.orientation.w) - yaw[k]) < 1e-12
+
+
+def test_alpha_stays_wrapped_and_the_state_finite_under_any_accepted_field():
+    sim = SimCore(np.zeros((2, 3)), 1.0, [1.0, 3.0], t_ns=0, max_field=1e3)
+    sim.command(0, 1e3)  # the largest accepted field: 3000 rad/s
+    for k in range(1, 200):
+        sim.advance(k * S // 50)
+    assert np.all(np.isfinite(sim.state)) and np.all(np.abs(sim.state[:, 2]) <= math.pi)
+    for bz in (1e308, -1e4):
+        with pytest.raises(ValueError, match="above max_field"):
+            sim.command(0, bz)
+    assert sim.bz == 1e3  # a refused command changes nothing
+
+
+def test_stop_drops_pending_commands_and_turns_the_field_off():
+    sim = SimCore(np.zeros((1, 3)), 1.0, 1.0, t_ns=S)
+    sim.command(0, 1.0)
+    sim.command(3 * S, -1.0)
+    sim.advance(2 * S)
+    event = sim.stop()
+    assert event is not None and event.bz == 0.0 and event.stamp_ns == 2 * S and len(sim.queue) == 0
+    at_stop = sim.state.copy()
+    sim.advance(5 * S)
+    assert np.array_equal(sim.state, at_stop) and sim.stop() is None  # nothing left to stop

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -15,6 +16,7 @@ import numpy as np
 
 from .field_queue import FieldTimeline
 from .planning import PlanResult, Problem
+from .planning.result import finished
 from .planning import solve as plan_problem
 from .propagation import sample, schedule_field
 from .schedule import Schedule
@@ -88,13 +90,31 @@ def solve(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_ma
     return res
 
 
-def final_error(plan: ActivePlan, positions: np.ndarray) -> float:
+def request_error(request: Request, positions: np.ndarray) -> float:
     """Distance of the robot to its goal, or the largest distance between meeting robots [m]."""
-    pts = positions[list(plan.request.robots)]
-    if plan.request.kind == "goal":
-        return float(np.hypot(*(pts[0] - np.asarray(plan.request.goal))))
+    pts = positions[list(request.robots)]
+    if request.kind == "goal":
+        return float(np.hypot(*(pts[0] - np.asarray(request.goal))))
     d = pts[:, None, :] - pts[None, :, :]
     return float(np.sqrt((d ** 2).sum(-1)).max())
+
+
+def final_error(plan: ActivePlan, positions: np.ndarray) -> float:
+    """``request_error`` of the plan's request at ``positions`` (N, 2)."""
+    return request_error(plan.request, positions)
+
+
+def already_there(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+                  field_magnitude: float, tolerance: float) -> PlanResult | None:
+    """An empty plan (T = 0: the field goes off, nothing moves) when ``request`` is met within
+    ``tolerance`` at ``starts``; None otherwise (then plan as usual)."""
+    if request_error(request, starts[:, :2]) > tolerance:
+        return None
+    problem = problem_for(request, starts, radius, charge_to_mass, field_magnitude)
+    res = finished(problem, "none", Schedule(np.zeros(0), np.zeros(0)), np.zeros(0), 1, 0, "", 0.0,
+                   time.perf_counter())
+    res.success, res.message = True, f"already within goal_tolerance ({res.residual:.3g} m): no motion"
+    return res
 
 
 def predicted_paths(plan: ActivePlan, radius: np.ndarray, charge_to_mass: np.ndarray,

@@ -33,7 +33,8 @@ class Fleet:
     def from_columns(cls, names: Sequence[str], x: Sequence[float], y: Sequence[float],
                      yaw: Sequence[float], radius: Sequence[float], charge_to_mass: Sequence[float],
                      alpha: Sequence[float] | None = None) -> "Fleet":
-        """Validate per-robot columns (one value applies to all); α wins over yaw when given.
+        """Validate per-robot columns: one entry per robot (radius and q/m may give one value for
+        all); α wins over yaw when given.
 
         Raises ValueError naming the bad column.
         """
@@ -41,8 +42,8 @@ class Fleet:
         n = len(names)
         if n == 0 or len(set(names)) != n or not all(isinstance(s, str) and s.isidentifier() for s in names):
             raise ValueError("robot_names must be unique identifiers, at least one")
-        r = _column("robot_radius", radius, n)
-        qm = _column("robot_charge_to_mass", charge_to_mass, n)
+        r = _column("robot_radius", radius, n, broadcast=True)
+        qm = _column("robot_charge_to_mass", charge_to_mass, n, broadcast=True)
         if np.any(r <= 0) or np.any(qm <= 0):
             raise ValueError("robot_radius and robot_charge_to_mass must be > 0")
         a = _column("robot_alpha", alpha, n) if alpha is not None \
@@ -51,12 +52,13 @@ class Fleet:
         return cls(names, initial, r, qm)
 
 
-def _column(name: str, values: Sequence[float], n: int) -> np.ndarray:
+def _column(name: str, values: Sequence[float], n: int, broadcast: bool = False) -> np.ndarray:
     a = np.asarray(list(values), dtype=float)
-    if a.size == 1:
+    if a.size == 1 and broadcast:
         a = np.full(n, a[0])
     if a.size != n:
-        raise ValueError(f"parameter {name} has {a.size} entries for {n} robots")
+        one = " (or one for all)" if broadcast else ""
+        raise ValueError(f"parameter {name} has {a.size} entries for {n} robots: give one per robot{one}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"parameter {name} must be finite")
     return a

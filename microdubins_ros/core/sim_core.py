@@ -17,6 +17,7 @@ import numpy as np
 
 from .propagation import arc
 from .field_queue import FieldQueue
+from .model import wrap_angle
 from .units import NS_PER_S
 
 
@@ -52,6 +53,7 @@ class SimCore:
     disturbance: Disturbance = field(default_factory=Disturbance)
     t_ns: int = 0
     bz: float = 0.0
+    max_field: float = 1e3  # |Bz| [T] above which a command is refused (a finite state whatever arrives)
 
     def __post_init__(self) -> None:
         self.initial = np.array(self.initial, dtype=float).reshape(-1, 3)
@@ -71,9 +73,14 @@ class SimCore:
         return int(self.state.shape[0])
 
     def command(self, stamp_ns: int, bz: float) -> FieldEvent | None:
-        """Receive a field command; returns the event if it took effect immediately."""
+        """Receive a field command; returns the event if it took effect immediately.
+
+        Raises ValueError (and changes nothing) for a non-finite Bz or |Bz| > ``max_field``.
+        """
         if not np.isfinite(bz):
             raise ValueError(f"Bz must be finite, got {bz}")
+        if abs(bz) > self.max_field:
+            raise ValueError(f"|Bz| = {abs(bz):.3g} T is above max_field = {self.max_field:g} T")
         if self.queue.push(stamp_ns, bz, self.t_ns):
             return self._apply(self.t_ns, bz)
         return None
@@ -88,6 +95,13 @@ class SimCore:
             events.append(self._apply(stamp, bz))
         self._integrate(t_ns)
         return events
+
+    def stop(self) -> FieldEvent | None:
+        """Field off now and every pending command dropped (nobody is in charge of the field);
+        the event if anything changed."""
+        changed = self.bz != 0.0 or len(self.queue) > 0
+        self.queue.clear()
+        return self._apply(self.t_ns, 0.0) if changed else None
 
     def reset(self) -> None:
         """Back to the initial states with the field off and nothing pending (time runs on)."""
@@ -109,6 +123,7 @@ class SimCore:
         if d.turn_rate_std > 0.0:
             rate = rate + self.rng.normal(0.0, d.turn_rate_std, self.n)
         self.state = arc(self.state, self.radius, rate * dt)
+        self.state[:, 2] = wrap_angle(self.state[:, 2])  # α stays in [−π, π): no overflow, full precision
         if d.position_std > 0.0:
             self.state[:, :2] += self.rng.normal(0.0, d.position_std * np.sqrt(dt), (self.n, 2))
 

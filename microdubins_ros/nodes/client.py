@@ -21,6 +21,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
 
+from ..core.goal_record import TERMINAL_STATES
 from . import qos
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from .messages import stamp_ns, to_stamp
@@ -68,7 +69,6 @@ class StackClient:
         n.create_subscription(MagneticField, "/field/applied", self._on_applied, qos.EVENTS)
         self.goal_pub = n.create_publisher(PoseStamped, "/goal_pose", qos.GOAL)
         self.point_pub = n.create_publisher(PointStamped, "/clicked_point", qos.GOAL)
-        self.field_pub = n.create_publisher(MagneticField, "/field", qos.FIELD)
         self._robot_pubs: dict[str, object] = {}
         self._clients: dict[tuple[str, type], object] = {}
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -131,7 +131,7 @@ class StackClient:
         return bool(ok) and self.goal_pub.get_subscription_count() > 0
 
     def verdict(self, goal_id: str, timeout: float,
-                states: tuple[str, ...] = ("arrived", "failed", "cancelled")) -> dict[str, str] | None:
+                states: tuple[str, ...] = TERMINAL_STATES) -> dict[str, str] | None:
         """The first diagnostics of ``goal_id`` in one of ``states`` (None on timeout)."""
         def find():
             for d in self.diagnostics:

@@ -15,7 +15,8 @@ from ..core.units import NS_PER_S
 
 STATUS_NAME = "microdubins/planner"
 LEVELS = {"idle": DiagnosticStatus.OK, "planning": DiagnosticStatus.OK, "executing": DiagnosticStatus.OK,
-          "arrived": DiagnosticStatus.OK, "cancelled": DiagnosticStatus.OK, "failed": DiagnosticStatus.ERROR}
+          "arrived": DiagnosticStatus.OK, "cancelled": DiagnosticStatus.OK, "failed": DiagnosticStatus.ERROR,
+          "aborted": DiagnosticStatus.ERROR}
 
 
 def stamp_ns(stamp: Any) -> int:

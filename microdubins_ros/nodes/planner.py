@@ -10,6 +10,7 @@ floods coalesce.  Interface reference: docs/ros-interface.md.
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -24,14 +25,15 @@ from sensor_msgs.msg import MagneticField
 from std_srvs.srv import Trigger
 
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
-from ..core.execution import (ActivePlan, LatestSlot, PlannerState, PlanningError, Request, final_error,
-                              plan_commands, predicted_paths, solve)
+from ..core.execution import (ActivePlan, LatestSlot, PlannerState, PlanningError, Request, already_there,
+                              final_error, plan_commands, predicted_paths, solve)
 from ..core.fleet import Fleet
+from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
 from ..core.model import alpha_from_yaw
 from ..core.units import NS_PER_S
 from . import messages, qos
 from .parameters import FleetParameters, declare_parameters, param
-from .runner import run_node
+from .runner import RUN_DIR_ENV, run_node
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,9 @@ class Planner(Node):
         self.active, self.rendezvous = p.active_index(fleet), p.rendezvous_indices(fleet)
         self.state = PlannerState(sent_stop=not p.stop_field_on_start)
         self.slot = LatestSlot()
+        self.record = GoalRecord(record_path(self.get_fully_qualified_name(), os.environ.get("ROS_DOMAIN_ID", "0"),
+                                             os.environ.get(RUN_DIR_ENV), os.environ.get("ROS_HOME")))
+        self._report_previous_goal(self.record.take())
         n_paths = fleet.n if fleet.n <= p.max_plan_paths else 0
 
         self.field_pub = self.create_publisher(MagneticField, "/field", qos.FIELD)
@@ -245,8 +250,10 @@ class Planner(Node):
                 t_start = max(now, t_meas) + int(lead * NS_PER_S)
                 static = self.state.timeline.off_after(t_meas)
                 starts = self.state.timeline.predict(states, fleet.radius, fleet.charge_to_mass, t_meas, t_start)
-            result = solve(req, starts, fleet.radius, fleet.charge_to_mass, self.params.switch_budget,
-                           self.params.field_magnitude)
+            result = already_there(req, starts, fleet.radius, fleet.charge_to_mass, self.params.field_magnitude,
+                                   self.params.goal_tolerance) \
+                or solve(req, starts, fleet.radius, fleet.charge_to_mass, self.params.switch_budget,
+                         self.params.field_magnitude)
             if self.slot.pending():
                 return  # superseded while planning: the newer request wins
             now = self.get_clock().now().nanoseconds
@@ -305,7 +312,7 @@ class Planner(Node):
         f = self._request_fields(plan.request)
         f |= {"plan_id": str(plan.plan_id), "t_start": f"{plan.t_start_ns / NS_PER_S:.9f}",
               "t_end": f"{plan.t_end_ns / NS_PER_S:.9f}", "target_x": f"{plan.target[0]:.9g}",
-              "target_y": f"{plan.target[1]:.9g}", "switches": str(len(plan.commands) - 2)}
+              "target_y": f"{plan.target[1]:.9g}", "switches": str(max(0, len(plan.commands) - 2))}
         r = plan.result
         if r is not None:
             f |= {"T": f"{r.T:.12g}", "dubins_bound": f"{r.dubins_bound:.12g}", "lower_bound": f"{r.lower_bound:.12g}",
@@ -313,11 +320,22 @@ class Planner(Node):
         f["planning_ms"] = f"{plan.planning_ms:.12g}"
         return f
 
+    def _report_previous_goal(self, fields: dict[str, str] | None) -> None:
+        """A goal the previous planner process was executing when it died: ``aborted``."""
+        if fields:
+            self._report("aborted", {k: v for k, v in fields.items() if k not in ("state", "reason")},
+                         reason="the planner process stopped while executing this goal; the field was "
+                                "turned off by whoever applies it (the /field publisher went away)")
+
     def _report(self, state: str, fields: dict[str, str], reason: str = "") -> None:
+        if state == "executing":
+            self.record.save(fields)
+        elif state in TERMINAL_STATES:
+            self.record.clear()
         self.state.status = {"state": state} | fields | ({"reason": reason} if reason else {})
         text = f"{state}: " + ", ".join(f"{k}={v}" for k, v in fields.items()
                                         if k in ("goal_id", "T", "final_error")) + (f": {reason}" if reason else "")
-        if state == "failed":
+        if state in ("failed", "aborted"):
             self.get_logger().error(text)
         elif state == "planning":  # on the goal-to-command path: no stdout + /rosout cost
             self.get_logger().debug(text)

@@ -1,7 +1,8 @@
 """Every QoS profile of the stack, defined once (see docs/ros-interface.md)."""
 from __future__ import annotations
 
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+from rclpy.duration import Duration
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 
 #: /clock: as rclcpp::ClockQoS and rclpy's time source (depth 1, best effort).
@@ -12,9 +13,21 @@ STATE = qos_profile_sensor_data
 #: Exact event poses and applied-field echoes: reliable so that no switching instant is lost.
 EVENTS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
-#: /field: a whole schedule is published at once, each command with its future stamp.
+#: /field, publishers: a whole schedule is published at once, each command with its future
+#: stamp; the writer asserts its liveliness automatically (lease FIELD_LEASE_S), a deadman: when
+#: its process dies, whoever applies the field notices within about one applier lease.
+FIELD_LEASE_S = 0.2
 FIELD = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                   durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+                   durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST,
+                   liveliness=LivelinessPolicy.AUTOMATIC,
+                   liveliness_lease_duration=Duration(nanoseconds=int(FIELD_LEASE_S * 1e9)))
+#: /field, the applier (simulator, coil driver): requests a 0.5 s lease, so a publisher that goes
+#: away (or never offers a lease ≤ 0.5 s: incompatible QoS) cannot leave the field on.
+FIELD_APPLIER_LEASE_S = 0.5
+FIELD_APPLIER = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST,
+                           liveliness=LivelinessPolicy.AUTOMATIC,
+                           liveliness_lease_duration=Duration(nanoseconds=int(FIELD_APPLIER_LEASE_S * 1e9)))
 #: Goals: as the RViz goal tools publish them (reliable, depth 5).
 GOAL = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                   durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)

@@ -4,7 +4,9 @@
 loop checks between callbacks (rclpy's own handler shuts the context down from another thread,
 which can fail a ``take_message`` in progress).  A node started by the launcher also stops
 when the launcher dies (even by SIGKILL).  A configuration error raised while the node is
-constructed (any ``ValueError``) is one FATAL log line and exit status 2.
+constructed (a ``ValueError``, or rclpy's parameter type/range errors) is one FATAL log line
+and exit status 2, and so is another node of the same name found on the graph during the first
+seconds (two stacks on one ROS_DOMAIN_ID).
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from typing import Any, Callable, Sequence
 import rclpy
 import rclpy.executors
 import rclpy.logging
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -28,6 +31,18 @@ PARENT_ENV = "MICRODUBINS_PARENT_PID"
 #: Executor of the spin loop: "events" (rclpy.experimental.EventsExecutor) or "single".
 EXECUTOR_ENV = "MICRODUBINS_EXECUTOR"
 DEFAULT_EXECUTOR = "single"
+#: Set by the launcher: a folder that lives as long as the launcher (across respawns).
+RUN_DIR_ENV = "MICRODUBINS_RUN_DIR"
+#: Set by the launcher when it restarts a node: the dead one may linger on the graph until its
+#: DDS lease ends, so the duplicate-name check is skipped.
+RESPAWN_ENV = "MICRODUBINS_RESPAWN"
+#: Seconds after start-up during which another node of the same name makes this one exit; the
+#: first ``DISCOVERY_WAIT`` of them pass before the first callback runs (a new node sees the
+#: running ones within 40-120 ms on loopback here), so a second stack publishes no clock.
+DUPLICATE_WINDOW = 3.0
+DISCOVERY_WAIT = 0.25
+#: Exit status of a configuration error (the launcher does not respawn it).
+CONFIG_ERROR = 2
 
 
 class StopRequest:
@@ -70,6 +85,46 @@ def make_executor(kind: str | None = None) -> rclpy.executors.Executor:
     raise ValueError(f"{EXECUTOR_ENV} must be 'events' or 'single', got {kind!r}")
 
 
+def parameter_error(exc: ParameterException) -> str:
+    """rclpy's parameter exception (args: message, parameter names) as one line."""
+    message, names = (list(exc.args) + ["", ""])[:2]
+    names = ", ".join(names) if isinstance(names, (list, tuple)) else str(names)
+    return f"parameter {names}: {' '.join(str(message).split())}"
+
+
+class UniqueName:
+    """Watches the graph for another node of this node's name during the first ``window`` seconds."""
+
+    def __init__(self, node: Node, window: float, every: float = 0.02) -> None:
+        self.node = node
+        self.start = time.monotonic()
+        self.until = self.start + window
+        self.every = every
+        self.next = self.start
+        self.duplicate = False
+
+    def ok(self) -> bool:
+        """False once a duplicate was seen (after one FATAL line); checks at most every ``every`` s."""
+        now = time.monotonic()
+        if self.duplicate or now >= self.until or now < self.next:
+            return not self.duplicate
+        self.next = now + self.every
+        me = (self.node.get_name(), self.node.get_namespace())
+        if sum(1 for entry in self.node.get_node_names_and_namespaces() if entry == me) > 1:
+            self.duplicate = True
+            self.node.get_logger().fatal(
+                f"another node named {self.node.get_fully_qualified_name()} is already running on "
+                f"ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: refusing to run a second one")
+        return not self.duplicate
+
+    def wait_before_spinning(self) -> bool:
+        """True while the start-up discovery wait lasts and no duplicate was seen (sleeps a step)."""
+        if time.monotonic() >= min(self.until, self.start + DISCOVERY_WAIT) or not self.ok():
+            return False
+        time.sleep(self.every)
+        return True
+
+
 def _node_name(factory: Callable[..., Node]) -> str:
     """Logger name for a node that failed to construct: its class name, lower case."""
     return getattr(getattr(factory, "func", factory), "__name__", "node").lower()
@@ -90,14 +145,18 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         try:
             executor = make_executor()
             node = factory()
-        except ValueError as exc:  # bad configuration: one line, not a traceback
-            rclpy.logging.get_logger(_node_name(factory)).fatal(str(exc))
-            return 2
+        except (ValueError, ParameterException) as exc:  # bad configuration: one line, no traceback
+            text = parameter_error(exc) if isinstance(exc, ParameterException) else str(exc)
+            rclpy.logging.get_logger(_node_name(factory)).fatal(text)
+            return CONFIG_ERROR
         executor.add_node(node)
         gc.freeze()  # start-up objects out of the cyclic collector: no 25-50 ms gen-2 pauses
-        while not stop.requested and rclpy.ok():
+        unique = UniqueName(node, 0.0 if os.environ.get(RESPAWN_ENV) else DUPLICATE_WINDOW)
+        while not stop.requested and rclpy.ok() and unique.wait_before_spinning():
+            pass
+        while not stop.requested and rclpy.ok() and unique.ok():
             executor.spin_once(timeout_sec=period)
-        return 0
+        return CONFIG_ERROR if unique.duplicate else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:

@@ -7,10 +7,12 @@ on /field take effect exactly at their stamps (see ``field_queue`` for the super
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import MagneticField
@@ -19,7 +21,7 @@ from std_srvs.srv import SetBool, Trigger
 from ..core.model import yaw_from_alpha
 from ..core.cdr import encode_pose_array, encode_pose_stamped_many
 from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore
-from ..core.units import to_ns
+from ..core.units import NS_PER_S, to_ns
 from . import qos
 from .messages import stamp_ns, to_stamp
 from .parameters import FleetParameters, declare_parameters, param
@@ -32,6 +34,8 @@ class SimulatorParameters(FleetParameters):
 
     field_magnitude: float = param(1.0, "|B| [T] used by the planner; the simulator uses the received Bz.",
                                    lo=0.0, hi=1e6)
+    max_field: float = param(1e3, "Field commands with |Bz| above this [T] are refused with a warning.",
+                             lo=1e-12, hi=1e12)
     publish_rate: float = param(50.0, "Ticks per wall second: /clock and pose publish rate [Hz].",
                                 lo=0.1, hi=1000.0)
     real_time_factor: float = param(1.0, "Sim seconds per wall second.", lo=0.001, hi=1000.0)
@@ -58,7 +62,7 @@ class Simulator(Node):
         self.params = p = declare_parameters(self, SimulatorParameters)
         self.fleet = fleet = p.fleet()
         self.core = SimCore(fleet.initial, fleet.radius, fleet.charge_to_mass, p.disturbance(),
-                            t_ns=to_ns(p.start_time))
+                            t_ns=to_ns(p.start_time), max_field=p.max_field)
         self.clock = ScaledClock(p.real_time_factor, self.core.t_ns)
 
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
@@ -67,7 +71,8 @@ class Simulator(Node):
         self.applied_pub = self.create_publisher(MagneticField, "/field/applied", qos.EVENTS)
         self.robot_pubs = [self.create_publisher(PoseStamped, f"/{n}/pose", qos.STATE)
                            for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
-        self.create_subscription(MagneticField, "/field", self._on_field, qos.FIELD)
+        self.create_subscription(MagneticField, "/field", self._on_field, qos.FIELD_APPLIER,
+                                 event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_field_liveliness))
         self.create_service(Trigger, "/reset", self._on_reset)
         self.create_service(SetBool, "/pause", self._on_pause)
         self.create_timer(1.0 / p.publish_rate, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -78,7 +83,9 @@ class Simulator(Node):
     def _on_field(self, msg: MagneticField) -> None:
         bz = float(msg.magnetic_field.z)
         stamp = stamp_ns(msg.header.stamp)
-        if 0 < stamp < self.core.t_ns:  # states after the stamp are already published
+        if stamp < 0:
+            self.get_logger().warn(f"field command with a negative stamp ({stamp / NS_PER_S:.9f} s): applied now")
+        elif 0 < stamp < self.core.t_ns:  # states after the stamp are already published
             self.get_logger().warn(f"field command {(self.core.t_ns - stamp) * 1e-6:.3f} ms late: "
                                    "applied now (raise the planner's command_lead_time)")
         try:
@@ -87,6 +94,17 @@ class Simulator(Node):
             self.get_logger().warn(f"ignored field command: {exc}")
             return
         if event is not None:
+            self._publish_event(event)
+
+    def _on_field_liveliness(self, info: Any) -> None:
+        """A /field publisher went away (died or left): nobody is in charge, so the field goes off."""
+        if info.alive_count_change >= 0 and info.not_alive_count_change <= 0:
+            return
+        self._advance()
+        event = self.core.stop()
+        if event is not None:
+            self.get_logger().warn("a /field publisher went away (liveliness lost): pending commands "
+                                   "dropped, field off")
             self._publish_event(event)
 
     def _advance(self) -> int:

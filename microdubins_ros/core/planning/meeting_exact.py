@@ -43,7 +43,7 @@ def common_displacement(starts: np.ndarray, radii: np.ndarray, tol: float = 1e-9
     first_j = 0
     for j in range(1, len(z)):
         mj, delta = m[0] - m[j], z[j] - z[0]
-        if abs(mj) <= tol * scale:
+        if abs(mj) <= tol * float(np.max(radii)):
             if abs(delta) > tol * scale:
                 raise ValueError(f"robots 1 and {j + 1} move in lockstep (same R and heading) "
                                  "but start apart: they can never meet")

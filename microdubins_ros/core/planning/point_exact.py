@@ -7,6 +7,7 @@ bound is the shortest Dubins path to the point (``dubins``).
 from __future__ import annotations
 
 import math
+import sys
 import time
 from typing import Callable
 
@@ -20,6 +21,9 @@ from .result import PlanResult, failed, finished
 from .switch_budget import Attempt, OutOfReach, choose_p
 
 METHOD = "exact"
+#: Goals farther than this many radii are refused before any arithmetic that could overflow
+#: (2p arcs move a robot at most 4pR, so no p below 2.5e8 reaches them).
+FAR_RADII = 1e9
 
 
 def supports(problem: Problem) -> str | None:
@@ -57,6 +61,14 @@ def plan_with(problem: Problem, options: Options, method: str,
     """The shared frame of one-robot planners: reach check, p choice, bound, result."""
     t0 = time.perf_counter()
     unit, omega = unit_problem(problem)
+    distance = math.hypot(unit[3] - unit[0], unit[4] - unit[1])  # in radii; inf past ~1.8e308
+    if not distance <= FAR_RADII:
+        budget = options.p_max if options.p == "auto" else options.p
+        away = distance * float(problem.radius[0])
+        away_text = f"{away:.3g} m" if math.isfinite(away) else f"more than {sys.float_info.max:.3g} m"
+        return failed(problem, method, budget, f"goal is {away_text} away: beyond reach for p <= {budget} "
+                                               f"(2p arcs reach at most {4 * budget * problem.radius[0]:.3g} m)",
+                      math.nan, t0)
     need = smallest_p(*unit, options.free_first)
     bound = dubins_point_bound(*unit) / omega
     try:

@@ -1,0 +1,34 @@
+"""How the launcher starts a node process: ``python -m microdubins_ros.launch_child MODULE ARGS...``.
+
+Until the node's own handlers are installed (``nodes/runner.py``), SIGINT and SIGTERM end the
+process quietly instead of raising KeyboardInterrupt in the middle of an import (the launcher may
+stop a node that is still loading scipy); then MODULE runs as ``__main__`` with ARGS.
+"""
+from __future__ import annotations
+
+import runpy
+import signal
+import sys
+
+
+def _quit(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
+def main() -> None:
+    signal.signal(signal.SIGINT, _quit)
+    signal.signal(signal.SIGTERM, _quit)
+    if len(sys.argv) < 2:
+        sys.exit("usage: python -m microdubins_ros.launch_child MODULE [ARGS...]")
+    module = sys.argv[1]
+    sys.argv = [module, *sys.argv[2:]]
+    try:
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+    except ImportError as exc:
+        if getattr(exc, "name", None) and module.startswith(exc.name):
+            sys.exit(f"[launch] cannot start {module}: {exc}")
+        raise
+
+
+if __name__ == "__main__":
+    main()
