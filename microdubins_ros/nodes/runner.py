@@ -86,10 +86,9 @@ def make_executor(kind: str | None = None) -> rclpy.executors.Executor:
 
 
 def parameter_error(exc: ParameterException) -> str:
-    """rclpy's parameter exception (args: message, parameter names) as one line."""
-    message, names = (list(exc.args) + ["", ""])[:2]
-    names = ", ".join(names) if isinstance(names, (list, tuple)) else str(names)
-    return f"parameter {names}: {' '.join(str(message).split())}"
+    """rclpy's parameter exception ("<message>: <names>") as one line that starts with the name."""
+    message, _, names = str(exc).rpartition(": ")
+    return f"parameter {names}: {' '.join(message.split())}" if message else " ".join(str(exc).split())
 
 
 class UniqueName:
