@@ -7,7 +7,7 @@ import pytest
 
 from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.writer import BagWriter
-from ros_helpers import PYTHON, Processes, cli, stop
+from helpers import microdubins, stop
 
 
 def assert_one_line_error(rc: int, stderr: str) -> None:
@@ -38,30 +38,28 @@ def truncated_bag(good_bag: Path) -> Path:
 
 def test_record_existing_bag(tmp_path: Path) -> None:
     (tmp_path / "there").mkdir()
-    r = cli("record", "-a", "-o", str(tmp_path / "there"))
+    r = microdubins("record", "-a", "-o", str(tmp_path / "there"))
     assert_one_line_error(r.returncode, r.stderr)
     assert "already exists" in r.stderr
 
 
 def test_record_unwritable_folder(tmp_path: Path) -> None:
     (tmp_path / "file").write_text("not a folder")
-    r = cli("record", "-a", "-o", str(tmp_path / "file" / "bag"))
+    r = microdubins("record", "-a", "-o", str(tmp_path / "file" / "bag"))
     assert_one_line_error(r.returncode, r.stderr)
     assert "not writable" in r.stderr
 
 
-def test_recorder_node_refuses_existing_bag(tmp_path: Path) -> None:
+def test_recorder_node_refuses_existing_bag(tmp_path: Path, procs) -> None:
     (tmp_path / "there").mkdir()
-    with Processes() as procs:
-        proc = procs.start([PYTHON, "-m", "microdubins_ros.nodes.recorder", "--ros-args",
-                            "-p", f"output:={tmp_path / 'there'}", "-p", "all:=true"])
-        rc, _, err = stop(proc, sig=0, timeout=20)
+    proc = procs.recorder("-p", f"output:={tmp_path / 'there'}", "-p", "all:=true")
+    rc, _, err = stop(proc, sig=0, timeout=20)
     assert_one_line_error(rc, err)
 
 
 @pytest.mark.parametrize("command", [["bag", "info"], ["replay"], ["plot", "-o", "/tmp/x.png"]])
 def test_nonexistent_bag(tmp_path: Path, command: list[str]) -> None:
-    r = cli(*command[:1], *([command[1]] if command[0] == "bag" else []),
+    r = microdubins(*command[:1], *([command[1]] if command[0] == "bag" else []),
             str(tmp_path / "missing"), *command[1:] if command[0] == "plot" else [])
     assert_one_line_error(r.returncode, r.stderr)
     assert "no such bag" in r.stderr
@@ -72,16 +70,16 @@ def test_truncated_bag(truncated_bag: Path, tmp_path: Path, command: str) -> Non
     args = {"info": ["bag", "info", str(truncated_bag)],
             "replay": ["replay", str(truncated_bag)],
             "plot": ["plot", str(truncated_bag), "-o", str(tmp_path / "p.png")]}[command]
-    r = cli(*args)
+    r = microdubins(*args)
     assert_one_line_error(r.returncode, r.stderr)
     assert "truncated" in r.stderr
-    bare = cli(*[a if a != str(truncated_bag) else str(truncated_bag / "truncated_0.mcap")
+    bare = microdubins(*[a if a != str(truncated_bag) else str(truncated_bag / "truncated_0.mcap")
                  for a in args])
     assert_one_line_error(bare.returncode, bare.stderr)
 
 
 def test_info_good_bag(good_bag: Path) -> None:
-    r = cli("bag", "info", str(good_bag))
+    r = microdubins("bag", "info", str(good_bag))
     assert r.returncode == 0, r.stderr
     assert "Messages:          100" in r.stdout
     assert "Topic: /x | Type: std_msgs/msg/String | Count: 100 | Serialization Format: cdr" \

@@ -21,8 +21,7 @@ from std_msgs.msg import String
 from microdubins_ros.bag.qos import parse_profiles
 from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.nodes.recorder import message_class
-from ros_helpers import PYTHON, PrivateNode, Processes, cli, stop
-from test_recorder_roundtrip import assert_same
+from helpers import PrivateNode, assert_all_same, microdubins, stop
 
 T0 = 1_585_866_235_112_411_371
 FOXY_INF = "    sec: 2147483647\n    nsec: 4294967295"
@@ -148,7 +147,7 @@ def test_every_legacy_type_name_resolves() -> None:
 
 
 def test_bag_info_on_legacy_bag(legacy: Path) -> None:
-    result = cli("bag", "info", str(legacy))
+    result = microdubins("bag", "info", str(legacy))
     assert result.returncode == 0, result.stderr
     assert "ROS Distro:        unknown" in result.stdout
     assert f"Messages:          {COUNT * len(TOPICS)}" in result.stdout
@@ -194,22 +193,17 @@ class Listener(PrivateNode):
                 lambda msg, name=name: self.got.setdefault(name, []).append(msg), qos)
 
 
-def test_replay_legacy_bag(legacy: Path) -> None:
+def test_replay_legacy_bag(legacy: Path, procs) -> None:
     listener = Listener()
     try:
-        with Processes() as procs:
-            proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "replay", str(legacy),
-                                "--topics", "/chatter", "/old_log", "/legacy_type",
-                                "/params/_service_event", "--wait-for-subscribers"])
-            listener.spin_while(proc, timeout=30)
-            rc, _, err = stop(proc, timeout=10)
+        proc = procs.replay(str(legacy), "--topics", "/chatter", "/old_log", "/legacy_type",
+                            "/params/_service_event", "--wait-for-subscribers")
+        listener.spin_while(proc, timeout=30)
+        rc, _, err = stop(proc, timeout=10)
         assert rc == 0, err
         assert f"published {COUNT * len(TOPICS)} messages on {len(TOPICS)} topics" in err
         for topic, _, _, _ in TOPICS:
             name = topic if topic.startswith("/") else "/" + topic
-            got = listener.got.get(name, [])
-            assert len(got) == COUNT, (name, err)
-            for i, (msg, want) in enumerate(zip(got, expected(topic))):
-                assert_same(msg, want, f"{name}[{i}]")
+            assert_all_same(listener.got.get(name, []), expected(topic), name)
     finally:
         listener.close()

@@ -1,24 +1,16 @@
 """The command-line tools against a running stack, and their argument errors (exit 2)."""
 import json
-import subprocess
-import sys
 
 import pytest
 
-from microdubins_ros.nodes.client import StackClient
-from stack_helpers import ROOT, Stack, stack_config, stack_env
-
-
-def microdubins(*args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "microdubins_ros.cli", *args], capture_output=True,
-                          text=True, env=stack_env(), cwd=ROOT, timeout=timeout)
+from helpers import Stack, microdubins, stack_config, wait_ready
 
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
+    """One stack for the module, both nodes up before any tool runs (no client left in the graph)."""
     with Stack(stack_config(), tmp_path_factory.mktemp("cli")) as st:
-        with StackClient("test_cli_ready") as client:  # both nodes up before any tool runs
-            assert client.wait_ready(30), st.log()
+        wait_ready(st)
         yield st
 
 

@@ -5,44 +5,31 @@ import time
 
 import pytest
 
-from microdubins_ros.nodes.client import StackClient
-from stack_helpers import Stack, alive, stack_config
+from helpers import Stack, alive, stack_config, wait_ready, wait_started, wait_until
 
 
-def wait_until(pred, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.05)
-    return None
-
-
-def test_killed_planner_is_respawned_and_serves_the_next_goal(tmp_path):
-    cfg = stack_config(nodes={"planner": {"respawn": True, "respawn_delay": 0.2}})
-    with Stack(cfg, tmp_path) as stack, StackClient("test_respawn") as client:
-        assert client.wait_ready(30), stack.log()
-        old = stack.node_pid("planner")
-        os.kill(old, signal.SIGKILL)
-        new = wait_until(lambda: [p for p in stack.children() if p != old and
-                                  "nodes.planner" in open(f"/proc/{p}/cmdline").read()], 10)
-        assert new, stack.log()
-        assert not alive(old)
-        assert "respawning" in stack.log()
-        client.diagnostics.clear()
-        assert client.wait_for(lambda: client.diagnostics, 15), stack.log()  # the new planner reports
-        gid = client.send_goal(2.0, 3.0)
-        v = client.verdict(gid, 30)
-        assert v is not None and v["state"] == "arrived", (v, stack.log())
-        assert stack.proc.poll() is None
+def test_killed_planner_is_respawned_and_serves_the_next_goal(launch):
+    stack, client = launch(stack_config(nodes={"planner": {"respawn": True, "respawn_delay": 0.2}}),
+                           client="test_respawn")
+    old = stack.node_pid("planner")
+    os.kill(old, signal.SIGKILL)
+    new = wait_until(lambda: [p for p in stack.node_pids("nodes.planner") if p != old], 10)
+    assert new, stack.log()
+    assert not alive(old)
+    assert "respawning" in stack.log()
+    client.diagnostics.clear()
+    assert client.wait_for(lambda: client.diagnostics, 15), stack.log()  # the new planner reports
+    gid = client.send_goal(2.0, 3.0)
+    v = client.verdict(gid, 30)
+    assert v is not None and v["state"] == "arrived", (v, stack.log())
+    assert stack.proc.poll() is None
 
 
 def test_a_dead_node_without_respawn_stops_the_rest_and_exits_non_zero(tmp_path):
     cfg = stack_config(nodes={"planner": {"respawn": False}})
     with Stack(cfg, tmp_path) as stack:
         sim, planner = stack.node_pid("simulator"), stack.node_pid("planner")
-        time.sleep(1.0)
+        wait_started(stack)
         os.kill(sim, signal.SIGKILL)
         assert stack.proc.wait(10) == 1, stack.log()
         assert wait_until(lambda: not alive(planner), 1.0)
@@ -53,7 +40,7 @@ def test_a_dead_node_without_respawn_stops_the_rest_and_exits_non_zero(tmp_path)
 def test_sigint_or_sigterm_stops_every_child_within_5_s(tmp_path, sig):
     with Stack(stack_config(), tmp_path) as stack:
         pids = [stack.node_pid("simulator"), stack.node_pid("planner")]
-        time.sleep(2.0)  # nodes up and spinning
+        wait_ready(stack)  # nodes up and spinning
         t0 = time.monotonic()
         code = stack.interrupt(timeout=6.0, sig=sig)
         elapsed = time.monotonic() - t0
@@ -72,7 +59,7 @@ def test_a_node_ignoring_sigint_is_killed_within_the_stop_timeout(tmp_path):
     path = str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", "")
     with Stack(cfg, tmp_path, PYTHONPATH=path) as stack:
         assert wait_until(lambda: "[stubborn] up" in stack.log(), 10), stack.log()
-        pid = [p for p in stack.children() if "stubborn" in open(f"/proc/{p}/cmdline").read()][0]
+        pid = stack.node_pids("stubborn")[0]
         t0 = time.monotonic()
         code = stack.interrupt(timeout=8.0)
         assert code == 0 and time.monotonic() - t0 < 5.0
@@ -83,7 +70,7 @@ def test_a_node_ignoring_sigint_is_killed_within_the_stop_timeout(tmp_path):
 def test_nodes_stop_themselves_when_the_launcher_is_killed(tmp_path):
     with Stack(stack_config(), tmp_path) as stack:
         pids = [stack.node_pid("simulator"), stack.node_pid("planner")]
-        time.sleep(1.5)
+        wait_ready(stack)
         os.killpg(stack.proc.pid, signal.SIGKILL)  # the launcher's own group: it cannot forward anything
         stack.proc.wait(5)
         assert wait_until(lambda: not any(alive(p) for p in pids), 5.0), [p for p in pids if alive(p)]

@@ -17,13 +17,13 @@ from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.bag.trajectory import load_run
 from microdubins_ros.bag.writer import BagWriter
 from microdubins_ros.commands.plot import plot_bag
+from microdubins_ros.core.units import NS_PER_S
 
 WALL0 = 1_800_000_000_000_000_000   # log times: wall clock, far from the sim-time stamps
-S = 1_000_000_000
 
 
 def stamped(msg, t_ns: int):
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, S)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, NS_PER_S)
     return msg
 
 
@@ -66,18 +66,18 @@ def write_run(folder: Path) -> None:
         for t, points in track.items():
             k += 1
             if t > 1:    # the first PoseArray was lost (best effort): t = 2 names the robots
-                put("/robots/poses", poses(t * S, points), k)
+                put("/robots/poses", poses(t * NS_PER_S, points), k)
             single = PoseStamped()
             single.pose.position.x, single.pose.position.y = points[1]
-            put("/robot1/pose", stamped(single, t * S), k)
+            put("/robot1/pose", stamped(single, t * NS_PER_S), k)
             single = PoseStamped()
             single.pose.position.x, single.pose.position.y = points[0]
-            put("/robot2/pose", stamped(single, t * S), k)
+            put("/robot2/pose", stamped(single, t * NS_PER_S), k)
             if t == 2:   # the whole schedule, published ahead: +1 at 2.5 s, -1 at 4.5 s, off at 6.5 s
                 for when, bz in [(2.5, 1.0), (4.5, -1.0), (6.5, 0.0)]:
-                    put("/field", field(int(when * S), bz), k)
+                    put("/field", field(int(when * NS_PER_S), bz), k)
             if t in (4, 6):  # exact event poses at the switch instants, between ticks
-                put("/robots/poses_at_events", poses(int((t + 0.5) * S), [(9.0, 9.0), (8.0, 8.0)]), k)
+                put("/robots/poses_at_events", poses(int((t + 0.5) * NS_PER_S), [(9.0, 9.0), (8.0, 8.0)]), k)
         put("/field", field(0, 1.0), k + 1)              # stamp 0 = on receipt: at the newest stamp
 
 

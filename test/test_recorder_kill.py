@@ -3,14 +3,13 @@ from __future__ import annotations
 
 import io
 import signal
-import time
 from pathlib import Path
 
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from microdubins_ros.bag.reader import BagReader
-from ros_helpers import PYTHON, Processes, cli, stop, wait_for_line
+from helpers import microdubins, stop, wait_for_line, wait_until
 
 
 def finished_chunk_messages(data: bytes) -> int:
@@ -25,29 +24,28 @@ def finished_chunk_messages(data: bytes) -> int:
     return count
 
 
-def test_sigkill_then_reindex(tmp_path: Path) -> None:
+def test_sigkill_then_reindex(tmp_path: Path, procs) -> None:
     bag = tmp_path / "killed"
-    with Processes() as procs:
-        rec = procs.start([PYTHON, "-m", "microdubins_ros.nodes.recorder", "--ros-args",
-                           "-p", f"output:={bag}", "-p", "topics:=[/robots/poses,/field]",
-                           "-p", "chunk_max_age:=0.2", "-p", "topic_polling_interval:=0.05"])
-        wait_for_line(rec, "recording to")
-        pub = procs.start([PYTHON, "test/ros_helpers.py", "publish", "--count", "2000",
-                           "--period", "0.002", "--need", "/robots/poses", "/field"])
-        wait_for_line(pub, "publishing")
-        time.sleep(1.5)
-        snapshot = (bag / "killed_0.mcap").read_bytes()
-        time.sleep(0.05)
-        rec.send_signal(signal.SIGKILL)
-        rec.wait(timeout=10)
-        stop(pub, signal.SIGTERM)
+    rec = procs.recorder("-p", f"output:={bag}", "-p", "topics:=[/robots/poses,/field]",
+                         "-p", "chunk_max_age:=0.2", "-p", "topic_polling_interval:=0.05")
+    wait_for_line(rec, "recording to")
+    pub = procs.publisher("--count", "2000", "--period", "0.002", "--need", "/robots/poses", "/field")
+    wait_for_line(pub, "publishing")
+    # within 1.5 s the recorder has closed chunks (by age) holding more than 100 messages
+    snapshot = wait_until(lambda: (data := (bag / "killed_0.mcap").read_bytes())
+                          and finished_chunk_messages(data) > 100 and data, 1.5)
+    assert snapshot, "recorder should have closed chunks by age within 1.5 s"
+    assert pub.poll() is None  # killed mid-recording: the publisher (4 s of messages) still runs
+    rec.send_signal(signal.SIGKILL)
+    rec.wait(timeout=10)
+    stop(pub, signal.SIGTERM)
     assert not (bag / "metadata.yaml").exists()
     before = finished_chunk_messages(snapshot)
-    assert before > 100, "recorder should have closed chunks by age within 1.5 s"
-    info = cli("bag", "info", str(bag))
+    assert before > 100
+    info = microdubins("bag", "info", str(bag))
     assert info.returncode == 2 and "reindex" in info.stderr and len(info.stderr.splitlines()) == 1
 
-    result = cli("bag", "reindex", str(bag))
+    result = microdubins("bag", "reindex", str(bag))
     assert result.returncode == 0, result.stderr
     assert (bag / "metadata.yaml").exists()
     with BagReader(bag) as reader:
@@ -66,4 +64,4 @@ def test_sigkill_then_reindex(tmp_path: Path) -> None:
             data=topic.schema_text.encode()))
         xs = [decode(m.data).poses[1].position.x for m in reader.messages(["/robots/poses"])]
     assert xs == [0.001 * i + 1 for i in range(len(xs))]   # a gap-free prefix, in order
-    assert cli("bag", "info", str(bag)).returncode == 0
+    assert microdubins("bag", "info", str(bag)).returncode == 0

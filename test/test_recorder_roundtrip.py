@@ -3,7 +3,6 @@ the bag is read back with mcap_ros2's decoder and with rosbags, values compared.
 from __future__ import annotations
 
 import signal
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -14,29 +13,10 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 
-from ros_helpers import (LATCHED_TOPIC, PYTHON, TOPICS, Processes, latched_message,
-                         make_messages, stop, wait_for_line)
+from helpers import (LATCHED_TOPIC, TOPICS, Processes, assert_all_same, assert_same,
+                     latched_message, make_messages, stop)
 
 COUNT = 40
-
-
-def _value(x: Any) -> Any:
-    if isinstance(x, (bytes, bytearray)) and len(x) == 1:
-        return x[0]
-    return x
-
-
-def assert_same(decoded: Any, expected: Any, path: str = "msg") -> None:
-    """Field-by-field equality of a decoded message with the rclpy message published."""
-    if hasattr(expected, "get_fields_and_field_types"):
-        for name in expected.get_fields_and_field_types():
-            assert_same(getattr(decoded, name), getattr(expected, name), f"{path}.{name}")
-    elif hasattr(expected, "__len__") and not isinstance(expected, (str, bytes)):
-        assert len(decoded) == len(expected), path
-        for i, (d, e) in enumerate(zip(decoded, expected)):
-            assert_same(d, e, f"{path}[{i}]")
-    else:
-        assert _value(decoded) == _value(expected), f"{path}: {decoded!r} != {expected!r}"
 
 
 def write_params(tmp: Path, out: Path, **extra: Any) -> Path:
@@ -50,18 +30,18 @@ def write_params(tmp: Path, out: Path, **extra: Any) -> Path:
 
 
 def record(tmp_path: Path, count: int = COUNT, **params: Any) -> tuple[Path, str]:
-    """Record the test publisher with the recorder node; returns (bag, recorder log)."""
+    """Record the test publisher with the recorder node; returns (bag, recorder log).
+
+    The publisher exits once the recorder's status reports every message written."""
     bag = tmp_path / "run"
-    params_file = write_params(tmp_path, bag, **params)
+    params_file = write_params(tmp_path, bag, status_period=0.05, **params)
     with Processes() as procs:
         # The latched publisher starts first: the recorder must still get its message.
-        pub = procs.start([PYTHON, "test/ros_helpers.py", "publish", "--count", str(count),
-                           "--period", "0.005"])
-        rec = procs.start([PYTHON, "-m", "microdubins_ros.nodes.recorder", "--ros-args",
-                           "--params-file", str(params_file)])
+        pub = procs.publisher("--count", str(count), "--period", "0.005", "--until-recorded")
+        rec = procs.recorder("--params-file", str(params_file))
         _, pub_err = pub.communicate(timeout=40)
-        assert pub.returncode == 0, pub_err
         rc, _, err = stop(rec, signal.SIGINT)
+        assert pub.returncode == 0, (pub_err, err)
         assert rc == 0, err
     return bag, err
 
@@ -90,9 +70,7 @@ def test_read_back_with_mcap_ros2(recorded: tuple[Path, str]) -> None:
             last = message.log_time
             got.setdefault(channel.topic, []).append(decoded)
     for topic in TOPICS:
-        assert len(got[topic]) == COUNT, topic
-        for i, decoded in enumerate(got[topic]):
-            assert_same(decoded, make_messages(i)[topic], f"{topic}[{i}]")
+        assert_all_same(got[topic], [make_messages(i)[topic] for i in range(COUNT)], topic)
     assert len(got[LATCHED_TOPIC]) == 1
     assert_same(got[LATCHED_TOPIC][0], latched_message())
 
@@ -111,9 +89,8 @@ def test_read_back_with_rosbags(recorded: tuple[Path, str]) -> None:
         for conn, _, raw in reader.messages():
             got.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
     for topic in TOPICS:
-        assert len(got[topic]) == COUNT
-        for i, decoded in enumerate(got[topic]):
-            assert_same(decoded, make_messages(i)[topic], f"{topic}[{i}]")
+        assert_all_same(got[topic], [make_messages(i)[topic] for i in range(COUNT)], topic)
+    assert len(got[LATCHED_TOPIC]) == 1
     assert_same(got[LATCHED_TOPIC][0], latched_message())
 
 

@@ -12,6 +12,7 @@ import pytest
 from microdubins_ros.bag.playback import (PASS_END, SPIN_NS, PlaybackClock, ReadAhead,
                                           fine_gil_switching, play, realtime_thread,
                                           sleep_until)
+from microdubins_ros.core.units import NS_PER_S
 
 
 class FakeTime:
@@ -30,7 +31,7 @@ class FakeTime:
 
     def sleep(self, seconds: float) -> None:
         self.sleeps.append(seconds)
-        self.t += int(seconds * 1e9)
+        self.t += int(seconds * NS_PER_S)
 
 
 def test_clock_maps_log_time_at_rate() -> None:
@@ -56,7 +57,7 @@ def test_sleep_until_sleeps_then_spins_the_last_half_millisecond() -> None:
                 between=lambda: calls.append(fake.t))
     assert fake.t >= 25_000_000 and fake.t - 25_000_000 <= 2_000
     assert fake.sleeps and all(s <= 0.01 for s in fake.sleeps)
-    slept_until = sum(int(s * 1e9) for s in fake.sleeps)
+    slept_until = sum(int(s * NS_PER_S) for s in fake.sleeps)
     assert 25_000_000 - SPIN_NS - 50_000 <= slept_until <= 25_000_000 - SPIN_NS + 50_000
     assert len(calls) == len(fake.sleeps)        # the hook runs before each coarse sleep
     fake2 = FakeTime(step=1_000)
@@ -83,7 +84,7 @@ def test_read_ahead_order_bounds_and_end() -> None:
             yield i
 
     with ReadAhead(source, max_items=10) as ahead:
-        time.sleep(0.2)
+        time.sleep(0.2)  # the behaviour under test: the reader thread gets time to run ahead
         assert len(produced) <= 11                  # bounded: 10 buffered + 1 being put
         got = list(ahead)
     assert got == [*range(100), PASS_END]
@@ -98,7 +99,7 @@ def test_read_ahead_bounds_bytes() -> None:
             yield produced[-1]
 
     with ReadAhead(source, max_items=1000, max_bytes=5000, size=len) as ahead:
-        time.sleep(0.2)
+        time.sleep(0.2)  # the behaviour under test: the reader thread gets time to run ahead
         assert len(produced) <= 6
         assert sum(1 for item in ahead if item is not PASS_END) == 50
 

@@ -15,8 +15,8 @@ from rosgraph_msgs.msg import Clock
 
 from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.writer import BagWriter
-from ros_helpers import PYTHON, PrivateNode, Processes, latched_message, make_messages, stop
-from test_recorder_roundtrip import assert_same
+from microdubins_ros.core.units import NS_PER_S, to_seconds
+from helpers import PrivateNode, assert_all_same, assert_same, latched_message, make_messages, stop
 
 N = 30
 GAP_NS = 20_000_000
@@ -73,38 +73,40 @@ def listener():
         lis.close()
 
 
-def replay(listener: Listener, bag: Path, *extra: str) -> tuple[int, str]:
-    with Processes() as procs:
-        proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "replay", str(bag), *extra])
+@pytest.fixture
+def replay(listener: Listener, bag: Path, procs):
+    """``replay(*extra) -> (returncode, stderr)``: play ``bag`` to ``listener``."""
+    def run(*extra: str) -> tuple[int, str]:
+        proc = procs.replay(str(bag), *extra)
         listener.spin_while(proc, timeout=30)
         rc, _, err = stop(proc, timeout=10)
-    return rc, err
+        return rc, err
+    return run
 
 
-def test_every_message_arrives_with_timing(listener: Listener, bag: Path) -> None:
-    rc, err = replay(listener, bag)
+def test_every_message_arrives_with_timing(listener: Listener, replay) -> None:
+    rc, err = replay()
     assert rc == 0, err
     poses = listener.got.get("/robots/poses", [])
-    assert len(poses) == N, err
-    for i, (_, msg) in enumerate(poses):
-        assert_same(msg, make_messages(i)["/robots/poses"], f"poses[{i}]")
+    assert_all_same([msg for _, msg in poses], [make_messages(i)["/robots/poses"] for i in range(N)],
+                    f"poses ({err})")
     assert_same(listener.got["/robots/status"][0][1], latched_message())
     gaps = [b[0] - a[0] for a, b in zip(poses, poses[1:])]
-    assert abs(sum(gaps) - (N - 1) * GAP_NS / 1e9) < 0.1, gaps
+    assert abs(sum(gaps) - to_seconds((N - 1) * GAP_NS)) < 0.1, gaps
     assert "/clock" in listener.got   # without --clock the bag's /clock is replayed as data
     assert listener.got["/clock"][0][1].clock.sec == 42
 
 
-def test_clock_from_bag_time(listener: Listener, bag: Path) -> None:
-    rc, err = replay(listener, bag, "--clock", "100", "--rate", "2", "--topics",
+def test_clock_from_bag_time(listener: Listener, replay) -> None:
+    rc, err = replay("--clock", "100", "--rate", "2", "--topics",
                      "/robots/poses", "/clock", "--wait-for-subscribers", "/robots/poses")
     assert rc == 0, err
     assert len(listener.got.get("/robots/poses", [])) == N
-    clocks = [m.clock.sec * 10**9 + m.clock.nanosec for _, m in listener.got.get("/clock", [])]
+    clocks = [m.clock.sec * NS_PER_S + m.clock.nanosec for _, m in listener.got.get("/clock", [])]
     assert len(clocks) >= 5, clocks
-    assert all(c != 42 * 10**9 for c in clocks)
+    assert all(c != 42 * NS_PER_S for c in clocks)
     assert clocks == sorted(clocks)
     assert T0 <= clocks[0] and clocks[-1] <= T0 + (N + 10) * GAP_NS
     poses = listener.got["/robots/poses"]
     span = poses[-1][0] - poses[0][0]
-    assert abs(span - (N - 1) * GAP_NS / 1e9 / 2) < 0.08, span   # rate 2 halves the gaps
+    assert abs(span - to_seconds((N - 1) * GAP_NS) / 2) < 0.08, span   # rate 2 halves the gaps

@@ -2,17 +2,11 @@
 import json
 import math
 import re
-import subprocess
-import sys
 from pathlib import Path
 
-from stack_helpers import ROOT, stack_env
+import yaml
 
-
-def microdubins(*args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "microdubins_ros.cli", *args], capture_output=True,
-                          text=True, env=stack_env(), cwd=ROOT, timeout=timeout)
-
+from helpers import microdubins, stack_config
 
 STACK_TOPICS = {"/clock", "/robots/poses", "/robots/poses_at_events", "/robot1/pose", "/field",
                 "/field/applied", "/plan", "/robot1/plan", "/diagnostics", "/robot1/goal"}
@@ -61,8 +55,6 @@ def test_demo_json_runs_the_papers_example_and_records_it(tmp_path):
 
 
 def test_demo_with_another_config(tmp_path):
-    import yaml
-    from stack_helpers import stack_config
     cfg = stack_config()
     cfg["launch"]["demo"] = {"goal": [-2.0, 3.0], "timeout": 60.0}
     path = tmp_path / "demo.yaml"

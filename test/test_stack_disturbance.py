@@ -12,27 +12,25 @@ import math
 
 import pytest
 
-from microdubins_ros.nodes.client import StackClient
-from stack_helpers import Stack, stack_config
+from microdubins_ros.core.units import to_ns
+from helpers import stack_config
 
 TOLERANCE = 0.05
-S = 1e9
 
 
 @pytest.mark.parametrize("seed", [3, 11])
-def test_noisy_robot_ends_within_tolerance(tmp_path, seed):
+def test_noisy_robot_ends_within_tolerance(launch, seed):
     cfg = stack_config(simulator={"disturbance_turn_rate_std": 0.05, "disturbance_position_std": 0.005,
                                   "disturbance_seed": seed},
                        planner={"goal_tolerance": TOLERANCE, "replan_threshold": 0.02, "max_replans": 60})
-    with Stack(cfg, tmp_path) as stack, StackClient("test_noise") as client:
-        assert client.wait_ready(30), stack.log()
-        gid = client.send_goal(4.0, 4.0)
-        v = client.verdict(gid, 60)
-        assert v is not None and v["state"] == "arrived", (v, stack.log()[-3000:])
-        assert int(v["replans"]) >= 1  # the noise mattered and the loop acted on it
-        t_end = round(float(v["t_end"]) * S)
-        assert client.wait_for(lambda: client.poses.stamp_ns > t_end, 5)
-        err = math.hypot(*(client.poses.xy[0] - [4.0, 4.0]))
-        assert err <= TOLERANCE, err
-        assert err > 1e-9  # the noise was really on
-        print(f"seed {seed}: {v['replans']} replans, final error {err:.4f} m, T of last plan {v['T']}")
+    stack, client = launch(cfg, client="test_noise")
+    gid = client.send_goal(4.0, 4.0)
+    v = client.verdict(gid, 60)
+    assert v is not None and v["state"] == "arrived", (v, stack.log()[-3000:])
+    assert int(v["replans"]) >= 1  # the noise mattered and the loop acted on it
+    t_end = to_ns(float(v["t_end"]))
+    assert client.wait_for(lambda: client.poses.stamp_ns > t_end, 5)
+    err = math.hypot(*(client.poses.xy[0] - [4.0, 4.0]))
+    assert err <= TOLERANCE, err
+    assert err > 1e-9  # the noise was really on
+    print(f"seed {seed}: {v['replans']} replans, final error {err:.4f} m, T of last plan {v['T']}")

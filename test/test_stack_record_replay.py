@@ -29,12 +29,11 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import MagneticField
 
-from microdubins_ros.commands.demo import wait_recording
+from microdubins_ros.commands.demo import STATUS_PERIOD, wait_recording
+from microdubins_ros.core.units import to_ns
 from microdubins_ros.nodes import qos
-from microdubins_ros.nodes.client import StackClient
-from ros_helpers import PYTHON, PrivateNode, Processes, stop
-from stack_helpers import Stack, stack_config
-from test_recorder_roundtrip import assert_same
+from helpers import (PrivateNode, assert_all_same, assert_same, header_ns, ready_stack,
+                     stack_config, stop, wait_until)
 
 #: Reliable topics of the stack: the bag must hold every message the collector received.
 RELIABLE = {"/field": (MagneticField, qos.FIELD), "/field/applied": (MagneticField, qos.EVENTS),
@@ -82,17 +81,13 @@ class Collector(PrivateNode):
         super().close()
 
 
-def stamp_ns(msg: Any) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-
-
 def contiguous_in(part: list[Any], whole: list[Any], topic: str) -> None:
     """``part`` occurs in ``whole`` as one unbroken run (the collector may start and stop
     inside the recording, never skip a message in the middle), values equal."""
     assert part, f"the collector received nothing on {topic}"
     # several messages may share a stamp (e.g. two status changes within one clock tick)
-    starts = [i for i, m in enumerate(whole) if stamp_ns(m) == stamp_ns(part[0])]
-    assert starts, f"{topic}: first collected message (stamp {stamp_ns(part[0])}) is not in the bag"
+    starts = [i for i, m in enumerate(whole) if header_ns(m) == header_ns(part[0])]
+    assert starts, f"{topic}: first collected message (stamp {header_ns(part[0])}) is not in the bag"
     failure: object = "the bag ends before the collected messages do"
     for i in starts:
         if len(whole) - i < len(part):
@@ -113,23 +108,23 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("stack_bag")
     bag = tmp / "run"
     cfg = stack_config(nodes={"recorder": {"enabled": True}})
-    cfg["recorder"] = {"ros__parameters": {"output": str(bag), "all": True,
-                                           "topic_polling_interval": 0.05}}
+    cfg["recorder"] = {"ros__parameters": {"output": str(bag), "all": True,  # as the demo runs it
+                                           "topic_polling_interval": 0.05,
+                                           "status_period": STATUS_PERIOD}}
     collector = Collector("test_collector", {**RELIABLE, POSES: (PoseArray, POSES_QOS)})
     try:
-        with Stack(cfg, tmp) as stack, StackClient("test_record") as client:
-            assert client.wait_ready(30), stack.log()
+        with ready_stack(cfg, tmp, "test_record") as (stack, client):
             wait_recording(client, "robot1", 20)
-            deadline = time.monotonic() + 10
-            while collector.node.count_publishers("/robot1/goal") == 0 and time.monotonic() < deadline:
-                time.sleep(0.05)
+            goal_pub = client.goal_publisher("robot1")  # matched: planner, recorder, collector
+            assert wait_until(lambda: collector.node.count_publishers("/robot1/goal")
+                              and goal_pub.get_subscription_count() >= 3, 10)
             collector.on.set()
             gid = client.send_goal(4.0, 4.0, "robot1")
             verdict = client.verdict(gid, 30)
             assert verdict is not None and verdict["state"] == "arrived", (verdict, stack.log())
-            t_end = round(float(verdict["t_end"]) * 1e9)
+            t_end = to_ns(float(verdict["t_end"]))
             assert client.wait_for(lambda: client.poses.stamp_ns > t_end + 200_000_000, 10)
-            time.sleep(0.3)
+            time.sleep(0.3)  # in-flight reliable messages reach the collector and the recorder
             collector.on.clear()
             assert stack.interrupt(10) == 0, stack.log()
             log = stack.log()
@@ -176,38 +171,34 @@ def test_the_bag_holds_every_message_of_the_run_in_order(run: dict[str, Any], re
     assert [(g.point.x, g.point.y) for g in recorded["/robot1/goal"]] == [(4.0, 4.0)]
     # best-effort poses: in stamp order, and what the collector got is in the bag, unchanged
     poses = recorded[POSES]
-    stamps = [stamp_ns(m) for m in poses]
+    stamps = [header_ns(m) for m in poses]
     assert stamps == sorted(stamps)  # (a field change may repeat a tick's instant)
     by_stamp = dict(zip(stamps, poses))
-    seen = [m for m in collected[POSES] if stamp_ns(m) in by_stamp]
+    seen = [m for m in collected[POSES] if header_ns(m) in by_stamp]
     assert len(seen) >= 0.95 * len(collected[POSES]), (len(seen), len(collected[POSES]))
     for k, msg in enumerate(seen):
-        assert_same(by_stamp[stamp_ns(msg)], msg, f"{POSES}[{k}]")
+        assert_same(by_stamp[header_ns(msg)], msg, f"{POSES}[{k}]")
     last = poses[-1].poses[0].position
     assert math.hypot(last.x - 4.0, last.y - 4.0) < 1e-6
 
 
-def test_replay_with_the_stack_off_reproduces_the_robot_states(run: dict[str, Any]) -> None:
+def test_replay_with_the_stack_off_reproduces_the_robot_states(run: dict[str, Any], procs) -> None:
     recorded = read_mcap_ros2(run["bag"])
     listener = Collector("test_replay_listener", {POSES: (PoseArray, POSES_QOS),
                                                   "/robots/poses_at_events": RELIABLE["/robots/poses_at_events"]})
     listener.on.set()
     try:
-        with Processes() as procs:
-            proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "replay", str(run["bag"]),
-                                "--topics", POSES, "/robots/poses_at_events",
-                                "--wait-for-subscribers", POSES, "/robots/poses_at_events"])
-            try:
-                out, err = proc.communicate(timeout=60)   # plays to the end and exits
-                rc = proc.returncode
-            except subprocess.TimeoutExpired:
-                rc, _, err = stop(proc, signal.SIGINT)
-        time.sleep(0.5)
+        proc = procs.replay(str(run["bag"]), "--topics", POSES, "/robots/poses_at_events",
+                            "--wait-for-subscribers", POSES, "/robots/poses_at_events")
+        try:
+            out, err = proc.communicate(timeout=60)   # plays to the end and exits
+            rc = proc.returncode
+        except subprocess.TimeoutExpired:
+            rc, _, err = stop(proc, signal.SIGINT)
+        wait_until(lambda: all(len(listener.got[t]) >= len(recorded[t]) for t in listener.got), 5)
     finally:
         listener.close()
     assert rc == 0, err
     for topic in (POSES, "/robots/poses_at_events"):
-        replayed = listener.decoded(topic)
-        assert len(replayed) == len(recorded[topic]), (topic, len(replayed), len(recorded[topic]))
-        for k, (got, want) in enumerate(zip(replayed, recorded[topic])):
-            assert_same(want, got, f"{topic}[{k}]")  # (rclpy message last: its fields lead)
+        # (the rclpy messages, those replayed, second: their fields lead)
+        assert_all_same(recorded[topic], listener.decoded(topic), topic)

@@ -35,8 +35,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 RECORDER = "recorder"
 RECORDER_MODULE = "microdubins_ros.nodes.recorder"
+#: The recorder's ``~/status``: latched, one value per recorded topic ("N written, ...").
+RECORDER_STATUS = f"/{RECORDER}/status"
+#: How often the demo's recorder reports (unless the config says): the wait below reads it.
+STATUS_PERIOD = 0.1
 #: Topics the recorder must be subscribed to before the goal is sent (the rest is picked up too).
 MUST_RECORD = ("/robots/poses", "/field", "/field/applied", "/diagnostics", "/plan", "/clock")
+#: Of those, the ones published all the time, by the simulator (/clock, /robots/poses) and the
+#: planner (/diagnostics): messages written on them show both processes deliver to the recorder.
+FLOWING = ("/clock", "/robots/poses", "/diagnostics")
 
 
 def new_bag_path(output_dir: Path, now: time.struct_time | None = None) -> Path:
@@ -54,23 +61,48 @@ def with_recorder(config: LaunchConfig, bag: Path) -> LaunchConfig:
     old = next((n for n in config.nodes if n.name == RECORDER), None)
     nodes.append(replace(old, enabled=True) if old else NodeSpec(RECORDER, RECORDER_MODULE))
     params = dict(config.params)
-    block = dict((params.get(RECORDER) or {}).get("ros__parameters", {}) or {})
+    block = {"status_period": STATUS_PERIOD}
+    block |= (params.get(RECORDER) or {}).get("ros__parameters", {}) or {}
     block |= {"output": str(bag), "all": True}
     params[RECORDER] = {"ros__parameters": block}
     return replace(config, nodes=tuple(nodes), params=params)
 
 
+def recorded_counts(status: Any) -> dict[str, int]:
+    """Messages written per topic, from one recorder status (a DiagnosticArray)."""
+    values = status.status[0].values if status.status else []
+    return {kv.key: int(kv.value.split(" ", 1)[0]) for kv in values
+            if kv.key.startswith("/") and " written" in kv.value}
+
+
 def wait_recording(client: Any, robot: str | None, timeout: float) -> None:
-    """Block until the recorder subscribes to the stack's topics and matches the goal publisher."""
+    """Block until the recorder records the run: its status lists the stack's topics and the
+    goal topic, it has written messages from the simulator and the planner (``FLOWING``), and
+    the goal publisher matches it (besides the planner).
+
+    The recorder subscribes only to topics whose publishers it has discovered, so its side of
+    each match is made as it subscribes; messages written from a process show that the
+    process has discovered the recorder's subscriptions, which the recorder announced together.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
     goal_pub = client.goal_publisher(robot)
     topics = [*MUST_RECORD, goal_pub.topic_name]
+    counts: dict[str, int] = {}
+    client.node.create_subscription(   # kept: destroying it under the spinning client is unsafe
+        DiagnosticArray, RECORDER_STATUS, lambda msg: counts.update(recorded_counts(msg)),
+        QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.TRANSIENT_LOCAL))
+
+    def recording() -> bool:
+        return (all(t in counts for t in topics) and all(counts[t] > 0 for t in FLOWING)
+                and goal_pub.get_subscription_count() >= 2)
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if client.node_subscribes(RECORDER, topics) and goal_pub.get_subscription_count() >= 2:
-            time.sleep(0.2)  # let the other processes' publishers match the new subscriptions
-            return
-        time.sleep(0.05)
-    raise RuntimeError(f"the recorder did not subscribe to {', '.join(topics)} within {timeout:g} s")
+    while not recording():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the recorder did not record {', '.join(topics)} within {timeout:g} s")
+        time.sleep(0.02)
 
 
 def demo_settings(config: LaunchConfig) -> tuple[tuple[float, float], str | None, float]:
