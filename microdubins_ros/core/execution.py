@@ -93,10 +93,11 @@ def solve(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_ma
 def request_error(request: Request, positions: np.ndarray) -> float:
     """Distance of the robot to its goal, or the largest distance between meeting robots [m]."""
     pts = positions[list(request.robots)]
-    if request.kind == "goal":
-        return float(np.hypot(*(pts[0] - np.asarray(request.goal))))
+    if request.kind == "goal":  # Python floats: a goal near 1.8e308 gives inf, not an overflow warning
+        return math.hypot(float(pts[0, 0]) - request.goal[0], float(pts[0, 1]) - request.goal[1])
     d = pts[:, None, :] - pts[None, :, :]
-    return float(np.sqrt((d ** 2).sum(-1)).max())
+    with np.errstate(over="ignore"):
+        return float(np.sqrt((d ** 2).sum(-1)).max())
 
 
 def final_error(plan: ActivePlan, positions: np.ndarray) -> float:

@@ -101,7 +101,6 @@ class Planner(Node):
         self.slot = LatestSlot()
         self.record = GoalRecord(record_path(self.get_fully_qualified_name(), os.environ.get("ROS_DOMAIN_ID", "0"),
                                              os.environ.get(RUN_DIR_ENV), os.environ.get("ROS_HOME")))
-        self._report_previous_goal(self.record.take())
         n_paths = fleet.n if fleet.n <= p.max_plan_paths else 0
 
         self.field_pub = self.create_publisher(MagneticField, "/field", qos.FIELD)
@@ -120,6 +119,7 @@ class Planner(Node):
         self.create_timer(1.0, self._publish_status, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self.worker.start()
+        self._report_previous_goal(self.record.take())
         self._publish_status()
 
     # -- inputs (executor thread; never block) -----------------------------------------------
