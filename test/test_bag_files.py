@@ -143,5 +143,5 @@ def test_topic_selection() -> None:
     assert not sel.wants("/robots/status") and not sel.wants("/other")
     every = TopicSelection(all=True, exclude_topics=["/rosout"])
     assert every.wants("/x") and not every.wants("/rosout") and not every.wants("/_hidden/x")
-    with pytest.raises(BagError):
+    with pytest.raises(BagError, match="nothing to record"):
         TopicSelection()

@@ -141,8 +141,9 @@ def test_every_legacy_type_name_resolves() -> None:
     assert message_class("std_msgs/String") is String
     assert message_class("rcl_interfaces/srv/GetParameters_Event") is GetParameters.Event
     assert message_class("rcl_interfaces/srv/GetParameters_Request") is GetParameters.Request
-    for bad in ("test_msgs/msg/NotInstalled", "std_msgs/msg/Nope", "a/b/c/d", "x"):
-        with pytest.raises((ImportError, AttributeError)):
+    for bad, match in [("test_msgs/msg/NotInstalled", "test_msgs"), ("std_msgs/msg/Nope", "Nope"),
+                       ("a/b/c/d", "not a pkg/msg/Type name"), ("x", "not a pkg/msg/Type name")]:
+        with pytest.raises((ImportError, AttributeError), match=match):
             message_class(bad)
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from microdubins_ros.core.model import RobotParams, RobotState, alpha_from_yaw, circle_centre, yaw_from_alpha
-from microdubins_ros.core.propagation import arc
+from microdubins_ros.core.propagation import arc, propagate
 from microdubins_ros.core.schedule import Schedule
 
 
@@ -29,8 +29,14 @@ def test_eq8_speed_and_turn_rate():
 
 
 def test_field_off_stands_still():
-    s = arc(np.array([1.0, 2.0, 0.3]), 1.0, 0.0 * 5.0)
-    assert s == pytest.approx([1.0, 2.0, 0.3])
+    # Bz = 0: no speed and no turn (eq. 8), so 5 s with the field off after an arc leave the
+    # robot exactly where the arc ended
+    r = RobotParams(radius=1.0, charge_to_mass=1.0)
+    assert r.speed(0.0) == 0.0 and r.turn_rate(0.0) == 0.0
+    s0 = np.array([[1.0, 2.0, 0.3]])
+    after_arc = propagate(s0, 1.0, 1.0, [1.5], [1.0])
+    assert not np.allclose(after_arc, s0)  # the arc itself moves it
+    assert np.array_equal(propagate(s0, 1.0, 1.0, [1.5, 5.0], [1.0, 0.0]), after_arc)
 
 
 def test_circle_centre_is_fixed_while_turning():
@@ -41,10 +47,12 @@ def test_circle_centre_is_fixed_while_turning():
         assert circle_centre(*s1, 1.5, sign) == pytest.approx(c0, abs=1e-12)
 
 
-@pytest.mark.parametrize("bad", [dict(radius=0.0), dict(radius=-1.0), dict(charge_to_mass=math.nan),
-                                 dict(radius=math.inf)])
-def test_bad_params_raise(bad):
-    with pytest.raises(ValueError):
+@pytest.mark.parametrize("bad, match", [(dict(radius=0.0), "radius must be > 0"),
+                                        (dict(radius=-1.0), "radius must be > 0"),
+                                        (dict(charge_to_mass=math.nan), "charge_to_mass must be finite"),
+                                        (dict(radius=math.inf), "radius must be finite")])
+def test_bad_params_raise(bad, match):
+    with pytest.raises(ValueError, match=match):
         RobotParams(**bad)
 
 
@@ -73,11 +81,11 @@ def test_free_first_and_compression():
 
 
 def test_schedule_rejects_bad_segments():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="directions must be -1, 0 or"):
         Schedule.from_segments([(1.0, 2)])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="durations must be >= 0"):
         Schedule.from_segments([(-1.0, 1)])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="first_sign must be"):
         Schedule.from_theta([1.0], first_sign=0)
     with pytest.raises(ValueError, match="field off"):
         Schedule.from_segments([(1.0, 1), (1.0, 0)]).to_theta()

@@ -46,7 +46,7 @@ def test_clock_maps_log_time_at_rate() -> None:
     exact = PlaybackClock(origin_ns=1_700_000_000_123_456_789, now_ns=fake.now)
     exact.start()
     assert exact.target_ns(1_700_000_000_123_456_790) == fake.t + 1   # integer, no rounding
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="rate must be > 0"):
         PlaybackClock(origin_ns=0, rate=0.0)
 
 

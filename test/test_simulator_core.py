@@ -81,7 +81,7 @@ def test_reset_and_immediate_command():
     assert np.allclose(sim.state, 0.0) and sim.bz == 0.0 and len(sim.queue) == 0
     sim.advance(6 * NS_PER_S)
     assert np.allclose(sim.state, 0.0)  # the pending field-off was dropped and field stays off
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="Bz must be finite"):
         sim.command(0, math.nan)
 
 
