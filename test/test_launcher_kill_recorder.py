@@ -9,35 +9,16 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import yaml
 
+from helpers import PYTHON, ROOT, alive, ros_env, wait_until
 from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.launch import bundled_config
 
 STARTED = re.compile(r"\[launch\] started (\w+) \(pid (\d+)\)")
-
-
-def alive(pid: int) -> bool:
-    """True while ``pid`` runs (a zombie waiting for its reaper counts as gone)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-def wait_until(predicate, timeout: float):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    return predicate()
 
 
 def config_with_recorder(tmp_path: Path, bag: Path) -> Path:
@@ -53,9 +34,9 @@ def test_sigkill_of_the_launcher_leaves_no_node_and_a_closed_bag(tmp_path):
     bag = tmp_path / "bag"
     log = tmp_path / "launch.log"
     with open(log, "wb") as out:
-        launcher = subprocess.Popen([sys.executable, "-m", "microdubins_ros.cli", "launch",
-                                     str(config_with_recorder(tmp_path, bag))],
-                                    stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+        launcher = subprocess.Popen([PYTHON, "-m", "microdubins_ros.cli", "launch",
+                                     str(config_with_recorder(tmp_path, bag))], stdout=out,
+                                    stderr=subprocess.STDOUT, env=ros_env(), cwd=ROOT, start_new_session=True)
     pids: dict[str, int] = {}
     try:
         def started() -> bool:
