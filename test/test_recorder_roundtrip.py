@@ -46,6 +46,14 @@ def record(tmp_path: Path, count: int = COUNT, **params: Any) -> tuple[Path, str
     return bag, err
 
 
+def assert_published(got: dict[str, list[Any]]) -> None:
+    """``got`` (decoded messages per topic) holds exactly what the test publisher sent."""
+    for topic in TOPICS:
+        assert_all_same(got[topic], [make_messages(i)[topic] for i in range(COUNT)], topic)
+    assert len(got[LATCHED_TOPIC]) == 1
+    assert_same(got[LATCHED_TOPIC][0], latched_message())
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     return record(tmp_path_factory.mktemp("roundtrip"))
@@ -69,10 +77,7 @@ def test_read_back_with_mcap_ros2(recorded: tuple[Path, str]) -> None:
             assert message.log_time >= last and message.publish_time > 0
             last = message.log_time
             got.setdefault(channel.topic, []).append(decoded)
-    for topic in TOPICS:
-        assert_all_same(got[topic], [make_messages(i)[topic] for i in range(COUNT)], topic)
-    assert len(got[LATCHED_TOPIC]) == 1
-    assert_same(got[LATCHED_TOPIC][0], latched_message())
+    assert_published(got)
 
 
 def test_read_back_with_rosbags(recorded: tuple[Path, str]) -> None:
@@ -88,10 +93,7 @@ def test_read_back_with_rosbags(recorded: tuple[Path, str]) -> None:
         assert latched_qos.ext.offered_qos_profiles[0].durability.name == "TRANSIENT_LOCAL"
         for conn, _, raw in reader.messages():
             got.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
-    for topic in TOPICS:
-        assert_all_same(got[topic], [make_messages(i)[topic] for i in range(COUNT)], topic)
-    assert len(got[LATCHED_TOPIC]) == 1
-    assert_same(got[LATCHED_TOPIC][0], latched_message())
+    assert_published(got)
 
 
 def test_metadata_matches_channels(recorded: tuple[Path, str]) -> None:
