@@ -4,6 +4,9 @@ Each ``.mcap`` that lacks its footer is read record by record up to the first da
 missing byte; every schema, channel, metadata record and every message of an intact chunk
 is written again into a complete file (summary, statistics, chunk and message indexes),
 which replaces the damaged one. Then ``metadata.yaml`` is written from all files.
+
+If a rebuilt file or ``metadata.yaml`` cannot be written (a full disk), BagError says so in one
+line and no temporary file stays; the damaged file is left as it was, for another try.
 """
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ import re
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, Iterator
 
 import yaml
 
@@ -22,10 +25,9 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from microdubins_ros.bag.errors import BagError
-from microdubins_ros.bag.metadata import (BagMetadata, FileInfo, TopicInfo, metadata_from_node,
-                                          write_metadata_file)
+from microdubins_ros.bag.metadata import BagMetadata, FileInfo, TopicInfo, metadata_from_node
 from microdubins_ros.bag.reader import MAGIC, BagReader
-from microdubins_ros.bag.writer import CHUNK_SIZE, COMPRESSION
+from microdubins_ros.bag.writer import CHUNK_SIZE, COMPRESSION, save_metadata
 
 
 @dataclass
@@ -84,35 +86,60 @@ class _Rewriter:
         self.writer.flush()
 
 
-def recover_file(path: Path) -> RecoveryReport:
-    """Rewrite one damaged MCAP file from its readable records; returns what was kept."""
-    tmp = path.with_name(path.name + ".reindex.tmp")
+def _readable_records(src: BinaryIO) -> Iterator[object]:
+    """The records of ``src`` up to its first damaged or missing byte (read errors end it)."""
+    records = StreamReader(src, skip_magic=False, emit_chunks=True, validate_crcs=False).records
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            return
+        except (McapError, EOFError, ValueError, OSError, struct.error):
+            return   # the damaged tail: everything before it is kept
+        yield record
+
+
+def _copy_readable(src: BinaryIO, dst: BinaryIO) -> int:
+    """Write the readable records of ``src`` into ``dst`` as a complete file; messages copied."""
     header = Header(profile="ros2", library="microdubins_ros reindex")
-    with open(path, "rb") as src, open(tmp, "wb") as dst:
+    out: _Rewriter | None = None
+    for record in _readable_records(src):
+        if isinstance(record, Header):
+            header = record
+            continue
+        if out is None:
+            out = _Rewriter(dst, header, record.compression if isinstance(record, Chunk) else "")
+        if isinstance(record, Chunk):
+            out.chunk(record)
+        else:
+            out.emit(record)
+    if out is None:
+        out = _Rewriter(dst, header, "")
+    out.writer.finish()
+    return out.messages
+
+
+def recover_file(path: Path) -> RecoveryReport:
+    """Rewrite one damaged MCAP file from its readable records; returns what was kept.
+
+    The new file is written beside it and renamed over it only when complete; if it cannot be
+    written, it is removed and BagError says so in one line."""
+    tmp = path.with_name(path.name + ".reindex.tmp")
+    with open(path, "rb") as src:
         if src.read(8) != MAGIC:
             raise BagError(f"{path}: not an MCAP file, cannot reindex")
         src.seek(0)
-        reader = StreamReader(src, skip_magic=False, emit_chunks=True, validate_crcs=False)
-        out: _Rewriter | None = None
         try:
-            for record in reader.records:
-                if isinstance(record, Header):
-                    header = record
-                    continue
-                if out is None:
-                    comp = record.compression if isinstance(record, Chunk) else ""
-                    out = _Rewriter(dst, header, comp)
-                if isinstance(record, Chunk):
-                    out.chunk(record)
-                else:
-                    out.emit(record)
-        except (McapError, EOFError, ValueError, OSError, struct.error):
-            pass   # the damaged tail: everything before it is kept
-        if out is None:
-            out = _Rewriter(dst, header, "")
-        out.writer.finish()
-        count = out.messages
-    os.replace(tmp, path)
+            with open(tmp, "wb") as dst:
+                count = _copy_readable(src, dst)
+            os.replace(tmp, path)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise BagError(f"cannot write the rebuilt '{path}': {exc.strerror}; free space and "
+                           "run 'microdubins bag reindex' again") from None
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
     return RecoveryReport(path=path, rewritten=True, messages=count)
 
 
@@ -184,5 +211,8 @@ def reindex(folder: str | Path) -> list[RecoveryReport]:
                 reports.append(RecoveryReport(file, False, bag.message_count))
         else:
             reports.append(recover_file(file))
-    write_metadata_file(folder, build_metadata(folder, files))
+    try:
+        save_metadata(folder, build_metadata(folder, files))
+    except BagError as exc:
+        raise BagError(f"{exc}; free space and run 'microdubins bag reindex' again") from None
     return reports

@@ -12,7 +12,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     info = sub.add_parser("info", help="files, size, duration, times, topics, counts")
     info.add_argument("bag", help="bag folder or .mcap file")
     reindex = sub.add_parser("reindex", help="rebuild damaged files and metadata.yaml "
-                             "from what is on disk (after SIGKILL or power loss)")
+                             "from what is on disk (after SIGKILL, power loss or a full "
+                             "disk; needs free space for the largest damaged file)")
     reindex.add_argument("bag", help="bag folder")
 
 

@@ -1,7 +1,10 @@
 """Record topics into a rosbag2-compatible MCAP bag folder (like ``ros2 bag record``).
 
 Stops cleanly on Ctrl-C or SIGTERM (summary and metadata.yaml written). After a SIGKILL,
-run ``microdubins bag reindex BAG``. Status: ``/recorder/status`` (diagnostic_msgs/DiagnosticArray).
+run ``microdubins bag reindex BAG``. When the disk fills it stops with exit status 1 and one
+line: how many messages the bag keeps (its complete chunks) and, if even the summary could not
+be written, to run ``bag reindex`` after freeing space. Status: ``/recorder/status``
+(diagnostic_msgs/DiagnosticArray).
 """
 from __future__ import annotations
 

@@ -3,11 +3,13 @@
 Run: ``python -m microdubins_ros.nodes.recorder --ros-args --params-file config/recorder.yaml``.
 The file layer is :mod:`microdubins_ros.bag`; this node only discovers topics, subscribes
 with rosbag2's QoS rule, stamps messages and publishes ``~/status`` (DiagnosticArray).
+When the bag cannot be written any more (a full disk), the node stops as on SIGTERM, closes
+the bag with what is complete, logs one error line and exits with status 1.
 """
 from __future__ import annotations
 
-import functools
 import importlib
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -238,12 +240,13 @@ class Recorder(Node):
         self.counters: dict[str, _Counter] = {}
         self._raw_subs: list[Any] = []
         self._warned: set[str] = set()
+        self.write_error: Exception | None = None    # the first failed write: recording stops
         self.status_pub = self.create_publisher(
             DiagnosticArray, STATUS_TOPIC,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.create_timer(p.topic_polling_interval, self.discover)
-        self.create_timer(min(0.25, p.chunk_max_age / 2), self.writer.flush_stale_chunk)
+        self.create_timer(min(0.25, p.chunk_max_age / 2), self.flush_stale_chunk)
         self.create_timer(p.status_period, self.publish_status)
         self.get_logger().info(f"recording to '{self.output}'")
         self.discover()
@@ -303,11 +306,25 @@ class Recorder(Node):
             counter.dropped += 1
             self.write_failed(exc)
 
+    def flush_stale_chunk(self) -> None:
+        """Timer: close a chunk that is too old (crash recovery); a failure stops the node."""
+        try:
+            self.writer.flush_stale_chunk()
+        except BagError as exc:
+            self.write_failed(exc)
+
     def write_failed(self, exc: Exception) -> None:
-        """Log the first write error (each failed message is counted as dropped)."""
-        if "write" not in self._warned:
-            self._warned.add("write")
-            self.get_logger().error(f"write failed: {exc}")
+        """Writing stopped (each failed message is counted as dropped): stop the node as SIGTERM
+        does; close() then finishes the bag and logs the one error line."""
+        if self.write_error is None:
+            self.write_error = exc
+            if callable(signal.getsignal(signal.SIGTERM)):  # run_node's handler: a clean stop
+                signal.raise_signal(signal.SIGTERM)
+
+    @property
+    def failed(self) -> bool:
+        """True once the bag could not be written (the exit status is then 1)."""
+        return self.write_error is not None
 
     # ---- status and shutdown ------------------------------------------------------------
     def totals(self) -> tuple[int, int]:
@@ -335,8 +352,15 @@ class Recorder(Node):
         self.status_pub.publish(msg)
 
     def close(self) -> None:
-        """Close the bag (summary + metadata.yaml) and log per-topic counts (on every exit path)."""
-        self.writer.close()
+        """Close the bag (summary + metadata.yaml) and log per-topic counts (on every exit path);
+        if writing stopped, one error line instead: what was kept, whether to reindex."""
+        try:
+            self.writer.close()
+        except BagError as exc:     # says what was kept and whether to reindex
+            self.write_error = exc
+        if self.write_error is not None:
+            self.get_logger().error(str(self.write_error))
+            return
         written, lost = self.totals()
         parts = [f"{t}: {c.received - c.dropped}"
                  + (f" (+{c.lost} lost, {c.dropped} dropped)" if c.lost or c.dropped else "")
@@ -346,8 +370,15 @@ class Recorder(Node):
 
 
 def run(args: Sequence[str] | None = None, parameter_overrides: Sequence[Parameter] = ()) -> int:
-    """Run the recorder until SIGINT/SIGTERM or ROS shutdown; returns the exit status."""
-    return run_node(functools.partial(Recorder, parameter_overrides), args)
+    """Run the recorder until SIGINT/SIGTERM, ROS shutdown or a failed write; the exit status
+    (1 when the bag could not be written to the end, e.g. a full disk)."""
+    made: list[Recorder] = []
+
+    def recorder() -> Recorder:
+        made.append(Recorder(parameter_overrides))
+        return made[-1]
+    status = run_node(recorder, args)
+    return 1 if status == 0 and made and made[-1].failed else status
 
 
 def main(args: Sequence[str] | None = None) -> None:
