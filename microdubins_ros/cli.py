@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from typing import Sequence
+from typing import Any, Sequence
 
 # Subcommand name -> module defining ``add_arguments(parser)`` and ``run(args) -> int``.
 COMMANDS: dict[str, str] = {
@@ -27,7 +27,34 @@ class UsageError(ValueError):
     """A user error: printed as one line, exit status 2."""
 
 
+class _NegativeNumber:
+    """argparse's test for "a negative number, not an option", for every float spelling."""
+
+    @staticmethod
+    def match(text: str) -> bool:
+        """True for -3, -1e3, -1.5e-2, -.5, -inf, -nan (argparse knows only -3 and -.5)."""
+        if not text.startswith("-") or text != text.strip():
+            return False
+        try:
+            float(text)
+        except ValueError:
+            return False
+        return True
+
+
 class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and negative numbers in any float spelling as values."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NegativeNumber()
+
+    def _parse_optional(self, arg_string: str) -> Any:
+        # A negative number is a value before any option abbreviation is tried (-inf is not -i nf).
+        if self._negative_number_matcher.match(arg_string) and not self._has_negative_number_optionals:
+            return None
+        return super()._parse_optional(arg_string)
+
     def error(self, message: str) -> None:  # one line, exit 2, like argparse but terse
         self.exit(2, f"{self.prog}: error: {message}\n")
 

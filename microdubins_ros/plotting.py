@@ -4,6 +4,7 @@ Figs. 9 and 10 (``plot_schedule``, for ``plan``/``rendezvous --plot``) and recor
 field direction sign(Bz) over time below (``field_axes``)."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -47,6 +48,24 @@ def _save(plt: Any, fig: Any, path: str | Path) -> None:
     plt.close(fig)
 
 
+def check_output_file(path: str | Path) -> Path:
+    """``path`` as a Path if an image can be written there; else ValueError with one line."""
+    out = Path(path)
+    if out.is_dir():
+        raise ValueError(f"'{out}' is a folder: give a file name, e.g. '{out / 'plot.png'}'")
+    folder = out.parent
+    if not folder.is_dir():
+        raise ValueError(f"output folder '{folder}' does not exist")
+    existed = out.exists()
+    try:  # the only sure test: open it (an existing file is not truncated; a new one is removed)
+        os.close(os.open(out, os.O_WRONLY | (0 if existed else os.O_CREAT | os.O_EXCL)))
+    except OSError as exc:
+        raise ValueError(f"cannot write '{out}': {exc.strerror}") from None
+    if not existed:
+        out.unlink()
+    return out
+
+
 def plot_schedule(path: str, states0: np.ndarray, radius: Sequence[float] | np.ndarray,
                   charge_to_mass: Sequence[float] | np.ndarray, schedule: Schedule,
                   field_magnitude: float, goals: np.ndarray | None = None,
@@ -83,7 +102,8 @@ def plot_schedule(path: str, states0: np.ndarray, radius: Sequence[float] | np.n
 
 
 def plot_bag(bag_path: str | Path, out: Path, title: str) -> None:
-    """Read the run recorded in ``bag_path`` and draw it to ``out``."""
+    """Read the run recorded in ``bag_path`` and draw it to ``out`` (checked first)."""
+    check_output_file(out)
     from microdubins_ros.bag.reader import BagReader
     from microdubins_ros.bag.trajectory import load_run
     with BagReader(str(bag_path)) as bag:

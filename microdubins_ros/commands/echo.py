@@ -6,7 +6,7 @@ import sys
 import time
 from typing import Any
 
-from .tool_args import positive_float, ros_env
+from .tool_args import count, positive_float, ros_env
 from ..cli import UsageError
 
 
@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wait", type=positive_float, default=5.0,
                         help="seconds to wait for the topic to appear (default 5)")
     parser.add_argument("--timeout", type=positive_float, help="exit 1 if nothing arrives in this time [s]")
-    parser.add_argument("--max-items", type=int, default=16,
+    parser.add_argument("--max-items", type=count, default=16,
                         help="show at most this many items of a sequence (0 = all; default 16)")
 
 

@@ -11,22 +11,31 @@ import numpy as np
 
 from ..core.model import RobotParams, RobotState
 from ..core.planner import plan_min_time
-from .common import add_robot_arguments, report
+from .common import P_MAX, add_robot_arguments, check_reach, distance, float_range, report, robot_params
+from .tool_args import finite_float
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--start", nargs=3, type=float, required=True, metavar=("X", "Y", "ALPHA"),
+    """--start, --goal and the shared robot and output arguments."""
+    parser.add_argument("--start", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "ALPHA"),
                         help="start position [m] and paper angle alpha [rad]")
-    parser.add_argument("--goal", nargs=2, type=float, required=True, metavar=("X", "Y"),
+    parser.add_argument("--goal", nargs=2, type=finite_float, required=True, metavar=("X", "Y"),
                         help="goal point [m]")
     add_robot_arguments(parser, "goal")
 
 
 def run(args: argparse.Namespace) -> int:
-    robot = RobotParams(args.radius, args.charge_to_mass)
-    start = RobotState(*args.start)
+    """Check the input (exit 2), plan, print (and draw) the schedule."""
+    robot = robot_params(args)
+    check_reach("goal is {d} away", distance(args.start, args.goal), args, 1)
+    with float_range():
+        return _plan(args, robot, RobotState(*args.start))
+
+
+def _plan(args: argparse.Namespace, robot: RobotParams, start: RobotState) -> int:
+    """Plan to the goal; report as text or JSON (exit 0 or 1)."""
     res = plan_min_time(start, args.goal, robot, args.p, field_magnitude=args.field,
-                        free_first=args.free_first, method=args.method)
+                        free_first=args.free_first, method=args.method, p_max=P_MAX)
 
     def draw() -> None:
         from ..plotting import plot_schedule

@@ -11,22 +11,33 @@ import numpy as np
 
 from ..core.model import RobotParams, RobotState
 from ..core.rendezvous import plan_rendezvous
-from .common import add_robot_arguments, report
+from .common import P_MAX, add_robot_arguments, check_reach, distance, float_range, report, robot_params
+from .tool_args import finite_float
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", nargs=3, type=float, action="append", required=True,
+    """--robot (two or more) and the shared robot and output arguments."""
+    parser.add_argument("--robot", nargs=3, type=finite_float, action="append", required=True,
                         metavar=("X", "Y", "ALPHA"), help="a robot's start (repeat for each robot)")
     add_robot_arguments(parser, "rendezvous")
 
 
 def run(args: argparse.Namespace) -> int:
+    """Check the input (exit 2), plan the meeting, print (and draw) the schedule."""
     if len(args.robot) < 2:
         raise ValueError("give --robot at least twice")
-    starts = [RobotState(*r) for r in args.robot]
-    robot = RobotParams(args.radius, args.charge_to_mass)
+    robot = robot_params(args)
+    far, i, j = max((distance(a, b), i, j) for i, a in enumerate(args.robot)
+                    for j, b in enumerate(args.robot) if i < j)
+    check_reach(f"robots {i + 1} and {j + 1} are {{d}} apart", far, args, 2)
+    with float_range():
+        return _plan(args, robot, [RobotState(*r) for r in args.robot])
+
+
+def _plan(args: argparse.Namespace, robot: RobotParams, starts: list[RobotState]) -> int:
+    """Plan the meeting; report as text or JSON (exit 0 or 1)."""
     res = plan_rendezvous(starts, robot, args.p, field_magnitude=args.field,
-                          free_first=args.free_first, method=args.method)
+                          free_first=args.free_first, method=args.method, p_max=P_MAX)
 
     def draw() -> None:
         from ..plotting import plot_schedule

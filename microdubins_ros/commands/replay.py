@@ -12,10 +12,17 @@ replayed topic has matched its publisher, plus 0.25 s for the subscriber's side 
 message. --wait-for-subscribers [TOPIC ...] instead waits (up to --wait-timeout)
 until those topics (all if none named) have a matched subscriber, then starts at once.
 Reliable topics are flushed (wait for acknowledgements) before exit.
+
+Commands: while a simulator or field driver is live (a node named ``simulator``, or any
+subscriber to /field), /field and the goal topics (/goal_pose, /clicked_point,
+/move_base_simple/goal, /<name>/goal) are not replayed, so a bag cannot drive the live
+robots; one line on stderr names them. --allow-commands replays them anyway (as rosbag2 does).
+The graph is checked once, after discovery (at least --discovery-wait s after start-up).
 """
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from dataclasses import dataclass
@@ -27,40 +34,49 @@ from microdubins_ros.bag.qos import playback_profile
 from microdubins_ros.bag.reader import BagReader, RawMessage
 from microdubins_ros.core.units import NS_PER_S
 
+from .tool_args import MAX_SECONDS, count, positive_float, seconds
+
 CLOCK_TOPIC = "/clock"
 SETTLE_S = 0.25
 READ_AHEAD_MESSAGES = 20_000      # read-ahead buffer bounds (whichever is reached first)
 READ_AHEAD_BYTES = 64 << 20
+#: Topics that command the robots (``/<name>/goal`` as well): skipped while a driver is live.
+COMMAND_TOPICS = ("/field", "/goal_pose", "/clicked_point", "/move_base_simple/goal")
+LIVE_NODE = "simulator"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags named as in ``ros2 bag play``."""
     parser.add_argument("bag", help="bag folder or .mcap file")
-    parser.add_argument("-r", "--rate", type=float, default=1.0, help="playback rate (> 0)")
+    parser.add_argument("-r", "--rate", type=positive_float, default=1.0, help="playback rate (> 0)")
     parser.add_argument("-l", "--loop", action="store_true", help="play again and again")
     parser.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
                         help="replay only these topics")
-    parser.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+    parser.add_argument("--start-offset", type=seconds, default=0.0, metavar="S",
                         help="skip the first S seconds of the bag")
-    parser.add_argument("--clock", nargs="?", type=float, const=40.0, default=None,
+    parser.add_argument("--clock", nargs="?", type=positive_float, const=40.0, default=None,
                         metavar="HZ", help="publish /clock from bag time at HZ (default 40); "
                         "the bag's own /clock is not replayed")
-    parser.add_argument("-d", "--delay", type=float, default=0.0, metavar="S",
+    parser.add_argument("-d", "--delay", type=seconds, default=0.0, metavar="S",
                         help="sleep S seconds after matching, before the first message")
     parser.add_argument("--wait-for-subscribers", nargs="*", default=None, metavar="TOPIC",
                         help="wait until these topics (all replayed if none given) have a "
                              "subscriber")
-    parser.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
+    parser.add_argument("--wait-timeout", type=seconds, default=30.0, metavar="S",
                         help="give up waiting for subscribers after S s (exit 2)")
-    parser.add_argument("--match-timeout", type=float, default=3.0, metavar="S",
+    parser.add_argument("--match-timeout", type=seconds, default=3.0, metavar="S",
                         help="longest wait for known subscribers to match (default 3 s)")
-    parser.add_argument("--realtime-priority", type=int, default=0, metavar="P",
+    parser.add_argument("--realtime-priority", type=count, default=0, metavar="P",
                         help="run the publishing loop under SCHED_FIFO priority P (1-99; needs "
                              "CAP_SYS_NICE): other processes then cannot delay it (default 0: "
                              "off)")
-    parser.add_argument("--discovery-wait", type=float, default=3.0, metavar="S",
+    parser.add_argument("--discovery-wait", type=seconds, default=3.0, metavar="S",
                         help="time given to DDS discovery before the first message "
-                             "(default 3 s; skipped with --wait-for-subscribers)")
+                             "(default 3 s; skipped with --wait-for-subscribers unless the "
+                             "graph is checked for a live driver)")
+    parser.add_argument("--allow-commands", action="store_true",
+                        help="replay /field and the goal topics even while a simulator or field "
+                             "driver is live (by default they are skipped then)")
 
 
 @dataclass
@@ -70,13 +86,12 @@ class _Out:
 
 
 def _validate(args: argparse.Namespace) -> None:
-    if not args.rate > 0:
-        raise ValueError("--rate must be > 0")
-    if args.start_offset < 0 or args.delay < 0:
-        raise ValueError("--start-offset and --delay must be >= 0")
-    if args.clock is not None and not args.clock > 0:
-        raise ValueError("--clock rate must be > 0")
-    if not 0 <= args.realtime_priority <= 99:
+    """What the argument types leave: bounds that keep bag and wall times finite."""
+    if args.rate < 1 / MAX_SECONDS:
+        raise ValueError(f"--rate must be at least {1 / MAX_SECONDS:g}")
+    if args.clock is not None and args.clock < 1 / MAX_SECONDS:
+        raise ValueError(f"--clock rate must be at least {1 / MAX_SECONDS:g} Hz")
+    if args.realtime_priority > 99:
         raise ValueError("--realtime-priority must be 0..99")
 
 
@@ -125,6 +140,7 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
     names = _topics_to_play(bag, args)
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("player")
+    started = time.monotonic()
     try:
         outs: dict[str, _Out] = {}
         for name in names:
@@ -148,6 +164,8 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
             _wait_for_subscribers(node, outs, args.wait_for_subscribers, args.wait_timeout)
         _wait_for_matching(node, outs, args.match_timeout,
                            0.0 if args.wait_for_subscribers is not None else args.discovery_wait)
+        if not args.allow_commands:
+            _skip_commands(node, outs, started + args.discovery_wait)
         if args.delay:
             time.sleep(args.delay)
         played = _loop(bag, outs, clock_pub, args)
@@ -161,6 +179,38 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _is_command(topic: str) -> bool:
+    """True for /field and the goal topics (``COMMAND_TOPICS`` and ``/<name>/goal``)."""
+    name = _absolute(topic)
+    return name in COMMAND_TOPICS or re.fullmatch(r"/[^/]+/goal", name) is not None
+
+
+def _live_driver(node: Any) -> str | None:
+    """Who drives live robots on the graph (a node named ``simulator``, a /field subscriber), or None."""
+    for name, namespace in node.get_node_names_and_namespaces():
+        if name == LIVE_NODE:
+            return f"node {namespace.rstrip('/')}/{name} is running"
+    for info in node.get_subscriptions_info_by_topic("/field"):
+        return f"{info.node_namespace.rstrip('/')}/{info.node_name} subscribes to /field"
+    return None
+
+
+def _skip_commands(node: Any, outs: dict[str, _Out], discovered_at: float) -> None:
+    """Drop the command topics from ``outs`` (one line on stderr) if a driver is live by
+    ``discovered_at`` (monotonic time)."""
+    commands = [t for t in outs if _is_command(t)]
+    if not commands:
+        return
+    time.sleep(max(0.0, discovered_at - time.monotonic()))
+    live = _live_driver(node)
+    if live is None:
+        return
+    for topic in commands:
+        node.destroy_publisher(outs.pop(topic).publisher)
+    print(f"replay: not replaying {', '.join(_absolute(t) for t in commands)}: {live} (a live "
+          "simulator or field driver); --allow-commands replays them", file=sys.stderr)
 
 
 def _wait_for_subscribers(node: Any, outs: dict[str, _Out], topics: list[str],

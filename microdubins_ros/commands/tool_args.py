@@ -6,6 +6,9 @@ import os
 
 from argparse import ArgumentTypeError as UsageError
 
+#: The longest duration a time option takes [s] (about 32 years): its nanoseconds fit an int64.
+MAX_SECONDS = 1e9
+
 
 def ros_env() -> None:
     """Keep DDS on loopback unless the user chose a discovery range."""
@@ -28,4 +31,23 @@ def positive_float(text: str) -> float:
     v = finite_float(text)
     if v <= 0:
         raise UsageError(f"must be > 0: {text!r}")
+    return v
+
+
+def seconds(text: str) -> float:
+    """argparse type: a duration from 0 to ``MAX_SECONDS`` [s]."""
+    v = finite_float(text)
+    if not 0 <= v <= MAX_SECONDS:
+        raise UsageError(f"must be from 0 to {MAX_SECONDS:g} s: {text!r}")
+    return v
+
+
+def count(text: str) -> int:
+    """argparse type: a whole number >= 0."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise UsageError(f"not a whole number: {text!r}") from None
+    if v < 0:
+        raise UsageError(f"must be >= 0: {text!r}")
     return v
