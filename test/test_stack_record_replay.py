@@ -111,13 +111,14 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     cfg["recorder"] = {"ros__parameters": {"output": str(bag), "all": True,  # as the demo runs it
                                            "topic_polling_interval": 0.05,
                                            "status_period": STATUS_PERIOD}}
-    collector = Collector("test_collector", {**RELIABLE, POSES: (PoseArray, POSES_QOS)})
-    try:
-        with ready_stack(cfg, tmp, "test_record") as (stack, client):
+    with ready_stack(cfg, tmp, "test_record") as (stack, client):
+        # joins once the stack is up: a participant older than the nodes' may go unseen for ~3 s
+        collector = Collector("test_collector", {**RELIABLE, POSES: (PoseArray, POSES_QOS)})
+        try:
             wait_recording(client, "robot1", 20)
             goal_pub = client.goal_publisher("robot1")  # matched: planner, recorder, collector
-            assert wait_until(lambda: collector.node.count_publishers("/robot1/goal")
-                              and goal_pub.get_subscription_count() >= 3, 10)
+            assert wait_until(lambda: all(collector.node.count_publishers(t) for t in RELIABLE)
+                              and goal_pub.get_subscription_count() >= 3, 10), stack.log()
             collector.on.set()
             gid = client.send_goal(4.0, 4.0, "robot1")
             verdict = client.verdict(gid, 30)
@@ -128,8 +129,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             collector.on.clear()
             assert stack.interrupt(10) == 0, stack.log()
             log = stack.log()
-    finally:
-        collector.close()
+        finally:
+            collector.close()
     assert (bag / "metadata.yaml").is_file(), log
     return {"bag": bag, "verdict": verdict, "collected": {t: collector.decoded(t) for t in collector.got},
             "log": log}
