@@ -110,14 +110,20 @@ def test_minus_infinity_and_nan_are_not_finite(argv: tuple[str, ...]) -> None:
 
 # ---- 12: far and huge numbers; counts, rates and durations -------------------------------
 
+def test_a_goal_out_of_reach_of_p_names_the_smallest_p_that_reaches_it() -> None:
+    out = microdubins("plan", "--start", "0", "0", "0", "--goal", "60", "0", "--p", "3")
+    assert out.returncode == 1 and out.stderr == "", out
+    assert out.stdout.strip().splitlines() == [
+        "goal out of reach with p = 3 (at most 5 switches); the smallest p that reaches it is 15"], out.stdout
+
+
 @pytest.mark.parametrize("argv, words", [
     (("plan", "--start", "0", "0", "0", "--goal", "1e308", "1e308"),
-     "goal is 1.41e+308 m away: beyond reach for p <= p_max = 12"),
+     "goal is 1.41e+308 m away: beyond reach for any switch budget"),
     (("plan", "--start", "-1e308", "0", "0", "--goal", "1e308", "0"),
      "goal is more than 1.8e+308 m away"),
     (("plan", "--start", "0", "0", "0", "--goal", "4", "4", "--radius", "1e-300"),
-     "goal is 5.66 m away: beyond reach for p <= p_max = 12"),
-    (("plan", "--start", "0", "0", "0", "--goal", "60", "0", "--p", "3"), "beyond reach for p = 3"),
+     "goal is 5.66 m away: beyond reach for any switch budget"),
     (("rendezvous", "--robot", "0", "0", "0", "--robot", "1e308", "0", "1"),
      "robots 1 and 2 are 1e+308 m apart: beyond reach"),
     (("rendezvous", "--robot", "-1e308", "0", "0", "--robot", "0", "0", "0", "--robot", "1e308", "0", "1"),

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..core.model import RobotParams
 from ..core.planning import methods
+from ..core.planning.point_exact import FAR_RADII
 from ..core.planning.problem import check_p
 from ..plotting import check_output_file
 from .tool_args import UsageError, positive_float
@@ -19,9 +20,10 @@ from .tool_args import UsageError, positive_float
 P_MAX = 12
 
 EXIT_STATUS = f"""exit status: 0 planned; 1 no schedule found (the reason on stdout, or as "message" in
-the JSON), e.g. a target just out of reach of the budget p; 2 bad input (one line on stderr),
-including a target farther than any schedule of the budget can go: 2p arcs of radius R move a
-robot at most 4pR ({4 * P_MAX} R for p = auto, p_max = {P_MAX})."""
+the JSON), e.g. a target out of reach of the budget p (the message names the smallest p that
+reaches it; p = auto tries up to p_max = {P_MAX}); 2 bad input (one line on stderr), including a
+target so far that no switch budget reaches it (more than {FAR_RADII:.0e} R: 2p arcs of radius R
+move a robot at most 4pR)."""
 
 
 def switch_budget(text: str) -> int | str:
@@ -77,16 +79,15 @@ def distance(a: Sequence[float], b: Sequence[float]) -> float:
 
 
 def check_reach(what: str, d: float, args: argparse.Namespace, movers: int) -> None:
-    """ValueError (exit 2) if a gap of ``d`` m, closed by ``movers`` robots, is beyond any schedule
-    of the budget: 2p arcs of radius R move a robot at most 4pR. ``what`` has a ``{d}`` field."""
-    p = P_MAX if args.p == "auto" else args.p
-    reach = movers * 4 * p * args.radius
-    if d > reach:
-        budget = f"p <= p_max = {P_MAX}" if args.p == "auto" else f"p = {p}"
+    """ValueError (exit 2) if a gap of ``d`` m, closed by ``movers`` robots, is beyond any sane
+    budget (more than ``FAR_RADII`` radii: 2p arcs of radius R move a robot at most 4pR, so p would
+    exceed 2.5e8).  Nearer targets go to the planner, which names the smallest p that reaches
+    them (exit 1).  ``what`` has a ``{d}`` field."""
+    if d > movers * FAR_RADII * args.radius:
         length = f"{d:.3g} m" if math.isfinite(d) else f"more than {np.finfo(float).max:.3g} m"
         each = "a robot" if movers == 1 else "each robot"
-        raise ValueError(f"{what.format(d=length)}: beyond reach for {budget} (2p arcs of "
-                         f"R = {args.radius:g} m move {each} at most 4pR = {4 * p * args.radius:.3g} m)")
+        raise ValueError(f"{what.format(d=length)}: beyond reach for any switch budget (2p arcs of "
+                         f"R = {args.radius:g} m move {each} at most 4pR)")
 
 
 @contextmanager
