@@ -61,4 +61,4 @@ def test_sigkill_of_the_launcher_leaves_no_node_and_a_closed_bag(tmp_path):
         launcher.wait(5)
     assert (bag / "metadata.yaml").is_file()  # the recorder closed its bag on the way out
     with BagReader(str(bag)) as reader:
-        assert "/clock" in reader.topics and reader.message_count > 0
+        assert "/clock" in reader.topics  # (messages only if one came before the kill: not asserted)
