@@ -7,15 +7,20 @@ out of range are refused.
 """
 from __future__ import annotations
 
+import io
 import os
 import subprocess
 import sys
+import traceback
+import warnings
+from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import pytest
 from geometry_msgs.msg import Pose, PoseArray
 from rclpy.serialization import serialize_message
 
+from microdubins_ros import cli
 from microdubins_ros.bag.writer import BagWriter
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -24,10 +29,26 @@ PAPER_PAIR = ("rendezvous", "--robot", "0", "0", "0", "--robot", "7", "0", "1.04
 
 
 def microdubins(*args: str) -> subprocess.CompletedProcess[str]:
-    """Run ``python -m microdubins_ros.cli ARGS`` to completion (DDS on loopback)."""
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    return subprocess.run([sys.executable, "-m", "microdubins_ros.cli", *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=60)
+    """Run ``microdubins ARGS`` to completion: in this process (``cli.main``, what the console
+    script calls; warnings are recorded into stderr), or as ``python -m microdubins_ros.cli`` for
+    the commands that join the ROS graph."""
+    if args[0] in ("goal",):
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        return subprocess.run([sys.executable, "-m", "microdubins_ros.cli", *args], cwd=ROOT, env=env,
+                              capture_output=True, text=True, timeout=60)
+    out, err = io.StringIO(), io.StringIO()
+    with warnings.catch_warnings(record=True) as caught, redirect_stdout(out), redirect_stderr(err):
+        warnings.simplefilter("always")
+        try:
+            code = cli.main(list(args))
+        except SystemExit as exc:  # argparse's usage errors
+            code = exc.code if isinstance(exc.code, int) else 1
+        except BaseException:  # what a user would see as a traceback
+            err.write(traceback.format_exc())
+            code = 1
+    for w in caught:
+        err.write(warnings.formatwarning(w.message, w.category, w.filename, w.lineno))
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
 def one_line(out: subprocess.CompletedProcess[str], status: int = 2) -> str:

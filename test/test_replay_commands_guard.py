@@ -11,7 +11,6 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -22,6 +21,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import MagneticField
 
 from microdubins_ros.bag.qos import QosProfile
+from helpers import wait_until
 from microdubins_ros.bag.writer import BagWriter
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -113,13 +113,14 @@ def graph() -> Iterator[Any]:
         g.close()
 
 
-def replay(bag: Path, live: LiveGraph, *extra: str) -> tuple[dict[str, int], list[str]]:
-    """Run ``microdubins replay BAG EXTRA`` to its end; (messages per topic, stderr lines)."""
+def replay(bag: Path, live: LiveGraph, expected: dict[str, int], *extra: str) -> tuple[dict[str, int], list[str]]:
+    """Run ``microdubins replay BAG EXTRA`` to its end (the listener is discovered long before
+    1 s); (messages per topic once they are ``expected`` or 5 s passed, stderr lines)."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    out = subprocess.run([sys.executable, "-m", "microdubins_ros.cli", "replay", str(bag), *extra],
-                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-m", "microdubins_ros.cli", "replay", str(bag), "--discovery-wait", "1",
+                          *extra], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    time.sleep(0.5)   # the listener's thread takes the last messages
+    wait_until(lambda: live.got == expected, 5.0)   # the listener's thread takes the last messages
     return dict(live.got), out.stderr.splitlines()
 
 
@@ -130,8 +131,9 @@ def skip_lines(lines: list[str]) -> list[str]:
 
 def test_a_field_subscriber_keeps_field_and_goals_from_being_replayed(bag: Path, graph: Any) -> None:
     live = graph(list(TOPICS), listener="coil_driver")   # subscribes to /field: a driver
-    got, lines = replay(bag, live)
-    assert got == {topic: COUNT if topic == "/robots/poses" else 0 for topic in TOPICS}, lines
+    want = {topic: COUNT if topic == "/robots/poses" else 0 for topic in TOPICS}
+    got, lines = replay(bag, live, want)
+    assert got == want, lines
     (line,) = skip_lines(lines)
     assert all(topic in line for topic in COMMANDS) and "/robots/poses" not in line, line
     assert "coil_driver subscribes to /field" in line and "--allow-commands" in line, line
@@ -139,21 +141,24 @@ def test_a_field_subscriber_keeps_field_and_goals_from_being_replayed(bag: Path,
 
 def test_a_node_named_simulator_keeps_goals_from_being_replayed(bag: Path, graph: Any) -> None:
     live = graph([t for t in TOPICS if t != "/field"], extra="simulator")
-    got, lines = replay(bag, live)
-    assert got == {topic: COUNT if topic == "/robots/poses" else 0 for topic in live.got}, lines
+    want = {topic: COUNT if topic == "/robots/poses" else 0 for topic in live.got}
+    got, lines = replay(bag, live, want)
+    assert got == want, lines
     (line,) = skip_lines(lines)
     assert all(topic in line for topic in COMMANDS) and "node /simulator" in line, line
 
 
 def test_allow_commands_replays_everything_to_a_live_driver(bag: Path, graph: Any) -> None:
     live = graph(list(TOPICS), listener="coil_driver")
-    got, lines = replay(bag, live, "--allow-commands")
-    assert got == {topic: COUNT for topic in TOPICS}, lines
+    want = {topic: COUNT for topic in TOPICS}
+    got, lines = replay(bag, live, want, "--allow-commands")
+    assert got == want, lines
     assert skip_lines(lines) == []
 
 
 def test_with_nothing_live_every_topic_is_replayed(bag: Path, graph: Any) -> None:
     live = graph([t for t in TOPICS if t != "/field"])   # goals heard, but nobody drives
-    got, lines = replay(bag, live)
-    assert got == {topic: COUNT for topic in live.got}, lines
+    want = {topic: COUNT for topic in live.got}
+    got, lines = replay(bag, live, want)
+    assert got == want, lines
     assert skip_lines(lines) == []
