@@ -1,0 +1,48 @@
+"""Schedules as walks on the ψ-line: the structure behind planning for several robots at once.
+
+With one shared field sign s(t) ∈ {+1, −1, 0}, let ψ(t) = ∫ s dt [s].  Every robot turns with
+α_i = α_i0 + ω_i ψ (ω_i = (q/m)_i |B|), and traversing a ψ-interval [a, b] in either direction
+moves robot i by the same vector R_i (F(α_i0 + ω_i b) − F(α_i0 + ω_i a)), F(α) = (−cos α, −sin α).
+So a schedule is a walk on the ψ-line from 0 (its turning points), the robots' displacements
+are linear in how often each piece of the line is walked, and T is the length walked.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .schedule import Schedule
+
+
+def F(alpha: np.ndarray) -> np.ndarray:
+    """(…, 2): the antiderivative of the unit velocity v(α) = (sin α, −cos α): F(α) = (−cos α, −sin α)."""
+    alpha = np.asarray(alpha, dtype=float)
+    return np.stack([-np.cos(alpha), -np.sin(alpha)], axis=-1)
+
+
+def interval_displacement(states0: np.ndarray, radius: np.ndarray, omega: np.ndarray,
+                          a: float, b: float) -> np.ndarray:
+    """(N, 2): how far each robot moves when ψ goes from ``a`` to ``b`` (or back: the same)."""
+    s = np.atleast_2d(np.asarray(states0, dtype=float))
+    r = np.asarray(radius, dtype=float)[:, None]
+    w = np.asarray(omega, dtype=float)
+    lo, hi = min(a, b), max(a, b)
+    return r * (F(s[:, 2] + w * hi) - F(s[:, 2] + w * lo))
+
+
+def walk_displacement(states0: np.ndarray, radius: np.ndarray, omega: np.ndarray,
+                      turns: np.ndarray) -> np.ndarray:
+    """(N, 2): displacement after walking ψ through ``turns`` (ψ_0 = 0, ψ_1, …, ψ_K)."""
+    psi = np.asarray(turns, dtype=float)
+    return sum((interval_displacement(states0, radius, omega, a, b) for a, b in zip(psi[:-1], psi[1:])),
+               np.zeros((np.atleast_2d(states0).shape[0], 2)))
+
+
+def walk_schedule(turns: np.ndarray) -> Schedule:
+    """The schedule [s] of a walk through ``turns`` (ψ_0 = 0 first): |Δψ| with direction sign(Δψ)."""
+    steps = np.diff(np.asarray(turns, dtype=float))
+    return Schedule(np.abs(steps), np.sign(steps)).compressed()
+
+
+def schedule_turns(schedule: Schedule) -> np.ndarray:
+    """The walk of a schedule [s]: ψ at every segment end, from ψ_0 = 0 (field-off segments add nothing)."""
+    return np.concatenate([[0.0], np.cumsum(schedule.durations * schedule.signs)])
