@@ -6,7 +6,6 @@ type name and a service-event topic (``pkg/srv/Name_Event``); plus a file with n
 Read, `bag info`, and replayed to a listener with equal values."""
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 

@@ -13,7 +13,7 @@ import pytest
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import MagneticField
 
-from helpers import PYTHON, ROOT, Stack, ready_stack, ros_env, stack_config, wait_until
+from helpers import PYTHON, ROOT, ready_stack, ros_env, stack_config, wait_until
 from microdubins_ros.nodes import qos
 from microdubins_ros.nodes.messages import stamp_ns
 from microdubins_ros.nodes.runner import DUPLICATE_WINDOW

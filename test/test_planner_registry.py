@@ -16,10 +16,13 @@ PAIR = np.array([[0.0, 0.0, 0.0], [7.0, 0.0, np.pi / 3]])
 
 
 def test_every_registered_planner_answers_its_kind_with_one_result_type():
-    goal = Problem("goal", np.zeros((1, 3)), 1.0, 1.0, 1.0, np.array([[4.0, 4.0]]))
-    meet = Problem("rendezvous", PAIR, np.ones(2), np.ones(2))
+    problems = {"goal": Problem("goal", np.zeros((1, 3)), 1.0, 1.0, 1.0, np.array([[4.0, 4.0]])),
+                "rendezvous": Problem("rendezvous", PAIR, np.ones(2), np.ones(2)),
+                "fleet": Problem("fleet", PAIR, np.ones(2), np.array([1.0, 1.4]), 1.0,
+                                 PAIR[:, :2] + np.array([[1.0, 2.0], [-1.0, 1.0]]))}
+    assert {kind for kind, _ in PLANNERS} == set(problems)
     for (kind, method), module in PLANNERS.items():
-        res = solve(goal if kind == "goal" else meet, method, p=3, starts=20)
+        res = solve(problems[kind], method, p=3, starts=20, time_limit=1.0)
         assert res.success, (kind, method, res.message)
         assert (res.kind, res.method) == (kind, method)
         assert res.final_states.shape == ((1, 3) if kind == "goal" else (2, 3))

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..model import RobotParams, RobotState
 
-KINDS = ("goal", "rendezvous")
+KINDS = ("goal", "rendezvous", "fleet")
 
 
 def check_p(p: int | str, name: str = "p") -> int | str:
@@ -42,6 +42,7 @@ class Options:
     free_first: bool = False
     starts: int = 10
     seed: int = 0
+    time_limit: float = 10.0  # s, for planners that certify a bound (fleet)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "p", check_p(self.p))

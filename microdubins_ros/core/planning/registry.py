@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from . import meeting_exact, meeting_sqp, point_exact, point_sqp
+from . import fleet_lp, meeting_exact, meeting_sqp, point_exact, point_sqp
 from .problem import Options, Problem
 from .result import PlanResult
 
@@ -18,6 +18,7 @@ PLANNERS: dict[tuple[str, str], ModuleType] = {
     ("goal", "sqp"): point_sqp,
     ("rendezvous", "exact"): meeting_exact,
     ("rendezvous", "sqp"): meeting_sqp,
+    ("fleet", "lp"): fleet_lp,
 }
 
 
@@ -59,7 +60,7 @@ def solve(problem: Problem, method: str = "auto", options: Options | None = None
     result = module.plan(problem, options)
     if options.free_first and result.success:
         fixed = module.plan(problem, Options(result.p, options.p_max, options.p_tol, False,
-                                             options.starts, options.seed))
+                                             options.starts, options.seed, options.time_limit))
         result.fixed_first_T = fixed.T if fixed.success else float("inf")
         result.solve_time += fixed.solve_time
         if result.T < result.fixed_first_T - 1e-9:
