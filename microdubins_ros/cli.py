@@ -10,6 +10,7 @@ from typing import Any, Sequence
 COMMANDS: dict[str, str] = {
     "plan": "microdubins_ros.commands.plan",
     "rendezvous": "microdubins_ros.commands.rendezvous",
+    "fleet": "microdubins_ros.commands.fleet",
     "launch": "microdubins_ros.commands.launch",
     "demo": "microdubins_ros.commands.demo",
     "goal": "microdubins_ros.commands.goal",

@@ -57,3 +57,23 @@ def test_robots_turning_at_one_rate_need_consistent_targets():
     inconsistent = Problem("fleet", starts, 1.0, 1.0, 1.0, np.array([[1.0, 1.0], [5.0, -2.0]]))
     with pytest.raises(ValueError, match="turn at the same rate"):
         solve(inconsistent)
+
+
+def test_cli_plans_a_problem_file_and_names_a_bad_field(tmp_path):
+    import json
+
+    from helpers import microdubins
+    good = tmp_path / "fleet.yaml"
+    good.write_text("field_magnitude: 1.0\nrobots:\n"
+                    "  - {name: r1, x: 0.0, y: 0.0, alpha: 0.0, radius: 1.0, charge_to_mass: 1.0, target: [2.0, 1.0]}\n"
+                    "  - {name: r2, x: 3.0, y: 1.0, yaw: 0.5, radius: 0.5, charge_to_mass: 1.3, target: [4.0, 0.0]}\n")
+    out = microdubins("fleet", str(good), "--json", "--time-limit", "1")
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    assert res["success"] and res["names"] == ["r1", "r2"] and res["residual"] <= 1e-9
+    assert set(res) >= {"T", "durations", "signs", "switch_times", "final_states", "lower_bound", "gap",
+                        "message", "solve_time"}
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robots:\n  - {x: 0, y: 0, alpha: 0, radius: -1, target: [1, 1]}\n")
+    out = microdubins("fleet", str(bad))
+    assert out.returncode == 2 and out.stderr.strip().endswith("robots[0].radius must be a positive finite number, got -1")

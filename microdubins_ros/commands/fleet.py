@@ -1,0 +1,104 @@
+"""Plan every robot of a problem file to its own target under one field, with a certified bound.
+
+Example: microdubins fleet problem.yaml --json --plot fleet.png
+The file:
+  field_magnitude: 1.0                  # |B| [T]
+  robots:                               # alpha (paper angle) or yaw (REP 103); radius [m]; q/m [C/kg]
+    - {name: r1, x: 0.0, y: 0.0, alpha: 0.0, radius: 1.0, charge_to_mass: 1.0, target: [2.0, 1.0]}
+    - {name: r2, x: 3.0, y: 1.0, yaw: 0.5, radius: 0.5, charge_to_mass: 1.3, target: [4.0, 0.0]}
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ..core.model import alpha_from_yaw
+from ..core.planning import Problem, solve
+from .common import dump_json, plot_file
+from .tool_args import positive_float
+
+ROBOT_KEYS = {"name", "x", "y", "alpha", "yaw", "radius", "charge_to_mass", "target"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("problem", help="problem YAML file (see above)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--plot", type=plot_file, metavar="FILE.png", help="draw every robot's path")
+    parser.add_argument("--time-limit", type=positive_float, default=10.0, metavar="S",
+                        help="seconds for the schedule and its certificate (10)")
+
+
+def _number(where: str, value: Any, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or (positive and value <= 0):
+        raise ValueError(f"{where} must be a {'positive ' if positive else ''}finite number, got {value!r}")
+    return float(value)
+
+
+def load_problem(path: str) -> tuple[Problem, list[str]]:
+    """(problem, robot names) from the file; ValueError naming the bad field."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read {path!r}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: invalid YAML: {str(exc).splitlines()[0]}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("robots"), list) or not data["robots"]:
+        raise ValueError(f"{path}: needs a non-empty 'robots:' list")
+    unknown = set(data) - {"field_magnitude", "robots", "limits"}
+    if unknown:
+        raise ValueError(f"{path}: unknown keys {', '.join(sorted(map(str, unknown)))}")
+    limits = data.get("limits") or {}
+    active = {k: v for k, v in limits.items() if v not in (0, 0.0, None)} if isinstance(limits, dict) else limits
+    if active:
+        raise ValueError(f"{path}: limits ({', '.join(map(str, active))}) are not supported yet")
+    field = _number("field_magnitude", data.get("field_magnitude", 1.0), positive=True)
+    rows, names = [], []
+    for k, robot in enumerate(data["robots"]):
+        where = f"robots[{k}]"
+        if not isinstance(robot, dict):
+            raise ValueError(f"{where} must be a mapping")
+        if set(robot) - ROBOT_KEYS:
+            raise ValueError(f"{where}: unknown keys {', '.join(sorted(map(str, set(robot) - ROBOT_KEYS)))}")
+        if ("alpha" in robot) == ("yaw" in robot):
+            raise ValueError(f"{where}: give exactly one of alpha and yaw")
+        target = robot.get("target")
+        if not (isinstance(target, list) and len(target) == 2):
+            raise ValueError(f"{where}.target must be [x, y]")
+        alpha = _number(f"{where}.alpha", robot["alpha"]) if "alpha" in robot \
+            else float(alpha_from_yaw(_number(f"{where}.yaw", robot["yaw"])))
+        rows.append([_number(f"{where}.x", robot.get("x", 0.0)), _number(f"{where}.y", robot.get("y", 0.0)), alpha,
+                     _number(f"{where}.radius", robot.get("radius", 1.0), True),
+                     _number(f"{where}.charge_to_mass", robot.get("charge_to_mass", 1.0), True),
+                     _number(f"{where}.target[0]", target[0]), _number(f"{where}.target[1]", target[1])])
+        names.append(str(robot.get("name", f"robot{k + 1}")))
+    a = np.array(rows)
+    return Problem("fleet", a[:, :3], a[:, 3], a[:, 4], field, a[:, 5:7]), names
+
+
+def run(args: argparse.Namespace) -> int:
+    """Plan, print (and draw); exit 0 when every robot reaches its target, 1 otherwise."""
+    problem, names = load_problem(args.problem)
+    res = solve(problem, time_limit=args.time_limit)
+    if args.plot and res.success:
+        from ..plotting import plot_schedule
+        plot_schedule(args.plot, problem.starts, problem.radius, problem.charge_to_mass, res.schedule,
+                      problem.field_magnitude, goals=problem.goals, names=names,
+                      title=f"fleet: T = {res.T:.4g} s, certified bound {res.lower_bound:.4g} s")
+    if args.json:
+        out = res.to_dict() | {"names": names}
+        if args.plot and res.success:
+            out["plot"] = args.plot
+        print(dump_json(out))
+    elif res.success:
+        print(f"T = {res.T:.6g} s, {len(res.schedule)} segments; certified lower bound {res.lower_bound:.6g} s "
+              f"(gap {100 * res.gap:.3g} %); largest terminal error {res.residual:.3g} m")
+        print(res.message)
+    else:
+        print(res.message)
+    return 0 if res.success else 1
