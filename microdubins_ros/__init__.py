@@ -1,7 +1,8 @@
 """microdubins_ros: switching control of under-actuated Dubins micro-robots.
 
-The math (``model``, ``schedule``, ``propagation``, ``planner``, ``dubins``, ``rendezvous``,
-``coverage``) imports no ROS; the ``nodes`` subpackage holds thin rclpy shells over it.
+``core`` (the model, the planners behind one interface, the simulator and execution logic) and
+``bag`` (rosbag2-compatible MCAP files) import no ROS; ``nodes`` holds the rclpy nodes,
+``commands`` the ``microdubins`` CLI.
 """
 
 __version__ = "0.1.0"

@@ -1,1 +1,2 @@
-"""ROS 2 nodes of the stack (simulator, planner) and their ROS-free cores."""
+"""The rclpy side: one module per node (simulator, planner, recorder), the one entry point
+(``runner``), parameters from frozen dataclasses, QoS profiles, message helpers and a client."""
