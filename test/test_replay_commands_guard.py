@@ -118,7 +118,8 @@ def replay(bag: Path, live: LiveGraph, expected: dict[str, int], *extra: str) ->
     missed the listener once in CI); (messages per topic once they are ``expected`` or 5 s
     passed, stderr lines)."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    out = subprocess.run([sys.executable, "-m", "microdubins_ros.cli", "replay", str(bag), *extra], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-m", "microdubins_ros.cli", "replay", str(bag), *extra],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     wait_until(lambda: live.got == expected, 5.0)   # the listener's thread takes the last messages
     return dict(live.got), out.stderr.splitlines()
