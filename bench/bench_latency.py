@@ -8,7 +8,10 @@ For each p the simulator and the planner run as their own processes (real time, 
 this process publishes a goal on /goal_pose and measures the wall time until the first
 MagneticField of the new plan arrives on /field.  Goals are random points 2-5 m from the
 robot, one every 100 ms (each preempts the previous plan); goals the planner rejects (out of
-reach for small p) produce no command and are counted separately.
+reach for small p) produce no command and are counted separately.  Also reported: the CPU
+the planner and simulator processes used while the goals ran (cores = CPU seconds / wall).
+``--executor events`` runs both nodes under rclpy's EventsExecutor (default: as inherited
+from ``$MICRODUBINS_EXECUTOR``, else SingleThreadedExecutor).
 """
 from __future__ import annotations
 
@@ -21,6 +24,9 @@ import time
 
 import numpy as np
 import yaml
+
+from bench_simulator import cpu_seconds
+from executor_option import add_executor_option, use_executor
 
 
 def run(p: int, goals: int, period: float) -> dict[str, float]:
@@ -47,6 +53,8 @@ def run(p: int, goals: int, period: float) -> dict[str, float]:
         if not client.wait_ready(30):
             raise RuntimeError("stack did not come up")
         time.sleep(1.0)
+        pids = {name: launcher.pids()[name] for name in ("planner", "simulator")}
+        cpu0, wall0 = {name: cpu_seconds(pid) for name, pid in pids.items()}, time.monotonic()
         rng = np.random.default_rng(p)
         lat, sent, rejected = [], [], 0
         for _ in range(goals):
@@ -66,6 +74,8 @@ def run(p: int, goals: int, period: float) -> dict[str, float]:
             left = deadline - time.perf_counter()
             if left > 0:
                 time.sleep(left)
+        wall = time.monotonic() - wall0
+        cores = {f"{name}_cpu": (cpu_seconds(pid) - cpu0[name]) / wall for name, pid in pids.items()}
         a, b = np.array(lat), np.array(sent)
         pm = np.array([float(d["planning_ms"]) for d in client.diagnostics
                        if d.get("state") == "executing" and "planning_ms" in d])
@@ -75,7 +85,7 @@ def run(p: int, goals: int, period: float) -> dict[str, float]:
         return {"p": p, "n": a.size, "rejected": rejected, "median_ms": float(np.median(a)),
                 "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max()),
                 "pub_median_ms": float(np.median(b)), "pub_p99_ms": float(np.percentile(b, 99)),
-                "pub_max_ms": float(b.max())}
+                "pub_max_ms": float(b.max()), **cores}
     finally:
         client.close()
         launcher.request_stop()
@@ -87,15 +97,19 @@ def main() -> int:
     parser.add_argument("--goals", type=int, default=300)
     parser.add_argument("--period", type=float, default=0.1, help="wall seconds between goals")
     parser.add_argument("--p", type=int, nargs="+", default=[1, 2, 3, 4])
+    add_executor_option(parser)
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    print(f"node executor: {use_executor(args.executor)}")
     print("latency from goal publish to: first /field command received by this process | published by"
           " the planner (DDS source timestamp)")
-    print(" p  goals  no-cmd  received: median  p99    max   | published: median  p99    max  [ms]")
+    print(" p  goals  no-cmd  received: median  p99    max   | published: median  p99    max  [ms]"
+          " | planner, simulator CPU [cores]")
     for p in args.p:
         r = run(p, args.goals, args.period)
         print(f"{r['p']:2d}  {r['n']:5d}  {r['rejected']:6d}  {r['median_ms']:16.2f} {r['p99_ms']:6.2f} {r['max_ms']:6.1f}"
-              f"   | {r['pub_median_ms']:17.2f} {r['pub_p99_ms']:6.2f} {r['pub_max_ms']:6.1f}")
+              f"   | {r['pub_median_ms']:17.2f} {r['pub_p99_ms']:6.2f} {r['pub_max_ms']:6.1f}"
+              f"  | {r['planner_cpu']:.3f}, {r['simulator_cpu']:.3f}")
     return 0
 
 

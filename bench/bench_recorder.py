@@ -1,8 +1,9 @@
 """Recorder benchmark (run by hand): sustained zero-drop throughput vs a bare mcap loop, and
-replay timing accuracy. Usage: ``python bench/bench_recorder.py [--quick]``.
+replay timing accuracy. Usage: ``python bench/bench_recorder.py [--quick] [--executor events]``.
 
 Each case publishes raw CDR at a fixed rate from a child process to the real recorder node
-(another child process) on loopback, then counts what the bag holds.
+(another child process) on loopback, then counts what the bag holds and how much CPU the
+recorder process used while the publisher ran.
 """
 from __future__ import annotations
 
@@ -14,13 +15,21 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(60 + os.getpid() % 40))
-ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+
+from bench_simulator import cpu_seconds  # noqa: E402
+from executor_option import add_executor_option, use_executor  # noqa: E402
+
+
+def child_env() -> dict[str, str]:
+    """Environment of the child processes, read when each starts (``--executor`` changes it)."""
+    return dict(os.environ, PYTHONPATH=str(ROOT))
 
 PUBLISHER = r'''
 import sys, time, rclpy
@@ -33,8 +42,12 @@ rclpy.init(); node = rclpy.create_node("bench_pub")
 pub = node.create_publisher(PoseArray, "/bench", QoSProfile(depth=1000,
       reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST))
 data = serialize_message(PoseArray(poses=[Pose() for _ in range(n_poses)]))
-while pub.get_subscription_count() == 0: time.sleep(0.01)
+waited = time.perf_counter() + 60
+while pub.get_subscription_count() == 0:
+    if time.perf_counter() > waited: sys.exit("no subscriber in 60 s")
+    time.sleep(0.01)
 time.sleep(0.5)
+print("go", flush=True)
 t0 = time.perf_counter()
 publish = pub.publish
 if burst <= 1:                      # steady: busy-wait each message's due time (one core)
@@ -56,29 +69,98 @@ time.sleep(0.3)
 
 
 QOS_DEPTH = 1000     # the recorder's default qos_depth; --qos-depth changes it
+STOP_TIMEOUT = 60.0  # seconds a recorder may take to stop after SIGINT before it is SIGKILLed
+HUNG = -1000         # Case.recorder_status of a recorder that had to be SIGKILLed
+PATCH_SINK = False   # --patch-sink: run the recorder through PATCHED_RECORDER
+
+#: rclpy's EventsExecutor (7.1.6) calls a subscription callback that takes (message, info)
+#: with ONE argument, the (message, info) tuple, where the Python executors pass two: the
+#: recorder then stops at its first message ("SystemError: null argument to internal
+#: routine").  This runs the recorder with its per-topic callback made to accept both forms
+#: (rclpy still sees the two-argument signature), the fix proposed in docs/benchmarks.md.
+PATCHED_RECORDER = r'''
+import inspect
+from microdubins_ros.nodes import recorder
+call = recorder._TopicSink.__call__
+def tolerant(self, data, info=None):
+    if info is None:
+        data, info = data
+    call(self, data, info)
+tolerant.__signature__ = inspect.signature(call)
+recorder._TopicSink.__call__ = tolerant
+recorder.main()
+'''
 
 
-def record_case(n_poses: int, rate: float, count: int,
-                burst: int = 1) -> tuple[int, int, float, int]:
-    """(published, recorded, publish seconds, message bytes) for one fixed-rate run."""
+@dataclass
+class Case:
+    """One fixed-rate recording run."""
+
+    published: int
+    recorded: int
+    seconds: float           # publishing time
+    size: int                # message bytes
+    recorder_cpu: float      # recorder CPU seconds from the first publish to 0.5 s after the last
+    recorder_status: int     # the recorder's exit status (0: clean stop; HUNG: killed)
+
+    @property
+    def rate(self) -> float:
+        return self.published / self.seconds
+
+
+def _cpu(pid: int) -> float:
+    try:
+        return cpu_seconds(pid)
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+def record_case(n_poses: int, rate: float, count: int, burst: int = 1) -> Case:
+    """Publish ``count`` messages at ``rate`` to a recorder process; what the bag holds."""
     from microdubins_ros.bag.reader import BagReader
+    node = ["-c", PATCHED_RECORDER] if PATCH_SINK else ["-m", "microdubins_ros.nodes.recorder"]
     with tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "b"
-        rec = subprocess.Popen([sys.executable, "-m", "microdubins_ros.nodes.recorder",
-                                "--ros-args", "-p", f"output:={bag}", "-p", "topics:=[/bench]",
-                                "-p", f"qos_depth:={QOS_DEPTH}"], env=ENV,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        bag, log = Path(tmp) / "b", Path(tmp) / "recorder.log"
+        with open(log, "wb") as logfile:
+            rec = subprocess.Popen([sys.executable, *node,
+                                    "--ros-args", "-p", f"output:={bag}", "-p", "topics:=[/bench]",
+                                    "-p", f"qos_depth:={QOS_DEPTH}"], env=child_env(),
+                                   stdout=logfile, stderr=subprocess.STDOUT)
         try:
-            out = subprocess.run([sys.executable, "-c", PUBLISHER, str(n_poses), str(rate),
-                                  str(count), str(burst)], env=ENV, capture_output=True, text=True,
-                                 timeout=300).stdout.split()
+            pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(n_poses), str(rate),
+                                    str(count), str(burst)], env=child_env(),
+                                   stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+            assert pub.stdout is not None
+            if pub.stdout.readline().strip() != "go":   # subscribed, about to publish
+                pub.wait()
+                raise RuntimeError("the publisher saw no recorder; recorder log:\n"
+                                   + log.read_text(errors="replace")[-2000:])
+            cpu0 = _cpu(rec.pid)
+            out = pub.communicate(timeout=300)[0].split()
             time.sleep(0.5)
+            cpu1 = _cpu(rec.pid)
         finally:
-            rec.send_signal(signal.SIGINT)
-            rec.wait(timeout=60)
-        with BagReader(bag) as reader:
-            recorded = reader.topics["/bench"].message_count if "/bench" in reader.topics else 0
-    return int(out[0]), recorded, float(out[1]), int(out[2])
+            status = stop_recorder(rec)
+        if status:
+            print(f"  recorder exit status {status}, its last log line: "
+                  f"{(log.read_text(errors='replace').strip().splitlines() or [''])[-1]}", flush=True)
+        recorded = 0
+        if status != HUNG:   # a SIGKILLed recorder leaves an unfinished file
+            with BagReader(bag) as reader:
+                recorded = reader.topics["/bench"].message_count if "/bench" in reader.topics else 0
+    return Case(int(out[0]), recorded, float(out[1]), int(out[2]), cpu1 - cpu0, status)
+
+
+def stop_recorder(rec: subprocess.Popen) -> int:
+    """SIGINT, then SIGKILL after STOP_TIMEOUT; the exit status, or HUNG if it was killed."""
+    rec.send_signal(signal.SIGINT)
+    try:
+        return rec.wait(timeout=STOP_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        rec.kill()
+        rec.wait()
+        print(f"  recorder did not stop within {STOP_TIMEOUT:g} s of SIGINT: SIGKILLed", flush=True)
+        return HUNG
 
 
 def writer_loop(size: int, count: int) -> float:
@@ -112,23 +194,29 @@ def bare_loop(size: int, count: int) -> float:
             return count / (time.perf_counter() - t0)
 
 
-def sweep(n_poses: int, rates: list[float], seconds: float,
-          burst_s: float = 0.0) -> tuple[float, int]:
-    """Highest rate with zero drops; prints each run. ``burst_s`` > 0: the publisher sends
-    rate * burst_s messages back to back every burst_s seconds and sleeps in between."""
-    best, size = 0.0, 0
+def sweep(n_poses: int, rates: list[float], seconds: float, burst_s: float = 0.0,
+          stop_at_loss: bool = True) -> tuple[float, int, list[Case]]:
+    """Highest rate with zero drops, the message size and every run; prints each run.
+    ``burst_s`` > 0: the publisher sends rate * burst_s messages back to back every burst_s
+    seconds and sleeps in between.  ``stop_at_loss``: no higher rate after a lossy one."""
+    best, size, cases = 0.0, 0, []
     for rate in rates:
         count = int(rate * seconds)
         burst = max(1, int(rate * burst_s))
-        pub, rec, elapsed, size = record_case(n_poses, rate, count, burst)
-        achieved = pub / elapsed
-        print(f"  poses={n_poses} target={rate:.0f}/s burst={burst} achieved={achieved:.0f}/s "
-              f"published={pub} recorded={rec} drops={pub - rec}", flush=True)
-        if rec == pub:
-            best = max(best, achieved)
-        else:
+        case = record_case(n_poses, rate, count, burst)
+        cases.append(case)
+        size = case.size
+        print(f"  poses={n_poses} target={rate:.0f}/s burst={burst} achieved={case.rate:.0f}/s "
+              f"published={case.published} recorded={case.recorded} "
+              f"drops={case.published - case.recorded} recorder CPU "
+              f"{case.recorder_cpu / case.seconds:.2f} cores"
+              + (f" (recorder exit status {case.recorder_status})" if case.recorder_status else ""),
+              flush=True)
+        if case.recorded == case.published:
+            best = max(best, case.rate)
+        elif stop_at_loss:
             break
-    return best, size
+    return best, size, cases
 
 
 def replay_bag(folder: Path, n: int, n_poses: int) -> list[float]:
@@ -170,7 +258,7 @@ def replay_timing(n: int, n_poses: int = 0, realtime: int = 0) -> list[float]:
                                  raw=True)
         proc = subprocess.Popen([sys.executable, "-m", "microdubins_ros.cli", "replay", str(bag),
                                  "--wait-for-subscribers", "--realtime-priority",
-                                  str(realtime)], env=ENV, stderr=subprocess.DEVNULL)
+                                  str(realtime)], env=child_env(), stderr=subprocess.DEVNULL)
         try:
             while proc.poll() is None or len(times) < n:
                 rclpy.spin_once(node, timeout_sec=0.01)
@@ -277,12 +365,19 @@ def main() -> None:
                         help="recorder qos_depth (default: the recorder's default, 1000)")
     parser.add_argument("--realtime-priority", type=int, default=0, metavar="P",
                         help="replay: also measure with the player under SCHED_FIFO P")
+    add_executor_option(parser)
+    parser.add_argument("--patch-sink", action="store_true",
+                        help="run the recorder with the callback fix EventsExecutor needs "
+                             "(PATCHED_RECORDER)")
     args = parser.parse_args()
     globals()["QOS_DEPTH"] = args.qos_depth
+    globals()["PATCH_SINK"] = args.patch_sink
+    print(f"recorder executor: {use_executor(args.executor)}"
+          + (" (patched sink)" if args.patch_sink else ""))
     secs = 2.0 if args.quick else 5.0
     if "small" in args.cases:
         print("small messages (PoseArray, 1 pose):")
-        small_rate, small_size = sweep(1, args.small_rates, secs, args.burst_ms / 1e3)
+        small_rate, small_size, _ = sweep(1, args.small_rates, secs, args.burst_ms / 1e3)
         bare_small = bare_loop(small_size, 100_000)
         ours = writer_loop(small_size, 100_000)
         print(f"  best zero-drop {small_rate:.0f} msg/s; bare mcap loop {bare_small:.0f} msg/s;"
@@ -290,7 +385,7 @@ def main() -> None:
               f"(ratio {ours / bare_small:.2f})")
     if "large" in args.cases:
         print("large messages (PoseArray, 18724 poses = ~1 MB):")
-        large_rate, large_size = sweep(18724, args.large_rates, secs)
+        large_rate, large_size, _ = sweep(18724, args.large_rates, secs)
         bare_large = bare_loop(large_size, 300)
         ours_large = writer_loop(large_size, 300)
         mb = large_size / 1e6

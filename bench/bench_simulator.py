@@ -4,17 +4,25 @@ Run by hand (figures go to docs/benchmarks.md, section "Stack"):
 
     ROS_DOMAIN_ID=31 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python bench/bench_simulator.py
 
+``--executor events`` runs the node under rclpy's EventsExecutor (default: as inherited from
+``$MICRODUBINS_EXECUTOR``, else SingleThreadedExecutor).
+
 Part 1 times, in this process, one simulator step for 1, 100 and 10,000 robots: the exact arc
 update (``SimCore.advance``), the PoseArray serialisation as numpy-built CDR bytes, and, for
 comparison, building a ``PoseArray`` of Python ``Pose`` objects and serializing it.  Part 2
 starts the simulator node as its own process (50 Hz, real time, field on) with a subscriber
-in this process, and reports the node's CPU time / wall time over the measurement window.
+in this process, and reports the node's CPU time / wall time over the measurement window and
+the tick timing, twice: inside the node (``TRACED_SIMULATOR`` times each tick callback: how
+many ran, their start-to-start intervals and their durations) and as received here (the
+intervals between consecutive /clock stamps, which the node takes from the monotonic clock
+at the start of each tick, so DDS delays do not enter them, but a lost sample does).
 """
 from __future__ import annotations
 
 import argparse
 import math
 import os
+import struct
 import subprocess
 import sys
 import tempfile
@@ -27,6 +35,7 @@ import yaml
 
 from microdubins_ros.core.cdr import encode_pose_array, quaternion_from_yaw
 from microdubins_ros.core.sim_core import SimCore
+from executor_option import add_executor_option, use_executor
 
 S = 1_000_000_000
 
@@ -82,13 +91,54 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+#: The simulator node with its tick callback timed from inside: monotonic ns at the entry and
+#: exit of every tick, written as JSON to $BENCH_TICK_TRACE when the node exits.
+TRACED_SIMULATOR = r'''
+import atexit, json, os, time
+from microdubins_ros.nodes import simulator
+trace, tick, now = [], simulator.Simulator._tick, time.monotonic_ns
+def traced(self):
+    start = now()
+    tick(self)
+    trace.append((start, now()))
+simulator.Simulator._tick = traced
+atexit.register(lambda: open(os.environ["BENCH_TICK_TRACE"], "w").write(json.dumps(trace)))
+raise SystemExit(simulator.main())
+'''
+
+
+def tick_stats(stamps_ns: list[int], rate: float, prefix: str = "tick") -> dict[str, float]:
+    """Intervals between consecutive tick stamps: median, p99, max [ms], share late (> 1.5
+    periods; for /clock stamps a sample lost on the way also counts)."""
+    gaps = np.diff(np.array(sorted(stamps_ns), dtype=np.int64)) / 1e6
+    if gaps.size == 0:
+        gaps = np.array([math.nan])
+    return {f"{prefix}_p50_ms": float(np.median(gaps)), f"{prefix}_p99_ms": float(np.percentile(gaps, 99)),
+            f"{prefix}_max_ms": float(gaps.max()), f"{prefix}_late_share": float(np.mean(gaps > 1.5e3 / rate))}
+
+
+def traced_ticks(path: Path, w0: float, w1: float, rate: float) -> dict[str, float]:
+    """In-node tick figures over the window [w0, w1] (monotonic s) from a TRACED_SIMULATOR trace."""
+    import json
+    try:
+        ticks = [(a, b) for a, b in json.loads(path.read_text()) if w0 * S <= a <= w1 * S]
+    except (OSError, ValueError):
+        ticks = []
+    took = np.array([(b - a) / 1e6 for a, b in ticks] or [math.nan])
+    return {"ticks_hz": len(ticks) / (w1 - w0), **tick_stats([a for a, _ in ticks], rate, "node_tick"),
+            "tick_duration_p50_ms": float(np.median(took)), "tick_duration_p99_ms": float(np.percentile(took, 99)),
+            "tick_duration_max_ms": float(took.max())}
+
+
 def node_cpu(n: int, rate: float, seconds: float) -> dict[str, float]:
-    """Run the simulator node with ``n`` robots; CPU/wall of the node and the received rate."""
+    """Run the simulator node with ``n`` robots; CPU/wall of the node, the received rate and
+    the tick timing."""
     import rclpy
     from geometry_msgs.msg import PoseArray
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import MagneticField
     from microdubins_ros.nodes import qos
 
@@ -101,8 +151,9 @@ def node_cpu(n: int, rate: float, seconds: float) -> dict[str, float]:
     tmp = tempfile.TemporaryDirectory()
     pfile = Path(tmp.name) / "params.yaml"
     pfile.write_text(yaml.safe_dump(params))
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = subprocess.Popen([sys.executable, "-m", "microdubins_ros.nodes.simulator", "--ros-args",
+    trace = Path(tmp.name) / "ticks.json"
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", BENCH_TICK_TRACE=str(trace))
+    proc = subprocess.Popen([sys.executable, "-c", TRACED_SIMULATOR, "--ros-args",
                              "--params-file", str(pfile)], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     ctx = Context()
@@ -112,8 +163,10 @@ def node_cpu(n: int, rate: float, seconds: float) -> dict[str, float]:
     node.create_subscription(PoseArray, "/robots/poses", lambda d: got.append((time.monotonic(), len(d))),
                              qos.STATE, raw=True)
     from rosgraph_msgs.msg import Clock
-    clocks = []
-    node.create_subscription(Clock, "/clock", lambda d: clocks.append(1), qos.CLOCK, raw=True)
+    clocks: list[int] = []  # stamps [ns]: CDR header (4 bytes), int32 sec, uint32 nanosec
+    clock_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)  # no overwrites
+    node.create_subscription(Clock, "/clock", lambda d: clocks.append(
+        (lambda sec, nsec: sec * S + nsec)(*struct.unpack_from("<iI", d, 4))), clock_qos, raw=True)
     field = node.create_publisher(MagneticField, "/field", qos.FIELD)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -121,6 +174,7 @@ def node_cpu(n: int, rate: float, seconds: float) -> dict[str, float]:
     th = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)],
                           daemon=True)
     th.start()
+    result: dict[str, float] | None = None
     try:
         deadline = time.monotonic() + 60
         while not got and time.monotonic() < deadline:
@@ -137,8 +191,9 @@ def node_cpu(n: int, rate: float, seconds: float) -> dict[str, float]:
         c0, w0, k0, q0 = cpu_seconds(proc.pid), time.monotonic(), len(got), len(clocks)
         time.sleep(seconds)
         c1, w1, k1, q1 = cpu_seconds(proc.pid), time.monotonic(), len(got), len(clocks)
-        return {"robots": n, "rate_hz": rate, "cpu_over_wall": (c1 - c0) / (w1 - w0),
-                "received_hz": (k1 - k0) / (w1 - w0), "clock_hz": (q1 - q0) / (w1 - w0), "message_bytes": got[-1][1]}
+        result = {"robots": n, "rate_hz": rate, "cpu_over_wall": (c1 - c0) / (w1 - w0),
+                  "received_hz": (k1 - k0) / (w1 - w0), "clock_hz": (q1 - q0) / (w1 - w0),
+                  "message_bytes": got[-1][1], **tick_stats(clocks[q0:q1], rate)}
     finally:
         stop.set()
         th.join(2)
@@ -151,7 +206,9 @@ def node_cpu(n: int, rate: float, seconds: float) -> dict[str, float]:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+        ticks = traced_ticks(trace, w0, w1, rate) if result is not None else {}
         tmp.cleanup()
+    return result | ticks
 
 
 def main() -> int:
@@ -160,8 +217,10 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="node measurement window")
     parser.add_argument("--skip-node", action="store_true")
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 100, 10_000], help="node runs")
+    add_executor_option(parser)
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    print(f"node executor: {use_executor(args.executor)}")
     print("robots  advance[ms]  encode CDR[ms]  Python PoseArray+serialize[ms]")
     for n in (1, 100, 10_000):
         c = step_costs(n, args.repeat)
@@ -172,6 +231,14 @@ def main() -> int:
             print(f"node: {r['robots']} robots at {r['rate_hz']:g} Hz: CPU/wall = {r['cpu_over_wall']:.3f} cores, "
                   f"poses received {r['received_hz']:.1f} Hz (/clock {r['clock_hz']:.1f} Hz), "
                   f"{r['message_bytes']} B per PoseArray")
+            print(f"  ticks run in the node {r['ticks_hz']:.1f} Hz: interval median {r['node_tick_p50_ms']:.2f} ms, "
+                  f"p99 {r['node_tick_p99_ms']:.2f} ms, max {r['node_tick_max_ms']:.1f} ms, "
+                  f"{100 * r['node_tick_late_share']:.1f} % > 1.5 periods; tick duration median "
+                  f"{r['tick_duration_p50_ms']:.2f} ms, p99 {r['tick_duration_p99_ms']:.2f} ms, "
+                  f"max {r['tick_duration_max_ms']:.1f} ms")
+            print(f"  /clock stamps received here: interval median {r['tick_p50_ms']:.2f} ms, "
+                  f"p99 {r['tick_p99_ms']:.2f} ms, max {r['tick_max_ms']:.1f} ms, "
+                  f"{100 * r['tick_late_share']:.1f} % > 1.5 periods")
     return 0
 
 
