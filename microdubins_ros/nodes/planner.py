@@ -357,8 +357,9 @@ def rclpy_ok(node: Node) -> bool:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the planner node until Ctrl-C or SIGTERM."""
-    return run_node(Planner, args)
+    """Run the planner node until Ctrl-C or SIGTERM, on the EventsExecutor: lower goal-to-command
+    latency (published p99 3.8-7.8 against 5.3-14.4 ms) at two thirds of the CPU (benchmarks.md)."""
+    return run_node(Planner, args, executor="events")
 
 
 if __name__ == "__main__":

@@ -28,7 +28,9 @@ from rclpy.signals import SignalHandlerOptions
 
 #: Set by the launcher in its children's environment: the launcher's process id.
 PARENT_ENV = "MICRODUBINS_PARENT_PID"
-#: Executor of the spin loop: "events" (rclpy.experimental.EventsExecutor) or "single".
+#: Executor of the spin loop: "events" (rclpy.experimental.EventsExecutor) or "single".  Each
+#: node's ``main`` picks the one measured best for it (docs/benchmarks.md, "Executors"); this
+#: environment variable overrides that choice for every node (for benchmarks).
 EXECUTOR_ENV = "MICRODUBINS_EXECUTOR"
 DEFAULT_EXECUTOR = "single"
 #: Set by the launcher: a folder that lives as long as the launcher (across respawns).
@@ -74,9 +76,9 @@ def watch_parent(stop: StopRequest, period: float = 0.2) -> None:
     threading.Thread(target=loop, name="parent-watch", daemon=True).start()
 
 
-def make_executor(kind: str | None = None) -> rclpy.executors.Executor:
-    """The spin loop's executor, chosen by ``kind`` or ``$MICRODUBINS_EXECUTOR``."""
-    kind = kind or os.environ.get(EXECUTOR_ENV, DEFAULT_EXECUTOR)
+def make_executor(kind: str = DEFAULT_EXECUTOR) -> rclpy.executors.Executor:
+    """The spin loop's executor: ``$MICRODUBINS_EXECUTOR`` if set, else ``kind``."""
+    kind = os.environ.get(EXECUTOR_ENV) or kind
     if kind == "events":
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
@@ -130,8 +132,9 @@ def _node_name(factory: Callable[..., Node]) -> str:
 
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
-             period: float = 0.1) -> int:
-    """Run the node ``factory()`` builds until SIGINT/SIGTERM or ROS shutdown; the exit status.
+             period: float = 0.1, executor: str = DEFAULT_EXECUTOR) -> int:
+    """Run the node ``factory()`` builds with ``executor`` ("single" or "events") until
+    SIGINT/SIGTERM or ROS shutdown; the exit status.
 
     The node's ``close()`` (if any) runs before it is destroyed, whatever happened.
     """
@@ -142,19 +145,19 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     node: Node | None = None
     try:
         try:
-            executor = make_executor()
+            spinner = make_executor(executor)
             node = factory()
         except (ValueError, ParameterException) as exc:  # bad configuration: one line, no traceback
             text = parameter_error(exc) if isinstance(exc, ParameterException) else str(exc)
             rclpy.logging.get_logger(_node_name(factory)).fatal(text)
             return CONFIG_ERROR
-        executor.add_node(node)
+        spinner.add_node(node)
         gc.freeze()  # start-up objects out of the cyclic collector: no 25-50 ms gen-2 pauses
         unique = UniqueName(node, 0.0 if os.environ.get(RESPAWN_ENV) else DUPLICATE_WINDOW)
         while not stop.requested and rclpy.ok() and unique.wait_before_spinning():
             pass
         while not stop.requested and rclpy.ok() and unique.ok():
-            executor.spin_once(timeout_sec=period)
+            spinner.spin_once(timeout_sec=period)
         return CONFIG_ERROR if unique.duplicate else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
