@@ -114,11 +114,13 @@ def graph() -> Iterator[Any]:
 
 
 def replay(bag: Path, live: LiveGraph, expected: dict[str, int], *extra: str) -> tuple[dict[str, int], list[str]]:
-    """Run ``microdubins replay BAG EXTRA`` to its end (with its default discovery wait: 1 s
-    missed the listener once in CI); (messages per topic once they are ``expected`` or 5 s
-    passed, stderr lines)."""
+    """Run ``microdubins replay BAG EXTRA`` to its end (with its default discovery wait, 1 s missed
+    the listener once in CI, and 0.5 s more before the first message: the first of three was lost
+    at times while the listener's side of a match settled; what is tested here is the guard);
+    (messages per topic once they are ``expected`` or 5 s passed, stderr lines)."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    out = subprocess.run([sys.executable, "-m", "microdubins_ros.cli", "replay", str(bag), *extra],
+    out = subprocess.run([sys.executable, "-m", "microdubins_ros.cli", "replay", str(bag), "--delay", "0.5",
+                          *extra],
                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     wait_until(lambda: live.got == expected, 5.0)   # the listener's thread takes the last messages
