@@ -7,7 +7,7 @@ Plays bags written by this stack and MCAP bags written by rosbag2 (a folder or a
 Matching: before the first message the player gives DDS discovery --discovery-wait seconds
 (default 3 s: on loopback Fast DDS sometimes needs up to ~2.5 s to discover a participant
 that started earlier), then waits until every subscriber that the ROS graph shows on a
-replayed topic has matched its publisher, plus 0.25 s for the subscriber's side to match
+replayed topic has matched its publisher, plus 0.5 s for the subscriber's side to match
 (at most --match-timeout s); so a subscriber that is already listening receives every
 message. --wait-for-subscribers [TOPIC ...] instead waits (up to --wait-timeout)
 until those topics (all if none named) have a matched subscriber, then starts at once.
@@ -37,7 +37,9 @@ from microdubins_ros.core.units import NS_PER_S
 from .tool_args import MAX_SECONDS, count, positive_float, seconds
 
 CLOCK_TOPIC = "/clock"
-SETTLE_S = 0.25
+#: After our side matched, the subscriber's side may still be matching (a message sent then is
+#: lost); 0.25 s lost the first message a few times in loaded test runs.
+SETTLE_S = 0.5
 READ_AHEAD_MESSAGES = 20_000      # read-ahead buffer bounds (whichever is reached first)
 READ_AHEAD_BYTES = 64 << 20
 #: Topics that command the robots (``/<name>/goal`` as well): skipped while a driver is live.
