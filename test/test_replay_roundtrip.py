@@ -85,7 +85,9 @@ def replay(listener: Listener, bag: Path, procs):
 
 
 def test_every_message_arrives_with_timing(listener: Listener, replay) -> None:
-    rc, err = replay()
+    # The listener starts with the player: --wait-for-subscribers waits for it to match (with the
+    # default 3 s discovery wait alone, 2 of 6 loaded CI runs lost the first poses).
+    rc, err = replay("--wait-for-subscribers", "/robots/poses", "/robots/status")
     assert rc == 0, err
     poses = listener.got.get("/robots/poses", [])
     assert_all_same([msg for _, msg in poses], [make_messages(i)["/robots/poses"] for i in range(N)],
