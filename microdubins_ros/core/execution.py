@@ -20,7 +20,7 @@ from .planning.result import finished
 from .planning import solve as plan_problem
 from .propagation import sample, schedule_field
 from .schedule import Schedule
-from .units import NS_PER_S
+from .units import NS_PER_S, to_ns
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ class PlanningError(Exception):
 
 def plan_commands(schedule: Schedule, t_start_ns: int, field_magnitude: float) -> list[tuple[int, float]]:
     """Timed field commands of a schedule [s] starting at ``t_start_ns``; the last turns the field off."""
-    return [(t_start_ns + int(round(t * NS_PER_S)), float(s) * field_magnitude)
+    return [(t_start_ns + to_ns(t), float(s) * field_magnitude)
             for t, s in schedule.field_changes()]
 
 

@@ -3,13 +3,13 @@
 Run: ``python -m microdubins_ros.nodes.recorder --ros-args --params-file config/recorder.yaml``.
 The file layer is :mod:`microdubins_ros.bag`; this node only discovers topics, subscribes
 with rosbag2's QoS rule, stamps messages and publishes ``~/status`` (DiagnosticArray).
-When the bag cannot be written any more (a full disk), the node stops as on SIGTERM, closes
-the bag with what is complete, logs one error line and exits with status 1.
+When the bag cannot be written any more (a full disk), the node stops (``exit_status`` 1),
+closes the bag with what is complete and logs one error line.
 """
 from __future__ import annotations
 
+import functools
 import importlib
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -314,17 +314,15 @@ class Recorder(Node):
             self.write_failed(exc)
 
     def write_failed(self, exc: Exception) -> None:
-        """Writing stopped (each failed message is counted as dropped): stop the node as SIGTERM
-        does; close() then finishes the bag and logs the one error line."""
+        """Writing stopped (each failed message is counted as dropped): the node stops; close()
+        then finishes the bag and logs the one error line."""
         if self.write_error is None:
             self.write_error = exc
-            if callable(signal.getsignal(signal.SIGTERM)):  # run_node's handler: a clean stop
-                signal.raise_signal(signal.SIGTERM)
 
     @property
-    def failed(self) -> bool:
-        """True once the bag could not be written (the exit status is then 1)."""
-        return self.write_error is not None
+    def exit_status(self) -> int | None:
+        """1 once the bag could not be written (run_node then stops the node), else None."""
+        return None if self.write_error is None else 1
 
     # ---- status and shutdown ------------------------------------------------------------
     def totals(self) -> tuple[int, int]:
@@ -372,13 +370,7 @@ class Recorder(Node):
 def run(args: Sequence[str] | None = None, parameter_overrides: Sequence[Parameter] = ()) -> int:
     """Run the recorder until SIGINT/SIGTERM, ROS shutdown or a failed write; the exit status
     (1 when the bag could not be written to the end, e.g. a full disk)."""
-    made: list[Recorder] = []
-
-    def recorder() -> Recorder:
-        made.append(Recorder(parameter_overrides))
-        return made[-1]
-    status = run_node(recorder, args)
-    return 1 if status == 0 and made and made[-1].failed else status
+    return run_node(functools.partial(Recorder, parameter_overrides), args)
 
 
 def main(args: Sequence[str] | None = None) -> None:

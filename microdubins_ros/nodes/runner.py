@@ -126,6 +126,12 @@ class UniqueName:
         return True
 
 
+def exit_status(node: Node) -> int | None:
+    """The status a node asks to exit with (its ``exit_status``, e.g. the recorder on a full
+    disk), or None while it wants to run."""
+    return getattr(node, "exit_status", None)
+
+
 def _node_name(factory: Callable[..., Node]) -> str:
     """Logger name for a node that failed to construct: its class name, lower case."""
     return getattr(getattr(factory, "func", factory), "__name__", "node").lower()
@@ -136,7 +142,8 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     """Run the node ``factory()`` builds with ``executor`` ("single" or "events") until
     SIGINT/SIGTERM or ROS shutdown; the exit status.
 
-    The node's ``close()`` (if any) runs before it is destroyed, whatever happened.
+    A node stops itself by setting ``exit_status``; its ``close()`` (if any) runs before it is
+    destroyed, whatever happened.
     """
     rclpy.init(args=list(args) if args is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
@@ -156,11 +163,12 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         unique = UniqueName(node, 0.0 if os.environ.get(RESPAWN_ENV) else DUPLICATE_WINDOW)
         while not stop.requested and rclpy.ok() and unique.wait_before_spinning():
             pass
-        while not stop.requested and rclpy.ok() and unique.ok():
+        while not stop.requested and rclpy.ok() and unique.ok() and exit_status(node) is None:
             spinner.spin_once(timeout_sec=period)
-        return CONFIG_ERROR if unique.duplicate else 0
+        if unique.duplicate:
+            return CONFIG_ERROR
     except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
+        pass
     finally:
         if node is not None:
             close = getattr(node, "close", None)
@@ -168,3 +176,4 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
+    return exit_status(node) or 0  # after close(): a bag that could not be finished counts too
