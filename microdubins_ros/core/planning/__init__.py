@@ -3,8 +3,9 @@
 ``registry.PLANNERS`` maps (problem kind, method) to a planner module; see docs/planners.md
 for how to add one.
 """
+from .limits import Limits
 from .problem import Options, Problem, check_p
 from .registry import PLANNERS, methods, planner_for, solve
 from .result import PlanResult
 
-__all__ = ["Options", "Problem", "PlanResult", "PLANNERS", "check_p", "methods", "planner_for", "solve"]
+__all__ = ["Limits", "Options", "Problem", "PlanResult", "PLANNERS", "check_p", "methods", "planner_for", "solve"]

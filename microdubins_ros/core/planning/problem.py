@@ -2,16 +2,19 @@
 
 A ``Problem`` is the same for every planner: ``starts`` (N, 3) in the paper's (x, y, α),
 per-robot radius R and q/m, the field magnitude |B|, and ``goals`` (N, 2) when each robot has a
-target point (None for a rendezvous).  ``Options`` holds the switch budget and solver settings.
+target point (None for a rendezvous; in a fleet problem a row of NaN marks a free robot, one
+without a target), and the ``Limits`` every schedule must respect.  ``Options`` holds the
+switch budget and solver settings.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
 from ..model import RobotParams, RobotState
+from .limits import Limits
 
 KINDS = ("goal", "rendezvous", "fleet")
 
@@ -62,6 +65,7 @@ class Problem:
     charge_to_mass: np.ndarray
     field_magnitude: float = 1.0
     goals: np.ndarray | None = None
+    limits: Limits = field(default_factory=Limits)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -87,13 +91,25 @@ class Problem:
             g = np.array(self.goals, dtype=float).reshape(-1, 2)
             if g.shape[0] != n:
                 raise ValueError(f"{n} robots but {g.shape[0]} goals")
-            if not np.all(np.isfinite(g)):
-                raise ValueError("goals must be finite")
+            free = np.all(np.isnan(g), axis=1)
+            if not np.all(np.isfinite(g[~free])) or (self.kind != "fleet" and np.any(free)):
+                raise ValueError("goals must be finite" + (" (or NaN, NaN for a free robot)" if self.kind == "fleet" else ""))
+            if np.all(free):
+                raise ValueError("at least one robot needs a target")
             object.__setattr__(self, "goals", g)
+        if not isinstance(self.limits, Limits):
+            raise ValueError(f"limits must be a Limits, got {type(self.limits).__name__}")
 
     @property
     def n(self) -> int:
         return int(self.starts.shape[0])
+
+    @property
+    def targeted(self) -> np.ndarray:
+        """(N,) bool: which robots have a target (all False without goals)."""
+        if self.goals is None:
+            return np.zeros(self.n, dtype=bool)
+        return ~np.isnan(self.goals[:, 0])
 
     @property
     def omega(self) -> np.ndarray:
@@ -108,8 +124,9 @@ class Problem:
 
     @classmethod
     def of_robots(cls, kind: str, starts: Sequence[RobotState], robots: Sequence[RobotParams],
-                  field_magnitude: float = 1.0, goals: np.ndarray | None = None) -> "Problem":
+                  field_magnitude: float = 1.0, goals: np.ndarray | None = None,
+                  limits: Limits | None = None) -> "Problem":
         """From model objects (one RobotParams per start)."""
         return cls(kind, np.array([[s.x, s.y, s.alpha] for s in starts]),
                    np.array([r.radius for r in robots]), np.array([r.charge_to_mass for r in robots]),
-                   field_magnitude, goals)
+                   field_magnitude, goals, limits or Limits())

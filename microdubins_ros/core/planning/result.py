@@ -108,10 +108,11 @@ class PlanResult:
 
 
 def end_residual(problem: Problem, final_states: np.ndarray) -> float:
-    """Distance to the goal(s), or the largest distance to the first robot for a meeting [m]."""
+    """Largest distance to a target (free robots have none), or to the first robot for a meeting [m]."""
     end = final_states[:, :2]
     if problem.goals is not None:
-        return float(np.max(np.hypot(*(end - problem.goals).T)))
+        t = problem.targeted
+        return float(np.max(np.hypot(*(end[t] - problem.goals[t]).T)))
     return float(np.max(np.hypot(*(end - end[0]).T)))
 
 
