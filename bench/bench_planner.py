@@ -25,6 +25,8 @@ from microdubins_ros.core.rendezvous import common_displacement, plan_rendezvous
 from microdubins_ros.core.time_scaling import (TWO_PI, meeting_constraint, multistart, random_seeds,
                                           single_robot_constraint)
 
+from bench_common import ipopt_options, sym_arc, write_section
+
 TOL = 1e-6
 
 
@@ -102,11 +104,7 @@ class CasadiPeer:
 
         def end(x, y, a):
             for i in range(2 * p):
-                s = 1.0 if i % 2 == 0 else -1.0
-                da = s * th[i]
-                chord = 2.0 * ca.sin(0.5 * th[i])
-                mid = a + 0.5 * da
-                x, y, a = x + chord * ca.sin(mid), y - chord * ca.cos(mid), a + da
+                x, y, a = sym_arc(ca, x, y, a, 1.0, th[i], 1.0 if i % 2 == 0 else -1.0)
             return ca.vertcat(x, y)
 
         if kind == "single":
@@ -114,14 +112,10 @@ class CasadiPeer:
         else:
             g = end(par[0], par[1], par[2]) - end(par[3], par[4], par[5])
         nlp = {"x": th, "p": par, "f": ca.sum1(th), "g": g}
-        # bound_relax_factor 0: by default IPOPT relaxes θ ≥ 0 to θ ≥ −1e-8, so every optimum
-        # with a zero-length arc (most of them) came back with θ ≈ −1e-8 and failed the θ ≥ −1e-9
-        # check below.  tol 1e-8 is IPOPT's default (T only has to match within 1e-6; the
-        # residual is checked on the point); multipliers are not needed.
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.bound_relax_factor": 0.0, "ipopt.tol": 1e-8, "ipopt.max_iter": 200,
-                "calc_lam_p": False, "calc_lam_x": False}
-        self.solvers[key] = ca.nlpsol("s", "ipopt", nlp, opts)
+        # bench_common.IPOPT_OPTIONS: bound_relax_factor 0 (else θ ≈ −1e-8 fails the θ ≥ −1e-9
+        # check below), tol 1e-8 (T only has to match within 1e-6; the residual is checked on
+        # the point), max_iter 200, no multipliers.
+        self.solvers[key] = ca.nlpsol("s", "ipopt", nlp, ipopt_options())
         return self.solvers[key]
 
     @staticmethod
@@ -237,7 +231,7 @@ def main() -> None:
               f"Python {platform.python_version()}, 2 cores; wall time {time.time() - t0:.0f} s.\n")
     print(header + text)
     if args.write:
-        write_section(args.write, header + text + NOTES)
+        write_section(args.write, header + text + NOTES, BEGIN, END)
 
 
 NOTES = """
@@ -257,21 +251,6 @@ Our closed form is global by construction (see
 
 BEGIN, END = "<!-- planner:begin -->", "<!-- planner:end -->"
 
-
-def write_section(path: str, body: str) -> None:
-    """Replace this benchmark's section of the Markdown file (other sections are kept)."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            old = f.read()
-    except FileNotFoundError:
-        old = "# Benchmarks\n\nRun by hand, on this project's 2-core machine; not part of the tests.\n"
-    block = f"{BEGIN}\n{body}\n{END}"
-    if BEGIN in old and END in old:
-        new = old[:old.index(BEGIN)] + block + old[old.index(END) + len(END):]
-    else:
-        new = old.rstrip("\n") + "\n\n" + block + "\n"
-    with open(path, "w", encoding="utf-8") as f:
-        f.write(new)
 
 if __name__ == "__main__":
     main()
