@@ -2,13 +2,17 @@
 
 Uses the bundled config (start (0, 0), α = 0, R = 1 m, q/m = 1 C/kg, |B| = 1 T, p = 3, goal
 (4, 4)) unless --config names another; the config's ``launch.demo`` block sets the goal, the
-robot and the timeout.  The recorder node records every topic of the run to a bag folder
-(``OUTPUT_DIR/demo_<date-time>/``) and the plot of that bag is written beside it (``….png``).
+robot and the timeout, or a fleet goal (``fleet: [[x, y], ...]``, one target per robot the
+planner's ``fleet_robots`` addresses), which sends every robot to its own target and prints
+every robot's final error (e.g. --config config/fleet3.yaml).  The recorder node records
+every topic of the run to a bag folder (``OUTPUT_DIR/demo_<date-time>/``) and the plot of that
+bag is written beside it (``….png``).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import threading
@@ -75,7 +79,7 @@ def recorded_counts(status: Any) -> dict[str, int]:
             if kv.key.startswith("/") and " written" in kv.value}
 
 
-def wait_recording(client: Any, robot: str | None, timeout: float) -> None:
+def wait_recording(client: Any, goal_pub: Any, timeout: float) -> None:
     """Block until the recorder records the run: its status lists the stack's topics and the
     goal topic, it has written messages from the simulator and the planner (``FLOWING``), and
     the goal publisher matches it (besides the planner).
@@ -87,7 +91,6 @@ def wait_recording(client: Any, robot: str | None, timeout: float) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    goal_pub = client.goal_publisher(robot)
     topics = [*MUST_RECORD, goal_pub.topic_name]
     counts: dict[str, int] = {}
     client.node.create_subscription(   # kept: destroying it under the spinning client is unsafe
@@ -105,13 +108,95 @@ def wait_recording(client: Any, robot: str | None, timeout: float) -> None:
         time.sleep(0.02)
 
 
+def _point(value: Any) -> bool:
+    """True for [x, y] (two numbers)."""
+    return isinstance(value, list) and len(value) == 2 and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+
+
 def demo_settings(config: LaunchConfig) -> tuple[tuple[float, float], str | None, float]:
     """(goal, robot, timeout) from the config's ``launch.demo`` block."""
     demo = config.extra.get("demo", {}) or {}
     goal = demo.get("goal", [4.0, 4.0])
-    if not (isinstance(goal, list) and len(goal) == 2 and all(isinstance(v, (int, float)) for v in goal)):
+    if not _point(goal):
         raise ValueError("launch.demo.goal must be [x, y]")
     return (float(goal[0]), float(goal[1])), demo.get("robot"), float(demo.get("timeout", 60.0))
+
+
+def fleet_settings(config: LaunchConfig) -> list[tuple[float, float]] | None:
+    """The fleet goal of the ``launch.demo`` block (``fleet: [[x, y], ...]``), or None."""
+    targets = (config.extra.get("demo", {}) or {}).get("fleet")
+    if targets is None:
+        return None
+    if not (isinstance(targets, list) and targets and all(_point(t) for t in targets)):
+        raise ValueError("launch.demo.fleet must be [[x, y], ...], one target per robot")
+    return [(float(x), float(y)) for x, y in targets]
+
+
+def goal_demo(client: Any, config: LaunchConfig, deadline: float) -> dict[str, Any]:
+    """Send the demo goal to the running stack, wait for the verdict; the summary dict."""
+    goal, robot, _ = demo_settings(config)
+    summary: dict[str, Any] = {"goal": list(goal), "robot": robot, "config": config.source}
+    gid = client.send_goal(goal[0], goal[1], robot if robot else None)
+    verdict = _verdict(client, gid, deadline)
+    poses = _poses_at_end(client, verdict)
+    names_robot = verdict.get("robot", "")
+    names = config.node_params("simulator").get("robot_names", ["robot1"])
+    k = names.index(names_robot) if names_robot in names else 0
+    err = float("nan")
+    if poses is not None:
+        import numpy as np
+        err = float(np.hypot(*(poses.xy[k] - np.asarray(goal))))
+        summary["final_position"] = [float(v) for v in poses.xy[k]]
+    return summary | {"state": verdict.get("state"), "robot": names_robot,
+                      "T": float(verdict.get("T", "nan")), "final_error": err,
+                      "dubins_bound": float(verdict.get("dubins_bound", "nan")),
+                      "gap": float(verdict.get("gap", "nan")), "p": int(float(verdict.get("p", "0"))),
+                      "planner_final_error": float(verdict.get("final_error", "nan")),
+                      "arrival_time": float(verdict.get("arrival_time", "nan")),
+                      "reason": verdict.get("reason", "")}
+
+
+def fleet_demo(client: Any, config: LaunchConfig, deadline: float) -> dict[str, Any]:
+    """Send the demo's fleet goal to the running stack, wait for the verdict; the summary dict
+    with every addressed robot's final position and error [m] (measured from /robots/poses)."""
+    import numpy as np
+    targets = fleet_settings(config)
+    gid = client.send_fleet_goal(targets)
+    verdict = _verdict(client, gid, deadline)
+    poses = _poses_at_end(client, verdict)
+    names = config.node_params("simulator").get("robot_names", ["robot1"])
+    robots = [r for r in verdict.get("robot", "").split(",") if r]
+    summary: dict[str, Any] = {"kind": "fleet", "config": config.source, "goal_id": gid, "robots": robots,
+                               "targets": [list(t) for t in targets]}
+    if poses is not None and len(robots) == len(targets) and all(r in names for r in robots):
+        xy = poses.xy[[names.index(r) for r in robots]]
+        summary["final_positions"] = xy.tolist()
+        summary["final_errors"] = np.hypot(*(xy - np.asarray(targets)).T).tolist()
+    errors = summary.get("final_errors", [float("nan")])
+    return summary | {"state": verdict.get("state"), "T": float(verdict.get("T", "nan")),
+                      "final_error": float(max(errors)),
+                      "lower_bound": float(verdict.get("lower_bound", "nan")),
+                      "gap": float(verdict.get("gap", "nan")),
+                      "switches": int(verdict.get("switches", "0")),
+                      "planner_final_error": float(verdict.get("final_error", "nan")),
+                      "arrival_time": float(verdict.get("arrival_time", "nan")),
+                      "reason": verdict.get("reason", "")}
+
+
+def _verdict(client: Any, goal_id: str, deadline: float) -> dict[str, str]:
+    """The planner's verdict on ``goal_id`` by the ``deadline`` (monotonic s); RuntimeError if none."""
+    verdict = client.verdict(goal_id, max(1.0, deadline - time.monotonic()))
+    if verdict is None:
+        raise RuntimeError("no verdict within the demo's timeout")
+    return verdict
+
+
+def _poses_at_end(client: Any, verdict: dict[str, str]) -> Any:
+    """The robots' poses once the simulator is past the plan's end (``t_end`` of the verdict)."""
+    t_end = to_ns(float(verdict.get("t_end", "0")))
+    client.wait_for(lambda: client.poses is not None and client.poses.stamp_ns >= t_end, 5.0)
+    return client.poses
 
 
 def run_demo(config: LaunchConfig, timeout: float | None = None, log: Any = None,
@@ -123,43 +208,22 @@ def run_demo(config: LaunchConfig, timeout: float | None = None, log: Any = None
     """
     ros_env()
     from ..nodes.client import StackClient
-    goal, robot, default_timeout = demo_settings(config)
+    _, _, default_timeout = demo_settings(config)
+    fleet = fleet_settings(config) is not None
     timeout = timeout or default_timeout
     launcher = Launcher(config, out=log if log is not None else sys.stderr)
     wall0 = time.monotonic()
     launcher.start()
     supervisor = threading.Thread(target=launcher.run, daemon=True)
     supervisor.start()
-    summary: dict[str, Any] = {"goal": list(goal), "robot": robot, "config": config.source}
     client = StackClient("microdubins_demo")
     try:
         if not client.wait_ready(timeout):
             raise RuntimeError("the stack did not come up (no poses or no planner)")
         if on_ready is not None:
             on_ready(client, launcher)
-        gid = client.send_goal(goal[0], goal[1], robot if robot else None)
-        verdict = client.verdict(gid, max(1.0, timeout - (time.monotonic() - wall0)))
-        if verdict is None:
-            raise RuntimeError(f"no verdict within {timeout:g} s")
-        t_end = to_ns(float(verdict.get("t_end", "0")))
-        client.wait_for(lambda: client.poses is not None and client.poses.stamp_ns >= t_end, 5.0)
-        poses = client.poses
-        names_robot = verdict.get("robot", "")
-        names = config.node_params("simulator").get("robot_names", ["robot1"])
-        k = names.index(names_robot) if names_robot in names else 0
-        err = float("nan")
-        if poses is not None:
-            import numpy as np
-            err = float(np.hypot(*(poses.xy[k] - np.asarray(goal))))
-            summary["final_position"] = [float(v) for v in poses.xy[k]]
-        summary |= {"state": verdict.get("state"), "robot": names_robot,
-                    "T": float(verdict.get("T", "nan")), "final_error": err,
-                    "dubins_bound": float(verdict.get("dubins_bound", "nan")),
-                    "gap": float(verdict.get("gap", "nan")), "p": int(float(verdict.get("p", "0"))),
-                    "planner_final_error": float(verdict.get("final_error", "nan")),
-                    "arrival_time": float(verdict.get("arrival_time", "nan")),
-                    "reason": verdict.get("reason", ""), "wall_time": time.monotonic() - wall0}
-        return summary
+        summary = (fleet_demo if fleet else goal_demo)(client, config, wall0 + timeout)
+        return summary | {"wall_time": time.monotonic() - wall0}
     finally:
         client.close()
         launcher.request_stop()
@@ -173,13 +237,45 @@ def run_recorded_demo(config: LaunchConfig, output_dir: Path, timeout: float | N
     bag = new_bag_path(output_dir)
     config = with_recorder(config, bag)
     _, robot, default_timeout = demo_settings(config)
-    summary = run_demo(config, timeout, log,
-                       on_ready=lambda client, _: wait_recording(client, robot, timeout or default_timeout))
+    fleet = fleet_settings(config) is not None
+
+    def record(client: Any, _: Launcher) -> None:
+        goal_pub = client.fleet_goal_publisher() if fleet else client.goal_publisher(robot)
+        wait_recording(client, goal_pub, timeout or default_timeout)
+    summary = run_demo(config, timeout, log, on_ready=record)
     if not (bag / "metadata.yaml").is_file():
         raise RuntimeError(f"the recorder left no finished bag in {bag}")
     plot = bag.with_suffix(".png")
-    plot_bag(bag, plot, f"microdubins demo: goal ({summary['goal'][0]:g}, {summary['goal'][1]:g})")
+    plot_bag(bag, plot, f"microdubins demo: {_goal_text(summary)}")
     return summary | {"bag": str(bag), "plot": str(plot)}
+
+
+def _goal_text(summary: dict[str, Any]) -> str:
+    """"goal (x, y)" or "fleet goal (x1, y1) (x2, y2) ..." of a summary."""
+    if summary.get("kind") == "fleet":
+        return "fleet goal " + " ".join(f"({x:g}, {y:g})" for x, y in summary["targets"])
+    return f"goal ({summary['goal'][0]:g}, {summary['goal'][1]:g})"
+
+
+def summary_lines(summary: dict[str, Any]) -> list[str]:
+    """The demo's printed summary: the verdict, T with its bound and gap, and the final error(s)."""
+    if summary.get("kind") != "fleet":
+        lines = [f"state {summary['state']}: T = {summary['T']:.6f} s (Dubins bound "
+                 f"{summary['dubins_bound']:.6f} s, gap {100 * summary['gap']:.2f} %, p = {summary['p']}), "
+                 f"final error {summary['final_error']:.3e} m at goal ({summary['goal'][0]:g}, {summary['goal'][1]:g})"]
+    else:
+        bound = (f"certified bound {summary['lower_bound']:.6f} s, gap {100 * summary['gap']:.2f} %"
+                 if math.isfinite(summary["lower_bound"]) else "no bound certified within the time limit")
+        lines = [f"state {summary['state']}: T = {summary['T']:.6f} s ({bound}), {summary['switches']} switches"]
+        errors = summary.get("final_errors", [math.nan] * len(summary["targets"]))
+        names = summary["robots"] if len(summary["robots"]) == len(errors) else ["?"] * len(errors)
+        lines += [f"{name}: final error {err:.3e} m at target ({x:g}, {y:g})"
+                  for name, err, (x, y) in zip(names, errors, summary["targets"])]
+    if summary.get("reason"):
+        lines.append(f"reason: {summary['reason']}")
+    if "bag" in summary:
+        lines += [f"bag:  {summary['bag']}", f"plot: {summary['plot']}"]
+    return lines
 
 
 def prepare_output_dir(path: Path) -> Path:
@@ -203,16 +299,11 @@ def run(args: argparse.Namespace) -> int:
             summary = run_demo(config, args.timeout, log)
         else:
             summary = run_recorded_demo(config, output_dir, args.timeout, log)
-    except (RuntimeError, OSError) as exc:
+    except (RuntimeError, OSError, LookupError) as exc:
         print(f"microdubins demo: {exc}", file=sys.stderr)
         return 1
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"state {summary['state']}: T = {summary['T']:.6f} s (Dubins bound "
-              f"{summary['dubins_bound']:.6f} s, gap {100 * summary['gap']:.2f} %, p = {summary['p']}), "
-              f"final error {summary['final_error']:.3e} m at goal ({summary['goal'][0]:g}, {summary['goal'][1]:g})")
-        if "bag" in summary:
-            print(f"bag:  {summary['bag']}")
-            print(f"plot: {summary['plot']}")
+        print("\n".join(summary_lines(summary)))
     return 0 if summary["state"] == "arrived" else 1

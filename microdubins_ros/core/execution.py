@@ -1,8 +1,9 @@
 """The planner node's ROS-free logic: requests, plans on the sim clock, and arrival checks.
 
-A ``Request`` (a goal for one robot, or a rendezvous of several) is turned into an
-``ActivePlan``: the core planner's schedule placed on the sim clock at ``t_start``, planned from
-the states predicted at ``t_start``, as a list of timed field commands ending with field off.
+A ``Request`` (a goal for one robot, a rendezvous of several, or a fleet goal: each addressed
+robot to its own target, the others free) is turned into an ``ActivePlan``: the core planner's
+schedule placed on the sim clock at ``t_start``, planned from the states predicted at
+``t_start``, as a list of timed field commands ending with field off.
 """
 from __future__ import annotations
 
@@ -25,13 +26,15 @@ from .units import NS_PER_S, to_ns
 
 @dataclass(frozen=True)
 class Request:
-    """What to plan: a goal (x, y) for ``robots[0]``, or a rendezvous of ``robots`` (goal None)."""
+    """What to plan: a goal (x, y) for ``robots[0]``, a rendezvous of ``robots`` (goal None), or a
+    fleet goal: ``targets[k]`` for ``robots[k]``, every other robot free (goal None)."""
 
-    kind: str  # "goal" | "rendezvous"
+    kind: str  # "goal" | "rendezvous" | "fleet"
     robots: tuple[int, ...]
     goal: tuple[float, float] | None
     goal_id: str
     replans: int = 0
+    targets: tuple[tuple[float, float], ...] | None = None  # fleet: one (x, y) [m] per robot of ``robots``
 
 
 @dataclass
@@ -53,9 +56,11 @@ class ActivePlan:
         return self.commands[-1][0]
 
     @property
-    def target(self) -> tuple[float, float]:
-        """The goal, or the planned meeting point."""
-        return self.request.goal if self.request.goal is not None else self.result.meeting_point
+    def targets(self) -> list[tuple[float, float]]:
+        """Where the plan takes its robots: the goal, the planned meeting point, or the fleet targets."""
+        if self.request.targets is not None:
+            return list(self.request.targets)
+        return [self.request.goal if self.request.goal is not None else self.result.meeting_point]
 
 
 class PlanningError(Exception):
@@ -68,19 +73,37 @@ def plan_commands(schedule: Schedule, t_start_ns: int, field_magnitude: float) -
             for t, s in schedule.field_changes()]
 
 
+def fleet_goal_error(targets: np.ndarray, names: Sequence[str]) -> str | None:
+    """Why a fleet goal (M, 2) [m] for the robots ``names`` is unusable, or None: one finite
+    target per robot."""
+    targets = np.asarray(targets, dtype=float).reshape(-1, 2)
+    if targets.shape[0] != len(names):
+        return (f"fleet goal has {targets.shape[0]} poses for {len(names)} robots "
+                f"({', '.join(names)}): give one pose per robot, in that order")
+    bad = [n for n, row in zip(names, targets) if not np.all(np.isfinite(row))]
+    return f"fleet goal target of {', '.join(bad)} is not finite" if bad else None
+
+
 def problem_for(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
                 field_magnitude: float) -> Problem:
-    """The core planner's ``Problem`` for ``request``: its robots' rows of the fleet arrays."""
+    """The core planner's ``Problem`` for ``request``: its robots' rows of the fleet arrays (a
+    fleet goal: every robot, a row of NaN for each free one)."""
+    if request.kind == "fleet":
+        goals = np.full((starts.shape[0], 2), np.nan)
+        goals[list(request.robots)] = np.asarray(request.targets, dtype=float).reshape(-1, 2)
+        return Problem("fleet", starts, radius, charge_to_mass, field_magnitude, goals)
     idx = list(request.robots)
     goals = None if request.goal is None else np.array([request.goal], dtype=float)
     return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goals)
 
 
 def solve(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
-          p: int | str, field_magnitude: float) -> PlanResult:
-    """Plan ``request`` from ``starts`` (N, 3) through the planner registry; PlanningError if unusable."""
+          p: int | str, field_magnitude: float, time_limit: float = 2.0) -> PlanResult:
+    """Plan ``request`` from ``starts`` (N, 3) through the planner registry (``time_limit`` [s wall]
+    bounds a fleet plan and its certificate); PlanningError if unusable."""
     try:
-        res = plan_problem(problem_for(request, starts, radius, charge_to_mass, field_magnitude), p=p)
+        res = plan_problem(problem_for(request, starts, radius, charge_to_mass, field_magnitude), p=p,
+                           time_limit=time_limit)
     except ValueError as exc:
         raise PlanningError(str(exc)) from None
     if not res.success:
@@ -90,9 +113,20 @@ def solve(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_ma
     return res
 
 
+def target_errors(request: Request, positions: np.ndarray) -> np.ndarray:
+    """Each addressed robot's distance to its target [m] (a goal or a fleet goal), in ``robots`` order."""
+    pts = np.asarray(positions, dtype=float)[list(request.robots)]
+    targets = np.asarray(request.targets if request.targets is not None else [request.goal], dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.hypot(pts[:, 0] - targets[:, 0], pts[:, 1] - targets[:, 1])
+
+
 def request_error(request: Request, positions: np.ndarray) -> float:
-    """Distance of the robot to its goal, or the largest distance between meeting robots [m]."""
+    """Distance of the robot to its goal, the largest distance of a fleet robot to its target, or
+    the largest distance between meeting robots [m]."""
     pts = positions[list(request.robots)]
+    if request.kind == "fleet":
+        return float(target_errors(request, positions).max())
     if request.kind == "goal":  # Python floats: a goal near 1.8e308 gives inf, not an overflow warning
         return math.hypot(float(pts[0, 0]) - request.goal[0], float(pts[0, 1]) - request.goal[1])
     d = pts[:, None, :] - pts[None, :, :]

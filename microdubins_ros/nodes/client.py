@@ -8,12 +8,12 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
+from geometry_msgs.msg import Pose, PointStamped, PoseArray, PoseStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -25,6 +25,10 @@ from ..core.goal_record import TERMINAL_STATES
 from . import qos
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from .messages import stamp_ns, to_stamp
+
+
+#: The planner's fleet-goal topic: one target per robot.
+FLEET_GOAL_TOPIC = "/robots/goals"
 
 
 def spin_in_background(executor: SingleThreadedExecutor, context: Context, period: float = 0.05) -> threading.Thread:
@@ -69,6 +73,7 @@ class StackClient:
         n.create_subscription(MagneticField, "/field/applied", self._on_applied, qos.EVENTS)
         self.goal_pub = n.create_publisher(PoseStamped, "/goal_pose", qos.GOAL)
         self.point_pub = n.create_publisher(PointStamped, "/clicked_point", qos.GOAL)
+        self._fleet_pub = None
         self._robot_pubs: dict[str, object] = {}
         self._clients: dict[tuple[str, type], object] = {}
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -161,6 +166,36 @@ class StackClient:
                 time.sleep(0.02)
         return self._robot_pubs[robot]
 
+    def fleet_goal_publisher(self):
+        """The publisher of fleet goals on ``/robots/goals``, created on first use (then waits up to
+        5 s for a subscriber to match)."""
+        if self._fleet_pub is None:
+            self._fleet_pub = self.node.create_publisher(PoseArray, FLEET_GOAL_TOPIC, qos.GOAL)
+            deadline = time.monotonic() + 5.0
+            while self._fleet_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+                time.sleep(0.02)
+        return self._fleet_pub
+
+    def send_fleet_goal(self, targets: Sequence[tuple[float, float]], frame_id: str = "map") -> str:
+        """Publish a fleet goal (a PoseArray on /robots/goals, one target per addressed robot, in
+        the planner's ``fleet_robots`` order); its goal_id.
+
+        Raises LookupError if no planner subscribes to /robots/goals within 5 s.
+        """
+        pub = self.fleet_goal_publisher()
+        if pub.get_subscription_count() == 0:
+            raise LookupError(f"nobody subscribes to {FLEET_GOAL_TOPIC}: no planner running?")
+        msg = PoseArray()
+        for x, y in targets:
+            pose = Pose()
+            pose.position.x, pose.position.y = float(x), float(y)
+            pose.orientation.w = 1.0
+            msg.poses.append(pose)
+        to_stamp(self._stamp(), msg.header.stamp)
+        msg.header.frame_id = frame_id
+        pub.publish(msg)
+        return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+
     def node_subscribes(self, node_name: str, topics: list[str]) -> bool:
         """True when the graph shows ``node_name`` subscribed to every topic of ``topics``."""
         return all(any(info.node_name == node_name
@@ -233,4 +268,4 @@ class StackClient:
         self.close()
 
 
-__all__ = ["StackClient", "Poses", "SetBool", "Trigger", "spin_in_background"]
+__all__ = ["FLEET_GOAL_TOPIC", "StackClient", "Poses", "SetBool", "Trigger", "spin_in_background"]

@@ -1,9 +1,10 @@
 """Planner node: turns goals into timed /field commands, executes them and reports on /diagnostics.
 
 Goals come from /goal_pose (RViz/Foxglove "2D Goal Pose"), /clicked_point ("Publish Point") and
-/<name>/goal; /rendezvous makes the configured robots meet; /cancel turns the field off.  Each
-plan starts at now + ``command_lead_time`` from the state predicted at that instant under the
-field already commanded; all its commands are published at once with their future stamps.
+/<name>/goal; fleet goals (each robot to its own target) from /robots/goals; /rendezvous makes
+the configured robots meet; /cancel turns the field off.  Each plan starts at now +
+``command_lead_time`` from the state predicted at that instant under the field already
+commanded; all its commands are published at once with their future stamps.
 Planning runs on a worker thread fed by a latest-wins slot, so callbacks never block and goal
 floods coalesce.  Interface reference: docs/ros-interface.md.
 """
@@ -13,7 +14,8 @@ import math
 import os
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -26,7 +28,8 @@ from std_srvs.srv import Trigger
 
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from ..core.execution import (ActivePlan, LatestSlot, PlannerState, PlanningError, Request, already_there,
-                              final_error, plan_commands, predicted_paths, solve)
+                              final_error, fleet_goal_error, plan_commands, predicted_paths, solve,
+                              target_errors)
 from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
 from ..core.model import alpha_from_yaw
@@ -47,6 +50,10 @@ class PlannerParameters(FleetParameters):
                                      lo=0.0, hi=1e3)
     active_robot: str = param("", "Robot steered by /goal_pose and /clicked_point ('' = first).")
     rendezvous_robots: list[str] = param([""], "Robots /rendezvous makes meet (empty or [''] = all).")
+    fleet_robots: list[str] = param([""], "Robots a /robots/goals PoseArray addresses, in its pose order "
+                                          "(empty or [''] = all); the others are free.")
+    fleet_time_limit: float = param(2.0, "Wall time for planning a fleet goal and certifying its bound [s].",
+                                    lo=0.1, hi=3600.0)
     goal_topic: str = param("/goal_pose", "PoseStamped goal topic (RViz 2D Goal Pose).")
     frame_id: str = param("map", "Fixed frame of goals and paths.")
     closed_loop: bool = param(True, "Replan from measured states on deviation.")
@@ -55,7 +62,8 @@ class PlannerParameters(FleetParameters):
     replan_min_remaining: float = param(0.5, "No deviation replan this close to the plan's end [s].",
                                         lo=0.0, hi=1e6)
     max_replans: int = param(10, "Replans per goal before reporting failure.", lo=0, hi=10_000)
-    max_plan_paths: int = param(32, "Publish /<name>/plan for at most this many robots.", lo=0, hi=100_000)
+    max_plan_paths: int = param(32, "/<name>/plan and /<name>/goal for the first this many robots.",
+                                lo=0, hi=100_000)
     stop_field_on_start: bool = param(True, "Turn the field off when the planner (re)starts.")
 
     @property
@@ -78,6 +86,13 @@ class PlannerParameters(FleetParameters):
         return tuple(_robot_index(fleet, r, "rendezvous_robots") for r in named) if named \
             else tuple(range(fleet.n))
 
+    def fleet_indices(self, fleet: Fleet) -> tuple[int, ...]:
+        """Indices of the robots a fleet goal addresses, in pose order (all when none are named)."""
+        named = [r for r in self.fleet_robots if r]
+        if len(set(named)) != len(named):
+            raise ValueError("fleet_robots: a robot is named twice")
+        return tuple(_robot_index(fleet, r, "fleet_robots") for r in named) if named else tuple(range(fleet.n))
+
 
 def _robot_index(fleet: Fleet, name: str, parameter: str) -> int:
     """``fleet.index(name)`` as a configuration error naming the parameter."""
@@ -97,11 +112,12 @@ class Planner(Node):
         self.params = p = declare_parameters(self, PlannerParameters)
         self.fleet = fleet = p.fleet()
         self.active, self.rendezvous = p.active_index(fleet), p.rendezvous_indices(fleet)
+        self.fleet_goal_robots = p.fleet_indices(fleet)
         self.state = PlannerState(sent_stop=not p.stop_field_on_start)
         self.slot = LatestSlot()
         self.record = GoalRecord(record_path(self.get_fully_qualified_name(), os.environ.get("ROS_DOMAIN_ID", "0"),
                                              os.environ.get(RUN_DIR_ENV), os.environ.get("ROS_HOME")))
-        n_paths = fleet.n if fleet.n <= p.max_plan_paths else 0
+        n_paths = min(fleet.n, p.max_plan_paths)
 
         self.field_pub = self.create_publisher(MagneticField, "/field", qos.FIELD)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
@@ -111,6 +127,7 @@ class Planner(Node):
         self.create_subscription(PoseArray, "/robots/poses_at_events", self._on_poses, qos.EVENTS, raw=True)
         self.create_subscription(PoseStamped, p.goal_topic, self._on_goal_pose, qos.GOAL)
         self.create_subscription(PointStamped, "/clicked_point", self._on_point, qos.GOAL)
+        self.create_subscription(PoseArray, "/robots/goals", self._on_fleet_goal, qos.GOAL)
         for k, name in enumerate(fleet.names[:p.max_plan_paths]):
             self.create_subscription(PointStamped, f"/{name}/goal",
                                      lambda m, k=k: self._on_point(m, robot=k), qos.GOAL)
@@ -158,6 +175,19 @@ class Planner(Node):
         else:
             self.slot.put(Request("goal", (robot,), (float(x), float(y)), gid))
 
+    def _on_fleet_goal(self, msg: PoseArray) -> None:
+        gid = f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+        robots = self.fleet_goal_robots
+        names = [self.fleet.names[j] for j in robots]
+        targets = np.array([(p.position.x, p.position.y) for p in msg.poses], dtype=float).reshape(-1, 2)
+        base = {"goal_id": gid, "kind": "fleet", "robot": ",".join(names)}
+        if (reason := fleet_goal_error(targets, names)) is None and msg.header.frame_id not in self.params.frames:
+            reason = f"goal frame {msg.header.frame_id!r} is not the fixed frame"
+        if reason is None:
+            self.slot.put(Request("fleet", robots, None, gid, targets=tuple(map(tuple, targets.tolist()))))
+        else:
+            self._report("failed", base | _coordinates("goal", targets), reason=reason)
+
     def _on_rendezvous(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if len(self.rendezvous) < 2:
             response.success, response.message = False, "rendezvous needs at least two robots"
@@ -186,6 +216,8 @@ class Planner(Node):
             err = final_error(plan, states[:, :2])
             fields = self._plan_fields(plan) | {"final_error": f"{err:.9g}",
                                                 "arrival_time": f"{(t - plan.t_start_ns) / NS_PER_S:.9f}"}
+            if plan.request.kind == "fleet":
+                fields["final_errors"] = ",".join(f"{e:.9g}" for e in target_errors(plan.request, states[:, :2]))
             if err <= self.params.goal_tolerance:
                 with self.state.lock:
                     self.state.plan = None
@@ -211,7 +243,7 @@ class Planner(Node):
 
     def _replan(self, plan: ActivePlan, fields: dict, why: str) -> None:
         r = plan.request
-        if self.slot.put(Request(r.kind, r.robots, r.goal, r.goal_id, r.replans + 1), only_if_empty=True):
+        if self.slot.put(replace(r, replans=r.replans + 1), only_if_empty=True):
             plan.replan_requested = True
             self.get_logger().info(f"replanning goal {r.goal_id}: {why}")
 
@@ -253,14 +285,16 @@ class Planner(Node):
             result = already_there(req, starts, fleet.radius, fleet.charge_to_mass, self.params.field_magnitude,
                                    self.params.goal_tolerance) \
                 or solve(req, starts, fleet.radius, fleet.charge_to_mass, self.params.switch_budget,
-                         self.params.field_magnitude)
+                         self.params.field_magnitude, self.params.fleet_time_limit)
             if self.slot.pending():
                 return  # superseded while planning: the newer request wins
-            now = self.get_clock().now().nanoseconds
+            planned_at, now = now, self.get_clock().now().nanoseconds
             if static:  # robots stand still: the start may slide to now + lead
                 t_start = max(t_start, now + int(lead * NS_PER_S))
             elif now + int(0.5 * lead * NS_PER_S) > t_start:
-                lead *= 2.0  # robots moved on while we planned: plan further ahead
+                # robots moved on while we planned: plan further ahead (at least twice the sim
+                # time this planning took, so a slow fleet plan needs one retry, not five)
+                lead = max(2.0 * lead, 2.0 * (now - planned_at) / NS_PER_S)
                 continue
             break
         else:
@@ -292,7 +326,7 @@ class Planner(Node):
             self.field_pub.publish(messages.field_command(stamp, bz, self.params.frame_id))
 
     def _publish_paths(self, plan: ActivePlan) -> None:
-        robots = list(range(len(self.path_pubs))) or list(plan.request.robots)
+        robots = sorted(set(range(len(self.path_pubs))) | {plan.request.robots[0]})
         times, states = predicted_paths(plan, self.fleet.radius, self.fleet.charge_to_mass,
                                         self.params.field_magnitude, robots)
         for j, path in zip(robots, messages.paths(plan.t_start_ns, times, states, self.params.frame_id)):
@@ -304,15 +338,15 @@ class Planner(Node):
     def _request_fields(self, req: Request) -> dict[str, str]:
         f = {"goal_id": req.goal_id, "kind": req.kind,
              "robot": ",".join(self.fleet.names[j] for j in req.robots), "replans": str(req.replans)}
-        if req.goal is not None:
-            f |= {"goal_x": f"{req.goal[0]:.9g}", "goal_y": f"{req.goal[1]:.9g}"}
+        if req.goal is not None or req.targets is not None:
+            f |= _coordinates("goal", req.targets if req.targets is not None else [req.goal])
         return f
 
     def _plan_fields(self, plan: ActivePlan) -> dict[str, str]:
         f = self._request_fields(plan.request)
         f |= {"plan_id": str(plan.plan_id), "t_start": f"{plan.t_start_ns / NS_PER_S:.9f}",
-              "t_end": f"{plan.t_end_ns / NS_PER_S:.9f}", "target_x": f"{plan.target[0]:.9g}",
-              "target_y": f"{plan.target[1]:.9g}", "switches": str(max(0, len(plan.commands) - 2))}
+              "t_end": f"{plan.t_end_ns / NS_PER_S:.9f}"}
+        f |= _coordinates("target", plan.targets) | {"switches": str(max(0, len(plan.commands) - 2))}
         r = plan.result
         if r is not None:
             f |= {"T": f"{r.T:.12g}", "dubins_bound": f"{r.dubins_bound:.12g}", "lower_bound": f"{r.lower_bound:.12g}",
@@ -349,6 +383,13 @@ class Planner(Node):
     def close(self) -> None:
         """Stop the worker thread."""
         self.slot.close()
+
+
+def _coordinates(prefix: str, points: Sequence[tuple[float, float]] | np.ndarray) -> dict[str, str]:
+    """``{prefix}_x`` and ``{prefix}_y``: the points' coordinates, comma-separated (one per robot)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    return {f"{prefix}_x": ",".join(f"{v:.9g}" for v in pts[:, 0]),
+            f"{prefix}_y": ",".join(f"{v:.9g}" for v in pts[:, 1])}
 
 
 def rclpy_ok(node: Node) -> bool:
