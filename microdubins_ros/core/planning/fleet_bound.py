@@ -4,10 +4,14 @@ Every schedule is a walk on the ψ-line (``core/psi_walk``).  A walk whose range
 traverses the side it reaches first twice and the other once (the *base*), plus any further
 multiplicity μ(ψ) ≥ 0 inside the range; displacements are linear in the multiplicity:
 Σ_k μ_k c(ψ_k) = d − D_base with columns c(ψ) = (R_i ω_i v(α_i0 + ω_i ψ))_i and cost Σ μ_k.
-For a cell of ranges a ∈ [a1, a2], b ∈ [b1, b2] the base of (a2, b1) is certain and mass may
-lie anywhere in [a1, b2]: a linear program (HiGHS) per cell.  Its dual λ, scaled so that
-λ·c(ψ) ≤ 1 holds on the whole interval (grid maximum plus a Lipschitz term), bounds the cell
-from below by weak duality; a branch and bound over cells bounds every walk.
+
+For one range the linear program (HiGHS) over point masses gives ``range_value``: the length
+walks with that range approach as their back-and-forths get finer (a point mass is the limit
+of ever smaller zig-zags), so the best range value is the infimum over all walks.  For a cell
+of ranges a ∈ [a1, a2], b ∈ [b1, b2] the base of (a2, b1) is certain and mass may lie anywhere
+in [a1, b2]; any dual vector λ then bounds the cell by weak duality, λ·rhs / max λ·c(ψ) over
+the interval, the maximum certified on a grid by a curvature term.  A best-first branch and
+bound over cells brackets the infimum from below and (through range values) from above.
 """
 from __future__ import annotations
 
@@ -21,8 +25,12 @@ from scipy.optimize import linprog
 
 from ..psi_walk import interval_displacement
 
-#: Penalty per metre of unmet displacement: keeps the LP feasible (a relaxation, still a bound).
-SLACK_COST = 1e3
+#: Penalty per metre of unmet displacement: keeps the LP feasible; its dual still certifies.
+SLACK_COST = 1e4
+#: Unmet displacement [m] below which a range LP counts as feasible.
+SLACK_TOL = 1e-9
+#: Grid points per shortest turn period in the range LPs.
+POINTS_PER_PERIOD = 48
 
 
 @dataclass(frozen=True)
@@ -34,16 +42,21 @@ class Robots:
     omega: np.ndarray
     need: np.ndarray
 
+    @property
+    def step(self) -> float:
+        """ψ grid spacing of the range LPs [s]."""
+        return float(np.min(2 * math.pi / self.omega)) / POINTS_PER_PERIOD
+
     def columns(self, psi: np.ndarray) -> np.ndarray:
         """(2N, K): c(ψ_k) for every grid point."""
         alpha = self.states[:, 2][:, None] + self.omega[:, None] * psi[None, :]
         scale = (self.radius * self.omega)[:, None]
         return np.stack([scale * np.sin(alpha), -scale * np.cos(alpha)], axis=1).reshape(-1, psi.size)
 
-    def lipschitz(self, lam: np.ndarray) -> float:
-        """A bound on |d/dψ λ·c(ψ)|."""
+    def curvature(self, lam: np.ndarray) -> float:
+        """A bound on |d²/dψ² λ·c(ψ)|: each robot's term is R ω |λ_i| sin(ω ψ + φ)."""
         per = np.hypot(lam[0::2], lam[1::2])
-        return float(np.sum(per * self.radius * self.omega ** 2))
+        return float(np.sum(per * self.radius * self.omega ** 3))
 
     def base(self, a: float, b: float, a_first: bool) -> tuple[float, np.ndarray]:
         """(length, displacement (N, 2)) of the base walk of range [a, b]."""
@@ -52,6 +65,97 @@ class Robots:
         if a_first:
             return 2.0 * -a + b, 2.0 * da + db
         return 2.0 * b - a, da + 2.0 * db
+
+    def rhs(self, a: float, b: float, a_first: bool) -> tuple[float, np.ndarray]:
+        """(base length, displacement still needed (2N,)) for range [a, b]."""
+        length, disp = self.base(a, b, a_first)
+        return length, (self.need - disp).reshape(-1)
+
+
+@dataclass(frozen=True)
+class RangeLP:
+    """A solved point-mass LP on [lo, hi]: grid ψ, masses μ, dual λ, cost Σμ, unmet displacement."""
+
+    psi: np.ndarray
+    mu: np.ndarray
+    lam: np.ndarray
+    mass: float
+    slack: float
+
+
+def solve_lp(robots: Robots, lo: float, hi: float, rhs: np.ndarray, extra: np.ndarray | None = None) -> RangeLP:
+    """min Σμ s.t. Σ μ_k c(ψ_k) + s⁺ − s⁻ = rhs over grid ψ_k ∈ [lo, hi] and ``extra`` points
+    (slack penalised)."""
+    k = max(2, int(math.ceil((hi - lo) / robots.step)) + 1)
+    psi = np.linspace(lo, hi, k)
+    if extra is not None and extra.size:
+        psi = np.sort(np.concatenate([psi, extra]))
+        k = psi.size
+    m = rhs.size
+    a_eq = np.hstack([robots.columns(psi), np.eye(m), -np.eye(m)])
+    cost = np.concatenate([np.ones(k), np.full(2 * m, SLACK_COST)])
+    res = linprog(cost, A_eq=a_eq, b_eq=rhs, bounds=(0, None), method="highs")
+    if res.status != 0:
+        return RangeLP(psi, np.zeros(k), np.zeros(m), math.inf, math.inf)
+    x = np.asarray(res.x, dtype=float)
+    return RangeLP(psi, x[:k], np.asarray(res.eqlin.marginals, dtype=float), float(x[:k].sum()),
+                   float(np.sum(x[k:])))
+
+
+def _fine(robots: Robots, lo: float, hi: float) -> tuple[np.ndarray, float]:
+    """The certification grid on [lo, hi] and its spacing."""
+    k = max(2, int(math.ceil(4 * (hi - lo) / robots.step)) + 1)
+    return np.linspace(lo, hi, k), (hi - lo) / (k - 1)
+
+
+def dual_lp(robots: Robots, lo: float, hi: float, rhs: np.ndarray, rounds: int = 3) -> np.ndarray:
+    """A dual λ of the LP on [lo, hi] that is (nearly) feasible between grid points too: the
+    points where λ·c(ψ) exceeds 1 on the fine grid join the columns and the LP is solved again
+    (an exchange method for the semi-infinite LP)."""
+    lp = solve_lp(robots, lo, hi, rhs)
+    fine, _ = _fine(robots, lo, hi)
+    extra = np.zeros(0)
+    for _ in range(rounds):
+        g = lp.lam @ robots.columns(fine)
+        over = fine[(g > 1.0 + 1e-6) & (g >= np.maximum(np.roll(g, 1), np.roll(g, -1)))]
+        if over.size == 0:
+            break
+        extra = np.concatenate([extra, over])
+        lp = solve_lp(robots, lo, hi, rhs, extra)
+    return lp.lam
+
+
+def certify(robots: Robots, lam: np.ndarray, rhs: np.ndarray, lo: float, hi: float) -> float:
+    """A lower bound on Σμ over every μ ≥ 0 on [lo, hi] (any ψ, not just a grid) meeting rhs.
+
+    Weak duality for the scaled dual λ / w, w ≥ max_ψ λ·c(ψ): between grid points h apart a
+    function exceeds the larger end value by at most h²/8 times its curvature bound.
+    """
+    value = float(lam @ rhs)
+    if value <= 0.0:
+        return 0.0
+    fine, h = _fine(robots, lo, hi)
+    worst = float(np.max(lam @ robots.columns(fine))) + h * h / 8.0 * robots.curvature(lam)
+    return value / worst if worst > 0.0 else math.inf
+
+
+@dataclass(frozen=True)
+class Range:
+    """A walk range [a, b] and which end comes first; ``value`` is the infimum of its walks [s]."""
+
+    value: float
+    a: float
+    b: float
+    a_first: bool
+    lp: RangeLP | None = None
+
+
+def range_value(robots: Robots, a: float, b: float, a_first: bool) -> Range:
+    """The infimum of walks with exactly range [a, b] (inf when no mass in it meets the targets)."""
+    length, rhs = robots.rhs(a, b, a_first)
+    lp = solve_lp(robots, a, b, rhs)
+    value = length + lp.mass if lp.slack <= SLACK_TOL * max(1.0, float(np.max(robots.radius))) else math.inf
+    return Range(value, a, b, a_first, lp)
 
 
 @dataclass(order=True)
@@ -64,76 +168,99 @@ class Cell:
     b1: float = field(compare=False)
     b2: float = field(compare=False)
     a_first: bool = field(compare=False)
-    masses: tuple[np.ndarray, np.ndarray] | None = field(default=None, compare=False)
+    lam: np.ndarray | None = field(default=None, compare=False)
+
+    @property
+    def width(self) -> float:
+        return max(self.a2 - self.a1, self.b2 - self.b1)
 
 
 def cell_bound(robots: Robots, a1: float, a2: float, b1: float, b2: float, a_first: bool,
-               step: float) -> tuple[float, tuple[np.ndarray, np.ndarray]]:
-    """(certified lower bound, (grid ψ, LP masses μ)) of every walk in the cell."""
-    length, disp = robots.base(a2, b1, a_first)
-    rhs = (robots.need - disp).reshape(-1)
-    k = max(2, int(math.ceil((b2 - a1) / step)) + 1)
-    psi = np.linspace(a1, b2, k)
-    cols = robots.columns(psi)
-    m = rhs.size
-    # μ ≥ 0 (cost 1 each) and slack s⁺, s⁻ ≥ 0 (cost SLACK_COST each): C μ + s⁺ − s⁻ = rhs
-    a_eq = np.hstack([cols, np.eye(m), -np.eye(m)])
-    cost = np.concatenate([np.ones(k), np.full(2 * m, SLACK_COST)])
-    res = linprog(cost, A_eq=a_eq, b_eq=rhs, bounds=(0, None), method="highs")
-    if res.status != 0:
-        return length, (psi, np.zeros(k))
-    lam = np.asarray(res.eqlin.marginals, dtype=float)
-    fine = np.linspace(a1, b2, 8 * k)
-    h = (b2 - a1) / max(1, fine.size - 1)
-    worst = float(np.max(lam @ robots.columns(fine))) + 0.5 * h * robots.lipschitz(lam)
-    value = float(lam @ rhs)
-    # λ/max(1, worst) is dual feasible for every ψ in [a1, b2] (and |λ| ≤ SLACK_COST for the slack)
-    certified = value / max(1.0, worst) if value > 0 else 0.0
-    return length + max(0.0, certified), (psi, np.asarray(res.x[:k]))
+               lam: np.ndarray | None = None) -> Cell:
+    """The cell with its certified bound: from ``lam`` (a parent's dual) alone if given, else
+    from its own LP's dual."""
+    length, rhs = robots.rhs(a2, b1, a_first)
+    if lam is None:
+        lam = dual_lp(robots, a1, b2, rhs)
+    return Cell(length + certify(robots, lam, rhs, a1, b2), a1, a2, b1, b2, a_first, lam)
 
 
-@dataclass
-class BoundResult:
-    """The certified lower bound [s], the open cells with the lowest bounds (with their LP masses),
-    the cells explored, and whether the bound reached ``upper`` within the tolerance."""
-
-    lower: float
-    best: list[Cell]
-    cells: int
-    complete: bool
+def _split(cell: Cell) -> list[tuple[float, float, float, float]]:
+    """The two halves of a cell along its wider side."""
+    if cell.a2 - cell.a1 >= cell.b2 - cell.b1:
+        mid = 0.5 * (cell.a1 + cell.a2)
+        return [(cell.a1, mid, cell.b1, cell.b2), (mid, cell.a2, cell.b1, cell.b2)]
+    mid = 0.5 * (cell.b1 + cell.b2)
+    return [(cell.a1, cell.a2, cell.b1, mid), (cell.a1, cell.a2, mid, cell.b2)]
 
 
-def branch_and_bound(robots: Robots, upper: float, time_limit: float, rel_tol: float = 1e-3,
-                     max_cells: int = 20000) -> BoundResult:
-    """Lower bound of every walk shorter than ``upper``: split the cell with the lowest bound
-    until it is within ``rel_tol`` of ``upper`` or time runs out (then the bound is that cell's)."""
-    t_end = time.monotonic() + time_limit
-    step = float(np.min(2 * math.pi / robots.omega)) / 48.0
+class RangeSearch:
+    """Best-first branch and bound over ranges a ∈ [−span, 0], b ∈ [0, span], both orders.
 
-    def make(a1: float, a2: float, b1: float, b2: float, a_first: bool) -> Cell:
-        lower, masses = cell_bound(robots, a1, a2, b1, b2, a_first, step)
-        return Cell(lower, a1, a2, b1, b2, a_first, masses)
+    Each step pops the cell with the lowest bound, values its centre range (an upper bound on
+    the infimum) and splits it; cells whose bound reaches the best value (less ``rel_tol``)
+    are dropped.  Every walk shorter than ``span`` lies in an open or dropped cell, so
+    ``lower`` is certified; ``run`` can be called again to tighten it.
+    """
 
-    heap = [make(-upper, 0.0, 0.0, upper, first) for first in (True, False)]
-    heapq.heapify(heap)
-    explored = len(heap)
-    while heap:
-        cell = heap[0]
-        if cell.lower >= upper * (1 - rel_tol) or time.monotonic() > t_end or explored >= max_cells:
-            break
-        heapq.heappop(heap)
-        wa, wb = cell.a2 - cell.a1, cell.b2 - cell.b1
-        if wa >= wb:
-            mid = 0.5 * (cell.a1 + cell.a2)
-            parts = [(cell.a1, mid, cell.b1, cell.b2), (mid, cell.a2, cell.b1, cell.b2)]
-        else:
-            mid = 0.5 * (cell.b1 + cell.b2)
-            parts = [(cell.a1, cell.a2, cell.b1, mid), (cell.a1, cell.a2, mid, cell.b2)]
-        for a1, a2, b1, b2 in parts:
-            child = make(a1, a2, b1, b2, cell.a_first)
-            explored += 1
-            if child.lower < upper:
-                heapq.heappush(heap, child)
-    lower = min(upper, heap[0].lower) if heap else upper
-    return BoundResult(lower, heapq.nsmallest(8, heap), explored,
-                       not heap or heap[0].lower >= upper * (1 - rel_tol))
+    def __init__(self, robots: Robots, span: float, rel_tol: float = 1e-3, keep: int = 6,
+                 min_width: float = 1e-6) -> None:
+        self.robots, self.span, self.rel_tol, self.keep, self.min_width = robots, span, rel_tol, keep, min_width
+        self.heap = [cell_bound(robots, -span, 0.0, 0.0, span, first) for first in (True, False)]
+        heapq.heapify(self.heap)
+        self.cells = len(self.heap)
+        self.dropped = math.inf  # the lowest bound of a cell dropped without splitting
+        self.ranges: list[Range] = []  # the best distinct ranges valued so far, best first
+
+    @property
+    def best(self) -> Range | None:
+        return self.ranges[0] if self.ranges else None
+
+    def _target(self) -> float:
+        return min(self.span, self.best.value if self.best else math.inf) * (1 - self.rel_tol)
+
+    @property
+    def lower(self) -> float:
+        """Certified: no walk is shorter (walks longer than ``span`` are beyond every cell)."""
+        return min(self.heap[0].lower if self.heap else math.inf, self.dropped, self.span)
+
+    @property
+    def complete(self) -> bool:
+        """Whether the bound has reached the best range value (or ``span``) within ``rel_tol``."""
+        return self.lower >= self._target()
+
+    def _offer(self, found: Range) -> None:
+        """Keep ``found`` among the best ranges (one per cell of the current split)."""
+        if not math.isfinite(found.value):
+            return
+        self.ranges.append(found)
+        self.ranges.sort(key=lambda r: r.value)
+        del self.ranges[self.keep:]
+
+    def run(self, seconds: float, until: float | None = None) -> None:
+        """Search for ``seconds`` or until complete (or until lower/best ≥ 1 − ``until``)."""
+        t_end = time.monotonic() + seconds
+        robots = self.robots
+        while self.heap and time.monotonic() < t_end:
+            cell = self.heap[0]
+            if cell.lower >= self._target():
+                break
+            if until is not None and self.best and self.lower >= self.best.value * (1 - until):
+                break
+            heapq.heappop(self.heap)
+            self._offer(range_value(robots, 0.5 * (cell.a1 + cell.a2), 0.5 * (cell.b1 + cell.b2), cell.a_first))
+            if cell.width < self.min_width:
+                self.dropped = min(self.dropped, cell.lower)  # a point: nothing left to split
+                continue
+            for part in _split(cell):
+                child = cell_bound(robots, *part, cell.a_first, cell.lam)
+                if child.lower < self._target():
+                    own = cell_bound(robots, *part, cell.a_first)  # the parent's dual was not enough
+                    if own.lower > child.lower:
+                        child = own
+                child.lower = max(child.lower, cell.lower)  # every walk of the child is one of the parent
+                self.cells += 1
+                if child.lower < self._target():
+                    heapq.heappush(self.heap, child)
+                else:
+                    self.dropped = min(self.dropped, child.lower)

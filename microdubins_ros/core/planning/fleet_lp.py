@@ -1,71 +1,121 @@
 """Several robots, each to its own target, under one field: a schedule and a certified bound.
 
-The bound is ``fleet_bound``'s branch and bound over walk ranges (LP relaxation, weak duality).
-The schedule comes from the lowest-bound cells: their LP masses become a walk (to one end, then
-to the other with one back-and-forth per mass), which the time-scaled NLP (SLSQP with the
-closed-form Jacobian of ``time_scaling``) polishes to exact terminal constraints.  The result
-is a local optimum; ``lower_bound`` and ``gap`` say how far from the optimum it can be at most.
+``fleet_bound.RangeSearch`` finds the walk range whose point-mass LP is smallest (the infimum
+over all walks, approached by ever finer back-and-forths) and certifies a lower bound on every
+walk.  The schedule is that range's walk — to one end, then to the other, zig-zagging at each
+LP mass point — polished by SLSQP on the time-scaled NLP (closed-form Jacobian of
+``time_scaling``) to exact terminal constraints.  Limits: ``min_dwell`` and ``max_segments``
+shape the walk and bound the NLP; ``workspace`` and ``min_distance`` are checked exactly and a
+violating candidate is replaced by the next one (the bound ignores limits: still valid).
 """
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..schedule import Schedule
-from ..time_scaling import end_points_and_jacobian, multistart
-from .fleet_bound import Cell, Robots, branch_and_bound
+from ..time_scaling import end_points_and_jacobian
+from .fleet_bound import Range, RangeSearch, Robots
 from .problem import Options, Problem
 from .result import PlanResult, failed, finished
 
 METHOD = "lp"
 #: Relative turn-rate spacing below which robots count as turning at the same rate.
 SAME_RATE = 1e-9
+#: Relative turn-rate spacing below which the result notes how long telling them apart takes.
+NEAR_RATE = 1e-2
+#: Largest turn [rad] of the fastest robot per zig-zag traversal in the finest first walk.
+FINE_TURN = 0.25
+#: Share of the time limit spent before the first schedule is built.
+SCHEDULE_SHARE = 0.3
 
 
 def supports(problem: Problem) -> str | None:
     """None if this planner applies, else why not."""
-    return None if problem.goals is not None and problem.n >= 1 else "a target for every robot"
+    return None if problem.goals is not None else "a target for at least one robot"
 
 
 def check_rates(problem: Problem) -> None:
-    """ValueError when robots that turn at one rate are asked for inconsistent displacements.
+    """ValueError when targeted robots that turn at one rate are asked for inconsistent motions.
 
     Robots with one ω move as rotated and scaled copies: robot j's displacement is
-    R_j e^{iα_j} W for one common W, so targets must agree on W.
+    R_j e^{iα_j} W for one common W, so their targets must agree on W.
     """
-    omega = problem.omega
+    omega, t = problem.omega, problem.targeted
     need = (problem.goals - problem.starts[:, :2]) @ np.array([1.0, 1j])
     m = problem.radius * np.exp(1j * problem.starts[:, 2])
     for i in range(problem.n):
         for j in range(i + 1, problem.n):
-            if abs(omega[i] - omega[j]) <= SAME_RATE * omega[i]:
+            if t[i] and t[j] and abs(omega[i] - omega[j]) <= SAME_RATE * omega[i]:
                 wi, wj = need[i] / m[i], need[j] / m[j]
                 if abs(wi - wj) > 1e-7 * max(1.0, abs(wi)):
                     raise ValueError(f"robots {i + 1} and {j + 1} turn at the same rate, so they move as "
                                      "rotated copies of each other; their targets ask for different motions")
 
 
-def walk_from(cell: Cell, omega_max: float, tiny: float = 1e-9, max_turn: float = 0.5) -> tuple[np.ndarray, int]:
-    """(θ [s], first sign) of the walk of a cell: to its first end, then to the other, with
-    back-and-forths centred on each LP mass point (mass μ: extra traversals of total length μ,
-    split into zig-zags that turn each robot by at most ``max_turn`` rad, which is how a walk
-    approximates a straight run)."""
-    psi, mu = cell.masses
-    keep = mu > tiny
-    points = sorted(zip(psi[keep], mu[keep]), reverse=not cell.a_first)
-    first, last = (cell.a2, cell.b1) if cell.a_first else (cell.b1, cell.a2)
-    way = 1.0 if cell.a_first else -1.0  # direction of the final pass
+def rate_note(problem: Problem) -> str:
+    """'' or a note on the closest pair of distinct turn rates among targeted robots."""
+    idx = np.flatnonzero(problem.targeted)
+    w = problem.omega[idx]
+    best = None
+    for a in range(idx.size):
+        for b in range(a + 1, idx.size):
+            d = abs(w[a] - w[b])
+            if SAME_RATE * w[a] < d < NEAR_RATE * max(w[a], w[b]) and (best is None or d < best[0]):
+                best = (d, idx[a], idx[b])
+    if best is None:
+        return ""
+    d, i, j = best
+    return (f"robots {i + 1} and {j + 1} turn at nearly the same rate (Δω = {d:.3g} rad/s): telling them "
+            f"apart takes a field integral on the order of π/Δω = {math.pi / d:.3g} s")
+
+
+def targeted_robots(problem: Problem) -> Robots:
+    """The bound's view: only robots with a target constrain the walk."""
+    t = problem.targeted
+    return Robots(problem.starts[t], problem.radius[t], problem.omega[t], problem.goals[t] - problem.starts[t, :2])
+
+
+def walk_from(found: Range, omega_max: float, max_turn: float, max_pieces: int | None = None,
+              min_piece: float = 0.0) -> tuple[np.ndarray, int]:
+    """(θ [s], first sign) of a range's walk: to its first end, then to the other, with
+    back-and-forths at each LP mass point (mass μ: extra traversals of total length μ, split
+    into zig-zags that turn the fastest robot by at most ``max_turn`` rad; at most
+    ``max_pieces`` zig-zags in all, each at least ``min_piece`` s long)."""
+    psi, mu = found.lp.psi, found.lp.mu
+    keep = np.flatnonzero(mu > 1e-9 * max(1.0, float(mu.sum())))
+    order = np.argsort(-mu[keep])
+    if max_pieces is not None:
+        order = order[:max(0, max_pieces)]
+    points, masses = psi[keep][order], mu[keep][order].copy()
+    if max_pieces is not None and order.size < keep.size:  # dropped masses join the nearest kept point
+        for x, m in zip(psi[keep], mu[keep]):
+            if x not in points and points.size:
+                masses[np.argmin(np.abs(points - x))] += m
+    pieces = np.maximum(1, np.ceil(0.5 * masses * omega_max / max_turn)).astype(int) if math.isfinite(max_turn) \
+        else np.ones(masses.size, dtype=int)
+    if min_piece > 0:
+        pieces = np.maximum(1, np.minimum(pieces, np.floor(masses / (2 * min_piece)).astype(int)))
+    while max_pieces is not None and pieces.sum() > max_pieces and pieces.max() > 1:
+        pieces[np.argmax(pieces)] -= 1
+    first, last = (found.a, found.b) if found.a_first else (found.b, found.a)
+    way = 1.0 if found.a_first else -1.0  # direction of the final pass
     turns = [0.0, first]
-    for x, m in points:
-        pieces = max(1, int(math.ceil(0.5 * m * omega_max / max_turn)))
-        half = 0.25 * m / pieces  # each piece walks [x − half, x + half] twice more: 4·half
-        for _ in range(pieces):
-            turns += [x + way * half, x - way * half]
+    for k in np.argsort(points * way):
+        half = 0.25 * masses[k] / pieces[k]  # each piece walks [x − half, x + half] twice more
+        for _ in range(pieces[k]):
+            turns += [points[k] + way * half, points[k] - way * half]
     turns.append(last)
-    steps = np.diff(turns)
-    signs, theta = [], []
+    return _segments(np.diff(turns))
+
+
+def _segments(steps: np.ndarray) -> tuple[np.ndarray, int]:
+    """(θ, first sign): ψ steps merged into alternating-direction segments."""
+    signs: list[float] = []
+    theta: list[float] = []
     for d, t in zip(np.sign(steps), np.abs(steps)):
         if d == 0:
             continue
@@ -77,70 +127,208 @@ def walk_from(cell: Cell, omega_max: float, tiny: float = 1e-9, max_turn: float 
     return np.array(theta), int(signs[0]) if signs else 1
 
 
-def polish(problem: Problem, theta0: np.ndarray, first: int, seeds: int, rng: np.random.Generator):
-    """SLSQP on the time-scaled NLP from the walk (and jittered copies): the best feasible θ."""
-    n = theta0.size
-    signs = first * (1.0 - 2.0 * (np.arange(n) % 2))
-    goals = problem.goals
+def drop_short(theta: np.ndarray, first: int, min_dwell: float) -> tuple[np.ndarray, int]:
+    """Remove segments shorter than ``min_dwell`` (their neighbours merge), shortest first."""
+    theta = theta.copy()
+    while theta.size and min_dwell > 0 and theta.min() < min_dwell:
+        k = int(np.argmin(theta))
+        signs = first * (1.0 - 2.0 * (np.arange(theta.size) % 2))
+        steps = np.delete(theta * signs, k)
+        if steps.size == 0:
+            return np.zeros(0), first
+        theta, first = _segments(steps)
+    return theta, first
 
-    def constraint(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        end, jac = end_points_and_jacobian(theta, signs, problem.starts, problem.radius, problem.omega)
-        return (end - goals).reshape(-1), jac.reshape(-1, n)
-    upper = float(theta0.max()) * 2.0 + 2 * math.pi / float(problem.omega.min())
-    starts = [theta0] + [np.clip(theta0 * rng.uniform(0.8, 1.2, n), 0, upper) for _ in range(seeds)]
-    return multistart(constraint, n, starts, upper, feasibility_tol=1e-10 * max(1.0, float(problem.radius.min()))), signs
+
+@dataclass(frozen=True)
+class Candidate:
+    """A polished schedule: durations [s] with alternating signs from ``first``; T [s]."""
+
+    theta: np.ndarray
+    first: int
+    T: float
+
+    @property
+    def schedule(self) -> Schedule:
+        return Schedule.from_theta(self.theta, self.first).compressed()
+
+
+class TerminalConstraint:
+    """End positions of the targeted robots minus their targets, and the Jacobian, for the
+    durations θ of one alternating sign pattern (cached: SLSQP asks twice per point)."""
+
+    def __init__(self, problem: Problem, n: int, first: int) -> None:
+        t = problem.targeted
+        self.signs = first * (1.0 - 2.0 * (np.arange(n) % 2))
+        self.starts, self.radius, self.omega = problem.starts[t], problem.radius[t], problem.omega[t]
+        self.goals = problem.goals[t]
+        self.tol = 1e-10 * float(self.radius.min())
+        self._key: bytes | None = None
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self._key != x.tobytes():
+            end, jac = end_points_and_jacobian(x, self.signs, self.starts, self.radius, self.omega)
+            self._key, self._val, self._jac = x.tobytes(), (end - self.goals).reshape(-1), jac.reshape(-1, x.size)
+        return self._val, self._jac
+
+    def residual(self, x: np.ndarray) -> float:
+        return float(np.max(np.abs(self(x)[0])))
+
+
+def project(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, steps: int = 30) -> np.ndarray | None:
+    """Gauss–Newton minimum-norm corrections onto the terminal constraints within the bounds;
+    None if they do not converge (durations pinned at a bound take no correction)."""
+    x = np.clip(x, lower, upper)
+    for _ in range(steps):
+        r, jac = c(x)
+        if np.max(np.abs(r)) <= c.tol:
+            return x
+        free = (x > lower + 1e-12) | (jac.T @ r < 0)  # a pinned duration may still grow
+        j = jac[:, free]
+        try:
+            dx = -j.T @ np.linalg.solve(j @ j.T, r)
+        except np.linalg.LinAlgError:
+            return None
+        x = x.copy()
+        x[free] = np.clip(x[free] + dx, lower, upper)
+    return x if c.residual(x) <= c.tol else None
+
+
+def shorten(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, iters: int = 60) -> np.ndarray:
+    """Gradient projection on min Σθ: step along −1 projected onto the constraints' null space
+    (durations at ``lower`` that would shrink stay pinned), back onto the constraints by
+    ``project``; keep a step only if it shortens the feasible walk."""
+    step = 0.1 * float(x.mean())
+    for _ in range(iters):
+        _, jac = c(x)
+        free = x > lower + 1e-12
+        j = jac[:, free]
+        g = np.ones(int(free.sum()))
+        try:
+            d = -(g - j.T @ np.linalg.solve(j @ j.T, j @ g))
+        except np.linalg.LinAlgError:
+            break
+        if float(np.linalg.norm(d)) <= 1e-10 * math.sqrt(g.size):
+            break
+        shrink = d < 0
+        room = float(np.min((x[free][shrink] - lower) / -d[shrink])) if np.any(shrink) else math.inf
+        alpha = min(step / float(np.max(np.abs(d))), room)
+        y = x.copy()
+        y[free] = np.clip(x[free] + alpha * d, lower, upper)
+        y = project(c, y, lower, upper, steps=8)
+        if y is not None and y.sum() < x.sum() - 1e-13 * x.sum():
+            x = y
+            step *= 1.5
+        else:
+            step *= 0.3
+            if step < 1e-9 * float(x.sum()):
+                break
+    return x
+
+
+def polish(problem: Problem, theta0: np.ndarray, first: int, min_dwell: float = 0.0) -> Candidate | None:
+    """The walk projected onto the targets, then shortened; None unless feasible to 1e-10 R.
+    (Gradient projection, not SLSQP: SLSQP took seconds on these flat 50-variable problems.)"""
+    c = TerminalConstraint(problem, theta0.size, first)
+    upper = 2.0 * float(theta0.sum()) + 2 * math.pi / float(c.omega.min())
+    x = project(c, theta0, min_dwell, upper)
+    if x is None:
+        return None
+    x = shorten(c, x, min_dwell, upper)
+    return Candidate(x, first, float(x.sum()))
+
+
+def limit_violation(problem: Problem, schedule: Schedule) -> str | None:
+    """The first limit the schedule breaks (exact checks of ``Limits``), or None."""
+    limits = problem.limits
+    if not limits.active:
+        return None
+    on = int(np.count_nonzero(schedule.signs))
+    if limits.max_segments is not None and on > limits.max_segments:
+        return f"{on} field-on segments, more than max_segments = {limits.max_segments}"
+    check = getattr(limits, "violation", None)
+    return check(problem, schedule) if check else None
+
+
+def schedules(problem: Problem, found: Range, turns: tuple[float, ...]) -> tuple[Candidate | None, str]:
+    """The best polished walk of ``found`` over the zig-zag fineness ``turns`` that respects
+    every limit; (None, why) when none does."""
+    limits = problem.limits
+    omega_max = float(problem.omega[problem.targeted].max())
+    max_pieces = None if limits.max_segments is None else max(0, (limits.max_segments - 2) // 2)
+    best, why = None, "no walk of the best ranges could be polished to the targets"
+    for max_turn in turns:
+        theta0, first = walk_from(found, omega_max, max_turn, max_pieces, limits.min_dwell)
+        theta0, first = drop_short(theta0, first, limits.min_dwell)
+        if theta0.size == 0:
+            continue
+        cand = polish(problem, theta0, first, limits.min_dwell)
+        if cand is None or (best is not None and cand.T >= best.T):
+            continue
+        reason = limit_violation(problem, cand.schedule)
+        if reason:
+            why = reason
+            continue
+        best = cand
+    return best, why
 
 
 def plan(problem: Problem, options: Options) -> PlanResult:
-    """Schedule every robot to its target; certified lower bound and gap within the time limit."""
+    """Schedule every targeted robot to its target; certified lower bound and gap within the
+    time limit (``options.time_limit`` s for both)."""
     t0 = time.perf_counter()
     reason = supports(problem)
     if reason:
         raise ValueError(reason)
     check_rates(problem)
-    robots = Robots(problem.starts, problem.radius, problem.omega, problem.goals - problem.starts[:, :2])
-    rng = np.random.default_rng(options.seed)
+    note = rate_note(problem)
+    robots = targeted_robots(problem)
     limit = float(options.time_limit)
 
     def left() -> float:
         return limit - (time.perf_counter() - t0)
 
-    def improve(cells: list[Cell], best: tuple | None, keep: float, top: int = 3) -> tuple | None:
-        """Walks of the ``top`` cells, polished while ``keep`` s of the budget remain (always
-        until one is feasible); the best feasible (T, θ, signs) so far."""
-        for cell in cells[:top]:
-            for max_turn in (0.5, math.inf):  # straight runs as fine zig-zags, or one per mass
-                theta0, first = walk_from(cell, float(problem.omega.max()), max_turn=max_turn)
-                if theta0.size == 0 or (best is not None and left() < keep):
-                    continue
-                out, signs = polish(problem, theta0, first, 1, rng)
-                if out.success and (best is None or out.T < best[0] - 1e-9):
-                    best = (out.T, out.theta, signs)
-        return best
-
-    scale = 8 * math.pi / float(problem.omega.min())
-    best, explored, lower, complete = None, 0, math.nan, False
-    while best is None and scale < 1e6 and left() > 0:
-        search = branch_and_bound(robots, scale, 0.05 * limit)
-        explored += search.cells
-        best = improve(search.best, best, 0.5 * limit)  # half the budget is the certificate's
-        scale *= 2.0
+    span = 8 * math.pi / float(robots.omega.min())
+    search = RangeSearch(robots, span)
+    while left() > 0:
+        search.run(max(0.0, SCHEDULE_SHARE * limit - (time.perf_counter() - t0)), until=0.01)
+        if search.best is not None and search.best.value <= search.span:
+            break
+        if search.complete or not search.heap:  # every walk shorter than span ruled out: look further
+            span *= 2.0
+            search = RangeSearch(robots, span)
+        elif search.best is not None:
+            break
+    if search.best is None:
+        why = f"no walk reaches every target within {limit:g} s of planning"
+        return failed(problem, METHOD, 0, "; ".join(filter(None, [why, note])), search.lower, t0, bound_kind="lp")
+    best, why, tried = None, "", set()
+    schedule_time = None
+    reserve = 0.1 * limit  # for polishing what the last search found
+    while True:
+        for found in search.ranges[:3]:
+            key = (round(found.a, 9), round(found.b, 9), found.a_first)
+            if key in tried or (best is not None and found.value >= best.T):
+                continue
+            tried.add(key)
+            cand, why_not = schedules(problem, found, (FINE_TURN, 2 * FINE_TURN))
+            if cand is not None and (best is None or cand.T < best.T - 1e-12):
+                best = cand
+            elif cand is None:
+                why = why_not
+        if schedule_time is None and best is not None:
+            schedule_time = time.perf_counter() - t0
+        if search.complete or left() <= reserve:
+            break
+        search.run(left() - reserve)  # certify; a better range found on the way is polished next
     if best is None:
-        return failed(problem, METHOD, 0, f"no schedule found within {limit:g} s", math.nan, t0, bound_kind="lp")
-    while left() > 0 and not complete:
-        # every walk shorter than the incumbent lies in an open cell: the bound, and new walks
-        bound = branch_and_bound(robots, best[0], max(0.05, 0.5 * left()))
-        explored += bound.cells
-        lower = bound.lower if math.isnan(lower) else max(lower, bound.lower)
-        complete = bound.complete
-        previous = best[0]
-        best = improve(bound.best, best, 0.0)
-        if best[0] < previous - 1e-9:
-            complete = False  # a shorter walk: certify again against it
-    T, theta, signs = best
-    schedule = Schedule(theta, signs).compressed()
-    note = "" if complete else " (bound not converged within the time limit)" if not math.isnan(lower) \
-        else " (no time left to certify a bound)"
-    return finished(problem, METHOD, schedule, theta * float(problem.omega[0]), int(signs[0]),
-                    int(math.ceil(len(schedule) / 2)), f"LP-seeded SLSQP; certified bound from {explored} "
-                    f"range cells{note}", lower, t0, bound_kind="lp")
+        return failed(problem, METHOD, 0, "; ".join(filter(None, [why, note])), search.lower, t0, bound_kind="lp")
+    lower = search.lower
+    converged = "" if search.complete else "; bound not converged within the time limit"
+    limited = "; the bound ignores the limits" if problem.limits.active else ""
+    message = (f"LP-seeded SLSQP over a walk of {len(best.theta)} segments; certified bound from "
+               f"{search.cells} range cells{converged}{limited}")
+    omega0 = float(problem.omega[0])
+    return finished(problem, METHOD, best.schedule, best.theta * omega0, best.first,
+                    int(math.ceil(len(best.schedule) / 2)), "; ".join(filter(None, [message, note])),
+                    lower, t0, bound_kind="lp", schedule_time=schedule_time)

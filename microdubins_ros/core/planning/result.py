@@ -48,6 +48,7 @@ class PlanResult:
     goals: np.ndarray | None = None
     meeting_point: tuple[float, float] | None = None
     fixed_first_T: float | None = None
+    schedule_time: float | None = None  # s until the schedule was found, when a certificate follows
 
     @property
     def durations(self) -> np.ndarray:
@@ -104,6 +105,8 @@ class PlanResult:
             d["meeting_point"] = list(self.meeting_point)
         if self.fixed_first_T is not None:
             d["fixed_first_T"] = self.fixed_first_T
+        if self.schedule_time is not None:
+            d["schedule_time"] = self.schedule_time
         return d
 
 
