@@ -26,7 +26,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
-  <!-- mcap and mcap-ros2-support have no rosdep keys: `pip install mcap mcap-ros2-support` -->
+  <!-- mcap, mcap-ros2-support and highspy have no rosdep keys: `pip install mcap mcap-ros2-support highspy` -->
 
   <test_depend>python3-pytest</test_depend>
 

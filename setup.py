@@ -26,6 +26,7 @@ setup(
     install_requires=[
         "numpy>=1.24",
         "scipy>=1.10",
+        "highspy>=1.7",  # HiGHS with a kept basis: the fleet bound solves thousands of small LPs
         "pyyaml>=6",
         "matplotlib>=3.7",
         "mcap>=1.1",

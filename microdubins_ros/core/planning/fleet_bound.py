@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import heapq
 import math
+import os
+import sys
 import time
 from dataclasses import dataclass, field
 
+import highspy
 import numpy as np
-from scipy.optimize import linprog
 
 from ..psi_walk import interval_displacement
 
@@ -83,23 +85,93 @@ class RangeLP:
     slack: float
 
 
-def solve_lp(robots: Robots, lo: float, hi: float, rhs: np.ndarray, extra: np.ndarray | None = None) -> RangeLP:
-    """min Σμ s.t. Σ μ_k c(ψ_k) + s⁺ − s⁻ = rhs over grid ψ_k ∈ [lo, hi] and ``extra`` points
-    (slack penalised)."""
-    k = max(2, int(math.ceil((hi - lo) / robots.step)) + 1)
-    psi = np.linspace(lo, hi, k)
-    if extra is not None and extra.size:
-        psi = np.sort(np.concatenate([psi, extra]))
-        k = psi.size
-    m = rhs.size
-    a_eq = np.hstack([robots.columns(psi), np.eye(m), -np.eye(m)])
-    cost = np.concatenate([np.ones(k), np.full(2 * m, SLACK_COST)])
-    res = linprog(cost, A_eq=a_eq, b_eq=rhs, bounds=(0, None), method="highs")
-    if res.status != 0:
-        return RangeLP(psi, np.zeros(k), np.zeros(m), math.inf, math.inf)
-    x = np.asarray(res.x, dtype=float)
-    return RangeLP(psi, x[:k], np.asarray(res.eqlin.marginals, dtype=float), float(x[:k].sum()),
-                   float(np.sum(x[k:])))
+def _highs() -> "highspy.Highs":
+    """A silent HiGHS instance (the library prints a banner on stdout when the first is made)."""
+    global _BANNER_SHOWN
+    if not _BANNER_SHOWN:
+        sys.stdout.flush()
+        saved, null = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 1)
+        try:
+            h = highspy.Highs()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+            os.close(null)
+        _BANNER_SHOWN = True
+    else:
+        h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("presolve", "off")  # keeps the basis between solves (a hot start)
+    h.setOptionValue("solver", "simplex")
+    h.setOptionValue("simplex_strategy", 4)  # primal: ~25 pivots from the last basis (dual: up to 120)
+    return h
+
+
+_BANNER_SHOWN = False
+
+
+class GridLP:
+    """One HiGHS model for every range LP of a search: point-mass columns on a fixed ψ grid
+    over [−span, span] and penalised slack.  A range switches its columns on through their
+    bounds and sets the rows' right-hand side; HiGHS starts each solve from the last basis,
+    which makes the thousands of LPs of a search cheap (a few pivots each).
+
+    Columns: the grid (``n0``), the slack s⁺, s⁻ (2N each), then points added later."""
+
+    def __init__(self, robots: Robots, span: float) -> None:
+        self.robots = robots
+        k = int(math.ceil(span / robots.step)) + 1
+        self.psi = np.arange(-k, k + 1) * robots.step
+        self.n0 = self.psi.size
+        self.m = m = 2 * robots.need.shape[0]
+        self.rows = np.arange(m, dtype=np.int32)
+        cols = np.hstack([robots.columns(self.psi), np.eye(m), -np.eye(m)])
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = cols.shape[1], m
+        lp.col_cost_ = np.concatenate([np.ones(self.n0), np.full(2 * m, SLACK_COST)])
+        lp.col_lower_ = np.zeros(cols.shape[1])
+        lp.col_upper_ = np.concatenate([np.zeros(self.n0), np.full(2 * m, highspy.kHighsInf)])
+        lp.row_lower_ = np.zeros(m)
+        lp.row_upper_ = np.zeros(m)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = np.arange(0, m * cols.shape[1] + 1, m, dtype=np.int32)
+        lp.a_matrix_.index_ = np.tile(self.rows, cols.shape[1])
+        lp.a_matrix_.value_ = cols.T.reshape(-1)
+        self.h = _highs()
+        self.h.passModel(lp)
+        self.on = np.zeros(self.n0, dtype=bool)
+
+    def _column(self, i: np.ndarray) -> np.ndarray:
+        """Model column of grid point i."""
+        return np.where(i < self.n0, i, i + 2 * self.m).astype(np.int32)
+
+    def add_points(self, points: np.ndarray) -> None:
+        """More mass columns (off until a range includes them)."""
+        n = points.size
+        self.h.addCols(n, np.ones(n), np.zeros(n), np.zeros(n), n * self.m,
+                       np.arange(0, n * self.m, self.m, dtype=np.int32), np.tile(self.rows, n),
+                       self.robots.columns(points).T.reshape(-1))
+        self.psi = np.concatenate([self.psi, points])
+        self.on = np.concatenate([self.on, np.zeros(n, dtype=bool)])
+
+    def solve(self, lo: float, hi: float, rhs: np.ndarray) -> RangeLP:
+        """min Σμ s.t. Σ μ_k c(ψ_k) + s⁺ − s⁻ = rhs over the grid points ψ_k ∈ [lo, hi]."""
+        want = (self.psi >= lo - 1e-12) & (self.psi <= hi + 1e-12)
+        flip = np.flatnonzero(want != self.on)
+        if flip.size:
+            self.h.changeColsBounds(flip.size, self._column(flip), np.zeros(flip.size),
+                                    np.where(want[flip], highspy.kHighsInf, 0.0))
+            self.on = want
+        self.h.changeRowsBounds(self.m, self.rows, rhs, rhs)
+        self.h.run()
+        if self.h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            return RangeLP(self.psi[want], np.zeros(int(want.sum())), np.zeros(self.m), math.inf, math.inf)
+        sol = self.h.getSolution()
+        x = np.asarray(sol.col_value, dtype=float)
+        mass = np.concatenate([x[:self.n0], x[self.n0 + 2 * self.m:]])[want]
+        return RangeLP(self.psi[want], mass, np.asarray(sol.row_dual, dtype=float), float(mass.sum()),
+                       float(x[self.n0:self.n0 + 2 * self.m].sum()))
 
 
 def _fine(robots: Robots, lo: float, hi: float) -> tuple[np.ndarray, float]:
@@ -108,20 +180,21 @@ def _fine(robots: Robots, lo: float, hi: float) -> tuple[np.ndarray, float]:
     return np.linspace(lo, hi, k), (hi - lo) / (k - 1)
 
 
-def dual_lp(robots: Robots, lo: float, hi: float, rhs: np.ndarray, rounds: int = 3) -> np.ndarray:
+def dual_lp(grid: GridLP, lo: float, hi: float, rhs: np.ndarray, lp: RangeLP | None = None,
+            rounds: int = 3) -> np.ndarray:
     """A dual λ of the LP on [lo, hi] that is (nearly) feasible between grid points too: the
     points where λ·c(ψ) exceeds 1 on the fine grid join the columns and the LP is solved again
-    (an exchange method for the semi-infinite LP)."""
-    lp = solve_lp(robots, lo, hi, rhs)
+    (an exchange method for the semi-infinite LP); ``lp`` is the grid LP if already solved."""
+    robots = grid.robots
+    lp = lp or grid.solve(lo, hi, rhs)
     fine, _ = _fine(robots, lo, hi)
-    extra = np.zeros(0)
     for _ in range(rounds):
         g = lp.lam @ robots.columns(fine)
         over = fine[(g > 1.0 + 1e-6) & (g >= np.maximum(np.roll(g, 1), np.roll(g, -1)))]
         if over.size == 0:
             break
-        extra = np.concatenate([extra, over])
-        lp = solve_lp(robots, lo, hi, rhs, extra)
+        grid.add_points(over)
+        lp = grid.solve(lo, hi, rhs)
     return lp.lam
 
 
@@ -150,10 +223,11 @@ class Range:
     lp: RangeLP | None = None
 
 
-def range_value(robots: Robots, a: float, b: float, a_first: bool) -> Range:
+def range_value(grid: GridLP, a: float, b: float, a_first: bool) -> Range:
     """The infimum of walks with exactly range [a, b] (inf when no mass in it meets the targets)."""
+    robots = grid.robots
     length, rhs = robots.rhs(a, b, a_first)
-    lp = solve_lp(robots, a, b, rhs)
+    lp = grid.solve(a, b, rhs)
     value = length + lp.mass if lp.slack <= SLACK_TOL * max(1.0, float(np.max(robots.radius))) else math.inf
     return Range(value, a, b, a_first, lp)
 
@@ -169,20 +243,29 @@ class Cell:
     b2: float = field(compare=False)
     a_first: bool = field(compare=False)
     lam: np.ndarray | None = field(default=None, compare=False)
+    hint: tuple[float, float] | None = field(default=None, compare=False)  # where the LP put its mass
 
     @property
     def width(self) -> float:
         return max(self.a2 - self.a1, self.b2 - self.b1)
 
 
-def cell_bound(robots: Robots, a1: float, a2: float, b1: float, b2: float, a_first: bool,
-               lam: np.ndarray | None = None) -> Cell:
+def cell_bound(grid: GridLP, a1: float, a2: float, b1: float, b2: float, a_first: bool,
+               lam: np.ndarray | None = None, enough: float = math.inf) -> Cell:
     """The cell with its certified bound: from ``lam`` (a parent's dual) alone if given, else
-    from its own LP's dual."""
+    from its own LP's dual, refined by the exchange method unless it already reaches ``enough``."""
+    robots = grid.robots
     length, rhs = robots.rhs(a2, b1, a_first)
+    hint = None
     if lam is None:
-        lam = dual_lp(robots, a1, b2, rhs)
-    return Cell(length + certify(robots, lam, rhs, a1, b2), a1, a2, b1, b2, a_first, lam)
+        lp = grid.solve(a1, b2, rhs)
+        lam = lp.lam
+        support = lp.psi[lp.mu > 1e-9]
+        if support.size:  # the range a walk through the LP's masses would have
+            hint = (min(a2, float(support.min())), max(b1, float(support.max())))
+        if length + certify(robots, lam, rhs, a1, b2) < enough:
+            lam = dual_lp(grid, a1, b2, rhs, lp)
+    return Cell(length + certify(robots, lam, rhs, a1, b2), a1, a2, b1, b2, a_first, lam, hint)
 
 
 def _split(cell: Cell) -> list[tuple[float, float, float, float]]:
@@ -206,7 +289,8 @@ class RangeSearch:
     def __init__(self, robots: Robots, span: float, rel_tol: float = 1e-3, keep: int = 6,
                  min_width: float = 1e-6) -> None:
         self.robots, self.span, self.rel_tol, self.keep, self.min_width = robots, span, rel_tol, keep, min_width
-        self.heap = [cell_bound(robots, -span, 0.0, 0.0, span, first) for first in (True, False)]
+        self.grid = GridLP(robots, span)
+        self.heap = [cell_bound(self.grid, -span, 0.0, 0.0, span, first) for first in (True, False)]
         heapq.heapify(self.heap)
         self.cells = len(self.heap)
         self.dropped = math.inf  # the lowest bound of a cell dropped without splitting
@@ -240,7 +324,7 @@ class RangeSearch:
     def run(self, seconds: float, until: float | None = None) -> None:
         """Search for ``seconds`` or until complete (or until lower/best ≥ 1 − ``until``)."""
         t_end = time.monotonic() + seconds
-        robots = self.robots
+        grid = self.grid
         while self.heap and time.monotonic() < t_end:
             cell = self.heap[0]
             if cell.lower >= self._target():
@@ -248,14 +332,15 @@ class RangeSearch:
             if until is not None and self.best and self.lower >= self.best.value * (1 - until):
                 break
             heapq.heappop(self.heap)
-            self._offer(range_value(robots, 0.5 * (cell.a1 + cell.a2), 0.5 * (cell.b1 + cell.b2), cell.a_first))
+            a, b = cell.hint or (0.5 * (cell.a1 + cell.a2), 0.5 * (cell.b1 + cell.b2))
+            self._offer(range_value(grid, a, b, cell.a_first))
             if cell.width < self.min_width:
                 self.dropped = min(self.dropped, cell.lower)  # a point: nothing left to split
                 continue
             for part in _split(cell):
-                child = cell_bound(robots, *part, cell.a_first, cell.lam)
+                child = cell_bound(grid, *part, cell.a_first, cell.lam)
                 if child.lower < self._target():
-                    own = cell_bound(robots, *part, cell.a_first)  # the parent's dual was not enough
+                    own = cell_bound(grid, *part, cell.a_first, enough=self._target())  # the parent's was not enough
                     if own.lower > child.lower:
                         child = own
                 child.lower = max(child.lower, cell.lower)  # every walk of the child is one of the parent
