@@ -24,6 +24,8 @@ import numpy as np
 from .units import TWO_PI
 
 _ON_CIRCLE_TOL = 1e-12
+#: Arcs at most this long [rad] are zero-length (dropped: their neighbours merge).
+ZERO_ARC = 1e-12
 
 
 @dataclass(frozen=True)
@@ -40,8 +42,26 @@ class Candidate:
         return self.a + self.k * self.phi
 
     def theta(self) -> np.ndarray:
-        """Arc durations (a, φ, ..., φ) with alternating directions from ``first_sign``."""
-        return np.concatenate([[self.a], np.full(self.k, self.phi)])
+        """Arc durations (a, φ, ..., φ) with alternating directions from ``first_sign`` (arcs of at
+        most ``ZERO_ARC`` set to 0, so that they merge their neighbours)."""
+        th = np.concatenate([[self.a], np.full(self.k, self.phi)])
+        return np.where(th > ZERO_ARC, th, 0.0)
+
+    @property
+    def arcs(self) -> int:
+        """How many arcs of positive length (field-on segments) the candidate has."""
+        return int(np.count_nonzero(self.theta()))
+
+    def meets_dwell(self, dwell: float) -> bool:
+        """Whether every arc of positive length lasts at least ``dwell`` (scaled time)."""
+        th = self.theta()
+        return bool(np.all((th == 0.0) | (th >= dwell)))
+
+    def lifted(self, dwell: float) -> np.ndarray:
+        """θ with every arc shorter than ``dwell`` lengthened by whole turns: the same path end, each arc ≥ dwell."""
+        th = self.theta()
+        short = (th > 0.0) & (th < dwell)
+        return th + np.where(short, TWO_PI * np.ceil((dwell - th) / TWO_PI), 0.0)
 
 
 def start_centre(x0: float, y0: float, alpha0: float, sign: int) -> np.ndarray:
@@ -96,9 +116,17 @@ def max_arcs_after_first(p: int, free_first: bool) -> dict[int, int]:
 
 
 def best_candidate(x0: float, y0: float, alpha0: float, gx: float, gy: float, p: int,
-                   free_first: bool = False) -> Candidate | None:
-    """The minimum-time candidate for switch budget p, or None when no path reaches the goal."""
-    cands = candidates(x0, y0, alpha0, gx, gy, max_arcs_after_first(p, free_first))
+                   free_first: bool = False, min_dwell: float = 0.0,
+                   max_arcs: int | None = None) -> Candidate | None:
+    """The minimum-time candidate for switch budget p, or None when no path reaches the goal.
+
+    ``max_arcs`` keeps only candidates with at most that many arcs (still the global optimum:
+    an optimum with m arcs is a candidate with k = m − 1).  ``min_dwell`` (scaled time) keeps
+    only those whose every arc lasts at least that long: a bound on the candidates, so the
+    answer is the global optimum only when it is also the one without ``min_dwell``.
+    """
+    cands = [c for c in candidates(x0, y0, alpha0, gx, gy, max_arcs_after_first(p, free_first))
+             if (max_arcs is None or c.arcs <= max_arcs) and c.meets_dwell(min_dwell)]
     if not cands:
         return None
     return min(cands, key=lambda c: (c.T, c.k))

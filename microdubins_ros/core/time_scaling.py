@@ -17,30 +17,38 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.optimize import minimize
 
-from .propagation import arc
 from .units import TWO_PI
 
+
+def _running(start: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """start, start + steps[0], ... (axis 0, one row more than ``steps``), summed in propagation's order."""
+    return np.cumsum(np.concatenate([start[None], steps]), axis=0)
 
 
 def end_points_and_jacobian(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray,
                             radius: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """End positions (N, 2) of N robots and their Jacobian (N, 2, n) w.r.t. the n durations.
 
-    ``omega`` is each robot's turn rate |u| = (q/m)|B| (1 in the paper's scaled form).
+    ``omega`` is each robot's turn rate |u| = (q/m)|B| (1 in the paper's scaled form).  All arcs
+    at once (cumulative sums of the chord form of ``propagation.arc``): no loop over arcs.
     """
-    s = np.asarray(states0, dtype=float).reshape(-1, 3).copy()
-    radius = np.broadcast_to(np.asarray(radius, dtype=float), (s.shape[0],))
-    omega = np.broadcast_to(np.asarray(omega, dtype=float), (s.shape[0],))
-    n = len(theta)
-    centres = np.empty((n, s.shape[0], 2))
-    for i in range(n):
-        centres[i, :, 0] = s[:, 0] + signs[i] * radius * np.cos(s[:, 2])
-        centres[i, :, 1] = s[:, 1] + signs[i] * radius * np.sin(s[:, 2])
-        s = arc(s, radius, signs[i] * omega * theta[i])
-    end = s[:, :2]
+    s0 = np.asarray(states0, dtype=float).reshape(-1, 3)
+    nr = s0.shape[0]
+    radius = np.broadcast_to(np.asarray(radius, dtype=float), (nr,))
+    omega = np.broadcast_to(np.asarray(omega, dtype=float), (nr,))
+    sg = np.asarray(signs, dtype=float).reshape(-1)
+    dal = (sg * np.asarray(theta, dtype=float).reshape(-1))[:, None] * omega[None, :]   # (n, N)
+    a_start = _running(s0[:, 2], dal)[:-1]                                              # α at each arc's start
+    chord = 2.0 * radius[None, :] * np.sin(0.5 * np.abs(dal))
+    mid = a_start + 0.5 * dal
+    disp = np.stack([chord * np.sin(mid), -chord * np.cos(mid)], axis=-1)              # (n, N, 2)
+    p_all = _running(s0[:, :2], disp)
+    p_start, end = p_all[:-1], p_all[-1]
+    sr = sg[:, None] * radius[None, :]
+    centres = p_start + np.stack([sr * np.cos(a_start), sr * np.sin(a_start)], axis=-1)
     rel = end[None, :, :] - centres                                  # (n, N, 2)
-    jac = np.empty((s.shape[0], 2, n))
-    scale = (omega[None, :] * np.asarray(signs, dtype=float)[:, None])  # (n, N)
+    jac = np.empty((nr, 2, sg.size))
+    scale = omega[None, :] * sg[:, None]                             # (n, N)
     jac[:, 0, :] = (-scale * rel[:, :, 1]).T
     jac[:, 1, :] = (scale * rel[:, :, 0]).T
     return end, jac
@@ -61,8 +69,10 @@ class SqpOutcome:
 
 def solve_sqp(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], n: int,
               x0: np.ndarray, upper: float, tol: float = 1e-10,
-              maxiter: int = 200) -> tuple[np.ndarray, int, str]:
-    """One SLSQP run of min Σθ s.t. constraint(θ) = 0, 0 ≤ θ ≤ upper; returns (θ, nit, msg)."""
+              maxiter: int = 200, lower: float = 0.0) -> tuple[np.ndarray, int, str]:
+    """One SLSQP run of min Σθ s.t. constraint(θ) = 0, lower ≤ θ ≤ upper; returns (θ, nit, msg).
+
+    ``lower`` > 0 is a minimum dwell: every arc lasts at least that long."""
     cache: dict[str, np.ndarray] = {}
 
     def value_jac(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -75,8 +85,8 @@ def solve_sqp(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
     ones = np.ones(n)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        res = minimize(lambda x: float(x.sum()), np.clip(x0, 0.0, upper), jac=lambda x: ones,
-                       method="SLSQP", bounds=[(0.0, upper)] * n,
+        res = minimize(lambda x: float(x.sum()), np.clip(x0, lower, upper), jac=lambda x: ones,
+                       method="SLSQP", bounds=[(lower, upper)] * n,
                        constraints=[{"type": "eq", "fun": lambda x: value_jac(x)[0],
                                      "jac": lambda x: value_jac(x)[1]}],
                        options={"ftol": tol, "maxiter": maxiter})
@@ -85,20 +95,23 @@ def solve_sqp(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
 
 def multistart(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], n: int,
                seeds: Sequence[np.ndarray], upper: float, feasibility_tol: float = 1e-8,
-               ) -> SqpOutcome:
+               lower: float = 0.0, polish: bool = False) -> SqpOutcome:
     """SLSQP from every seed; the best start whose result is finite and feasible wins.
 
     ``success`` alone is not trusted (scipy can report success with NaN or infeasible points):
-    a result counts only if it is finite, within bounds and meets the constraints.
+    a result counts only if it is finite, within bounds and meets the constraints.  Every θ_i
+    is kept in [lower, upper]; ``polish`` adds Newton steps on the constraint (``newton_polish``).
     """
     best: SqpOutcome | None = None
     total_nit = 0
     for x0 in seeds:
-        x, nit, msg = solve_sqp(constraint, n, np.asarray(x0, dtype=float), upper)
+        x, nit, msg = solve_sqp(constraint, n, np.asarray(x0, dtype=float), upper, lower=lower)
         total_nit += nit
         if not np.all(np.isfinite(x)):
             continue
-        x = np.clip(x, 0.0, upper)
+        x = np.clip(x, lower, upper)
+        if polish:
+            x = newton_polish(constraint, x, lower, upper)
         res = float(np.max(np.abs(constraint(x)[0])))
         ok = res <= feasibility_tol
         T = float(x.sum())
@@ -114,9 +127,55 @@ def multistart(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
     return best
 
 
-def random_seeds(n: int, count: int, rng: np.random.Generator, upper: float = TWO_PI) -> list[np.ndarray]:
-    """``count`` uniformly random duration vectors in [0, upper]^n."""
-    return [rng.uniform(0.0, upper, n) for _ in range(count)]
+def newton_polish(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], x: np.ndarray,
+                  lower: float, upper: float, steps: int = 4) -> np.ndarray:
+    """Minimum-norm Newton steps on constraint(θ) = 0 over the θ_i strictly inside [lower, upper]
+    (bounds kept), each kept only if it lowers the residual: SLSQP's 1e-9 becomes ~1e-15."""
+    best, res = x, float(np.max(np.abs(constraint(x)[0])))
+    for _ in range(steps):
+        c, jac = constraint(best)
+        free = (best > lower) & (best < upper)
+        if res == 0.0 or not free.any():
+            break
+        step = np.zeros_like(best)
+        step[free] = -np.linalg.lstsq(jac[:, free], c, rcond=None)[0]
+        trial = np.clip(best + step, lower, upper)
+        r = float(np.max(np.abs(constraint(trial)[0])))
+        if not r < res:
+            break
+        best, res = trial, r
+    return best
+
+
+def newton_roots(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                 seeds: Sequence[np.ndarray], lower: float, upper: float, period: float | None = None,
+                 steps: int = 30, feasibility_tol: float = 1e-8) -> SqpOutcome:
+    """Gauss–Newton from every seed on constraint(θ) = 0 with θ in [lower, upper]; the shortest
+    feasible root wins.  For as many θ as equations (or fewer), where the feasible points are
+    isolated and SLSQP mostly runs out of iterations.  With ``period`` (one robot: a whole turn
+    changes nothing) θ is wrapped into [lower, lower + period) instead of clipped."""
+    def keep(x: np.ndarray) -> np.ndarray:
+        return lower + np.mod(x - lower, period) if period else np.clip(x, lower, upper)
+    best: SqpOutcome | None = None
+    for x0 in seeds:
+        x = keep(np.asarray(x0, dtype=float))
+        for _ in range(steps):
+            c, jac = constraint(x)
+            if not np.all(np.isfinite(c)) or float(np.max(np.abs(c))) <= 1e-15:
+                break
+            x = keep(x - np.linalg.lstsq(jac, c, rcond=None)[0])
+        res = float(np.max(np.abs(constraint(x)[0])))
+        if res <= feasibility_tol and (best is None or x.sum() < best.T):
+            best = SqpOutcome(x, float(x.sum()), res, steps, True, "Newton root", len(seeds))
+    n = len(seeds[0]) if len(seeds) else 0
+    return best or SqpOutcome(np.full(n, np.nan), math.nan, math.inf, 0, False, f"no root from {len(seeds)} starts",
+                              len(seeds))
+
+
+def random_seeds(n: int, count: int, rng: np.random.Generator, upper: float = TWO_PI,
+                 lower: float = 0.0) -> list[np.ndarray]:
+    """``count`` uniformly random duration vectors in [lower, upper]^n."""
+    return [rng.uniform(lower, upper, n) for _ in range(count)]
 
 
 def single_robot_constraint(x0: float, y0: float, alpha0: float, gx: float, gy: float,

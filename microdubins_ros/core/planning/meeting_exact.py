@@ -6,6 +6,10 @@ Meeting of robots 1 and j is the linear condition (R_1 e^{iα_1} − R_j e^{iα_
 so N robots can meet only if all these give the same D; the minimum-time meeting is then the
 point-reaching problem of a unit robot from (0, 0, α = 0) to D (``point_exact``: global, with
 its Dubins bound).
+
+Limits: min_dwell and max_segments pass to the reduced point problem (the same turn rate, so
+the same seconds; see ``point_exact``); min_distance > 0 cannot hold for robots that meet;
+start states and the workspace are checked on the result (``limits.enforce``).
 """
 from __future__ import annotations
 
@@ -13,8 +17,11 @@ import time
 
 import numpy as np
 
+import math
+
 from ..schedule import Schedule
 from . import point_exact
+from .limits import Limits, enforce
 from .problem import Options, Problem
 from .result import PlanResult, failed, finished
 
@@ -58,9 +65,22 @@ def common_displacement(starts: np.ndarray, radii: np.ndarray, tol: float = 1e-9
 
 
 def reduced(problem: Problem, d: complex) -> Problem:
-    """The unit robot's point problem: from (0, 0, α = 0) to D, with the robots' q/m and |B|."""
+    """The unit robot's point problem: from (0, 0, α = 0) to D, with the robots' q/m and |B| and
+    the limits on the field (min_dwell, max_segments)."""
+    lim = problem.limits
     return Problem("goal", np.zeros((1, 3)), 1.0, problem.charge_to_mass[:1], problem.field_magnitude,
-                   np.array([[d.real, d.imag]]))
+                   np.array([[d.real, d.imag]]), Limits(min_dwell=lim.min_dwell, max_segments=lim.max_segments))
+
+
+def meeting_limits(problem: Problem) -> str | None:
+    """Why ``problem.limits`` rule out any meeting before planning (start states; min_distance), or None."""
+    start = problem.limits.start_violation(problem)
+    if start is not None:
+        return str(start)
+    if problem.limits.min_distance > 0:
+        return (f"min_distance = {problem.limits.min_distance:g} m cannot hold: a rendezvous ends with the "
+                "robots at one point")
+    return None
 
 
 def plan(problem: Problem, options: Options) -> PlanResult:
@@ -69,17 +89,20 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     reason = supports(problem)
     if reason:
         raise ValueError(f"exact rendezvous: {reason}")
+    budget = 1 if options.p == "auto" else int(options.p)
+    why = meeting_limits(problem)
+    if why:
+        return failed(problem, METHOD, budget, why, math.nan, t0)
     d = common_displacement(problem.starts, problem.radius)
     if d is None or abs(d) <= 1e-12:
-        p = 1 if options.p == "auto" else int(options.p)
-        return finished(problem, METHOD, Schedule(np.zeros(0), np.zeros(0)), np.zeros(2 * p), 1, p,
+        return finished(problem, METHOD, Schedule(np.zeros(0), np.zeros(0)), np.zeros(2 * budget), 1, budget,
                         "robots already together", 0.0, t0)
     red = point_exact.plan(reduced(problem, d), options)
     if not red.success:
         return failed(problem, METHOD, red.p, red.message, red.lower_bound, t0, min_p=red.min_p)
-    return finished(problem, METHOD, red.schedule, red.theta, red.first_sign, red.p,
-                    f"exact: common displacement D = ({d.real:.6g}, {d.imag:.6g}); {red.message}",
-                    red.lower_bound, t0, min_p=red.min_p)
+    return enforce(problem, finished(problem, METHOD, red.schedule, red.theta, red.first_sign, red.p,
+                                     f"exact: common displacement D = ({d.real:.6g}, {d.imag:.6g}); {red.message}",
+                                     red.lower_bound, t0, min_p=red.min_p))
 
 
-__all__ = ["METHOD", "plan", "supports", "common_displacement"]
+__all__ = ["METHOD", "plan", "supports", "common_displacement", "meeting_limits"]

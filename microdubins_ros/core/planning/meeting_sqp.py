@@ -2,6 +2,9 @@
 
 Works for any robots, including different q/m (different turn rates), where no closed form is
 known.  Local: the best of ``Options.starts`` seeded random starts; no lower bound.
+With ``min_dwell`` [s] every arc is bounded below by it, over every arc count 1..2p (an arc is
+either absent or at least min_dwell long); min_distance > 0 cannot hold for robots that meet;
+the other limits are checked on the result (``limits.enforce``).
 """
 from __future__ import annotations
 
@@ -13,6 +16,9 @@ import numpy as np
 from ..schedule import Schedule
 from ..time_scaling import meeting_constraint, multistart, random_seeds
 from ..units import TWO_PI
+from .limits import enforce
+from .meeting_exact import meeting_limits
+from .point_exact import ArcSearch
 from .problem import Options, Problem
 from .result import PlanResult, failed, finished
 from .switch_budget import Attempt, choose_p
@@ -31,11 +37,19 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     reason = supports(problem)
     if reason:
         raise ValueError(reason)
+    why = meeting_limits(problem)
+    if why:
+        return failed(problem, METHOD, 1 if options.p == "auto" else int(options.p), why, math.nan, t0,
+                      bound_kind="")
     omega = problem.omega
     upper = TWO_PI / float(omega.min())
     rng = np.random.default_rng(options.seed)
+    dwell = problem.limits.min_dwell
+    search = dwell_search(problem, options, upper) if dwell > 0 else None
 
     def solve_at(p: int) -> Attempt:
+        if search is not None:
+            return search.best(p)
         best: Attempt | None = None
         for first in ((1, -1) if options.free_first else (1,)):
             signs = first * (1.0 - 2.0 * (np.arange(2 * p) % 2))
@@ -49,6 +63,16 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     if not math.isfinite(att.T):
         return failed(problem, METHOD, p, att.message, math.nan, t0, bound_kind="")
     rates = "robots turn at different rates: " if np.ptp(omega) > 0 else ""
-    return finished(problem, METHOD, Schedule.from_theta(att.theta, att.first_sign), att.theta * float(omega[0]),
-                    att.first_sign, p, f"{rates}SLSQP, best of {options.starts} starts (local method)",
-                    math.nan, t0, bound_kind="", nit=att.nit)
+    how = f"{att.message} = {dwell:g} s" if search is not None else "SLSQP"
+    return enforce(problem, finished(problem, METHOD, Schedule.from_theta(att.theta, att.first_sign),
+                                     att.theta * float(omega[0]), att.first_sign, p,
+                                     f"{rates}{how}, best of {options.starts} starts (local method)",
+                                     math.nan, t0, bound_kind="", nit=att.nit))
+
+
+def dwell_search(problem: Problem, options: Options, turn: float) -> ArcSearch:
+    """The meeting's ``ArcSearch`` in seconds: every arc in [min_dwell, min_dwell + ``turn``]."""
+    d = problem.limits.min_dwell
+    return ArcSearch(lambda signs: meeting_constraint(problem.starts, problem.radius, problem.omega, signs),
+                     2 * (problem.n - 1), d, d + turn, problem.limits.max_segments, options.free_first,
+                     options.starts, options.seed)

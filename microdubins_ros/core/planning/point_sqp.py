@@ -2,14 +2,18 @@
 
 Local: each start finds a local optimum; ``Options.starts`` random starts (seeded) and both
 first directions with ``free_first``.  The exact planner (``point_exact``) is the reference.
+With ``min_dwell`` every arc is bounded below by it, over every arc count 1..2p (an arc is
+either absent or at least min_dwell long); other limits are checked on the result.
 """
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
 from ..time_scaling import multistart, random_seeds, single_robot_constraint
 from ..units import TWO_PI
-from .point_exact import plan_with, supports
+from .point_exact import ArcLimits, ArcSearch, dwell_search, plan_with, supports
 from .problem import Options, Problem
 from .result import PlanResult
 from .switch_budget import Attempt
@@ -33,4 +37,11 @@ def slsqp(unit: tuple[float, float, float, float, float], p: int, options: Optio
 
 def plan(problem: Problem, options: Options) -> PlanResult:
     """Minimum-time schedule for one robot by time-scaled SLSQP (local; best of the starts)."""
-    return plan_with(problem, options, METHOD, lambda unit, p: slsqp(unit, p, options))
+    searches: dict[ArcLimits, ArcSearch] = {}
+
+    def solve_at(unit: tuple[float, ...], p: int, limits: ArcLimits) -> Attempt:
+        if limits.dwell <= 0:
+            return slsqp(unit, p, options)
+        att = (searches.get(limits) or searches.setdefault(limits, dwell_search(unit, limits, options))).best(p)
+        return replace(att, message=f"{att.message} (local)")
+    return plan_with(problem, options, METHOD, solve_at)
