@@ -18,7 +18,8 @@ import yaml
 from helpers import microdubins, ready_stack, wait_until
 from microdubins_ros import cli
 from microdubins_ros.commands.demo import fleet_demo, fleet_settings, summary_lines
-from microdubins_ros.core.execution import Request, fleet_goal_error, problem_for, request_error, target_errors
+from microdubins_ros.core.execution import (PlanningError, PlanningProcess, Request, fleet_goal_error, problem_for,
+                                             request_error, target_errors)
 from microdubins_ros.launch import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,6 +44,17 @@ def test_a_fleet_request_is_one_problem_with_free_robots_as_nan_rows():
     assert fleet_goal_error(np.zeros((3, 2)), NAMES) is None
 
 
+def test_the_planning_process_reports_what_the_planner_refuses():
+    planning = PlanningProcess()
+    try:
+        starts = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+        req = Request("fleet", (0, 1), None, "g", targets=((2.0, 2.0), (4.0, -2.0)))
+        with pytest.raises(PlanningError, match="same rate"):  # equal q/m, inconsistent targets
+            planning.solve(req, starts, np.ones(2), np.ones(2), "auto", 1.0, 1.0)
+    finally:
+        planning.close()
+
+
 def test_goal_fleet_with_a_bad_argument_exits_2_with_one_line():
     for args, says in [(["--fleet", "1", "2", "3"], "x y pairs"), (["--fleet", "1", "inf"], "finite"),
                        (["1", "2", "--fleet", "3", "4"], "one or the other")]:
@@ -59,9 +71,10 @@ def test_goal_fleet_with_a_bad_argument_exits_2_with_one_line():
 # -- the stack ---------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def fleet_stack(tmp_path_factory):
-    """config/fleet3.yaml at 20x real time, and a client of it."""
+    """config/fleet3.yaml at 20x real time (the lead of the other stack tests), and a client of it."""
     cfg = yaml.safe_load(FLEET3.read_text())
     cfg["simulator"]["ros__parameters"].update(real_time_factor=20.0, publish_rate=100.0)
+    cfg["planner"]["ros__parameters"].update(command_lead_time=1.0)
     with ready_stack(cfg, tmp_path_factory.mktemp("fleet_stack"), "fleet_test_client") as running:
         yield running
 

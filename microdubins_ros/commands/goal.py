@@ -50,4 +50,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"microdubins goal: {exc}", file=sys.stderr)
             return 1
         print(f"{what} sent, goal_id {gid}", file=sys.stderr)
-        return report_verdict(client, gid, args.timeout, "microdubins goal") if args.wait else 0
+        if args.wait:
+            return report_verdict(client, gid, args.timeout, "microdubins goal")
+        pub = client.fleet_goal_publisher() if args.fleet is not None else client.goal_publisher(args.robot)
+        if not client.wait_delivered(pub, min(args.timeout, 5.0)):  # before this process exits
+            print("microdubins goal: the planner did not acknowledge the goal", file=sys.stderr)
+            return 1
+        return 0

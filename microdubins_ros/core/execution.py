@@ -8,10 +8,12 @@ schedule placed on the sim clock at ``t_start``, planned from the states predict
 from __future__ import annotations
 
 import math
+import multiprocessing
+import signal
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -119,6 +121,80 @@ def target_errors(request: Request, positions: np.ndarray) -> np.ndarray:
     targets = np.asarray(request.targets if request.targets is not None else [request.goal], dtype=float)
     with np.errstate(over="ignore", invalid="ignore"):
         return np.hypot(pts[:, 0] - targets[:, 0], pts[:, 1] - targets[:, 1])
+
+
+class PlanningProcess:
+    """``solve`` in a child process of its own, started on first use and kept: a fleet plan computes
+    for seconds in Python, and in a thread it would hold the node's GIL for most of them (the
+    executor then lags, and so does the node's clock: commands get stamped in the past)."""
+
+    def __init__(self, timeout: Callable[[float], float] = lambda limit: 30.0 + 5.0 * limit) -> None:
+        self._timeout = timeout  # wall seconds to wait for one plan, from its time limit
+        self._lock = threading.Lock()
+        self._proc: Any = None
+        self._conn: Any = None
+
+    def solve(self, request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+              p: int | str, field_magnitude: float, time_limit: float = 2.0) -> PlanResult:
+        """:func:`solve` in the child process; PlanningError as there, or if the child fails."""
+        args = (request, starts, radius, charge_to_mass, p, field_magnitude, time_limit)
+        with self._lock:
+            try:
+                if self._proc is None or not self._proc.is_alive():
+                    self._start()
+                self._conn.send((solve, args))
+                if not self._conn.poll(self._timeout(time_limit)):
+                    self._stop()
+                    raise PlanningError(f"planning took longer than {self._timeout(time_limit):g} s")
+                ok, value = self._conn.recv()
+            except (EOFError, OSError, ValueError):
+                self._stop()
+                raise PlanningError("the planning process stopped") from None
+        if ok:
+            return value
+        raise value
+
+    def _start(self) -> None:
+        ctx = multiprocessing.get_context("spawn")  # never fork a process with DDS threads
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve, args=(child,), name="microdubins-planning", daemon=True)
+        self._proc.start()
+        child.close()
+
+    def _stop(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+        if self._proc is not None and self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(1.0)
+        self._proc = self._conn = None
+
+    def close(self) -> None:
+        """Stop the child process (a plan in progress is abandoned: its caller gets PlanningError)."""
+        proc = self._proc
+        if proc is not None and proc.is_alive():
+            proc.terminate()
+            proc.join(1.0)
+
+
+def _serve(conn: Any) -> None:
+    """The planning process: run (function, args) messages, answer (ok, result or exception), until EOF."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the node's process group: the node decides
+    while True:
+        try:
+            fn, args = conn.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            answer = (True, fn(*args))
+        except Exception as exc:  # the node reports it
+            answer = (False, exc)
+        try:
+            conn.send(answer)
+        except (OSError, ValueError):  # the node went away
+            return
+        except Exception as exc:  # an answer that does not pickle
+            conn.send((False, PlanningError(f"planning result could not be returned: {exc!r}")))
 
 
 def request_error(request: Request, positions: np.ndarray) -> float:

@@ -196,6 +196,12 @@ class StackClient:
         pub.publish(msg)
         return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
 
+    def wait_delivered(self, publisher, timeout: float = 5.0) -> bool:
+        """Wait until every matched subscriber acknowledged what ``publisher`` sent (a reliable
+        message is lost if the process exits first); False on timeout."""
+        from rclpy.duration import Duration
+        return publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout * 1e9)))
+
     def node_subscribes(self, node_name: str, topics: list[str]) -> bool:
         """True when the graph shows ``node_name`` subscribed to every topic of ``topics``."""
         return all(any(info.node_name == node_name

@@ -6,7 +6,8 @@ the configured robots meet; /cancel turns the field off.  Each plan starts at no
 ``command_lead_time`` from the state predicted at that instant under the field already
 commanded; all its commands are published at once with their future stamps.
 Planning runs on a worker thread fed by a latest-wins slot, so callbacks never block and goal
-floods coalesce.  Interface reference: docs/ros-interface.md.
+floods coalesce; fleet plans (seconds of Python) run in a child process, so they do not hold the
+node's GIL either.  Interface reference: docs/ros-interface.md.
 """
 from __future__ import annotations
 
@@ -27,9 +28,9 @@ from sensor_msgs.msg import MagneticField
 from std_srvs.srv import Trigger
 
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
-from ..core.execution import (ActivePlan, LatestSlot, PlannerState, PlanningError, Request, already_there,
-                              final_error, fleet_goal_error, plan_commands, predicted_paths, solve,
-                              target_errors)
+from ..core.execution import (ActivePlan, LatestSlot, PlannerState, PlanningError, PlanningProcess, Request,
+                              already_there, final_error, fleet_goal_error, plan_commands, predicted_paths,
+                              solve, target_errors)
 from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
 from ..core.model import alpha_from_yaw
@@ -115,6 +116,7 @@ class Planner(Node):
         self.fleet_goal_robots = p.fleet_indices(fleet)
         self.state = PlannerState(sent_stop=not p.stop_field_on_start)
         self.slot = LatestSlot()
+        self.fleet_planning = PlanningProcess()  # started on the first fleet goal
         self.record = GoalRecord(record_path(self.get_fully_qualified_name(), os.environ.get("ROS_DOMAIN_ID", "0"),
                                              os.environ.get(RUN_DIR_ENV), os.environ.get("ROS_HOME")))
         n_paths = min(fleet.n, p.max_plan_paths)
@@ -282,10 +284,11 @@ class Planner(Node):
                 t_start = max(now, t_meas) + int(lead * NS_PER_S)
                 static = self.state.timeline.off_after(t_meas)
                 starts = self.state.timeline.predict(states, fleet.radius, fleet.charge_to_mass, t_meas, t_start)
+            solver = self.fleet_planning.solve if req.kind == "fleet" else solve
             result = already_there(req, starts, fleet.radius, fleet.charge_to_mass, self.params.field_magnitude,
                                    self.params.goal_tolerance) \
-                or solve(req, starts, fleet.radius, fleet.charge_to_mass, self.params.switch_budget,
-                         self.params.field_magnitude, self.params.fleet_time_limit)
+                or solver(req, starts, fleet.radius, fleet.charge_to_mass, self.params.switch_budget,
+                          self.params.field_magnitude, self.params.fleet_time_limit)
             if self.slot.pending():
                 return  # superseded while planning: the newer request wins
             planned_at, now = now, self.get_clock().now().nanoseconds
@@ -381,8 +384,9 @@ class Planner(Node):
         self.diag_pub.publish(messages.diagnostics(dict(self.state.status), self.get_clock().now().to_msg()))
 
     def close(self) -> None:
-        """Stop the worker thread."""
+        """Stop the worker thread and the planning process."""
         self.slot.close()
+        self.fleet_planning.close()
 
 
 def _coordinates(prefix: str, points: Sequence[tuple[float, float]] | np.ndarray) -> dict[str, str]:
