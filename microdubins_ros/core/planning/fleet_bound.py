@@ -33,6 +33,8 @@ SLACK_COST = 1e4
 SLACK_TOL = 1e-9
 #: Grid points per shortest turn period in the range LPs.
 POINTS_PER_PERIOD = 48
+#: Dual excess over 1 between grid points that sends the point into the LP (exchange method).
+EXCHANGE_TOL = 5e-4
 
 
 @dataclass(frozen=True)
@@ -190,7 +192,7 @@ def dual_lp(grid: GridLP, lo: float, hi: float, rhs: np.ndarray, lp: RangeLP | N
     fine, _ = _fine(robots, lo, hi)
     for _ in range(rounds):
         g = lp.lam @ robots.columns(fine)
-        over = fine[(g > 1.0 + 1e-6) & (g >= np.maximum(np.roll(g, 1), np.roll(g, -1)))]
+        over = fine[(g > 1.0 + EXCHANGE_TOL) & (g >= np.maximum(np.roll(g, 1), np.roll(g, -1)))]
         if over.size == 0:
             break
         grid.add_points(over)
@@ -283,14 +285,19 @@ class RangeSearch:
     Each step pops the cell with the lowest bound, values its centre range (an upper bound on
     the infimum) and splits it; cells whose bound reaches the best value (less ``rel_tol``)
     are dropped.  Every walk shorter than ``span`` lies in an open or dropped cell, so
-    ``lower`` is certified; ``run`` can be called again to tighten it.
+    ``lower`` is certified; ``run`` can be called again to tighten it.  ``floor`` is a bound
+    already proved for every walk (by a search with a shorter span): each cell starts from it.
     """
 
     def __init__(self, robots: Robots, span: float, rel_tol: float = 1e-3, keep: int = 6,
-                 min_width: float = 1e-6) -> None:
+                 min_width: float = 1e-6, floor: float = 0.0) -> None:
         self.robots, self.span, self.rel_tol, self.keep, self.min_width = robots, span, rel_tol, keep, min_width
+        self.floor = floor
+        self.upper = math.inf  # the length of a walk known from elsewhere (a polished schedule)
         self.grid = GridLP(robots, span)
         self.heap = [cell_bound(self.grid, -span, 0.0, 0.0, span, first) for first in (True, False)]
+        for cell in self.heap:
+            cell.lower = max(cell.lower, floor)
         heapq.heapify(self.heap)
         self.cells = len(self.heap)
         self.dropped = math.inf  # the lowest bound of a cell dropped without splitting
@@ -300,8 +307,14 @@ class RangeSearch:
     def best(self) -> Range | None:
         return self.ranges[0] if self.ranges else None
 
+    @property
+    def incumbent(self) -> float:
+        """The shortest walk length known: the best range value or ``upper``."""
+        return min(self.upper, self.best.value if self.best else math.inf)
+
     def _target(self) -> float:
-        return min(self.span, self.best.value if self.best else math.inf) * (1 - self.rel_tol)
+        """Cells whose bound reaches this are dropped (walks beyond ``span`` are in no cell)."""
+        return min(self.span, self.incumbent) * (1 - self.rel_tol)
 
     @property
     def lower(self) -> float:
@@ -310,10 +323,23 @@ class RangeSearch:
 
     @property
     def complete(self) -> bool:
-        """Whether the bound has reached the best range value (or ``span``) within ``rel_tol``."""
-        return self.lower >= self._target()
+        """Whether the bound has reached the incumbent within ``rel_tol``."""
+        return self.lower >= self.incumbent * (1 - self.rel_tol)
 
-    def _offer(self, found: Range) -> None:
+    @property
+    def exhausted(self) -> bool:
+        """Whether every walk shorter than ``span`` is ruled out (a longer span may still help)."""
+        return not self.complete and self.lower >= self.span * (1 - self.rel_tol)
+
+    def widened(self, span: float) -> "RangeSearch":
+        """A search over a longer span that starts from this one's bound and ranges."""
+        wider = RangeSearch(self.robots, span, self.rel_tol, self.keep, self.min_width, floor=self.lower)
+        wider.upper = self.upper
+        for found in self.ranges:
+            wider.offer(found)
+        return wider
+
+    def offer(self, found: Range) -> None:
         """Keep ``found`` among the best ranges (one per cell of the current split)."""
         if not math.isfinite(found.value):
             return
@@ -333,7 +359,7 @@ class RangeSearch:
                 break
             heapq.heappop(self.heap)
             a, b = cell.hint or (0.5 * (cell.a1 + cell.a2), 0.5 * (cell.b1 + cell.b2))
-            self._offer(range_value(grid, a, b, cell.a_first))
+            self.offer(range_value(grid, a, b, cell.a_first))
             if cell.width < self.min_width:
                 self.dropped = min(self.dropped, cell.lower)  # a point: nothing left to split
                 continue

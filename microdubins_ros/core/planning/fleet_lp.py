@@ -288,15 +288,16 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     def left() -> float:
         return limit - (time.perf_counter() - t0)
 
-    span = 8 * math.pi / float(robots.omega.min())
-    search = RangeSearch(robots, span)
-    while left() > 0:
+    search = RangeSearch(robots, 8 * math.pi / float(robots.omega.min()))
+
+    def widen() -> RangeSearch:
+        """Every walk within the span is ruled out: search up to twice as far (or the incumbent)."""
+        return search.widened(min(2.0 * search.span, 1.001 * search.incumbent))
+
+    while left() > 0:  # phase 1: a range good enough to build a schedule from
         search.run(max(0.0, SCHEDULE_SHARE * limit - (time.perf_counter() - t0)), until=0.01)
-        if search.best is not None and search.best.value <= search.span:
-            break
-        if search.complete or not search.heap:  # every walk shorter than span ruled out: look further
-            span *= 2.0
-            search = RangeSearch(robots, span)
+        if search.exhausted:
+            search = widen()
         elif search.best is not None:
             break
     if search.best is None:
@@ -305,7 +306,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     best, why, tried = None, "", set()
     schedule_time = None
     reserve = 0.1 * limit  # for polishing what the last search found
-    while True:
+    while True:  # phase 2: polish the best ranges, certify, and polish again what that finds
         for found in search.ranges[:3]:
             key = (round(found.a, 9), round(found.b, 9), found.a_first)
             if key in tried or (best is not None and found.value >= best.T):
@@ -314,13 +315,15 @@ def plan(problem: Problem, options: Options) -> PlanResult:
             cand, why_not = schedules(problem, found, (FINE_TURN, 2 * FINE_TURN))
             if cand is not None and (best is None or cand.T < best.T - 1e-12):
                 best = cand
+                search.upper = best.T
+                schedule_time = time.perf_counter() - t0
             elif cand is None:
                 why = why_not
-        if schedule_time is None and best is not None:
-            schedule_time = time.perf_counter() - t0
         if search.complete or left() <= reserve:
             break
-        search.run(left() - reserve)  # certify; a better range found on the way is polished next
+        if search.exhausted:
+            search = widen()
+        search.run(left() - reserve)
     if best is None:
         return failed(problem, METHOD, 0, "; ".join(filter(None, [why, note])), search.lower, t0, bound_kind="lp")
     lower = search.lower
