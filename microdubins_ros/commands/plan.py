@@ -1,18 +1,27 @@
 """Plan a minimum-time switching schedule for one robot (paper IV-A).
 
 Example (the paper's): microdubins plan --start 0 0 0 --goal 4 4 --p 3 --json
-ALPHA is the paper's angle; the REP 103 yaw is ALPHA - pi/2.
+ALPHA is the paper's angle; the REP 103 yaw is ALPHA - pi/2.  --min-dwell S makes every
+field-on segment last at least S seconds (docs/planners.md, "Limits").
 """
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 
 from ..core.model import RobotParams, RobotState
-from ..core.planner import plan_min_time
+from ..core.planner import point_problem
+from ..core.planning import Limits, Options, solve
 from .common import P_MAX, add_robot_arguments, check_reach, distance, float_range, report, robot_params
-from .tool_args import finite_float
+from .tool_args import finite_float, seconds
+
+
+def add_min_dwell(parser: argparse.ArgumentParser) -> None:
+    """--min-dwell S: the shortest field-on segment the coils allow [s] (0: no limit)."""
+    parser.add_argument("--min-dwell", type=seconds, default=0.0, metavar="S",
+                        help="every field-on segment lasts at least S seconds (0, the default: no limit)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,6 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start position [m] and paper angle alpha [rad]")
     parser.add_argument("--goal", nargs=2, type=finite_float, required=True, metavar=("X", "Y"),
                         help="goal point [m]")
+    add_min_dwell(parser)
     add_robot_arguments(parser, "goal")
 
 
@@ -34,8 +44,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _plan(args: argparse.Namespace, robot: RobotParams, start: RobotState) -> int:
     """Plan to the goal; report as text or JSON (exit 0 or 1)."""
-    res = plan_min_time(start, args.goal, robot, args.p, field_magnitude=args.field,
-                        free_first=args.free_first, method=args.method, p_max=P_MAX)
+    problem = replace(point_problem(start, args.goal, robot, args.field), limits=Limits(min_dwell=args.min_dwell))
+    res = solve(problem, args.method, Options(args.p, P_MAX, free_first=args.free_first))
 
     def draw() -> None:
         from ..plotting import plot_schedule

@@ -1,7 +1,8 @@
 """Plan a minimum-time rendezvous of robots under one field (paper IV-B).
 
 Example (the paper's): microdubins rendezvous --robot 0 0 0 --robot 7 0 1.0471976 --p 3
-Each --robot is X Y ALPHA (paper angle); give it two or more times.
+Each --robot is X Y ALPHA (paper angle); give it two or more times.  --min-dwell S makes every
+field-on segment last at least S seconds (docs/planners.md, "Limits").
 """
 from __future__ import annotations
 
@@ -10,15 +11,20 @@ import argparse
 import numpy as np
 
 from ..core.model import RobotParams, RobotState
-from ..core.rendezvous import plan_rendezvous
+from ..core.planning import Limits, Options, Problem, solve
 from .common import P_MAX, add_robot_arguments, check_reach, distance, float_range, report, robot_params
+from .plan import add_min_dwell
 from .tool_args import finite_float
+
+#: Random SLSQP starts of the rendezvous (``core.rendezvous.plan_rendezvous``'s default).
+MULTISTARTS = 20
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """--robot (two or more) and the shared robot and output arguments."""
     parser.add_argument("--robot", nargs=3, type=finite_float, action="append", required=True,
                         metavar=("X", "Y", "ALPHA"), help="a robot's start (repeat for each robot)")
+    add_min_dwell(parser)
     add_robot_arguments(parser, "rendezvous")
 
 
@@ -36,8 +42,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _plan(args: argparse.Namespace, robot: RobotParams, starts: list[RobotState]) -> int:
     """Plan the meeting; report as text or JSON (exit 0 or 1)."""
-    res = plan_rendezvous(starts, robot, args.p, field_magnitude=args.field,
-                          free_first=args.free_first, method=args.method, p_max=P_MAX)
+    problem = Problem.of_robots("rendezvous", starts, [robot] * len(starts), args.field,
+                                limits=Limits(min_dwell=args.min_dwell))
+    res = solve(problem, args.method, Options(args.p, P_MAX, free_first=args.free_first, starts=MULTISTARTS))
 
     def draw() -> None:
         from ..plotting import plot_schedule

@@ -73,10 +73,13 @@ def reduced(problem: Problem, d: complex) -> Problem:
 
 
 def meeting_limits(problem: Problem) -> str | None:
-    """Why ``problem.limits`` rule out any meeting before planning (start states; min_distance), or None."""
+    """Why ``problem.limits`` rule out any meeting before planning (start states, a dwell too long
+    for float arcs, min_distance), or None."""
     start = problem.limits.start_violation(problem)
     if start is not None:
         return str(start)
+    if point_exact.dwell_too_long(problem):
+        return point_exact.dwell_too_long(problem)
     if problem.limits.min_distance > 0:
         return (f"min_distance = {problem.limits.min_distance:g} m cannot hold: a rendezvous ends with the "
                 "robots at one point")

@@ -36,6 +36,18 @@ METHOD = "exact"
 FAR_RADII = 1e9
 #: Random SLSQP starts per arc count when min_dwell cuts the closed form (besides its candidates).
 EXACT_RANDOM_STARTS = 3
+#: Longest min_dwell as radians turned: a float arc of θ rad ends within ~θ·1e-16 R, which
+#: beyond this would eat into the residual tolerance (1e-8 R).
+MAX_DWELL_TURN = 1e6
+
+
+def dwell_too_long(problem: Problem) -> str | None:
+    """Why ``problem.limits.min_dwell`` is too long for float arithmetic (see MAX_DWELL_TURN), or None."""
+    turn = problem.limits.min_dwell * float(problem.omega.max())
+    if turn <= MAX_DWELL_TURN:
+        return None
+    return (f"min_dwell = {problem.limits.min_dwell:g} s is {turn:.3g} rad of turning per arc: beyond "
+            f"{MAX_DWELL_TURN:.0e} rad no float schedule ends within the residual tolerance")
 
 
 def supports(problem: Problem) -> str | None:
@@ -87,9 +99,9 @@ def plan_with(problem: Problem, options: Options, method: str,
     (checked against every limit: ``limits.enforce``)."""
     t0 = time.perf_counter()
     unit, omega = unit_problem(problem)
-    start = problem.limits.start_violation(problem)
-    if start is not None:
-        return failed(problem, method, 1 if options.p == "auto" else options.p, str(start), math.nan, t0)
+    why = problem.limits.start_violation(problem) or dwell_too_long(problem)
+    if why:
+        return failed(problem, method, 1 if options.p == "auto" else options.p, str(why), math.nan, t0)
     distance = math.hypot(unit[3] - unit[0], unit[4] - unit[1])  # in radii; inf past ~1.8e308
     if not distance <= FAR_RADII:
         budget = options.p_max if options.p == "auto" else options.p
