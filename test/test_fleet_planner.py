@@ -66,14 +66,95 @@ def test_cli_plans_a_problem_file_and_names_a_bad_field(tmp_path):
     good = tmp_path / "fleet.yaml"
     good.write_text("field_magnitude: 1.0\nrobots:\n"
                     "  - {name: r1, x: 0.0, y: 0.0, alpha: 0.0, radius: 1.0, charge_to_mass: 1.0, target: [2.0, 1.0]}\n"
-                    "  - {name: r2, x: 3.0, y: 1.0, yaw: 0.5, radius: 0.5, charge_to_mass: 1.3, target: [4.0, 0.0]}\n")
+                    "  - {name: r2, x: 3.0, y: 1.0, yaw: 0.5, radius: 0.5, charge_to_mass: 1.3, target: [4.0, 0.0]}\n"
+                    "  - {name: r3, x: 6.0, y: 0.0, alpha: 1.0, radius: 1.0, charge_to_mass: 0.7}\n"
+                    "limits: {min_dwell: 0.1, max_segments: 200, workspace: [-10, -10, 10, 10], min_distance: 0.2}\n")
     out = microdubins("fleet", str(good), "--json", "--time-limit", "1")
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
-    assert res["success"] and res["names"] == ["r1", "r2"] and res["residual"] <= 1e-9
+    assert res["success"] and res["names"] == ["r1", "r2", "r3"] and res["residual"] <= 1e-9
+    assert min(d for d, s in zip(res["durations"], res["signs"]) if s) >= 0.1 - 1e-12
+    assert res["goal"][2] == [None, None]  # the free robot
     assert set(res) >= {"T", "durations", "signs", "switch_times", "final_states", "lower_bound", "gap",
                         "message", "solve_time"}
     bad = tmp_path / "bad.yaml"
     bad.write_text("robots:\n  - {x: 0, y: 0, alpha: 0, radius: -1, target: [1, 1]}\n")
     out = microdubins("fleet", str(bad))
     assert out.returncode == 2 and out.stderr.strip().endswith("robots[0].radius must be a positive finite number, got -1")
+    bad.write_text("robots:\n  - {x: 0, y: 0, alpha: 0, target: [1, 1]}\nlimits: {min_dwell: -1}\n")
+    out = microdubins("fleet", str(bad))
+    assert out.returncode == 2 and out.stderr.strip().endswith("limits.min_dwell must be a finite number >= 0, got -1")
+
+
+def test_a_free_robot_rides_along_and_loosens_the_bound():
+    """A robot without a target constrains nothing: the targeted ones arrive, and the bound of the
+    looser problem cannot exceed a schedule that also meets the free robot's target."""
+    full = instance(3, 5)
+    goals = full.goals.copy()
+    goals[2] = np.nan
+    free = Problem("fleet", full.starts, full.radius, full.charge_to_mass, 1.0, goals)
+    res_free, res_full = solve(free, time_limit=2.0), solve(full, time_limit=2.0)
+    assert res_free.success and res_full.success, (res_free.message, res_full.message)
+    end = propagate(free.starts, free.radius, free.charge_to_mass, res_free.durations,
+                    res_free.signs.astype(float))
+    assert np.max(np.hypot(*(end[:2, :2] - goals[:2]).T)) <= 1e-9
+    assert res_free.lower_bound <= res_full.T + 1e-9
+    assert res_free.lower_bound <= res_free.T
+
+
+def _samples(p: Problem, res, per_segment: int = 400) -> np.ndarray:
+    """(K, N, 2): every robot's position at many times of every segment (a check independent of
+    the exact limit code: sampling can only miss a violation, never invent one)."""
+    from microdubins_ros.core.propagation import arc
+    out, state = [], p.starts.copy()
+    f = np.linspace(0.0, 1.0, per_segment)[:, None]
+    for duration, sign in zip(res.durations, res.signs.astype(float)):
+        turn = sign * p.omega * duration  # (N,) radians this segment
+        out.append(arc(state[None], p.radius, f * turn[None])[..., :2])
+        state = arc(state, p.radius, turn)
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("limit", ["min_dwell", "max_segments", "workspace", "min_distance"])
+def test_every_limit_holds_on_the_returned_schedule(limit):
+    from dataclasses import replace
+
+    from microdubins_ros.core.planning import Limits
+    base = instance(3, 6)
+    box = np.concatenate([np.minimum(base.starts[:, :2].min(0), base.goals.min(0)) - 2.5,
+                          np.maximum(base.starts[:, :2].max(0), base.goals.max(0)) + 2.5])
+    limits = {"min_dwell": Limits(min_dwell=0.3), "max_segments": Limits(max_segments=12),
+              "workspace": Limits(workspace=tuple(box)), "min_distance": Limits(min_distance=0.3)}[limit]
+    p = replace(base, limits=limits)
+    res = solve(p, time_limit=3.0)
+    assert res.success, res.message
+    assert res.residual <= 1e-9 and 0 < res.lower_bound <= res.T
+    on = res.durations[res.signs != 0]
+    if limit == "min_dwell":
+        assert on.min() >= 0.3 - 1e-12
+    elif limit == "max_segments":
+        assert on.size <= 12
+    elif limit == "workspace":
+        xy = _samples(p, res)
+        assert np.all(xy >= box[:2] - 1e-9) and np.all(xy <= box[2:] + 1e-9)
+    else:
+        xy = _samples(p, res)
+        gaps = [np.hypot(*(xy[:, i] - xy[:, j]).T).min() for i in range(3) for j in range(i + 1, 3)]
+        assert min(gaps) >= 0.3 - 1e-9
+
+
+def test_a_start_that_breaks_a_limit_is_reported():
+    from dataclasses import replace
+
+    from microdubins_ros.core.planning import Limits
+    base = instance(2, 7)
+    x, y = base.starts[0, :2]
+    res = solve(replace(base, limits=Limits(workspace=(x + 0.5, y - 1.0, x + 5.0, y + 1.0))), time_limit=1.0)
+    assert not res.success and "start" in res.message and "workspace" in res.message
+
+
+def test_nearly_equal_turn_rates_are_named():
+    starts = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    p = Problem("fleet", starts, 1.0, [1.0, 1.001], 1.0, np.array([[1.0, 1.0], [6.0, -1.0]]))
+    res = solve(p, time_limit=1.0)
+    assert "nearly the same rate (Δω = 0.001 rad/s)" in res.message and "π/Δω = 3.14e+03 s" in res.message

@@ -6,6 +6,10 @@ The file:
   robots:                               # alpha (paper angle) or yaw (REP 103); radius [m]; q/m [C/kg]
     - {name: r1, x: 0.0, y: 0.0, alpha: 0.0, radius: 1.0, charge_to_mass: 1.0, target: [2.0, 1.0]}
     - {name: r2, x: 3.0, y: 1.0, yaw: 0.5, radius: 0.5, charge_to_mass: 1.3, target: [4.0, 0.0]}
+    - {name: r3, x: 6.0, y: 0.0, alpha: 1.0, radius: 1.0, charge_to_mass: 0.7}   # no target: free
+  limits: {min_dwell: 0.0, max_segments: 200, workspace: [-10, -10, 10, 10], min_distance: 0.0}
+All limits are optional: min_dwell [s] per field-on segment, max_segments, workspace
+[x_min, y_min, x_max, y_max] [m] for every robot's whole path, min_distance [m] between robots.
 """
 from __future__ import annotations
 
@@ -18,11 +22,12 @@ import numpy as np
 import yaml
 
 from ..core.model import alpha_from_yaw
-from ..core.planning import Problem, solve
+from ..core.planning import Limits, Problem, solve
 from .common import dump_json, plot_file
 from .tool_args import positive_float
 
 ROBOT_KEYS = {"name", "x", "y", "alpha", "yaw", "radius", "charge_to_mass", "target"}
+LIMIT_KEYS = ("min_dwell", "max_segments", "workspace", "min_distance")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,10 +58,7 @@ def load_problem(path: str) -> tuple[Problem, list[str]]:
     unknown = set(data) - {"field_magnitude", "robots", "limits"}
     if unknown:
         raise ValueError(f"{path}: unknown keys {', '.join(sorted(map(str, unknown)))}")
-    limits = data.get("limits") or {}
-    active = {k: v for k, v in limits.items() if v not in (0, 0.0, None)} if isinstance(limits, dict) else limits
-    if active:
-        raise ValueError(f"{path}: limits ({', '.join(map(str, active))}) are not supported yet")
+    limits = load_limits(path, data.get("limits"))
     field = _number("field_magnitude", data.get("field_magnitude", 1.0), positive=True)
     rows, names = [], []
     for k, robot in enumerate(data["robots"]):
@@ -68,17 +70,37 @@ def load_problem(path: str) -> tuple[Problem, list[str]]:
         if ("alpha" in robot) == ("yaw" in robot):
             raise ValueError(f"{where}: give exactly one of alpha and yaw")
         target = robot.get("target")
-        if not (isinstance(target, list) and len(target) == 2):
-            raise ValueError(f"{where}.target must be [x, y]")
+        if target is None:
+            target = [math.nan, math.nan]  # a free robot
+        elif not (isinstance(target, list) and len(target) == 2):
+            raise ValueError(f"{where}.target must be [x, y] (or absent for a free robot)")
         alpha = _number(f"{where}.alpha", robot["alpha"]) if "alpha" in robot \
             else float(alpha_from_yaw(_number(f"{where}.yaw", robot["yaw"])))
         rows.append([_number(f"{where}.x", robot.get("x", 0.0)), _number(f"{where}.y", robot.get("y", 0.0)), alpha,
                      _number(f"{where}.radius", robot.get("radius", 1.0), True),
                      _number(f"{where}.charge_to_mass", robot.get("charge_to_mass", 1.0), True),
-                     _number(f"{where}.target[0]", target[0]), _number(f"{where}.target[1]", target[1])])
+                     *(target if robot.get("target") is None else
+                       [_number(f"{where}.target[0]", target[0]), _number(f"{where}.target[1]", target[1])])])
         names.append(str(robot.get("name", f"robot{k + 1}")))
     a = np.array(rows)
-    return Problem("fleet", a[:, :3], a[:, 3], a[:, 4], field, a[:, 5:7]), names
+    if np.all(np.isnan(a[:, 5])):
+        raise ValueError(f"{path}: no robot has a target")
+    return Problem("fleet", a[:, :3], a[:, 3], a[:, 4], field, a[:, 5:7], limits), names
+
+
+def load_limits(path: str, block: Any) -> Limits:
+    """The ``limits:`` block (absent, or a mapping of ``LIMIT_KEYS``); ValueError naming the field."""
+    if block is None:
+        return Limits()
+    if not isinstance(block, dict):
+        raise ValueError(f"{path}: limits must be a mapping of {', '.join(LIMIT_KEYS)}")
+    unknown = set(block) - set(LIMIT_KEYS)
+    if unknown:
+        raise ValueError(f"{path}: unknown limits {', '.join(sorted(map(str, unknown)))}")
+    values = {k: v for k, v in block.items() if v is not None}
+    if isinstance(values.get("workspace"), list):
+        values["workspace"] = tuple(values["workspace"])
+    return Limits(**values)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -69,8 +69,9 @@ def rate_note(problem: Problem) -> str:
     if best is None:
         return ""
     d, i, j = best
-    return (f"robots {i + 1} and {j + 1} turn at nearly the same rate (Δω = {d:.3g} rad/s): telling them "
-            f"apart takes a field integral on the order of π/Δω = {math.pi / d:.3g} s")
+    return (f"robots {i + 1} and {j + 1} turn at nearly the same rate (Δω = {d:.3g} rad/s): they move almost "
+            f"as copies of each other, and moving them apart can take walks up to the order of "
+            f"π/Δω = {math.pi / d:.3g} s")
 
 
 def targeted_robots(problem: Problem) -> Robots:
@@ -238,21 +239,9 @@ def polish(problem: Problem, theta0: np.ndarray, first: int, min_dwell: float = 
     return Candidate(x, first, float(x.sum()))
 
 
-def limit_violation(problem: Problem, schedule: Schedule) -> str | None:
-    """The first limit the schedule breaks (exact checks of ``Limits``), or None."""
-    limits = problem.limits
-    if not limits.active:
-        return None
-    on = int(np.count_nonzero(schedule.signs))
-    if limits.max_segments is not None and on > limits.max_segments:
-        return f"{on} field-on segments, more than max_segments = {limits.max_segments}"
-    check = getattr(limits, "violation", None)
-    return check(problem, schedule) if check else None
-
-
 def schedules(problem: Problem, found: Range, turns: tuple[float, ...]) -> tuple[Candidate | None, str]:
     """The best polished walk of ``found`` over the zig-zag fineness ``turns`` that respects
-    every limit; (None, why) when none does."""
+    every limit (checked exactly by ``Limits.violation``); (None, why) when none does."""
     limits = problem.limits
     omega_max = float(problem.omega[problem.targeted].max())
     max_pieces = None if limits.max_segments is None else max(0, (limits.max_segments - 2) // 2)
@@ -265,7 +254,7 @@ def schedules(problem: Problem, found: Range, turns: tuple[float, ...]) -> tuple
         cand = polish(problem, theta0, first, limits.min_dwell)
         if cand is None or (best is not None and cand.T >= best.T):
             continue
-        reason = limit_violation(problem, cand.schedule)
+        reason = problem.limits.violation(problem, cand.schedule) if limits.active else None
         if reason:
             why = reason
             continue
@@ -282,13 +271,16 @@ def plan(problem: Problem, options: Options) -> PlanResult:
         raise ValueError(reason)
     check_rates(problem)
     note = rate_note(problem)
+    start = problem.limits.start_violation(problem)
+    if start is not None:
+        return failed(problem, METHOD, 0, f"the start breaks a limit: {start.reason}", math.nan, t0, bound_kind="lp")
     robots = targeted_robots(problem)
     limit = float(options.time_limit)
 
     def left() -> float:
         return limit - (time.perf_counter() - t0)
 
-    search = RangeSearch(robots, 8 * math.pi / float(robots.omega.min()))
+    search = RangeSearch(robots, 8 * math.pi / float(robots.omega.min()), keep=12 if problem.limits.active else 6)
 
     def widen() -> RangeSearch:
         """Every walk within the span is ruled out: search up to twice as far (or the incumbent)."""
@@ -307,12 +299,15 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     schedule_time = None
     reserve = 0.1 * limit  # for polishing what the last search found
     while True:  # phase 2: polish the best ranges, certify, and polish again what that finds
-        for found in search.ranges[:3]:
+        # the three best ranges; all of them, with coarser walks too, while limits reject every walk
+        for found in search.ranges[:3] if best is not None else search.ranges:
             key = (round(found.a, 9), round(found.b, 9), found.a_first)
             if key in tried or (best is not None and found.value >= best.T):
                 continue
             tried.add(key)
-            cand, why_not = schedules(problem, found, (FINE_TURN, 2 * FINE_TURN))
+            turns = (FINE_TURN, 2 * FINE_TURN) if best is not None or not problem.limits.active \
+                else (FINE_TURN, 2 * FINE_TURN, 4 * FINE_TURN, math.inf)
+            cand, why_not = schedules(problem, found, turns)
             if cand is not None and (best is None or cand.T < best.T - 1e-12):
                 best = cand
                 search.upper = best.T
@@ -329,7 +324,8 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     lower = search.lower
     converged = "" if search.complete else "; bound not converged within the time limit"
     limited = "; the bound ignores the limits" if problem.limits.active else ""
-    message = (f"LP-seeded SLSQP over a walk of {len(best.theta)} segments; certified bound from "
+    message = (f"LP-seeded walk of {len(best.theta)} segments, projected onto the targets and shortened; "
+               f"certified bound from "
                f"{search.cells} range cells{converged}{limited}")
     omega0 = float(problem.omega[0])
     return finished(problem, METHOD, best.schedule, best.theta * omega0, best.first,
