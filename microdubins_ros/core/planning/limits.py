@@ -298,6 +298,7 @@ def exit_time(m: Motion, k: int, i: int, w: np.ndarray, wall: int) -> float:
 
 
 def _box(w: np.ndarray) -> str:
+    """The workspace as text: [x_min, y_min, x_max, y_max] m."""
     return "[" + ", ".join(f"{v:g}" for v in w) + "] m"
 
 
@@ -335,6 +336,7 @@ class _Intervals:
     apart: np.ndarray   # |C_i − C_j| − ρ_i − ρ_j [m]: the circles' own separation
 
     def take(self, mask: np.ndarray) -> "_Intervals":
+        """The intervals where ``mask`` holds."""
         return _Intervals(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
 
     def lower(self) -> np.ndarray:

@@ -90,6 +90,7 @@ class ArcLimits:
 
     @classmethod
     def of(cls, problem: Problem, omega: float) -> "ArcLimits":
+        """Those of ``problem.limits`` for a robot turning at ``omega`` [rad/s]."""
         return cls(problem.limits.min_dwell * omega, problem.limits.max_segments)
 
 
