@@ -229,7 +229,7 @@ def shorten(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, it
 
 def polish(problem: Problem, theta0: np.ndarray, first: int, min_dwell: float = 0.0) -> Candidate | None:
     """The walk projected onto the targets, then shortened; None unless feasible to 1e-10 R.
-    (Gradient projection, not SLSQP: SLSQP took seconds on these flat 50-variable problems.)"""
+    (Gradient projection, not SLSQP: SLSQP converged far more slowly on these flat problems.)"""
     c = TerminalConstraint(problem, theta0.size, first)
     upper = 2.0 * float(theta0.sum()) + 2 * math.pi / float(c.omega.min())
     x = project(c, theta0, min_dwell, upper)
