@@ -79,10 +79,11 @@ def recorded_counts(status: Any) -> dict[str, int]:
             if kv.key.startswith("/") and " written" in kv.value}
 
 
-def wait_recording(client: Any, goal_pub: Any, timeout: float) -> None:
+def wait_recording(client: Any, robot: str | None, timeout: float, goal_pub: Any = None) -> None:
     """Block until the recorder records the run: its status lists the stack's topics and the
     goal topic, it has written messages from the simulator and the planner (``FLOWING``), and
-    the goal publisher matches it (besides the planner).
+    the goal publisher matches it (besides the planner): ``goal_pub``, or the goal publisher of
+    ``robot`` (``/goal_pose`` when None).
 
     The recorder subscribes only to topics whose publishers it has discovered, so its side of
     each match is made as it subscribes; messages written from a process show that the
@@ -91,6 +92,7 @@ def wait_recording(client: Any, goal_pub: Any, timeout: float) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+    goal_pub = client.goal_publisher(robot) if goal_pub is None else goal_pub
     topics = [*MUST_RECORD, goal_pub.topic_name]
     counts: dict[str, int] = {}
     client.node.create_subscription(   # kept: destroying it under the spinning client is unsafe
@@ -240,8 +242,8 @@ def run_recorded_demo(config: LaunchConfig, output_dir: Path, timeout: float | N
     fleet = fleet_settings(config) is not None
 
     def record(client: Any, _: Launcher) -> None:
-        goal_pub = client.fleet_goal_publisher() if fleet else client.goal_publisher(robot)
-        wait_recording(client, goal_pub, timeout or default_timeout)
+        wait_recording(client, robot, timeout or default_timeout,
+                       client.fleet_goal_publisher() if fleet else None)
     summary = run_demo(config, timeout, log, on_ready=record)
     if not (bag / "metadata.yaml").is_file():
         raise RuntimeError(f"the recorder left no finished bag in {bag}")
