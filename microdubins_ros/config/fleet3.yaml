@@ -1,0 +1,1 @@
+../../config/fleet3.yaml
