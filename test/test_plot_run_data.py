@@ -52,6 +52,7 @@ def write_run(folder: Path) -> None:
             ("/robot2/pose", "geometry_msgs/msg/PoseStamped"),
             ("/robot1/pose", "geometry_msgs/msg/PoseStamped"),
             ("/field", "sensor_msgs/msg/MagneticField"),
+            ("/robots/goals", "geometry_msgs/msg/PoseArray"),
             ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")]}
 
         def put(topic: str, msg, k: int) -> None:
@@ -62,6 +63,7 @@ def write_run(folder: Path) -> None:
             KeyValue(key="state", value="executing"), KeyValue(key="kind", value="rendezvous"),
             KeyValue(key="target_x", value="0.5"), KeyValue(key="target_y", value="0")])
         put("/diagnostics", DiagnosticArray(status=[status]), k)
+        put("/robots/goals", poses(0, [(3.0, 1.0), (4.0, -1.0)]), k)  # a fleet goal: one target per robot
         put("/field", field(0, 0.0), k)                  # the planner's start-up "off" (stamp 0)
         for t, points in track.items():
             k += 1
@@ -94,7 +96,7 @@ def test_load_run_names_switches_and_goals(tmp_path: Path) -> None:
     assert run.switch_times == [2.0]                      # only +1 -> -1 is a switch
     assert run.switch_points[1] == [(8.0, 8.0)]           # the exact event pose at 4.5 s
     assert run.stop_points[0] == [(9.0, 9.0)]             # field off at 6.5 s
-    assert run.goals == [("meeting point", 0.5, 0.0)]
+    assert run.goals == [("meeting point", 0.5, 0.0), ("fleet target 1", 3.0, 1.0), ("fleet target 2", 4.0, -1.0)]
     assert math.isclose(run.end_time, 7.5)
 
 

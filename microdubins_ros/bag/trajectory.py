@@ -9,6 +9,7 @@ from the first pose when the field never changed.
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -25,6 +26,7 @@ EVENT_POSES_TOPIC = "/robots/poses_at_events"
 FIELD_TOPIC = "/field"
 APPLIED_FIELD_TOPIC = "/field/applied"
 GOAL_POSE_TOPIC = "/goal_pose"
+FLEET_GOALS_TOPIC = "/robots/goals"
 CLICKED_POINT_TOPIC = "/clicked_point"
 PLAN_TOPIC = "/plan"
 DIAGNOSTICS_TOPIC = "/diagnostics"
@@ -86,7 +88,7 @@ def _roles(bag: BagReader) -> dict[str, str]:
     for name, topic in bag.topics.items():
         kind = {(POSES_TOPIC, POSE_ARRAY): "poses", (EVENT_POSES_TOPIC, POSE_ARRAY): "events",
                 (FIELD_TOPIC, MAGNETIC_FIELD): "field", (APPLIED_FIELD_TOPIC, MAGNETIC_FIELD): "applied",
-                (GOAL_POSE_TOPIC, POSE_STAMPED): "goal_pose",
+                (GOAL_POSE_TOPIC, POSE_STAMPED): "goal_pose", (FLEET_GOALS_TOPIC, POSE_ARRAY): "fleet_goals",
                 (DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY): "status"}.get((name, topic.type))
         if kind is None and topic.type == POINT_STAMPED and (
                 name == CLICKED_POINT_TOPIC or _ROBOT_GOAL.match(name)):
@@ -168,6 +170,9 @@ def load_run(bag: BagReader) -> RunData:
                     run.goals.append(point)
         elif kind == "goal_pose":
             run.goals.append((message.topic, msg.pose.position.x, msg.pose.position.y))
+        elif kind == "fleet_goals":  # one target per addressed robot
+            run.goals.extend((f"fleet target {k + 1}", p.position.x, p.position.y) for k, p in enumerate(msg.poses)
+                             if math.isfinite(p.position.x) and math.isfinite(p.position.y))
         else:
             match = _ROBOT_GOAL.match(message.topic)
             run.goals.append((f"{match.group(1)} goal" if match else message.topic,
