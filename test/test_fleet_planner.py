@@ -158,3 +158,17 @@ def test_nearly_equal_turn_rates_are_named():
     p = Problem("fleet", starts, 1.0, [1.0, 1.001], 1.0, np.array([[1.0, 1.0], [6.0, -1.0]]))
     res = solve(p, time_limit=1.0)
     assert "nearly the same rate (Δω = 0.001 rad/s)" in res.message and "π/Δω = 3.14e+03 s" in res.message
+
+
+def test_readme_shows_what_the_bundled_problem_prints():
+    """The README's fleet figures are this command's output (the search completes well within
+    its time limit, so the result does not depend on machine speed)."""
+    from pathlib import Path
+
+    from helpers import microdubins
+    root = Path(__file__).resolve().parent.parent
+    out = microdubins("fleet", str(root / "config" / "fleet_problem.yaml"))
+    assert out.returncode == 0, out.stderr
+    readme = (root / "README.md").read_text()
+    for line in out.stdout.strip().splitlines():
+        assert line in readme, line

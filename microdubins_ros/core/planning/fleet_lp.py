@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -81,11 +82,13 @@ def targeted_robots(problem: Problem) -> Robots:
 
 
 def walk_from(found: Range, omega_max: float, max_turn: float, max_pieces: int | None = None,
-              min_piece: float = 0.0) -> tuple[np.ndarray, int]:
+              min_piece: float = 0.0, outbound: Callable[[int], bool] | None = None) -> tuple[np.ndarray, int]:
     """(θ [s], first sign) of a range's walk: to its first end, then to the other, with
     back-and-forths at each LP mass point (mass μ: extra traversals of total length μ, split
     into zig-zags that turn the fastest robot by at most ``max_turn`` rad; at most
-    ``max_pieces`` zig-zags in all, each at least ``min_piece`` s long)."""
+    ``max_pieces`` zig-zags in all, each at least ``min_piece`` s long).  A mass on the side
+    walked twice zig-zags on the way out when ``outbound(k)`` says so (same length and end
+    points, another path: what a distance or workspace limit may need), else on the way back."""
     psi, mu = found.lp.psi, found.lp.mu
     keep = np.flatnonzero(mu > 1e-9 * max(1.0, float(mu.sum())))
     order = np.argsort(-mu[keep])
@@ -104,11 +107,21 @@ def walk_from(found: Range, omega_max: float, max_turn: float, max_pieces: int |
         pieces[np.argmax(pieces)] -= 1
     first, last = (found.a, found.b) if found.a_first else (found.b, found.a)
     way = 1.0 if found.a_first else -1.0  # direction of the final pass
-    turns = [0.0, first]
-    for k in np.argsort(points * way):
+    out = np.array([outbound is not None and points[k] * way < 0 and outbound(k) for k in range(points.size)],
+                   dtype=bool)
+    turns = [0.0]
+
+    def zigzag(k: int, d: float) -> None:
         half = 0.25 * masses[k] / pieces[k]  # each piece walks [x − half, x + half] twice more
         for _ in range(pieces[k]):
-            turns += [points[k] + way * half, points[k] - way * half]
+            turns.extend([points[k] + d * half, points[k] - d * half])
+    for k in np.argsort(-points * way):
+        if out[k]:
+            zigzag(k, -way)
+    turns.append(first)
+    for k in np.argsort(points * way):
+        if not out[k]:
+            zigzag(k, way)
     turns.append(last)
     return _segments(np.diff(turns))
 
@@ -246,19 +259,26 @@ def schedules(problem: Problem, found: Range, turns: tuple[float, ...]) -> tuple
     omega_max = float(problem.omega[problem.targeted].max())
     max_pieces = None if limits.max_segments is None else max(0, (limits.max_segments - 2) // 2)
     best, why = None, "no walk of the best ranges could be polished to the targets"
+    rng = np.random.default_rng(0)
     for max_turn in turns:
-        theta0, first = walk_from(found, omega_max, max_turn, max_pieces, limits.min_dwell)
-        theta0, first = drop_short(theta0, first, limits.min_dwell)
-        if theta0.size == 0:
-            continue
-        cand = polish(problem, theta0, first, limits.min_dwell)
-        if cand is None or (best is not None and cand.T >= best.T):
-            continue
-        reason = problem.limits.violation(problem, cand.schedule) if limits.active else None
-        if reason:
-            why = reason
-            continue
-        best = cand
+        # where the masses of the twice-walked side zig-zag: on the way back, then (when a
+        # path limit breaks) all on the way out, then random mixes
+        placements = [None, lambda k: True] + [lambda k, r=rng.random(64): bool(r[k % 64] < 0.5)
+                                                for _ in range(4)]
+        for outbound in placements if limits.workspace is not None or limits.min_distance > 0 else [None]:
+            theta0, first = walk_from(found, omega_max, max_turn, max_pieces, limits.min_dwell, outbound)
+            theta0, first = drop_short(theta0, first, limits.min_dwell)
+            if theta0.size == 0:
+                continue
+            cand = polish(problem, theta0, first, limits.min_dwell)
+            if cand is None or (best is not None and cand.T >= best.T):
+                continue
+            reason = problem.limits.violation(problem, cand.schedule) if limits.active else None
+            if reason:
+                why = reason
+                continue
+            best = cand
+            break
     return best, why
 
 

@@ -1,0 +1,1 @@
+../../config/fleet_problem.yaml
