@@ -10,6 +10,9 @@
   <maintainer email="maintainers@microdubins.invalid">microdubins_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every key of this file resolves for Jazzy on Ubuntu Noble in ros/rosdistro (rosdep/base.yaml,
+       rosdep/python.yaml, jazzy/distribution.yaml): test/test_package_xml.py checks them against
+       test/data/rosdep_keys_jazzy_noble.tsv, generated from those files. -->
   <depend>rclpy</depend>
   <depend>builtin_interfaces</depend>
   <depend>std_msgs</depend>
@@ -24,11 +27,16 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-zstandard</exec_depend>
-  <exec_depend>python3-lz4</exec_depend>
-  <!-- mcap, mcap-ros2-support and highspy have no rosdep keys: `pip install mcap mcap-ros2-support highspy` -->
+  <!-- mcap-ros2-support is a pip key; pip brings its dependency mcap, and mcap's lz4 and zstandard. -->
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- No rosdep key exists for these runtime imports (no-key: mcap lz4 zstandard highspy):
+       mcap, lz4 and zstandard come with the mcap-ros2-support pip key above (mcap-ros2-support
+       requires mcap, mcap requires lz4 and zstandard); highspy (the fleet planner's LP solver)
+       has no key at all: `pip install highspy` (or `pip install .`, which installs every
+       requirement of setup.py). -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
