@@ -3,6 +3,13 @@
 rosbag2 (``LocalMessageDefinitionSource``) stores the root ``.msg`` verbatim, then each
 dependency once, depth-first in sorted order, each after a line of 80 ``=`` and ``MSG: name``.
 Foxglove and ``mcap_ros2`` decode messages from this text, so it must match exactly.
+
+Service-event topics (``<service>/_service_event``, type ``pkg/srv/Name_Event``) get Jazzy's
+service layout: the schema is named after the event type, but its text is that of the
+*service*: a delimiter with ``SRV: pkg/srv/Name``, the ``.srv`` file verbatim (request,
+``---``, response), then each dependency as ``MSG:`` (or ``IDL:`` when no ``.msg`` exists).
+Jazzy labels it ``ros2msg`` only when some dependency was found as a ``.msg`` (``ros2idl`` when
+the last one found was IDL) and ``unknown`` for a service of primitive fields only.
 """
 from __future__ import annotations
 
@@ -22,6 +29,34 @@ _PRIMITIVES = frozenset({
     "int32", "uint32", "int64", "uint64", "string"})
 _MAX_DEPTH = 50
 DELIMITER = "=" * 80 + "\n"
+
+
+#: rcl's introspection topic suffix and the event type's: ``/srv/`` in it, ``_Event`` at its end.
+SERVICE_EVENT_SUFFIX = "/_service_event"
+_EVENT_TYPE_SUFFIX = "_Event"
+
+
+def is_service_event_topic(topic: str, type_name: str) -> bool:
+    """rosbag2's test: the topic ends in ``/_service_event`` (and is longer) and the type
+    contains ``/srv/`` and ends in ``_Event``."""
+    return (len(topic) > len(SERVICE_EVENT_SUFFIX) and topic.endswith(SERVICE_EVENT_SUFFIX)
+            and len(type_name) > len(_EVENT_TYPE_SUFFIX) and "/srv/" in type_name
+            and type_name.endswith(_EVENT_TYPE_SUFFIX))
+
+
+def service_name(event_topic: str) -> str:
+    """``/add/_service_event`` -> ``/add``."""
+    return event_topic[:-len(SERVICE_EVENT_SUFFIX)]
+
+
+def service_type(event_type: str) -> str:
+    """``pkg/srv/Name_Event`` -> ``pkg/srv/Name``."""
+    return event_type[:-len(_EVENT_TYPE_SUFFIX)]
+
+
+def definition_type(topic: str, type_name: str) -> str:
+    """The type whose definition rosbag2 stores for a topic: the service for service events."""
+    return service_type(type_name) if is_service_event_topic(topic, type_name) else type_name
 
 
 class DefinitionNotFound(LookupError):
@@ -70,7 +105,7 @@ def _read_definition(type_name: str, ext: str) -> str:
     share = package_share(package)
     if share is None:
         raise DefinitionNotFound(type_name)
-    path = share / "msg" / f"{name}{ext}"
+    path = share / ("srv" if ext == ".srv" else "msg") / f"{name}{ext}"
     try:
         with open(path, encoding="utf-8", newline="") as handle:
             return handle.read()
@@ -94,8 +129,8 @@ def idl_dependencies(text: str) -> list[str]:
     return sorted({m.group(1) for m in _IDL_INCLUDE.finditer(text)})
 
 
-def _full_text(root: str, ext: str, tag: str) -> str:
-    seen: set[str] = set()
+def _full_text(root: str, ext: str, tag: str, seen: set[str] | None = None) -> str:
+    seen = set() if seen is None else seen
 
     def append(type_name: str, depth: int) -> str:
         if depth <= 0:
@@ -115,13 +150,45 @@ def _full_text(root: str, ext: str, tag: str) -> str:
     return append(root, _MAX_DEPTH)
 
 
+def _service_text(root: str) -> MessageDefinition:
+    """Jazzy's service layout (see the module docstring); DefinitionNotFound without a .srv."""
+    text = _read_definition(root, ".srv")
+    out = DELIMITER + f"SRV: {root}\n" + text
+    deps = msg_dependencies(text, split_type(root)[0]) or idl_dependencies(text)
+    encoding = "unknown"
+    seen_msg: set[str] = set()    # rosbag2 keeps one seen-set per format: MSG and IDL apart
+    seen_idl: set[str] = set()
+    for dep in deps:
+        if dep in seen_msg:
+            continue
+        seen_msg.add(dep)
+        # as rosbag2 does, the MSG delimiter is written before the lookup, so an IDL fallback
+        # follows an empty "MSG: dep" section
+        out += "\n" + DELIMITER + f"MSG: {dep}\n"
+        try:
+            out += _full_text(dep, ".msg", "MSG", seen_msg)
+            encoding = "ros2msg"
+        except DefinitionNotFound:
+            if dep not in seen_idl:
+                seen_idl.add(dep)
+                out += "\n" + _full_text(dep, ".idl", "IDL", seen_idl)   # its own IDL header
+                encoding = "ros2idl"
+    return MessageDefinition(root, encoding, out)
+
+
 @lru_cache(maxsize=None)
 def message_definition(type_name: str) -> MessageDefinition:
-    """The schema rosbag2 would store for ``type_name`` (``.msg`` first, ``.idl`` fallback)."""
+    """The schema rosbag2 would store for ``type_name`` (``.msg`` first, ``.idl`` fallback;
+    a ``pkg/srv/Name`` service in Jazzy's service layout, see :func:`definition_type`)."""
     try:
         split_type(type_name)
     except ValueError:
         return MessageDefinition(type_name, "unknown", "")
+    if "/srv/" in type_name:
+        try:
+            return _service_text(type_name)
+        except DefinitionNotFound:
+            return MessageDefinition(type_name, "unknown", "")
     try:
         return MessageDefinition(type_name, "ros2msg", _full_text(type_name, ".msg", "MSG"))
     except DefinitionNotFound:

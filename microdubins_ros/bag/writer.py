@@ -33,7 +33,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.metadata import (METADATA_FILE, BagMetadata, FileInfo, TopicInfo,
                                           serialized_metadata, write_metadata_file)
-from microdubins_ros.bag.msgdefs import MessageDefinition, message_definition
+from microdubins_ros.bag.msgdefs import MessageDefinition, definition_type, message_definition
 from microdubins_ros.bag.qos import QosProfile, dump_profiles
 from microdubins_ros.core.units import NS_PER_S
 
@@ -248,7 +248,8 @@ class BagWriter:
         topic_id = len(self._topics)
         info = TopicInfo(name=name, type=type_name, serialization_format=serialization_format,
                          offered_qos_profiles=list(offered_qos), type_description_hash=type_hash)
-        self._topics.append(_Topic(info, self._definition_source(type_name)))
+        # a service-event topic's schema holds its service's definition (Jazzy's layout)
+        self._topics.append(_Topic(info, self._definition_source(definition_type(name, type_name))))
         self._topic_ids[name] = topic_id
         if self._file is not None:
             self._register(self._file, topic_id)

@@ -9,8 +9,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Sub-subcommands info and reindex, each taking one bag path."""
     sub = parser.add_subparsers(dest="bag_command", required=True,
                                 parser_class=type(parser))
-    info = sub.add_parser("info", help="files, size, duration, times, topics, counts")
+    info = sub.add_parser("info", help="files, size, duration, times, topics, services, counts")
     info.add_argument("bag", help="bag folder or .mcap file")
+    info.add_argument("-t", "--topic-name", action="store_true",
+                      help="only the topic names, one a line (service events left out)")
+    info.add_argument("-v", "--verbose", action="store_true",
+                      help="each service's request and response counts (reads every service "
+                           "event); -t is then ignored")
     reindex = sub.add_parser("reindex", help="rebuild damaged files and metadata.yaml "
                              "from what is on disk (after SIGKILL, power loss or a full "
                              "disk; needs free space for the largest damaged file)")
@@ -20,10 +25,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Print info or reindex; bag errors propagate as ValueError (one line, exit 2)."""
     if args.bag_command == "info":
-        from microdubins_ros.bag.info import info_text
+        from microdubins_ros.bag.info import info_text, topic_names
         from microdubins_ros.bag.reader import BagReader
+        if args.topic_name and args.verbose:
+            print("warning: both -t and -v given; -t is ignored", file=sys.stderr)
         with BagReader(args.bag) as bag:
-            print(info_text(bag))
+            if args.topic_name and not args.verbose:
+                names = topic_names(bag)
+                if names:
+                    print(names)
+            else:
+                print(info_text(bag, verbose=args.verbose))
         return 0
     from microdubins_ros.bag.reindex import reindex
     for report in reindex(args.bag):
