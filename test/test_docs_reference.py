@@ -185,7 +185,7 @@ def test_parameter_table_matches_the_declarations(owner):
 def test_table_parser_sees_every_reference_table():
     tables = read_tables()
     kinds = {"simulator": {"Topic", "Service", "Parameter"}, "planner": {"Topic", "Service", "Parameter"},
-             "recorder": {"Topic", "Parameter"}, SHARED: {"Parameter"}}
+             "recorder": {"Topic", "Service", "Parameter"}, SHARED: {"Parameter"}}
     for owner, want in kinds.items():
         assert {kind for o, kind in tables if o == owner} == want, owner
     for rows in tables.values():

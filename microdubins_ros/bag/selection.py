@@ -1,4 +1,7 @@
-"""Which topics a recorder takes: explicit names, a regex, or all, minus excludes (ros2 bag rules)."""
+"""Which topics a recorder (or the player) takes: explicit names, a regex, or all, minus
+excludes (ros2 bag rules). Services are recorded through their service event topics
+(``<service>/_service_event``): ``services`` / ``all_services`` / ``exclude_services`` select
+those, the regexes match the event topic's name; ``topics`` / ``all`` never select them."""
 from __future__ import annotations
 
 import re
@@ -11,6 +14,19 @@ from microdubins_ros.bag.errors import BagError
 def is_hidden(topic: str) -> bool:
     """A topic is hidden when any of its name tokens starts with an underscore."""
     return any(token.startswith("_") for token in topic.split("/") if token)
+
+
+SERVICE_EVENT_SUFFIX = "/_service_event"
+
+
+def service_event_topic(service: str) -> str:
+    """The topic rclcpp/rclpy publish a service's events on (introspection enabled)."""
+    return normalize(service).rstrip("/") + SERVICE_EVENT_SUFFIX
+
+
+def is_service_event(topic: str) -> bool:
+    """True for a service event topic (``/name/_service_event``)."""
+    return topic.endswith(SERVICE_EVENT_SUFFIX)
 
 
 def normalize(topic: str) -> str:
@@ -30,19 +46,25 @@ class TopicSelection:
     all: bool = False
     include_hidden: bool = False
     always_exclude: Sequence[str] = ()
+    services: Sequence[str] = ()
+    all_services: bool = False
+    exclude_services: Sequence[str] = ()
     _include: re.Pattern[str] | None = field(init=False, default=None)
     _exclude: re.Pattern[str] | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.topics = [normalize(t) for t in self.topics if t.strip()]
         self.exclude_topics = {normalize(t) for t in self.exclude_topics if t.strip()}
+        self.services = {service_event_topic(s) for s in self.services if s.strip()}
+        self.exclude_services = {service_event_topic(s) for s in self.exclude_services
+                                 if s.strip()}
         try:
             self._include = re.compile(self.regex) if self.regex else None
             self._exclude = re.compile(self.exclude_regex) if self.exclude_regex else None
         except re.error as exc:
             raise BagError(f"bad topic regex: {exc}") from None
-        if not (self.all or self.topics or self._include):
-            raise BagError("nothing to record: give topics, a regex, or all")
+        if not (self.all or self.topics or self._include or self.services or self.all_services):
+            raise BagError("nothing to record: give topics, services, a regex, or all")
 
     def wants(self, topic: str) -> bool:
         """True if ``topic`` should be recorded."""
@@ -50,6 +72,11 @@ class TopicSelection:
             return False
         if self._exclude is not None and self._exclude.search(topic):
             return False
+        if is_service_event(topic):
+            if topic in self.exclude_services:
+                return False
+            return bool(self.all_services or topic in self.services or topic in self.topics
+                        or (self._include is not None and self._include.search(topic)))
         if topic in self.topics:
             return True
         if is_hidden(topic) and not self.include_hidden:

@@ -27,8 +27,10 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.msgdefs import installed_type_hash
 from microdubins_ros.bag.qos import Duration, QosProfile, adapt_request
+from microdubins_ros.bag.qos_overrides import load_qos_overrides
 from microdubins_ros.bag.selection import TopicSelection
 from microdubins_ros.bag.writer import BagWriter
+from microdubins_ros.nodes.control import add_pause_services
 from microdubins_ros.nodes.parameters import declare_parameters, param
 from microdubins_ros.nodes.runner import run_node
 
@@ -136,7 +138,9 @@ class _TopicSink:
         self.subscription: Any = None      # set once created; None = no draining
 
     def __call__(self, data: bytes, info: dict[str, Any]) -> None:
-        if self.recorder.use_sim_time:
+        if self.recorder.paused:        # ~/pause: what arrives is not written (rosbag2 too)
+            self._drain_discard()
+        elif self.recorder.use_sim_time:
             self.recorder.on_message(self.counter, data, info)
             self._drain_slow()
         else:
@@ -176,6 +180,18 @@ class _TopicSink:
             pass
         finally:
             counter.received += taken
+
+    def _drain_discard(self) -> None:
+        sub = self.subscription
+        if sub is None:
+            return
+        try:
+            with sub.handle:
+                for _ in range(DRAIN_MAX - 1):
+                    if sub.handle.take_message(sub.msg_type, True) is None:
+                        return
+        except InvalidHandle:
+            return
 
     def _drain_slow(self) -> None:
         sub = self.subscription
@@ -219,6 +235,12 @@ class RecorderParameters:
     status_period: float = param(1.0, "~/status publish period, s", lo=0.01, hi=3600.0)
     qos_depth: int = param(1000, "subscription keep_last depth", lo=1, hi=100000)
     custom_data: list[str] = param([""], "key=value pairs stored in metadata")
+    services: list[str] = param([""], "services to record (their service event topics)")
+    all_services: bool = param(False, "record every service's event topic")
+    exclude_services: list[str] = param([""], "never record these services")
+    chunk_size: int = param(768 * 1024, "MCAP chunk size, bytes", lo=1024, hi=2**40)
+    qos_profile_overrides_path: str = param("", "YAML of topic: QoS profile for subscriptions")
+    start_paused: bool = param(False, "start paused (~/resume starts writing)")
 
 
 class Recorder(Node):
@@ -230,11 +252,17 @@ class Recorder(Node):
         self.selection = TopicSelection(
             topics=_nonempty(p.topics), regex=p.regex, exclude_regex=p.exclude_regex,
             exclude_topics=_nonempty(p.exclude_topics), all=p.all, include_hidden=p.include_hidden_topics,
-            always_exclude=[self.resolve_topic_name(STATUS_TOPIC)])
+            always_exclude=[self.resolve_topic_name(STATUS_TOPIC)], services=_nonempty(p.services),
+            all_services=p.all_services, exclude_services=_nonempty(p.exclude_services))
+        self.qos_overrides = load_qos_overrides(p.qos_profile_overrides_path) \
+            if p.qos_profile_overrides_path else {}
+        self.paused = bool(p.start_paused)
+        add_pause_services(self, lambda paused: setattr(self, "paused", paused),
+                           lambda: self.paused, "recording")
         self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
         self.output = p.output or default_bag_name()
         self.writer = BagWriter(self.output, max_bag_size=p.max_bag_size, max_bag_duration_s=p.max_bag_duration,
-                                compression=p.compression.lower(), chunk_max_age_s=p.chunk_max_age,
+                                compression=p.compression.lower(), chunk_size=p.chunk_size, chunk_max_age_s=p.chunk_max_age,
                                 custom_data=dict(kv.split("=", 1) for kv in _nonempty(p.custom_data) if "=" in kv))
         self.writer.open()
         self.counters: dict[str, _Counter] = {}
@@ -279,7 +307,7 @@ class Recorder(Node):
         counter = _Counter(topic_id)
         self.counters[topic] = counter
         sink = _TopicSink(self, counter)
-        request = adapt_request(offers, depth=self.params.qos_depth)
+        request = self.qos_overrides.get(topic) or adapt_request(offers, depth=self.params.qos_depth)
         sub = self.create_subscription(
             cls, topic, sink, qos_to_rclpy(request), raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=sink.lost))
