@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "replay": "microdubins_ros.commands.replay",
     "bag": "microdubins_ros.commands.bag",
     "plot": "microdubins_ros.commands.plot",
+    "param": "microdubins_ros.commands.param",
 }
 
 
