@@ -46,6 +46,8 @@ RESIDUAL_TOL = 1e-9
 #: Relative T margin within which ours counts as no worse than the baseline.
 T_TOL = 1e-6
 BOX, REACH, RATES = 10.0, 3.0, (0.6, 1.6)
+#: Schedules on which this file's limit checks and ``Limits.violation`` disagree (reported).
+DISAGREE: list[str] = []
 
 
 @dataclass(frozen=True)
@@ -64,11 +66,11 @@ SUITES = [
     Suite("n5", 5, 20, "N = 5"),
     Suite("n10", 10, 5, "N = 10"),
     Suite("n20", 20, 3, "N = 20"),
-    Suite("close", 3, 5, "N = 3, ω spaced by 1e-3", close=True),
-    Suite("dwell", 3, 10, "N = 3, min_dwell 0.3 s", limit="dwell"),
-    Suite("segments", 3, 10, "N = 3, max_segments 2N + 4 = 10", limit="segments"),
-    Suite("workspace", 3, 10, "N = 3, workspace = box of starts and targets + 2 m", limit="workspace"),
-    Suite("distance", 3, 10, "N = 3, min_distance 0.3 m", limit="distance"),
+    Suite("close", 3, 20, "N = 3, ω spaced by 1e-3", close=True),
+    Suite("dwell", 3, 20, "N = 3, min_dwell 0.3 s", limit="dwell"),
+    Suite("segments", 3, 20, "N = 3, max_segments 2N + 4 = 10", limit="segments"),
+    Suite("workspace", 3, 20, "N = 3, workspace = box of starts and targets + 2 m", limit="workspace"),
+    Suite("distance", 3, 20, "N = 3, min_distance 0.3 m", limit="distance"),
 ]
 BY_NAME = {s.name: s for s in SUITES}
 
@@ -226,11 +228,6 @@ def verify(problem: Problem, durations: np.ndarray, signs: np.ndarray) -> str | 
     if not lim.active:
         return None
     why = []
-    checker = getattr(lim, "violation", None)
-    if callable(checker):
-        v = checker(problem, Schedule(durations, signs))
-        if (v > 0) if isinstance(v, (int, float)) else bool(v):
-            why.append(f"Limits.violation: {v}")
     on = [d for d, s in merged(durations, signs) if s != 0]
     short_ = [d for d in on if d < lim.min_dwell * (1 - 1e-9)]
     if lim.min_dwell > 0 and short_:
@@ -249,6 +246,13 @@ def verify(problem: Problem, durations: np.ndarray, signs: np.ndarray) -> str | 
         v = min_distance_violation(problem, durations, signs, lim.min_distance)
         if v:
             why.append(v)
+    checker = getattr(lim, "violation", None)  # the package's own check, where it has one
+    if callable(checker):
+        v = checker(problem, Schedule(durations, signs))
+        if bool(v) != bool(why):
+            DISAGREE.append(f"{'only Limits.violation' if v else 'only this file'}: {v or '; '.join(why)}")
+            if v:
+                why.append(f"Limits.violation: {v}")
     return "; ".join(why) or None
 
 
@@ -500,8 +504,12 @@ def short(msg: str, n: int = 160) -> str:
     return msg if len(msg) <= n else msg[:n - 1] + "…"
 
 
-def suite_table(run: SuiteRun, baseline: str | None) -> str:
+def suite_table(run: SuiteRun, starts: int | None) -> str:
     s, rows = run.suite, run.rows
+    baseline = None
+    if starts is not None and rows:
+        counts = ", ".join(map(str, IpoptBaseline.counts(rows[0].inst.problem)))
+        baseline = f"IPOPT, {starts} starts × 2 first signs × n ∈ {{{counts}}}"
     K = len(rows)
     ok = [r for r in rows if r.ours.ok]
     T = np.array([r.ours.T for r in ok])
@@ -564,8 +572,12 @@ def suite_table(run: SuiteRun, baseline: str | None) -> str:
                 bfails.setdefault(short(r.base.note), []).append(r.inst.name)
         for msg, names in bfails.items():
             notes.append(f"Baseline failed on {', '.join(names)}: {msg}.")
-    if s.close and T.size:
-        notes.append(f"Ours' T on the solved close-rate instances: {', '.join(f'{v:.1f}' for v in T)} s.")
+    if s.close:
+        said: dict[str, list[str]] = {}
+        for r in ok:
+            said.setdefault(short(r.ours.note, 600), []).append(f"{r.inst.name} {r.ours.T:.1f} s")
+        for msg, names in said.items():
+            notes.append(f"Ours solved {', '.join(names)}: \"{msg}\".")
     return "\n".join(lines) + ("\n\n" + "\n".join(notes) if notes else "")
 
 
@@ -624,10 +636,11 @@ def run(args: argparse.Namespace) -> tuple[str, list[SuiteRun]]:
                   file=sys.stderr, flush=True)
         runs.append(sr)
     planner.close()
-    label = None
-    if base is not None:
-        label = f"IPOPT, {args.baseline_starts} starts × 2 signs × n ∈ {{2N+2, 4N}}"
-    text = summary(runs, base is not None) + "\n" + "\n".join(suite_table(r, label) for r in runs)
+    starts = args.baseline_starts if base is not None else None
+    text = summary(runs, base is not None) + "\n" + "\n".join(suite_table(r, starts) for r in runs)
+    if DISAGREE:
+        text += ("\n\n**This file's limit checks and Limits.violation disagree** on " + str(len(DISAGREE)) +
+                 " schedules: " + "; ".join(short(d, 200) for d in DISAGREE[:5]) + ".")
     if base is not None and base.runs:
         ex = ", ".join(f"{k} {100 * v / base.runs:.1f} %" for k, v in
                        sorted(base.exits.items(), key=lambda e: -e[1]))
@@ -670,14 +683,36 @@ def index_list(text: str) -> list[int]:
     return v
 
 
+def planner_source() -> str:
+    """Which planner code ran: the git revision of the imported package (and whether its
+    files differ from it), or its path when it is not in a git checkout."""
+    import subprocess
+    import microdubins_ros
+    pkg = microdubins_ros.__path__[0]
+    try:
+        rev = subprocess.run(["git", "-C", pkg, "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", pkg, "status", "--porcelain", "--", "."], capture_output=True,
+                               text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return f"microdubins_ros from {pkg} (not a git checkout)"
+    return f"microdubins_ros at {rev}" + (" with uncommitted changes" if dirty else "")
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str):
+        """Bad arguments: one line and exit status 2 (no usage block)."""
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--suite", type=suite_list, default=[s.name for s in SUITES],
                     help=f"all (default) or a comma-separated list of {', '.join(BY_NAME)}")
     ap.add_argument("--instances", type=positive(int), default=None,
-                    help="instances per suite (default: 20 for n2, n3, n5; 5 for n10; 3 for n20; "
-                         "5 for close; 10 per limit suite)")
+                    help="instances per suite (default: 20 where N <= 5, i.e. every suite but "
+                         "n10 (5) and n20 (3))")
     ap.add_argument("--index", type=index_list, default=None,
                     help="run only these instance indices of each chosen suite (e.g. 7 or 0,3)")
     ap.add_argument("--time-limit", type=positive(float), default=None,
@@ -700,7 +735,7 @@ def main(argv: list[str] | None = None) -> None:
     cmd = " ".join([".venv/bin/python", "bench/bench_fleet.py", *argv])
     header = (f"## Fleet planner (issue 9)\n\nCommand: `{cmd}`\n"
               f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-              f"2 cores, run serially; wall time {time.time() - t0:.0f} s.\n")
+              f"2 cores, run serially; wall time {time.time() - t0:.0f} s; planner: {planner_source()}.\n")
     print(header + text)
     if args.markdown:
         write_section(args.markdown, header + text + NOTES, BEGIN, END)
