@@ -50,7 +50,7 @@ def test_rendezvous_request_needs_two_robots(stack):
 
 
 def test_topics_lists_names_and_types(stack):
-    r = microdubins("topics", "--wait", "6")  # discovery of every endpoint can take seconds under load
+    r = microdubins("topics", "-t", "--wait", "6")  # discovery of every endpoint can take seconds under load
     assert r.returncode == 0, r
     lines = set(r.stdout.splitlines())
     for line in ["/clock [rosgraph_msgs/msg/Clock]", "/robots/poses [geometry_msgs/msg/PoseArray]",

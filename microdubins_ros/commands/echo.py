@@ -1,64 +1,161 @@
-"""Print the messages on a topic as YAML-like text (like `ros2 topic echo`); type from the graph."""
+"""Print the messages on a topic as YAML-like text or CSV (like `ros2 topic echo`).
+
+The type comes from the graph unless given as the second argument (then the topic need not
+exist yet). QoS as ros2 chooses it: the --qos-profile preset (sensor_data), its reliability
+and durability matched to the publishers; any --qos-* override builds the profile from the
+preset and the overrides alone, without matching.
+"""
 from __future__ import annotations
 
 import argparse
+import array
 import sys
 import time
-from typing import Any
+from typing import Any, Sequence
+
+import numpy
 
 from .tool_args import count, positive_float, ros_env
 from ..cli import UsageError
 
+# rclpy's short keys (QoSPresetProfiles / *Policy.short_keys() of Jazzy's rclpy; a test checks
+# they still agree), spelled here so that building the parser does not import rclpy.
+QOS_PROFILES = ("unknown", "default", "system_default", "sensor_data", "services_default",
+                "parameters", "parameter_events", "action_status_default", "best_available")
+QOS_HISTORY = ("system_default", "keep_last", "keep_all", "unknown")
+QOS_RELIABILITY = ("system_default", "reliable", "best_effort", "unknown", "best_available")
+QOS_DURABILITY = ("system_default", "transient_local", "volatile", "unknown", "best_available")
+QOS_LIVELINESS = ("system_default", "automatic", "manual_by_topic", "unknown", "best_available")
+DEFAULT_PROFILE = "sensor_data"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("topic", help="topic name, e.g. /robots/poses")
+    parser.add_argument("message_type", nargs="?",
+                        help="message type, e.g. geometry_msgs/msg/PoseArray (default: the "
+                             "topic's type in the graph)")
+    parser.add_argument("--qos-profile", choices=QOS_PROFILES, default=DEFAULT_PROFILE,
+                        help=f"QoS preset to subscribe with (default: {DEFAULT_PROFILE})")
+    parser.add_argument("--qos-depth", type=count, metavar="N",
+                        help="queue depth (overrides the preset's; 0 keeps it)")
+    parser.add_argument("--qos-history", choices=QOS_HISTORY,
+                        help="history (overrides the preset's; default keep_last)")
+    parser.add_argument("--qos-reliability", choices=QOS_RELIABILITY,
+                        help="reliability (overrides the preset's; default: compatible with "
+                             "the publishers)")
+    parser.add_argument("--qos-durability", choices=QOS_DURABILITY,
+                        help="durability (overrides the preset's; default: compatible with "
+                             "the publishers)")
+    parser.add_argument("--qos-liveliness", choices=QOS_LIVELINESS,
+                        help="liveliness (overrides the preset's)")
+    parser.add_argument("--qos-liveliness-lease-duration-seconds", type=positive_float,
+                        metavar="S", help="liveliness lease duration (overrides the preset's)")
+    parser.add_argument("--csv", action="store_true",
+                        help="one line of comma-separated values per message (all fields, "
+                             "recursively)")
+    parser.add_argument("--field", metavar="A.B",
+                        help="print only this field; '.' selects sub-fields, e.g. "
+                             "poses or header.stamp")
+    parser.add_argument("--no-arr", action="store_true",
+                        help="print array fields as their type and length only")
+    parser.add_argument("--no-str", action="store_true",
+                        help="print string fields as their length only")
     parser.add_argument("--once", action="store_true", help="print one message and exit")
     parser.add_argument("--wait", type=positive_float, default=5.0,
                         help="seconds to wait for the topic to appear (default 5)")
-    parser.add_argument("--timeout", type=positive_float, help="exit 1 if nothing arrives in this time [s]")
+    parser.add_argument("--timeout", type=positive_float,
+                        help="exit 1 if nothing arrives in this time [s]")
     parser.add_argument("--max-items", type=count, default=16,
                         help="show at most this many items of a sequence (0 = all; default 16)")
 
 
-def to_yaml(value: Any, indent: int = 0, max_items: int = 16) -> list[str]:
+# -- formatting ----------------------------------------------------------------------------
+def _slot_types(msg: Any) -> Sequence[Any]:
+    fields = msg.get_fields_and_field_types()
+    return getattr(msg, "SLOT_TYPES", (None,) * len(fields))
+
+
+def _type_name(field_type: Any) -> str:
+    from rosidl_parser import definition as d
+    if isinstance(field_type, d.BasicType):
+        return field_type.typename
+    if isinstance(field_type, d.AbstractString):
+        return "string"
+    if isinstance(field_type, d.AbstractWString):
+        return "wstring"
+    if isinstance(field_type, d.NamedType):
+        return field_type.name
+    if isinstance(field_type, d.NamespacedType):
+        return "/".join(field_type.namespaced_name())
+    return "unknown"
+
+
+def array_summary(value: Any, field_type: Any) -> str:
+    """What ``--no-arr`` prints for an array field (rosidl_runtime_py's wording)."""
+    from rosidl_parser import definition as d
+    if isinstance(field_type, d.Array):
+        return f"<array type: {_type_name(field_type.value_type)}[{field_type.size}]>"
+    if isinstance(field_type, d.BoundedSequence):
+        return (f"<sequence type: {_type_name(field_type.value_type)}"
+                f"[{field_type.maximum_size}], length: {len(value)}>")
+    if isinstance(field_type, d.UnboundedSequence):
+        return f"<sequence type: {_type_name(field_type.value_type)}, length: {len(value)}>"
+    return "unknown"
+
+
+def string_summary(value: str) -> str:
+    """What ``--no-str`` prints for a string field."""
+    return f"<string length: <{len(value)}>>"
+
+
+def _is_msg(v: Any) -> bool:
+    return hasattr(v, "get_fields_and_field_types")
+
+
+def to_yaml(value: Any, indent: int = 0, max_items: int = 16, no_arr: bool = False,
+            no_str: bool = False) -> list[str]:
     """Lines of a ROS message, list or scalar in the style of `ros2 topic echo`."""
     pad = "  " * indent
-    if hasattr(value, "get_fields_and_field_types"):
+    if _is_msg(value):
         lines = []
-        for name in value.get_fields_and_field_types():
+        for name, field_type in zip(value.get_fields_and_field_types(), _slot_types(value)):
             v = getattr(value, name)
-            if hasattr(v, "get_fields_and_field_types") or (_is_seq(v) and len(v) and
-                                                              hasattr(v[0], "get_fields_and_field_types")):
+            if no_arr and _is_seq(v) and field_type is not None:
+                lines.append(f"{pad}{name}: {_scalar(array_summary(v, field_type), 0)}")
+            elif no_str and isinstance(v, str):
+                lines.append(f"{pad}{name}: {_scalar(string_summary(v), 0)}")
+            elif _is_msg(v) or (_is_seq(v) and len(v) and _is_msg(v[0])):
                 lines.append(f"{pad}{name}:")
-                lines += to_yaml(v, indent + 1, max_items)
+                lines += to_yaml(v, indent + 1, max_items, no_arr, no_str)
             else:
-                lines.append(f"{pad}{name}: {_scalar(v, max_items)}")
+                lines.append(f"{pad}{name}: {_scalar(v, max_items, no_str)}")
         return lines
     if _is_seq(value):
         items = list(value)
         shown = items if max_items <= 0 else items[:max_items]
         lines = []
         for item in shown:
-            sub = to_yaml(item, indent + 1, max_items)
+            sub = to_yaml(item, indent + 1, max_items, no_arr, no_str)
             lines.append(f"{pad}- {sub[0].lstrip()}")
             lines += sub[1:]
         if len(shown) < len(items):
             lines.append(f"{pad}- '...' # {len(items) - len(shown)} more")
         return lines
-    return [f"{pad}{_scalar(value, max_items)}"]
+    return [f"{pad}{_scalar(value, max_items, no_str)}"]
 
 
 def _is_seq(v: Any) -> bool:
     return isinstance(v, (list, tuple)) or (hasattr(v, "tolist") and not isinstance(v, (str, bytes)))
 
 
-def _scalar(v: Any, max_items: int) -> str:
+def _scalar(v: Any, max_items: int, no_str: bool = False) -> str:
     if _is_seq(v):
         items = list(v.tolist() if hasattr(v, "tolist") else v)
         tail = ", ..." if max_items > 0 and len(items) > max_items else ""
         items = items if max_items <= 0 else items[:max_items]
-        return "[" + ", ".join(_scalar(i, 0) for i in items) + tail + "]"
+        return "[" + ", ".join(_scalar(i, 0, no_str) for i in items) + tail + "]"
     if isinstance(v, str):
+        v = string_summary(v) if no_str else v
         return repr(v) if v == "" or v.strip() != v or ":" in v else v
     if isinstance(v, float):
         return repr(v)
@@ -67,34 +164,159 @@ def _scalar(v: Any, max_items: int) -> str:
     return str(v)
 
 
+def to_csv(msg: Any, max_items: int = 0, no_arr: bool = False, no_str: bool = False) -> str:
+    """One line of values, every field recursively, as ``ros2 topic echo --csv`` prints it."""
+    limit = max_items if max_items > 0 else None
+
+    def text(value: Any, field_type: Any = None) -> str:
+        if isinstance(value, (list, tuple, array.array, numpy.ndarray)):
+            if no_arr and field_type is not None:
+                return array_summary(value, field_type)
+            out = []
+            for i, item in enumerate(value):
+                if limit is not None and i >= limit:
+                    out.append("...")
+                    break
+                out.append(text(item))
+            return ",".join(out)
+        if _is_msg(value):
+            return to_csv(value, max_items, no_arr, no_str)
+        if isinstance(value, str):
+            if no_str:
+                return string_summary(value)
+            return value[:limit] + "..." if limit is not None and len(value) > limit else value
+        if isinstance(value, bytes) and limit is not None and len(value) > limit:
+            return str(value[:limit] + b"...")
+        return str(value.item() if hasattr(value, "item") else value)
+
+    return ",".join(text(getattr(msg, name), field_type) for name, field_type in
+                    zip(msg.get_fields_and_field_types(), _slot_types(msg)))
+
+
+def field_path(text: str | None) -> list[str] | None:
+    """``--field a.b`` as ['a', 'b'] (empty parts dropped, as ros2 does); UsageError if none."""
+    if text is None:
+        return None
+    parts = [p for p in text.split(".") if p]
+    if not parts:
+        raise UsageError(f"invalid --field value {text!r}")
+    return parts
+
+
+def select(msg: Any, path: list[str] | None) -> Any:
+    """The field of ``msg`` at ``path`` (AttributeError if a part is missing)."""
+    for part in path or ():
+        if not _is_msg(msg) or part not in msg.get_fields_and_field_types():
+            raise AttributeError(f"{type(msg).__name__} has no field {part!r}")
+        msg = getattr(msg, part)
+    return msg
+
+
+def render(msg: Any, args: argparse.Namespace, path: list[str] | None) -> str:
+    """One message's output, the ``---`` line included (CSV: just the line)."""
+    sub = select(msg, path)
+    if not _is_msg(sub):            # a plain field: printed as Python prints it, like ros2
+        return f"{sub}\n---\n"
+    if args.csv:
+        return to_csv(sub, args.max_items, args.no_arr, args.no_str) + "\n"
+    return "\n".join(to_yaml(sub, 0, args.max_items, args.no_arr, args.no_str)) + "\n---\n"
+
+
+# -- QoS -----------------------------------------------------------------------------------
+def overrides_given(args: argparse.Namespace) -> bool:
+    return any(getattr(args, name) is not None for name in (
+        "qos_depth", "qos_history", "qos_reliability", "qos_durability", "qos_liveliness",
+        "qos_liveliness_lease_duration_seconds"))
+
+
+def choose_qos(args: argparse.Namespace, publishers: list[Any]) -> Any:
+    """ros2 topic echo's profile: the preset with the overrides, or (no override) the preset
+    with reliability and durability each matched to what every publisher offers."""
+    from rclpy.duration import Duration
+    from rclpy import qos
+    profile = qos.QoSPresetProfiles.get_from_short_key(args.qos_profile)
+    if overrides_given(args):
+        if args.qos_history:
+            profile.history = qos.QoSHistoryPolicy.get_from_short_key(args.qos_history)
+        if args.qos_durability:
+            profile.durability = qos.QoSDurabilityPolicy.get_from_short_key(args.qos_durability)
+        if args.qos_reliability:
+            profile.reliability = qos.QoSReliabilityPolicy.get_from_short_key(args.qos_reliability)
+        if args.qos_liveliness:
+            profile.liveliness = qos.QoSLivelinessPolicy.get_from_short_key(args.qos_liveliness)
+        if args.qos_liveliness_lease_duration_seconds:
+            profile.liveliness_lease_duration = Duration(
+                nanoseconds=int(args.qos_liveliness_lease_duration_seconds * 1e9))
+        if args.qos_depth:
+            profile.depth = args.qos_depth
+        elif profile.durability == qos.QoSDurabilityPolicy.TRANSIENT_LOCAL and profile.depth == 0:
+            profile.depth = 1
+        return profile
+    if not publishers:
+        return profile
+    reliable = [p.qos_profile.reliability == qos.ReliabilityPolicy.RELIABLE for p in publishers]
+    latched = [p.qos_profile.durability == qos.DurabilityPolicy.TRANSIENT_LOCAL
+               for p in publishers]
+    if any(reliable) and not all(reliable):
+        print("some, but not all, publishers offer reliable: subscribing best effort",
+              file=sys.stderr)
+    if any(latched) and not all(latched):
+        print("some, but not all, publishers offer transient_local: subscribing volatile",
+              file=sys.stderr)
+    profile.reliability = qos.ReliabilityPolicy.RELIABLE if all(reliable) \
+        else qos.ReliabilityPolicy.BEST_EFFORT
+    profile.durability = qos.DurabilityPolicy.TRANSIENT_LOCAL if all(latched) \
+        else qos.DurabilityPolicy.VOLATILE
+    return profile
+
+
+def message_class(type_name: str) -> Any:
+    """The class of 'pkg/msg/Type' (or 'pkg/Type', 'pkg/srv/Name_Event'); UsageError if not."""
+    from microdubins_ros.nodes.recorder import message_class as lookup
+    try:
+        return lookup(type_name)
+    except (ImportError, AttributeError, ValueError):
+        raise UsageError(f"message type {type_name!r} is not installed or not valid") from None
+
+
 def run(args: argparse.Namespace) -> int:
+    path = field_path(args.field)
+    cls = message_class(args.message_type) if args.message_type else None
+    if cls is not None and path is not None:
+        try:
+            select(cls(), path)
+        except AttributeError as exc:
+            raise UsageError(f"invalid --field {args.field!r}: {exc}") from None
     ros_env()
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from .graph import import_type, make_node
+    from .graph import make_node
     topic = args.topic if args.topic.startswith("/") else "/" + args.topic
     ctx, node = make_node("microdubins_echo")
     executor = SingleThreadedExecutor(context=ctx)
     try:
-        deadline = time.monotonic() + args.wait
-        types: list[str] = []
-        while not types and time.monotonic() < deadline:
-            types = dict(node.get_topic_names_and_types()).get(topic, [])
-            time.sleep(0.05)
-        if not types:
-            raise UsageError(f"topic {topic} not found within {args.wait:g} s")
-        cls = import_type(types[0])
-        infos = node.get_publishers_info_by_topic(topic)
-        reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-        latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-        profile = QoSProfile(depth=10,
-                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        if cls is None:
+            deadline = time.monotonic() + args.wait
+            types: list[str] = []
+            while not types and time.monotonic() < deadline:
+                types = dict(node.get_topic_names_and_types()).get(topic, [])
+                time.sleep(0.05)
+            if not types:
+                raise UsageError(f"topic {topic} not found within {args.wait:g} s")
+            if len(types) > 1:
+                raise UsageError(f"topic {topic} has more than one type ({', '.join(types)}): "
+                                 "give the type as the second argument")
+            cls = message_class(types[0])
+            if path is not None:
+                try:
+                    select(cls(), path)
+                except AttributeError as exc:
+                    raise UsageError(f"invalid --field {args.field!r}: {exc}") from None
+        profile = choose_qos(args, node.get_publishers_info_by_topic(topic))
         got: list[Any] = []
 
         def on_msg(msg: Any) -> None:
             got.append(msg)
-            sys.stdout.write("\n".join(to_yaml(msg, 0, args.max_items)) + "\n---\n")
+            sys.stdout.write(render(msg, args, path))
             sys.stdout.flush()
 
         node.create_subscription(cls, topic, on_msg, profile)
@@ -112,4 +334,3 @@ def run(args: argparse.Namespace) -> int:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         ctx.try_shutdown()
-

@@ -1,0 +1,203 @@
+"""`microdubins topics` and `echo` take ros2 topic's flags with ros2's meaning.
+
+A private-context node publishes (a thread, every 50 ms): a reliable /md_flags/chatter String,
+a best-effort /md_flags/poses PoseArray, a transient_local /md_flags/latched String (once),
+a hidden /md_flags/_hidden String; it subscribes to /md_flags/listened. The tools run as
+child processes against it; the QoS choice is also checked without DDS."""
+from __future__ import annotations
+
+import threading
+from types import SimpleNamespace
+from typing import Iterator
+
+import pytest
+from geometry_msgs.msg import Pose, PoseArray
+from rclpy import qos
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from microdubins_ros.commands import echo
+from helpers import PrivateNode, microdubins
+
+NS = "/md_flags"
+WAIT = "3"                   # discovery seconds for `topics` (the machine is shared)
+
+
+def poses() -> PoseArray:
+    msg = PoseArray()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 2
+    msg.header.frame_id = "map"
+    a, b = Pose(), Pose()
+    a.position.x, a.position.y = 1.0, 2.0
+    b.position.x, b.position.y = 3.0, 4.0
+    msg.poses = [a, b]
+    return msg
+
+
+@pytest.fixture(scope="module")
+def graph() -> Iterator[PrivateNode]:
+    node = PrivateNode("md_flags_graph")
+    stop = threading.Event()
+    try:
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        chatter = node.node.create_publisher(String, f"{NS}/chatter", reliable)
+        best_effort = node.node.create_publisher(
+            PoseArray, f"{NS}/poses", QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
+        latched = node.node.create_publisher(String, f"{NS}/latched", QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        hidden = node.node.create_publisher(String, f"{NS}/_hidden", reliable)
+        node.node.create_subscription(String, f"{NS}/listened", lambda _: None, reliable)
+        latched.publish(String(data="latched once"))
+
+        def publish() -> None:
+            while not stop.wait(0.05):
+                chatter.publish(String(data="hello 7"))
+                best_effort.publish(poses())
+                hidden.publish(String(data="hidden"))
+
+        thread = threading.Thread(target=publish, daemon=True)
+        thread.start()
+        yield node
+    finally:
+        stop.set()
+        node.close()
+
+
+def ok(*args: str):
+    r = microdubins(*args, timeout=60)
+    assert r.returncode == 0, r
+    return r
+
+
+def fails(status: int, *args: str, words: str = ""):
+    r = microdubins(*args, timeout=60)
+    assert r.returncode == status, r
+    assert "Traceback" not in r.stderr and words in r.stderr, r.stderr
+    if status == 2:
+        assert len(r.stderr.strip().splitlines()) <= 2, r.stderr   # usage line + one error
+    return r
+
+
+# -- topics ----------------------------------------------------------------------------------
+def test_topics_names_by_default_and_types_with_t(graph) -> None:
+    names = ok("topics", "--wait", WAIT).stdout.splitlines()
+    assert f"{NS}/chatter" in names and f"{NS}/poses" in names and f"{NS}/listened" in names
+    assert not any("[" in n for n in names)
+    assert f"{NS}/_hidden" not in names
+    typed = ok("topics", "-t", "--wait", WAIT).stdout.splitlines()
+    assert f"{NS}/chatter [std_msgs/msg/String]" in typed
+    assert f"{NS}/poses [geometry_msgs/msg/PoseArray]" in typed
+    assert f"{NS}/poses [geometry_msgs/msg/PoseArray]" in \
+        ok("topics", "--show-types", "--wait", WAIT).stdout.splitlines()
+
+
+def test_topics_hidden_count_and_verbose(graph) -> None:
+    hidden = ok("topics", "--include-hidden-topics", "--wait", WAIT).stdout.splitlines()
+    assert f"{NS}/_hidden" in hidden
+    count = ok("topics", "-c", "--include-hidden-topics", "--wait", WAIT).stdout.strip()
+    assert count.isdigit() and int(count) >= 5      # our five, /rosout, /parameter_events...
+    out = ok("topics", "-v", "--wait", WAIT).stdout
+    published, subscribed = out.split("Subscribed topics:")
+    assert published.startswith("Published topics:\n")
+    assert f" * {NS}/chatter [std_msgs/msg/String] 1 publisher\n" in published
+    assert f" * {NS}/listened [std_msgs/msg/String] 1 subscriber\n" in subscribed
+    assert f"{NS}/listened" not in published and f"{NS}/_hidden" not in out
+
+
+# -- echo ------------------------------------------------------------------------------------
+def test_echo_positional_type_and_field(graph) -> None:
+    out = ok("echo", f"{NS}/chatter", "std_msgs/msg/String", "--once").stdout
+    assert out == "data: hello 7\n---\n"
+    assert ok("echo", f"{NS}/chatter", "--field", "data", "--once").stdout == "hello 7\n---\n"
+    assert ok("echo", f"{NS}/poses", "geometry_msgs/msg/PoseArray", "--field", "header.frame_id",
+              "--once").stdout == "map\n---\n"
+    out = ok("echo", f"{NS}/poses", "--field", "header.stamp", "--once").stdout
+    assert out == "sec: 1\nnanosec: 2\n---\n"
+    # a type given: no discovery wait, so a topic nobody publishes yet just times out
+    fails(1, "echo", f"{NS}/nobody", "std_msgs/msg/String", "--timeout", "1", words="nothing on")
+
+
+def test_echo_csv_no_arr_no_str(graph) -> None:
+    out = ok("echo", f"{NS}/poses", "--csv", "--once").stdout
+    assert out == ("1,2,map,1.0,2.0,0.0,0.0,0.0,0.0,1.0,3.0,4.0,0.0,0.0,0.0,0.0,1.0\n")
+    out = ok("echo", f"{NS}/poses", "--csv", "--no-arr", "--no-str", "--once").stdout
+    assert out == "1,2,<string length: <3>>,<sequence type: geometry_msgs/msg/Pose, length: 2>\n"
+    out = ok("echo", f"{NS}/poses", "--no-arr", "--once").stdout
+    assert "poses: '<sequence type: geometry_msgs/msg/Pose, length: 2>'\n" in out
+    assert "frame_id: map\n" in out and "position" not in out
+    out = ok("echo", f"{NS}/chatter", "--no-str", "--once").stdout
+    assert out == "data: '<string length: <7>>'\n---\n"
+
+
+def test_echo_qos_flags_have_ros2_meaning(graph) -> None:
+    # no override: reliability and durability follow the publishers (the latched one arrives)
+    assert ok("echo", f"{NS}/latched", "--once", "--timeout", "10").stdout == \
+        "data: latched once\n---\n"
+    # an override builds the profile from the preset and the overrides, nothing matched:
+    # a volatile subscriber misses the latched message, a reliable one the best-effort topic
+    fails(1, "echo", f"{NS}/latched", "--qos-durability", "volatile", "--qos-reliability",
+          "reliable", "--once", "--timeout", "2", words="nothing on")
+    fails(1, "echo", f"{NS}/poses", "--qos-reliability", "reliable", "--once", "--timeout", "2",
+          words="nothing on")
+    ok("echo", f"{NS}/poses", "--qos-profile", "sensor_data", "--qos-depth", "3",
+       "--qos-history", "keep_last", "--qos-reliability", "best_effort", "--once")
+    ok("echo", f"{NS}/latched", "--qos-profile", "services_default", "--qos-durability",
+       "transient_local", "--once", "--timeout", "10")
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--qos-profile", "fast"), "invalid choice: 'fast'"),
+    (("--qos-reliability", "sometimes"), "invalid choice"),
+    (("--qos-durability", "latched"), "invalid choice"),
+    (("--qos-history", "all"), "invalid choice"),
+    (("--qos-depth", "-1"), "--qos-depth: must be >= 0"),
+    (("std_msgs/msg/Nope",), "std_msgs/msg/Nope"),
+    (("std_msgs/msg/String", "--field", "nope"), "invalid --field 'nope'"),
+    (("std_msgs/msg/String", "--field", ".."), "invalid --field value"),
+])
+def test_echo_bad_arguments_exit_2(args, words) -> None:
+    fails(2, "echo", f"{NS}/chatter", *args, "--timeout", "1", words=words)
+
+
+def test_bag_info_flags_in_help() -> None:
+    out = ok("bag", "info", "--help").stdout
+    assert "-t, --topic-name" in out and "-v, --verbose" in out
+
+
+# -- the QoS choice, without DDS -------------------------------------------------------------
+def test_qos_choices_are_rclpys() -> None:
+    assert echo.QOS_PROFILES == tuple(qos.QoSPresetProfiles.short_keys())
+    assert echo.QOS_HISTORY == tuple(qos.QoSHistoryPolicy.short_keys())
+    assert echo.QOS_RELIABILITY == tuple(qos.QoSReliabilityPolicy.short_keys())
+    assert echo.QOS_DURABILITY == tuple(qos.QoSDurabilityPolicy.short_keys())
+    assert echo.QOS_LIVELINESS == tuple(qos.QoSLivelinessPolicy.short_keys())
+
+
+def _args(**kw):
+    base = dict(qos_profile="sensor_data", qos_depth=None, qos_history=None, qos_reliability=None,
+                qos_durability=None, qos_liveliness=None,
+                qos_liveliness_lease_duration_seconds=None)
+    return SimpleNamespace(**{**base, **kw})
+
+
+def _pub(reliability, durability):
+    return SimpleNamespace(qos_profile=QoSProfile(depth=1, reliability=reliability,
+                                                  durability=durability))
+
+
+def test_choose_qos_matches_publishers_unless_overridden() -> None:
+    R, B = ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT
+    T, V = DurabilityPolicy.TRANSIENT_LOCAL, DurabilityPolicy.VOLATILE
+    p = echo.choose_qos(_args(), [])
+    assert (p.reliability, p.durability, p.depth) == (B, V, 5)    # sensor_data as it is
+    p = echo.choose_qos(_args(), [_pub(R, T), _pub(R, T)])
+    assert (p.reliability, p.durability, p.depth) == (R, T, 5)
+    p = echo.choose_qos(_args(), [_pub(R, T), _pub(B, V)])
+    assert (p.reliability, p.durability) == (B, V)
+    p = echo.choose_qos(_args(qos_depth=42), [_pub(R, T)])       # an override: no matching
+    assert (p.reliability, p.durability, p.depth) == (B, V, 42)
+    p = echo.choose_qos(_args(qos_profile="default", qos_durability="transient_local"), [])
+    assert (p.reliability, p.durability, p.depth) == (R, T, 10)
+    p = echo.choose_qos(_args(qos_profile="system_default", qos_durability="transient_local"), [])
+    assert p.durability == T and p.depth >= 1                   # ros2: depth 0 -> 1 if latched
