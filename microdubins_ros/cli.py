@@ -25,6 +25,28 @@ COMMANDS: dict[str, str] = {
 }
 
 
+#: What differs from ros2 (the table at the end of ``microdubins --help``): one
+#: ``(command, difference)`` row each; append rows, the table is laid out from them.
+ROS2_DIFFERENCES: list[tuple[str, str]] = [
+    ("topics", "no daemon: --wait S (default 2) of discovery, then the list"),
+    ("echo", "the graph's type is awaited --wait S (default 5), QoS chosen after it"),
+    ("echo", "--timeout S: exit 1 if nothing came (ros2: stop after S, exit 0)"),
+    ("echo", "--max-items N (default 16), not -l/-f; no --filter, --raw, -i, --flow-style"),
+    ("bag info", "adds a Compression line (MCAP chunk compression); -s mcap only"),
+    ("bag info", "-v: a service split over files is one row, rows sorted by name"),
+]
+
+
+def differences_table(rows: Sequence[tuple[str, str]] = ()) -> str:
+    """The help's table of what differs from ros2."""
+    rows = list(rows or ROS2_DIFFERENCES)
+    width = max(len("command"), *(len(c) for c, _ in rows))
+    lines = ["differs from ros2:", f"  {'command'.ljust(width)}  difference",
+             f"  {'-' * width}  {'-' * 10}"]
+    lines += [f"  {c.ljust(width)}  {d}" for c, d in rows]
+    return "\n".join(lines)
+
+
 class UsageError(ValueError):
     """A user error: printed as one line, exit status 2."""
 
@@ -62,7 +84,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="microdubins", description=__doc__)
+    parser = _Parser(prog="microdubins", description=__doc__, epilog=differences_table(),
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(module_name)

@@ -11,6 +11,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                 parser_class=type(parser))
     info = sub.add_parser("info", help="files, size, duration, times, topics, services, counts")
     info.add_argument("bag", help="bag folder or .mcap file")
+    info.add_argument("-s", "--storage", choices=("mcap",), default="mcap",
+                      help="storage of the bag (only mcap)")
     info.add_argument("-t", "--topic-name", action="store_true",
                       help="only the topic names, one a line (service events left out)")
     info.add_argument("-v", "--verbose", action="store_true",
