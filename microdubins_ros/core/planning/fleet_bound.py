@@ -31,8 +31,11 @@ from ..psi_walk import interval_displacement
 SLACK_COST = 1e4
 #: Unmet displacement [m] below which a range LP counts as feasible.
 SLACK_TOL = 1e-9
-#: Grid points per shortest turn period in the range LPs.
+#: Grid points per shortest turn period in the range LPs: finer grids give better range values,
+#: coarser ones cheaper LPs; beyond ``MANY_ROBOTS`` robots (LPs of 2N rows) the cheaper LPs win.
 POINTS_PER_PERIOD = 48
+POINTS_PER_PERIOD_MANY = 24
+MANY_ROBOTS = 10
 #: Dual excess over 1 between grid points that sends the point into the LP (exchange method).
 EXCHANGE_TOL = 5e-4
 
@@ -49,7 +52,8 @@ class Robots:
     @property
     def step(self) -> float:
         """ψ grid spacing of the range LPs [s]."""
-        return float(np.min(2 * math.pi / self.omega)) / POINTS_PER_PERIOD
+        per = POINTS_PER_PERIOD if self.omega.size <= MANY_ROBOTS else POINTS_PER_PERIOD_MANY
+        return float(np.min(2 * math.pi / self.omega)) / per
 
     def columns(self, psi: np.ndarray) -> np.ndarray:
         """(2N, K): c(ψ_k) for every grid point."""
@@ -107,6 +111,7 @@ def _highs() -> "highspy.Highs":
     h.setOptionValue("presolve", "off")  # keeps the basis between solves (a hot start)
     h.setOptionValue("solver", "simplex")
     h.setOptionValue("simplex_strategy", 4)  # primal: ~25 pivots from the last basis (dual: up to 120)
+    h.setOptionValue("simplex_primal_edge_weight_strategy", 0)  # Dantzig pricing: cheaper pivots here
     return h
 
 
