@@ -169,6 +169,10 @@ def test_readme_shows_what_the_bundled_problem_prints():
     root = Path(__file__).resolve().parent.parent
     out = microdubins("fleet", str(root / "config" / "fleet_problem.yaml"))
     assert out.returncode == 0, out.stderr
+    import re
     readme = (root / "README.md").read_text()
+    error = re.compile(r"largest terminal error (\S+) m")  # rounding noise: checked, not compared
     for line in out.stdout.strip().splitlines():
-        assert line in readme, line
+        if error.search(line):
+            assert float(error.search(line).group(1)) <= 1e-9
+        assert error.sub("", line) in error.sub("", readme), line
