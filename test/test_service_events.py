@@ -6,7 +6,8 @@ or the IDL fallback); expected texts are put together here from the installed fi
 info`` lists such topics under Services (Event Count; -v: distinct requests and responses by
 client gid and sequence number) and leaves them out of Messages and of ``-t``. A bag in the
 style of rosbag2's ``bag_with_topics_and_service_events`` (two topics, two services, client
-and server events) replays to a listener with equal values."""
+and server events) replays to a listener with equal values; and `microdubins record` of a
+live service with introspection on writes the same layout."""
 from __future__ import annotations
 
 import sys
@@ -25,7 +26,7 @@ from microdubins_ros.bag.info import event_info
 from microdubins_ros.bag.msgdefs import (definition_type, is_service_event_topic,
                                          message_definition)
 from microdubins_ros.bag.writer import BagWriter
-from helpers import PrivateNode, assert_all_same, microdubins, stop
+from helpers import PYTHON, PrivateNode, assert_all_same, microdubins, stop
 
 SEP = "=" * 80
 SHARE = Path(sys.prefix) / "share"
@@ -234,3 +235,44 @@ def test_replay_bag_with_topics_and_service_events(bag: Path, procs) -> None:
             assert_all_same(got.get(topic, []), [m for t, _, m in MESSAGES if t == topic], topic)
     finally:
         listener.close()
+
+
+def test_recorder_writes_live_service_events_in_the_jazzy_layout(tmp_path: Path, procs) -> None:
+    """A GetParameters service with introspection (contents) on; the recorder records its
+    event topic; three calls give six events, bag info -v counts 3 requests, 3 responses."""
+    from rclpy.service_introspection import ServiceIntrospectionState
+    node = PrivateNode("md_srv_server")
+    topic = "/md_srv/get/_service_event"
+    try:
+        server = node.node.create_service(
+            GetParameters, "/md_srv/get",
+            lambda req, resp: resp)
+        server.configure_introspection(node.node.get_clock(), QoSProfile(depth=100),
+                                       ServiceIntrospectionState.CONTENTS)
+        client = node.node.create_client(GetParameters, "/md_srv/get")
+        bag = tmp_path / "live"
+        proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "record", "-o", str(bag),
+                            "--topics", topic])
+        assert node.spin_until(lambda: node.node.count_subscribers(topic) > 0 or
+                               proc.poll() is not None, timeout=30), "recorder never subscribed"
+        assert proc.poll() is None, stop(proc, 0)
+        assert node.spin_until(lambda: client.service_is_ready(), timeout=30)
+        for i in range(3):
+            future = client.call_async(GetParameters.Request(names=[f"p{i}"]))
+            assert node.spin_until(future.done, timeout=30)
+        rc, _, err = stop(proc, timeout=20)
+        assert rc == 0, err
+    finally:
+        node.close()
+    with open(next(bag.glob("*.mcap")), "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    (schema,) = summary.schemas.values()
+    assert schema.name == "rcl_interfaces/srv/GetParameters_Event"
+    assert (schema.encoding, schema.data.decode()) == (
+        "ros2msg", message_definition("rcl_interfaces/srv/GetParameters").text)
+    r = microdubins("bag", "info", "-v", str(bag))
+    assert r.returncode == 0, r.stderr
+    assert ("Service information: Service: /md_srv/get | Type: rcl_interfaces/srv/GetParameters"
+            " | Request Count: 3 | Response Count: 3 | Serialization Format: cdr") in r.stdout, \
+        r.stdout
+    assert "Messages:          0" in r.stdout
