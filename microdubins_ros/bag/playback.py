@@ -33,30 +33,174 @@ T = TypeVar("T")
 class PlaybackClock:
     """Bag time ``origin_ns`` plays at wall time ``start()``; ``rate`` scales every gap.
 
-    All times are integer nanoseconds of ``now_ns`` (``time.perf_counter_ns``)."""
+    All times are integer nanoseconds of ``now_ns`` (``time.perf_counter_ns``).
+    :meth:`reanchor` (a rate change, a resume) maps a given bag time to now from then on."""
 
     origin_ns: int
     rate: float = 1.0
     now_ns: Callable[[], int] = time.perf_counter_ns
     _wall0: int = field(default=0, init=False)
+    _bag0: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
         if not self.rate > 0:
             raise ValueError("rate must be > 0")
+        self._bag0 = self.origin_ns
 
     def start(self) -> None:
         """Start (or restart, when looping) playback at the current wall time."""
-        self._wall0 = self.now_ns()
+        self.reanchor(self.origin_ns)
+
+    def reanchor(self, bag_ns: int) -> None:
+        """From now on, bag time ``bag_ns`` is now."""
+        self._wall0, self._bag0 = self.now_ns(), bag_ns
 
     def target_ns(self, log_time_ns: int) -> int:
         """Wall time (``now_ns`` clock) at which a message of this log time is due."""
-        offset = log_time_ns - self.origin_ns
+        offset = log_time_ns - self._bag0
         return self._wall0 + (offset if self.rate == 1.0 else int(offset / self.rate))
 
     def bag_time_ns(self) -> int:
         """The bag time that corresponds to now (for /clock)."""
         elapsed = self.now_ns() - self._wall0
-        return self.origin_ns + (elapsed if self.rate == 1.0 else int(elapsed * self.rate))
+        return self._bag0 + (elapsed if self.rate == 1.0 else int(elapsed * self.rate))
+
+
+MAX_RATE = 1e6
+
+
+class PlaybackControl:
+    """Pause, resume, rate and play-next for a :func:`play` in progress, from any thread
+    (services, keyboard); what rosbag2's player offers. While paused the bag time stands
+    still; :meth:`play_next` publishes the next message at once and moves the bag time to it;
+    a rate change keeps the current bag time. ``on_change(text)`` hears each change."""
+
+    def __init__(self, clock: PlaybackClock, paused: bool = False,
+                 on_change: Callable[[str], None] | None = None) -> None:
+        self.clock = clock
+        self._cond = threading.Condition()
+        self._paused = bool(paused)
+        self._paused_at = clock.origin_ns
+        self._generation = 0            # bumped on every change: a waiting publisher re-plans
+        self._next_wanted = 0           # play_next requests not yet served
+        self._served = 0                # messages published for play_next
+        self._finished = False
+        self._on_change = on_change or (lambda text: None)
+
+    # ---- the controls ------------------------------------------------------------------
+    @property
+    def paused(self) -> bool:
+        return self._paused
+
+    @property
+    def rate(self) -> float:
+        return self.clock.rate
+
+    def pause(self) -> None:
+        with self._cond:
+            if not self._paused:
+                self._paused_at = self.clock.bag_time_ns()
+                self._paused = True
+                self._changed()
+        self._on_change("Pausing play.")
+
+    def resume(self) -> None:
+        with self._cond:
+            if self._paused:
+                self.clock.reanchor(self._paused_at)
+                self._paused = False
+                self._changed()
+        self._on_change("Resuming play.")
+
+    def toggle_paused(self) -> None:
+        (self.resume if self._paused else self.pause)()
+
+    def set_rate(self, rate: float) -> bool:
+        """False (nothing changes) unless 0 < rate <= 1e6."""
+        if not (isinstance(rate, (int, float)) and 0 < rate <= MAX_RATE):
+            self._on_change(f"Failed to set rate to invalid value {rate}")
+            return False
+        with self._cond:
+            if not self._paused:
+                self.clock.reanchor(self.clock.bag_time_ns())
+            self.clock.rate = float(rate)
+            self._changed()
+        self._on_change(f"Set rate to {rate:g}")
+        return True
+
+    def play_next(self, timeout: float = 5.0) -> bool:
+        """While paused: publish the next message now; True once it was published (False
+        when not paused, or nothing is left)."""
+        with self._cond:
+            if not self._paused or self._finished:
+                return False
+            target = self._served + self._next_wanted + 1
+            self._next_wanted += 1
+            self._changed()
+            self._cond.wait_for(lambda: self._served >= target or self._finished
+                                or not self._paused, timeout)
+            if self._served >= target:
+                return True
+            self._next_wanted = max(0, self._next_wanted - 1)
+            return False
+
+    def bag_time_ns(self) -> int:
+        """Bag time now (stands still while paused)."""
+        return self._paused_at if self._paused else self.clock.bag_time_ns()
+
+    # ---- used by play() ----------------------------------------------------------------
+    def _changed(self) -> None:
+        self._generation += 1
+        self._cond.notify_all()
+
+    def started(self) -> None:
+        """The clock (re)started: a paused playback stands at its origin."""
+        with self._cond:
+            if self._paused:
+                self._paused_at = self.clock.origin_ns
+
+    def finish(self) -> None:
+        with self._cond:
+            self._finished = True
+            self._changed()
+
+    def wait_due(self, log_time_ns: int, between: Callable[[], None] | None) -> bool:
+        """Wait until a message of this log time is due (or asked for by play_next); True if
+        it is published for play_next (call :meth:`published` after publishing it)."""
+        while True:
+            with self._cond:
+                if self._paused:
+                    if self._next_wanted:
+                        self._next_wanted -= 1
+                        self._paused_at = log_time_ns
+                        return True
+                    self._cond.wait(SLICE_NS / 1e9)
+                    generation = -1
+                else:
+                    generation = self._generation
+                    deadline = self.clock.target_ns(log_time_ns)
+            if between is not None:
+                between()
+            if generation < 0:
+                continue
+            now = self.clock.now_ns()
+            remaining = deadline - now
+            if remaining <= 0:
+                return False
+            if remaining > SPIN_NS:
+                with self._cond:
+                    if generation == self._generation:
+                        self._cond.wait(min(SLICE_NS, remaining - SPIN_NS) / 1e9)
+                continue
+            while self.clock.now_ns() < deadline and generation == self._generation:
+                pass
+            if generation == self._generation:
+                return False
+
+    def published(self) -> None:
+        with self._cond:
+            self._served += 1
+            self._cond.notify_all()
 
 
 def sleep_until(deadline_ns: int, now_ns: Callable[[], int] = time.perf_counter_ns,
@@ -232,19 +376,23 @@ def play(messages: Callable[[], Iterable[T]], publish: Callable[[T], None],
          between: Callable[[], None] | None = None, on_pass: Callable[[], None] | None = None,
          max_items: int = 20_000, max_bytes: int = 64 << 20,
          size: Callable[[T], int] = lambda item: 0, realtime_priority: int = 0,
-         warn: Callable[[str], None] | None = None) -> int:
+         warn: Callable[[str], None] | None = None,
+         control: PlaybackControl | None = None) -> int:
     """Publish every item of ``messages()`` at ``clock.target_ns(log_time(item))``; returns
     how many. A :class:`ReadAhead` thread reads; this thread only sleeps and publishes.
     ``between`` runs during sleeps and before each publish (the /clock publisher);
     ``on_pass`` after each (re)start of the clock. With ``loop`` it plays until interrupted
     (or a pass turns out empty). ``realtime_priority`` > 0 runs this thread (not the reader)
-    under SCHED_FIFO, see :func:`realtime_thread`."""
+    under SCHED_FIFO, see :func:`realtime_thread`. With ``control`` (built on ``clock``) the
+    playback can be paused, resumed, stepped and re-rated while it runs."""
     played = 0
     with fine_gil_switching(), ReadAhead(messages, loop=loop, max_items=max_items,
                                          max_bytes=max_bytes, size=size) as source, \
             realtime_thread(realtime_priority, warn):
         item = source.get()        # the clock starts once the first item is at hand
         clock.start()
+        if control is not None:
+            control.started()
         if on_pass is not None:
             on_pass()
         pass_start = 0
@@ -255,13 +403,23 @@ def play(messages: Callable[[], Iterable[T]], publish: Callable[[T], None],
                 pass_start = played
                 item = source.get()
                 clock.start()
+                if control is not None:
+                    control.started()
                 if on_pass is not None:
                     on_pass()
                 continue
-            sleep_until(clock.target_ns(log_time(item)), between=between)  # type: ignore[arg-type]
+            if control is None:
+                sleep_until(clock.target_ns(log_time(item)), between=between)  # type: ignore[arg-type]
+                stepped = False
+            else:
+                stepped = control.wait_due(log_time(item), between)  # type: ignore[arg-type]
             if between is not None:
                 between()
             publish(item)          # type: ignore[arg-type]
             played += 1
+            if stepped:
+                control.published()  # type: ignore[union-attr]
             item = source.get()
+    if control is not None:
+        control.finish()
     return played

@@ -9,65 +9,213 @@ be written, to run ``bag reindex`` after freeing space. Status: ``/recorder/stat
 from __future__ import annotations
 
 import argparse
+import re
+import sys
+from pathlib import Path
+from typing import Any
 
-from microdubins_ros.bag.writer import COMPRESSION, check_new_bag_folder
+import yaml
+
+from microdubins_ros.bag.errors import BagError
+from microdubins_ros.bag.qos_overrides import load_qos_overrides
+from microdubins_ros.bag.writer import CHUNK_SIZE, check_new_bag_folder
+
+#: rosbag2_storage_mcap's presets: (chunk compression, chunk size). ``fastwrite`` (libmcap:
+#: no chunks) keeps chunks here (crash recovery needs them), uncompressed.
+PRESETS = {"none": ("none", CHUNK_SIZE), "fastwrite": ("none", CHUNK_SIZE),
+           "zstd_fast": ("zstd", CHUNK_SIZE), "zstd_small": ("zstd", 4 * 1024 * 1024)}
+#: McapWriterOptions keys rosbag2's MCAP storage config accepts.
+_CONFIG_COMPRESSION = {"None": "none", "Zstd": "zstd", "Lz4": "lz4"}
+_CONFIG_LEVELS = ("Fastest", "Fast", "Default", "Slow", "Slowest")
+_CONFIG_FLAGS = ("noChunkCRC", "noAttachmentCRC", "enableDataCRC", "noSummaryCRC", "noChunking",
+                 "noMessageIndex", "noSummary", "forceCompression", "noRepeatedSchemas",
+                 "noRepeatedChannels", "noAttachmentIndex", "noMetadataIndex", "noChunkIndex",
+                 "noStatistics", "noSummaryOffsets")
+#: Flags whose "true" would drop what a readable, recoverable bag needs: ignored, one warning.
+_KEPT = ("noChunking", "noMessageIndex", "noSummary", "noChunkIndex", "noStatistics",
+         "noSummaryOffsets")
+_NODE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Flags named as in ``ros2 bag record``."""
+    """Flags named as in ``ros2 bag record`` (Jazzy)."""
     parser.add_argument("topics_positional", nargs="*", metavar="TOPIC",
                         help="topics to record (same as --topics)")
     parser.add_argument("-o", "--output", default="", help="bag folder to create "
                         "(default rosbag2_YYYY_MM_DD-HH_MM_SS); never overwritten")
+    parser.add_argument("-s", "--storage", default="mcap", choices=["mcap"],
+                        help="storage plugin (only mcap, the default)")
     parser.add_argument("--topics", nargs="+", default=[], metavar="TOPIC",
                         help="topics to record")
-    parser.add_argument("-a", "--all", action="store_true", help="record all topics")
-    parser.add_argument("-e", "--regex", default="", help="record topics matching this regex")
+    parser.add_argument("--services", nargs="+", default=[], metavar="SERVICE",
+                        help="services to record (their <service>/_service_event topics; the "
+                             "server or client must have service introspection on)")
+    parser.add_argument("-a", "--all", action="store_true",
+                        help="record all topics and services (not hidden topics)")
+    parser.add_argument("--all-topics", action="store_true", help="record all topics")
+    parser.add_argument("--all-services", action="store_true",
+                        help="record all services (their event topics)")
+    parser.add_argument("-e", "--regex", default="",
+                        help="record topics and services matching this regex")
     parser.add_argument("--exclude-regex", "-x", default="",
-                        help="exclude topics matching this regex")
+                        help="exclude topics and services matching this regex")
     parser.add_argument("--exclude-topics", nargs="+", default=[], metavar="TOPIC",
-                        help="exclude these topics")
+                        help="exclude these topics (with -a, --all-topics or -e)")
+    parser.add_argument("--exclude-services", nargs="+", default=[], metavar="SERVICE",
+                        help="exclude these services (with -a, --all-services or -e)")
     parser.add_argument("--include-hidden-topics", action="store_true",
                         help="also record hidden (/_name) topics with --all or --regex")
+    parser.add_argument("-p", "--polling-interval", type=int, default=100, metavar="MS",
+                        help="milliseconds between looks for new topics (default 100)")
+    parser.add_argument("--qos-profile-overrides-path", default="", metavar="FILE",
+                        help="YAML of topic: QoS profile, used for those subscriptions")
     parser.add_argument("-b", "--max-bag-size", type=int, default=0, metavar="BYTES",
                         help="split when a file reaches this size (0: no split)")
     parser.add_argument("-d", "--max-bag-duration", type=float, default=0.0, metavar="S",
                         help="split after this many seconds (0: no split)")
-    parser.add_argument("--compression-format", default="none",
-                        choices=[c for c in COMPRESSION if c],
-                        help="MCAP chunk compression (default none)")
+    parser.add_argument("--max-cache-size", type=int, default=100 * 1024 * 1024,
+                        metavar="BYTES", help="rosbag2's write cache (accepted; here messages "
+                        "go straight into the open MCAP chunk, see --help's table)")
+    parser.add_argument("--storage-preset-profile", default="none", choices=list(PRESETS),
+                        help="MCAP preset: zstd_fast (zstd chunks), zstd_small (zstd, 4 MiB "
+                             "chunks), fastwrite (uncompressed), none (default)")
+    parser.add_argument("--storage-config-file", default="", metavar="FILE",
+                        help="YAML of MCAP writer options (compression: None|Zstd|Lz4, "
+                             "chunkSize, ...), applied over the preset")
+    parser.add_argument("--compression-mode", default="none",
+                        choices=["none", "file", "message"],
+                        help="rosbag2's file/message compression: refused with a reason "
+                             "(use --storage-preset-profile for MCAP chunk compression)")
+    parser.add_argument("--compression-format", default="", choices=["zstd"],
+                        help="with --compression-mode (which is refused)")
+    parser.add_argument("--start-paused", action="store_true",
+                        help="start paused; /NODE/resume (std_srvs/Empty) starts writing")
+    parser.add_argument("--node-name", default="recorder",
+                        help="the recorder node's name (default recorder)")
     parser.add_argument("--use-sim-time", action="store_true",
                         help="stamp with /clock time; messages before the first /clock "
                              "are dropped and counted")
-    parser.add_argument("--polling-interval", type=float, default=0.1, metavar="S",
-                        help="how often to look for new topics (default 0.1 s)")
     parser.add_argument("--custom-data", nargs="+", default=[], metavar="KEY=VALUE",
                         help="stored in the bag metadata")
 
 
-def parameter_overrides(args: argparse.Namespace) -> list:
+def storage_options(preset: str, config_file: str) -> tuple[str, int]:
+    """(chunk compression, chunk size) from the preset and the storage config file laid over
+    it, as rosbag2_storage_mcap reads them; BagError (one line) for what it cannot honour."""
+    compression, chunk_size = PRESETS[preset]
+    if not config_file:
+        return compression, chunk_size
+    try:
+        data = yaml.safe_load(Path(config_file).read_text())
+    except OSError as exc:
+        raise BagError(f"cannot read storage config '{config_file}': {exc.strerror}") from None
+    except yaml.YAMLError:
+        raise BagError(f"storage config '{config_file}' is not YAML") from None
+    if data is None:
+        return compression, chunk_size
+    if not isinstance(data, dict):
+        raise BagError(f"storage config '{config_file}': expected a mapping of MCAP options")
+    ignored = []
+    for key, value in data.items():
+        where = f"storage config '{config_file}': {key}"
+        if key == "compression":
+            if value not in _CONFIG_COMPRESSION:
+                raise BagError(f"{where} must be None, Zstd or Lz4, not {value!r}")
+            compression = _CONFIG_COMPRESSION[value]
+        elif key == "chunkSize":
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1024:
+                raise BagError(f"{where} must be an integer >= 1024 bytes")
+            chunk_size = value
+        elif key == "compressionLevel":
+            if value not in _CONFIG_LEVELS:
+                raise BagError(f"{where} must be one of {', '.join(_CONFIG_LEVELS)}")
+            ignored.append(key)
+        elif key in _CONFIG_FLAGS:
+            if not isinstance(value, bool):
+                raise BagError(f"{where} must be true or false")
+            if value and key in _KEPT:
+                ignored.append(key)
+        elif key in ("profile", "library"):
+            pass                      # rosbag2 ignores these too
+        else:
+            raise BagError(f"{where}: not an MCAP writer option")
+    if ignored:
+        print(f"record: warning: {', '.join(ignored)} not applied (chunks, indexes and summary "
+              "are always written; zstd uses its default level)", file=sys.stderr)
+    return compression, chunk_size
+
+
+def _check(args: argparse.Namespace) -> tuple[str, int]:
+    """ros2bag's argument rules (exit 2, one line); the MCAP (compression, chunk size)."""
+    if not (args.all or args.all_topics or args.all_services or args.topics
+            or args.topics_positional or args.services or args.regex):
+        raise ValueError("nothing to record: give --topics, --services, -e/--regex, -a/--all, "
+                         "--all-topics or --all-services")
+    broad = args.all or args.all_topics or args.regex
+    if args.exclude_regex and not (broad or args.all_services):
+        raise ValueError("--exclude-regex needs -a/--all, --all-topics, --all-services or -e")
+    if args.exclude_topics and not broad:
+        raise ValueError("--exclude-topics needs -a/--all, --all-topics or -e/--regex")
+    if args.exclude_services and not (args.all or args.all_services or args.regex):
+        raise ValueError("--exclude-services needs -a/--all, --all-services or -e/--regex")
+    if args.max_bag_size < 0 or args.max_bag_duration < 0:
+        raise ValueError("--max-bag-size and --max-bag-duration must be >= 0")
+    if args.max_cache_size < 0:
+        raise ValueError("--max-cache-size must be >= 0")
+    if not 10 <= args.polling_interval <= 3_600_000:
+        raise ValueError("-p/--polling-interval must be 10..3600000 ms")
+    if not _NODE_NAME.fullmatch(args.node_name):
+        raise ValueError(f"--node-name '{args.node_name}' is not a valid ROS node name")
+    if args.compression_format and args.compression_mode == "none":
+        raise ValueError("cannot specify --compression-format without --compression-mode "
+                         "(for MCAP chunk compression use --storage-preset-profile zstd_fast)")
+    if args.compression_mode == "message":
+        raise ValueError("--compression-mode message: the MCAP storage does not support message "
+                         "compression (rosbag2 refuses it too); use --storage-preset-profile "
+                         "zstd_fast")
+    if args.compression_mode == "file":
+        raise ValueError("--compression-mode file is not supported (rosbag2 would write "
+                         "BAG_0.mcap.zstd, which bag info, replay and Foxglove here cannot "
+                         "open); use --storage-preset-profile zstd_fast for MCAP chunk "
+                         "compression")
+    for custom in args.custom_data:
+        if "=" not in custom:
+            raise ValueError(f"--custom-data '{custom}' is not KEY=VALUE")
+    if args.qos_profile_overrides_path:
+        load_qos_overrides(args.qos_profile_overrides_path)
+    return storage_options(args.storage_preset_profile, args.storage_config_file)
+
+
+def parameter_overrides(args: argparse.Namespace, compression: str = "none",
+                        chunk_size: int = CHUNK_SIZE) -> list:
     """The recorder node's parameters for these flags."""
     from rclpy.parameter import Parameter
     topics = list(args.topics) + list(args.topics_positional)
-    values = {
-        "output": args.output, "topics": topics or [""], "all": bool(args.all),
+    values: dict[str, Any] = {
+        "output": args.output, "topics": topics or [""],
+        "all": bool(args.all or args.all_topics),
         "regex": args.regex, "exclude_regex": args.exclude_regex,
         "exclude_topics": list(args.exclude_topics) or [""],
         "include_hidden_topics": bool(args.include_hidden_topics),
         "max_bag_size": int(args.max_bag_size), "max_bag_duration": float(args.max_bag_duration),
-        "compression": args.compression_format, "topic_polling_interval":
-        float(args.polling_interval), "custom_data": list(args.custom_data) or [""],
+        "compression": compression, "chunk_size": int(chunk_size),
+        "topic_polling_interval": args.polling_interval / 1000.0,
+        "custom_data": list(args.custom_data) or [""],
+        "services": list(args.services) or [""],
+        "all_services": bool(args.all or args.all_services),
+        "exclude_services": list(args.exclude_services) or [""],
+        "qos_profile_overrides_path": str(Path(args.qos_profile_overrides_path).resolve())
+        if args.qos_profile_overrides_path else "",
+        "start_paused": bool(args.start_paused),
         "use_sim_time": bool(args.use_sim_time)}
     return [Parameter(name, value=value) for name, value in values.items()]
 
 
 def run(args: argparse.Namespace) -> int:
-    """Check the output first (exit 2, one line), then run the recorder node."""
-    if not (args.all or args.topics or args.topics_positional or args.regex):
-        raise ValueError("nothing to record: give --topics, -e/--regex or -a/--all")
-    if args.max_bag_size < 0 or args.max_bag_duration < 0:
-        raise ValueError("--max-bag-size and --max-bag-duration must be >= 0")
+    """Check the flags and the output first (exit 2, one line), then run the recorder node."""
+    compression, chunk_size = _check(args)
     if args.output:
         check_new_bag_folder(args.output)
     from microdubins_ros.nodes.recorder import run as run_recorder
-    return run_recorder([], parameter_overrides(args))
+    return run_recorder(["--ros-args", "-r", f"__node:={args.node_name}"],
+                        parameter_overrides(args, compression, chunk_size))

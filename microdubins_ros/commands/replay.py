@@ -18,20 +18,34 @@ subscriber to /field), /field and the goal topics (/goal_pose, /clicked_point,
 /move_base_simple/goal, /<name>/goal) are not replayed, so a bag cannot drive the live
 robots; one line on stderr names them. --allow-commands replays them anyway (as rosbag2 does).
 The graph is checked once, after discovery (at least --discovery-wait s after start-up).
+
+Control while playing, like ``ros2 bag play``: the player node (``player``) serves ~/pause,
+~/resume, ~/toggle_paused (std_srvs/Empty), ~/is_paused (std_srvs/Trigger, success = paused),
+~/play_next (std_srvs/Trigger) and ~/set_rate (rcl_interfaces/SetParameters with a double
+``rate``; the node's ``rate`` parameter is the same). When stdin is a terminal: SPACE
+pauses/resumes, CURSOR_UP/CURSOR_DOWN change the rate by 0.1, CURSOR_RIGHT plays the next
+message while paused (--disable-keyboard-controls turns the keys off).
 """
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import re
+import select
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
 from microdubins_ros.bag.errors import BagError
-from microdubins_ros.bag.playback import PlaybackClock, play
+from microdubins_ros.bag.playback import PlaybackClock, PlaybackControl, play
 from microdubins_ros.bag.qos import playback_profile
+from microdubins_ros.bag.qos_overrides import load_qos_overrides
 from microdubins_ros.bag.reader import BagReader, RawMessage
+from microdubins_ros.bag.selection import TopicSelection, normalize
 from microdubins_ros.core.units import NS_PER_S
 
 from .tool_args import MAX_SECONDS, count, positive_float, seconds
@@ -76,6 +90,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="time given to DDS discovery before the first message "
                              "(default 3 s; skipped with --wait-for-subscribers unless the "
                              "graph is checked for a live driver)")
+    parser.add_argument("-p", "--start-paused", action="store_true",
+                        help="start paused (~/resume, ~/toggle_paused or SPACE plays)")
+    parser.add_argument("--services", nargs="+", default=[], metavar="SERVICE",
+                        help="replay these services' event topics (<service>/_service_event)")
+    parser.add_argument("-e", "--regex", default="",
+                        help="replay only topics and services matching this regex")
+    parser.add_argument("-x", "--exclude-regex", default="",
+                        help="do not replay topics and services matching this regex")
+    parser.add_argument("--exclude-topics", nargs="+", default=[], metavar="TOPIC",
+                        help="do not replay these topics")
+    parser.add_argument("--exclude-services", nargs="+", default=[], metavar="SERVICE",
+                        help="do not replay these services' events")
+    parser.add_argument("-m", "--remap", nargs="+", default=[], metavar="OLD:=NEW",
+                        help="publish topic OLD as NEW")
+    parser.add_argument("--qos-profile-overrides-path", default="", metavar="FILE",
+                        help="YAML of topic: QoS profile, offered instead of the recorded one")
+    parser.add_argument("--playback-duration", type=float, default=-1.0, metavar="S",
+                        help="play only S seconds of bag time from the start (offset); "
+                             "negative: no limit (default)")
+    until = parser.add_mutually_exclusive_group()
+    until.add_argument("--playback-until-sec", type=float, default=-1.0, metavar="T",
+                       help="stop at bag time T (seconds since the epoch); negative: off")
+    until.add_argument("--playback-until-nsec", type=int, default=-1, metavar="T",
+                       help="stop at bag time T (nanoseconds since the epoch); negative: off")
+    parser.add_argument("--disable-keyboard-controls", action="store_true",
+                        help="no keyboard controls even when stdin is a terminal")
     parser.add_argument("--allow-commands", action="store_true",
                         help="replay /field and the goal topics even while a simulator or field "
                              "driver is live (by default they are skipped then)")
@@ -95,6 +135,30 @@ def _validate(args: argparse.Namespace) -> None:
         raise ValueError(f"--clock rate must be at least {1 / MAX_SECONDS:g} Hz")
     if args.realtime_priority > 99:
         raise ValueError("--realtime-priority must be 0..99")
+    if not math.isfinite(args.playback_duration) or args.playback_duration > MAX_SECONDS:
+        raise ValueError(f"--playback-duration must be finite and at most {MAX_SECONDS:g} s")
+    if not math.isfinite(args.playback_until_sec):
+        raise ValueError("--playback-until-sec must be finite")
+    args.remap_rules = {}
+    for rule in args.remap:
+        old, sep, new = rule.partition(":=")
+        if not sep or not old.strip() or not new.strip() or ":=" in new:
+            raise ValueError(f"--remap '{rule}' is not OLD:=NEW")
+        args.remap_rules[normalize(old)] = normalize(new)
+    args.qos_overrides = load_qos_overrides(args.qos_profile_overrides_path) \
+        if args.qos_profile_overrides_path else {}
+
+
+def _end_ns(start_ns: int, args: argparse.Namespace) -> int | None:
+    """Last bag time played: the earlier of --playback-duration and --playback-until-*."""
+    ends = []
+    if args.playback_duration >= 0:
+        ends.append(start_ns + int(args.playback_duration * NS_PER_S))
+    if args.playback_until_sec >= 0:
+        ends.append(int(args.playback_until_sec * NS_PER_S))
+    if args.playback_until_nsec >= 0:
+        ends.append(args.playback_until_nsec)
+    return min(ends) if ends else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -126,6 +190,15 @@ def _topics_to_play(bag: BagReader, args: argparse.Namespace) -> list[str]:
                 names.append(by_absolute[_absolute(wanted)])
             else:
                 raise BagError(f"topic not in bag: {_absolute(wanted)}")
+    filtered = bool(args.topics is not None or args.services or args.regex)
+    selection = TopicSelection(topics=[_absolute(t) for t in names] if args.topics is not None
+                               else [], regex=args.regex, exclude_regex=args.exclude_regex,
+                               exclude_topics=args.exclude_topics, all=not filtered,
+                               include_hidden=True, services=args.services,
+                               all_services=not filtered,
+                               exclude_services=args.exclude_services)
+    names = [t for t in (names if args.topics is not None else bag.topics)
+             if selection.wants(_absolute(t))]
     if args.clock is not None:
         names = [t for t in names if _absolute(t) != CLOCK_TOPIC]
     return names
@@ -143,6 +216,7 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("player")
     started = time.monotonic()
+    spinner: Any = None
     try:
         outs: dict[str, _Out] = {}
         for name in names:
@@ -153,8 +227,10 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
                 print(f"replay: skipping {name}: type {topic.type} not installed",
                       file=sys.stderr)
                 continue
-            qos = playback_profile(topic.offered_qos_profiles)
-            outs[name] = _Out(node.create_publisher(cls, name, qos_to_rclpy(qos)),
+            qos = args.qos_overrides.get(_absolute(name)) \
+                or playback_profile(topic.offered_qos_profiles)
+            published_as = args.remap_rules.get(_absolute(name), name)
+            outs[name] = _Out(node.create_publisher(cls, published_as, qos_to_rclpy(qos)),
                               qos.reliability == "reliable")
         clock_pub = None
         if args.clock is not None:
@@ -170,7 +246,13 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
             _skip_commands(node, outs, started + args.discovery_wait)
         if args.delay:
             time.sleep(args.delay)
-        played = _loop(bag, outs, clock_pub, args)
+        start_ns = bag.start_ns + int(args.start_offset * NS_PER_S)
+        clock = PlaybackClock(origin_ns=start_ns, rate=args.rate)
+        control = PlaybackControl(clock, paused=args.start_paused,
+                                  on_change=lambda text: print(f"replay: {text}", file=sys.stderr))
+        spinner, set_rate = _serve_controls(node, control)
+        with _keyboard(control, set_rate, not args.disable_keyboard_controls):
+            played = _loop(bag, outs, clock_pub, args, control)
         for out in outs.values():
             if out.reliable:
                 out.publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=2.0))
@@ -179,8 +261,147 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
         print(f"replay: published {played} messages on {len(outs)} topics", file=sys.stderr)
         return 0
     finally:
+        if spinner is not None:      # stop serving before the node goes
+            spinner.shutdown(timeout_sec=2.0)
+            spinner.thread.join(5.0)
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _serve_controls(node: Any, control: PlaybackControl) -> Any:
+    """The player's control services (and its ``rate`` parameter), served by an executor in
+    a daemon thread; returns the executor (shut it down at the end) and ``set_rate(r) -> bool``
+    (through the parameter, so it always shows the rate)."""
+    from rcl_interfaces.msg import ParameterType, SetParametersResult
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import Trigger
+
+    from microdubins_ros.nodes.control import add_pause_services
+
+    add_pause_services(node, lambda paused: (control.pause if paused else control.resume)(),
+                       lambda: control.paused, "play")
+
+    def rate_result(value: Any) -> Any:
+        ok = isinstance(value, float) and control.set_rate(value)
+        return SetParametersResult(successful=ok, reason="" if ok else "rate must be a double "
+                                   "in (0, 1e6]")
+
+    node.declare_parameter("rate", float(control.rate))
+    node.add_on_set_parameters_callback(
+        lambda params: next((rate_result(p.value) for p in params if p.name == "rate"),
+                            SetParametersResult(successful=True)))
+
+    def set_rate(request: Any, response: Any) -> Any:
+        results = []
+        for p in request.parameters:
+            if p.name != "rate" or p.value.type != ParameterType.PARAMETER_DOUBLE:
+                results.append(SetParametersResult(successful=False, reason="give one double "
+                                                   "parameter named rate"))
+                continue
+            results.append(apply_rate(p.value.double_value))
+        response.results = results or [SetParametersResult(successful=False,
+                                                           reason="no rate given")]
+        return response
+
+    def play_next(request: Any, response: Any) -> Any:
+        response.success = control.play_next()
+        response.message = "played the next message" if response.success else \
+            ("not paused" if not control.paused else "no message left")
+        return response
+
+    def apply_rate(rate: float) -> Any:
+        return node.set_parameters([Parameter("rate", Parameter.Type.DOUBLE, float(rate))])[0]
+
+    node.create_service(SetParameters, "~/set_rate", set_rate)
+    node.create_service(Trigger, "~/play_next", play_next)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    executor.thread = threading.Thread(target=_spin, args=(executor,), name="player-services",
+                                       daemon=True)
+    executor.thread.start()
+    return executor, lambda rate: apply_rate(rate).successful
+
+
+def _spin(executor: Any) -> None:
+    try:
+        executor.spin()
+    except Exception:  # noqa: BLE001 - shutdown while spinning
+        pass
+
+
+#: Key sequences (as a terminal sends them) -> control.
+KEYS = {b" ": "toggle", b"\x1b[A": "up", b"\x1bOA": "up", b"\x1b[B": "down",
+        b"\x1bOB": "down", b"\x1b[C": "next", b"\x1bOC": "next"}
+
+
+def handle_keys(data: bytes, control: PlaybackControl,
+                set_rate: Any = None) -> bytes:
+    """Act on the complete key sequences in ``data``; the incomplete rest (to prepend to the
+    next read). ``set_rate`` (default ``control.set_rate``) changes the rate."""
+    set_rate = set_rate or control.set_rate
+    while data:
+        for seq, action in KEYS.items():
+            if data.startswith(seq):
+                data = data[len(seq):]
+                if action == "toggle":
+                    control.toggle_paused()
+                elif action == "up":
+                    set_rate(round(control.rate + 0.1, 6))
+                elif action == "down":
+                    set_rate(round(control.rate - 0.1, 6))
+                elif control.paused:
+                    threading.Thread(target=control.play_next, daemon=True).start()
+                else:
+                    print("replay: Called play next, but not in paused state.", file=sys.stderr)
+                break
+        else:
+            if data.startswith(b"\x1b") and len(data) < 3 and any(
+                    s.startswith(data) for s in KEYS):
+                return data            # the rest of an arrow key is still to come
+            data = data[1:]            # any other key: ignored
+    return b""
+
+
+@contextmanager
+def _keyboard(control: PlaybackControl, set_rate: Any, enabled: bool) -> Any:
+    """Keyboard controls while the block runs, when stdin is a terminal: cbreak mode (keys
+    arrive at once, no echo; Ctrl-C still interrupts), restored afterwards."""
+    fd = sys.stdin.fileno() if enabled and sys.stdin is not None else -1
+    if fd < 0 or not os.isatty(fd):
+        yield
+        return
+    import termios
+    old = termios.tcgetattr(fd)
+    new = termios.tcgetattr(fd)
+    new[3] &= ~(termios.ICANON | termios.ECHO)
+    new[6][termios.VMIN], new[6][termios.VTIME] = 1, 0
+    stop = threading.Event()
+
+    def read() -> None:
+        pending = b""
+        while not stop.is_set():
+            ready, _, _ = select.select([fd], [], [], 0.1)
+            if not ready:
+                continue
+            chunk = os.read(fd, 64)
+            if not chunk:
+                return
+            pending = handle_keys(pending + chunk, control, set_rate)
+
+    termios.tcsetattr(fd, termios.TCSADRAIN, new)
+    thread = threading.Thread(target=read, name="player-keys", daemon=True)
+    try:
+        thread.start()
+        print("replay: Press SPACE for Pause/Resume, CURSOR_RIGHT for Play Next Message, "
+              "CURSOR_UP for Increase Rate 10%, CURSOR_DOWN for Decrease Rate 10%",
+              file=sys.stderr)
+        yield
+    finally:
+        stop.set()
+        thread.join(1.0)
+        termios.tcsetattr(fd, termios.TCSADRAIN, old)
 
 
 def _is_command(topic: str) -> bool:
@@ -249,12 +470,13 @@ def _wait_for_matching(node: Any, outs: dict[str, _Out], timeout: float,
 
 
 def _loop(bag: BagReader, outs: dict[str, _Out], clock_pub: Any,
-          args: argparse.Namespace) -> int:
+          args: argparse.Namespace, control: PlaybackControl) -> int:
     """Publish every message at its due time (:func:`~microdubins_ros.bag.playback.play`:
     a read-ahead thread reads and parses the bag; this thread only sleeps and publishes)."""
     from rosgraph_msgs.msg import Clock
-    start_ns = bag.start_ns + int(args.start_offset * NS_PER_S)
-    clock = PlaybackClock(origin_ns=start_ns, rate=args.rate)
+    clock = control.clock
+    start_ns = clock.origin_ns
+    end_ns = _end_ns(start_ns, args)
     period_ns = int(NS_PER_S / args.clock) if args.clock else 0
     next_tick = [0]
     publishers = {name: out.publisher.publish for name, out in outs.items()}
@@ -263,7 +485,7 @@ def _loop(bag: BagReader, outs: dict[str, _Out], clock_pub: Any,
     def tick() -> None:
         if clock.now_ns() < next_tick[0]:
             return
-        ns = clock.bag_time_ns()
+        ns = control.bag_time_ns()
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(ns, NS_PER_S)
         clock_pub.publish(msg)
@@ -275,9 +497,16 @@ def _loop(bag: BagReader, outs: dict[str, _Out], clock_pub: Any,
     def publish(message: RawMessage) -> None:
         publishers[message.topic](message.data)
 
-    return play(lambda: bag.messages(topics=topics, start_ns=start_ns), publish,
+    def messages() -> Any:
+        for message in bag.messages(topics=topics, start_ns=start_ns):
+            if end_ns is not None and message.log_time_ns > end_ns:
+                return
+            yield message
+
+    return play(messages, publish,
                 lambda m: m.log_time_ns, clock, loop=args.loop,
                 between=tick if clock_pub is not None else None, on_pass=restart,
                 max_items=READ_AHEAD_MESSAGES, max_bytes=READ_AHEAD_BYTES,
                 size=lambda m: len(m.data), realtime_priority=args.realtime_priority,
-                warn=lambda text: print(f"replay: warning: {text}", file=sys.stderr))
+                warn=lambda text: print(f"replay: warning: {text}", file=sys.stderr),
+                control=control)
