@@ -7,6 +7,12 @@ Run by hand (figures go to docs/benchmarks.md, section "Stack"):
 ``--executor events`` runs the node under rclpy's EventsExecutor (default: as inherited from
 ``$MICRODUBINS_EXECUTOR``, else SingleThreadedExecutor).
 
+``--subscribers reliable best_effort`` subscribes to /robots/poses twice (each kind once, in
+this order): ``reliable`` as a tutorial does (``create_subscription(T, topic, cb, 10)``: reliable,
+volatile, keep_last 10) and ``best_effort`` with ``qos_profile_sensor_data`` (the default, alone,
+as the figures before issue 10 were measured); each one's received rate is reported.
+``--skip-steps`` leaves out part 1.
+
 Part 1 times, in this process, one simulator step for 1, 100 and 10,000 robots: the exact arc
 update (``SimCore.advance``), the PoseArray serialisation as numpy-built CDR bytes, and, for
 comparison, building a ``PoseArray`` of Python ``Pose`` objects and serializing it.  Part 2
@@ -130,15 +136,20 @@ def traced_ticks(path: Path, w0: float, w1: float, rate: float) -> dict[str, flo
             "tick_duration_max_ms": float(took.max())}
 
 
-def node_cpu(n: int, rate: float, seconds: float) -> dict[str, float]:
-    """Run the simulator node with ``n`` robots; CPU/wall of the node, the received rate and
-    the tick timing."""
+#: The /robots/poses subscribers ``--subscribers`` chooses from: name -> QoS.
+SUBSCRIBER_QOS = {"reliable": 10, "best_effort": "sensor_data"}
+
+
+def node_cpu(n: int, rate: float, seconds: float,
+             subscribers: tuple[str, ...] = ("best_effort",)) -> dict[str, float]:
+    """Run the simulator node with ``n`` robots; CPU/wall of the node, the received rate (the
+    first subscriber's, and ``received_hz_<kind>`` of each) and the tick timing."""
     import rclpy
     from geometry_msgs.msg import PoseArray
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import MagneticField
     from microdubins_ros.nodes import qos
 
@@ -159,9 +170,12 @@ def node_cpu(n: int, rate: float, seconds: float) -> dict[str, float]:
     ctx = Context()
     rclpy.init(context=ctx, args=[])
     node = Node("bench_sim_sub", context=ctx)
-    got = []
-    node.create_subscription(PoseArray, "/robots/poses", lambda d: got.append((time.monotonic(), len(d))),
-                             qos.STATE, raw=True)
+    received: dict[str, list] = {kind: [] for kind in subscribers}
+    for kind, sink in received.items():
+        profile = SUBSCRIBER_QOS[kind]
+        node.create_subscription(PoseArray, "/robots/poses", lambda d, g=sink: g.append((time.monotonic(), len(d))),
+                                 qos_profile_sensor_data if profile == "sensor_data" else profile, raw=True)
+    got = received[subscribers[0]]
     from rosgraph_msgs.msg import Clock
     clocks: list[int] = []  # stamps [ns]: CDR header (4 bytes), int32 sec, uint32 nanosec
     clock_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)  # no overwrites
@@ -188,11 +202,16 @@ def node_cpu(n: int, rate: float, seconds: float) -> dict[str, float]:
         msg.magnetic_field.z = 1.0
         field.publish(msg)
         time.sleep(2.0)  # warm up
+        while not all(received.values()) and time.monotonic() < deadline:
+            time.sleep(0.05)
         c0, w0, k0, q0 = cpu_seconds(proc.pid), time.monotonic(), len(got), len(clocks)
+        r0 = {kind: len(g) for kind, g in received.items()}
         time.sleep(seconds)
         c1, w1, k1, q1 = cpu_seconds(proc.pid), time.monotonic(), len(got), len(clocks)
+        r1 = {kind: len(g) for kind, g in received.items()}
         result = {"robots": n, "rate_hz": rate, "cpu_over_wall": (c1 - c0) / (w1 - w0),
                   "received_hz": (k1 - k0) / (w1 - w0), "clock_hz": (q1 - q0) / (w1 - w0),
+                  **{f"received_hz_{kind}": (r1[kind] - r0[kind]) / (w1 - w0) for kind in received},
                   "message_bytes": got[-1][1], **tick_stats(clocks[q0:q1], rate)}
     finally:
         stop.set()
@@ -217,19 +236,25 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="node measurement window")
     parser.add_argument("--skip-node", action="store_true")
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 100, 10_000], help="node runs")
+    parser.add_argument("--subscribers", nargs="+", choices=sorted(SUBSCRIBER_QOS), default=["best_effort"],
+                        help="/robots/poses subscribers of the node runs (reliable: QoS 10; best_effort: sensor data)")
+    parser.add_argument("--skip-steps", action="store_true", help="leave out the in-process step costs")
     add_executor_option(parser)
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     print(f"node executor: {use_executor(args.executor)}")
-    print("robots  advance[ms]  encode CDR[ms]  Python PoseArray+serialize[ms]")
-    for n in (1, 100, 10_000):
-        c = step_costs(n, args.repeat)
-        print(f"{n:6d}  {c['advance_ms']:11.4f}  {c['encode_cdr_ms']:14.4f}  {c['python_posearray_ms']:14.3f}")
+    if not args.skip_steps:
+        print("robots  advance[ms]  encode CDR[ms]  Python PoseArray+serialize[ms]")
+        for n in (1, 100, 10_000):
+            c = step_costs(n, args.repeat)
+            print(f"{n:6d}  {c['advance_ms']:11.4f}  {c['encode_cdr_ms']:14.4f}  {c['python_posearray_ms']:14.3f}")
     if not args.skip_node:
+        subscribers = tuple(dict.fromkeys(args.subscribers))
         for n in args.robots:
-            r = node_cpu(n, 50.0, args.seconds)
+            r = node_cpu(n, 50.0, args.seconds, subscribers)
+            each = ", ".join(f"{kind} {r[f'received_hz_{kind}']:.1f} Hz" for kind in subscribers)
             print(f"node: {r['robots']} robots at {r['rate_hz']:g} Hz: CPU/wall = {r['cpu_over_wall']:.3f} cores, "
-                  f"poses received {r['received_hz']:.1f} Hz (/clock {r['clock_hz']:.1f} Hz), "
+                  f"poses received: {each} (/clock {r['clock_hz']:.1f} Hz), "
                   f"{r['message_bytes']} B per PoseArray")
             print(f"  ticks run in the node {r['ticks_hz']:.1f} Hz: interval median {r['node_tick_p50_ms']:.2f} ms, "
                   f"p99 {r['node_tick_p99_ms']:.2f} ms, max {r['node_tick_max_ms']:.1f} ms, "

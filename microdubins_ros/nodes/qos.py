@@ -5,11 +5,21 @@ from rclpy.duration import Duration
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 
-#: /clock: as rclcpp::ClockQoS and rclpy's time source (depth 1, best effort).
+#: /clock: as rclcpp::ClockQoS and rclpy's time source (depth 1, best effort).  Stays best
+#: effort: every ROS node on sim time subscribes with exactly this, a late tick is worthless
+#: (the next one supersedes it) and a reliable writer would retransmit stale time.
 CLOCK = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                    durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
-#: /robots/poses and /<name>/pose: sensor-like state, latest wins.
-STATE = qos_profile_sensor_data
+#: /robots/poses and /<name>/pose: robot state, reliable like turtlesim's pose, Gazebo's odometry
+#: bridges and Nav2's plan, so both a tutorial-default (reliable) subscriber and a sensor-data
+#: (best-effort) one match; keep_last with a small depth: the latest wins, a slow reader never
+#: holds the simulator back (a full keep_last history drops its oldest sample, it never blocks).
+STATE_DEPTH = 5
+STATE = QoSProfile(depth=STATE_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+#: A best-effort reader of the state topics (matches STATE): for consumers that only want the
+#: latest sample and no retransmissions.
+STATE_BEST_EFFORT = qos_profile_sensor_data
 #: Exact event poses and applied-field echoes: reliable so that no switching instant is lost.
 EVENTS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
