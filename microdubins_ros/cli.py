@@ -28,7 +28,7 @@ COMMANDS: dict[str, str] = {
 #: What differs from ros2 (the table at the end of ``microdubins --help``): one
 #: ``(command, difference)`` row each; append rows, the table is laid out from them.
 ROS2_DIFFERENCES: list[tuple[str, str]] = [
-    ("topics", "no daemon: --wait S (default 2) of discovery, then the list"),
+    ("topics", "no daemon (--no-daemon is a no-op): --wait/--spin-time S (default 2)"),
     ("echo", "the graph's type is awaited --wait S (default 5), QoS chosen after it"),
     ("echo", "--timeout S: exit 1 if nothing came (ros2: stop after S, exit 0)"),
     ("echo", "--max-items N (default 16), not -l/-f; no --filter, --raw, -i, --flow-style"),

@@ -89,7 +89,7 @@ def test_topics_names_by_default_and_types_with_t(graph) -> None:
     assert f"{NS}/chatter [std_msgs/msg/String]" in typed
     assert f"{NS}/poses [geometry_msgs/msg/PoseArray]" in typed
     assert f"{NS}/poses [geometry_msgs/msg/PoseArray]" in \
-        ok("topics", "--show-types", "--wait", WAIT).stdout.splitlines()
+        ok("topics", "--show-types", "--no-daemon", "--spin-time", WAIT).stdout.splitlines()
 
 
 def test_topics_hidden_count_and_verbose(graph) -> None:
@@ -109,6 +109,7 @@ def test_topics_hidden_count_and_verbose(graph) -> None:
 def test_echo_positional_type_and_field(graph) -> None:
     out = ok("echo", f"{NS}/chatter", "std_msgs/msg/String", "--once").stdout
     assert out == "data: hello 7\n---\n"
+    assert ok("echo", f"{NS}/chatter", "--no-daemon", "--spin-time", "10", "--once").stdout == out
     assert ok("echo", f"{NS}/chatter", "--field", "data", "--once").stdout == "hello 7\n---\n"
     assert ok("echo", f"{NS}/poses", "geometry_msgs/msg/PoseArray", "--field", "header.frame_id",
               "--once").stdout == "map\n---\n"

@@ -61,8 +61,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-str", action="store_true",
                         help="print string fields as their length only")
     parser.add_argument("--once", action="store_true", help="print one message and exit")
-    parser.add_argument("--wait", type=positive_float, default=5.0,
+    parser.add_argument("--wait", "--spin-time", dest="wait", type=positive_float, default=5.0,
+                        metavar="S",
                         help="seconds to wait for the topic to appear (default 5)")
+    parser.add_argument("--no-daemon", action="store_true",
+                        help="accepted for ros2's sake: there is no daemon, discovery is direct")
     parser.add_argument("--timeout", type=positive_float,
                         help="exit 1 if nothing arrives in this time [s]")
     parser.add_argument("--max-items", type=count, default=16,

@@ -16,8 +16,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-v", "--verbose", action="store_true",
                         help="published and subscribed topics with their types and "
                              "publisher/subscriber counts")
-    parser.add_argument("--wait", type=positive_float, default=2.0,
-                        help="seconds of discovery before listing (default 2; ros2 has none)")
+    parser.add_argument("--wait", "--spin-time", dest="wait", type=positive_float, default=2.0,
+                        metavar="S",
+                        help="seconds of discovery before listing (default 2)")
+    parser.add_argument("--no-daemon", action="store_true",
+                        help="accepted for ros2's sake: there is no daemon, discovery is direct")
     parser.add_argument("--no-types", action="store_true", help=argparse.SUPPRESS)  # old default
 
 
