@@ -150,8 +150,11 @@ def test_bag_info_on_legacy_bag(legacy: Path) -> None:
     result = microdubins("bag", "info", str(legacy))
     assert result.returncode == 0, result.stderr
     assert "ROS Distro:        unknown" in result.stdout
-    assert f"Messages:          {COUNT * len(TOPICS)}" in result.stdout
+    # as Jazzy's bag info: the service events are listed as a service, not counted as messages
+    assert f"Messages:          {COUNT * (len(TOPICS) - 1)}" in result.stdout
     assert "Topic: chatter | Type: std_msgs/msg/String | Count: 5" in result.stdout
+    assert ("Service information: Service: /params | Type: rcl_interfaces/srv/GetParameters | "
+            f"Event Count: {COUNT} | Serialization Format: cdr") in result.stdout
     assert "zstd" in result.stdout
 
 
