@@ -10,7 +10,8 @@ robot parameters shared by the simulator and the planner under a heading with ``
 table is known by its first header cell (Topic, Service, Parameter).  Name cells hold the
 names in backticks (topic rows may add notes; ``<name>`` stands for each robot); Default is a
 YAML value in backticks, or the word *unset*; Range is ``LO to HI`` (numbers, ``2^N``,
-``2^N − 1``) or empty.
+``2^N − 1``) or empty; Live is ``yes`` (a set takes effect while the node runs) or ``no``
+(read-only).
 """
 from __future__ import annotations
 
@@ -147,7 +148,8 @@ def row_for(f: dataclasses.Field) -> str:
     span = "" if lo is None else f"{lo:g} to {hi:g}"
     default = "unset" if default_of(f) is None else f"`{json.dumps(default_of(f))}`"
     meaning = f.metadata["description"].replace("|", "\\|")
-    return f"| `{f.name}` | {ros_type(f)} | {default} | {span} | | {meaning} |"
+    live = "no" if f.metadata["read_only"] else "yes"
+    return f"| `{f.name}` | {ros_type(f)} | {default} | {span} | | {live} | {meaning} |"
 
 
 def declared(owner: str) -> dict[str, dataclasses.Field]:
@@ -177,8 +179,9 @@ def test_parameter_table_matches_the_declarations(owner):
         doc_range, range_ = documented_range(row["Range"]), f.metadata["range"]
         if doc_range != tuple(None if v is None else float(v) for v in range_):
             wrong.append(f"{name}: range {row['Range']!r}, declared {range_}")
-        if not f.metadata["read_only"]:
-            wrong.append(f"{name}: not read-only, but ros-interface.md says every parameter is")
+        live = "no" if f.metadata["read_only"] else "yes"
+        if row.get("Live") != live:
+            wrong.append(f"{name}: Live {row.get('Live')!r}, declared {live!r} (read_only={f.metadata['read_only']})")
     assert not wrong, f"{owner}: rows that disagree with the code:\n" + "\n".join(wrong)
 
 

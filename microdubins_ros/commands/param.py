@@ -110,7 +110,7 @@ class ParamClient:
         """Set ``name`` to the Python ``value`` (converted to the declared type where that is
         lossless); (successful, reason)."""
         from rclpy.parameter import Parameter
-        kind = Parameter.Type(self.get(name).type)
+        kind = Parameter.Type(self.describe(name)[0].type)  # declared type (also of an unset parameter)
         param = Parameter(name, kind, convert(value, kind))
         result = self._call("set", self.types["set"].Request(parameters=[param.to_parameter_msg()])).results[0]
         return bool(result.successful), result.reason
@@ -129,7 +129,7 @@ def convert(value: Any, kind: Any) -> Any:
         if want is str and not isinstance(v, str):
             raise ValueError(f"{v!r} is not a string (quote it)")
         if type(v) is not want:
-            raise ValueError(f"{v!r} is not a {Parameter.Type(kind).name.lower().replace('_', ' ')} value")
+            raise ValueError(f"{v!r} is not of type {want.__name__} (the parameter is {kind.name.lower()})")
         return v
 
     if kind in scalar:

@@ -139,6 +139,11 @@ class ScaledClock:
         self._wall = wall()
         self._sim_s = start_ns / NS_PER_S
 
+    def set_real_time_factor(self, real_time_factor: float) -> None:
+        """Run at ``real_time_factor`` from now on (the time so far counted at the old one)."""
+        self.now_ns()
+        self.rtf = float(real_time_factor)
+
     def now_ns(self, not_before_ns: int = 0) -> int:
         """Advance by the scaled wall time since the last call; sim time [ns], never below ``not_before_ns``."""
         wall = self._wall_fn()

@@ -4,14 +4,20 @@ Each field is made with :func:`param`; :func:`declare_parameters` declares every
 node with a ``ParameterDescriptor`` (description, range, ``read_only``) and returns the
 dataclass filled with the values the node was given.  The reference tables in
 docs/ros-interface.md are checked against these declarations by a test.
+
+A field is either **live** (``param(..., live=True)``: a set takes effect while the node runs)
+or read-only (the default: read once at start-up; ROS refuses a set, and the descriptor's
+``additional_constraints`` says why).  :func:`watch_parameters` validates each set of live
+parameters (range by ROS, then the node's own check: a bad value is refused with the reason,
+the node keeps running) and hands the node the new dataclass once ROS has stored the values.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, TypeVar
+from typing import Any, Callable, Sequence, TypeVar
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -22,10 +28,16 @@ T = TypeVar("T")
 ARRAY_TYPES = {"double[]": Parameter.Type.DOUBLE_ARRAY, "string[]": Parameter.Type.STRING_ARRAY}
 
 
+#: Why a read-only parameter is, unless its field says otherwise.
+START_UP_ONLY = "read at start-up only; set it in the launch config (or -p NAME:=VALUE) and restart the node"
+
+
 def param(default: Any, description: str, *, lo: float | None = None, hi: float | None = None,
-          read_only: bool = True, unset_type: str = "") -> Any:
-    """A parameter field; ``read_only`` (the default) for values read only at start-up."""
-    meta = {"description": description, "range": (lo, hi), "read_only": read_only, "unset_type": unset_type}
+          live: bool = False, why: str = "", unset_type: str = "") -> Any:
+    """A parameter field: ``live`` if a set takes effect while the node runs, else read-only
+    (the default) with ``why`` as the reason a set is refused."""
+    meta = {"description": description, "range": (lo, hi), "read_only": not live, "unset_type": unset_type,
+            "why": "" if live else (why or START_UP_ONLY)}
     if isinstance(default, list):
         return dataclasses.field(default_factory=lambda: list(default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -39,7 +51,9 @@ def default_of(f: dataclasses.Field) -> Any:
 def descriptor(f: dataclasses.Field) -> ParameterDescriptor:
     """The ROS descriptor of a parameter field: description, range and read-only flag."""
     meta = f.metadata
-    desc = ParameterDescriptor(description=meta["description"], read_only=meta["read_only"])
+    desc = ParameterDescriptor(description=meta["description"], read_only=meta["read_only"],
+                               additional_constraints=f"read-only: {meta['why']}" if meta["read_only"]
+                               else "live: takes effect while the node runs")
     lo, hi = meta["range"]
     default = default_of(f)
     if lo is not None and hi is not None and not isinstance(default, bool):
@@ -63,19 +77,72 @@ def declare_parameters(node: Node, cls: type[T]) -> T:
     return cls(**values)
 
 
+def live_names(cls: type) -> list[str]:
+    """The names of the live parameters of the dataclass ``cls``."""
+    return [f.name for f in dataclasses.fields(cls) if not f.metadata["read_only"]]
+
+
+def _plain(value: Any) -> Any:
+    """A parameter value as the dataclass holds it (arrays as lists)."""
+    return list(value) if not isinstance(value, (str, bytes, bool, int, float)) else value
+
+
+def watch_parameters(node: Node, current: Callable[[], T], check: Callable[[T, set[str]], None],
+                     apply: Callable[[T, set[str]], None]) -> None:
+    """Make the live parameters of ``node`` take effect.
+
+    On each set, the new dataclass (``current()`` with the new values) goes to
+    ``check(new, changed_names)``, which raises ValueError to refuse the whole set (the
+    message is the reason the caller gets); once ROS has stored the values,
+    ``apply(new, changed_names)`` runs.  Parameters the dataclass does not declare (e.g.
+    ``use_sim_time``) are left to whoever handles them.
+    """
+    def new_values(params: Sequence[Parameter]) -> tuple[T, set[str]]:
+        base = current()
+        names = {f.name for f in dataclasses.fields(base)}
+        changes = {p.name: _plain(p.value) for p in params if p.name in names}
+        return dataclasses.replace(base, **changes), set(changes)
+
+    def on_set(params: list[Parameter]) -> SetParametersResult:
+        try:
+            new, changed = new_values(params)
+            if changed:
+                check(new, changed)
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def post_set(params: list[Parameter]) -> None:
+        new, changed = new_values(params)
+        if changed:
+            apply(new, changed)
+            node.get_logger().info("parameters set: " + ", ".join(
+                f"{n}={getattr(new, n)!r}" for n in sorted(changed)))
+
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(post_set)
+
+
+#: Why the robot parameters are read-only.
+ROBOTS = ("the robots are fixed for the node's life (its topics, publishers and state are built from them, "
+          "and the simulator and the planner must agree); change the launch config and restart the stack")
+
+
 @dataclasses.dataclass(frozen=True)
 class FleetParameters:
     """The robots, shared by the simulator and the planner (the launch file's ``/**`` block)."""
 
-    robot_names: list[str] = param(["robot1"], "Robot names (topic namespaces), one per robot.")
-    robot_x: list[float] = param([0.0], "Initial x of each robot [m] (map frame).")
-    robot_y: list[float] = param([0.0], "Initial y of each robot [m].")
+    robot_names: list[str] = param(["robot1"], "Robot names (topic namespaces), one per robot.", why=ROBOTS)
+    robot_x: list[float] = param([0.0], "Initial x of each robot [m] (map frame).", why=ROBOTS)
+    robot_y: list[float] = param([0.0], "Initial y of each robot [m].", why=ROBOTS)
     robot_yaw: list[float] = param([-0.5 * math.pi],
-                                   "Initial REP 103 heading of each robot [rad]; alpha = yaw + pi/2.")
+                                   "Initial REP 103 heading of each robot [rad]; alpha = yaw + pi/2.", why=ROBOTS)
     robot_alpha: list[float] | None = param(None, "Optional: initial paper angle alpha of each robot "
-                                                  "[rad]; overrides robot_yaw when set.", unset_type="double[]")
-    robot_radius: list[float] = param([1.0], "Turning radius R of each robot [m], > 0 (one value = all).")
-    robot_charge_to_mass: list[float] = param([1.0], "Charge-to-mass ratio q/m of each robot [C/kg], > 0.")
+                                                  "[rad]; overrides robot_yaw when set.", unset_type="double[]",
+                                            why=ROBOTS)
+    robot_radius: list[float] = param([1.0], "Turning radius R of each robot [m], > 0 (one value = all).", why=ROBOTS)
+    robot_charge_to_mass: list[float] = param([1.0], "Charge-to-mass ratio q/m of each robot [C/kg], > 0.",
+                                              why=ROBOTS)
 
     def fleet(self) -> Fleet:
         """The validated fleet (ValueError naming the bad parameter)."""

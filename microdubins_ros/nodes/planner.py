@@ -36,36 +36,41 @@ from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
 from ..core.model import alpha_from_yaw
 from ..core.units import NS_PER_S
 from . import messages, qos
-from .parameters import FleetParameters, declare_parameters, param
+from .parameters import FleetParameters, declare_parameters, param, watch_parameters
 from .runner import RUN_DIR_ENV, run_node
 
 
 @dataclass(frozen=True)
 class PlannerParameters(FleetParameters):
-    """The planner's parameters (all read at start-up)."""
+    """The planner's parameters: the live ones take effect from the next plan, goal or check on,
+    the rest are read at start-up (read-only)."""
 
-    field_magnitude: float = param(1.0, "|B| applied as Bz = ±|B| [T], > 0.", lo=1e-12, hi=1e6)
-    p: int = param(0, "Switch budget: at most 2p-1 switches; 0 = auto (smallest near-optimal).", lo=0, hi=64)
-    goal_tolerance: float = param(1e-3, "Arrival tolerance on the final error [m].", lo=0.0, hi=1e6)
+    field_magnitude: float = param(1.0, "|B| applied as Bz = ±|B| [T], > 0.", lo=1e-12, hi=1e6, live=True)
+    p: int = param(0, "Switch budget: at most 2p-1 switches; 0 = auto (smallest near-optimal).", lo=0, hi=64,
+                   live=True)
+    goal_tolerance: float = param(1e-3, "Arrival tolerance on the final error [m].", lo=0.0, hi=1e6, live=True)
     command_lead_time: float = param(0.3, "Sim time between planning and the first field command [s].",
-                                     lo=0.0, hi=1e3)
-    active_robot: str = param("", "Robot steered by /goal_pose and /clicked_point ('' = first).")
-    rendezvous_robots: list[str] = param([""], "Robots /rendezvous makes meet (empty or [''] = all).")
+                                     lo=0.0, hi=1e3, live=True)
+    active_robot: str = param("", "Robot steered by /goal_pose and /clicked_point ('' = first).", live=True)
+    rendezvous_robots: list[str] = param([""], "Robots /rendezvous makes meet (empty or [''] = all).", live=True)
     fleet_robots: list[str] = param([""], "Robots a /robots/goals PoseArray addresses, in its pose order "
-                                          "(empty or [''] = all); the others are free.")
+                                          "(empty or [''] = all); the others are free.", live=True)
     fleet_time_limit: float = param(2.0, "Wall time for planning a fleet goal and certifying its bound [s].",
-                                    lo=0.1, hi=3600.0)
-    goal_topic: str = param("/goal_pose", "PoseStamped goal topic (RViz 2D Goal Pose).")
-    frame_id: str = param("map", "Fixed frame of goals and paths.")
-    closed_loop: bool = param(True, "Replan from measured states on deviation.")
+                                    lo=0.1, hi=3600.0, live=True)
+    goal_topic: str = param("/goal_pose", "PoseStamped goal topic (RViz 2D Goal Pose).",
+                            why="the goal subscription is created at start-up")
+    frame_id: str = param("map", "Fixed frame of goals and paths.", live=True)
+    closed_loop: bool = param(True, "Replan from measured states on deviation.", live=True)
     replan_threshold: float = param(0.02, "Deviation from the prediction that triggers a replan [m].",
-                                    lo=0.0, hi=1e6)
+                                    lo=0.0, hi=1e6, live=True)
     replan_min_remaining: float = param(0.5, "No deviation replan this close to the plan's end [s].",
-                                        lo=0.0, hi=1e6)
-    max_replans: int = param(10, "Replans per goal before reporting failure.", lo=0, hi=10_000)
+                                        lo=0.0, hi=1e6, live=True)
+    max_replans: int = param(10, "Replans per goal before reporting failure.", lo=0, hi=10_000, live=True)
     max_plan_paths: int = param(32, "/<name>/plan and /<name>/goal for the first this many robots.",
-                                lo=0, hi=100_000)
-    stop_field_on_start: bool = param(True, "Turn the field off when the planner (re)starts.")
+                                lo=0, hi=100_000, why="the per-robot publishers and subscriptions are created "
+                                                      "at start-up")
+    stop_field_on_start: bool = param(True, "Turn the field off when the planner (re)starts.",
+                                      why="it acts once, at start-up")
 
     @property
     def switch_budget(self) -> int | str:
@@ -138,8 +143,24 @@ class Planner(Node):
         self.create_timer(1.0, self._publish_status, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self.worker.start()
+        watch_parameters(self, lambda: self.params, self._check_parameters, self._apply_parameters)
         self._report_previous_goal(self.record.take())
         self._publish_status()
+
+    # -- live parameters (executor thread) ---------------------------------------------------
+    def _check_parameters(self, new: PlannerParameters, changed: set[str]) -> None:
+        """ValueError (the set is refused, with its message) for robots the planner does not know."""
+        new.active_index(self.fleet)
+        new.rendezvous_indices(self.fleet)
+        new.fleet_indices(self.fleet)
+
+    def _apply_parameters(self, new: PlannerParameters, changed: set[str]) -> None:
+        """From now on: the next plan (p, |B|, lead, fleet time limit: each plan reads them once,
+        and a fleet plan passes them to the planning process with its request), the next goal
+        (robots, frame) and the next execution check (tolerance, closed loop, replan settings)."""
+        self.active, self.rendezvous = new.active_index(self.fleet), new.rendezvous_indices(self.fleet)
+        self.fleet_goal_robots = new.fleet_indices(self.fleet)
+        self.params = new
 
     # -- inputs (executor thread; never block) -----------------------------------------------
     def _on_poses(self, data: bytes) -> None:
@@ -267,6 +288,7 @@ class Planner(Node):
 
     def _plan(self, req: Request) -> None:
         wall0 = time.perf_counter()
+        params = self.params  # one set of values for the whole plan, however they change meanwhile
         if req.replans == 0:
             self._report("planning", self._request_fields(req))
         deadline = time.monotonic() + 5.0
@@ -276,7 +298,7 @@ class Planner(Node):
             time.sleep(0.01)
         fleet = self.fleet
         generation = self.state.generation
-        lead = max(self.params.command_lead_time, 1e-3)
+        lead = max(params.command_lead_time, 1e-3)
         for _attempt in range(5):
             now = self.get_clock().now().nanoseconds
             with self.state.lock:
@@ -285,10 +307,10 @@ class Planner(Node):
                 static = self.state.timeline.off_after(t_meas)
                 starts = self.state.timeline.predict(states, fleet.radius, fleet.charge_to_mass, t_meas, t_start)
             solver = self.fleet_planning.solve if req.kind == "fleet" else solve
-            result = already_there(req, starts, fleet.radius, fleet.charge_to_mass, self.params.field_magnitude,
-                                   self.params.goal_tolerance) \
-                or solver(req, starts, fleet.radius, fleet.charge_to_mass, self.params.switch_budget,
-                          self.params.field_magnitude, self.params.fleet_time_limit)
+            result = already_there(req, starts, fleet.radius, fleet.charge_to_mass, params.field_magnitude,
+                                   params.goal_tolerance) \
+                or solver(req, starts, fleet.radius, fleet.charge_to_mass, params.switch_budget,
+                          params.field_magnitude, params.fleet_time_limit)
             if self.slot.pending():
                 return  # superseded while planning: the newer request wins
             planned_at, now = now, self.get_clock().now().nanoseconds
@@ -307,7 +329,7 @@ class Planner(Node):
                 return  # cancelled while planning
             self.state.plan_count += 1
             plan = ActivePlan(self.state.plan_count, req, t_start, result.schedule, starts,
-                              plan_commands(result.schedule, t_start, self.params.field_magnitude), result,
+                              plan_commands(result.schedule, t_start, params.field_magnitude), result,
                               (time.perf_counter() - wall0) * 1e3)
             self.state.plan = plan
             for stamp, bz in plan.commands:
@@ -315,7 +337,7 @@ class Planner(Node):
             self.state.timeline.prune(t_meas)
             self._command(plan.commands, record=False)  # under the lock: /cancel comes after
         self._report("executing", self._plan_fields(plan))
-        self._publish_paths(plan)
+        self._publish_paths(plan, params.field_magnitude)
 
     # -- outputs -----------------------------------------------------------------------------
     def _command(self, commands: list[tuple[int, float]], record: bool = True) -> None:
@@ -328,10 +350,10 @@ class Planner(Node):
         for stamp, bz in commands:
             self.field_pub.publish(messages.field_command(stamp, bz, self.params.frame_id))
 
-    def _publish_paths(self, plan: ActivePlan) -> None:
+    def _publish_paths(self, plan: ActivePlan, field_magnitude: float) -> None:
         robots = sorted(set(range(len(self.path_pubs))) | {plan.request.robots[0]})
         times, states = predicted_paths(plan, self.fleet.radius, self.fleet.charge_to_mass,
-                                        self.params.field_magnitude, robots)
+                                        field_magnitude, robots)
         for j, path in zip(robots, messages.paths(plan.t_start_ns, times, states, self.params.frame_id)):
             if j == plan.request.robots[0]:
                 self.plan_pub.publish(path)

@@ -31,7 +31,7 @@ from microdubins_ros.bag.qos_overrides import load_qos_overrides
 from microdubins_ros.bag.selection import TopicSelection
 from microdubins_ros.bag.writer import BagWriter
 from microdubins_ros.nodes.control import add_pause_services
-from microdubins_ros.nodes.parameters import declare_parameters, param
+from microdubins_ros.nodes.parameters import declare_parameters, param, watch_parameters
 from microdubins_ros.nodes.runner import run_node
 
 NODE_NAME = "recorder"
@@ -216,31 +216,40 @@ def _nonempty(values: Sequence[str]) -> list[str]:
     return [v for v in (values or []) if v]
 
 
+#: Why the recorder's selection and bag settings are read-only.
+SELECTION = "the topic selection is fixed for a bag, as in ros2 bag record; start a new recording"
+BAG = "fixed for a bag (its metadata records it); start a new recording"
+
+
 @dataclass(frozen=True)
 class RecorderParameters:
-    """The recorder's parameters (all read at start-up), named after ``ros2 bag record``'s options."""
+    """The recorder's parameters, named after ``ros2 bag record``'s options: the split, chunk and
+    timer settings are live, the selection and the bag's identity read-only."""
 
-    output: str = param("", "bag folder to create (default rosbag2_<date>)")
-    topics: list[str] = param([""], "topics to record (exact names)")
-    regex: str = param("", "also record topics matching this regex (search)")
-    exclude_regex: str = param("", "never record topics matching this regex")
-    exclude_topics: list[str] = param([""], "never record these topics")
-    all: bool = param(False, "record every topic (hidden ones need include_hidden_topics)")
-    include_hidden_topics: bool = param(False, "also record /_hidden topics")
-    max_bag_size: int = param(0, "split when a file reaches this many bytes (0 off)", lo=0, hi=2**62)
-    max_bag_duration: float = param(0.0, "split after this many seconds (0 off)", lo=0.0, hi=1e9)
-    compression: str = param("none", "MCAP chunk compression: none, zstd or lz4")
-    topic_polling_interval: float = param(0.1, "graph re-check period, s", lo=0.01, hi=3600.0)
-    chunk_max_age: float = param(0.5, "close an MCAP chunk at least this often, s", lo=0.01, hi=3600.0)
-    status_period: float = param(1.0, "~/status publish period, s", lo=0.01, hi=3600.0)
-    qos_depth: int = param(1000, "subscription keep_last depth", lo=1, hi=100000)
-    custom_data: list[str] = param([""], "key=value pairs stored in metadata")
-    services: list[str] = param([""], "services to record (their service event topics)")
-    all_services: bool = param(False, "record every service's event topic")
-    exclude_services: list[str] = param([""], "never record these services")
-    chunk_size: int = param(768 * 1024, "MCAP chunk size, bytes", lo=1024, hi=2**40)
-    qos_profile_overrides_path: str = param("", "YAML of topic: QoS profile for subscriptions")
-    start_paused: bool = param(False, "start paused (~/resume starts writing)")
+    output: str = param("", "bag folder to create (default rosbag2_<date>)", why=BAG)
+    topics: list[str] = param([""], "topics to record (exact names)", why=SELECTION)
+    regex: str = param("", "also record topics matching this regex (search)", why=SELECTION)
+    exclude_regex: str = param("", "never record topics matching this regex", why=SELECTION)
+    exclude_topics: list[str] = param([""], "never record these topics", why=SELECTION)
+    all: bool = param(False, "record every topic (hidden ones need include_hidden_topics)", why=SELECTION)
+    include_hidden_topics: bool = param(False, "also record /_hidden topics", why=SELECTION)
+    max_bag_size: int = param(0, "split when a file reaches this many bytes (0 off)", lo=0, hi=2**62, live=True)
+    max_bag_duration: float = param(0.0, "split after this many seconds (0 off)", lo=0.0, hi=1e9, live=True)
+    compression: str = param("none", "MCAP chunk compression: none, zstd or lz4", why=BAG)
+    topic_polling_interval: float = param(0.1, "graph re-check period, s", lo=0.01, hi=3600.0, live=True)
+    chunk_max_age: float = param(0.5, "close an MCAP chunk at least this often, s", lo=0.01, hi=3600.0, live=True)
+    status_period: float = param(1.0, "~/status publish period, s", lo=0.01, hi=3600.0, live=True)
+    qos_depth: int = param(1000, "subscription keep_last depth", lo=1, hi=100000,
+                           why="the subscriptions are created with it (ROS cannot change a history depth)")
+    custom_data: list[str] = param([""], "key=value pairs stored in metadata", why=BAG)
+    services: list[str] = param([""], "services to record (their service event topics)", why=SELECTION)
+    all_services: bool = param(False, "record every service's event topic", why=SELECTION)
+    exclude_services: list[str] = param([""], "never record these services", why=SELECTION)
+    chunk_size: int = param(768 * 1024, "MCAP chunk size, bytes", lo=1024, hi=2**40, why=BAG)
+    qos_profile_overrides_path: str = param("", "YAML of topic: QoS profile for subscriptions",
+                                            why="the subscriptions are created with these profiles")
+    start_paused: bool = param(False, "start paused (~/resume starts writing)",
+                               why="it acts once, at start-up; use ~/pause and ~/resume while recording")
 
 
 class Recorder(Node):
@@ -273,11 +282,26 @@ class Recorder(Node):
             DiagnosticArray, STATUS_TOPIC,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        self.create_timer(p.topic_polling_interval, self.discover)
-        self.create_timer(min(0.25, p.chunk_max_age / 2), self.flush_stale_chunk)
-        self.create_timer(p.status_period, self.publish_status)
+        self.timers_by_parameter = {
+            "topic_polling_interval": self.create_timer(p.topic_polling_interval, self.discover),
+            "chunk_max_age": self.create_timer(min(0.25, p.chunk_max_age / 2), self.flush_stale_chunk),
+            "status_period": self.create_timer(p.status_period, self.publish_status)}
+        watch_parameters(self, lambda: self.params, lambda new, changed: None, self._apply_parameters)
         self.get_logger().info(f"recording to '{self.output}'")
         self.discover()
+
+    def _apply_parameters(self, new: RecorderParameters, changed: set[str]) -> None:
+        """Live parameters: the split limits from the next message on, the timers from now."""
+        self.params = new
+        self.writer.max_bag_size = int(new.max_bag_size)
+        self.writer.max_bag_duration_ns = int(new.max_bag_duration * 1e9)
+        self.writer.chunk_max_age_s = float(new.chunk_max_age)
+        periods = {"topic_polling_interval": new.topic_polling_interval,
+                   "chunk_max_age": min(0.25, new.chunk_max_age / 2), "status_period": new.status_period}
+        for name in changed & set(periods):
+            timer = self.timers_by_parameter[name]
+            timer.timer_period_ns = int(round(periods[name] * 1e9))
+            timer.reset()
 
     # ---- discovery ----------------------------------------------------------------------
     def discover(self) -> None:

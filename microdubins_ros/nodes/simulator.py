@@ -24,30 +24,36 @@ from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore
 from ..core.units import NS_PER_S, to_ns
 from . import qos
 from .messages import stamp_ns, to_stamp
-from .parameters import FleetParameters, declare_parameters, param
+from .parameters import FleetParameters, declare_parameters, param, watch_parameters
 from .runner import run_node
 
 
 @dataclass(frozen=True)
 class SimulatorParameters(FleetParameters):
-    """The simulator's parameters (all read at start-up)."""
+    """The simulator's parameters: the live ones take effect at the next tick, the rest are read
+    at start-up (read-only)."""
 
     field_magnitude: float = param(1.0, "|B| [T] used by the planner; the simulator uses the received Bz.",
-                                   lo=0.0, hi=1e6)
+                                   lo=0.0, hi=1e6, why="the simulator does not use it (it integrates the "
+                                   "Bz it receives); set the planner's field_magnitude")
     max_field: float = param(1e3, "Field commands with |Bz| above this [T] are refused with a warning.",
-                             lo=1e-12, hi=1e12)
+                             lo=1e-12, hi=1e12, live=True)
     publish_rate: float = param(50.0, "Ticks per wall second: /clock and pose publish rate [Hz].",
-                                lo=0.1, hi=1000.0)
-    real_time_factor: float = param(1.0, "Sim seconds per wall second.", lo=0.001, hi=1000.0)
-    frame_id: str = param("map", "Frame of every published pose.")
+                                lo=0.1, hi=1000.0, live=True)
+    real_time_factor: float = param(1.0, "Sim seconds per wall second.", lo=0.001, hi=1000.0, live=True)
+    frame_id: str = param("map", "Frame of every published pose.", live=True)
     per_robot_pose_max: int = param(100, "Publish /<name>/pose only when there are at most this many robots.",
-                                    lo=0, hi=1_000_000)
-    start_time: float = param(1.0, "Sim time at start-up [s] (0 is 'unset' in ROS).", lo=0.0, hi=1e9)
+                                    lo=0, hi=1_000_000, why="the per-robot publishers are created at start-up")
+    start_time: float = param(1.0, "Sim time at start-up [s] (0 is 'unset' in ROS).", lo=0.0, hi=1e9,
+                              why="sim time never jumps: it is where the clock starts")
     disturbance_turn_rate_std: float = param(
-        0.0, "Std of the turn-rate error while the field is on [rad/s]; 0 = off.", lo=0.0, hi=100.0)
+        0.0, "Std of the turn-rate error while the field is on [rad/s]; 0 = off.", lo=0.0, hi=100.0, live=True)
     disturbance_position_std: float = param(
-        0.0, "Position random walk while the field is on [m/sqrt(s)]; 0 = off.", lo=0.0, hi=100.0)
-    disturbance_seed: int = param(0, "Seed of the disturbance generator.", lo=0, hi=2**31 - 1)
+        0.0, "Position random walk while the field is on [m/sqrt(s)]; 0 = off.", lo=0.0, hi=100.0, live=True)
+    disturbance_seed: int = param(0, "Seed of the disturbance generator.", lo=0, hi=2**31 - 1,
+                                  why="the generator is seeded once, so a run is one random sequence "
+                                      "(reseeding mid-run would not reproduce anything: the draws follow the "
+                                      "wall-clock ticks)")
 
     def disturbance(self) -> Disturbance:
         """The configured process noise."""
@@ -75,7 +81,9 @@ class Simulator(Node):
                                  event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_field_liveliness))
         self.create_service(Trigger, "/reset", self._on_reset)
         self.create_service(SetBool, "/pause", self._on_pause)
-        self.create_timer(1.0 / p.publish_rate, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.tick_timer = self.create_timer(1.0 / p.publish_rate, self._tick,
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        watch_parameters(self, lambda: self.params, lambda new, changed: None, self._apply_parameters)
         self.get_logger().info(f"{fleet.n} robots, {p.publish_rate:g} Hz, real-time factor {p.real_time_factor:g}")
         self._publish_state(self.core.t_ns, self.core.state)
 
@@ -131,6 +139,18 @@ class Simulator(Node):
         self.clock.paused = bool(request.data)
         response.success, response.message = True, "paused" if self.clock.paused else "running"
         return response
+
+    def _apply_parameters(self, new: SimulatorParameters, changed: set[str]) -> None:
+        """Live parameters (executor thread, like the tick): sim time so far runs at the old rate
+        and with the old noise, the rest at the new."""
+        self._advance()
+        self.params = new
+        self.clock.set_real_time_factor(new.real_time_factor)
+        self.core.max_field = new.max_field
+        self.core.disturbance = new.disturbance()
+        if "publish_rate" in changed:
+            self.tick_timer.timer_period_ns = int(round(1e9 / new.publish_rate))
+            self.tick_timer.reset()
 
     # -- output ------------------------------------------------------------------------------
     def _publish_event(self, event: FieldEvent) -> None:
