@@ -1,5 +1,6 @@
 """The one node entry point: a bad configuration is one FATAL line and exit 2; start-up-only
-parameters are read-only at runtime (setting one is refused, not silently ignored)."""
+parameters are read-only at runtime (setting one is refused, not silently ignored; the live ones:
+test_live_parameters)."""
 from __future__ import annotations
 
 import subprocess
@@ -46,7 +47,7 @@ def test_start_up_parameters_are_read_only_at_runtime():
         cli = node.create_client(SetParameters, "/simulator/set_parameters")
         assert cli.wait_for_service(timeout_sec=20.0)
         value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=5.0)
-        future = cli.call_async(SetParameters.Request(parameters=[ParameterMsg(name="publish_rate", value=value)]))
+        future = cli.call_async(SetParameters.Request(parameters=[ParameterMsg(name="start_time", value=value)]))
         deadline = time.monotonic() + 10.0
         while not future.done() and time.monotonic() < deadline:
             time.sleep(0.01)
