@@ -7,6 +7,7 @@ play_next arrive (reliable delivery keeps the order, so a message sent in betwee
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import pty
 import subprocess
@@ -120,14 +121,25 @@ def test_services_pause_step_rate_resume(bag: Path, listener: Listener, procs) -
     assert f"published {N} messages" in text
 
 
+def _controlling_terminal() -> None:
+    """In the child: stdin (the pty) becomes the controlling terminal of its new session, so
+    the player runs in the terminal's foreground group as it would in a shell."""
+    fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+
+def start_on_pty(procs, slave: int, *args: str) -> subprocess.Popen[str]:
+    proc = subprocess.Popen([PYTHON, "-m", "microdubins_ros.cli", "replay", *args], stdin=slave,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=ros_env(), cwd=str(ROOT), start_new_session=True,
+                            preexec_fn=_controlling_terminal)
+    procs.procs.append(proc)
+    return proc
+
+
 def test_keyboard_through_a_pty(bag: Path, listener: Listener, procs) -> None:
     master, slave = pty.openpty()
     try:
-        proc = subprocess.Popen([PYTHON, "-m", "microdubins_ros.cli", "replay", str(bag), "-p",
-                                 "--wait-for-subscribers", TOPIC], stdin=slave,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                env=ros_env(), cwd=str(ROOT))
-        procs.procs.append(proc)
+        proc = start_on_pty(procs, slave, str(bag), "-p", "--wait-for-subscribers", TOPIC)
         err = _reader(proc)
         log = lambda: "".join(err)   # noqa: E731
         assert wait_until(lambda: "Press SPACE" in log(), 30), log()
@@ -150,6 +162,23 @@ def test_keyboard_through_a_pty(bag: Path, listener: Listener, procs) -> None:
         assert rc == 0, text
         assert "Resuming play." in text
         attrs = termios.tcgetattr(slave)               # the terminal is restored
+        assert attrs[3] & termios.ECHO and attrs[3] & termios.ICANON
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_ctrl_c_while_paused_restores_the_terminal(bag: Path, procs) -> None:
+    master, slave = pty.openpty()
+    try:
+        proc = start_on_pty(procs, slave, str(bag), "-p", "--match-timeout", "0",
+                            "--discovery-wait", "0")
+        err = _reader(proc)
+        assert wait_until(lambda: "Press SPACE" in "".join(err), 30), "".join(err)
+        os.write(master, b"\x03")                      # the terminal sends SIGINT
+        rc, _, text = stop(proc, 0, timeout=20)
+        assert rc == 130, text
+        attrs = termios.tcgetattr(slave)
         assert attrs[3] & termios.ECHO and attrs[3] & termios.ICANON
     finally:
         os.close(master)

@@ -364,12 +364,21 @@ def handle_keys(data: bytes, control: PlaybackControl,
     return b""
 
 
+def _foreground(fd: int) -> bool:
+    """False when ``fd`` is our controlling terminal and we run in the background (``&``): a
+    terminal mode change or read would stop the process (SIGTTOU/SIGTTIN)."""
+    try:
+        return os.tcgetpgrp(fd) == os.getpgrp()
+    except OSError:          # not our controlling terminal: no job control applies
+        return True
+
+
 @contextmanager
 def _keyboard(control: PlaybackControl, set_rate: Any, enabled: bool) -> Any:
     """Keyboard controls while the block runs, when stdin is a terminal: cbreak mode (keys
     arrive at once, no echo; Ctrl-C still interrupts), restored afterwards."""
     fd = sys.stdin.fileno() if enabled and sys.stdin is not None else -1
-    if fd < 0 or not os.isatty(fd):
+    if fd < 0 or not os.isatty(fd) or not _foreground(fd):
         yield
         return
     import termios
