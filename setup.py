@@ -14,7 +14,9 @@ ROS_WHEELS = [
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(exclude=["test", "bench"]),
+    # microdubins_ros/config holds only the bundled YAML (package data, no __init__.py): listed
+    # as a package of its own, or setuptools warns that installing it as data is deprecated.
+    packages=find_packages(exclude=["test", "test.*", "bench", "bench.*"]) + [f"{PACKAGE}.config"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
