@@ -147,7 +147,34 @@ def test_echo_qos_flags_have_ros2_meaning(graph) -> None:
        "transient_local", "--once", "--timeout", "10")
 
 
+def test_echo_truncation_filter_info_raw(graph) -> None:
+    assert ok("echo", f"{NS}/chatter", "-l", "3", "--once").stdout == "data: hel...\n---\n"
+    assert ok("echo", f"{NS}/chatter", "--truncate-length", "3", "--csv", "--once").stdout == \
+        "hel...\n"
+    out = ok("echo", f"{NS}/poses", "--max-items", "1", "-f", "--once").stdout
+    assert out.count("position:") == 2 and "more" not in out
+    out = ok("echo", f"{NS}/poses", "--max-items", "1", "--once").stdout
+    assert out.count("position:") == 1 and "- '...' # 1 more" in out
+    assert ok("echo", f"{NS}/chatter", "--filter", "m.data.startswith('hello')",
+              "--once").stdout == "data: hello 7\n---\n"
+    fails(1, "echo", f"{NS}/chatter", "--filter", "m.data == 'other'", "--once", "--timeout", "2",
+          words="nothing on")
+    assert ok("echo", f"{NS}/chatter", "--field", "data", "--filter", "len(m) == 7",
+              "--once").stdout == "hello 7\n---\n"
+    out = ok("echo", f"{NS}/chatter", "-i", "--once").stdout
+    info, data, rest = out.split("---\n")
+    assert "source_timestamp:" in info and "received_timestamp:" in info and rest == ""
+    assert data == "data: hello 7\n"
+    line = ok("echo", f"{NS}/chatter", "--include-message-info", "--csv", "--once").stdout
+    assert line.endswith(",hello 7\n") and len(line.split(",")) == 5
+    out = ok("echo", f"{NS}/chatter", "--raw", "--once", "--no-lost-messages").stdout
+    assert out.startswith("b'\\x00\\x01\\x00\\x00") and out.endswith("'\n---\n"), out
+
+
 @pytest.mark.parametrize("args, words", [
+    (("-l", "0"), "--truncate-length: must be >= 1"),
+    (("--filter", "m.("), "invalid --filter expression"),
+    (("--raw", "--field", "data"), "--raw prints the serialized bytes"),
     (("--qos-profile", "fast"), "invalid choice: 'fast'"),
     (("--qos-reliability", "sometimes"), "invalid choice"),
     (("--qos-durability", "latched"), "invalid choice"),

@@ -15,6 +15,7 @@ from typing import Any, Sequence
 
 import numpy
 
+from .tool_args import UsageError as ArgError
 from .tool_args import count, positive_float, ros_env
 from ..cli import UsageError
 
@@ -60,6 +61,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="print array fields as their type and length only")
     parser.add_argument("--no-str", action="store_true",
                         help="print string fields as their length only")
+    parser.add_argument("--filter", dest="filter_expr", metavar="EXPR",
+                        help="print only messages for which this Python expression of m (the "
+                             "message, or the --field) is true, e.g. \"m.data == 'hi'\"")
+    parser.add_argument("-i", "--include-message-info", action="store_true",
+                        help="also print each message's info (timestamps, sequence numbers)")
+    parser.add_argument("--raw", action="store_true",
+                        help="print the serialized (CDR) bytes instead of the fields")
+    parser.add_argument("--no-lost-messages", action="store_true",
+                        help="do not report messages the middleware lost (reported on stderr)")
     parser.add_argument("--once", action="store_true", help="print one message and exit")
     parser.add_argument("--wait", "--spin-time", dest="wait", type=positive_float, default=5.0,
                         metavar="S",
@@ -70,6 +80,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="exit 1 if nothing arrives in this time [s]")
     parser.add_argument("--max-items", type=count, default=16,
                         help="show at most this many items of a sequence (0 = all; default 16)")
+    parser.add_argument("-l", "--truncate-length", type=positive_int, metavar="N",
+                        help="cut sequences, strings and bytes after N (ros2's default is 128; "
+                             "without it only sequences are cut, at --max-items)")
+    parser.add_argument("-f", "--full-length", action="store_true",
+                        help="print every item and character (no truncation)")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    value = count(text)
+    if value < 1:
+        raise ArgError(f"must be >= 1: {text!r}")
+    return value
 
 
 # -- formatting ----------------------------------------------------------------------------
@@ -115,9 +138,15 @@ def _is_msg(v: Any) -> bool:
     return hasattr(v, "get_fields_and_field_types")
 
 
+def _cut(text: str, chars: int | None) -> str:
+    """A string truncated to ``chars`` characters plus '...' (ros2's --truncate-length)."""
+    return text[:chars] + "..." if chars is not None and len(text) > chars else text
+
+
 def to_yaml(value: Any, indent: int = 0, max_items: int = 16, no_arr: bool = False,
-            no_str: bool = False) -> list[str]:
-    """Lines of a ROS message, list or scalar in the style of `ros2 topic echo`."""
+            no_str: bool = False, chars: int | None = None) -> list[str]:
+    """Lines of a ROS message, list or scalar in the style of `ros2 topic echo` (at most
+    ``max_items`` items of a sequence, 0 = all; strings cut after ``chars``)."""
     pad = "  " * indent
     if _is_msg(value):
         lines = []
@@ -129,36 +158,36 @@ def to_yaml(value: Any, indent: int = 0, max_items: int = 16, no_arr: bool = Fal
                 lines.append(f"{pad}{name}: {_scalar(string_summary(v), 0)}")
             elif _is_msg(v) or (_is_seq(v) and len(v) and _is_msg(v[0])):
                 lines.append(f"{pad}{name}:")
-                lines += to_yaml(v, indent + 1, max_items, no_arr, no_str)
+                lines += to_yaml(v, indent + 1, max_items, no_arr, no_str, chars)
             else:
-                lines.append(f"{pad}{name}: {_scalar(v, max_items, no_str)}")
+                lines.append(f"{pad}{name}: {_scalar(v, max_items, no_str, chars)}")
         return lines
     if _is_seq(value):
         items = list(value)
         shown = items if max_items <= 0 else items[:max_items]
         lines = []
         for item in shown:
-            sub = to_yaml(item, indent + 1, max_items, no_arr, no_str)
+            sub = to_yaml(item, indent + 1, max_items, no_arr, no_str, chars)
             lines.append(f"{pad}- {sub[0].lstrip()}")
             lines += sub[1:]
         if len(shown) < len(items):
             lines.append(f"{pad}- '...' # {len(items) - len(shown)} more")
         return lines
-    return [f"{pad}{_scalar(value, max_items, no_str)}"]
+    return [f"{pad}{_scalar(value, max_items, no_str, chars)}"]
 
 
 def _is_seq(v: Any) -> bool:
     return isinstance(v, (list, tuple)) or (hasattr(v, "tolist") and not isinstance(v, (str, bytes)))
 
 
-def _scalar(v: Any, max_items: int, no_str: bool = False) -> str:
+def _scalar(v: Any, max_items: int, no_str: bool = False, chars: int | None = None) -> str:
     if _is_seq(v):
         items = list(v.tolist() if hasattr(v, "tolist") else v)
         tail = ", ..." if max_items > 0 and len(items) > max_items else ""
         items = items if max_items <= 0 else items[:max_items]
-        return "[" + ", ".join(_scalar(i, 0, no_str) for i in items) + tail + "]"
+        return "[" + ", ".join(_scalar(i, 0, no_str, chars) for i in items) + tail + "]"
     if isinstance(v, str):
-        v = string_summary(v) if no_str else v
+        v = string_summary(v) if no_str else _cut(v, chars)
         return repr(v) if v == "" or v.strip() != v or ":" in v else v
     if isinstance(v, float):
         return repr(v)
@@ -167,7 +196,8 @@ def _scalar(v: Any, max_items: int, no_str: bool = False) -> str:
     return str(v)
 
 
-def to_csv(msg: Any, max_items: int = 0, no_arr: bool = False, no_str: bool = False) -> str:
+def to_csv(msg: Any, max_items: int = 0, no_arr: bool = False, no_str: bool = False,
+           chars: int | None = None) -> str:
     """One line of values, every field recursively, as ``ros2 topic echo --csv`` prints it."""
     limit = max_items if max_items > 0 else None
 
@@ -183,13 +213,13 @@ def to_csv(msg: Any, max_items: int = 0, no_arr: bool = False, no_str: bool = Fa
                 out.append(text(item))
             return ",".join(out)
         if _is_msg(value):
-            return to_csv(value, max_items, no_arr, no_str)
+            return to_csv(value, max_items, no_arr, no_str, chars)
         if isinstance(value, str):
             if no_str:
                 return string_summary(value)
-            return value[:limit] + "..." if limit is not None and len(value) > limit else value
-        if isinstance(value, bytes) and limit is not None and len(value) > limit:
-            return str(value[:limit] + b"...")
+            return _cut(value, chars)
+        if isinstance(value, bytes) and chars is not None and len(value) > chars:
+            return str(value[:chars] + b"...")
         return str(value.item() if hasattr(value, "item") else value)
 
     return ",".join(text(getattr(msg, name), field_type) for name, field_type in
@@ -215,14 +245,56 @@ def select(msg: Any, path: list[str] | None) -> Any:
     return msg
 
 
-def render(msg: Any, args: argparse.Namespace, path: list[str] | None) -> str:
-    """One message's output, the ``---`` line included (CSV: just the line)."""
-    sub = select(msg, path)
-    if not _is_msg(sub):            # a plain field: printed as Python prints it, like ros2
-        return f"{sub}\n---\n"
+def render(sub: Any, args: argparse.Namespace, info: dict | None = None) -> str:
+    """One (selected) message's output, the ``---`` line included (CSV: just the line);
+    ``info`` (``-i``) first: a YAML block, or (CSV) its values before the fields."""
+    if not _is_msg(sub):            # a plain field or --raw bytes: as Python prints it, like ros2
+        head = "" if info is None else _info_yaml(info)
+        return f"{head}{sub}\n---\n"
+    items, chars = limits(args)
     if args.csv:
-        return to_csv(sub, args.max_items, args.no_arr, args.no_str) + "\n"
-    return "\n".join(to_yaml(sub, 0, args.max_items, args.no_arr, args.no_str)) + "\n---\n"
+        line = to_csv(sub, items, args.no_arr, args.no_str, chars)
+        if info is not None:
+            line = ",".join(map(str, info.values())) + "," + line
+        return line + "\n"
+    head = "" if info is None else _info_yaml(info)
+    return head + "\n".join(to_yaml(sub, 0, items, args.no_arr, args.no_str, chars)) + "\n---\n"
+
+
+def _info_yaml(info: dict) -> str:
+    import yaml
+    return yaml.safe_dump(dict(info)) + "---\n"
+
+
+def compile_filter(expr: str | None) -> Any:
+    """``--filter``: a Python expression over ``m`` (the selected field), compiled up front."""
+    if expr is None:
+        return None
+    try:
+        return compile(expr, "--filter", "eval")
+    except SyntaxError as exc:
+        raise UsageError(f"invalid --filter expression {expr!r}: {exc.msg}") from None
+
+
+def passes(code: Any, sub: Any) -> bool:
+    """Whether ``sub`` passes the filter (an error in the expression: UsageError)."""
+    if code is None:
+        return True
+    import builtins
+    try:
+        return bool(eval(code, {"__builtins__": builtins}, {"m": sub}))
+    except Exception as exc:   # the user's expression: any error is theirs, one line
+        raise UsageError(f"--filter failed: {type(exc).__name__}: {exc}") from None
+
+
+def limits(args: argparse.Namespace) -> tuple[int, int | None]:
+    """(sequence items shown, 0 = all; string characters shown, None = all): -f shows all,
+    -l N cuts both at N (ros2), else --max-items cuts sequences only."""
+    if args.full_length:
+        return 0, None
+    if args.truncate_length is not None:
+        return args.truncate_length, args.truncate_length
+    return args.max_items, None
 
 
 # -- QoS -----------------------------------------------------------------------------------
@@ -273,6 +345,11 @@ def choose_qos(args: argparse.Namespace, publishers: list[Any]) -> Any:
     return profile
 
 
+def _lost(status: Any) -> None:
+    print(f"a message was lost: total count change {status.total_count_change}, "
+          f"total count {status.total_count}", file=sys.stderr)
+
+
 def message_class(type_name: str) -> Any:
     """The class of 'pkg/msg/Type' (or 'pkg/Type', 'pkg/srv/Name_Event'); UsageError if not."""
     from microdubins_ros.nodes.recorder import message_class as lookup
@@ -284,6 +361,9 @@ def message_class(type_name: str) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     path = field_path(args.field)
+    code = compile_filter(args.filter_expr)
+    if args.raw and (path is not None or args.csv):
+        raise UsageError("--raw prints the serialized bytes: not with --field or --csv")
     cls = message_class(args.message_type) if args.message_type else None
     if cls is not None and path is not None:
         try:
@@ -317,12 +397,25 @@ def run(args: argparse.Namespace) -> int:
         profile = choose_qos(args, node.get_publishers_info_by_topic(topic))
         got: list[Any] = []
 
-        def on_msg(msg: Any) -> None:
+        def on_msg(msg: Any, info: dict) -> None:
+            sub = select(msg, path)
+            if not passes(code, sub):
+                return
             got.append(msg)
-            sys.stdout.write(render(msg, args, path))
+            sys.stdout.write(render(sub, args, info if args.include_message_info else None))
             sys.stdout.flush()
 
-        node.create_subscription(cls, topic, on_msg, profile)
+        callbacks = None
+        if not args.no_lost_messages:
+            from rclpy.event_handler import SubscriptionEventCallbacks
+            callbacks = SubscriptionEventCallbacks(message_lost=_lost)
+        try:
+            node.create_subscription(cls, topic, on_msg, profile, raw=args.raw,
+                                     event_callbacks=callbacks)
+        except Exception as exc:     # UnsupportedEventTypeError: this rmw has no lost events
+            if callbacks is None or type(exc).__name__ != "UnsupportedEventTypeError":
+                raise
+            node.create_subscription(cls, topic, on_msg, profile, raw=args.raw)
         executor.add_node(node)
         start = time.monotonic()
         while ctx.ok():
