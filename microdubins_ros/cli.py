@@ -31,7 +31,7 @@ ROS2_DIFFERENCES: list[tuple[str, str]] = [
     ("topics", "no daemon (--no-daemon is a no-op): --wait/--spin-time S (default 2)"),
     ("echo", "the graph's type is awaited --wait S (default 5), QoS chosen after it"),
     ("echo", "--timeout S: exit 1 if nothing came (ros2: stop after S, exit 0)"),
-    ("echo", "sequences cut at --max-items N (16) unless -l/-f; no --flow-style"),
+    ("echo", "sequences cut at --max-items N (default 16) unless -l N or -f"),
     ("echo", "lost-message reports go to stderr"),
     ("bag info", "adds a Compression line (MCAP chunk compression); -s mcap only"),
     ("bag info", "-v: a service split over files is one row, rows sorted by name"),

@@ -167,6 +167,10 @@ def test_echo_truncation_filter_info_raw(graph) -> None:
     assert data == "data: hello 7\n"
     line = ok("echo", f"{NS}/chatter", "--include-message-info", "--csv", "--once").stdout
     assert line.endswith(",hello 7\n") and len(line.split(",")) == 5
+    assert ok("echo", f"{NS}/chatter", "--flow-style", "--once").stdout == "{data: hello 7}\n---\n"
+    out = ok("echo", f"{NS}/poses", "--flow-style", "--no-arr", "--once").stdout
+    assert out == ("{header: {stamp: {sec: 1, nanosec: 2}, frame_id: map}, "
+                   "poses: '<sequence type: geometry_msgs/msg/Pose, length: 2>'}\n---\n")
     out = ok("echo", f"{NS}/chatter", "--raw", "--once", "--no-lost-messages").stdout
     assert out.startswith("b'\\x00\\x01\\x00\\x00") and out.endswith("'\n---\n"), out
 

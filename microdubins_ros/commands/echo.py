@@ -70,6 +70,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="print the serialized (CDR) bytes instead of the fields")
     parser.add_argument("--no-lost-messages", action="store_true",
                         help="do not report messages the middleware lost (reported on stderr)")
+    parser.add_argument("--flow-style", action="store_true",
+                        help="print each message as one YAML flow mapping ({a: 1, b: [..]})")
     parser.add_argument("--once", action="store_true", help="print one message and exit")
     parser.add_argument("--wait", "--spin-time", dest="wait", type=positive_float, default=5.0,
                         metavar="S",
@@ -258,6 +260,11 @@ def render(sub: Any, args: argparse.Namespace, info: dict | None = None) -> str:
             line = ",".join(map(str, info.values())) + "," + line
         return line + "\n"
     head = "" if info is None else _info_yaml(info)
+    if args.flow_style:
+        import yaml
+        plain = to_plain(sub, items, args.no_arr, args.no_str, chars)
+        return head + yaml.safe_dump(plain, sort_keys=False, default_flow_style=True,
+                                     allow_unicode=True, width=float("inf")) + "---\n"
     return head + "\n".join(to_yaml(sub, 0, items, args.no_arr, args.no_str, chars)) + "\n---\n"
 
 
@@ -285,6 +292,27 @@ def passes(code: Any, sub: Any) -> bool:
         return bool(eval(code, {"__builtins__": builtins}, {"m": sub}))
     except Exception as exc:   # the user's expression: any error is theirs, one line
         raise UsageError(f"--filter failed: {type(exc).__name__}: {exc}") from None
+
+
+def to_plain(value: Any, max_items: int = 0, no_arr: bool = False, no_str: bool = False,
+             chars: int | None = None, field_type: Any = None) -> Any:
+    """A message as plain dicts, lists and scalars (for ``--flow-style``), cut as ros2 cuts:
+    a sequence longer than ``max_items`` keeps that many items and a '...' one."""
+    if _is_msg(value):
+        return {name: to_plain(getattr(value, name), max_items, no_arr, no_str, chars, ft)
+                for name, ft in zip(value.get_fields_and_field_types(), _slot_types(value))}
+    if isinstance(value, bytes):
+        return value[0] if len(value) == 1 else list(value)
+    if _is_seq(value):
+        if no_arr and field_type is not None:
+            return array_summary(value, field_type)
+        items = list(value.tolist() if hasattr(value, "tolist") else value)
+        out = [to_plain(v, max_items, no_arr, no_str, chars) for v in
+               (items if max_items <= 0 else items[:max_items])]
+        return out + ["..."] if 0 < max_items < len(items) else out
+    if isinstance(value, str):
+        return string_summary(value) if no_str else _cut(value, chars)
+    return value.item() if hasattr(value, "item") else value
 
 
 def limits(args: argparse.Namespace) -> tuple[int, int | None]:
