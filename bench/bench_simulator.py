@@ -11,7 +11,9 @@ Run by hand (figures go to docs/benchmarks.md, section "Stack"):
 this order): ``reliable`` as a tutorial does (``create_subscription(T, topic, cb, 10)``: reliable,
 volatile, keep_last 10) and ``best_effort`` with ``qos_profile_sensor_data`` (the default, alone,
 as the figures before issue 10 were measured); each one's received rate is reported.
-``--skip-steps`` leaves out part 1.
+``tutorial`` is a tutorial node in its own process (QoS 10, typed callback: too slow for
+10,000 robots at 50 Hz), to show that a reliable reader that falls behind does not slow the
+simulator down.  ``--skip-steps`` leaves out part 1.
 
 Part 1 times, in this process, one simulator step for 1, 100 and 10,000 robots: the exact arc
 update (``SimCore.advance``), the PoseArray serialisation as numpy-built CDR bytes, and, for
@@ -136,8 +138,21 @@ def traced_ticks(path: Path, w0: float, w1: float, rate: float) -> dict[str, flo
             "tick_duration_max_ms": float(took.max())}
 
 
-#: The /robots/poses subscribers ``--subscribers`` chooses from: name -> QoS.
-SUBSCRIBER_QOS = {"reliable": 10, "best_effort": "sensor_data"}
+#: The /robots/poses subscribers ``--subscribers`` chooses from: name -> QoS.  ``tutorial``
+#: is a tutorial node in its own process: QoS 10 and a typed callback, so rclpy builds 10,000
+#: ``Pose`` objects per message and falls behind the 50 Hz publisher at 10,000 robots.
+SUBSCRIBER_QOS = {"reliable": 10, "best_effort": "sensor_data", "tutorial": 10}
+#: The ``tutorial`` subscriber process: one line (monotonic s) per message into argv[1].
+TUTORIAL_SUBSCRIBER = r'''
+import sys, time, rclpy
+from rclpy.node import Node
+from geometry_msgs.msg import PoseArray
+rclpy.init()
+node = Node("bench_tutorial_sub")
+out = open(sys.argv[1], "a", buffering=1)
+node.create_subscription(PoseArray, "/robots/poses", lambda m: out.write(f"{time.monotonic()} {len(m.poses)}\n"), 10)
+rclpy.spin(node)
+'''
 
 
 def node_cpu(n: int, rate: float, seconds: float,
@@ -170,12 +185,25 @@ def node_cpu(n: int, rate: float, seconds: float,
     ctx = Context()
     rclpy.init(context=ctx, args=[])
     node = Node("bench_sim_sub", context=ctx)
-    received: dict[str, list] = {kind: [] for kind in subscribers}
+    received: dict[str, list] = {kind: [] for kind in subscribers if kind != "tutorial"}
     for kind, sink in received.items():
         profile = SUBSCRIBER_QOS[kind]
         node.create_subscription(PoseArray, "/robots/poses", lambda d, g=sink: g.append((time.monotonic(), len(d))),
                                  qos_profile_sensor_data if profile == "sensor_data" else profile, raw=True)
-    got = received[subscribers[0]]
+    tutorial = None
+    if "tutorial" in subscribers:
+        lines = Path(tmp.name) / "tutorial.txt"
+        lines.touch()
+        tutorial = subprocess.Popen([sys.executable, "-c", TUTORIAL_SUBSCRIBER, str(lines)], env=env,
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+    def count(kind: str) -> int:
+        if kind == "tutorial":
+            return len(lines.read_text().splitlines())
+        return len(received[kind])
+    got = received.get(subscribers[0]) or next(iter(received.values()), None)
+    if got is None:
+        raise SystemExit("--subscribers: give an in-process subscriber (reliable or best_effort) too")
     from rosgraph_msgs.msg import Clock
     clocks: list[int] = []  # stamps [ns]: CDR header (4 bytes), int32 sec, uint32 nanosec
     clock_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)  # no overwrites
@@ -202,16 +230,16 @@ def node_cpu(n: int, rate: float, seconds: float,
         msg.magnetic_field.z = 1.0
         field.publish(msg)
         time.sleep(2.0)  # warm up
-        while not all(received.values()) and time.monotonic() < deadline:
+        while not all(count(k) for k in subscribers) and time.monotonic() < deadline:
             time.sleep(0.05)
         c0, w0, k0, q0 = cpu_seconds(proc.pid), time.monotonic(), len(got), len(clocks)
-        r0 = {kind: len(g) for kind, g in received.items()}
+        r0 = {kind: count(kind) for kind in subscribers}
         time.sleep(seconds)
         c1, w1, k1, q1 = cpu_seconds(proc.pid), time.monotonic(), len(got), len(clocks)
-        r1 = {kind: len(g) for kind, g in received.items()}
+        r1 = {kind: count(kind) for kind in subscribers}
         result = {"robots": n, "rate_hz": rate, "cpu_over_wall": (c1 - c0) / (w1 - w0),
                   "received_hz": (k1 - k0) / (w1 - w0), "clock_hz": (q1 - q0) / (w1 - w0),
-                  **{f"received_hz_{kind}": (r1[kind] - r0[kind]) / (w1 - w0) for kind in received},
+                  **{f"received_hz_{kind}": (r1[kind] - r0[kind]) / (w1 - w0) for kind in subscribers},
                   "message_bytes": got[-1][1], **tick_stats(clocks[q0:q1], rate)}
     finally:
         stop.set()
@@ -219,12 +247,15 @@ def node_cpu(n: int, rate: float, seconds: float,
         ex.shutdown()
         node.destroy_node()
         ctx.try_shutdown()
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        for child in (proc, tutorial):
+            if child is None:
+                continue
+            child.terminate()
+            try:
+                child.wait(5)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
         ticks = traced_ticks(trace, w0, w1, rate) if result is not None else {}
         tmp.cleanup()
     return result | ticks

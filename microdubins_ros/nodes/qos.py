@@ -12,8 +12,9 @@ CLOCK = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                    durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 #: /robots/poses and /<name>/pose: robot state, reliable like turtlesim's pose, Gazebo's odometry
 #: bridges and Nav2's plan, so both a tutorial-default (reliable) subscriber and a sensor-data
-#: (best-effort) one match; keep_last with a small depth: the latest wins, a slow reader never
-#: holds the simulator back (a full keep_last history drops its oldest sample, it never blocks).
+#: (best-effort) one match; keep_last with a small depth: the latest wins, and a reliable reader
+#: that falls behind does not hold the simulator back (the full history drops its oldest sample;
+#: measured in docs/benchmarks.md, "Simulator QoS").
 STATE_DEPTH = 5
 STATE = QoSProfile(depth=STATE_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
