@@ -567,3 +567,15 @@ def test_cli_param_list_get_set(live, capsys):
                  ("set", "planner", "p", "[unclosed"), ("get", "no_such_node", "p", "--timeout", "0.5")):
         status, out, err = cli(capsys, "param", *args)
         assert status == 2 and err.count("\n") == 1 and not out, (args, status, out, err)
+
+
+def test_cli_value_conversion():
+    """`param set` values: YAML, an int or a dotless exponent for a double, nothing else coerced."""
+    from rclpy.parameter import Parameter
+    from microdubins_ros.commands.param import convert
+    T = Parameter.Type
+    assert convert(yaml.safe_load("1e-3"), T.DOUBLE) == 1e-3 and convert(3, T.DOUBLE) == 3.0
+    assert convert(yaml.safe_load("[a, b]"), T.STRING_ARRAY) == ["a", "b"]
+    for value, kind in (("x", T.DOUBLE), (2.5, T.INTEGER), (True, T.STRING), (1, T.BOOL), ("a", T.STRING_ARRAY)):
+        with pytest.raises(ValueError):
+            convert(value, kind)

@@ -2,8 +2,8 @@
 
   microdubins param list NODE              every parameter, one name a line (read-only ones marked)
   microdubins param get NODE NAME          "<Type> value is: <value>", as ros2 param get prints it
-  microdubins param set NODE NAME VALUE    VALUE is YAML (3, 0.5, true, map, "[a, b]"); an int for
-                                           a double parameter is taken as that double
+  microdubins param set NODE NAME VALUE    VALUE is YAML (3, 0.5, 1e-3, true, map, "[a, b]"); an int
+                                           for a double parameter is taken as that double
 
 `set` prints "Set parameter successful" (exit 0), or "Setting parameter failed: <reason>" (exit 1):
 a read-only parameter (with why, from its descriptor), a value out of range or of the wrong
@@ -126,6 +126,11 @@ def convert(value: Any, kind: Any) -> Any:
     def one(v: Any, want: type) -> Any:
         if want is float and isinstance(v, int) and not isinstance(v, bool):
             return float(v)
+        if want is float and isinstance(v, str):  # YAML 1.1 reads 1e-3 (no dot) as a string
+            try:
+                return float(v)
+            except ValueError:
+                pass
         if want is str and not isinstance(v, str):
             raise ValueError(f"{v!r} is not a string (quote it)")
         if type(v) is not want:
