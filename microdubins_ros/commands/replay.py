@@ -238,6 +238,11 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
                 depth=1, history=HistoryPolicy.KEEP_LAST,
                 reliability=ReliabilityPolicy.BEST_EFFORT,
                 durability=DurabilityPolicy.VOLATILE))
+        start_ns = bag.start_ns + int(args.start_offset * NS_PER_S)
+        clock = PlaybackClock(origin_ns=start_ns, rate=args.rate)
+        control = PlaybackControl(clock, paused=args.start_paused,
+                                  on_change=lambda text: print(f"replay: {text}", file=sys.stderr))
+        spinner, set_rate = _serve_controls(node, control)   # served from now on, as rosbag2's
         if args.wait_for_subscribers is not None:
             _wait_for_subscribers(node, outs, args.wait_for_subscribers, args.wait_timeout)
         _wait_for_matching(node, outs, args.match_timeout,
@@ -246,11 +251,6 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
             _skip_commands(node, outs, started + args.discovery_wait)
         if args.delay:
             time.sleep(args.delay)
-        start_ns = bag.start_ns + int(args.start_offset * NS_PER_S)
-        clock = PlaybackClock(origin_ns=start_ns, rate=args.rate)
-        control = PlaybackControl(clock, paused=args.start_paused,
-                                  on_change=lambda text: print(f"replay: {text}", file=sys.stderr))
-        spinner, set_rate = _serve_controls(node, control)
         with _keyboard(control, set_rate, not args.disable_keyboard_controls):
             played = _loop(bag, outs, clock_pub, args, control)
         for out in outs.values():
@@ -432,7 +432,7 @@ def _live_driver(node: Any) -> str | None:
 def _skip_commands(node: Any, outs: dict[str, _Out], discovered_at: float) -> None:
     """Drop the command topics from ``outs`` (one line on stderr) if a driver is live by
     ``discovered_at`` (monotonic time)."""
-    commands = [t for t in outs if _is_command(t)]
+    commands = [t for t, o in outs.items() if _is_command(o.publisher.topic_name)]
     if not commands:
         return
     time.sleep(max(0.0, discovered_at - time.monotonic()))
@@ -469,8 +469,8 @@ def _wait_for_matching(node: Any, outs: dict[str, _Out], timeout: float,
     start = time.monotonic()
     while True:
         elapsed = time.monotonic() - start
-        pending = [t for t, o in outs.items()
-                   if o.publisher.get_subscription_count() < node.count_subscribers(_absolute(t))]
+        pending = [t for t, o in outs.items()      # the published (maybe remapped) name
+                   if o.publisher.get_subscription_count() < node.count_subscribers(o.publisher.topic_name)]
         if (not pending and elapsed >= discovery) or elapsed >= max(timeout, discovery):
             break
         time.sleep(0.02)
