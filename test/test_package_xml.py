@@ -130,3 +130,15 @@ def test_keyless_names_really_have_no_key():
     have = [n for n in no_key() if n in pip or {f"python3-{n}", f"python3-{n}-pip"} & set(k)]
     assert not have, f"package.xml calls these keyless, but the list has keys for them: {have}"
     assert no_key() >= {"highspy"}
+
+
+def test_ci_builds_with_colcon_and_runs_the_readme_tests():
+    """.ci/run keeps the ament path from rotting: the colcon build check, then README's tests."""
+    lines = [line.strip() for line in (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+             if line.strip() and not line.lstrip().startswith("#")]
+    colcon = next(i for i, line in enumerate(lines) if "scripts/check-colcon.sh" in line)
+    tests = next(i for i, line in enumerate(lines) if line == "bash scripts/run-tests.sh")
+    assert colcon < tests and lines[colcon].startswith("timeout ")
+    script = (ROOT / "scripts" / "check-colcon.sh").read_text(encoding="utf-8")
+    for needle in ("colcon-core colcon-ros", "mktemp", "_node", "share/$PKG/package.xml", "as data is deprecated"):
+        assert needle in script, needle
