@@ -2,8 +2,7 @@
 from __future__ import annotations
 
 from rclpy.duration import Duration
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
 #: /clock: as rclcpp::ClockQoS and rclpy's time source (depth 1, best effort).  Stays best
 #: effort: every ROS node on sim time subscribes with exactly this, a late tick is worthless
@@ -18,9 +17,6 @@ CLOCK = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
 STATE_DEPTH = 5
 STATE = QoSProfile(depth=STATE_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
-#: A best-effort reader of the state topics (matches STATE): for consumers that only want the
-#: latest sample and no retransmissions.
-STATE_BEST_EFFORT = qos_profile_sensor_data
 #: Exact event poses and applied-field echoes: reliable so that no switching instant is lost.
 EVENTS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
