@@ -182,6 +182,8 @@ def test_record_flags_at_work(tmp_path: Path, talker: Talker, procs) -> None:
     for _ in range(5):                          # paused: not written
         talker.publish()
         talker.spin_until(lambda: False, 0.02)
+    # a round trip after the paused messages: the recorder has taken them before the resume
+    assert talker.call(Trigger, "/flag_recorder/is_paused", Trigger.Request()).success
     talker.call(Empty, "/flag_recorder/resume", Empty.Request())
     assert not talker.call(Trigger, "/flag_recorder/is_paused", Trigger.Request()).success
     paused_sent = talker.sent

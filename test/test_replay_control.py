@@ -89,10 +89,17 @@ def rate_request(value: Any, kind: int = ParameterType.PARAMETER_DOUBLE) -> SetP
     return SetParameters.Request(parameters=[Parameter(name="rate", value=v)])
 
 
+def published(listener: Listener) -> int:
+    """While paused: how many messages the player has published (is_paused's message)."""
+    answer = listener.call(Trigger, "is_paused")
+    assert answer.success, answer.message
+    return int(answer.message.split(", ")[1].split()[0])
+
+
 def test_services_pause_step_rate_resume(bag: Path, listener: Listener, procs) -> None:
     proc = procs.replay(str(bag), "-p", "--wait-for-subscribers", TOPIC)
     err = _reader(proc)
-    assert listener.call(Trigger, "is_paused").success
+    assert published(listener) == 0
     for k in range(2):                                  # paused: one message per play_next
         answer = listener.call(Trigger, "play_next")
         assert answer.success, answer.message
@@ -106,11 +113,14 @@ def test_services_pause_step_rate_resume(bag: Path, listener: Listener, procs) -
     assert rate.values[0].double_value == 2.0           # the rate parameter follows set_rate
     listener.call(Empty, "resume")
     assert not listener.call(Trigger, "is_paused").success
-    got = listener.wait_for(6)
+    listener.wait_for(6)
     listener.call(Empty, "pause")
-    held = len(listener.wait_for(len(got)))             # what was sent before the pause
+    held = published(listener)                          # what was sent before the pause
+    assert 6 <= held < N
+    assert listener.wait_for(held) == list(range(held))
     assert listener.call(Trigger, "play_next").success
     assert listener.wait_for(held + 1) == list(range(held + 1)), "sent while paused"
+    assert published(listener) == held + 1
     listener.call(Empty, "toggle_paused")               # resumes
     assert not listener.call(Trigger, "play_next").success   # only while paused
     assert listener.wait_for(N) == list(range(N))

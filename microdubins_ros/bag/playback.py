@@ -85,6 +85,7 @@ class PlaybackControl:
         self._next_wanted = 0           # play_next requests not yet served
         self._served = 0                # messages published for play_next
         self._finished = False
+        self.played = 0                 # messages published so far (set by play())
         self._on_change = on_change or (lambda text: None)
 
     # ---- the controls ------------------------------------------------------------------
@@ -417,6 +418,8 @@ def play(messages: Callable[[], Iterable[T]], publish: Callable[[T], None],
                 between()
             publish(item)          # type: ignore[arg-type]
             played += 1
+            if control is not None:
+                control.played = played
             if stepped:
                 control.published()  # type: ignore[union-attr]
             item = source.get()

@@ -281,7 +281,9 @@ def _serve_controls(node: Any, control: PlaybackControl) -> Any:
     from microdubins_ros.nodes.control import add_pause_services
 
     add_pause_services(node, lambda paused: (control.pause if paused else control.resume)(),
-                       lambda: control.paused, "play")
+                       lambda: control.paused, "play",
+                       lambda paused: f"{'paused' if paused else 'playing'}, "
+                                      f"{control.played} messages published")
 
     def rate_result(value: Any) -> Any:
         ok = isinstance(value, float) and control.set_rate(value)

@@ -20,9 +20,11 @@ from std_srvs.srv import Empty, Trigger
 
 
 def add_pause_services(node: Any, set_paused: Callable[[bool], None],
-                       is_paused: Callable[[], bool], what: str) -> list[Any]:
+                       is_paused: Callable[[], bool], what: str,
+                       describe: Callable[[bool], str] | None = None) -> list[Any]:
     """Create ``~/pause``, ``~/resume``, ``~/toggle_paused`` and ``~/is_paused`` on ``node``;
-    ``set_paused(flag)`` does the work, logged as "Pausing WHAT." / "Resuming WHAT."."""
+    ``set_paused(flag)`` does the work, logged as "Pausing WHAT." / "Resuming WHAT.".
+    ``describe(paused)`` is ``is_paused``'s message (default "paused" / "running")."""
     log = node.get_logger()
 
     def change(paused: bool) -> None:
@@ -43,7 +45,8 @@ def add_pause_services(node: Any, set_paused: Callable[[bool], None],
 
     def query(request: Any, response: Any) -> Any:
         response.success = bool(is_paused())
-        response.message = "paused" if response.success else "running"
+        response.message = describe(response.success) if describe is not None else \
+            ("paused" if response.success else "running")
         return response
 
     return [node.create_service(Empty, "~/pause", pause),
