@@ -283,6 +283,21 @@ def test_replay_services_and_until(bag: Path, procs) -> None:
         listener.close()
 
 
+def test_playback_end_as_rosbag2_combines_duration_and_until() -> None:
+    from argparse import Namespace
+    from microdubins_ros.commands.replay import _end_ns
+
+    def end(duration: float = -1.0, sec: float = -1.0, nsec: int = -1) -> int | None:
+        return _end_ns(T0, Namespace(playback_duration=duration, playback_until_sec=sec,
+                                     playback_until_nsec=nsec))
+    assert end() is None
+    assert end(0.5) == T0 + 500_000_000
+    assert end(nsec=T0 + 7) == T0 + 7 and end(sec=(T0 + 10**9) / 1e9) == T0 + 10**9
+    assert end(0.5, nsec=T0 + 7) == T0 + 500_000_000          # the later end
+    assert end(0.5, nsec=T0 + 10**9) == T0 + 10**9
+    assert end(0.0) == -1 and end(0.0, nsec=T0) == T0          # duration 0 alone: nothing
+
+
 @pytest.mark.parametrize("argv, words", [
     (["-m", "/p/a"], "OLD:=NEW"),
     (["--playback-until-sec", "1", "--playback-until-nsec", "1"], "not allowed with"),

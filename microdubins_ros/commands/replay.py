@@ -150,15 +150,18 @@ def _validate(args: argparse.Namespace) -> None:
 
 
 def _end_ns(start_ns: int, args: argparse.Namespace) -> int | None:
-    """Last bag time played: the earlier of --playback-duration and --playback-until-*."""
-    ends = []
-    if args.playback_duration >= 0:
-        ends.append(start_ns + int(args.playback_duration * NS_PER_S))
-    if args.playback_until_sec >= 0:
-        ends.append(int(args.playback_until_sec * NS_PER_S))
-    if args.playback_until_nsec >= 0:
-        ends.append(args.playback_until_nsec)
-    return min(ends) if ends else None
+    """Last bag time played (None: the end), as rosbag2's player combines them: the later of
+    start + --playback-duration and --playback-until-*; a duration of 0 plays nothing."""
+    duration = args.playback_duration
+    until = int(args.playback_until_sec * NS_PER_S) if args.playback_until_sec >= 0 \
+        else args.playback_until_nsec if args.playback_until_nsec >= 0 else -1
+    if duration < 0 and until < 0:
+        return None
+    from_duration = -1 if duration < 0 else start_ns + int(duration * NS_PER_S)
+    if duration == 0:
+        from_duration = 0
+    end = max(from_duration, until)
+    return -1 if end == 0 else end     # -1: before every message
 
 
 def run(args: argparse.Namespace) -> int:
