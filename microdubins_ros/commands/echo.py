@@ -380,11 +380,8 @@ def _lost(status: Any) -> None:
 
 def message_class(type_name: str) -> Any:
     """The class of 'pkg/msg/Type' (or 'pkg/Type', 'pkg/srv/Name_Event'); UsageError if not."""
-    from microdubins_ros.nodes.recorder import message_class as lookup
-    try:
-        return lookup(type_name)
-    except (ImportError, AttributeError, ValueError):
-        raise UsageError(f"message type {type_name!r} is not installed or not valid") from None
+    from .graph import import_type
+    return import_type(type_name)
 
 
 def run(args: argparse.Namespace) -> int:

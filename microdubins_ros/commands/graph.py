@@ -32,12 +32,28 @@ def discover(node: Node, seconds: float) -> dict[str, list[str]]:
         time.sleep(0.05)
 
 
+_SRV_PARTS = ("_Event", "_Request", "_Response")
+
+
 def import_type(type_name: str) -> Any:
-    """Message class of 'pkg/msg/Type' via importlib."""
+    """Message class of ``pkg/msg/Type`` (also ``pkg/Type``, and a service's
+    ``pkg/srv/Name_Event`` / ``_Request`` / ``_Response``: rclpy's ``pkg.srv.Name.Event``...)
+    via importlib; UsageError if it is not a type name or not installed."""
     parts = type_name.split("/")
-    if len(parts) != 3 or parts[1] != "msg":
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(parts) or parts[1] not in ("msg", "srv"):
         raise UsageError(f"not a message type: {type_name!r}")
+    package, kind, name = parts
     try:
-        return getattr(importlib.import_module(f"{parts[0]}.msg"), parts[2])
-    except (ImportError, AttributeError):
-        raise UsageError(f"message type {type_name} is not installed") from None
+        module = importlib.import_module(f"{package}.{kind}")
+        if kind == "srv":
+            for suffix in _SRV_PARTS:
+                if name.endswith(suffix) and not hasattr(module, name):
+                    return getattr(getattr(module, name[:-len(suffix)]), suffix[1:])
+        cls = getattr(module, name)
+    except (ImportError, AttributeError, ValueError):
+        raise UsageError(f"message type {type_name!r} is not installed") from None
+    if not hasattr(cls, "get_fields_and_field_types"):
+        raise UsageError(f"not a message type: {type_name!r}")
+    return cls
