@@ -37,7 +37,7 @@ ROS2_DIFFERENCES: list[tuple[str, str]] = [
     ("bag info", "-v: a service split over files is one row, rows sorted by name"),
     ("record", "-s mcap only; --compression-mode file|message refused (use a zstd preset)"),
     ("record", "fastwrite keeps chunks+indexes; zstd level fixed; --max-cache-size no-op"),
-    ("record", "node recorder; ~/pause etc. are std_srvs Empty/Trigger; no keyboard, snapshot"),
+    ("record", "node recorder; ~/pause etc. are std_srvs Empty/Trigger; no snapshot mode"),
     ("replay", "node player; control services are std_srvs/rcl_interfaces types (see docs)"),
     ("replay", "no burst/seek/stop/get_rate services (rate: parameter); -d once, not per loop"),
     ("replay", "--services plays event topics; no --publish-service-requests, --clock-topics"),

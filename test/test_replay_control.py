@@ -138,8 +138,8 @@ def _controlling_terminal() -> None:
 
 
 def start_on_pty(procs, slave: int, *args: str) -> subprocess.Popen[str]:
-    proc = subprocess.Popen([PYTHON, "-m", "microdubins_ros.cli", "replay", *args], stdin=slave,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    proc = subprocess.Popen([PYTHON, "-m", "microdubins_ros.cli", *args], stdin=slave,
+                            stdout=slave, stderr=subprocess.PIPE, text=True,
                             env=ros_env(), cwd=str(ROOT), start_new_session=True,
                             preexec_fn=_controlling_terminal)
     procs.procs.append(proc)
@@ -149,7 +149,7 @@ def start_on_pty(procs, slave: int, *args: str) -> subprocess.Popen[str]:
 def test_keyboard_through_a_pty(bag: Path, listener: Listener, procs) -> None:
     master, slave = pty.openpty()
     try:
-        proc = start_on_pty(procs, slave, str(bag), "-p", "--wait-for-subscribers", TOPIC)
+        proc = start_on_pty(procs, slave, "replay", str(bag), "-p", "--wait-for-subscribers", TOPIC)
         err = _reader(proc)
         log = lambda: "".join(err)   # noqa: E731
         assert wait_until(lambda: "Press SPACE" in log(), 30), log()
@@ -181,7 +181,7 @@ def test_keyboard_through_a_pty(bag: Path, listener: Listener, procs) -> None:
 def test_ctrl_c_while_paused_restores_the_terminal(bag: Path, procs) -> None:
     master, slave = pty.openpty()
     try:
-        proc = start_on_pty(procs, slave, str(bag), "-p", "--match-timeout", "0",
+        proc = start_on_pty(procs, slave, "replay", str(bag), "-p", "--match-timeout", "0",
                             "--discovery-wait", "0")
         err = _reader(proc)
         assert wait_until(lambda: "Press SPACE" in "".join(err), 30), "".join(err)
@@ -262,3 +262,35 @@ def test_key_sequences() -> None:
     assert handle_keys(b"\x1b[", fake, rates.append) == b"\x1b["  # incomplete: kept
     assert handle_keys(b"\x1b[B", fake, rates.append) == b""
     assert calls == ["toggle"] and rates == [1.1, 0.9]
+
+
+def test_record_space_pauses_and_resumes(tmp_path: Path, procs) -> None:
+    """``record`` on a terminal: SPACE toggles pause like ros2 bag record's keyboard."""
+    from microdubins_ros.bag.reader import BagReader
+    talker = PrivateNode("record_keys_talker")
+    master, slave = pty.openpty()
+    try:
+        pub = talker.node.create_publisher(String, "/ctl/rec", 10)
+        bag = tmp_path / "keys"
+        proc = start_on_pty(procs, slave, "record", "-o", str(bag), "--topics", "/ctl/rec",
+                            "-p", "50", "--start-paused")
+        err = _reader(proc)
+        log = lambda: "".join(err)   # noqa: E731
+        assert wait_until(lambda: "Press SPACE for pausing/resuming" in log(), 30), log()
+        assert talker.spin_until(lambda: pub.get_subscription_count() > 0, 30), log()
+        os.write(master, b" ")
+        assert wait_until(lambda: "Resuming recording." in log(), 10), log()
+        for i in range(10):
+            pub.publish(String(data=str(i)))
+            talker.spin_until(lambda: False, 0.02)
+        talker.spin_until(lambda: False, 0.3)
+        rc, _, text = stop(proc, timeout=20)
+        assert rc == 0, text
+        with BagReader(bag) as reader:
+            assert len(list(reader.messages())) >= 8, text
+        attrs = termios.tcgetattr(slave)
+        assert attrs[3] & termios.ECHO and attrs[3] & termios.ICANON
+    finally:
+        talker.close()
+        os.close(master)
+        os.close(slave)

@@ -1,5 +1,8 @@
 """Record topics into a rosbag2-compatible MCAP bag folder (like ``ros2 bag record``).
 
+Pause and resume: the node's ~/pause, ~/resume, ~/toggle_paused (std_srvs/Empty) and
+~/is_paused (std_srvs/Trigger) services, --start-paused, and SPACE when stdin is a terminal.
+
 Stops cleanly on Ctrl-C or SIGTERM (summary and metadata.yaml written). After a SIGKILL,
 run ``microdubins bag reindex BAG``. When the disk fills it stops with exit status 1 and one
 line: how many messages the bag keeps (its complete chunks) and, if even the summary could not
@@ -90,6 +93,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --compression-mode (which is refused)")
     parser.add_argument("--start-paused", action="store_true",
                         help="start paused; /NODE/resume (std_srvs/Empty) starts writing")
+    parser.add_argument("--disable-keyboard-controls", action="store_true",
+                        help="no SPACE (pause/resume) even when stdin is a terminal")
     parser.add_argument("--node-name", default="recorder",
                         help="the recorder node's name (default recorder)")
     parser.add_argument("--use-sim-time", action="store_true",
@@ -216,6 +221,24 @@ def run(args: argparse.Namespace) -> int:
     compression, chunk_size = _check(args)
     if args.output:
         check_new_bag_folder(args.output)
-    from microdubins_ros.nodes.recorder import run as run_recorder
-    return run_recorder(["--ros-args", "-r", f"__node:={args.node_name}"],
-                        parameter_overrides(args, compression, chunk_size))
+    from microdubins_ros.nodes.recorder import Recorder
+    from microdubins_ros.nodes.runner import run_node
+
+    from .keys import terminal_keys
+    overrides = parameter_overrides(args, compression, chunk_size)
+    made: list[Any] = []
+
+    def recorder() -> Any:
+        made.append(Recorder(overrides))
+        return made[-1]
+
+    def on_input(data: bytes) -> bytes:
+        if b" " in data and made:       # SPACE: pause/resume, as ros2 bag record's keyboard
+            node = made[-1]
+            node.paused = not node.paused
+            node.get_logger().info(f"{'Pausing' if node.paused else 'Resuming'} recording.")
+        return b""
+
+    with terminal_keys(on_input, "record: Press SPACE for pausing/resuming",
+                       not args.disable_keyboard_controls):
+        return run_node(recorder, ["--ros-args", "-r", f"__node:={args.node_name}"])

@@ -30,9 +30,7 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import re
-import select
 import sys
 import threading
 import time
@@ -48,6 +46,7 @@ from microdubins_ros.bag.reader import BagReader, RawMessage
 from microdubins_ros.bag.selection import TopicSelection, normalize
 from microdubins_ros.core.units import NS_PER_S
 
+from .keys import terminal_keys
 from .tool_args import MAX_SECONDS, count, positive_float, seconds
 
 CLOCK_TOPIC = "/clock"
@@ -369,53 +368,15 @@ def handle_keys(data: bytes, control: PlaybackControl,
     return b""
 
 
-def _foreground(fd: int) -> bool:
-    """False when ``fd`` is our controlling terminal and we run in the background (``&``): a
-    terminal mode change or read would stop the process (SIGTTOU/SIGTTIN)."""
-    try:
-        return os.tcgetpgrp(fd) == os.getpgrp()
-    except OSError:          # not our controlling terminal: no job control applies
-        return True
-
-
 @contextmanager
 def _keyboard(control: PlaybackControl, set_rate: Any, enabled: bool) -> Any:
-    """Keyboard controls while the block runs, when stdin is a terminal: cbreak mode (keys
-    arrive at once, no echo; Ctrl-C still interrupts), restored afterwards."""
-    fd = sys.stdin.fileno() if enabled and sys.stdin is not None else -1
-    if fd < 0 or not os.isatty(fd) or not _foreground(fd):
+    """Keyboard controls while the block runs, when stdin is a terminal in the foreground
+    (:func:`~microdubins_ros.commands.keys.terminal_keys`)."""
+    with terminal_keys(lambda data: handle_keys(data, control, set_rate),
+                       "replay: Press SPACE for Pause/Resume, CURSOR_RIGHT for Play Next "
+                       "Message, CURSOR_UP for Increase Rate 10%, CURSOR_DOWN for Decrease "
+                       "Rate 10%", enabled):
         yield
-        return
-    import termios
-    old = termios.tcgetattr(fd)
-    new = termios.tcgetattr(fd)
-    new[3] &= ~(termios.ICANON | termios.ECHO)
-    new[6][termios.VMIN], new[6][termios.VTIME] = 1, 0
-    stop = threading.Event()
-
-    def read() -> None:
-        pending = b""
-        while not stop.is_set():
-            ready, _, _ = select.select([fd], [], [], 0.1)
-            if not ready:
-                continue
-            chunk = os.read(fd, 64)
-            if not chunk:
-                return
-            pending = handle_keys(pending + chunk, control, set_rate)
-
-    termios.tcsetattr(fd, termios.TCSADRAIN, new)
-    thread = threading.Thread(target=read, name="player-keys", daemon=True)
-    try:
-        thread.start()
-        print("replay: Press SPACE for Pause/Resume, CURSOR_RIGHT for Play Next Message, "
-              "CURSOR_UP for Increase Rate 10%, CURSOR_DOWN for Decrease Rate 10%",
-              file=sys.stderr)
-        yield
-    finally:
-        stop.set()
-        thread.join(1.0)
-        termios.tcsetattr(fd, termios.TCSADRAIN, old)
 
 
 def _is_command(topic: str) -> bool:
