@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import sys
 import time
@@ -48,6 +49,7 @@ T_TOL = 1e-6
 BOX, REACH, RATES = 10.0, 3.0, (0.6, 1.6)
 #: Schedules on which this file's limit checks and ``Limits.violation`` disagree (reported).
 DISAGREE: list[str] = []
+CHECKED = [0]  # schedules checked by both
 
 
 @dataclass(frozen=True)
@@ -249,6 +251,7 @@ def verify(problem: Problem, durations: np.ndarray, signs: np.ndarray) -> str | 
     checker = getattr(lim, "violation", None)  # the package's own check, where it has one
     if callable(checker):
         v = checker(problem, Schedule(durations, signs))
+        CHECKED[0] += 1
         if bool(v) != bool(why):
             DISAGREE.append(f"{'only Limits.violation' if v else 'only this file'}: {v or '; '.join(why)}")
             if v:
@@ -572,12 +575,11 @@ def suite_table(run: SuiteRun, starts: int | None) -> str:
                 bfails.setdefault(short(r.base.note), []).append(r.inst.name)
         for msg, names in bfails.items():
             notes.append(f"Baseline failed on {', '.join(names)}: {msg}.")
-    if s.close:
-        said: dict[str, list[str]] = {}
-        for r in ok:
-            said.setdefault(short(r.ours.note, 600), []).append(f"{r.inst.name} {r.ours.T:.1f} s")
-        for msg, names in said.items():
-            notes.append(f"Ours solved {', '.join(names)}: \"{msg}\".")
+    if s.close and ok:
+        named = [r for r in ok if "nearly" in r.ours.note]
+        notes.append(f"Ours' T on the close-rate instances it solved: {', '.join(f'{r.ours.T:.0f}' for r in ok)} s; "
+                     f"its message names the nearly equal rates on {len(named)} of {len(ok)}"
+                     + (f", e.g. {named[0].inst.name}: \"{short(named[0].ours.note, 600)}\"." if named else "."))
     return "\n".join(lines) + ("\n\n" + "\n".join(notes) if notes else "")
 
 
@@ -638,6 +640,13 @@ def run(args: argparse.Namespace) -> tuple[str, list[SuiteRun]]:
     planner.close()
     starts = args.baseline_starts if base is not None else None
     text = summary(runs, base is not None) + "\n" + "\n".join(suite_table(r, starts) for r in runs)
+    both = [r for run_ in runs for r in run_.rows if r.base is not None and r.base.ok and math.isfinite(r.ours.bound)]
+    if both and not any(r.base.T < r.ours.bound * (1 - 1e-9) for r in both):
+        text += (f"\n\nEvery certified bound is ≤ the baseline's T wherever both exist ({len(both)} instances): "
+                 "no bound contradicted by an independent feasible schedule.")
+    if CHECKED[0] and not DISAGREE:
+        text += (f"\nThis file's exact limit checks and Limits.violation agreed on all {CHECKED[0]} schedules "
+                 "checked under an active limit.")
     if DISAGREE:
         text += ("\n\n**This file's limit checks and Limits.violation disagree** on " + str(len(DISAGREE)) +
                  " schedules: " + "; ".join(short(d, 200) for d in DISAGREE[:5]) + ".")
@@ -731,11 +740,13 @@ def main(argv: list[str] | None = None) -> None:
                     help="also write the tables into this Markdown file's fleet section (others are kept)")
     args = ap.parse_args(argv)
     t0 = time.time()
+    load0 = os.getloadavg()[0]
     text, _ = run(args)
+    load = f"load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
     cmd = " ".join([".venv/bin/python", "bench/bench_fleet.py", *argv])
     header = (f"## Fleet planner (issue 9)\n\nCommand: `{cmd}`\n"
               f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-              f"2 cores, run serially; wall time {time.time() - t0:.0f} s; planner: {planner_source()}.\n")
+              f"2 cores, run serially ({load}); wall time {time.time() - t0:.0f} s; planner: {planner_source()}.\n")
     print(header + text)
     if args.markdown:
         write_section(args.markdown, header + text + NOTES, BEGIN, END)
