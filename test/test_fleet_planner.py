@@ -176,3 +176,20 @@ def test_readme_shows_what_the_bundled_problem_prints():
         if error.search(line):
             assert float(error.search(line).group(1)) <= 1e-9
         assert error.sub("", line) in error.sub("", readme), line
+
+
+def test_without_highspy_the_planner_falls_back_to_linprog():
+    """highspy has no rosdep key: a ROS install without it still plans (scipy's linprog)."""
+    import subprocess
+    import sys
+    code = ("import sys; sys.modules['highspy'] = None\n"
+            "import numpy as np\n"
+            "from microdubins_ros.core.planning import Problem, solve\n"
+            "import microdubins_ros.core.planning.fleet_bound as fb\n"
+            "assert fb.highspy is None\n"
+            "s = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.5]])\n"
+            "r = solve(Problem('fleet', s, 1.0, [1.0, 1.4], 1.0, s[:, :2] + [[1.0, 1.0], [-1.0, 1.5]]), time_limit=3)\n"
+            "assert r.success and r.residual <= 1e-9 and 0 < r.lower_bound <= r.T, r.message\n"
+            "print('ok', r.T, r.lower_bound)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.startswith("ok"), out.stderr

@@ -579,3 +579,13 @@ def test_cli_value_conversion():
     for value, kind in (("x", T.DOUBLE), (2.5, T.INTEGER), (True, T.STRING), (1, T.BOOL), ("a", T.STRING_ARRAY)):
         with pytest.raises(ValueError):
             convert(value, kind)
+
+
+@pytest.mark.parametrize("node", sorted(PARAMETERS))
+def test_use_sim_time_is_refused_while_running(live, node):
+    """rclpy would take a new use_sim_time, and the stack's one timeline would split (a goal
+    never finished, a recorder kept wall-clock log times): every node refuses it."""
+    before = live.get(node, "use_sim_time")
+    ok, reason = live.set(node, "use_sim_time", not before)
+    assert not ok and "fixed at start-up" in reason, (ok, reason)
+    assert live.get(node, "use_sim_time") == before

@@ -94,8 +94,8 @@ def watch_parameters(node: Node, current: Callable[[], T], check: Callable[[T, s
     On each set, the new dataclass (``current()`` with the new values) goes to
     ``check(new, changed_names)``, which raises ValueError to refuse the whole set (the
     message is the reason the caller gets); once ROS has stored the values,
-    ``apply(new, changed_names)`` runs.  Parameters the dataclass does not declare (e.g.
-    ``use_sim_time``) are left to whoever handles them.
+    ``apply(new, changed_names)`` runs.  ``use_sim_time`` is refused once running (``SIM_TIME``);
+    other parameters the dataclass does not declare are left to whoever handles them.
     """
     def new_values(params: Sequence[Parameter]) -> tuple[T, set[str]]:
         base = current()
@@ -104,6 +104,9 @@ def watch_parameters(node: Node, current: Callable[[], T], check: Callable[[T, s
         return dataclasses.replace(base, **changes), set(changes)
 
     def on_set(params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            if p.name == "use_sim_time" and p.value != node.get_parameter("use_sim_time").value:
+                return SetParametersResult(successful=False, reason=SIM_TIME)
         try:
             new, changed = new_values(params)
             if changed:
@@ -122,6 +125,10 @@ def watch_parameters(node: Node, current: Callable[[], T], check: Callable[[T, s
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(post_set)
 
+
+#: Why ``use_sim_time`` cannot change while a node runs.
+SIM_TIME = ("use_sim_time is fixed at start-up: every stamp, command and bag time of the stack is on one "
+            "clock (the simulator's /clock); change the launch config and restart the stack")
 
 #: Why the robot parameters are read-only.
 ROBOTS = ("the robots are fixed for the node's life (its topics, publishers and state are built from them, "

@@ -22,8 +22,13 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-import highspy
 import numpy as np
+from scipy.optimize import linprog
+
+try:
+    import highspy
+except ImportError:  # no rosdep key: a ROS install may lack it; scipy's linprog then solves each LP
+    highspy = None
 
 from ..psi_walk import interval_displacement
 
@@ -181,13 +186,46 @@ class GridLP:
                        float(x[self.n0:self.n0 + 2 * self.m].sum()))
 
 
+class ScipyGridLP:
+    """``GridLP``'s interface on scipy's linprog (HiGHS too, but a fresh solve each time: several
+    times slower), for installs without the ``highspy`` package."""
+
+    def __init__(self, robots: Robots, span: float) -> None:
+        self.robots = robots
+        k = int(math.ceil(span / robots.step)) + 1
+        self.psi = np.arange(-k, k + 1) * robots.step
+        self.m = 2 * robots.need.shape[0]
+
+    def add_points(self, points: np.ndarray) -> None:
+        """More mass columns."""
+        self.psi = np.concatenate([self.psi, points])
+
+    def solve(self, lo: float, hi: float, rhs: np.ndarray) -> RangeLP:
+        """min Σμ s.t. Σ μ_k c(ψ_k) + s⁺ − s⁻ = rhs over the grid points ψ_k ∈ [lo, hi]."""
+        psi = self.psi[(self.psi >= lo - 1e-12) & (self.psi <= hi + 1e-12)]
+        k, m = psi.size, self.m
+        a_eq = np.hstack([self.robots.columns(psi), np.eye(m), -np.eye(m)])
+        cost = np.concatenate([np.ones(k), np.full(2 * m, SLACK_COST)])
+        res = linprog(cost, A_eq=a_eq, b_eq=rhs, bounds=(0, None), method="highs")
+        if res.status != 0:
+            return RangeLP(psi, np.zeros(k), np.zeros(m), math.inf, math.inf)
+        x = np.asarray(res.x, dtype=float)
+        return RangeLP(psi, x[:k], np.asarray(res.eqlin.marginals, dtype=float), float(x[:k].sum()),
+                       float(x[k:].sum()))
+
+
+def grid_lp(robots: Robots, span: float) -> GridLP | ScipyGridLP:
+    """The LP engine of a search: one kept HiGHS model if ``highspy`` is installed, else linprog."""
+    return GridLP(robots, span) if highspy is not None else ScipyGridLP(robots, span)
+
+
 def _fine(robots: Robots, lo: float, hi: float) -> tuple[np.ndarray, float]:
     """The certification grid on [lo, hi] and its spacing."""
     k = max(2, int(math.ceil(4 * (hi - lo) / robots.step)) + 1)
     return np.linspace(lo, hi, k), (hi - lo) / (k - 1)
 
 
-def dual_lp(grid: GridLP, lo: float, hi: float, rhs: np.ndarray, lp: RangeLP | None = None,
+def dual_lp(grid: GridLP | ScipyGridLP, lo: float, hi: float, rhs: np.ndarray, lp: RangeLP | None = None,
             rounds: int = 3) -> np.ndarray:
     """A dual λ of the LP on [lo, hi] that is (nearly) feasible between grid points too: the
     points where λ·c(ψ) exceeds 1 on the fine grid join the columns and the LP is solved again
@@ -230,7 +268,7 @@ class Range:
     lp: RangeLP | None = None
 
 
-def range_value(grid: GridLP, a: float, b: float, a_first: bool) -> Range:
+def range_value(grid: GridLP | ScipyGridLP, a: float, b: float, a_first: bool) -> Range:
     """The infimum of walks with exactly range [a, b] (inf when no mass in it meets the targets)."""
     robots = grid.robots
     length, rhs = robots.rhs(a, b, a_first)
@@ -257,7 +295,7 @@ class Cell:
         return max(self.a2 - self.a1, self.b2 - self.b1)
 
 
-def cell_bound(grid: GridLP, a1: float, a2: float, b1: float, b2: float, a_first: bool,
+def cell_bound(grid: GridLP | ScipyGridLP, a1: float, a2: float, b1: float, b2: float, a_first: bool,
                lam: np.ndarray | None = None, enough: float = math.inf) -> Cell:
     """The cell with its certified bound: from ``lam`` (a parent's dual) alone if given, else
     from its own LP's dual, refined by the exchange method unless it already reaches ``enough``."""
@@ -299,7 +337,7 @@ class RangeSearch:
         self.robots, self.span, self.rel_tol, self.keep, self.min_width = robots, span, rel_tol, keep, min_width
         self.floor = floor
         self.upper = math.inf  # the length of a walk known from elsewhere (a polished schedule)
-        self.grid = GridLP(robots, span)
+        self.grid = grid_lp(robots, span)
         self.heap = [cell_bound(self.grid, -span, 0.0, 0.0, span, first) for first in (True, False)]
         for cell in self.heap:
             cell.lower = max(cell.lower, floor)
