@@ -753,17 +753,24 @@ def main(argv: list[str] | None = None) -> None:
 
 
 NOTES = """
+
 Reading the tables: "solved" counts results that pass this benchmark's own verification (exact
-propagation, residual ≤ 1e-9 R for every robot, every active limit checked exactly); T, bound
-and gap are over the instances ours solved, gap = T / certified lower bound − 1; times are wall
-clock per instance (the planner's includes its certificate; IPOPT's is all its starts).  The
-baseline is the anchors' time-scaled NLP in CasADi (closed-form arcs, exact AD derivatives,
-bench_common.IPOPT_OPTIONS plus constr_viol_tol 1e-10, max_iter and max_wall_time per start as
-in the command) from random starts θ ~ U[0, π/ω̄]^n for each segment count n and first sign;
-min_dwell is its lower bound on θ, max_segments caps n, and workspace / min_distance are
-imposed at every arc's midpoint and end (then checked exactly, as ours).  "ours ≤ baseline"
-counts instances both solved where ours is shorter or within 1e-6 (relative).  Instance names
-are suite#k (k from 0): `--suite S --index k` with the same seed reruns one.
+propagation, residual ≤ 1e-9 R for every robot, every active limit checked exactly, by this
+file and by `Limits.violation`); T, bound and gap are over the instances ours solved, gap =
+T / certified lower bound − 1 (under a limit the planner's bound ignores the limit, so a large
+gap there is partly the bound's).  The planner's time limit is the issue's target for its N
+(2 s for N ≤ 5, 5 s at 10, 30 s at 20); it runs in one spawned, warmed-up worker process and is
+timed there (the whole call: schedule and certificate; "schedule" is `PlanResult.schedule_time`,
+when the returned schedule was found); a call past 2 × its limit + 20 s would be stopped and
+count as failed.  The baseline is the anchors' time-scaled NLP in CasADi (durations θ ≥ 0 in
+seconds, alternating directions, closed-form arcs, exact AD derivatives,
+`bench_common.IPOPT_OPTIONS` plus constr_viol_tol 1e-10, max_iter 300 and max_wall_time 1 s per
+start), from 20 random starts θ ~ U[0, π/ω̄]^n for each segment count n and each first sign
+(80 starts per instance), each solver built and run once outside the timing; min_dwell is its
+lower bound on θ, max_segments caps n, and workspace / min_distance are imposed at every arc's
+midpoint and end (then checked exactly, as ours); its time is all its starts.  "ours ≤
+baseline" counts instances both solved where ours is shorter or within 1e-6 (relative).
+Instance names are suite#k (k from 0): `--suite S --index k` with the same seed reruns one.
 """
 
 BEGIN, END = "<!-- fleet:begin -->", "<!-- fleet:end -->"
