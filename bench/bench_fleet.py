@@ -31,7 +31,6 @@ import os
 import platform
 import sys
 import time
-import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
