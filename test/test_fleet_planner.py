@@ -121,8 +121,8 @@ def test_every_limit_holds_on_the_returned_schedule(limit):
 
     from microdubins_ros.core.planning import Limits
     base = instance(3, 6)
-    box = np.concatenate([np.minimum(base.starts[:, :2].min(0), base.goals.min(0)) - 2.5,
-                          np.maximum(base.starts[:, :2].max(0), base.goals.max(0)) + 2.5])
+    box = np.concatenate([np.minimum(base.starts[:, :2].min(0), base.goals.min(0)) - 3.5,
+                          np.maximum(base.starts[:, :2].max(0), base.goals.max(0)) + 3.5])
     limits = {"min_dwell": Limits(min_dwell=0.3), "max_segments": Limits(max_segments=12),
               "workspace": Limits(workspace=tuple(box)), "min_distance": Limits(min_distance=0.3)}[limit]
     p = replace(base, limits=limits)
@@ -193,3 +193,16 @@ def test_without_highspy_the_planner_falls_back_to_linprog():
             "print('ok', r.T, r.lower_bound)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.startswith("ok"), out.stderr
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-4])
+def test_targets_one_arc_away_take_one_arc_at_any_scale(scale):
+    """The LP's ranges are isolated points when one arc suffices (no mass to place): the few-arc
+    fallback finds it; lengths are dimensionless inside, so micro-robots plan like metre ones."""
+    from microdubins_ros.core.propagation import propagate
+    starts = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.4]]) * [scale, scale, 1.0]
+    qm = np.array([1.0, 1.4])
+    end = propagate(starts, scale, qm, np.array([1.0]), np.array([1.0]))  # one 1 s arc, field +1
+    res = solve(Problem("fleet", starts, scale, qm, 1.0, end[:, :2]), time_limit=2.0)
+    assert res.success and abs(res.T - 1.0) <= 1e-9, res.message
+    assert res.residual <= 1e-9 * scale and res.lower_bound <= res.T

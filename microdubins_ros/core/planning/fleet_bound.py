@@ -254,6 +254,8 @@ def certify(robots: Robots, lam: np.ndarray, rhs: np.ndarray, lo: float, hi: flo
         return 0.0
     fine, h = _fine(robots, lo, hi)
     worst = float(np.max(lam @ robots.columns(fine))) + h * h / 8.0 * robots.curvature(lam)
+    if not math.isfinite(worst) or not math.isfinite(value):
+        return 0.0  # nothing certified
     return value / worst if worst > 0.0 else math.inf
 
 

@@ -3,10 +3,12 @@
 ``fleet_bound.RangeSearch`` finds the walk range whose point-mass LP is smallest (the infimum
 over all walks, approached by ever finer back-and-forths) and certifies a lower bound on every
 walk.  The schedule is that range's walk — to one end, then to the other, zig-zagging at each
-LP mass point — polished by SLSQP on the time-scaled NLP (closed-form Jacobian of
-``time_scaling``) to exact terminal constraints.  Limits: ``min_dwell`` and ``max_segments``
-shape the walk and bound the NLP; ``workspace`` and ``min_distance`` are checked exactly and a
-violating candidate is replaced by the next one (the bound ignores limits: still valid).
+LP mass point — projected onto the exact terminal constraints (Gauss–Newton, closed-form
+Jacobian of ``time_scaling``) and shortened by gradient projection.  Where a few arcs suffice
+(the LP then has no mass to place: its best ranges are isolated points) a short multistart over
+few-segment schedules is tried too.  Limits: ``min_dwell`` and ``max_segments`` shape the walk
+and bound the durations; ``workspace`` and ``min_distance`` are checked exactly and a violating
+candidate is replaced by the next one (the bound ignores limits: still valid).
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ from typing import Callable
 import numpy as np
 
 from ..schedule import Schedule
-from ..time_scaling import end_points_and_jacobian
+from ..time_scaling import end_points_and_jacobian, multistart, random_seeds
 from .fleet_bound import Range, RangeSearch, Robots
 from .problem import Options, Problem
 from .result import PlanResult, failed, finished
@@ -32,6 +34,8 @@ NEAR_RATE = 1e-2
 FINE_TURN = 0.25
 #: Share of the time limit spent before the first schedule is built.
 SCHEDULE_SHARE = 0.3
+#: T above this multiple of the bound: also try few-arc schedules (``few_arcs``).
+FEW_ARCS_GAP = 1.02
 
 
 def supports(problem: Problem) -> str | None:
@@ -52,7 +56,7 @@ def check_rates(problem: Problem) -> None:
         for j in range(i + 1, problem.n):
             if t[i] and t[j] and abs(omega[i] - omega[j]) <= SAME_RATE * omega[i]:
                 wi, wj = need[i] / m[i], need[j] / m[j]
-                if abs(wi - wj) > 1e-7 * max(1.0, abs(wi)):
+                if abs(wi - wj) > 1e-10 * max(1.0, abs(wi)):  # what the terminal constraints need
                     raise ValueError(f"robots {i + 1} and {j + 1} turn at the same rate, so they move as "
                                      "rotated copies of each other; their targets ask for different motions")
 
@@ -76,9 +80,13 @@ def rate_note(problem: Problem) -> str:
 
 
 def targeted_robots(problem: Problem) -> Robots:
-    """The bound's view: only robots with a target constrain the walk."""
+    """The bound's view: only robots with a target constrain the walk; lengths in units of the
+    largest radius (the LP's slack and tolerances are then the same for micro- and metre-scale
+    robots; times stay seconds, so the bound is unchanged)."""
     t = problem.targeted
-    return Robots(problem.starts[t], problem.radius[t], problem.omega[t], problem.goals[t] - problem.starts[t, :2])
+    scale = float(problem.radius[t].max())
+    return Robots(problem.starts[t], problem.radius[t] / scale, problem.omega[t],
+                  (problem.goals[t] - problem.starts[t, :2]) / scale)
 
 
 def walk_from(found: Range, omega_max: float, max_turn: float, max_pieces: int | None = None,
@@ -186,7 +194,8 @@ class TerminalConstraint:
         return self._val, self._jac
 
     def residual(self, x: np.ndarray) -> float:
-        return float(np.max(np.abs(self(x)[0])))
+        """Largest distance of a targeted robot from its target, in metres."""
+        return float(np.max(np.hypot(*self(x)[0].reshape(-1, 2).T)))
 
 
 def project(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, steps: int = 30) -> np.ndarray | None:
@@ -195,7 +204,7 @@ def project(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, st
     x = np.clip(x, lower, upper)
     for _ in range(steps):
         r, jac = c(x)
-        if np.max(np.abs(r)) <= c.tol:
+        if c.residual(x) <= c.tol:
             return x
         free = (x > lower + 1e-12) | (jac.T @ r < 0)  # a pinned duration may still grow
         j = jac[:, free]
@@ -252,9 +261,11 @@ def polish(problem: Problem, theta0: np.ndarray, first: int, min_dwell: float = 
     return Candidate(x, first, float(x.sum()))
 
 
-def schedules(problem: Problem, found: Range, turns: tuple[float, ...]) -> tuple[Candidate | None, str]:
+def schedules(problem: Problem, found: Range, turns: tuple[float, ...],
+              deadline: float = math.inf) -> tuple[Candidate | None, str]:
     """The best polished walk of ``found`` over the zig-zag fineness ``turns`` that respects
-    every limit (checked exactly by ``Limits.violation``); (None, why) when none does."""
+    every limit (checked exactly by ``Limits.violation``); (None, why) when none does.  No new
+    candidate starts after ``deadline`` (``time.perf_counter()``)."""
     limits = problem.limits
     omega_max = float(problem.omega[problem.targeted].max())
     max_pieces = None if limits.max_segments is None else max(0, (limits.max_segments - 2) // 2)
@@ -266,6 +277,8 @@ def schedules(problem: Problem, found: Range, turns: tuple[float, ...]) -> tuple
         placements = [None, lambda k: True] + [lambda k, r=rng.random(64): bool(r[k % 64] < 0.5)
                                                 for _ in range(4)]
         for outbound in placements if limits.workspace is not None or limits.min_distance > 0 else [None]:
+            if time.perf_counter() > deadline:
+                return best, why if best is None else ""
             theta0, first = walk_from(found, omega_max, max_turn, max_pieces, limits.min_dwell, outbound)
             theta0, first = drop_short(theta0, first, limits.min_dwell)
             if theta0.size == 0:
@@ -279,6 +292,34 @@ def schedules(problem: Problem, found: Range, turns: tuple[float, ...]) -> tuple
                 continue
             best = cand
             break
+    return best, why
+
+
+def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
+             seeds: int = 3) -> tuple[Candidate | None, str]:
+    """The best schedule of 1 … 2N + 2 arcs (N targeted robots) that SLSQP finds from a few
+    random starts, both first directions, respecting every limit: for targets a few arcs
+    reach, where the LP's ranges are isolated points and its walks zig-zag needlessly."""
+    limits, t = problem.limits, problem.targeted
+    upper = 4 * math.pi / float(problem.omega[t].min())
+    best, why = None, ""
+    for n in range(1, 2 * int(t.sum()) + 3):
+        if limits.max_segments is not None and n > limits.max_segments:
+            break
+        for first in (1, -1):
+            if time.perf_counter() > deadline:
+                return best, why
+            c = TerminalConstraint(problem, n, first)
+            starts = random_seeds(n, seeds, rng, upper, lower=limits.min_dwell)
+            out = multistart(c, n, starts, upper, feasibility_tol=c.tol, lower=limits.min_dwell, polish=True)
+            if not out.success or c.residual(out.theta) > c.tol or (best is not None and out.T >= best.T):
+                continue
+            cand = Candidate(np.asarray(out.theta, dtype=float), first, float(out.T))
+            reason = limits.violation(problem, cand.schedule) if limits.active else None
+            if reason:
+                why = reason
+                continue
+            best = cand
     return best, why
 
 
@@ -309,19 +350,17 @@ def plan(problem: Problem, options: Options) -> PlanResult:
         """Every walk within the span is ruled out: search up to twice as far (or the incumbent)."""
         return search.widened(min(2.0 * search.span, 1.001 * search.incumbent))
 
-    while left() > 0:  # phase 1: a range good enough to build a schedule from
-        search.run(max(0.0, SCHEDULE_SHARE * limit - (time.perf_counter() - t0)), until=0.01)
+    reserve = 0.1 * limit  # for polishing what the last search found, or for few-arc schedules
+    while left() > reserve:  # phase 1: a range good enough to build a schedule from
+        share = SCHEDULE_SHARE * limit - (time.perf_counter() - t0)
+        search.run(share if share > 0 else left() - reserve, until=0.01)  # past its share: until any range
         if search.exhausted:
             search = widen()
         elif search.best is not None:
             break
-    if search.best is None:
-        why = f"no walk reaches every target within {limit:g} s of planning"
-        return failed(problem, METHOD, 0, "; ".join(filter(None, [why, note])), search.lower, t0, bound_kind="lp")
-    best, why, tried = None, "", set()
+    best, why, tried = None, f"no walk reaches every target within {limit:g} s of planning", set()
     schedule_time = None
-    reserve = 0.1 * limit  # for polishing what the last search found
-    while True:  # phase 2: polish the best ranges, certify, and polish again what that finds
+    while search.best is not None:  # phase 2: polish the best ranges, certify, polish what that finds
         # the three best ranges; all of them, with coarser walks too, while limits reject every walk
         for found in search.ranges[:3] if best is not None else search.ranges:
             key = (round(found.a, 9), round(found.b, 9), found.a_first)
@@ -330,7 +369,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
             tried.add(key)
             turns = (FINE_TURN, 2 * FINE_TURN) if best is not None or not problem.limits.active \
                 else (FINE_TURN, 2 * FINE_TURN, 4 * FINE_TURN, math.inf)
-            cand, why_not = schedules(problem, found, turns)
+            cand, why_not = schedules(problem, found, turns, deadline=t0 + limit)
             if cand is not None and (best is None or cand.T < best.T - 1e-12):
                 best = cand
                 search.upper = best.T
@@ -342,15 +381,23 @@ def plan(problem: Problem, options: Options) -> PlanResult:
         if search.exhausted:
             search = widen()
         search.run(left() - reserve)
+    how = f"LP-seeded walk of {len(best.theta) if best else 0} segments, projected onto the targets and shortened"
+    if (best is None or best.T > FEW_ARCS_GAP * search.lower) and left() > 0:
+        few, why_few = few_arcs(problem, t0 + limit, np.random.default_rng(options.seed))
+        if few is not None and (best is None or few.T < best.T - 1e-12):
+            best, schedule_time = few, time.perf_counter() - t0
+            how = f"{len(few.theta)} arcs by SLSQP from random starts (the LP's walks were longer)"
+        why = why or why_few
     if best is None:
         return failed(problem, METHOD, 0, "; ".join(filter(None, [why, note])), search.lower, t0, bound_kind="lp")
     lower = search.lower
-    converged = "" if search.complete else "; bound not converged within the time limit"
+    if search.complete:
+        converged = "; bound within 0.1 % of the best range value"
+    else:
+        converged = "; bound not converged within the time limit"
     limited = "; the bound ignores the limits" if problem.limits.active else ""
-    message = (f"LP-seeded walk of {len(best.theta)} segments, projected onto the targets and shortened; "
-               f"certified bound from "
-               f"{search.cells} range cells{converged}{limited}")
-    omega0 = float(problem.omega[0])
-    return finished(problem, METHOD, best.schedule, best.theta * omega0, best.first,
+    message = f"{how}; certified bound from {search.cells} range cells{converged}{limited}"
+    theta, first = best.schedule.to_theta()
+    return finished(problem, METHOD, best.schedule, theta * float(problem.omega[0]), first,
                     int(math.ceil(len(best.schedule) / 2)), "; ".join(filter(None, [message, note])),
                     lower, t0, bound_kind="lp", schedule_time=schedule_time)

@@ -8,6 +8,7 @@ switch budget and solver settings.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -53,6 +54,9 @@ class Options:
         if p_max == "auto":
             raise ValueError("p_max must be a whole number >= 1")
         object.__setattr__(self, "p_max", p_max)
+        t = self.time_limit
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
+            raise ValueError(f"time_limit must be a finite number of seconds > 0, got {t!r}")
 
 
 @dataclass(frozen=True)
