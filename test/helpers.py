@@ -73,6 +73,19 @@ def microdubins(*args: str, timeout: float = 60.0) -> subprocess.CompletedProces
                           cwd=str(ROOT), text=True, capture_output=True, timeout=timeout)
 
 
+def microdubins_many(*argvs: Sequence[str], timeout: float = 60.0,
+                     workers: int = 4) -> list[subprocess.CompletedProcess[str]]:
+    """Run independent ``microdubins`` command lines concurrently (``workers`` at a time: each
+    mostly waits on start-up and discovery); their results in the order given.
+
+    Every child has ended when this returns (``subprocess.run`` kills one that times out);
+    the first error (e.g. ``TimeoutExpired``) is raised after all have ended."""
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(max_workers=max(1, min(workers, len(argvs)))) as pool:
+        futures = [pool.submit(microdubins, *argv, timeout=timeout) for argv in argvs]
+    return [f.result() for f in futures]
+
+
 class Processes:
     """Context manager: start children, and SIGKILL any still running on exit."""
 
