@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
+import threading
 from typing import Any, Sequence
 
 # Subcommand name -> module defining ``add_arguments(parser)`` and ``run(args) -> int``.
@@ -32,15 +35,28 @@ ROS2_DIFFERENCES: list[tuple[str, str]] = [
     ("echo", "the graph's type is awaited --wait S (default 5), QoS chosen after it"),
     ("echo", "--timeout S: exit 1 if nothing came (ros2: stop after S, exit 0)"),
     ("echo", "sequences cut at --max-items N (default 16) unless -l N or -f"),
-    ("echo", "lost-message reports go to stderr"),
-    ("bag info", "adds a Compression line (MCAP chunk compression); -s mcap only"),
+    ("echo", "lost-message reports go to stderr; echo and topics refuse -s/--use-sim-time"),
+    ("bag info", "adds a Compression line after Storage id (MCAP chunk); -s mcap only"),
     ("bag info", "-v: a service split over files is one row, rows sorted by name"),
     ("record", "-s mcap only; --compression-mode file|message refused (use a zstd preset)"),
     ("record", "fastwrite keeps chunks+indexes; zstd level fixed; --max-cache-size no-op"),
-    ("record", "node recorder; ~/pause etc. are std_srvs Empty/Trigger; no snapshot mode"),
+    ("record", "node recorder; ~/pause, ~/resume, ~/is_paused are std_srvs Empty/Trigger"),
+    ("record", "~/toggle_paused extra; no ~/split_bagfile, no --snapshot-mode (refused)"),
+    ("record", "refused: --topic-types --exclude-topic-types --include-unpublished-topics"),
+    ("record", "refused: --no-discovery --ignore-leaf-topics -f/--serialization-format"),
+    ("record", "refused: --log-level --compression-queue-size --compression-threads[-priority]"),
     ("replay", "node player; control services are std_srvs/rcl_interfaces types (see docs)"),
     ("replay", "no burst/seek/stop/get_rate services (rate: parameter); -d once, not per loop"),
-    ("replay", "--services plays event topics; no --publish-service-requests, --clock-topics"),
+    ("replay", "--services plays event topics; --clock drops the bag's own /clock"),
+    ("replay", "waits --discovery-wait (3 s); skips /field, goals while a simulator runs"),
+    ("replay", "refused: --read-ahead-queue-size --storage-config-file --clock-topics[-all]"),
+    ("replay", "refused: --wait-for-all-acked --disable-loan-message --log-level"),
+    ("replay", "refused: --publish-service-requests --service-requests-source"),
+    ("replay", "keys (and record's) only if stdin and stdout are a terminal (ros2: stdin)"),
+    ("param", "NODE required; list marks (read-only); --timeout S default 5 (ros2: 1)"),
+    ("param", "set: a value of the wrong type exits 2 before anything is sent (one line)"),
+    ("param", "refused: --hide-type --param-type --param-prefixes --filter --include-hidden-nodes"),
+    ("param", "refused: -s/--use-sim-time --no-daemon --spin-time (--timeout S waits)"),
 ]
 
 
@@ -104,16 +120,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Exit status after the reader of stdout went away (``| head``): 128 + SIGPIPE, what the
+#: shell reports for a command that SIGPIPE ended.
+BROKEN_PIPE = 128 + 13
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    # Ctrl-C / SIGINT raises KeyboardInterrupt in every subcommand, even when the shell started
+    # this process with SIGINT ignored (``cmd &`` in a script): Python then installs no handler.
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        return int(args._run(args) or 0)
+        return _main(argv)
+    except BrokenPipeError:  # stdout closed by its reader: stop quietly, as `cat | head` does
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return BROKEN_PIPE
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit:  # --help (or a usage error): its text is out before the exit status
+        sys.stdout.flush()
+        raise
+    try:
+        status = int(args._run(args) or 0)
     except (UsageError, ValueError) as exc:
         print(f"{args._prog}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+    sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+    return status
 
 
 if __name__ == "__main__":

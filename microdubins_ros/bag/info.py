@@ -54,9 +54,11 @@ def human_size(size: int) -> str:
 
 
 def format_time(ns: int) -> str:
-    """Local date plus seconds.nanoseconds since the epoch."""
+    """Local date plus seconds.nanoseconds since the epoch, as rosbag2 prints it: the day
+    padded with a space (``Nov  7 2023``, strftime's ``%e``)."""
     sec, nsec = divmod(ns, NS_PER_S)
-    date = time.strftime("%b %d %Y %H:%M:%S", time.localtime(sec))
+    local = time.localtime(sec)
+    date = time.strftime(f"%b {local.tm_mday:2d} %Y %H:%M:%S", local)
     return f"{date}.{nsec:09d} ({sec}.{nsec:09d})"
 
 
@@ -105,6 +107,8 @@ def info_text(bag: BagReader, verbose: bool = False) -> str:
     lines += [" " * pad + n for n in names[1:]]
     lines.append("Bag size:".ljust(pad) + human_size(sum(f.size for f in bag.file_summaries)))
     lines.append("Storage id:".ljust(pad) + "mcap")
+    comps = sorted({c or "none" for f in bag.file_summaries for c in f.compressions}) or ["none"]
+    lines.append("Compression:".ljust(pad) + ", ".join(comps) + " (MCAP chunk)")
     distro = bag.metadata.ros_distro if bag.metadata else ""
     lines.append("ROS Distro:".ljust(pad) + (distro or "unknown"))
     duration = bag.end_ns - bag.start_ns
@@ -112,8 +116,6 @@ def info_text(bag: BagReader, verbose: bool = False) -> str:
     lines.append("Start:".ljust(pad) + format_time(bag.start_ns))
     lines.append("End:".ljust(pad) + format_time(bag.end_ns))
     lines.append("Messages:".ljust(pad) + str(sum(t.message_count for t in topics)))
-    comps = sorted({c or "none" for f in bag.file_summaries for c in f.compressions}) or ["none"]
-    lines.append("Compression:".ljust(pad) + ", ".join(comps) + " (MCAP chunk)")
     rows = [f"Topic: {t.name} | Type: {t.type} | Count: {t.message_count} | "
             f"Serialization Format: {t.serialization_format}" for t in topics]
     lines.append("Topic information:".ljust(pad) + (rows[0] if rows else ""))

@@ -6,9 +6,10 @@
                                            for a double parameter is taken as that double
 
 `set` prints "Set parameter successful" (exit 0), or "Setting parameter failed: <reason>" (exit 1):
-a read-only parameter (with why, from its descriptor), a value out of range or of the wrong
-type, or one the node's own check refuses.  Bad arguments, an unknown node or parameter: one
-line, exit 2.  Which parameters are live: docs/ros-interface.md.
+a read-only parameter (with why, from its descriptor), a value out of range, or one the node's
+own check refuses.  Bad arguments, an unknown node or parameter, or a value of the wrong type
+(checked against the declared type before anything is sent): one line, exit 2.  Which
+parameters are live: docs/ros-interface.md.
 """
 from __future__ import annotations
 

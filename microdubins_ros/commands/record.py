@@ -21,6 +21,7 @@ import yaml
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.qos_overrides import load_qos_overrides
+from microdubins_ros.bag.selection import TopicSelection
 from microdubins_ros.bag.writer import CHUNK_SIZE, check_new_bag_folder
 
 #: rosbag2_storage_mcap's presets: (chunk compression, chunk size). ``fastwrite`` (libmcap:
@@ -156,6 +157,7 @@ def _check(args: argparse.Namespace) -> tuple[str, int]:
             or args.topics_positional or args.services or args.regex):
         raise ValueError("nothing to record: give --topics, --services, -e/--regex, -a/--all, "
                          "--all-topics or --all-services")
+    TopicSelection(regex=args.regex, exclude_regex=args.exclude_regex, all=True)  # bad regex
     broad = args.all or args.all_topics or args.regex
     if args.exclude_regex and not (broad or args.all_services):
         raise ValueError("--exclude-regex needs -a/--all, --all-topics, --all-services or -e")

@@ -63,6 +63,8 @@ LIVE_NODE = "simulator"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags named as in ``ros2 bag play``."""
     parser.add_argument("bag", help="bag folder or .mcap file")
+    parser.add_argument("-s", "--storage", default="mcap", choices=["mcap"],
+                        help="storage plugin of the bag (only mcap, the default)")
     parser.add_argument("-r", "--rate", type=positive_float, default=1.0, help="playback rate (> 0)")
     parser.add_argument("-l", "--loop", action="store_true", help="play again and again")
     parser.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
