@@ -97,7 +97,7 @@ def walk_from(found: Range, omega_max: float, max_turn: float, max_pieces: int |
     ``max_pieces`` zig-zags in all, each at least ``min_piece`` s long).  A mass on the side
     walked twice zig-zags on the way out when ``outbound(k)`` says so (same length and end
     points, another path: what a distance or workspace limit may need), else on the way back."""
-    psi, mu = found.lp.psi, found.lp.mu
+    psi, mu = cluster(found.lp.psi, found.lp.mu, 2.0 * min_piece)
     keep = np.flatnonzero(mu > 1e-9 * max(1.0, float(mu.sum())))
     order = np.argsort(-mu[keep])
     if max_pieces is not None:
@@ -132,6 +132,27 @@ def walk_from(found: Range, omega_max: float, max_turn: float, max_pieces: int |
             zigzag(k, way)
     turns.append(last)
     return _segments(np.diff(turns))
+
+
+def cluster(psi: np.ndarray, mu: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mass points closer than ``within`` merged into one at their mass-weighted centre (a
+    dwell limit cannot walk the short passes between them)."""
+    if within <= 0:
+        return psi, mu
+    keep = mu > 0
+    order = np.argsort(psi[keep])
+    x, m = psi[keep][order], mu[keep][order]
+    out_x: list[float] = []
+    out_m: list[float] = []
+    for xi, mi in zip(x, m):
+        if out_x and xi - out_x[-1] < within:
+            total = out_m[-1] + mi
+            out_x[-1] = (out_x[-1] * out_m[-1] + xi * mi) / total
+            out_m[-1] = total
+        else:
+            out_x.append(float(xi))
+            out_m.append(float(mi))
+    return np.array(out_x), np.array(out_m)
 
 
 def _segments(steps: np.ndarray) -> tuple[np.ndarray, int]:
@@ -296,30 +317,33 @@ def schedules(problem: Problem, found: Range, turns: tuple[float, ...],
 
 
 def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
-             seeds: int = 3) -> tuple[Candidate | None, str]:
-    """The best schedule of 1 … 2N + 2 arcs (N targeted robots) that SLSQP finds from a few
-    random starts, both first directions, respecting every limit: for targets a few arcs
-    reach, where the LP's ranges are isolated points and its walks zig-zag needlessly."""
+             seeds: int | None = None) -> tuple[Candidate | None, str]:
+    """The best schedule of 1 … 4N arcs (N targeted robots; 2N + 2 and 4N first, as the
+    multistart NLPs do) that SLSQP finds from a few random starts, both first directions,
+    respecting every limit: for targets a few arcs reach (the LP's ranges are then isolated
+    points and its walks zig-zag needlessly) and for limits that rule out the LP's walks."""
     limits, t = problem.limits, problem.targeted
+    seeds = seeds or (8 if limits.active else 3)  # limits push optima away from the LP's walks
     upper = 4 * math.pi / float(problem.omega[t].min())
+    spread = max(2.0 * limits.min_dwell, math.pi / float(problem.omega[t].mean()))  # starts: half a turn each
     best, why = None, ""
-    for n in range(1, 2 * int(t.sum()) + 3):
-        if limits.max_segments is not None and n > limits.max_segments:
-            break
+    k = int(t.sum())
+    counts = [2 * k + 2, 4 * k, 2 * k, 2 * k + 4] + list(range(1, 2 * k))  # the usual optima first
+    for n in dict.fromkeys(c for c in counts if c >= 1 and (limits.max_segments is None or c <= limits.max_segments)):
         for first in (1, -1):
-            if time.perf_counter() > deadline:
-                return best, why
             c = TerminalConstraint(problem, n, first)
-            starts = random_seeds(n, seeds, rng, upper, lower=limits.min_dwell)
-            out = multistart(c, n, starts, upper, feasibility_tol=c.tol, lower=limits.min_dwell, polish=True)
-            if not out.success or c.residual(out.theta) > c.tol or (best is not None and out.T >= best.T):
-                continue
-            cand = Candidate(np.asarray(out.theta, dtype=float), first, float(out.T))
-            reason = limits.violation(problem, cand.schedule) if limits.active else None
-            if reason:
-                why = reason
-                continue
-            best = cand
+            for seed in random_seeds(n, seeds, rng, spread, lower=limits.min_dwell):
+                if time.perf_counter() > deadline:
+                    return best, why
+                out = multistart(c, n, [seed], upper, feasibility_tol=c.tol, lower=limits.min_dwell, polish=True)
+                if not out.success or c.residual(out.theta) > c.tol or (best is not None and out.T >= best.T):
+                    continue
+                cand = Candidate(np.asarray(out.theta, dtype=float), first, float(out.T))
+                reason = limits.violation(problem, cand.schedule) if limits.active else None
+                if reason:
+                    why = reason
+                    continue
+                best = cand
     return best, why
 
 
@@ -350,7 +374,9 @@ def plan(problem: Problem, options: Options) -> PlanResult:
         """Every walk within the span is ruled out: search up to twice as far (or the incumbent)."""
         return search.widened(min(2.0 * search.span, 1.001 * search.incumbent))
 
-    reserve = 0.1 * limit  # for polishing what the last search found, or for few-arc schedules
+    # kept for polishing what the last search found and for few-arc schedules; more under
+    # limits, which rule out the LP's walks more often than not (and which the bound ignores)
+    reserve = (0.4 if problem.limits.active else 0.1) * limit
     while left() > reserve:  # phase 1: a range good enough to build a schedule from
         share = SCHEDULE_SHARE * limit - (time.perf_counter() - t0)
         search.run(share if share > 0 else left() - reserve, until=0.01)  # past its share: until any range
