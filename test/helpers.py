@@ -86,6 +86,22 @@ def microdubins_many(*argvs: Sequence[str], timeout: float = 60.0,
     return [f.result() for f in futures]
 
 
+def microdubins_here(*args: str) -> subprocess.CompletedProcess[str]:
+    """``microdubins ARGS`` in this process, for commands that reach no ROS context (``bag
+    info``, ``--help``): no interpreter start-up; the status as ``python -m`` would exit."""
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from microdubins_ros.cli import main
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        try:
+            status = main(list(args))
+        except SystemExit as exc:      # argparse's own errors and --help
+            status = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    return subprocess.CompletedProcess(["microdubins", *args], status, out.getvalue(), err.getvalue())
+
+
 class Processes:
     """Context manager: start children, and SIGKILL any still running on exit."""
 
@@ -217,6 +233,19 @@ class PrivateNode:
         end = time.monotonic() + 0.5
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.01)
+
+    def recorder_written(self, node_name: str = "recorder") -> Callable[[], dict[str, int]]:
+        """Subscribe to ``/<node_name>/status`` (a recorder's, latched); returns a function
+        giving the messages written per topic by its latest status ({} before one came)."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        from microdubins_ros.commands.demo import recorded_counts
+        latest: list[Any] = []
+        self.node.create_subscription(DiagnosticArray, f"/{node_name}/status", latest.append,
+                                      QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                                 durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        return lambda: recorded_counts(latest[-1]) if latest else {}
 
     def close(self) -> None:
         import rclpy

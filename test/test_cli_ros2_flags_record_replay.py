@@ -22,7 +22,7 @@ from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.bag.writer import CHUNK_SIZE, BagWriter
 from microdubins_ros.cli import main as cli_main
 from microdubins_ros.commands.record import storage_options
-from helpers import PYTHON, PrivateNode, _reader, microdubins, stop, wait_until
+from helpers import PYTHON, PrivateNode, _reader, microdubins_here, stop, wait_until
 
 T0 = 1_700_000_000_000_000_000
 GAP_NS = 100_000_000
@@ -161,6 +161,7 @@ def test_record_flags_at_work(tmp_path: Path, talker: Talker, procs) -> None:
                         "--node-name", "flag_recorder"])
     err = _reader(proc)
     node = talker.node
+    written = talker.recorder_written("flag_recorder")
 
     def recorder_subscribed() -> bool:
         infos = [i for t in ("/flags/a", "/flags/srv/_service_event")
@@ -192,7 +193,9 @@ def test_record_flags_at_work(tmp_path: Path, talker: Talker, procs) -> None:
         talker.spin_until(lambda: False, 0.02)
     future = client.call_async(Trigger.Request())
     assert talker.spin_until(future.done, 10)
-    talker.spin_until(lambda: False, 0.5)
+    # stop once the recorder's status shows what the checks below need written (no fixed wait)
+    talker.spin_until(lambda: written().get("/flags/a", 0) >= 15
+                      and written().get("/flags/srv/_service_event", 0) >= 2, 30)
     node.destroy_client(client)
     rc, _, text = stop(proc, signal.SIGINT, timeout=20)
     assert rc == 0, text
@@ -311,5 +314,5 @@ def test_replay_refuses(bag: Path, capsys, argv: list[str], words: str) -> None:
 
 
 def test_help_table_has_record_and_replay_rows() -> None:
-    out = microdubins("--help").stdout
+    out = microdubins_here("--help").stdout
     assert "--compression-mode file|message refused" in out and "control services" in out

@@ -35,15 +35,25 @@ T0 = 1_700_000_000_000_000_000
 TOPIC = "/ctl/chatter"
 
 
-@pytest.fixture(scope="module")
-def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("control") / "play"
+def write_bag(folder: Path, gap_ns: int) -> Path:
     with BagWriter(folder) as w:
         tid = w.add_topic(TOPIC, "std_msgs/msg/String",
                           [QosProfile(reliability="reliable", durability="volatile")])
         for i in range(N):
-            w.write(tid, serialize_message(String(data=str(i))), T0 + i * GAP_NS, T0)
+            w.write(tid, serialize_message(String(data=str(i))), T0 + i * gap_ns, T0)
     return folder
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_bag(tmp_path_factory.mktemp("control") / "play", GAP_NS)
+
+
+@pytest.fixture(scope="module")
+def quick_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same N messages 50 ms apart: for a test that plays the rest after its key steps
+    (while paused only the keys decide what is sent, whatever the gap)."""
+    return write_bag(tmp_path_factory.mktemp("control") / "quick", GAP_NS // 4)
 
 
 class Listener(PrivateNode):
@@ -146,10 +156,11 @@ def start_on_pty(procs, slave: int, *args: str) -> subprocess.Popen[str]:
     return proc
 
 
-def test_keyboard_through_a_pty(bag: Path, listener: Listener, procs) -> None:
+def test_keyboard_through_a_pty(quick_bag: Path, listener: Listener, procs) -> None:
     master, slave = pty.openpty()
     try:
-        proc = start_on_pty(procs, slave, "replay", str(bag), "-p", "--wait-for-subscribers", TOPIC)
+        proc = start_on_pty(procs, slave, "replay", str(quick_bag), "-p", "--wait-for-subscribers",
+                            TOPIC)
         err = _reader(proc)
         log = lambda: "".join(err)   # noqa: E731
         assert wait_until(lambda: "Press SPACE" in log(), 30), log()
@@ -271,6 +282,7 @@ def test_record_space_pauses_and_resumes(tmp_path: Path, procs) -> None:
     master, slave = pty.openpty()
     try:
         pub = talker.node.create_publisher(String, "/ctl/rec", 10)
+        written = talker.recorder_written()
         bag = tmp_path / "keys"
         proc = start_on_pty(procs, slave, "record", "-o", str(bag), "--topics", "/ctl/rec",
                             "-p", "50", "--start-paused")
@@ -283,7 +295,8 @@ def test_record_space_pauses_and_resumes(tmp_path: Path, procs) -> None:
         for i in range(10):
             pub.publish(String(data=str(i)))
             talker.spin_until(lambda: False, 0.02)
-        talker.spin_until(lambda: False, 0.3)
+        # stop once the recorder's status shows the ten written (the bag below is the check)
+        talker.spin_until(lambda: written().get("/ctl/rec", 0) >= 10, 30)
         rc, _, text = stop(proc, timeout=20)
         assert rc == 0, text
         with BagReader(bag) as reader:

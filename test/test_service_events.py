@@ -26,7 +26,7 @@ from microdubins_ros.bag.info import event_info
 from microdubins_ros.bag.msgdefs import (definition_type, is_service_event_topic,
                                          message_definition)
 from microdubins_ros.bag.writer import BagWriter
-from helpers import PYTHON, PrivateNode, assert_all_same, microdubins, stop
+from helpers import PYTHON, PrivateNode, assert_all_same, microdubins_here, stop
 
 SEP = "=" * 80
 SHARE = Path(sys.prefix) / "share"
@@ -179,7 +179,7 @@ def test_event_info_is_read_from_the_cdr_prefix() -> None:
 
 
 def test_bag_info_lists_services_apart_from_topics(bag: Path) -> None:
-    r = microdubins("bag", "info", str(bag))
+    r = microdubins_here("bag", "info", str(bag))
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert "Messages:          3" in lines              # topic messages only (12 events apart)
@@ -196,7 +196,7 @@ def test_bag_info_lists_services_apart_from_topics(bag: Path) -> None:
 
 
 def test_bag_info_verbose_counts_requests_and_responses(bag: Path) -> None:
-    r = microdubins("bag", "info", "-v", str(bag))
+    r = microdubins_here("bag", "info", "-v", str(bag))
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert "Messages:          3" in lines and "Service:           2" in lines
@@ -208,10 +208,10 @@ def test_bag_info_verbose_counts_requests_and_responses(bag: Path) -> None:
 
 
 def test_bag_info_topic_names(bag: Path) -> None:
-    r = microdubins("bag", "info", "--topic-name", str(bag))
+    r = microdubins_here("bag", "info", "--topic-name", str(bag))
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines() == ["/chatter", "/robots/status"]
-    r = microdubins("bag", "info", "-t", "-v", str(bag))   # -v wins, as in ros2
+    r = microdubins_here("bag", "info", "-t", "-v", str(bag))   # -v wins, as in ros2
     assert r.returncode == 0 and "Request Count: 2" in r.stdout and "-t is ignored" in r.stderr
 
 
@@ -257,9 +257,13 @@ def test_recorder_writes_live_service_events_in_the_jazzy_layout(tmp_path: Path,
                                proc.poll() is not None, timeout=30), "recorder never subscribed"
         assert proc.poll() is None, stop(proc, 0)
         assert node.spin_until(lambda: client.service_is_ready(), timeout=30)
+        written = node.recorder_written()
         for i in range(3):
             future = client.call_async(GetParameters.Request(names=[f"p{i}"]))
             assert node.spin_until(future.done, timeout=30)
+        # stop once the recorder's status shows the six events written (an answered call does
+        # not mean the recorder has taken its events yet); the bag below tells what it wrote
+        node.spin_until(lambda: written().get(topic, 0) >= 6, 30)
         rc, _, err = stop(proc, timeout=20)
         assert rc == 0, err
     finally:
@@ -270,7 +274,7 @@ def test_recorder_writes_live_service_events_in_the_jazzy_layout(tmp_path: Path,
     assert schema.name == "rcl_interfaces/srv/GetParameters_Event"
     assert (schema.encoding, schema.data.decode()) == (
         "ros2msg", message_definition("rcl_interfaces/srv/GetParameters").text)
-    r = microdubins("bag", "info", "-v", str(bag))
+    r = microdubins_here("bag", "info", "-v", str(bag))
     assert r.returncode == 0, r.stderr
     assert ("Service information: Service: /md_srv/get | Type: rcl_interfaces/srv/GetParameters"
             " | Request Count: 3 | Response Count: 3 | Serialization Format: cdr") in r.stdout, \
