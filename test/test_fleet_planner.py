@@ -206,3 +206,20 @@ def test_targets_one_arc_away_take_one_arc_at_any_scale(scale):
     res = solve(Problem("fleet", starts, scale, qm, 1.0, end[:, :2]), time_limit=2.0)
     assert res.success and abs(res.T - 1.0) <= 1e-9, res.message
     assert res.residual <= 1e-9 * scale and res.lower_bound <= res.T
+
+
+def test_more_constraints_than_durations_never_reach_slsqp():
+    """scipy 1.17's SLSQP corrupts its heap (the process aborts: "double free") when there are
+    more equality constraints than variables; solve_sqp answers those by least squares."""
+    import subprocess
+    import sys
+    code = ("import numpy as np\n"
+            "from microdubins_ros.core.time_scaling import solve_sqp\n"
+            "rng = np.random.default_rng(0)\n"
+            "for k in range(300):\n"
+            "    n = int(rng.integers(1, 4)); A = rng.normal(size=(20, n)); b = A @ rng.uniform(0, 1, n)\n"
+            "    x, nit, msg = solve_sqp(lambda x: (A @ x - b, A), n, rng.uniform(0, 1, n), 10.0)\n"
+            "    assert np.max(np.abs(A @ x - b)) < 1e-9, (k, msg)\n"
+            "print('survived')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "survived" in out.stdout, out.stderr[-500:]
