@@ -318,7 +318,7 @@ def _lead(lv: Live) -> None:
         with lv.setting("planner", command_lead_time=lead):
             got = lv.plan()
             ahead = float(got["t_start"]) - float(got["goal_id"])
-            assert lead <= ahead < lead + 1.0, (lead, got)
+            assert lead - 1e-9 <= ahead < lead + 1.0, (lead, got)  # stamps printed as decimal seconds
 
 
 def replans(lv: Live, **planner: Any) -> int:
