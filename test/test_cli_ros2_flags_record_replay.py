@@ -6,7 +6,6 @@ event topics, replay filters, remaps and stops at --playback-duration / --playba
 from __future__ import annotations
 
 import signal
-import time
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +21,7 @@ from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.bag.writer import CHUNK_SIZE, BagWriter
 from microdubins_ros.cli import main as cli_main
 from microdubins_ros.commands.record import storage_options
-from helpers import PYTHON, PrivateNode, _reader, microdubins_here, stop, wait_until
+from helpers import PYTHON, PrivateNode, _reader, microdubins_here, stop
 
 T0 = 1_700_000_000_000_000_000
 GAP_NS = 100_000_000

@@ -22,9 +22,9 @@ import math
 import pathlib
 import re
 import threading
-import time
 from typing import Any, Callable
 
+import helpers
 import pytest
 import yaml
 
@@ -206,13 +206,8 @@ def test_cell_formats():
 
 # -- topics and services: tables against the running nodes ---------------------------------------
 def wait_until(condition: Callable[[], Any], timeout: float = GRAPH_TIMEOUT) -> Any:
-    """Poll ``condition`` until it is truthy or the deadline passes; its last value."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = condition()
-        if value or time.monotonic() >= deadline:
-            return value
-        time.sleep(0.05)
+    """``helpers.wait_until`` with this module's deadline."""
+    return helpers.wait_until(condition, timeout)
 
 
 @pytest.fixture(scope="module")

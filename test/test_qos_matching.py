@@ -15,9 +15,9 @@ import dataclasses
 import importlib
 import io
 import threading
-import time
-from typing import Any
+from typing import Any, Callable
 
+import helpers
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSPolicyKind, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -98,13 +98,9 @@ class Probe:
             return self.got[key]
 
 
-def wait_until(condition, timeout: float = TIMEOUT):
-    deadline = time.monotonic() + timeout
-    while True:
-        value = condition()
-        if value or time.monotonic() >= deadline:
-            return value
-        time.sleep(0.05)
+def wait_until(condition: Callable[[], Any], timeout: float = TIMEOUT) -> Any:
+    """``helpers.wait_until`` with this module's deadline."""
+    return helpers.wait_until(condition, timeout)
 
 
 @pytest.fixture(scope="module")

@@ -108,7 +108,7 @@ def published(listener: Listener) -> int:
 
 def test_services_pause_step_rate_resume(bag: Path, listener: Listener, procs) -> None:
     proc = procs.replay(str(bag), "-p", "--wait-for-subscribers", TOPIC)
-    err = _reader(proc)
+    _reader(proc)  # drains stderr
     assert published(listener) == 0
     for k in range(2):                                  # paused: one message per play_next
         answer = listener.call(Trigger, "play_next")
