@@ -27,7 +27,6 @@ class ServiceCounts:
 
     requests: int = 0
     responses: int = 0
-    undecodable: int = 0
 
 
 def event_info(data: bytes) -> tuple[int, bytes, int] | None:
@@ -85,7 +84,6 @@ def service_counts(bag: BagReader) -> dict[str, ServiceCounts]:
         for message in bag.messages(events):
             info = event_info(message.data)
             if info is None:
-                counts[message.topic].undecodable += 1
                 continue
             kind, gid, sequence = info
             if kind in (REQUEST_SENT, REQUEST_RECEIVED):

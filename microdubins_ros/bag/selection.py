@@ -9,14 +9,12 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 from microdubins_ros.bag.errors import BagError
+from microdubins_ros.bag.msgdefs import SERVICE_EVENT_SUFFIX
 
 
 def is_hidden(topic: str) -> bool:
     """A topic is hidden when any of its name tokens starts with an underscore."""
     return any(token.startswith("_") for token in topic.split("/") if token)
-
-
-SERVICE_EVENT_SUFFIX = "/_service_event"
 
 
 def service_event_topic(service: str) -> str:

@@ -420,13 +420,14 @@ def run(args: argparse.Namespace) -> int:
                 except AttributeError as exc:
                     raise UsageError(f"invalid --field {args.field!r}: {exc}") from None
         profile = choose_qos(args, node.get_publishers_info_by_topic(topic))
-        got: list[Any] = []
+        got = False  # whether anything was printed (the messages are not kept)
 
         def on_msg(msg: Any, info: dict) -> None:
+            nonlocal got
             sub = select(msg, path)
             if not passes(code, sub):
                 return
-            got.append(msg)
+            got = True
             sys.stdout.write(render(sub, args, info if args.include_message_info else None))
             sys.stdout.flush()
 

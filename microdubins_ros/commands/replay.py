@@ -201,8 +201,7 @@ def _topics_to_play(bag: BagReader, args: argparse.Namespace) -> list[str]:
                                include_hidden=True, services=args.services,
                                all_services=not filtered,
                                exclude_services=args.exclude_services)
-    names = [t for t in (names if args.topics is not None else bag.topics)
-             if selection.wants(_absolute(t))]
+    names = [t for t in names if selection.wants(_absolute(t))]
     if args.clock is not None:
         names = [t for t in names if _absolute(t) != CLOCK_TOPIC]
     return names

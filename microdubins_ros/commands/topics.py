@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..bag.selection import is_hidden
 from .tool_args import positive_float, ros_env
 
 
@@ -22,11 +23,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-daemon", action="store_true",
                         help="accepted for ros2's sake: there is no daemon, discovery is direct")
     parser.add_argument("--no-types", action="store_true", help=argparse.SUPPRESS)  # old default
-
-
-def is_hidden(name: str) -> bool:
-    """ros2's rule: any token of the name starts with an underscore."""
-    return any(token.startswith("_") for token in name.split("/"))
 
 
 def verbose_text(rows: list[tuple[str, list[str], int, int]], publishers: bool) -> str:

@@ -67,20 +67,6 @@ class SqpOutcome:
     starts: int
 
 
-def least_squares_steps(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], x: np.ndarray,
-                        lower: float, upper: float, steps: int = 50) -> np.ndarray:
-    """Gauss–Newton on an over-determined constraint(θ) = 0 within the bounds: the durations are
-    then isolated points (nothing to minimise), and scipy 1.17's SLSQP corrupts its heap when
-    there are more equality constraints than variables (seen as "double free" aborts)."""
-    for _ in range(steps):
-        r, jac = constraint(x)
-        if not np.all(np.isfinite(r)) or np.max(np.abs(r)) <= 1e-15:
-            break
-        dx = np.linalg.lstsq(jac, -r, rcond=None)[0]
-        x = np.clip(x + dx, lower, upper)
-    return x
-
-
 def solve_sqp(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], n: int,
               x0: np.ndarray, upper: float, tol: float = 1e-10,
               maxiter: int = 200, lower: float = 0.0) -> tuple[np.ndarray, int, str]:
@@ -97,7 +83,9 @@ def solve_sqp(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
         return cache["val"], cache["jac"]
 
     if value_jac(np.clip(x0, lower, upper))[0].size > n:
-        return least_squares_steps(value_jac, np.clip(x0, lower, upper), lower, upper), 0, \
+        # the durations are then isolated points (nothing to minimise), and scipy 1.17's SLSQP
+        # corrupts its heap with more equality constraints than variables ("double free" aborts)
+        return newton_polish(value_jac, np.clip(x0, lower, upper), lower, upper, steps=50), 0, \
             "more constraints than durations: Gauss-Newton least squares (no SLSQP)"
     ones = np.ones(n)
     with warnings.catch_warnings():

@@ -77,11 +77,6 @@ def declare_parameters(node: Node, cls: type[T]) -> T:
     return cls(**values)
 
 
-def live_names(cls: type) -> list[str]:
-    """The names of the live parameters of the dataclass ``cls``."""
-    return [f.name for f in dataclasses.fields(cls) if not f.metadata["read_only"]]
-
-
 def _plain(value: Any) -> Any:
     """A parameter value as the dataclass holds it (arrays as lists)."""
     return list(value) if not isinstance(value, (str, bytes, bool, int, float)) else value

@@ -139,10 +139,10 @@ class _TopicSink:
 
     def __call__(self, data: bytes, info: dict[str, Any]) -> None:
         if self.recorder.paused:        # ~/pause: what arrives is not written (rosbag2 too)
-            self._drain_discard()
+            self._drain_rest(keep=False)
         elif self.recorder.use_sim_time:
             self.recorder.on_message(self.counter, data, info)
-            self._drain_slow()
+            self._drain_rest(keep=True)
         else:
             self._drain_fast(data, info)
 
@@ -181,19 +181,8 @@ class _TopicSink:
         finally:
             counter.received += taken
 
-    def _drain_discard(self) -> None:
-        sub = self.subscription
-        if sub is None:
-            return
-        try:
-            with sub.handle:
-                for _ in range(DRAIN_MAX - 1):
-                    if sub.handle.take_message(sub.msg_type, True) is None:
-                        return
-        except InvalidHandle:
-            return
-
-    def _drain_slow(self) -> None:
+    def _drain_rest(self, keep: bool) -> None:
+        """Take what else is queued now: written if ``keep`` (sim time), else dropped (paused)."""
         sub = self.subscription
         if sub is None:
             return
@@ -203,7 +192,8 @@ class _TopicSink:
                     got = sub.handle.take_message(sub.msg_type, True)
                     if got is None:
                         return
-                    self.recorder.on_message(self.counter, got[0], got[1])
+                    if keep:
+                        self.recorder.on_message(self.counter, got[0], got[1])
         except InvalidHandle:
             return
 

@@ -310,9 +310,13 @@ def cell_bound(grid: GridLP | ScipyGridLP, a1: float, a2: float, b1: float, b2: 
         support = lp.psi[lp.mu > 1e-9]
         if support.size:  # the range a walk through the LP's masses would have
             hint = (min(a2, float(support.min())), max(b1, float(support.max())))
-        if length + certify(robots, lam, rhs, a1, b2) < enough:
+        bound = certify(robots, lam, rhs, a1, b2)
+        if length + bound < enough:
             lam = dual_lp(grid, a1, b2, rhs, lp)
-    return Cell(length + certify(robots, lam, rhs, a1, b2), a1, a2, b1, b2, a_first, lam, hint)
+            bound = certify(robots, lam, rhs, a1, b2)
+    else:
+        bound = certify(robots, lam, rhs, a1, b2)
+    return Cell(length + bound, a1, a2, b1, b2, a_first, lam, hint)
 
 
 def _split(cell: Cell) -> list[tuple[float, float, float, float]]:

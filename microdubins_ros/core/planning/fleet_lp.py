@@ -157,17 +157,7 @@ def cluster(psi: np.ndarray, mu: np.ndarray, within: float) -> tuple[np.ndarray,
 
 def _segments(steps: np.ndarray) -> tuple[np.ndarray, int]:
     """(θ, first sign): ψ steps merged into alternating-direction segments."""
-    signs: list[float] = []
-    theta: list[float] = []
-    for d, t in zip(np.sign(steps), np.abs(steps)):
-        if d == 0:
-            continue
-        if signs and d == signs[-1]:
-            theta[-1] += t  # same direction: one longer arc
-            continue
-        signs.append(d)
-        theta.append(t)
-    return np.array(theta), int(signs[0]) if signs else 1
+    return Schedule(np.abs(steps), np.sign(steps)).compressed().to_theta()
 
 
 def drop_short(theta: np.ndarray, first: int, min_dwell: float) -> tuple[np.ndarray, int]:
@@ -307,7 +297,7 @@ def schedules(problem: Problem, found: Range, turns: tuple[float, ...],
             cand = polish(problem, theta0, first, limits.min_dwell)
             if cand is None or (best is not None and cand.T >= best.T):
                 continue
-            reason = problem.limits.violation(problem, cand.schedule) if limits.active else None
+            reason = limits.violation(problem, cand.schedule)
             if reason:
                 why = reason
                 continue
@@ -339,7 +329,7 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
                 if not out.success or c.residual(out.theta) > c.tol or (best is not None and out.T >= best.T):
                     continue
                 cand = Candidate(np.asarray(out.theta, dtype=float), first, float(out.T))
-                reason = limits.violation(problem, cand.schedule) if limits.active else None
+                reason = limits.violation(problem, cand.schedule)
                 if reason:
                     why = reason
                     continue

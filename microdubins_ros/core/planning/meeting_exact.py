@@ -78,8 +78,8 @@ def meeting_limits(problem: Problem) -> str | None:
     start = problem.limits.start_violation(problem)
     if start is not None:
         return str(start)
-    if point_exact.dwell_too_long(problem):
-        return point_exact.dwell_too_long(problem)
+    if why := point_exact.dwell_too_long(problem):
+        return why
     if problem.limits.min_distance > 0:
         return (f"min_distance = {problem.limits.min_distance:g} m cannot hold: a rendezvous ends with the "
                 "robots at one point")
