@@ -1,0 +1,446 @@
+"""Field driver node: applies /field commands at their stamps and writes each to a coil
+amplifier's serial port as one text line.
+
+A lifecycle node (``rclpy.lifecycle.Node``): *configure* opens the port, *activate* starts
+applying commands, *deactivate*, *cleanup* and *shutdown* write field 0; with ``autostart``
+(the default, Nav2's convention) it configures and activates itself once it spins.  Commands
+follow the simulator's rule exactly (``core/field_queue.py``: a stamp at or before now takes
+effect on receipt, a future one supersedes every pending command stamped at or after it).
+
+Timing: a dedicated writer thread sleeps until each command's stamp on the node's ROS clock
+(system time, or sim time from /clock with ``use_sim_time``: then it wakes at every /clock
+message and writes once the clock has passed the stamp).  Each line written is echoed on
+/field/applied, stamped with the instant it was written.
+
+Safety: field 0 is written on deactivate, cleanup, shutdown (SIGINT/SIGTERM end the process
+through shutdown), when a /field publisher's liveliness is lost (the planner died: nobody is in
+charge of the field), and on a serial fault (a write error or a missing acknowledgement), after
+which the node goes through ErrorProcessing to *unconfigured* (port closed) and says so.
+Topics, parameters and stop paths: docs/ros-interface.md ("Field driver").
+"""
+from __future__ import annotations
+
+import codecs
+import math
+import re
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import serial
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType, JumpThreshold
+from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.lifecycle import Node as LifecycleNode
+from rclpy.lifecycle import State, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import MagneticField
+
+from ..core.field_queue import FieldQueue
+from ..core.units import NS_PER_S
+from . import qos
+from .messages import field_command, stamp_ns
+from .parameters import declare_parameters, param, watch_parameters
+from .runner import run_node
+
+LINE_FORMAT = "BZ {bz:.6e}\n"
+STATUS_NAME = "microdubins/field_driver"
+SUCCESS, FAILURE, ERROR = (TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE,
+                           TransitionCallbackReturn.ERROR)
+#: The writer thread's longest wait on sim time between two /clock messages (it is woken by each).
+SIM_POLL_S = 0.1
+
+
+@dataclass(frozen=True)
+class FieldDriverParameters:
+    """The driver's parameters: ``max_field`` is live, the rest are read at start-up."""
+
+    port: str = param("", "Serial device of the coil amplifier, e.g. /dev/ttyACM0 (required).")
+    baud: int = param(115200, "Baud rate of the serial port.", lo=50, hi=4_000_000)
+    line_format: str = param(LINE_FORMAT, "Line written per command: a Python format string with {bz} [T] "
+                                          "and {current} [A]; backslash escapes (\\n, \\r) are understood.")
+    amps_per_tesla: float = param(1.0, "Coil constant: {current} = Bz × this [A/T].", lo=-1e9, hi=1e9)
+    max_field: float = param(0.05, "Field commands with |Bz| above this [T] (or non-finite) are refused "
+                                   "and reported; nothing is written.", lo=0.0, hi=1e6, live=True)
+    ack_pattern: str = param("", "Acknowledgement the device sends after each line: a regular expression "
+                                 "searched in each line it sends back (text that is not a valid expression "
+                                 "is matched literally); empty = none expected.")
+    ack_timeout: float = param(0.1, "Seconds to wait for the acknowledgement; a missing one is a serial fault.",
+                               lo=0.001, hi=60.0)
+    write_timeout: float = param(0.5, "Seconds a line may take to be accepted by the port; longer is a "
+                                      "serial fault.", lo=0.001, hi=60.0)
+    autostart: bool = param(True, "Configure and activate at start-up (Nav2's convention); false: wait for "
+                                  "~/change_state.")
+
+    def template(self) -> str:
+        """``line_format`` with backslash escapes decoded, checked (ValueError naming it)."""
+        text = codecs.decode(self.line_format, "unicode_escape") if "\\" in self.line_format else self.line_format
+        try:
+            text.format(bz=0.0, current=0.0)
+        except (KeyError, IndexError, ValueError) as exc:
+            raise ValueError(f"parameter line_format {self.line_format!r}: not a format of {{bz}} and "
+                             f"{{current}}: {exc}") from None
+        return text
+
+    def ack(self) -> re.Pattern[str] | None:
+        """The acknowledgement matcher (None: no acknowledgement)."""
+        if not self.ack_pattern:
+            return None
+        try:
+            return re.compile(self.ack_pattern)
+        except re.error:
+            return re.compile(re.escape(self.ack_pattern))
+
+
+class DeviceFault(Exception):
+    """The serial port failed: a write error, a write timeout or a missing acknowledgement."""
+
+
+class SerialDevice:
+    """The amplifier's port: writes a line, then waits for the acknowledgement if one is configured."""
+
+    def __init__(self, p: FieldDriverParameters) -> None:
+        self.ack, self.ack_timeout, self.port = p.ack(), p.ack_timeout, p.port
+        try:
+            self.serial = serial.Serial(p.port, p.baud, timeout=0, write_timeout=p.write_timeout, exclusive=True)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise DeviceFault(f"cannot open {p.port!r}: {exc}") from None
+
+    def send(self, line: bytes, now_ns: Callable[[], int]) -> int:
+        """Write ``line``; the ROS-clock instant [ns] the write returned (DeviceFault on failure)."""
+        try:
+            if self.ack is not None:
+                self.serial.reset_input_buffer()  # an acknowledgement counts only after its line
+            self.serial.write(line)
+            t = now_ns()
+            if self.ack is not None:
+                self._await_ack(line)
+            return t
+        except (serial.SerialException, OSError) as exc:  # SerialTimeoutException is one
+            raise DeviceFault(f"writing {line!r}: {exc or type(exc).__name__}") from None
+
+    def _await_ack(self, line: bytes) -> None:
+        deadline = time.monotonic() + self.ack_timeout
+        pending = b""
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                raise DeviceFault(f"no acknowledgement matching {self.ack.pattern!r} within "
+                                  f"{self.ack_timeout:g} s of {line!r}")
+            self.serial.timeout = remaining
+            pending += self.serial.read_until(b"\n")
+            *lines, pending = pending.split(b"\n")
+            if any(self.ack.search(x.decode("utf-8", "replace").strip("\r")) for x in lines):
+                return
+
+    def close(self) -> None:
+        try:
+            self.serial.close()
+        except (serial.SerialException, OSError):
+            pass
+
+
+class FieldDriver(LifecycleNode):
+    """Applies /field at the stamped instants through a serial amplifier; echoes /field/applied."""
+
+    def __init__(self) -> None:
+        super().__init__("field_driver")
+        self.params = p = declare_parameters(self, FieldDriverParameters)
+        if not p.port:
+            raise ValueError("parameter port is not set: give the amplifier's serial device "
+                             "(-p port:=/dev/ttyACM0)")
+        self.template = p.template()
+        if p.ack_pattern and p.ack().pattern != p.ack_pattern:
+            self.get_logger().info(f"ack_pattern {p.ack_pattern!r} is not a regular expression: matched literally")
+        self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.device: SerialDevice | None = None
+        self.field_sub: Any = None
+        self.error = ""                  # the serial fault being handled ('' = none)
+        self.bz: float | None = None     # last value written (None: unknown, e.g. before the first line)
+        self.frame_id = "map"
+        self.counts = {"lines": 0, "refused": 0, "skipped": 0, "ignored": 0}
+        self.last_refused = ""
+        # the writer thread's state, under `cond`; `io` keeps one line on the wire at a time
+        self.cond = threading.Condition()
+        self.io = threading.Lock()
+        self.queue = FieldQueue()
+        self.immediate: float | None = None   # a command that took effect on receipt, not yet written
+        self.active = False
+        self.stopping = False
+        self.epoch = 0                        # bumped by every stop: a command taken before is stale
+
+        self.applied_pub = self.create_publisher(MagneticField, "/field/applied", qos.EVENTS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.status_pub = self.create_publisher(DiagnosticArray, "~/status", QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0, self._publish_status, clock=steady)
+        self.fault_guard = self.create_guard_condition(self._on_fault)
+        self.jump = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None), post_callback=self._on_clock)
+        watch_parameters(self, lambda: self.params, lambda new, changed: None, self._apply_parameters)
+        self.writer = threading.Thread(target=self._write_loop, name="field-writer", daemon=True)
+        self.writer.start()
+        if p.autostart:  # once spinning (after the runner's start-up wait), like a lifecycle manager
+            self.autostart_timer = self.create_timer(0.0, self._autostart, clock=steady)
+        self._publish_status()
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        """Open the port and subscribe to /field (commands count only once active)."""
+        try:
+            self.device = SerialDevice(self.params)
+        except DeviceFault as exc:
+            self.get_logger().error(f"configure failed: {exc}; still unconfigured")
+            self.error = str(exc)
+            self._publish_status()
+            return FAILURE
+        self.error, self.bz = "", None
+        self.field_sub = self.create_subscription(
+            MagneticField, "/field", self._on_field, qos.FIELD_APPLIER,
+            event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness))
+        self.get_logger().info(f"configured: {self.params.port} at {self.params.baud} baud")
+        self._publish_status()
+        return SUCCESS
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        with self.cond:
+            self.epoch += 1
+            self.queue.clear()
+            self.immediate = None
+            self.active = True
+            self.cond.notify()
+        self.get_logger().info("active: applying /field commands at their stamps")
+        self._publish_status()
+        return SUCCESS
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        """Stop applying and write field 0; ERROR (to ErrorProcessing) after a serial fault."""
+        if self.error:  # a fault: field 0 was already tried; close the port in on_error
+            self._halt()
+            return ERROR
+        ok = self._stop("deactivated")
+        self._publish_status()
+        return SUCCESS if ok else ERROR
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        ok = self._stop("cleaned up")
+        self._close()
+        self._publish_status()
+        return SUCCESS if ok else ERROR
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        if self.device is not None:
+            self._stop("shutting down")
+        self._close()
+        self._publish_status()
+        return SUCCESS
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        """ErrorProcessing: close the port; the node is unconfigured (configure to try again)."""
+        self._halt()
+        self._close()
+        self.get_logger().error(f"ErrorProcessing after {self.error or 'a failed transition'}: port closed, "
+                                "node unconfigured (configure and activate it to resume)")
+        self._publish_status()
+        return SUCCESS
+
+    def _autostart(self) -> None:
+        self.destroy_timer(self.autostart_timer)
+        if self.trigger_configure() == SUCCESS:
+            self.trigger_activate()
+
+    def state_label(self) -> str:
+        """The lifecycle state: unconfigured, inactive, active or finalized."""
+        return str(self._state_machine.current_state[1])
+
+    def close(self) -> None:
+        """Shut down (field 0, port closed) whatever the state; the runner calls it on SIGINT/SIGTERM."""
+        if self.state_label() in ("unconfigured", "inactive", "active"):
+            self.trigger_shutdown()
+        with self.cond:
+            self.stopping = True
+            self.cond.notify()
+        self.writer.join(timeout=2.0)
+
+    # -- commands ----------------------------------------------------------------------------
+    def _on_field(self, msg: MagneticField) -> None:
+        if not self.active:
+            self.counts["ignored"] += 1
+            return
+        bz = float(msg.magnetic_field.z)
+        if not math.isfinite(bz) or abs(bz) > self.params.max_field:
+            self.counts["refused"] += 1
+            self.last_refused = f"|Bz| = {abs(bz):.3g} T is above max_field = {self.params.max_field:g} T"
+            self.get_logger().warn(f"refused field command: {self.last_refused} (nothing written)")
+            self._publish_status()
+            return
+        stamp, now = stamp_ns(msg.header.stamp), self.now_ns()
+        if stamp < 0:
+            self.get_logger().warn(f"field command with a negative stamp ({stamp / NS_PER_S:.9f} s): applied now")
+        elif 0 < stamp < now:
+            self.get_logger().warn(f"field command {(now - stamp) * 1e-6:.3f} ms late: applied now "
+                                   "(raise the planner's command_lead_time)")
+        self.frame_id = msg.header.frame_id or self.frame_id
+        with self.cond:
+            if self.queue.push(stamp, bz, now):
+                self.immediate = bz
+            self.cond.notify()
+
+    def _on_liveliness(self, info: Any) -> None:
+        """A /field publisher went away (died or left): nobody is in charge, so the field goes off."""
+        if info.alive_count_change >= 0 and info.not_alive_count_change <= 0:
+            return
+        with self.cond:
+            on = self.active and (len(self.queue) > 0 or self.immediate is not None or self.bz != 0.0)
+        if on:
+            self.get_logger().warn("a /field publisher went away (liveliness lost): pending commands dropped, "
+                                   "field off")
+            self._stop("liveliness lost", keep_active=True)
+
+    def _on_clock(self, jump: Any) -> None:
+        """Sim time moved: the writer re-checks what is due."""
+        with self.cond:
+            self.cond.notify()
+
+    def now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    # -- the writer thread -------------------------------------------------------------------
+    def _write_loop(self) -> None:
+        """Sleep until the first pending stamp on the ROS clock, write it, repeat."""
+        while True:
+            with self.cond:
+                taken = self._next_due()
+                if taken is None:
+                    return
+            self._write(*taken)
+
+    def _next_due(self) -> tuple[float, int] | None:
+        """(Bz, epoch) of the command due now, waiting for it (under ``cond``); None to stop."""
+        while not self.stopping:
+            if not self.active or (self.immediate is None and not self.queue):
+                self.cond.wait()
+                continue
+            if self.immediate is not None:
+                bz, self.immediate = self.immediate, None
+                return bz, self.epoch
+            now = self.now_ns()
+            wait_ns = self.queue.stamps[0] - now
+            if wait_ns <= 0:
+                due = self.queue.pop_due(now)
+                self.counts["skipped"] += len(due) - 1  # superseded by a later one already due
+                return due[-1][1], self.epoch
+            # system time: sleep to the stamp; sim time: until the next /clock (it wakes us)
+            self.cond.wait(min(wait_ns / NS_PER_S, SIM_POLL_S) if self.sim_time else wait_ns / NS_PER_S)
+        return None
+
+    def _write(self, bz: float, epoch: int) -> bool:
+        """Write one line unless a stop came in between; a failure is a serial fault."""
+        with self.io:
+            with self.cond:
+                if epoch != self.epoch or self.device is None:
+                    return False
+            try:
+                self._send(bz)
+                return True
+            except DeviceFault as exc:
+                fault = str(exc)
+        self._fault(fault)
+        return False
+
+    def _send(self, bz: float) -> None:
+        """Format, write (under ``io``) and echo one line on /field/applied."""
+        line = self.template.format(bz=bz, current=bz * self.params.amps_per_tesla).encode()
+        t = self.device.send(line, self.now_ns)
+        self.bz = bz
+        self.counts["lines"] += 1
+        self.applied_pub.publish(field_command(t, bz, self.frame_id))
+
+    # -- stopping ----------------------------------------------------------------------------
+    def _halt(self, keep_active: bool = False) -> None:
+        """Drop everything pending and stop the writer from writing what it has taken."""
+        with self.cond:
+            self.epoch += 1
+            self.queue.clear()
+            self.immediate = None
+            self.active = self.active and keep_active
+            self.cond.notify()
+
+    def _stop(self, why: str, keep_active: bool = False) -> bool:
+        """Halt and write field 0; False (and a serial fault) if that failed."""
+        self._halt(keep_active)
+        with self.io:
+            if self.device is None:
+                return True
+            try:
+                self._send(0.0)
+                self.get_logger().info(f"field 0 written ({why})")
+                return True
+            except DeviceFault as exc:
+                fault = str(exc)
+        self._fault(fault, zero_tried=True)
+        return False
+
+    def _fault(self, what: str, zero_tried: bool = False) -> None:
+        """A serial fault (any thread): halt, try field 0, report, and leave for ErrorProcessing."""
+        self._halt()
+        zero = "field 0 could not be written (the port failed)"
+        if not zero_tried:
+            with self.io:
+                try:
+                    if self.device is not None:
+                        self._send(0.0)
+                        zero = "field 0 written"
+                except DeviceFault as exc:
+                    zero = f"field 0 could not be written ({exc})"
+        self.error = what
+        self.get_logger().error(f"serial fault on {self.params.port}: {what}; {zero}; stopped commanding, "
+                                "deactivating through ErrorProcessing")
+        self._publish_status()
+        self.fault_guard.trigger()
+
+    def _on_fault(self) -> None:
+        """Executor thread: take an active node through deactivate -> ErrorProcessing -> unconfigured."""
+        if self.error and self.state_label() == "active":
+            self.trigger_deactivate()
+
+    def _close(self) -> None:
+        with self.io:
+            if self.device is not None:
+                self.device.close()
+                self.device = None
+        if self.field_sub is not None:
+            self.destroy_subscription(self.field_sub)
+            self.field_sub = None
+
+    def _apply_parameters(self, new: FieldDriverParameters, changed: set[str]) -> None:
+        self.params = new
+
+    # -- status ------------------------------------------------------------------------------
+    def _publish_status(self) -> None:
+        """/diagnostics and latched ~/status: state, port, last Bz written, counts, last error."""
+        state = self.state_label()
+        level = (DiagnosticStatus.ERROR if self.error else
+                 DiagnosticStatus.WARN if state != "active" or self.counts["refused"] else DiagnosticStatus.OK)
+        values = {"state": state, "port": self.params.port,
+                  "bz": "unknown" if self.bz is None else repr(self.bz), **self.counts,
+                  "last_refused": self.last_refused, "error": self.error}
+        st = DiagnosticStatus(name=STATUS_NAME, hardware_id=self.params.port, level=level,
+                              message=state + (f": {self.error}" if self.error else ""),
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+        self.status_pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the field driver until Ctrl-C or SIGTERM (field 0 written on the way out)."""
+    return run_node(FieldDriver, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
