@@ -35,6 +35,7 @@ setup(
         "mcap-ros2-support>=0.5",
         "zstandard>=0.21",
         "lz4>=4",
+        "pyserial>=3.4",  # the field driver's serial port (nodes/field_driver.py)
     ],
     extras_require={
         # ROS 2 Jazzy from PyPI wheels; a sourced ROS 2 install provides these instead.
@@ -55,6 +56,7 @@ setup(
             "simulator_node = microdubins_ros.nodes.simulator:main",
             "planner_node = microdubins_ros.nodes.planner:main",
             "recorder_node = microdubins_ros.nodes.recorder:main",
+            "field_driver_node = microdubins_ros.nodes.field_driver:main",
         ],
     },
 )

@@ -24,7 +24,8 @@ DEPEND_TAGS = ("depend", "build_depend", "buildtool_depend", "build_export_depen
 MODULE_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
                "pyyaml": "python3-yaml", "matplotlib": "python3-matplotlib",
                "mcap_ros2": "mcap-ros2-support", "mcap-ros2-support": "mcap-ros2-support",
-               "pytest": "python3-pytest", "rosbags": "python3-rosbags-pip"}
+               "pytest": "python3-pytest", "rosbags": "python3-rosbags-pip",
+               "serial": "python3-serial", "pyserial": "python3-serial"}
 
 
 def keys() -> dict[str, tuple[str, str]]:
