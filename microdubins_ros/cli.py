@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "bag": "microdubins_ros.commands.bag",
     "plot": "microdubins_ros.commands.plot",
     "param": "microdubins_ros.commands.param",
+    "view": "microdubins_ros.commands.view",
 }
 
 
