@@ -1,0 +1,109 @@
+"""Serve the running stack to Foxglove or Lichtblick (Foxglove WebSocket); Ctrl-C stops it.
+
+Open connection → Foxglove WebSocket → ws://localhost:8765.  Every topic of the stack is
+forwarded as raw CDR with its ros2msg schema (new topics are advertised as they appear), a
+scene is drawn on /scene (foxglove.SceneUpdate: robots, turning circles, trails, goals, planned
+paths, the field), and goals published from the app's 3D panel on /goal_pose (or Foxglove's
+default /move_base_simple/goal) and /clicked_point go to the planner.  Binds 127.0.0.1 unless
+--host says otherwise.  Needs the foxglove extra: pip install microdubins_ros[foxglove].
+"""
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import sys
+import threading
+from typing import Any
+
+from .tool_args import UsageError, ros_env
+
+DEFAULT_PORT = 8765
+DEFAULT_HOST = "127.0.0.1"
+MISSING_EXTRA = "install the foxglove extra: pip install microdubins_ros[foxglove]"
+
+
+def port_number(text: str) -> int:
+    """argparse type of --port: 0 (any free port) to 65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise UsageError(f"not a port number: {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise UsageError(f"must be from 0 to 65535: {text!r}")
+    return value
+
+
+def host_address(text: str) -> str:
+    """argparse type of --host: an IP address or 'localhost' (no name is looked up)."""
+    if text == "localhost":
+        return text
+    try:
+        return str(ipaddress.ip_address(text))
+    except ValueError:
+        raise UsageError(f"not an IP address: {text!r} (e.g. 127.0.0.1, or 0.0.0.0 for every interface)") from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--port", type=port_number, default=DEFAULT_PORT,
+                        help=f"TCP port to listen on (default {DEFAULT_PORT}; 0 = any free port)")
+    parser.add_argument("--host", type=host_address, default=DEFAULT_HOST,
+                        help=f"address to bind (default {DEFAULT_HOST}: this machine only); another "
+                             "address lets other machines connect (a warning is printed)")
+
+
+def is_loopback(host: str) -> bool:
+    """True for 'localhost' and loopback addresses."""
+    return host == "localhost" or ipaddress.ip_address(host).is_loopback
+
+
+def url(host: str, port: int) -> str:
+    """The address to open in the app (localhost for a loopback bind)."""
+    shown = "localhost" if is_loopback(host) else (f"[{host}]" if ":" in host else host)
+    return f"ws://{shown}:{port}"
+
+
+def start(host: str, port: int, out: Any = None) -> Any:
+    """A started ``view.server.ViewServer``; ValueError (exit 2) without the foxglove extra,
+    RuntimeError when the port cannot be bound.  A non-loopback ``host`` prints a warning."""
+    try:
+        import foxglove  # noqa: F401
+    except ImportError:
+        raise ValueError(MISSING_EXTRA) from None
+    ros_env()
+    from ..view.server import ViewServer
+    if not is_loopback(host):
+        print(f"microdubins view: warning: listening on {host}: anyone who reaches this machine can "
+              "watch the stack and send goals", file=sys.stderr)
+    try:
+        return ViewServer(host, port, out)
+    except (OSError, RuntimeError) as exc:
+        raise RuntimeError(f"cannot listen on {host}:{port}: {exc}") from None
+    except Exception as exc:   # foxglove-sdk reports a busy port as its own error type
+        if type(exc).__module__.startswith("foxglove"):
+            raise RuntimeError(f"cannot listen on {host}:{port}: {exc}") from None
+        raise
+
+
+def wait_for_interrupt(stop: threading.Event | None = None) -> None:
+    """Block until Ctrl-C (KeyboardInterrupt, caught here) or until ``stop`` is set."""
+    stop = stop or threading.Event()
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        view = start(args.host, args.port)
+    except RuntimeError as exc:
+        print(f"microdubins view: {exc}", file=sys.stderr)
+        return 1
+    try:
+        print(f"microdubins view: {url(args.host, view.port)} (Foxglove or Lichtblick: Open connection → "
+              "Foxglove WebSocket); Ctrl-C stops", flush=True)
+        wait_for_interrupt()
+    finally:
+        view.close()
+    return 0

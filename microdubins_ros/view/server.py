@@ -1,0 +1,294 @@
+"""The view server: the ROS graph forwarded to Foxglove/Lichtblick over the Foxglove WebSocket protocol.
+
+Every topic with a publisher is discovered from the graph (every ``DISCOVERY_PERIOD``) and
+advertised as a channel of its own: raw CDR from a ``raw=True`` subscription, the schema the
+``ros2msg`` text rosbag2 writes (``bag.msgdefs``), so nothing is decoded or re-encoded on the
+way.  The subscription's QoS follows the publishers (reliable and transient_local only when
+every publisher offers them, as ros2 bag does).  A scene (``/scene``, ``foxglove.SceneUpdate``)
+is drawn from ``core.scene`` at ``SCENE_RATE`` Hz of wall time while a client subscribes to it.
+Goals the app publishes (client publish capability) go to the planner's goal topics
+(``view.goals``).  The WebSocket server (foxglove-sdk) speaks the ws-protocol messages; it
+accepts clients offering the ``foxglove.sdk.v1`` subprotocol, as current Foxglove and
+Lichtblick do beside ``foxglove.websocket.v1``.
+"""
+from __future__ import annotations
+
+import sys
+import threading
+from typing import Any, Callable, TextIO
+
+import foxglove
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from foxglove.channels import SceneUpdateChannel
+from foxglove.websocket import Capability
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Path
+from rcl_interfaces.srv import GetParameters
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import MagneticField
+
+from ..bag.msgdefs import is_service_event_topic, message_definition
+from ..bag.selection import is_hidden
+from ..commands.graph import import_type
+from ..core.cdr import decode_pose_array
+from ..core.scene import Scene
+from ..core.units import NS_PER_S
+from ..nodes import qos as stack_qos
+from . import goals
+from .scene_update import scene_update
+
+SCENE_TOPIC = "/scene"
+SCENE_RATE = 10.0
+DISCOVERY_PERIOD = 0.5
+PLANNER_STATUS = "microdubins/planner"
+SIMULATOR_PARAMETERS = "/simulator/get_parameters"
+#: Foxglove apps publish in the first of these they support: json first (see ``view.goals``).
+SUPPORTED_ENCODINGS = ["json", "cdr"]
+
+
+def _ns(stamp: Any) -> int:
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def subscription_qos(publishers: list[Any]) -> QoSProfile:
+    """Keep-last 10, reliable only if every publisher is, transient_local only if every one is
+    (a latched /plan still reaches a late view; a best-effort publisher still matches)."""
+    reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+    latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+    return QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class SceneFeed:
+    """Decodes the stack's topics into the scene model (executor thread only)."""
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+
+    def handler(self, topic: str) -> Callable[[bytes], None] | None:
+        """The scene update for messages on ``topic``, or None if the scene does not use it."""
+        fixed = {"/robots/poses": self.scene.update_pose_array, "/field/applied": self._field,
+                 "/diagnostics": self._diagnostics, "/goal_pose": self._goal_pose,
+                 "/clicked_point": lambda data: self._point(data, ""), "/robots/goals": self._fleet_goal}
+        if topic in fixed:
+            return fixed[topic]
+        parts = topic.strip("/").split("/")
+        if len(parts) == 2 and parts[1] == "plan" and parts[0] != "robots":
+            return lambda data: self._plan(parts[0], data)
+        if len(parts) == 2 and parts[1] == "goal":
+            return lambda data: self._point(data, parts[0])
+        return None
+
+    def _field(self, data: bytes) -> None:
+        msg = deserialize_message(data, MagneticField)
+        self.scene.update_field(_ns(msg.header.stamp), msg.magnetic_field.z)
+
+    def _diagnostics(self, data: bytes) -> None:
+        for status in deserialize_message(data, DiagnosticArray).status:
+            if status.name == PLANNER_STATUS:
+                self.scene.update_status({kv.key: kv.value for kv in status.values})
+
+    def _goal_pose(self, data: bytes) -> None:
+        from geometry_msgs.msg import PoseStamped
+        msg = deserialize_message(data, PoseStamped)
+        self.scene.set_goal("", msg.pose.position.x, msg.pose.position.y, stamp_ns=_ns(msg.header.stamp))
+
+    def _point(self, data: bytes, robot: str) -> None:
+        msg = deserialize_message(data, PointStamped)
+        self.scene.set_goal(robot, msg.point.x, msg.point.y, stamp_ns=_ns(msg.header.stamp))
+
+    def _fleet_goal(self, data: bytes) -> None:
+        t, _, poses = decode_pose_array(data)
+        if len(poses) == self.scene.n:   # without the planner's fleet_robots: all robots, in order
+            self.scene.set_fleet_goals(self.scene.names, poses[:, :2], t)
+
+    def _plan(self, robot: str, data: bytes) -> None:
+        msg = deserialize_message(data, Path)
+        self.scene.set_plan(robot, np.array([_ns(p.header.stamp) for p in msg.poses], dtype=np.int64),
+                            np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses]).reshape(-1, 2))
+
+
+class _Listener:
+    """The WebSocket server's callbacks (foxglove-sdk threads): client channels and their data."""
+
+    def __init__(self, view: "ViewServer") -> None:
+        self.view = view
+        self.lock = threading.Lock()
+        self.channels: dict[tuple[int, int], goals.GoalChannel] = {}
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        return None
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        return None
+
+    def on_client_advertise(self, client: Any, channel: Any) -> None:
+        try:
+            accepted = goals.accept_channel(channel.topic, channel.encoding, channel.schema_name or "")
+        except goals.GoalRejected as exc:
+            self.view.warn(str(exc))
+            return
+        with self.lock:
+            self.channels[(client.id, channel.id)] = accepted
+
+    def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
+        with self.lock:
+            self.channels.pop((client.id, client_channel_id), None)
+
+    def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
+        with self.lock:
+            channel = self.channels.get((client.id, client_channel_id))
+        if channel is None:
+            return
+        try:
+            msg = goals.decode(channel, data)
+        except goals.GoalRejected as exc:
+            self.view.warn(str(exc))
+            return
+        self.view.publish_goal(channel.ros_topic, msg)
+
+
+class ViewServer:
+    """The WebSocket server and its ROS node (own context, spun on a background thread)."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 8765, out: TextIO | None = None) -> None:
+        self.out = out if out is not None else sys.stderr
+        self.scene = Scene()
+        self.feed = SceneFeed(self.scene)
+        self.forwarded: dict[str, Any] = {}      # topic -> foxglove channel
+        self._skipped: set[str] = set()
+        self._drawn_generation = -1
+        self._robots_known = False
+        self._param_future: Any = None
+        self.fox = foxglove.Context()
+        self.server = foxglove.start_server(
+            name="microdubins", host=host, port=port, capabilities=[Capability.ClientPublish],
+            supported_encodings=SUPPORTED_ENCODINGS, server_listener=_Listener(self), context=self.fox)
+        try:
+            self.scene_channel = SceneUpdateChannel(SCENE_TOPIC, context=self.fox)
+            self.context = Context()
+            rclpy.init(context=self.context, args=[], signal_handler_options=SignalHandlerOptions.NO)
+            self.node = Node("microdubins_view", context=self.context, start_parameter_services=False)
+            self.goal_pubs = {t: self.node.create_publisher(cls, t, stack_qos.GOAL)
+                              for t, cls in {ros: cls for ros, cls in goals.GOAL_TOPICS.values()}.items()}
+            self.param_client = self.node.create_client(GetParameters, SIMULATOR_PARAMETERS)
+            self.node.create_timer(DISCOVERY_PERIOD, self._discover)
+            self.node.create_timer(1.0 / SCENE_RATE, self._draw)
+            self.node.create_timer(1.0, self._ask_robots)
+            self.executor = SingleThreadedExecutor(context=self.context)
+            self.executor.add_node(self.node)
+            self._thread = threading.Thread(target=self._spin, name="view-ros", daemon=True)
+            self._thread.start()
+        except BaseException:
+            self.server.stop()
+            raise
+
+    @property
+    def port(self) -> int:
+        """The port the server listens on (the one asked for, or the free one picked for 0)."""
+        return self.server.port
+
+    def _spin(self) -> None:
+        try:
+            while self.context.ok():
+                self.executor.spin_once(timeout_sec=0.1)
+        except Exception:  # the context was shut down under the spin
+            pass
+
+    def warn(self, text: str) -> None:
+        """One line on ``out`` and a warning status to the connected apps."""
+        print(f"microdubins view: {text}", file=self.out, flush=True)
+        try:
+            self.server.publish_status(text, foxglove.StatusLevel.Warning)
+        except Exception:
+            pass
+
+    def publish_goal(self, topic: str, msg: Any) -> None:
+        """Forward one goal from the app to the planner's topic."""
+        self.goal_pubs[topic].publish(msg)
+
+    # -- executor thread ---------------------------------------------------------------------
+    def _discover(self) -> None:
+        """Subscribe to every new topic that has a publisher, and advertise it."""
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self.forwarded or topic in self._skipped or is_hidden(topic):
+                continue
+            if len(types) != 1 or is_service_event_topic(topic, types[0]):
+                continue
+            publishers = [p for p in self.node.get_publishers_info_by_topic(topic)
+                          if p.node_name != self.node.get_name() or p.node_namespace != self.node.get_namespace()]
+            if publishers:
+                self._forward(topic, types[0], publishers)
+
+    def _forward(self, topic: str, type_name: str, publishers: list[Any]) -> None:
+        definition = message_definition(type_name)
+        try:
+            cls = import_type(type_name)
+        except Exception:
+            cls = None
+        if cls is None or definition.encoding not in ("ros2msg", "ros2idl"):
+            self._skipped.add(topic)
+            print(f"microdubins view: {topic} not forwarded (no definition of {type_name})", file=self.out)
+            return
+        channel = foxglove.Channel(topic, message_encoding="cdr", context=self.fox, schema=foxglove.Schema(
+            name=type_name, encoding=definition.encoding, data=definition.text.encode()))
+        feed = self.feed.handler(topic)
+
+        def on_message(data: bytes) -> None:
+            channel.log(data)
+            if feed is not None:
+                try:
+                    feed(data)
+                except Exception as exc:   # a message the scene cannot use: the data still went out
+                    print(f"microdubins view: {topic}: {exc}", file=self.out)
+        self.node.create_subscription(cls, topic, on_message, subscription_qos(publishers), raw=True)
+        self.forwarded[topic] = channel
+
+    def _ask_robots(self) -> None:
+        """The robots' names and radii from the simulator's parameters (until they come)."""
+        if self._robots_known or self._param_future is not None or not self.param_client.service_is_ready():
+            return
+        self._param_future = self.param_client.call_async(
+            GetParameters.Request(names=["robot_names", "robot_radius"]))
+        self._param_future.add_done_callback(self._on_robots)
+
+    def _on_robots(self, future: Any) -> None:
+        self._param_future = None
+        try:
+            names, radius = future.result().values
+            names, radius = list(names.string_array_value), list(radius.double_array_value)
+            self.scene.set_robots(names, radius if radius else None)
+            self._robots_known = bool(names)
+        except Exception:
+            pass
+
+    def _draw(self) -> None:
+        if not self.scene_channel.has_sinks():
+            return
+        clear = self.scene.generation != self._drawn_generation
+        self._drawn_generation = self.scene.generation
+        self.scene_channel.log(scene_update(self.scene, clear=clear))
+
+    def close(self) -> None:
+        """Stop the server, then the node (whatever was started)."""
+        try:
+            self.server.stop()
+        finally:
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+            self.context.try_shutdown()
+            self._thread.join(timeout=2.0)
+
+    def __enter__(self) -> "ViewServer":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
