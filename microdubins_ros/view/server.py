@@ -182,7 +182,7 @@ class ViewServer:
             self.param_client = self.node.create_client(GetParameters, SIMULATOR_PARAMETERS)
             self.node.create_timer(DISCOVERY_PERIOD, self._discover)
             self.node.create_timer(1.0 / SCENE_RATE, self._draw)
-            self.node.create_timer(1.0, self._ask_robots)
+            self.node.create_timer(0.25, self._ask_robots)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
             self._thread = threading.Thread(target=self._spin, name="view-ros", daemon=True)
