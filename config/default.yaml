@@ -23,6 +23,10 @@ launch:
       enabled: false
       respawn: false
       args: []               # extra command-line arguments before --ros-args
+    visualizer:              # RViz markers on /robots/markers (config/microdubins.rviz)
+      module: microdubins_ros.nodes.visualizer
+      enabled: false         # ~3 % of a core with one robot; set true to watch the run in RViz
+      respawn: false
   demo:
     goal: [4.0, 4.0]         # m, map frame
     robot: robot1
