@@ -9,17 +9,16 @@ from __future__ import annotations
 import base64
 import json
 import math
+import os
 import re
 import struct
+import subprocess
 import threading
 from typing import Any, Callable
 
 import pytest
 
-pytest.importorskip("foxglove")
-websockets_sync = pytest.importorskip("websockets.sync.client")
-
-from helpers import PYTHON, Processes, ready_stack, stack_config, stop, wait_until  # noqa: E402
+from helpers import PYTHON, ROOT, Processes, microdubins_here, ready_stack, stack_config, stop, wait_until
 
 SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]   # as Foxglove and Lichtblick offer
 RADII = [1.0, 0.5]
@@ -71,6 +70,7 @@ class Client:
 @pytest.fixture(scope="module")
 def view(tmp_path_factory):
     """(stack client, view url, view process): the stack and ``microdubins view --port 0``."""
+    pytest.importorskip("foxglove")
     config = stack_config(ROBOTS, robot_radius=RADII)
     with ready_stack(config, tmp_path_factory.mktemp("view"), client="view_test") as (stack, client), \
             Processes() as procs:
@@ -87,6 +87,7 @@ def view(tmp_path_factory):
 
 @pytest.fixture
 def ws(view):
+    websockets_sync = pytest.importorskip("websockets.sync.client")
     with websockets_sync.connect(view[1], subprotocols=SUBPROTOCOLS, open_timeout=10, max_size=None) as conn:
         yield Client(conn)
 
@@ -210,3 +211,37 @@ def test_refused_publications(ws, view):
     assert all(s["level"] == 1 for s in ws.statuses)   # warning
     client.wait_for(lambda: len(client.diagnostics) > before + 2, 3)   # the planner's 1 s status
     assert not [d for d in client.diagnostics[before:] if d.get("state") in ("planning", "executing")]
+
+
+@pytest.mark.parametrize("argv, words", [
+    (("--port", "65536"), "argument --port: must be from 0 to 65535"),
+    (("--port", "http"), "argument --port: not a port number"),
+    (("--host", "example.org"), "argument --host: not an IP address"),
+])
+def test_bad_arguments_are_one_line(argv: tuple[str, ...], words: str) -> None:
+    r = microdubins_here("view", *argv)
+    assert r.returncode == 2 and words in r.stderr and r.stderr.count("\n") == 1, r.stderr
+
+
+def test_without_the_extra_view_exits_2_and_nothing_else_imports_foxglove(tmp_path) -> None:
+    """With foxglove-sdk missing (a stand-in package that fails to import), ``microdubins view``
+    exits 2 naming the extra; building the whole CLI parser never imports foxglove."""
+    fake = tmp_path / "foxglove"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("raise ImportError('foxglove-sdk is not installed')\n")
+    code = ("import sys\nfrom microdubins_ros.cli import build_parser, main\nbuild_parser()\n"
+            "assert 'foxglove' not in sys.modules and 'microdubins_ros.view' not in sys.modules\n"
+            "sys.exit(main(['view']))\n")
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{ROOT}"}
+    r = subprocess.run([PYTHON, "-c", code], capture_output=True, text=True, timeout=60, env=env, cwd=ROOT)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip() == ("microdubins view: error: install the foxglove extra: "
+                                "pip install microdubins_ros[foxglove]")
+
+
+def test_only_a_loopback_bind_is_quiet() -> None:
+    from microdubins_ros.commands.view import is_loopback, url
+    assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.2")
+    assert url("127.0.0.1", 8765) == "ws://localhost:8765"
+    assert url("10.0.0.5", 9000) == "ws://10.0.0.5:9000"
