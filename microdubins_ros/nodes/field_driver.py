@@ -23,6 +23,7 @@ from __future__ import annotations
 import codecs
 import math
 import re
+import termios
 import threading
 import time
 from dataclasses import dataclass
@@ -118,7 +119,7 @@ class SerialDevice:
             if self.ack is not None:
                 self._await_ack(line)
             return t
-        except (serial.SerialException, OSError) as exc:  # SerialTimeoutException is one
+        except (serial.SerialException, OSError, termios.error) as exc:  # SerialTimeoutException is one
             raise DeviceFault(f"writing {line!r}: {exc or type(exc).__name__}") from None
 
     def _await_ack(self, line: bytes) -> None:
@@ -199,7 +200,7 @@ class FieldDriver(LifecycleNode):
             return FAILURE
         self.error, self.bz = "", None
         self.field_sub = self.create_subscription(
-            MagneticField, "/field", self._on_field, qos.FIELD_APPLIER,
+            MagneticField, "/field", self._on_field, qos.FIELD_DRIVER,
             event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness))
         self.get_logger().info(f"configured: {self.params.port} at {self.params.baud} baud")
         self._publish_status()
@@ -275,7 +276,7 @@ class FieldDriver(LifecycleNode):
             self.counts["refused"] += 1
             self.last_refused = f"|Bz| = {abs(bz):.3g} T is above max_field = {self.params.max_field:g} T"
             self.get_logger().warn(f"refused field command: {self.last_refused} (nothing written)")
-            self._publish_status()
+            self._publish_status(refused=True)
             return
         stamp, now = stamp_ns(msg.header.stamp), self.now_ns()
         if stamp < 0:
@@ -420,11 +421,12 @@ class FieldDriver(LifecycleNode):
         self.params = new
 
     # -- status ------------------------------------------------------------------------------
-    def _publish_status(self) -> None:
-        """/diagnostics and latched ~/status: state, port, last Bz written, counts, last error."""
+    def _publish_status(self, refused: bool = False) -> None:
+        """/diagnostics and latched ~/status: state, port, last Bz written, counts, last error;
+        level ERROR while a serial fault stands, WARN when not active and for a refusal."""
         state = self.state_label()
         level = (DiagnosticStatus.ERROR if self.error else
-                 DiagnosticStatus.WARN if state != "active" or self.counts["refused"] else DiagnosticStatus.OK)
+                 DiagnosticStatus.WARN if state != "active" or refused else DiagnosticStatus.OK)
         values = {"state": state, "port": self.params.port,
                   "bz": "unknown" if self.bz is None else repr(self.bz), **self.counts,
                   "last_refused": self.last_refused, "error": self.error}

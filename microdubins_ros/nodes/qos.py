@@ -22,19 +22,28 @@ EVENTS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 #: /field, publishers: a whole schedule is published at once, each command with its future
 #: stamp; the writer asserts its liveliness automatically (lease FIELD_LEASE_S), a deadman: when
-#: its process dies, whoever applies the field notices within about one applier lease.
-FIELD_LEASE_S = 0.2
+#: its process dies, whoever applies the field notices within about one applier lease (Fast DDS
+#: measures the reader's requested lease: docs/benchmarks.md, "Field driver").  0.05 s, so that
+#: an applier may request as little as FIELD_DRIVER_LEASE_S.
+FIELD_LEASE_S = 0.05
 FIELD = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST,
                    liveliness=LivelinessPolicy.AUTOMATIC,
                    liveliness_lease_duration=Duration(nanoseconds=int(FIELD_LEASE_S * 1e9)))
-#: /field, the applier (simulator, coil driver): requests a 0.5 s lease, so a publisher that goes
+#: /field, the simulator: requests a 0.5 s lease, so a publisher that goes
 #: away (or never offers a lease ≤ 0.5 s: incompatible QoS) cannot leave the field on.
 FIELD_APPLIER_LEASE_S = 0.5
 FIELD_APPLIER = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST,
                            liveliness=LivelinessPolicy.AUTOMATIC,
                            liveliness_lease_duration=Duration(nanoseconds=int(FIELD_APPLIER_LEASE_S * 1e9)))
+#: /field, the coil driver: requests 0.15 s, so that field 0 is written within 200 ms of the
+#: commander's death (3 writer leases: no false alarm from one late assertion).
+FIELD_DRIVER_LEASE_S = 0.15
+FIELD_DRIVER = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST,
+                          liveliness=LivelinessPolicy.AUTOMATIC,
+                          liveliness_lease_duration=Duration(nanoseconds=int(FIELD_DRIVER_LEASE_S * 1e9)))
 #: Goals: as the RViz goal tools publish them (reliable, depth 5).
 GOAL = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                   durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
