@@ -136,8 +136,9 @@ class Visualizer(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the visualizer node until Ctrl-C or SIGTERM."""
-    return run_node(Visualizer, args)
+    """Run the visualizer node until Ctrl-C or SIGTERM, on the EventsExecutor (half the CPU of the
+    single-threaded one here: 2.7 % against 5.2 % of a core with one robot, docs/benchmarks.md)."""
+    return run_node(Visualizer, args, executor="events")
 
 
 if __name__ == "__main__":
