@@ -24,6 +24,8 @@ from typing import Any, Callable
 from ..launch import LaunchConfig, Launcher, NodeSpec, load_config
 from ..core.units import to_ns
 from .tool_args import positive_float, ros_env
+from .view import DEFAULT_PORT as VIEW_PORT
+from .view import port_number
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,6 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where the bag folder and its plot go (default: ./out)")
     parser.add_argument("--no-record", action="store_true",
                         help="run without the recorder (no bag, no plot)")
+    parser.add_argument("--view", action="store_true",
+                        help="after the goal keep the stack up with the view server on (microdubins view: "
+                             "open the printed URL in Foxglove or Lichtblick); Ctrl-C stops")
+    parser.add_argument("--view-port", type=port_number, default=VIEW_PORT, metavar="PORT",
+                        help=f"the view server's port (default {VIEW_PORT}; 127.0.0.1 only)")
 
 
 RECORDER = "recorder"
@@ -202,11 +209,13 @@ def _poses_at_end(client: Any, verdict: dict[str, str]) -> Any:
 
 
 def run_demo(config: LaunchConfig, timeout: float | None = None, log: Any = None,
-             on_ready: Callable[[Any, Launcher], None] | None = None) -> dict[str, Any]:
+             on_ready: Callable[[Any, Launcher], None] | None = None,
+             hold: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Launch ``config``, send its demo goal, wait for the verdict; the summary dict.
 
     ``on_ready(client, launcher)`` runs once the stack answers, before the goal is sent (a hook
-    for extensions such as recording).  Everything started here is stopped before returning.
+    for extensions such as recording); ``hold(summary)`` after the verdict, while the stack is
+    still up (``--view`` waits there).  Everything started here is stopped before returning.
     """
     ros_env()
     from ..nodes.client import StackClient
@@ -225,7 +234,10 @@ def run_demo(config: LaunchConfig, timeout: float | None = None, log: Any = None
         if on_ready is not None:
             on_ready(client, launcher)
         summary = (fleet_demo if fleet else goal_demo)(client, config, wall0 + timeout)
-        return summary | {"wall_time": time.monotonic() - wall0}
+        summary = summary | {"wall_time": time.monotonic() - wall0}
+        if hold is not None:
+            hold(summary)
+        return summary
     finally:
         client.close()
         launcher.request_stop()
@@ -233,7 +245,7 @@ def run_demo(config: LaunchConfig, timeout: float | None = None, log: Any = None
 
 
 def run_recorded_demo(config: LaunchConfig, output_dir: Path, timeout: float | None = None,
-                      log: Any = None) -> dict[str, Any]:
+                      log: Any = None, hold: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """:func:`run_demo` with the recorder on; adds ``bag`` and ``plot`` to the summary."""
     from ..plotting import plot_bag
     bag = new_bag_path(output_dir)
@@ -244,7 +256,7 @@ def run_recorded_demo(config: LaunchConfig, output_dir: Path, timeout: float | N
     def record(client: Any, _: Launcher) -> None:
         wait_recording(client, robot, timeout or default_timeout,
                        client.fleet_goal_publisher() if fleet else None)
-    summary = run_demo(config, timeout, log, on_ready=record)
+    summary = run_demo(config, timeout, log, on_ready=record, hold=hold)
     if not (bag / "metadata.yaml").is_file():
         raise RuntimeError(f"the recorder left no finished bag in {bag}")
     plot = bag.with_suffix(".png")
@@ -296,16 +308,35 @@ def run(args: argparse.Namespace) -> int:
     output_dir = None if args.no_record else prepare_output_dir(Path(args.output_dir))
     import io
     log = io.StringIO() if args.quiet else sys.stderr
+    view, shown = None, False
+
+    def hold(summary: dict[str, Any]) -> None:   # --view: the verdict, the URL, then until Ctrl-C
+        nonlocal shown
+        from .view import url, wait_for_interrupt
+        if not args.json:
+            print("\n".join(summary_lines(summary)), flush=True)
+            shown = True
+        print(f"view: {url('127.0.0.1', view.port)} (Foxglove or Lichtblick: Open connection → Foxglove "
+              "WebSocket); the stack stays up, Ctrl-C stops it", file=sys.stderr if args.json else sys.stdout,
+              flush=True)
+        wait_for_interrupt()
     try:
+        if args.view:   # before the stack: a busy port fails first; topics are picked up as they appear
+            from .view import start
+            view = start("127.0.0.1", args.view_port)
         if output_dir is None:
-            summary = run_demo(config, args.timeout, log)
+            summary = run_demo(config, args.timeout, log, hold=hold if view else None)
         else:
-            summary = run_recorded_demo(config, output_dir, args.timeout, log)
+            summary = run_recorded_demo(config, output_dir, args.timeout, log, hold=hold if view else None)
     except (RuntimeError, OSError, LookupError) as exc:
         print(f"microdubins demo: {exc}", file=sys.stderr)
         return 1
+    finally:
+        if view is not None:
+            view.close()
     if args.json:
         print(json.dumps(summary))
-    else:
-        print("\n".join(summary_lines(summary)))
+    else:   # with --view the verdict is out already: only the bag and plot lines are new
+        print("\n".join(line for line in summary_lines(summary)
+                        if not shown or line.startswith(("bag:", "plot:"))))
     return 0 if summary["state"] == "arrived" else 1
