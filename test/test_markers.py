@@ -356,3 +356,49 @@ def test_above_per_robot_pose_max_the_robots_are_one_sphere_list(live):
     assert spheres.type == mk.SPHERE_LIST and spheres.header.frame_id == "map"
     assert [(p.x, p.y) for p in spheres.points] == [tuple(p) for p in poses[:, :2]]
     assert spheres.scale.x == 2 * float(np.median(RADII))
+
+
+# -- the shipped RViz config ---------------------------------------------------------------------
+def test_rviz_config_shows_the_markers_with_the_publishers_qos_and_the_planners_goal_tools():
+    import yaml
+
+    from microdubins_ros.nodes import qos
+    from microdubins_ros.nodes.planner import PlannerParameters
+    from microdubins_ros.nodes.visualizer import MARKERS_TOPIC
+    cfg = yaml.safe_load((helpers.ROOT / "config" / "microdubins.rviz").read_text())
+    vm = cfg["Visualization Manager"]
+    assert vm["Global Options"]["Fixed Frame"] == "map"
+    displays = {d["Class"].split("/")[-1] + ":" + str(d.get("Topic", {}).get("Value", "")): d for d in vm["Displays"]}
+    words = {"Reliable": "RELIABLE", "Volatile": "VOLATILE", "Transient Local": "TRANSIENT_LOCAL"}
+
+    def same_qos(topic: dict, profile) -> bool:
+        return (words[topic["Reliability Policy"]] == profile.reliability.name
+                and words[topic["Durability Policy"]] == profile.durability.name)
+    markers = displays[f"MarkerArray:{MARKERS_TOPIC}"]
+    assert same_qos(markers["Topic"], qos.STATE) and markers["Enabled"]
+    namespaces = {"field", "fleet/robots", "fleet/trail", "goals", "goals/label", "meeting", "meeting/label",
+                  "plans", "robots/circle", "robots/disc", "robots/heading", "robots/name", "robots/trail"}
+    assert set(markers["Namespaces"]) == namespaces
+    assert same_qos(displays["PoseArray:/robots/poses"]["Topic"], qos.STATE)
+    for topic in ("/plan", "/robot1/plan", "/robot2/plan", "/robot3/plan"):
+        assert same_qos(displays[f"Path:{topic}"]["Topic"], qos.PLAN), topic
+    tools = {t["Class"].split("/")[-1]: t for t in vm["Tools"]}
+    assert tools["SetGoal"]["Topic"]["Value"] == PlannerParameters().goal_topic == "/goal_pose"
+    assert tools["PublishPoint"]["Topic"]["Value"] == "/clicked_point"
+    for tool in ("SetGoal", "PublishPoint"):
+        assert same_qos(tools[tool]["Topic"], qos.GOAL) and tools[tool]["Topic"]["Depth"] == qos.GOAL.depth
+
+
+def test_every_marker_namespace_is_in_the_rviz_config():
+    import yaml
+    cfg = yaml.safe_load((helpers.ROOT / "config" / "microdubins.rviz").read_text())
+    (markers,) = [d for d in cfg["Visualization Manager"]["Displays"] if d["Class"].endswith("/MarkerArray")]
+    scene = _moving_scene(n=3)
+    scene.update_field(1, 1.0)
+    scene.set_plan("r0", [1, 2], [[0.0, 0.0], [1.0, 1.0]])
+    scene.set_goal("r1", 5.0, 6.0)
+    drawn = {m.ns for m in mk.scene_markers(scene, mk.MarkerStyle(per_robot_max=3))}
+    scene.set_goal("r0,r1", 1.0, 1.0, MEETING)
+    drawn |= {m.ns for m in mk.scene_markers(scene, mk.MarkerStyle(per_robot_max=3))}
+    drawn |= {m.ns for m in mk.scene_markers(scene, mk.MarkerStyle(per_robot_max=2))}
+    assert drawn == set(markers["Namespaces"])
