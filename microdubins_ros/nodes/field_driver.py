@@ -23,6 +23,7 @@ from __future__ import annotations
 import codecs
 import math
 import re
+import sys
 import termios
 import threading
 import time
@@ -52,6 +53,9 @@ SUCCESS, FAILURE, ERROR = (TransitionCallbackReturn.SUCCESS, TransitionCallbackR
                            TransitionCallbackReturn.ERROR)
 #: The writer thread's longest wait on sim time between two /clock messages (it is woken by each).
 SIM_POLL_S = 0.1
+#: Python's GIL switch interval in the driver process: a writer thread woken at its stamp waits at
+#: most this long for the executor thread to hand over the interpreter (the default is 5 ms).
+SWITCH_INTERVAL_S = 0.0002
 
 
 @dataclass(frozen=True)
@@ -441,6 +445,7 @@ class FieldDriver(LifecycleNode):
 
 def main(args: list[str] | None = None) -> int:
     """Run the field driver until Ctrl-C or SIGTERM (field 0 written on the way out)."""
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     return run_node(FieldDriver, args)
 
 
