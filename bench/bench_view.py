@@ -146,22 +146,26 @@ def run_case(n: int, rate: float, seconds: float, warmup: float, workdir: Path) 
         node.close()
         _, _, err = stop(view, timeout=15)
     published = received = missing = 0
+    short: dict[str, tuple[int, int]] = {}
     for t in topics:
         ws, ros = set(client.stamps.get(t, [])), set(ros_stamps[t])
         if not ws or not ros:
             missing += len(ros)
             published += len(ros)
+            short[t] = (len(ros), len(ws))
             continue
         lo, hi = max(min(ws), min(ros)), min(max(ws), max(ros))
         pub = {s for s in ros if lo <= s <= hi}
         published += len(pub)
         received += len({s for s in ws if lo <= s <= hi})
         missing += len(pub - ws)
+        if pub - ws:
+            short[t] = (len(pub), len(pub & ws))
     wall = t1 - t0
     return {"robots": n, "rate": rate, "topics": len(topics), "published": published, "received": received,
             "missing": missing, "cpu": (cpu1 - cpu0) / wall, "mbps": client.bytes / wall / 1e6,
             "scene_hz": client.counts.get("/scene", 0) / wall, "wall": wall,
-            "drop_lines": sum("drop" in ln.lower() or "backlog" in ln.lower() for ln in err.splitlines())}
+            "short": short, "drop_lines": sum("drop" in ln.lower() or "backlog" in ln.lower() for ln in err.splitlines())}
 
 
 def main() -> None:
@@ -180,6 +184,8 @@ def main() -> None:
             r = run_case(n, rate, args.seconds, args.warmup, Path(tmp))
         print(f"| {r['robots']:,} | {r['rate']:g} | {r['topics']} | {r['published']} | {r['received']} | "
               f"{r['missing']} | {r['cpu']:.3f} | {r['mbps']:.2f} | {r['scene_hz']:.1f} |", flush=True)
+        for t, (pub, got) in r["short"].items():
+            print(f"  {t}: {got} of {pub} published stamps received", flush=True)
         if r["drop_lines"]:
             print(f"  (the view server logged {r['drop_lines']} drop/backlog lines)", flush=True)
 

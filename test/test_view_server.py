@@ -119,7 +119,7 @@ def _scene_class(channel: dict[str, Any]) -> Any:
 
 def test_poses_and_scene(ws, view):
     """A subscribed /robots/poses message decodes (CDR) to both robots where they stand, and the
-    scene draws them: a disc each of 0.2 R at the same positions, their names, turning circles."""
+    scene draws them: a disc each of diameter 2R at the same positions, their names, turning circles."""
     from microdubins_ros.core.cdr import decode_pose_array
     assert ws.pump(lambda: {"/robots/poses", "/scene"} <= set(ws.channels), 20)
     ws.send({"op": "subscribe", "subscriptions": [
@@ -144,7 +144,7 @@ def test_poses_and_scene(ws, view):
         assert poses[k, :2] == pytest.approx([x, y], abs=1e-12)    # no goal yet: the field is off
         disc = robots.cylinders[k]
         assert (disc.pose.position.x, disc.pose.position.y) == pytest.approx((x, y), abs=1e-12)
-        assert disc.size.x == pytest.approx(0.2 * RADII[k])
+        assert disc.size.x == pytest.approx(2 * RADII[k])
     assert robots.frame_id == "map"
     assert len(entities["circles"].lines) == 2
     assert {"trails", "goals", "plans", "field"} <= set(entities)

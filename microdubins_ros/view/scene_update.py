@@ -1,7 +1,8 @@
 """The scene model (``core.scene.Scene``) drawn as one ``foxglove.SceneUpdate`` in the ``map`` frame.
 
-Entities, each replaced whole by the next update (same id): ``robots`` (a disc per robot, plus
-its heading arrow and name for small fleets), ``circles`` (each robot's turning circle under the
+Entities, each replaced whole by the next update (same id): ``robots`` (a translucent disc of
+diameter 2R per robot, R being the only size a robot has here, as the RViz markers draw it; plus
+its heading arrow of length R and its name for small fleets), ``circles`` (each robot's turning circle under the
 current field, +1 while it is off), ``trails`` (fading line segments of the last seconds),
 ``goals`` (a sphere per goal, target or meeting point, with a label), ``plans`` (each planned
 path as a line) and ``field`` (the field direction and the planner's state as text).  Large
@@ -21,8 +22,8 @@ from ..core.scene import FLEET, MEETING, Scene
 from ..core.units import NS_PER_S
 
 FRAME = "map"
-#: Robot discs: the model has no body size, so a disc's diameter is this fraction of its R.
-DISC_FRACTION = 0.2
+#: Goal spheres: this fraction of the median R.
+GOAL_FRACTION = 0.2
 #: Above this many robots: no arrows, names or turning circles, and trails of few samples.
 DETAIL_MAX = 100
 #: Trail points drawn at most (samples per robot shrink as the fleet grows, at least 2).
@@ -30,7 +31,7 @@ TRAIL_POINTS = 5000
 #: Segments of a drawn turning circle.
 CIRCLE_SEGMENTS = 48
 
-ROBOT = Color(r=0.20, g=0.45, b=0.90, a=0.9)
+ROBOT = Color(r=0.20, g=0.45, b=0.90, a=0.35)
 ARROW = Color(r=0.95, g=0.95, b=0.95, a=1.0)
 CIRCLE = Color(r=0.6, g=0.6, b=0.6, a=0.6)
 PLAN = Color(r=0.0, g=0.8, b=0.8, a=0.9)
@@ -59,20 +60,19 @@ def _entity(name: str, stamp: Timestamp, **primitives) -> SceneEntity:
 
 
 def robots_entity(scene: Scene, stamp: Timestamp) -> SceneEntity:
-    """A disc per robot (diameter ``DISC_FRACTION`` R, at its position); with at most
-    ``DETAIL_MAX`` robots also a heading arrow and the robot's name."""
+    """A disc per robot (diameter 2R, centred on it); with at most ``DETAIL_MAX`` robots also
+    a heading arrow (length R) and the robot's name."""
     discs, arrows, texts = [], [], []
     detail = scene.n <= DETAIL_MAX
     for k in range(scene.n if scene.has_poses else 0):
         x, y, r = float(scene.xy[k, 0]), float(scene.xy[k, 1]), float(scene.radius[k])
-        d = DISC_FRACTION * r
-        discs.append(CylinderPrimitive(pose=_at(x, y), size=Vector3(x=d, y=d, z=0.05 * d),
+        discs.append(CylinderPrimitive(pose=_at(x, y), size=Vector3(x=2 * r, y=2 * r, z=0.01 * r),
                                        bottom_scale=1.0, top_scale=1.0, color=ROBOT))
         if detail:
-            arrows.append(ArrowPrimitive(pose=_at(x, y, 0.05 * d, _yaw_quaternion(float(scene.yaw[k]))),
-                                         shaft_length=0.6 * d, shaft_diameter=0.08 * d,
-                                         head_length=0.3 * d, head_diameter=0.2 * d, color=ARROW))
-            texts.append(TextPrimitive(pose=_at(x, y + 0.8 * d, 0.1 * d), billboard=True, font_size=14.0,
+            arrows.append(ArrowPrimitive(pose=_at(x, y, 0.02 * r, _yaw_quaternion(float(scene.yaw[k]))),
+                                         shaft_length=0.7 * r, shaft_diameter=0.04 * r,
+                                         head_length=0.3 * r, head_diameter=0.12 * r, color=ARROW))
+            texts.append(TextPrimitive(pose=_at(x, y + 0.3 * r, 0.05 * r), billboard=True, font_size=14.0,
                                        scale_invariant=True, color=TEXT, text=scene.names[k]))
     return _entity("robots", stamp, cylinders=discs, arrows=arrows, texts=texts)
 
@@ -123,7 +123,7 @@ def goals_entity(scene: Scene, stamp: Timestamp) -> SceneEntity:
     """A sphere per goal (colour by the planner's state: pending, arrived, failed; meeting points
     purple) with a label naming its robot and kind."""
     goals, _ = scene.goal_points()
-    size = DISC_FRACTION * float(np.median(scene.radius)) if scene.n else DISC_FRACTION * scene.default_radius
+    size = GOAL_FRACTION * (float(np.median(scene.radius)) if scene.n else scene.default_radius)
     spheres, texts = [], []
     for g in goals:
         color = MEETING_COLOR if g.kind == MEETING else GOAL_COLORS.get(g.state, PENDING)
