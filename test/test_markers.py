@@ -1,10 +1,10 @@
 """RViz markers (issue 12): the visualizer's /robots/markers against the simulator's poses, and
 the ROS-free scene model and marker encoding behind it.
 
-One stack for the module: three robots of radii 0.5, 1 and 1.5 m, the bundled visualizer, and a
-second visualizer (``visualizer_fleet``, ``per_robot_pose_max: 2``, remapped to
-``/robots/markers_fleet``) that draws the same robots the fleet way (one SPHERE_LIST).  Markers
-are compared with the poses of the same instant (a frame's stamp is the stamp of the poses it
+One stack for the module (sim time 20x wall time): three robots of radii 0.5, 1 and 1.5 m, the
+bundled visualizer (on ``use_sim_time``), and a second visualizer (``visualizer_fleet``,
+``per_robot_pose_max: 2``, remapped to ``/robots/markers_fleet``) that draws the same robots
+the fleet way (one SPHERE_LIST).  Markers are compared with the poses of the same instant (a frame's stamp is the stamp of the poses it
 was drawn from), so positions must agree exactly.
 """
 from __future__ import annotations
@@ -252,6 +252,7 @@ def live(tmp_path_factory):
                                planner={"p": 0, "rendezvous_robots": NAMES[:2]},
                                nodes={"visualizer": {"module": "microdubins_ros.nodes.visualizer", "enabled": True},
                                       "visualizer_fleet": fleet_node})
+    cfg["visualizer"] = {"ros__parameters": {"use_sim_time": True}}  # its timer stays on wall time
     cfg["visualizer_fleet"] = {"ros__parameters": {"per_robot_pose_max": 2}}
     with helpers.ready_stack(cfg, tmp_path_factory.mktemp("markers"), "markers_test_client") as (stack, client):
         watch = Watch(client.node)
@@ -288,7 +289,7 @@ def test_markers_match_the_poses_of_their_instant_at_rest(live):
     assert "robots/circle" not in ns  # no turning circle while the field is off
 
 
-def test_at_most_10_frames_per_wall_second(live):
+def test_at_most_10_frames_per_wall_second_under_sim_time_at_20x(live):
     stack, client, watch = live
     start, t0 = watch.count("/robots/markers"), time.monotonic()
     helpers.wait_until(lambda: time.monotonic() - t0 > 2.0 and watch.count("/robots/markers") - start >= 15, 10.0)
