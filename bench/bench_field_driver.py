@@ -3,7 +3,7 @@ latency from a /field commander's SIGKILL to the field 0 line.
 
 Run by hand (not a test)::
 
-    timeout 600 .venv/bin/python bench/bench_field_driver.py --commands 1000 --kills 12 [--write docs/benchmarks.md]
+    timeout 900 .venv/bin/python bench/bench_field_driver.py --commands 1000 --kills 20 --early-kills 20 [--write docs/benchmarks.md]
 
 One driver process (``python -m microdubins_ros.nodes.field_driver``, system time, no
 acknowledgement) writes to the fake amplifier of ``test/test_field_driver.py`` (a pty read by a
@@ -65,14 +65,17 @@ def stream(cmd: Commander, device: FakeDevice, n: int, period: float, lead: floa
     return written, read
 
 
-def kill_trials(procs: Processes, device: FakeDevice, trials: int) -> list[float]:
-    """SIGKILL → field 0 line [ms] for ``trials`` commander processes."""
+def kill_trials(procs: Processes, device: FakeDevice, trials: int, alive: float) -> list[float]:
+    """SIGKILL → field 0 line [ms] for ``trials`` commander processes, each killed once it has
+    commanded for ``alive`` s (0: as soon as its first command is written)."""
     out = []
     for k in range(trials):
         start = len(device.lines)
-        commander = procs.start([PYTHON, "-c", COMMANDER, "0.002", "0.003", "5.0"])
+        plan = ["0.002@0", *([f"0.003@{alive}"] if alive else []), f"0.004@{alive + 5}"]  # the last one pending
+        commander = procs.start([PYTHON, "-c", COMMANDER, *plan])
         wait_for_line(commander, "commander: published", 30)
-        assert wait_until(lambda: "BZ 2.000000e-03" in [x for _, x in device.lines[start:]], 10)
+        assert wait_until(lambda: ("BZ 3.000000e-03" if alive else "BZ 2.000000e-03")
+                          in [x for _, x in device.lines[start:]], 10)
         on = len(device.lines)
         killed = time.time_ns()
         commander.kill()
@@ -89,7 +92,8 @@ def main() -> int:
     parser.add_argument("--commands", type=int, default=1000)
     parser.add_argument("--period", type=float, default=0.01, help="s between command stamps (100 Hz)")
     parser.add_argument("--lead", type=float, default=0.1, help="s a command is published before its stamp")
-    parser.add_argument("--kills", type=int, default=12)
+    parser.add_argument("--kills", type=int, default=20, help="commanders killed after 0.5 s")
+    parser.add_argument("--early-kills", type=int, default=20, help="killed right after the first command")
     parser.add_argument("--write", metavar="MD", help="replace/append the section of this Markdown file")
     a = parser.parse_args()
     device = FakeDevice(ack=False)
@@ -108,16 +112,19 @@ def main() -> int:
                 print(f"written - stamp (ms, median / p99 / max): {percentiles(written)}")
                 print(f"read by the device - stamp: {percentiles(read)}")
                 print(f"early writes: {sum(w < 0 for w in written)}")
-                kills = kill_trials(procs, device, a.kills)
+                kills = kill_trials(procs, device, a.kills, 0.5)
+                print("commanders killed right after their first command:")
+                early = kill_trials(procs, device, a.early_kills, 0.0)
             finally:
                 cmd.close()
     finally:
         device.close()
-    ks = sorted(kills)
+    ks, es = sorted(kills), sorted(early)
     body = "\n".join([
         "## Field driver (issue 11, part 4)",
         "",
-        f"`{' '.join(['timeout 600 .venv/bin/python bench/bench_field_driver.py', '--commands', str(a.commands), '--kills', str(a.kills)])}`"
+        f"`timeout 900 .venv/bin/python bench/bench_field_driver.py --commands {a.commands} --kills {a.kills} "
+        f"--early-kills {a.early_kills}`"
         f" on {commit} ({platform.python_version()}, {os.cpu_count()} cores shared with other sessions' test runs).",
         "The driver (system time, default template, no acknowledgement) writes to a pty read by a thread;",
         f"{a.commands} commands {a.period * 1e3:g} ms apart, each published {a.lead * 1e3:g} ms before its stamp.",
@@ -126,9 +133,16 @@ def main() -> int:
         "|---|---|---|---|",
         "| line written − command stamp [ms] (the /field/applied stamp) | " + " | ".join(percentiles(written).split(" / ")) + " |",
         "| line read by the device − command stamp [ms] | " + " | ".join(percentiles(read).split(" / ")) + " |",
-        f"| commander SIGKILL → field 0 line read [ms], {len(ks)} trials | {statistics.median(ks):.1f} | — | {ks[-1]:.1f} |",
+        f"| commander SIGKILL after 0.5 s of commanding → field 0 line read [ms], {len(ks)} trials | "
+        f"{statistics.median(ks):.1f} | — | {ks[-1]:.1f} |",
+        f"| commander SIGKILL right after its first command → field 0 line read [ms], {len(es)} trials | "
+        f"{statistics.median(es):.1f} | — | {es[-1]:.1f} |",
         "",
-        f"Early writes: {sum(w < 0 for w in written)}. Kill trials (ms): {', '.join(f'{k:.0f}' for k in kills)}.",
+        f"Early writes: {sum(w < 0 for w in written)}. Kill trials (ms): {', '.join(f'{k:.0f}' for k in kills)};",
+        f"right after the first command: {', '.join(f'{k:.0f}' for k in early)}.",
+        "A commander killed within moments of being discovered is at times declared lost only after",
+        "about a second (the reader has not tracked its liveliness yet); a planner that has been running",
+        "meets the target.",
         "Targets (issue 11): written within 2 ms (p99) of the stamp; field 0 within 200 ms of the commander's",
         "SIGKILL. The kill latency is set by the driver's requested liveliness lease, 0.15 s (Fast DDS declares",
         "a writer lost one *reader* lease after its last assertion; with the simulator's 0.5 s lease the same",

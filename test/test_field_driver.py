@@ -38,8 +38,8 @@ NODE = [PYTHON, "-m", "microdubins_ros.nodes.field_driver", "--ros-args"]
 SHARED_PARAMS = {"line_format": "BZ {bz:.6e} I {current:.4f}\\n", "amps_per_tesla": 2.0, "max_field": 0.01,
                  "ack_pattern": "^OK$", "ack_timeout": 0.2}
 ZERO = "BZ 0.000000e+00 I 0.0000"
-#: A /field commander in its own process (killed by a test): field on now, and one command
-#: stamped DELAY s later; then it idles (DDS asserts its liveliness).  argv: BZ_NOW BZ_LATER DELAY
+#: A /field commander in its own process (killed by a test): publishes each argument BZ@OFFSET
+#: as a command stamped OFFSET s from now (0: on receipt); then it idles (DDS asserts its liveliness).
 COMMANDER = """
 import sys, time, rclpy
 from sensor_msgs.msg import MagneticField
@@ -50,8 +50,10 @@ node = rclpy.create_node('test_field_commander')
 pub = node.create_publisher(MagneticField, '/field', qos.FIELD)
 while pub.get_subscription_count() == 0:
     time.sleep(0.005)
-pub.publish(field_command(0, float(sys.argv[1])))
-pub.publish(field_command(node.get_clock().now().nanoseconds + int(float(sys.argv[3]) * 1e9), float(sys.argv[2])))
+now = node.get_clock().now().nanoseconds
+for arg in sys.argv[1:]:
+    bz, offset = (float(x) for x in arg.split('@'))
+    pub.publish(field_command(now + int(offset * 1e9) if offset else 0, bz))
 print('commander: published', file=sys.stderr, flush=True)
 while True:
     time.sleep(1.0)
@@ -278,21 +280,23 @@ def test_deactivate_writes_zero_and_drops_pending_commands(rig):
 
 
 def test_zero_within_200_ms_of_the_commanders_sigkill(rig):
+    """Killed once it has run a while (its second command written, 0.4 s): a commander killed
+    right after discovery can take Fast DDS over a second to declare lost (benchmarks.md)."""
     device, _, cmd = rig
     start = len(device.lines)
     with Processes() as procs:
-        commander = procs.start([PYTHON, "-c", COMMANDER, "0.006", "0.007", "0.5"])
+        commander = procs.start([PYTHON, "-c", COMMANDER, "0.006@0", "0.007@0.4", "0.008@1.0"])
         wait_for_line(commander, "commander: published", 30)
-        device.wait_line(line(0.006), start)
+        device.wait_line(line(0.007), start)
         killed = time.time_ns()
         commander.kill()
     _, t_zero = device.wait_line(ZERO, start)
     latency = (t_zero - killed) / 1e6
     print(f"SIGKILL of the /field publisher -> field 0 line: {latency:.1f} ms")
     assert latency < 350, latency  # the target is 200 ms (bench); generous here for a loaded CI host
-    cmd.command(0.0012, killed + 700_000_000)        # after the dead commander's pending 0.007
+    cmd.command(0.0012, killed + 700_000_000)        # after the dead commander's pending 0.008
     device.wait_line(line(0.0012), start)
-    assert device.texts(start) == [line(0.006), ZERO, line(0.0012)]
+    assert device.texts(start) == [line(0.006), line(0.007), ZERO, line(0.0012)]
 
 
 def test_a_missing_acknowledgement_is_a_serial_fault_zero_written(rig):
