@@ -403,3 +403,27 @@ def test_every_marker_namespace_is_in_the_rviz_config():
     drawn |= {m.ns for m in mk.scene_markers(scene, mk.MarkerStyle(per_robot_max=3))}
     drawn |= {m.ns for m in mk.scene_markers(scene, mk.MarkerStyle(per_robot_max=2))}
     assert drawn == set(markers["Namespaces"])
+
+
+def test_visualizer_topics_and_parameters_are_the_documented_ones(live):
+    import dataclasses
+    import io
+
+    import test_docs_reference as ref
+    from microdubins_ros.nodes.visualizer import VisualizerParameters
+    stack, client, watch = live
+    graph = ref.Graph(client.node, NAMES, io.StringIO())
+    want = ref.documented_endpoints(graph, "visualizer")
+    assert want["pub"] and want["sub"]
+
+    def got() -> dict[str, set[tuple[str, str]]]:
+        found = graph.endpoints("visualizer")
+        found["sub"].discard(("/clock", "rosgraph_msgs/msg/Clock"))  # this one is on use_sim_time
+        return found
+    helpers.wait_until(lambda: got() == want, TIMEOUT)
+    found = got()
+    for kind in ("pub", "sub", "srv"):  # no services but the standard ones
+        assert found[kind] == want[kind], (kind, sorted(found[kind] ^ want[kind]))
+    names = graph.parameter_names("visualizer")
+    assert names is not None
+    assert names - ref.STANDARD_PARAMETERS == {f.name for f in dataclasses.fields(VisualizerParameters)}
