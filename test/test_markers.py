@@ -427,3 +427,24 @@ def test_visualizer_topics_and_parameters_are_the_documented_ones(live):
     names = graph.parameter_names("visualizer")
     assert names is not None
     assert names - ref.STANDARD_PARAMETERS == {f.name for f in dataclasses.fields(VisualizerParameters)}
+
+
+def test_live_parameters_take_effect_and_start_up_ones_are_refused(live):
+    from microdubins_ros.commands.param import ParamClient
+    stack, client, watch = live
+    params = ParamClient(client.node, "visualizer_fleet", TIMEOUT)
+    try:
+        assert params.set("publish_rate", 2.0) == (True, "")
+        t0 = time.monotonic() + 0.6  # a frame of the old period may still come
+        helpers.wait_until(lambda: time.monotonic() > t0 + 3.0, 10.0)
+        with watch.lock:
+            times = [t for t, _ in watch.frames[FLEET_TOPIC] if t >= t0]
+        assert 4 <= len(times) <= 8, len(times)  # 2 Hz over 3 s
+        assert params.set("frame_id", "odom") == (True, "")
+        assert helpers.wait_until(lambda: watch.matched(
+            FLEET_TOPIC, lambda m: m.markers[-1].header.frame_id == "odom"), TIMEOUT)
+        ok, reason = params.set("trail_seconds", 1.0)
+        assert not ok and "read-only" in reason, reason
+    finally:
+        params.set("publish_rate", 10.0)
+        params.set("frame_id", "map")
