@@ -448,3 +448,17 @@ def test_live_parameters_take_effect_and_start_up_ones_are_refused(live):
     finally:
         params.set("publish_rate", 10.0)
         params.set("frame_id", "map")
+
+
+def test_names_and_radii_are_enough_and_a_bad_radius_list_is_one_fatal_line():
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-m", "microdubins_ros.nodes.visualizer", "--ros-args",
+                          "-p", "robot_names:=[a, b, c]", "-p", "robot_radius:=[1.0, 2.0]"],
+                         capture_output=True, text=True, timeout=60, env=helpers.ros_env())
+    lines = [line for line in (out.stdout + out.stderr).splitlines() if line.strip()]
+    assert out.returncode == 2 and len(lines) == 1 and "FATAL" in lines[0], out
+    assert "robot_radius has 2 entries for 3 robots" in lines[0]
+    from microdubins_ros.nodes.visualizer import VisualizerParameters
+    fleet = VisualizerParameters(robot_names=["a", "b", "c"], robot_radius=[0.5]).drawn_fleet()
+    assert fleet.names == ["a", "b", "c"] and list(fleet.radius) == [0.5] * 3

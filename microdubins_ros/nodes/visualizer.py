@@ -18,6 +18,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import MagneticField
 from visualization_msgs.msg import MarkerArray
 
+from ..core.fleet import Fleet
 from ..core.markers import MarkerStyle, MarkerTracker, encode_marker_array, scene_markers
 from ..core.scene import GOAL, Scene
 from ..core.units import NS_PER_S
@@ -51,6 +52,12 @@ class VisualizerParameters(FleetParameters):
     goal_topic: str = param("/goal_pose", "PoseStamped goal topic (as the planner's goal_topic).",
                             why="the subscription is created at start-up")
 
+    def drawn_fleet(self) -> Fleet:
+        """The robots as drawn: names and radii validated; initial states and q/m are not used
+        (so ``robot_names`` and ``robot_radius`` alone are enough)."""
+        n = len(self.robot_names)
+        return Fleet.from_columns(self.robot_names, [0.0] * n, [0.0] * n, [0.0] * n, self.robot_radius, [1.0])
+
 
 class Visualizer(Node):
     """Publishes /robots/markers from /robots/poses, /field/applied, goals, /diagnostics and plans."""
@@ -58,7 +65,7 @@ class Visualizer(Node):
     def __init__(self) -> None:
         super().__init__("visualizer")
         self.params = p = declare_parameters(self, VisualizerParameters)
-        fleet = p.fleet()
+        fleet = p.drawn_fleet()
         self.scene = Scene(list(fleet.names), fleet.radius, trail_seconds=p.trail_seconds,
                            trail_samples=p.trail_samples)
         self.style = MarkerStyle(per_robot_max=p.per_robot_pose_max, fleet_trail_points=p.fleet_trail_points)
