@@ -31,7 +31,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(60 + os.getpid() % 30))
 
 from bench_common import write_section  # noqa: E402
-from helpers import PYTHON, Processes, wait_for_line, wait_until  # noqa: E402
+from helpers import PYTHON, Processes, stop, wait_for_line, wait_until  # noqa: E402
 from test_field_driver import COMMANDER, Commander, FakeDevice  # noqa: E402
 
 BEGIN, END = "<!-- field_driver:begin -->", "<!-- field_driver:end -->"
@@ -44,10 +44,12 @@ def percentiles(ns: list[int]) -> str:
     return f"{statistics.median(ms):.3f} / {p99:.3f} / {ms[-1]:.3f}"
 
 
-def stream(cmd: Commander, device: FakeDevice, n: int, period: float, lead: float) -> tuple[list[int], list[int]]:
-    """Publish ``n`` commands ``period`` apart, each ``lead`` s before its stamp; (written, read) − stamp [ns]."""
+def stream(cmd: Commander, device: FakeDevice, n: int, period: float, lead: float) -> tuple[list[int], list[int], int]:
+    """Publish ``n`` commands ``period`` apart, each ``lead`` s before its stamp; (written − stamp,
+    read − stamp) [ns] of each line, and how many commands got no line (skipped: a later one was
+    due too when the writer woke, or lost)."""
     start, a0 = len(device.lines), len(cmd.applied)
-    stamps, values = [], []
+    stamp_of: dict[float, int] = {}
     t0 = time.time_ns() + int(lead * 1e9)
     for k in range(n):
         stamp = t0 + int(k * period * 1e9)
@@ -55,14 +57,15 @@ def stream(cmd: Commander, device: FakeDevice, n: int, period: float, lead: floa
             time.sleep(0.0005)
         bz = (1e-3 + 1e-6 * k) * (1 if k % 2 else -1)
         cmd.command(bz, stamp)
-        stamps.append(stamp)
-        values.append(bz)
-    assert wait_until(lambda: len(device.lines) >= start + n and len(cmd.applied) >= a0 + n, 10.0), \
-        f"{len(device.lines) - start} lines, {len(cmd.applied) - a0} echoes of {n}"
-    assert [bz for _, bz in cmd.applied[a0:a0 + n]] == values, "lines out of order or missing"
-    written = [t - s for (t, _), s in zip(cmd.applied[a0:a0 + n], stamps)]
-    read = [t - s for (t, _), s in zip(device.lines[start:start + n], stamps)]
-    return written, read
+        stamp_of[bz] = stamp
+    last = bz
+    assert wait_until(lambda: any(v == last for _, v in cmd.applied[a0:]), 10.0), "the last command was not written"
+    assert wait_until(lambda: f"BZ {last:.6e}" in device.texts(start), 5.0)
+    applied = [(t, v) for t, v in cmd.applied[a0:] if v in stamp_of]
+    written = [t - stamp_of[v] for t, v in applied]
+    by_text = {f"BZ {v:.6e}": s for v, s in stamp_of.items()}
+    read = [t - by_text[x] for t, x in device.lines[start:] if x in by_text]
+    return written, read, n - len(applied)
 
 
 def kill_trials(procs: Processes, device: FakeDevice, trials: int, alive: float) -> list[float]:
@@ -87,6 +90,23 @@ def kill_trials(procs: Processes, device: FakeDevice, trials: int, alive: float)
     return out
 
 
+def start_driver(procs: Processes, device: FakeDevice, priority: int) -> subprocess.Popen[str]:
+    """A driver on ``device`` (node ``bench_field_driver_<priority>``), once active."""
+    driver = procs.start([PYTHON, "-m", "microdubins_ros.nodes.field_driver", "--ros-args",
+                          "-p", f"port:={device.path}", "-p", f"realtime_priority:={priority}",
+                          "-r", f"__node:=bench_field_driver_{priority}"])
+    wait_for_line(driver, "active: applying", 30)
+    return driver
+
+
+def row(what: str, ns: list[int]) -> str:
+    return f"| {what} | " + " | ".join(percentiles(ns).split(" / ")) + " |"
+
+
+def kill_row(what: str, ms: list[float]) -> str:
+    return f"| {what}, {len(ms)} trials | {statistics.median(ms):.1f} | — | {max(ms):.1f} |" if ms else ""
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--commands", type=int, default=1000)
@@ -94,59 +114,60 @@ def main() -> int:
     parser.add_argument("--lead", type=float, default=0.1, help="s a command is published before its stamp")
     parser.add_argument("--kills", type=int, default=20, help="commanders killed after 0.5 s")
     parser.add_argument("--early-kills", type=int, default=20, help="killed right after the first command")
+    parser.add_argument("--priorities", type=int, nargs="+", default=[0, 50],
+                        help="the driver's realtime_priority, one streaming run each (kills: the first)")
     parser.add_argument("--write", metavar="MD", help="replace/append the section of this Markdown file")
     a = parser.parse_args()
     device = FakeDevice(ack=False)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
+    rows, notes, kills, early = [], [], [], []
     try:
         with Processes() as procs:
-            driver = procs.start([PYTHON, "-m", "microdubins_ros.nodes.field_driver", "--ros-args",
-                                  "-p", f"port:={device.path}", "-r", "__node:=bench_field_driver"])
             cmd = Commander("bench_field_commander")
             try:
-                wait_for_line(driver, "active: applying", 30)
-                assert wait_until(lambda: cmd.field.get_subscription_count() > 0, 20)
-                stream(cmd, device, 50, a.period, a.lead)  # warm-up, not counted
-                written, read = stream(cmd, device, a.commands, a.period, a.lead)
-                print(f"written - stamp (ms, median / p99 / max): {percentiles(written)}")
-                print(f"read by the device - stamp: {percentiles(read)}")
-                print(f"early writes: {sum(w < 0 for w in written)}")
-                kills = kill_trials(procs, device, a.kills, 0.5)
-                print("commanders killed right after their first command:")
-                early = kill_trials(procs, device, a.early_kills, 0.0)
+                for i, priority in enumerate(a.priorities):
+                    driver = start_driver(procs, device, priority)
+                    assert wait_until(lambda: cmd.field.get_subscription_count() > 0, 20)
+                    stream(cmd, device, 50, a.period, a.lead)  # warm-up, not counted
+                    written, read, missing = stream(cmd, device, a.commands, a.period, a.lead)
+                    load = os.getloadavg()[0]
+                    name = f"realtime_priority {priority}" + (" (normal scheduler)" if not priority else " (SCHED_FIFO)")
+                    print(f"{name}: written - stamp {percentiles(written)}; read - stamp {percentiles(read)}; "
+                          f"early {sum(w < 0 for w in written)}, without an echo {missing}, load {load:.2f}", flush=True)
+                    rows += [row(f"{name}: line written − command stamp [ms]", written),
+                             row(f"{name}: line read by the device − command stamp [ms]", read)]
+                    notes.append(f"{name}: {sum(w < 0 for w in written)} early writes, {missing} commands without a "
+                                 f"/field/applied echo, 1-min load average {load:.2f} at the end.")
+                    if i == 0:
+                        kills = kill_trials(procs, device, a.kills, 0.5)
+                        print("commanders killed right after their first command:")
+                        early = kill_trials(procs, device, a.early_kills, 0.0)
+                    stop(driver)
+                    assert wait_until(lambda: cmd.field.get_subscription_count() == 0, 10)
             finally:
                 cmd.close()
     finally:
         device.close()
-    ks, es = sorted(kills), sorted(early)
+    rows += [kill_row("commander SIGKILL after 0.5 s of commanding → field 0 line read [ms]", kills),
+             kill_row("commander SIGKILL right after its first command → field 0 line read [ms]", early)]
     body = "\n".join([
         "## Field driver (issue 11, part 4)",
         "",
         f"`timeout 900 .venv/bin/python bench/bench_field_driver.py --commands {a.commands} --kills {a.kills} "
-        f"--early-kills {a.early_kills}`"
-        f" on {commit} ({platform.python_version()}, {os.cpu_count()} cores shared with other sessions' test runs).",
-        "The driver (system time, default template, no acknowledgement) writes to a pty read by a thread;",
-        f"{a.commands} commands {a.period * 1e3:g} ms apart, each published {a.lead * 1e3:g} ms before its stamp.",
+        f"--early-kills {a.early_kills} --priorities {' '.join(map(str, a.priorities))}` on {commit} "
+        f"(Python {platform.python_version()}, {os.cpu_count()} cores shared with other sessions' test runs).",
+        "The driver (system time, default template, no acknowledgement) writes to a pty read by a thread of the",
+        f"bench; {a.commands} commands {a.period * 1e3:g} ms apart, each published {a.lead * 1e3:g} ms before its "
+        "stamp; \"written\" is the /field/applied stamp (the instant the write returned).",
         "",
         "| Measure | median | p99 | max |",
         "|---|---|---|---|",
-        "| line written − command stamp [ms] (the /field/applied stamp) | " + " | ".join(percentiles(written).split(" / ")) + " |",
-        "| line read by the device − command stamp [ms] | " + " | ".join(percentiles(read).split(" / ")) + " |",
-        f"| commander SIGKILL after 0.5 s of commanding → field 0 line read [ms], {len(ks)} trials | "
-        f"{statistics.median(ks):.1f} | — | {ks[-1]:.1f} |",
-        f"| commander SIGKILL right after its first command → field 0 line read [ms], {len(es)} trials | "
-        f"{statistics.median(es):.1f} | — | {es[-1]:.1f} |",
+        *[r for r in rows if r],
         "",
-        f"Early writes: {sum(w < 0 for w in written)}. Kill trials (ms): {', '.join(f'{k:.0f}' for k in kills)};",
-        f"right after the first command: {', '.join(f'{k:.0f}' for k in early)}.",
-        "A commander killed within moments of being discovered is at times declared lost only after",
-        "about a second (the reader has not tracked its liveliness yet); a planner that has been running",
-        "meets the target.",
-        "Targets (issue 11): written within 2 ms (p99) of the stamp; field 0 within 200 ms of the commander's",
-        "SIGKILL. The kill latency is set by the driver's requested liveliness lease, 0.15 s (Fast DDS declares",
-        "a writer lost one *reader* lease after its last assertion; with the simulator's 0.5 s lease the same",
-        "trial measured 390-490 ms), and the /field writers' 0.05 s lease (assertions often enough for that).",
+        *notes,
+        f"Kill trials (ms): {', '.join(f'{k:.0f}' for k in kills)}; right after the first command: "
+        f"{', '.join(f'{k:.0f}' for k in early)}.",
     ])
     print("\n" + body)
     if a.write:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import codecs
 import math
+import os
 import re
 import sys
 import termios
@@ -76,6 +77,8 @@ class FieldDriverParameters:
                                lo=0.001, hi=60.0)
     write_timeout: float = param(0.5, "Seconds a line may take to be accepted by the port; longer is a "
                                       "serial fault.", lo=0.001, hi=60.0)
+    realtime_priority: int = param(0, "SCHED_FIFO priority of the writer thread (1-99; needs root or "
+                                      "CAP_SYS_NICE, else one warning); 0 = the normal scheduler.", lo=0, hi=99)
     autostart: bool = param(True, "Configure and activate at start-up (Nav2's convention); false: wait for "
                                   "~/change_state.")
 
@@ -316,6 +319,12 @@ class FieldDriver(LifecycleNode):
     # -- the writer thread -------------------------------------------------------------------
     def _write_loop(self) -> None:
         """Sleep until the first pending stamp on the ROS clock, write it, repeat."""
+        if self.params.realtime_priority:
+            try:  # pid 0: this thread (Linux), so only the writer is real-time
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.params.realtime_priority))
+            except (OSError, AttributeError) as exc:
+                self.get_logger().warn(f"realtime_priority {self.params.realtime_priority}: {exc} "
+                                       "(the writer thread runs on the normal scheduler)")
         while True:
             with self.cond:
                 taken = self._next_due()
