@@ -51,7 +51,9 @@ def grid(n: int) -> list[tuple[str, float, float, float]]:
 
 
 class WsCounter(threading.Thread):
-    """The client: subscribes to every channel once advertised, records what arrives."""
+    """The client: subscribes to every channel once advertised, records what arrives.  A
+    subscribe answered "Unknown channel ID" is sent again (foxglove-sdk 0.30 sends an
+    advertise before it registers the channels: see test_view_server.Client)."""
 
     def __init__(self, url: str, want: set[str]) -> None:
         super().__init__(daemon=True)
@@ -62,6 +64,7 @@ class WsCounter(threading.Thread):
         self.stamps: dict[str, list[int]] = {}
         self.counts: dict[str, int] = {}
         self.bytes = 0
+        self.resubscribed = 0
         self.recording = False
         self.stop_flag = threading.Event()
 
@@ -75,6 +78,11 @@ class WsCounter(threading.Thread):
                 return
             if isinstance(frame, str):
                 msg = json.loads(frame)
+                retry = re.fullmatch(r"Unknown channel ID: (\d+)", msg.get("message", ""))
+                if msg["op"] == "status" and retry and int(retry.group(1)) in self.subscribed:
+                    self.resubscribed += 1
+                    cid = int(retry.group(1))
+                    self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": cid, "channelId": cid}]}))
                 if msg["op"] == "advertise":
                     new = [c for c in msg["channels"] if c["topic"] not in self.channels]
                     self.channels.update({c["topic"]: c for c in new})
@@ -165,7 +173,7 @@ def run_case(n: int, rate: float, seconds: float, warmup: float, workdir: Path) 
     return {"robots": n, "rate": rate, "topics": len(topics), "published": published, "received": received,
             "missing": missing, "cpu": (cpu1 - cpu0) / wall, "mbps": client.bytes / wall / 1e6,
             "scene_hz": client.counts.get("/scene", 0) / wall, "wall": wall,
-            "short": short, "drop_lines": sum("drop" in ln.lower() or "backlog" in ln.lower() for ln in err.splitlines())}
+            "short": short, "resubscribed": client.resubscribed, "drop_lines": sum("drop" in ln.lower() or "backlog" in ln.lower() for ln in err.splitlines())}
 
 
 def main() -> None:
@@ -186,6 +194,8 @@ def main() -> None:
               f"{r['missing']} | {r['cpu']:.3f} | {r['mbps']:.2f} | {r['scene_hz']:.1f} |", flush=True)
         for t, (pub, got) in r["short"].items():
             print(f"  {t}: {got} of {pub} published stamps received", flush=True)
+        if r["resubscribed"]:
+            print(f"  ({r['resubscribed']} subscribe(s) answered 'Unknown channel ID' were sent again)", flush=True)
         if r["drop_lines"]:
             print(f"  (the view server logged {r['drop_lines']} drop/backlog lines)", flush=True)
 

@@ -27,7 +27,11 @@ ROBOTS = [("robot1", 0.0, 0.0, 0.0), ("robot2", 3.0, 0.0, 0.0)]
 
 class Client:
     """A Foxglove WebSocket client: keeps serverInfo, channels by topic, statuses, and the
-    binary messages per subscription id (as (log time, payload))."""
+    binary messages per subscription id (as (log time, payload)).
+
+    A subscription the server answers with "Unknown channel ID" is sent again: foxglove-sdk
+    0.30 sends an ``advertise`` before it registers the channels for the client, so a subscribe
+    sent the moment the advertise arrives can race it (seen here about once in ten runs)."""
 
     def __init__(self, connection: Any) -> None:
         self.ws = connection
@@ -35,6 +39,7 @@ class Client:
         self.channels: dict[str, dict[str, Any]] = {}
         self.statuses: list[dict[str, Any]] = []
         self.messages: dict[int, list[tuple[int, bytes]]] = {}
+        self.subscriptions: dict[int, int] = {}   # channel id -> subscription id
 
     def pump(self, until: Callable[[], Any], timeout: float) -> Any:
         """Receive until ``until()`` is truthy (its value) or ``timeout`` s passed (None)."""
@@ -50,7 +55,11 @@ class Client:
                 elif msg["op"] == "advertise":
                     self.channels.update({c["topic"]: c for c in msg["channels"]})
                 elif msg["op"] == "status":
-                    self.statuses.append(msg)
+                    retry = re.fullmatch(r"Unknown channel ID: (\d+)", msg.get("message", ""))
+                    if retry and int(retry.group(1)) in self.subscriptions:
+                        self.subscribe({int(retry.group(1)): self.subscriptions[int(retry.group(1))]})
+                    else:
+                        self.statuses.append(msg)
             else:
                 assert frame[0] == 0x01, f"unexpected binary opcode {frame[0]}"
                 sub, log_time = struct.unpack_from("<IQ", frame, 1)
@@ -60,6 +69,11 @@ class Client:
 
     def send(self, obj: dict[str, Any]) -> None:
         self.ws.send(json.dumps(obj))
+
+    def subscribe(self, by_channel: dict[int, int]) -> None:
+        """Subscribe: {channel id: subscription id}."""
+        self.subscriptions.update(by_channel)
+        self.send({"op": "subscribe", "subscriptions": [{"id": s, "channelId": c} for c, s in by_channel.items()]})
 
     def publish(self, channel_id: int, payload: bytes) -> None:
         """Client message data: opcode 1, u32 client channel id, payload."""
@@ -122,9 +136,7 @@ def test_poses_and_scene(ws, view):
     scene draws them: a disc each of diameter 2R at the same positions, their names, turning circles."""
     from microdubins_ros.core.cdr import decode_pose_array
     assert ws.pump(lambda: {"/robots/poses", "/scene"} <= set(ws.channels), 20)
-    ws.send({"op": "subscribe", "subscriptions": [
-        {"id": 1, "channelId": ws.channels["/robots/poses"]["id"]},
-        {"id": 2, "channelId": ws.channels["/scene"]["id"]}]})
+    ws.subscribe({ws.channels["/robots/poses"]["id"]: 1, ws.channels["/scene"]["id"]: 2})
     SceneUpdate = _scene_class(ws.channels["/scene"])
 
     def robots_entity() -> Any:
