@@ -33,14 +33,19 @@
   <exec_depend>python3-serial</exec_depend>
   <!-- mcap-ros2-support is a pip key; pip brings its dependency mcap, and mcap's lz4 and zstandard. -->
   <exec_depend>mcap-ros2-support</exec_depend>
-  <!-- No rosdep key exists for these runtime imports (no-key: mcap lz4 zstandard highspy):
+  <!-- No rosdep key exists for these runtime imports (no-key: mcap lz4 zstandard highspy foxglove):
        mcap, lz4 and zstandard come with the mcap-ros2-support pip key above (mcap-ros2-support
        requires mcap, mcap requires lz4 and zstandard); highspy (the fleet planner's LP solver)
        has no key at all: `pip install highspy` (or `pip install .`, which installs every
-       requirement of setup.py). -->
+       requirement of setup.py). foxglove (foxglove-sdk, only for `microdubins view`; the
+       foxglove_sdk_vendor key is the C++ SDK) is setup.py's optional foxglove extra:
+       `pip install foxglove-sdk`. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
+  <!-- the view server test's plain WebSocket client and its SceneUpdate decoding -->
+  <test_depend>python3-websockets</test_depend>
+  <test_depend>python3-protobuf</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -25,7 +25,8 @@ MODULE_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "pyth
                "pyyaml": "python3-yaml", "matplotlib": "python3-matplotlib",
                "mcap_ros2": "mcap-ros2-support", "mcap-ros2-support": "mcap-ros2-support",
                "pytest": "python3-pytest", "rosbags": "python3-rosbags-pip",
-               "serial": "python3-serial", "pyserial": "python3-serial"}
+               "serial": "python3-serial", "pyserial": "python3-serial",
+               "websockets": "python3-websockets", "protobuf": "python3-protobuf"}
 
 
 def keys() -> dict[str, tuple[str, str]]:
