@@ -23,7 +23,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from foxglove.channels import SceneUpdateChannel
 from foxglove.websocket import Capability
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import PointStamped, PoseStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.srv import GetParameters
 from rclpy.context import Context
@@ -97,7 +97,6 @@ class SceneFeed:
                 self.scene.update_status({kv.key: kv.value for kv in status.values})
 
     def _goal_pose(self, data: bytes) -> None:
-        from geometry_msgs.msg import PoseStamped
         msg = deserialize_message(data, PoseStamped)
         self.scene.set_goal("", msg.pose.position.x, msg.pose.position.y, stamp_ns=_ns(msg.header.stamp))
 
@@ -177,8 +176,8 @@ class ViewServer:
             self.context = Context()
             rclpy.init(context=self.context, args=[], signal_handler_options=SignalHandlerOptions.NO)
             self.node = Node("microdubins_view", context=self.context, start_parameter_services=False)
-            self.goal_pubs = {t: self.node.create_publisher(cls, t, stack_qos.GOAL)
-                              for t, cls in {ros: cls for ros, cls in goals.GOAL_TOPICS.values()}.items()}
+            forwarded_to = dict(goals.GOAL_TOPICS.values())      # ROS topic -> message class
+            self.goal_pubs = {t: self.node.create_publisher(cls, t, stack_qos.GOAL) for t, cls in forwarded_to.items()}
             self.param_client = self.node.create_client(GetParameters, SIMULATOR_PARAMETERS)
             self.node.create_timer(DISCOVERY_PERIOD, self._discover)
             self.node.create_timer(1.0 / SCENE_RATE, self._draw)
