@@ -282,15 +282,17 @@ def test_deactivate_writes_zero_and_drops_pending_commands(rig):
 def test_zero_within_200_ms_of_the_commanders_sigkill(rig):
     """Killed once it has run a while (its second command written, 0.4 s): a commander killed
     right after discovery can take Fast DDS over a second to declare lost (benchmarks.md)."""
-    device, _, cmd = rig
-    start = len(device.lines)
+    device, proc, cmd = rig
+    start, mark = len(device.lines), log_mark(proc)
     with Processes() as procs:
         commander = procs.start([PYTHON, "-c", COMMANDER, "0.006@0", "0.007@0.4", "0.008@1.0"])
         wait_for_line(commander, "commander: published", 30)
-        device.wait_line(line(0.007), start)
+        assert wait_until(lambda: line(0.007) in device.texts(start)), \
+            (device.texts(start), "".join(helpers._reader(proc)[mark:]))
+        on = device.texts(start).index(line(0.007)) + start
         killed = time.time_ns()
         commander.kill()
-    _, t_zero = device.wait_line(ZERO, start)
+    _, t_zero = device.wait_line(ZERO, on)
     latency = (t_zero - killed) / 1e6
     print(f"SIGKILL of the /field publisher -> field 0 line: {latency:.1f} ms")
     assert latency < 350, latency  # the target is 200 ms (bench); generous here for a loaded CI host

@@ -304,8 +304,8 @@ class FieldDriver(LifecycleNode):
         with self.cond:
             on = self.active and (len(self.queue) > 0 or self.immediate is not None or self.bz != 0.0)
         if on:
-            self.get_logger().warn("a /field publisher went away (liveliness lost): pending commands dropped, "
-                                   "field off")
+            self.get_logger().warn(f"a /field publisher went away (liveliness lost; {info.alive_count} alive, "
+                                   f"{info.not_alive_count} not): pending commands dropped, field off")
             self._stop("liveliness lost", keep_active=True)
 
     def _on_clock(self, jump: Any) -> None:
