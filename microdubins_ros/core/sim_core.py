@@ -6,6 +6,8 @@ new field is used), so the state at any instant is exact whatever the publish ra
 optional disturbance is process noise, drawn per integration piece and only while the field is
 on (a robot at rest stays at rest): a turn-rate error ``N(0, σ_u²)`` [rad/s] held constant over
 the piece (so the arc is still exact), and a position random walk ``N(0, σ_p² dt)`` per axis.
+With ``coil_time_constant`` τ > 0 the field acting on the robots follows the applied set-point
+through a first-order lag (``core.coil``: exact, the arcs split where the field changes sign).
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from typing import Callable
 
 import numpy as np
 
+from .coil import coil_field, coil_pieces
 from .propagation import arc
 from .field_queue import FieldQueue
 from .model import wrap_angle
@@ -54,6 +57,7 @@ class SimCore:
     t_ns: int = 0
     bz: float = 0.0
     max_field: float = 1e3  # |Bz| [T] above which a command is refused (a finite state whatever arrives)
+    coil_time_constant: float = 0.0  # τ [s] of the coil's first-order lag; 0 = the field switches at once
 
     def __post_init__(self) -> None:
         self.initial = np.array(self.initial, dtype=float).reshape(-1, 3)
@@ -65,6 +69,7 @@ class SimCore:
         if not np.all(np.isfinite(self.initial)):
             raise ValueError("initial states must be finite")
         self.state = self.initial.copy()
+        self.bz_coil = 0.0  # the field acting on the robots [T] (= bz without a lag)
         self.queue = FieldQueue()
         self.rng = np.random.default_rng(self.disturbance.seed)
 
@@ -108,6 +113,7 @@ class SimCore:
         self.state = self.initial.copy()
         self.queue.clear()
         self.bz = 0.0
+        self.bz_coil = 0.0
 
     def _apply(self, stamp_ns: int, bz: float) -> FieldEvent:
         self.bz = float(bz)
@@ -116,13 +122,24 @@ class SimCore:
     def _integrate(self, t_ns: int) -> None:
         dt = (t_ns - self.t_ns) / NS_PER_S
         self.t_ns = max(self.t_ns, t_ns)
-        if dt <= 0.0 or self.bz == 0.0:
+        tau = self.coil_time_constant
+        if tau > 0.0:
+            if dt <= 0.0 or (self.bz == 0.0 and self.bz_coil == 0.0):
+                return
+            pieces = coil_pieces(self.bz_coil, self.bz, tau, dt)
+            self.bz_coil = coil_field(self.bz_coil, self.bz, tau, dt)
+            if not pieces:
+                return
+            turns = [self.charge_to_mass * integral for integral in pieces]
+        elif dt <= 0.0 or self.bz == 0.0:
             return
-        rate = self.charge_to_mass * self.bz
+        else:
+            turns = [self.charge_to_mass * self.bz * dt]
         d = self.disturbance
-        if d.turn_rate_std > 0.0:
-            rate = rate + self.rng.normal(0.0, d.turn_rate_std, self.n)
-        self.state = arc(self.state, self.radius, rate * dt)
+        if d.turn_rate_std > 0.0:  # the rate error over the whole piece, on its last arc
+            turns[-1] = turns[-1] + self.rng.normal(0.0, d.turn_rate_std, self.n) * dt
+        for dalpha in turns:
+            self.state = arc(self.state, self.radius, dalpha)
         self.state[:, 2] = wrap_angle(self.state[:, 2])  # α stays in [−π, π): no overflow, full precision
         if d.position_std > 0.0:
             self.state[:, :2] += self.rng.normal(0.0, d.position_std * np.sqrt(dt), (self.n, 2))

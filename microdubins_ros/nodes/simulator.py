@@ -3,6 +3,10 @@
 Topics, services and parameters: docs/ros-interface.md.  The clock advances by
 ``real_time_factor`` × wall time at each tick (``publish_rate`` per wall second); field commands
 on /field take effect exactly at their stamps (see ``field_queue`` for the supersede rule).
+Realism, all off by default: a first-order coil lag (``core.coil``), per-robot q/m errors the
+planner does not know, and a camera (``core.camera``) that replaces /robots/poses by late,
+noisy, unordered position detections on /camera/detections; /robots/ground_truth always has the
+exact states.
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
 
 from ..core.model import yaw_from_alpha
+from ..core.camera import Camera, CameraModel
 from ..core.cdr import encode_pose_array, encode_pose_stamped_many
 from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore
 from ..core.units import NS_PER_S, to_ns
@@ -26,6 +31,9 @@ from . import qos
 from .messages import stamp_ns, to_stamp
 from .parameters import FleetParameters, declare_parameters, param, watch_parameters
 from .runner import run_node
+
+
+_REALISM = "the simulated rig (coil, robots, camera) is built once at start-up; restart the simulator to change it"
 
 
 @dataclass(frozen=True)
@@ -55,28 +63,73 @@ class SimulatorParameters(FleetParameters):
                                       "(reseeding mid-run would not reproduce anything: the draws follow the "
                                       "wall-clock ticks)")
 
+    coil_time_constant: float = param(0.0, "Coil lag: the field follows the applied set-point with this first-order "
+                                      "time constant [s]; 0 = it switches at once.", lo=0.0, hi=10.0,
+                                      why=_REALISM)
+    charge_to_mass_error: float = param(0.0, "Relative std of each robot's true q/m about the configured one "
+                                             "(drawn once at start-up); 0 = exact.", lo=0.0, hi=1.0, why=_REALISM)
+    charge_to_mass_seed: int = param(0, "Seed of the q/m errors.", lo=0, hi=2**31 - 1, why=_REALISM)
+    camera_rate: float = param(0.0, "Camera frames per second of sim time [Hz]; > 0: /camera/detections "
+                                    "replaces /robots/poses.", lo=0.0, hi=1000.0, why=_REALISM)
+    camera_latency: float = param(0.0, "Delay from exposure to publication of a frame [s] (sim time).",
+                                  lo=0.0, hi=10.0, why=_REALISM)
+    camera_position_std: float = param(0.0, "Std of the detected positions per axis [m].", lo=0.0, hi=100.0,
+                                       why=_REALISM)
+    camera_dropout: float = param(0.0, "Probability that a robot is missing from a frame.", lo=0.0, hi=1.0,
+                                  why=_REALISM)
+    camera_seed: int = param(0, "Seed of the camera's noise, dropouts and order.", lo=0, hi=2**31 - 1,
+                             why=_REALISM)
+
+    def camera(self) -> CameraModel:
+        """The configured camera (rate 0: none)."""
+        return CameraModel(self.camera_rate, self.camera_latency, self.camera_position_std,
+                           self.camera_dropout, self.camera_seed)
+
+    def true_charge_to_mass(self, configured: np.ndarray) -> np.ndarray:
+        """Each robot's true q/m: configured × (1 + ε), ε ~ N(0, charge_to_mass_error²) drawn once
+        (the factor is kept ≥ 0.05 so that every robot still turns the right way)."""
+        qm = np.asarray(configured, dtype=float)
+        if self.charge_to_mass_error <= 0.0:
+            return qm.copy()
+        eps = np.random.default_rng(self.charge_to_mass_seed).normal(0.0, self.charge_to_mass_error, qm.shape)
+        return qm * np.maximum(1.0 + eps, 0.05)
+
     def disturbance(self) -> Disturbance:
         """The configured process noise."""
         return Disturbance(self.disturbance_turn_rate_std, self.disturbance_position_std, self.disturbance_seed)
 
 
 class Simulator(Node):
-    """Publishes /clock, /robots/poses and /<name>/pose; applies /field at the stamped instants."""
+    """Publishes /clock, /robots/poses (or camera detections), /robots/ground_truth and /<name>/pose;
+    applies /field at the stamped instants."""
 
     def __init__(self) -> None:
         super().__init__("simulator")
         self.params = p = declare_parameters(self, SimulatorParameters)
         self.fleet = fleet = p.fleet()
-        self.core = SimCore(fleet.initial, fleet.radius, fleet.charge_to_mass, p.disturbance(),
-                            t_ns=to_ns(p.start_time), max_field=p.max_field)
+        self.true_charge_to_mass = p.true_charge_to_mass(fleet.charge_to_mass)
+        self.core = SimCore(fleet.initial, fleet.radius, self.true_charge_to_mass, p.disturbance(),
+                            t_ns=to_ns(p.start_time), max_field=p.max_field,
+                            coil_time_constant=p.coil_time_constant)
         self.clock = ScaledClock(p.real_time_factor, self.core.t_ns)
+        model = p.camera()
+        self.camera = Camera(model, self.core.t_ns) if model.enabled else None
 
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
-        self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
-        self.event_pub = self.create_publisher(PoseArray, "/robots/poses_at_events", qos.EVENTS)
+        self.truth_pub = self.create_publisher(PoseArray, "/robots/ground_truth", qos.STATE)
+        # the detections publisher exists in every mode (one interface); it publishes only with a camera
+        self.detections_pub = self.create_publisher(PoseArray, "/camera/detections", qos.STATE)
         self.applied_pub = self.create_publisher(MagneticField, "/field/applied", qos.EVENTS)
-        self.robot_pubs = [self.create_publisher(PoseStamped, f"/{n}/pose", qos.STATE)
-                           for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
+        if self.camera is None:  # exact states for the planner
+            self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
+            self.event_pub = self.create_publisher(PoseArray, "/robots/poses_at_events", qos.EVENTS)
+            self.robot_pubs = [self.create_publisher(PoseStamped, f"/{n}/pose", qos.STATE)
+                               for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
+        else:  # a camera: the planner sees only what a tracker makes of the detections
+            self.poses_pub = self.event_pub = None
+            self.robot_pubs = []
+            self.camera_timer = self.create_timer(model.period_ns / 1e9 / p.real_time_factor, self._camera_tick,
+                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(MagneticField, "/field", self._on_field, qos.FIELD_APPLIER,
                                  event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_field_liveliness))
         self.create_service(Trigger, "/reset", self._on_reset)
@@ -84,7 +137,8 @@ class Simulator(Node):
         self.tick_timer = self.create_timer(1.0 / p.publish_rate, self._tick,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         watch_parameters(self, lambda: self.params, lambda new, changed: None, self._apply_parameters)
-        self.get_logger().info(f"{fleet.n} robots, {p.publish_rate:g} Hz, real-time factor {p.real_time_factor:g}")
+        self.get_logger().info(f"{fleet.n} robots, {p.publish_rate:g} Hz, real-time factor {p.real_time_factor:g}"
+                               + self._realism_summary())
         self._publish_state(self.core.t_ns, self.core.state)
 
     # -- callbacks ---------------------------------------------------------------------------
@@ -116,11 +170,44 @@ class Simulator(Node):
             self._publish_event(event)
 
     def _advance(self) -> int:
-        """Integrate to the current sim time, publishing the exact states of due field changes."""
+        """Integrate to the current sim time, publishing the exact states of due field changes
+        (and taking each camera exposure due on the way, at its exact instant)."""
         t = self.clock.now_ns(self.core.t_ns)
+        if self.camera is not None:
+            for exposure in self.camera.exposures_until(t):
+                for event in self.core.advance(exposure):
+                    self._publish_event(event)
+                self.camera.expose(exposure, self.core.state)
         for event in self.core.advance(t):
             self._publish_event(event)
         return t
+
+    def _camera_tick(self) -> None:
+        """Publish the frames due by now; wake again when the next one is due (steady timer)."""
+        t = self._advance()
+        frame_id = self.params.frame_id
+        for frame in self.camera.release(t):
+            n = frame.positions.shape[0]
+            self.detections_pub.publish(encode_pose_array(frame.stamp_ns, frame_id, frame.positions, np.zeros(n)))
+        wait = (self.camera.next_release_ns() - t) / NS_PER_S
+        period = 0.05 if self.clock.paused else min(0.05, max(1e-4, wait / self.clock.rtf))
+        self.camera_timer.timer_period_ns = int(period * 1e9)
+        self.camera_timer.reset()
+
+    def _realism_summary(self) -> str:
+        p = self.params
+        parts = []
+        if p.coil_time_constant > 0.0:
+            parts.append(f"coil lag {p.coil_time_constant:g} s")
+        if p.charge_to_mass_error > 0.0:
+            factor = self.true_charge_to_mass / self.fleet.charge_to_mass
+            parts.append(f"q/m error (true/configured) {', '.join(f'{f:.4f}' for f in factor[:10])}"
+                         + (" ..." if factor.size > 10 else ""))
+        if self.camera is not None:
+            m = self.camera.model
+            parts.append(f"camera {m.rate:g} Hz, latency {m.latency:g} s, std {m.position_std:g} m, "
+                         f"dropout {m.dropout:g} (on /camera/detections instead of /robots/poses)")
+        return "; " + "; ".join(parts) if parts else ""
 
     def _tick(self) -> None:
         t = self._advance()
@@ -165,6 +252,9 @@ class Simulator(Node):
     def _publish_state(self, t_ns: int, states: np.ndarray, event: bool = False) -> None:
         yaw = np.asarray(yaw_from_alpha(states[:, 2]))
         data = encode_pose_array(t_ns, self.params.frame_id, states[:, :2], yaw)
+        self.truth_pub.publish(data)
+        if self.poses_pub is None:
+            return
         (self.event_pub if event else self.poses_pub).publish(data)
         if event:
             self.poses_pub.publish(data)

@@ -1,0 +1,104 @@
+"""A camera model: positions only, noisy, with dropouts, unordered, stamped at exposure, late.
+
+Exposures are on a fixed grid of sim time (multiples of 1/rate).  A frame holds each robot's
+position plus N(0, σ²) per axis, each robot missing with probability ``dropout``, in a random
+order (a camera does not know which blob is which robot), and **no heading**.  It is stamped
+with its exposure instant and released ``latency`` later.  One seeded generator draws
+everything, so a run is reproducible for a given sequence of exposures.  ROS-free.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .units import NS_PER_S
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Camera settings: rate [Hz] (0 = no camera), latency [s], position noise std [m],
+    dropout probability per robot per frame, and the seed of its generator."""
+
+    rate: float = 0.0
+    latency: float = 0.0
+    position_std: float = 0.0
+    dropout: float = 0.0
+    seed: int = 0
+
+    @property
+    def enabled(self) -> bool:
+        return self.rate > 0.0
+
+    @property
+    def period_ns(self) -> int:
+        return max(1, int(round(NS_PER_S / self.rate)))
+
+    @property
+    def latency_ns(self) -> int:
+        return int(round(self.latency * NS_PER_S))
+
+
+@dataclass
+class Frame:
+    """One exposure: its stamp, when it is released, and the detected positions (M, 2)."""
+
+    stamp_ns: int
+    release_ns: int
+    positions: np.ndarray
+
+
+class Camera:
+    """Exposure schedule, frame generation and the queue of frames not yet released."""
+
+    def __init__(self, model: CameraModel, start_ns: int) -> None:
+        if not model.enabled:
+            raise ValueError("camera rate must be > 0")
+        if not 0.0 <= model.dropout <= 1.0:
+            raise ValueError(f"camera dropout must be in [0, 1], got {model.dropout}")
+        self.model = model
+        self.rng = np.random.default_rng(model.seed)
+        period = model.period_ns
+        self.next_exposure_ns = (int(start_ns) // period + 1) * period
+        self.pending: deque[Frame] = deque()
+
+    def exposures_until(self, t_ns: int) -> list[int]:
+        """Exposure instants due by ``t_ns`` not yet taken (the caller takes each with ``expose``)."""
+        out = []
+        t = self.next_exposure_ns
+        while t <= t_ns:
+            out.append(t)
+            t += self.model.period_ns
+        return out
+
+    def expose(self, stamp_ns: int, positions: np.ndarray) -> Frame:
+        """Take the exposure at ``stamp_ns`` of the exact ``positions`` (N, 2); queued for release."""
+        m = self.model
+        xy = np.asarray(positions, dtype=float)[:, :2]
+        seen = self.rng.random(xy.shape[0]) >= m.dropout if m.dropout > 0.0 else np.ones(xy.shape[0], bool)
+        det = xy[seen]
+        if m.position_std > 0.0:
+            det = det + self.rng.normal(0.0, m.position_std, det.shape)
+        det = det[self.rng.permutation(det.shape[0])]
+        frame = Frame(int(stamp_ns), int(stamp_ns) + m.latency_ns, det)
+        self.pending.append(frame)
+        self.next_exposure_ns = max(self.next_exposure_ns, int(stamp_ns) + m.period_ns)
+        return frame
+
+    def release(self, t_ns: int) -> list[Frame]:
+        """Frames whose release time has come by ``t_ns``, oldest first."""
+        out = []
+        while self.pending and self.pending[0].release_ns <= t_ns:
+            out.append(self.pending.popleft())
+        return out
+
+    def next_release_ns(self) -> int:
+        """When the next frame is due out: the oldest pending one, else the next exposure's."""
+        if self.pending:
+            return self.pending[0].release_ns
+        return self.next_exposure_ns + self.model.latency_ns
+
+    def clear(self) -> None:
+        """Drop the frames not yet released (e.g. on reset)."""
+        self.pending.clear()
