@@ -18,6 +18,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .field_queue import FieldTimeline
+from .lag_compensation import compensate
 from .planning import PlanResult, Problem
 from .planning.result import finished
 from .planning import solve as plan_problem
@@ -69,8 +70,15 @@ class PlanningError(Exception):
     """The planner could not produce a usable plan (reason in the message)."""
 
 
-def plan_commands(schedule: Schedule, t_start_ns: int, field_magnitude: float) -> list[tuple[int, float]]:
-    """Timed field commands of a schedule [s] starting at ``t_start_ns``; the last turns the field off."""
+def plan_commands(schedule: Schedule, t_start_ns: int, field_magnitude: float, coil_time_constant: float = 0.0,
+                  applied_field: float = 0.0) -> list[tuple[int, float]]:
+    """Timed field commands of a schedule [s] starting at ``t_start_ns``; the last turns the field off.
+
+    With ``coil_time_constant`` τ > 0 [s] the timing is compensated for the coil's first-order lag
+    (``lag_compensation.compensate``, ``applied_field`` [T] acting at ``t_start_ns``): the lagged
+    field then traces the schedule's path exactly."""
+    if coil_time_constant > 0.0:
+        schedule = compensate(schedule, field_magnitude, coil_time_constant, applied_field)
     return [(t_start_ns + to_ns(t), float(s) * field_magnitude)
             for t, s in schedule.field_changes()]
 
