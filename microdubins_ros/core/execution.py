@@ -7,6 +7,7 @@ schedule placed on the sim clock at ``t_start``, planned from the states predict
 """
 from __future__ import annotations
 
+import bisect
 import math
 import multiprocessing
 import signal
@@ -18,8 +19,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .field_queue import FieldTimeline
-from .lag_compensation import compensate
-from .planning import PlanResult, Problem
+from .lag_compensation import applied_after, compensate
+from .planning import Limits, PlanResult, Problem
 from .planning.result import finished
 from .planning import solve as plan_problem
 from .propagation import sample, schedule_field
@@ -53,10 +54,15 @@ class ActivePlan:
     result: PlanResult | None = None  # what the core planner returned (T, bound, gap, p, ...)
     planning_ms: float = math.nan  # wall time from the request to the commands
     replan_requested: bool = False  # set once a replan of this plan is queued
+    settle_ns: int = 0  # after the field-off command, until a lagged field has decayed (coil lag)
+    coil_time_constant: float = 0.0  # τ [s] the commands were compensated for (0: none)
+    lag_states: np.ndarray | None = None  # (N, 3) predicted at t_start with the lagged field (τ > 0)
+    lag_field: float = 0.0  # the applied (lagged) field at t_start [T]
 
     @property
     def t_end_ns(self) -> int:
-        return self.commands[-1][0]
+        """When the plan's motion ends: the field-off command, plus the coil's settling time."""
+        return self.commands[-1][0] + self.settle_ns
 
     @property
     def targets(self) -> list[tuple[float, float]]:
@@ -95,24 +101,27 @@ def fleet_goal_error(targets: np.ndarray, names: Sequence[str]) -> str | None:
 
 
 def problem_for(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
-                field_magnitude: float) -> Problem:
+                field_magnitude: float, min_dwell: float = 0.0) -> Problem:
     """The core planner's ``Problem`` for ``request``: its robots' rows of the fleet arrays (a
-    fleet goal: every robot, a row of NaN for each free one)."""
+    fleet goal: every robot, a row of NaN for each free one), every field-on segment at least
+    ``min_dwell`` [s] long."""
+    limits = Limits(min_dwell=min_dwell)
     if request.kind == "fleet":
         goals = np.full((starts.shape[0], 2), np.nan)
         goals[list(request.robots)] = np.asarray(request.targets, dtype=float).reshape(-1, 2)
-        return Problem("fleet", starts, radius, charge_to_mass, field_magnitude, goals)
+        return Problem("fleet", starts, radius, charge_to_mass, field_magnitude, goals, limits)
     idx = list(request.robots)
     goals = None if request.goal is None else np.array([request.goal], dtype=float)
-    return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goals)
+    return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goals, limits)
 
 
 def solve(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
-          p: int | str, field_magnitude: float, time_limit: float = 2.0) -> PlanResult:
+          p: int | str, field_magnitude: float, time_limit: float = 2.0, min_dwell: float = 0.0) -> PlanResult:
     """Plan ``request`` from ``starts`` (N, 3) through the planner registry (``time_limit`` [s wall]
-    bounds a fleet plan and its certificate); PlanningError if unusable."""
+    bounds a fleet plan and its certificate; ``min_dwell`` [s] the shortest field-on segment);
+    PlanningError if unusable."""
     try:
-        res = plan_problem(problem_for(request, starts, radius, charge_to_mass, field_magnitude), p=p,
+        res = plan_problem(problem_for(request, starts, radius, charge_to_mass, field_magnitude, min_dwell), p=p,
                            time_limit=time_limit)
     except ValueError as exc:
         raise PlanningError(str(exc)) from None
@@ -143,9 +152,9 @@ class PlanningProcess:
         self._conn: Any = None
 
     def solve(self, request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
-              p: int | str, field_magnitude: float, time_limit: float = 2.0) -> PlanResult:
+              p: int | str, field_magnitude: float, time_limit: float = 2.0, min_dwell: float = 0.0) -> PlanResult:
         """:func:`solve` in the child process; PlanningError as there, or if the child fails."""
-        args = (request, starts, radius, charge_to_mass, p, field_magnitude, time_limit)
+        args = (request, starts, radius, charge_to_mass, p, field_magnitude, time_limit, min_dwell)
         with self._lock:
             try:
                 if self._proc is None or not self._proc.is_alive():
@@ -246,6 +255,40 @@ def predicted_paths(plan: ActivePlan, radius: np.ndarray, charge_to_mass: np.nda
     return plan.t_start_ns + np.round(t * NS_PER_S).astype(np.int64), s
 
 
+def dwell_start(timeline: FieldTimeline, t_start_ns: int, min_dwell: float) -> int:
+    """The earliest start at or after ``t_start_ns`` that leaves the field-on command in effect
+    before it at least ``min_dwell`` [s] long (a new plan's first command ends it there; commands
+    stamped at or after the start are superseded)."""
+    need = to_ns(min_dwell)
+    for _ in range(64):
+        k = bisect.bisect_left(timeline.stamps, t_start_ns) - 1
+        if need <= 0 or k < 0 or timeline.values[k] == 0.0 or t_start_ns - timeline.stamps[k] >= need:
+            return t_start_ns
+        t_start_ns = timeline.stamps[k] + need
+    return t_start_ns
+
+
+@dataclass
+class AppliedField:
+    """The coil's field as the planner models it: the commanded timeline through the first-order
+    lag, from ``b_ref`` [T] at ``t_ref_ns`` on."""
+
+    t_ref_ns: int = 0
+    b_ref: float = 0.0
+
+    def at(self, timeline: FieldTimeline, t_ns: int, tau: float) -> float:
+        """The applied field [T] at ``t_ns`` (τ = 0: the commanded one)."""
+        if tau <= 0.0:
+            return timeline.bz_at(t_ns)
+        return applied_after(self.b_ref, timeline.segments(self.t_ref_ns, t_ns), tau) \
+            if t_ns > self.t_ref_ns else self.b_ref
+
+    def advance(self, timeline: FieldTimeline, t_ns: int, tau: float) -> None:
+        """Move the reference to ``t_ns`` (before the timeline is pruned there)."""
+        if t_ns > self.t_ref_ns:
+            self.b_ref, self.t_ref_ns = self.at(timeline, t_ns, tau), t_ns
+
+
 class LatestSlot:
     """A one-element mailbox: ``put`` replaces what is there (floods coalesce, latest wins)."""
 
@@ -291,6 +334,7 @@ class PlannerState:
 
     lock: threading.Lock = field(default_factory=threading.Lock)
     timeline: FieldTimeline = field(default_factory=FieldTimeline)  # the field as commanded
+    applied: AppliedField = field(default_factory=AppliedField)  # ... and as the lagged coil applies it
     measured: tuple[int, np.ndarray] | None = None  # latest (stamp ns, (N, 3) x y α)
     plan: ActivePlan | None = None  # the plan being executed
     plan_count: int = 0

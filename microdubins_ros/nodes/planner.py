@@ -29,8 +29,9 @@ from std_srvs.srv import Trigger
 
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from ..core.execution import (ActivePlan, LatestSlot, PlannerState, PlanningError, PlanningProcess, Request,
-                              already_there, final_error, fleet_goal_error, plan_commands, predicted_paths,
-                              solve, target_errors)
+                              already_there, dwell_start, final_error, fleet_goal_error, plan_commands,
+                              predicted_paths, solve, target_errors)
+from ..core.lag_compensation import applied_after, first_sign, lagged_predict, plan_start, settle_time
 from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
 from ..core.model import alpha_from_yaw
@@ -71,6 +72,11 @@ class PlannerParameters(FleetParameters):
                                                       "at start-up")
     stop_field_on_start: bool = param(True, "Turn the field off when the planner (re)starts.",
                                       why="it acts once, at start-up")
+    min_dwell: float = param(0.0, "Shortest field-on segment ever commanded [s] (what the amplifier can "
+                                  "switch; 0 = no limit): every plan's limit, and a replan never cuts the "
+                                  "segment in effect shorter.", lo=0.0, hi=3600.0, live=True)
+    coil_time_constant: float = param(0.0, "First-order coil lag tau compensated in the command timing [s] "
+                                           "(0 = off).", lo=0.0, hi=10.0, live=True)
 
     @property
     def switch_budget(self) -> int | str:
@@ -258,8 +264,14 @@ class Planner(Node):
             return
         idx = list(plan.request.robots)
         with self.state.lock:
-            pred = self.state.timeline.predict(plan.start_states[idx], fleet.radius[idx],
-                                         fleet.charge_to_mass[idx], plan.t_start_ns, t)
+            if plan.lag_states is None:
+                pred = self.state.timeline.predict(plan.start_states[idx], fleet.radius[idx],
+                                                   fleet.charge_to_mass[idx], plan.t_start_ns, t)
+            else:
+                segs = self.state.timeline.segments(plan.t_start_ns, t)
+        if plan.lag_states is not None:  # the commands through the coil's lag, from the state at t_start
+            pred = lagged_predict(plan.lag_states[idx], fleet.radius[idx], fleet.charge_to_mass[idx], segs,
+                                  plan.lag_field, plan.coil_time_constant)[0]
         dev = float(np.hypot(*(pred[:, :2] - states[idx, :2]).T).max())
         if dev > self.params.replan_threshold and plan.request.replans < self.params.max_replans:
             self._replan(plan, self._plan_fields(plan), f"deviation {dev:.3g} m")
@@ -299,18 +311,43 @@ class Planner(Node):
         fleet = self.fleet
         generation = self.state.generation
         lead = max(params.command_lead_time, 1e-3)
+        tau = params.coil_time_constant
         for _attempt in range(5):
             now = self.get_clock().now().nanoseconds
             with self.state.lock:
                 t_meas, states = self.state.measured
-                t_start = max(now, t_meas) + int(lead * NS_PER_S)
-                static = self.state.timeline.off_after(t_meas)
-                starts = self.state.timeline.predict(states, fleet.radius, fleet.charge_to_mass, t_meas, t_start)
+                timeline = self.state.timeline
+                # a new first command ends the field-on segment in effect: never before min_dwell
+                t_start = dwell_start(timeline, max(now, t_meas) + int(lead * NS_PER_S), params.min_dwell)
+                static = timeline.off_after(t_meas)
+                if tau > 0.0:
+                    b_meas = self.state.applied.at(timeline, t_meas, tau)
+                    segs = timeline.segments(t_meas, t_start)
+                else:
+                    starts = timeline.predict(states, fleet.radius, fleet.charge_to_mass, t_meas, t_start)
+            lag = None
+            if tau > 0.0:  # the coil still acts at t_start: plan from where the lagged field leaves the robots
+                at_start, b_start = lagged_predict(states, fleet.radius, fleet.charge_to_mass, segs, b_meas, tau)
+                coast = tau * abs(b_start) * float(np.max(fleet.radius * fleet.charge_to_mass))
+                static = static and coast <= 1e-12  # at rest only once the coil has decayed
+                lag = (at_start, b_start)
             solver = self.fleet_planning.solve if req.kind == "fleet" else solve
-            result = already_there(req, starts, fleet.radius, fleet.charge_to_mass, params.field_magnitude,
-                                   params.goal_tolerance) \
-                or solver(req, starts, fleet.radius, fleet.charge_to_mass, params.switch_budget,
-                          params.field_magnitude, params.fleet_time_limit)
+
+            def plan_from(sign: int) -> tuple[np.ndarray, object]:
+                begin = starts if lag is None else plan_start(lag[0], fleet.radius, fleet.charge_to_mass, lag[1],
+                                                              tau, sign, params.field_magnitude)
+                return begin, already_there(req, begin, fleet.radius, fleet.charge_to_mass, params.field_magnitude,
+                                            params.goal_tolerance) \
+                    or solver(req, begin, fleet.radius, fleet.charge_to_mass, params.switch_budget,
+                              params.field_magnitude, params.fleet_time_limit, params.min_dwell)
+            guess = 0 if lag is None or lag[1] == 0.0 else int(math.copysign(1.0, lag[1]))
+            starts, result = plan_from(guess)
+            sign = first_sign(result.schedule)
+            if lag is not None and sign not in (0, guess) and not self.slot.pending():
+                # the plan reverses the field still applied: plan again from the turning point
+                turn_starts, turn_result = plan_from(sign)
+                if first_sign(turn_result.schedule) in (0, sign):
+                    starts, result = turn_starts, turn_result
             if self.slot.pending():
                 return  # superseded while planning: the newer request wins
             planned_at, now = now, self.get_clock().now().nanoseconds
@@ -328,10 +365,19 @@ class Planner(Node):
             if generation != self.state.generation:
                 return  # cancelled while planning
             self.state.plan_count += 1
-            plan = ActivePlan(self.state.plan_count, req, t_start, result.schedule, starts,
-                              plan_commands(result.schedule, t_start, params.field_magnitude), result,
+            b_start = 0.0 if lag is None else lag[1]
+            commands = plan_commands(result.schedule, t_start, params.field_magnitude, tau, b_start)
+            plan = ActivePlan(self.state.plan_count, req, t_start, result.schedule, starts, commands, result,
                               (time.perf_counter() - wall0) * 1e3)
+            if lag is not None:
+                on = [((b - a) / NS_PER_S, bz) for (a, bz), (b, _) in zip(commands[:-1], commands[1:])]
+                b_off = applied_after(b_start, on, tau)
+                speed = float(np.max(fleet.radius * fleet.charge_to_mass))
+                plan.settle_ns = int(round(settle_time(tau, b_off, speed, max(1e-3 * params.goal_tolerance, 1e-12))
+                                           * NS_PER_S))
+                plan.coil_time_constant, plan.lag_states, plan.lag_field = tau, lag[0], b_start
             self.state.plan = plan
+            self.state.applied.advance(self.state.timeline, t_meas, tau)
             for stamp, bz in plan.commands:
                 self.state.timeline.command(stamp, bz)
             self.state.timeline.prune(t_meas)
@@ -372,6 +418,9 @@ class Planner(Node):
         f |= {"plan_id": str(plan.plan_id), "t_start": f"{plan.t_start_ns / NS_PER_S:.9f}",
               "t_end": f"{plan.t_end_ns / NS_PER_S:.9f}"}
         f |= _coordinates("target", plan.targets) | {"switches": str(max(0, len(plan.commands) - 2))}
+        if plan.coil_time_constant > 0.0:  # lag-compensated: the field goes off before the motion ends
+            f |= {"coil_time_constant": f"{plan.coil_time_constant:g}",
+                  "t_field_off": f"{plan.commands[-1][0] / NS_PER_S:.9f}"}
         r = plan.result
         if r is not None:
             f |= {"T": f"{r.T:.12g}", "dubins_bound": f"{r.dubins_bound:.12g}", "lower_bound": f"{r.lower_bound:.12g}",
