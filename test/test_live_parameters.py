@@ -321,6 +321,26 @@ def _lead(lv: Live) -> None:
             assert lead - 1e-9 <= ahead < lead + 1.0, (lead, got)  # stamps printed as decimal seconds
 
 
+@check("planner", "min_dwell")
+def _min_dwell(lv: Live) -> None:
+    t1 = float(lv.plan()["T"])  # robot1 (q/m 0.7): the closed form's arcs last 1.3 s
+    with lv.setting("planner", min_dwell=2.0):
+        t2 = float(lv.plan()["T"])
+    assert t2 > t1 + 1e-3, (t1, t2)
+
+
+@check("planner", "coil_time_constant")
+def _coil_time_constant(lv: Live) -> None:
+    got = lv.plan()
+    assert "t_field_off" not in got and float(got["t_end"]) - float(got["t_start"]) == pytest.approx(
+        float(got["T"]), abs=1e-6), got
+    with lv.setting("planner", coil_time_constant=0.05):
+        got = lv.plan()
+    on = float(got["t_field_off"]) - float(got["t_start"])  # compensated: each segment longer
+    assert got["coil_time_constant"] == "0.05" and on > float(got["T"]) + 0.05, got
+    assert float(got["t_end"]) > float(got["t_field_off"]), got
+
+
 def replans(lv: Live, **planner: Any) -> int:
     """Replans of a goal under position noise with a tight threshold (whatever ``planner`` overrides)."""
     settings = dict(closed_loop=True, replan_threshold=1e-3, replan_min_remaining=0.5, max_replans=2,
