@@ -73,26 +73,32 @@ class TrackerBridge(Node):
 
     def __init__(self) -> None:
         super().__init__("tracker_bridge")
-        if not self.has_parameter("use_sim_time") or not self.get_parameter("use_sim_time").value:
-            self.get_logger().warn("use_sim_time is false: stamps are compared with system time")
         self.params = p = declare_parameters(self, TrackerBridgeParameters)
         self.fleet = fleet = p.fleet()
+        if not self.get_parameter("use_sim_time").value:
+            self.get_logger().warn("use_sim_time is false: the estimates are stamped with system time")
         self.field = LaggedField(p.coil_time_constant)
         self.tracker: Tracker | None = None  # built at the first frame, at its stamp
         self.reported = np.zeros(fleet.n, dtype=bool)
         self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
         self.estimate_pubs = [self.create_publisher(PoseWithCovarianceStamped, f"/{n}/pose_estimate", qos.STATE)
                               for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
+        # the field first: of a field change and a frame ready together, the change is taken first
+        self.create_subscription(MagneticField, p.field_topic, self._on_field, qos.EVENTS)
         # best effort: matches a reliable simulator and a best-effort camera driver alike
         self.create_subscription(PoseArray, p.detections_topic, self._on_detections, qos_profile_sensor_data,
                                  raw=True)
-        self.create_subscription(MagneticField, p.field_topic, self._on_field, qos.EVENTS)
         self.get_logger().info(f"tracking {fleet.n} robots from {p.detections_topic} and {p.field_topic}"
                                f" (coil lag {p.coil_time_constant:g} s); headings unknown until each robot "
                                f"has turned {p.acquire_turn:g} rad")
 
     def _on_field(self, msg: MagneticField) -> None:
-        self.field.applied(max(0, stamp_ns(msg.header.stamp)), float(msg.magnetic_field.z))
+        stamp = max(0, stamp_ns(msg.header.stamp))
+        if self.tracker is not None and stamp < self.tracker.t_ns:
+            self.get_logger().warn(f"a field change stamped {(self.tracker.t_ns - stamp) * 1e-6:.3f} ms before the "
+                                   "last frame arrived after it: the next detections correct the estimate",
+                                   throttle_duration_sec=5.0)
+        self.field.applied(stamp, float(msg.magnetic_field.z))
 
     def _on_detections(self, data: bytes) -> None:
         stamp, frame, poses = decode_pose_array(data)
@@ -146,9 +152,14 @@ def pose_covariance(P: np.ndarray) -> np.ndarray:
     return cov
 
 
+def tracker_bridge() -> TrackerBridge:
+    """The node (a factory named as the node, for the FATAL line of a bad configuration)."""
+    return TrackerBridge()
+
+
 def main(args: list[str] | None = None) -> int:
     """Run the tracker bridge until Ctrl-C or SIGTERM."""
-    return run_node(TrackerBridge, args)
+    return run_node(tracker_bridge, args)
 
 
 if __name__ == "__main__":
