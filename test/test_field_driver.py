@@ -401,6 +401,7 @@ def test_a_bad_configuration_is_one_fatal_line_and_exit_2(args, says):
     out = subprocess.run([*NODE, *args], capture_output=True, text=True, timeout=60, env=helpers.ros_env())
     lines = [x for x in (out.stdout + out.stderr).splitlines() if x.strip()]
     assert out.returncode == 2 and len(lines) == 1 and "FATAL" in lines[0] and says in lines[0], out
+    assert "[field_driver]" in lines[0], lines
 
 
 def test_the_parameter_table_matches_the_declarations():

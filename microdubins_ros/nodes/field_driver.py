@@ -452,10 +452,15 @@ class FieldDriver(LifecycleNode):
         self.status_pub.publish(msg)
 
 
+def field_driver() -> FieldDriver:
+    """The node (named like it, so that a configuration error is logged as ``[field_driver]``)."""
+    return FieldDriver()
+
+
 def main(args: list[str] | None = None) -> int:
     """Run the field driver until Ctrl-C or SIGTERM (field 0 written on the way out)."""
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    return run_node(FieldDriver, args)
+    return run_node(field_driver, args)
 
 
 if __name__ == "__main__":
