@@ -1,0 +1,149 @@
+"""Two machines: the rig side (simulator + field driver) and the planning side in two network
+namespaces joined by one veth pair, DDS discovery widened to the subnet only inside them.
+
+Namespace ``rig``: ``microdubins launch`` with the simulator and the field driver (its serial
+port a pty read by this test).  Namespace ``planning``: the planner, and the goal client.  The
+two share no loopback: every message between them (/clock, /robots/poses, /field, ...) crosses
+the veth pair 10.213.7.1 <-> 10.213.7.2/24, which has no route to any other network (each
+namespace has only its loopback, the veth and a multicast route on the veth).  Fast DDS is held
+to UDPv4 (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``: its shared-memory transport would otherwise
+join the two processes on this one host without the network).  Needs root and ``ip netns``;
+skipped with the reason otherwise.  Namespaces and processes are removed even on failure.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+from contextlib import ExitStack
+from pathlib import Path
+
+import pytest
+import yaml
+
+from helpers import PYTHON, ROOT, ros_env, stack_config, wait_until
+from test_field_driver import FakeDevice
+
+TAG = f"{os.getpid() % 100000}"
+NAMESPACES = {"rig": f"md2h_rig_{TAG}", "planning": f"md2h_plan_{TAG}"}
+VETH = {"rig": f"md2hr{TAG}", "planning": f"md2hp{TAG}"}  # interface names: at most 15 characters
+ADDRESS = {"rig": "10.213.7.1/24", "planning": "10.213.7.2/24"}
+
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10, check=check)
+
+
+def _why_not() -> str | None:
+    """Why this test cannot run here, or None."""
+    if os.geteuid() != 0:
+        return "needs root (network namespaces and a veth pair)"
+    if shutil.which("ip") is None:
+        return "no 'ip' command (iproute2)"
+    probe = f"md2h_probe_{TAG}"
+    got = _ip("netns", "add", probe, check=False)
+    if got.returncode != 0:
+        return f"'ip netns add' is unavailable: {got.stderr.strip()}"
+    _ip("netns", "del", probe, check=False)
+    return None
+
+
+def _teardown() -> None:
+    for ns in NAMESPACES.values():
+        _ip("netns", "del", ns, check=False)  # removes its end of the veth, and so the pair
+
+
+@pytest.fixture
+def two_hosts():
+    """The two namespaces, joined by the veth pair, each with its loopback up."""
+    why = _why_not()
+    if why:
+        pytest.skip(why)
+    _teardown()
+    try:
+        for side, ns in NAMESPACES.items():
+            _ip("netns", "add", ns)
+            _ip("-n", ns, "link", "set", "lo", "up")
+        _ip("link", "add", VETH["rig"], "netns", NAMESPACES["rig"], "type", "veth",
+            "peer", "name", VETH["planning"], "netns", NAMESPACES["planning"])
+        for side, ns in NAMESPACES.items():
+            _ip("-n", ns, "addr", "add", ADDRESS[side], "dev", VETH[side])
+            _ip("-n", ns, "link", "set", VETH[side], "up")
+            _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", VETH[side])  # SPDP multicast, on the veth only
+        yield NAMESPACES
+    finally:
+        _teardown()
+
+
+class Side:
+    """``microdubins launch CONFIG`` inside a namespace, in its own process group, logged to a file."""
+
+    def __init__(self, ns: str, config: dict, workdir: Path, env: dict[str, str]) -> None:
+        self.ns, self.env = ns, env
+        path = workdir / f"{ns}.yaml"
+        path.write_text(yaml.safe_dump(config, sort_keys=False))
+        self.log_path = workdir / f"{ns}.log"
+        self._log = open(self.log_path, "wb")
+        self.proc = subprocess.Popen(["ip", "netns", "exec", ns, PYTHON, "-m", "microdubins_ros.cli", "launch",
+                                      str(path)], stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=env, cwd=ROOT, start_new_session=True)
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def stop(self) -> None:
+        """SIGINT (Ctrl-C), then SIGKILL for the whole group."""
+        try:
+            if self.proc.poll() is None:
+                os.killpg(self.proc.pid, signal.SIGINT)
+                try:
+                    self.proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    pass
+        finally:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.proc.wait(5)
+            self._log.close()
+
+
+def _veth_bytes(side: str) -> tuple[int, int]:
+    got = json.loads(_ip("-n", NAMESPACES[side], "-s", "-j", "link", "show", VETH[side]).stdout)[0]
+    stats = got["stats64"]
+    return int(stats["rx"]["bytes"]), int(stats["tx"]["bytes"])
+
+
+def test_goal_across_two_hosts(two_hosts, tmp_path):
+    env = ros_env(ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env.pop("ROS_STATIC_PEERS", None)
+    dev = FakeDevice(ack=False)
+    rig = stack_config(nodes={"planner": {"enabled": False},
+                              "field_driver": {"module": "microdubins_ros.nodes.field_driver", "enabled": True}})
+    rig["field_driver"] = {"ros__parameters": {"port": dev.path, "use_sim_time": True, "max_field": 2.0}}
+    planning = stack_config(nodes={"simulator": {"enabled": False}})
+    try:
+        with ExitStack() as running:
+            a = Side(two_hosts["rig"], rig, tmp_path, env)
+            running.callback(a.stop)
+            b = Side(two_hosts["planning"], planning, tmp_path, env)
+            running.callback(b.stop)
+            assert wait_until(lambda: "active: applying" in a.log(), 20), a.log()
+            assert wait_until(lambda: "started planner" in b.log(), 20), b.log()
+            goal = subprocess.run(["ip", "netns", "exec", two_hosts["planning"], PYTHON, "-m", "microdubins_ros.cli",
+                                   "goal", "4", "4", "--wait", "--timeout", "20"], capture_output=True, text=True,
+                                  env=env, cwd=ROOT, timeout=30)
+            assert goal.returncode == 0, (goal.stdout, goal.stderr, a.log()[-2000:], b.log()[-2000:])
+            verdict = json.loads(goal.stdout)
+            assert verdict["state"] == "arrived" and float(verdict["final_error"]) < 1e-6, verdict
+            # the driver on the rig side wrote the planner's commands, ending with field 0
+            assert wait_until(lambda: dev.texts()[-1:] == ["BZ 0.000000e+00"] and "BZ 1.000000e+00" in dev.texts()
+                              and "BZ -1.000000e+00" in dev.texts(), 5), dev.texts()
+            rx, tx = _veth_bytes("planning")
+            assert rx > 20_000 and tx > 2_000, (rx, tx)  # poses and clock in, commands and goal out
+    finally:
+        dev.close()
