@@ -5,7 +5,10 @@ Namespace ``rig``: ``microdubins launch`` with the simulator and the field drive
 port a pty read by this test).  Namespace ``planning``: the planner, and the goal client.  The
 two share no loopback: every message between them (/clock, /robots/poses, /field, ...) crosses
 the veth pair 10.213.7.1 <-> 10.213.7.2/24, which has no route to any other network (each
-namespace has only its loopback, the veth and a multicast route on the veth).  Fast DDS is held
+namespace has only its loopback and the veth).  Two ways to discover: ``SUBNET``
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``, a multicast route on the veth) and ``STATIC_PEERS``
+(no multicast route, as where multicast is blocked: ``LOCALHOST`` plus ``ROS_STATIC_PEERS`` = the
+other side's address).  Each takes about 6 s here.  Fast DDS is held
 to UDPv4 (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``: its shared-memory transport would otherwise
 join the two processes on this one host without the network).  Needs root and ``ip netns``;
 skipped with the reason otherwise.  Namespaces and processes are removed even on failure.
@@ -55,9 +58,10 @@ def _teardown() -> None:
         _ip("netns", "del", ns, check=False)  # removes its end of the veth, and so the pair
 
 
-@pytest.fixture
-def two_hosts():
-    """The two namespaces, joined by the veth pair, each with its loopback up."""
+@pytest.fixture(params=["SUBNET", "STATIC_PEERS"])
+def two_hosts(request):
+    """The two namespaces, joined by the veth pair, each with its loopback up; SUBNET: a
+    multicast route on the veth, STATIC_PEERS: none (multicast blocked)."""
     why = _why_not()
     if why:
         pytest.skip(why)
@@ -71,8 +75,9 @@ def two_hosts():
         for side, ns in NAMESPACES.items():
             _ip("-n", ns, "addr", "add", ADDRESS[side], "dev", VETH[side])
             _ip("-n", ns, "link", "set", VETH[side], "up")
-            _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", VETH[side])  # SPDP multicast, on the veth only
-        yield NAMESPACES
+            if request.param == "SUBNET":  # SPDP multicast, on the veth only
+                _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", VETH[side])
+        yield request.param
     finally:
         _teardown()
 
@@ -118,9 +123,20 @@ def _veth_bytes(side: str) -> tuple[int, int]:
     return int(stats["rx"]["bytes"]), int(stats["tx"]["bytes"])
 
 
-def test_goal_across_two_hosts(two_hosts, tmp_path):
-    env = ros_env(ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+def side_env(mode: str, side: str) -> dict[str, str]:
+    """The DDS environment of one side: SUBNET discovery, or LOCALHOST plus the other side as a static peer."""
+    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     env.pop("ROS_STATIC_PEERS", None)
+    if mode == "SUBNET":
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    else:
+        other = "planning" if side == "rig" else "rig"
+        env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_STATIC_PEERS=ADDRESS[other].split("/")[0])
+    return env
+
+
+def test_goal_across_two_hosts(two_hosts, tmp_path):
+    mode = two_hosts
     dev = FakeDevice(ack=False)
     rig = stack_config(nodes={"planner": {"enabled": False},
                               "field_driver": {"module": "microdubins_ros.nodes.field_driver", "enabled": True}})
@@ -128,15 +144,15 @@ def test_goal_across_two_hosts(two_hosts, tmp_path):
     planning = stack_config(nodes={"simulator": {"enabled": False}})
     try:
         with ExitStack() as running:
-            a = Side(two_hosts["rig"], rig, tmp_path, env)
+            a = Side(NAMESPACES["rig"], rig, tmp_path, side_env(mode, "rig"))
             running.callback(a.stop)
-            b = Side(two_hosts["planning"], planning, tmp_path, env)
+            b = Side(NAMESPACES["planning"], planning, tmp_path, side_env(mode, "planning"))
             running.callback(b.stop)
             assert wait_until(lambda: "active: applying" in a.log(), 20), a.log()
             assert wait_until(lambda: "started planner" in b.log(), 20), b.log()
-            goal = subprocess.run(["ip", "netns", "exec", two_hosts["planning"], PYTHON, "-m", "microdubins_ros.cli",
+            goal = subprocess.run(["ip", "netns", "exec", NAMESPACES["planning"], PYTHON, "-m", "microdubins_ros.cli",
                                    "goal", "4", "4", "--wait", "--timeout", "20"], capture_output=True, text=True,
-                                  env=env, cwd=ROOT, timeout=30)
+                                  env=side_env(mode, "planning"), cwd=ROOT, timeout=30)
             assert goal.returncode == 0, (goal.stdout, goal.stderr, a.log()[-2000:], b.log()[-2000:])
             verdict = json.loads(goal.stdout)
             assert verdict["state"] == "arrived" and float(verdict["final_error"]) < 1e-6, verdict
