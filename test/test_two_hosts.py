@@ -9,8 +9,9 @@ namespace has only its loopback and the veth).  Two ways to discover: ``SUBNET``
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``, a multicast route on the veth) and ``STATIC_PEERS``
 (no multicast route, as where multicast is blocked: ``LOCALHOST`` plus ``ROS_STATIC_PEERS`` = the
 other side's address).  Each takes about 6 s here.  Fast DDS is held
-to UDPv4 (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``: its shared-memory transport would otherwise
-join the two processes on this one host without the network).  Needs root and ``ip netns``;
+to UDPv4 (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``), so that no sample takes its shared-memory
+transport, which two processes on this one host could share past the network namespaces; with
+``LOCALHOST`` discovery alone the planning side finds no simulator (checked by hand).  Needs root and ``ip netns``;
 skipped with the reason otherwise.  Namespaces and processes are removed even on failure.
 """
 from __future__ import annotations
