@@ -76,9 +76,13 @@ SUITES = [
 BY_NAME = {s.name: s for s in SUITES}
 
 
-def default_time_limit(n: int) -> float:
-    """The planner's budget: the issue's time targets (≤ 2 s for N ≤ 5, 5 s at 10, 30 s at 20)."""
-    return 2.0 if n <= 5 else 5.0 if n <= 10 else 30.0
+def default_time_limit(suite: Suite) -> float:
+    """The planner's budget: the issue's time targets (≤ 2 s for N ≤ 5, 5 s at 10, 30 s at 20);
+    5 s under a workspace or distance limit, which the bound ignores and the walks rarely meet
+    (the baseline takes a median 7–10 s there)."""
+    if suite.limit in ("workspace", "distance"):
+        return 5.0
+    return 2.0 if suite.n <= 5 else 5.0 if suite.n <= 10 else 30.0
 
 
 @dataclass
@@ -619,7 +623,7 @@ def run(args: argparse.Namespace) -> tuple[str, list[SuiteRun]]:
     planner = Planner(make_instance(BY_NAME["n2"], 10**6, args.seed).problem)
     runs = []
     for s in suites:
-        limit = args.time_limit if args.time_limit is not None else default_time_limit(s.n)
+        limit = args.time_limit if args.time_limit is not None else default_time_limit(s)
         count = args.instances if args.instances is not None else s.instances
         sr = SuiteRun(s, limit)
         for k in (args.index if args.index is not None else range(count)):

@@ -15,13 +15,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 
 from ..schedule import Schedule
 from ..time_scaling import end_points_and_jacobian, multistart, random_seeds
 from .fleet_bound import Range, RangeSearch, Robots
+from .path_constraints import PathConstraint, limit_polish
 from .problem import Options, Problem
 from .result import PlanResult, failed, finished
 
@@ -32,8 +33,19 @@ SAME_RATE = 1e-9
 NEAR_RATE = 1e-2
 #: Largest turn [rad] of the fastest robot per zig-zag traversal in the finest first walk.
 FINE_TURN = 0.25
-#: Share of the time limit spent before the first schedule is built.
+#: Share of the time limit after which the first schedule is built even if the search has not settled.
 SCHEDULE_SHARE = 0.3
+#: The search has settled when its bound is within this share of its best range value.
+SETTLED = 0.01
+#: Share of the time limit after which no new step starts (the last one and the result fit in the rest).
+DEADLINE_SHARE = 0.92
+#: Share of the time limit the range search runs between two rounds of polishing.
+SLICE = 0.02
+#: Rejected candidates ``repair`` tries to bring within the path limits, shortest first.
+REPAIRS = 6
+#: ``repair`` leaves candidates that break a path limit by more than this (``breach``).
+DEEP_BREACH = 0.5
+BREACH_SAMPLES = 8
 #: T above this multiple of the bound: also try few-arc schedules (``few_arcs``).
 FEW_ARCS_GAP = 1.02
 
@@ -272,11 +284,50 @@ def polish(problem: Problem, theta0: np.ndarray, first: int, min_dwell: float = 
     return Candidate(x, first, float(x.sum()))
 
 
-def schedules(problem: Problem, found: Range, turns: tuple[float, ...],
-              deadline: float = math.inf) -> tuple[Candidate | None, str]:
+def dwell_polish(problem: Problem, theta0: np.ndarray, first: int, min_dwell: float) -> Candidate | None:
+    """``polish`` under a dwell limit: the walk's short segments lengthened to ``min_dwell``
+    (the projection then absorbs the change), else, if that fails, removed (``drop_short``)."""
+    if theta0.size == 0:
+        return None
+    cand = polish(problem, np.maximum(theta0, min_dwell), first, min_dwell)
+    if cand is None and min_dwell > 0 and theta0.min() < min_dwell:
+        theta1, first1 = drop_short(theta0, first, min_dwell)
+        cand = polish(problem, theta1, first1, min_dwell) if theta1.size else None
+    return cand
+
+
+def repair(problem: Problem, rejected: list[Candidate], best: Candidate | None, deadline: float,
+           tries: int = REPAIRS) -> Candidate | None:
+    """The shortest schedule that ``limit_polish`` brings within the workspace and distance
+    limits from rejected candidates shorter than ``best``: those that break the limits by
+    little (a local step can mend them; a deep breach needs another walk), shortest first."""
+    if problem.limits.workspace is None and problem.limits.min_distance <= 0:
+        return best
+    distinct = {(c.theta.size, round(c.T, 6)): c for c in rejected if best is None or c.T < best.T}
+    near = [(c.T, c) for c in distinct.values() if breach(problem, c) <= DEEP_BREACH]
+    for _, cand in sorted(near, key=lambda tc: tc[0])[:tries]:
+        if time.perf_counter() > deadline or (best is not None and cand.T >= best.T):
+            break
+        c = TerminalConstraint(problem, cand.theta.size, cand.first)
+        x = limit_polish(problem, c, cand.theta, cand.first, deadline)
+        if x is not None and (best is None or x.sum() < best.T):
+            best = Candidate(x, cand.first, float(x.sum()))
+    return best
+
+
+def breach(problem: Problem, cand: Candidate) -> float:
+    """How far ``cand`` breaks the workspace or distance limit at sampled points (in radii, or
+    in shares of the distance; 0 if it does not there)."""
+    path = PathConstraint(problem, cand.theta.size, cand.first, BREACH_SAMPLES)
+    return max(0.0, -float(np.min(path(cand.theta)[0], initial=0.0)))
+
+
+def schedules(problem: Problem, found: Range, turns: tuple[float, ...], deadline: float = math.inf,
+              rejected: list[Candidate] | None = None) -> tuple[Candidate | None, str]:
     """The best polished walk of ``found`` over the zig-zag fineness ``turns`` that respects
     every limit (checked exactly by ``Limits.violation``); (None, why) when none does.  No new
-    candidate starts after ``deadline`` (``time.perf_counter()``)."""
+    candidate starts after ``deadline`` (``time.perf_counter()``).  Walks that break a limit
+    are added to ``rejected`` (``repair`` may still bring them within it)."""
     limits = problem.limits
     omega_max = float(problem.omega[problem.targeted].max())
     max_pieces = None if limits.max_segments is None else max(0, (limits.max_segments - 2) // 2)
@@ -291,15 +342,14 @@ def schedules(problem: Problem, found: Range, turns: tuple[float, ...],
             if time.perf_counter() > deadline:
                 return best, why if best is None else ""
             theta0, first = walk_from(found, omega_max, max_turn, max_pieces, limits.min_dwell, outbound)
-            theta0, first = drop_short(theta0, first, limits.min_dwell)
-            if theta0.size == 0:
-                continue
-            cand = polish(problem, theta0, first, limits.min_dwell)
+            cand = dwell_polish(problem, theta0, first, limits.min_dwell)
             if cand is None or (best is not None and cand.T >= best.T):
                 continue
             reason = limits.violation(problem, cand.schedule)
             if reason:
                 why = reason
+                if rejected is not None:
+                    rejected.append(cand)
                 continue
             best = cand
             break
@@ -308,32 +358,54 @@ def schedules(problem: Problem, found: Range, turns: tuple[float, ...],
 
 def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
              seeds: int | None = None) -> tuple[Candidate | None, str]:
-    """The best schedule of 1 … 4N arcs (N targeted robots; 2N + 2 and 4N first, as the
-    multistart NLPs do) that SLSQP finds from a few random starts, both first directions,
-    respecting every limit: for targets a few arcs reach (the LP's ranges are then isolated
-    points and its walks zig-zag needlessly) and for limits that rule out the LP's walks."""
+    """The best schedule of 1 … 4N arcs (N targeted robots) that SLSQP finds from random
+    starts, both first directions, respecting every limit: for targets a few arcs reach (the
+    LP's ranges are then isolated points and its walks zig-zag needlessly) and for limits that
+    rule out the LP's walks.  One start of each count below 2N first (then only special
+    targets are reachable), then the multistart NLPs' counts (2N + 2, 4N, 2N, 2N + 4) one start
+    each in turn for ``seeds`` rounds, then the fewer counts again; under a workspace
+    or distance limit a schedule that breaks it is mended by ``limit_polish`` and the rounds
+    go on until ``deadline``."""
     limits, t = problem.limits, problem.targeted
-    seeds = seeds or (8 if limits.active else 3)  # limits push optima away from the LP's walks
+    rounds = seeds or (8 if limits.active else 3)  # limits push optima away from the LP's walks
+    path = limits.workspace is not None or limits.min_distance > 0
     upper = 4 * math.pi / float(problem.omega[t].min())
     spread = max(2.0 * limits.min_dwell, math.pi / float(problem.omega[t].mean()))  # starts: half a turn each
-    best, why = None, ""
     k = int(t.sum())
-    counts = [2 * k + 2, 4 * k, 2 * k, 2 * k + 4] + list(range(1, 2 * k))  # the usual optima first
-    for n in dict.fromkeys(c for c in counts if c >= 1 and (limits.max_segments is None or c <= limits.max_segments)):
-        for first in (1, -1):
-            c = TerminalConstraint(problem, n, first)
-            for seed in random_seeds(n, seeds, rng, spread, lower=limits.min_dwell):
-                if time.perf_counter() > deadline:
-                    return best, why
-                out = multistart(c, n, [seed], upper, feasibility_tol=c.tol, lower=limits.min_dwell, polish=True)
-                if not out.success or c.residual(out.theta) > c.tol or (best is not None and out.T >= best.T):
-                    continue
-                cand = Candidate(np.asarray(out.theta, dtype=float), first, float(out.T))
-                reason = limits.violation(problem, cand.schedule)
-                if reason:
-                    why = reason
-                    continue
-                best = cand
+    allowed = [c for c in dict.fromkeys([2 * k + 2, 4 * k, 2 * k, 2 * k + 4] + list(range(1, 2 * k)))
+               if c >= 1 and (limits.max_segments is None or c <= limits.max_segments)]
+    main, few = allowed[:4] if allowed else [], allowed[4:]
+    terminal = {(n, first): TerminalConstraint(problem, n, first) for n in allowed for first in (1, -1)}
+    best, why = None, ""
+
+    def tries() -> Iterator[tuple[int, int]]:
+        yield from ((n, first) for n in few for first in (1, -1))  # cheap (Gauss–Newton) and exact if any
+        for _ in range(rounds):
+            yield from ((n, first) for n in main for first in (1, -1))
+        for _ in range(rounds - 1):
+            yield from ((n, first) for n in few for first in (1, -1))
+        while path and main:  # until the deadline
+            yield from ((n, first) for n in main for first in (1, -1))
+
+    for n, first in tries():
+        if time.perf_counter() > deadline:
+            break
+        c = terminal[(n, first)]
+        seed = random_seeds(n, 1, rng, spread, lower=limits.min_dwell)
+        out = multistart(c, n, seed, upper, feasibility_tol=c.tol, lower=limits.min_dwell, polish=True)
+        if not out.success or c.residual(out.theta) > c.tol or (best is not None and out.T >= best.T):
+            continue
+        cand = Candidate(np.asarray(out.theta, dtype=float), first, float(out.T))
+        v = limits.first_violation(problem, cand.schedule)
+        if v is not None and v.limit in ("workspace", "min_distance"):
+            x = limit_polish(problem, c, cand.theta, first, deadline)
+            if x is not None:
+                cand, v = Candidate(x, first, float(x.sum())), None
+        if v is not None:
+            why = v.reason
+            continue
+        if best is None or cand.T < best.T:
+            best = cand
     return best, why
 
 
@@ -355,8 +427,10 @@ def plan(problem: Problem, options: Options) -> PlanResult:
                         "every robot is already at its target", 0.0, t0, bound_kind="lp", schedule_time=0.0)
     limit = float(options.time_limit)
 
+    deadline = t0 + DEADLINE_SHARE * limit  # no new step starts after this
+
     def left() -> float:
-        return limit - (time.perf_counter() - t0)
+        return deadline - time.perf_counter()
 
     search = RangeSearch(robots, 8 * math.pi / float(robots.omega.min()), keep=12 if problem.limits.active else 6)
 
@@ -366,17 +440,21 @@ def plan(problem: Problem, options: Options) -> PlanResult:
 
     # kept for polishing what the last search found and for few-arc schedules; more under
     # limits, which rule out the LP's walks more often than not (and which the bound ignores)
+    path = problem.limits.workspace is not None or problem.limits.min_distance > 0
     reserve = (0.4 if problem.limits.active else 0.1) * limit
-    while left() > reserve:  # phase 1: a range good enough to build a schedule from
-        share = SCHEDULE_SHARE * limit - (time.perf_counter() - t0)
-        search.run(share if share > 0 else left() - reserve, until=0.01)  # past its share: until any range
+    best, why, tried = None, f"no walk reaches every target within {limit:g} s of planning", set()
+    schedule_time, rejected = None, []
+    # The search runs in slices; after each, the best new ranges are polished at once (a
+    # schedule as soon as its range is known), the first only once the search has settled
+    # (its best range within SETTLED of its bound) or its share of the time is spent.
+    while left() > reserve:
+        search.run(min(SLICE * limit, left() - reserve))
         if search.exhausted:
             search = widen()
-        elif search.best is not None:
-            break
-    best, why, tried = None, f"no walk reaches every target within {limit:g} s of planning", set()
-    schedule_time = None
-    while search.best is not None:  # phase 2: polish the best ranges, certify, polish what that finds
+            continue
+        if search.best is None or (best is None and search.lower < (1 - SETTLED) * search.best.value
+                                   and time.perf_counter() - t0 < SCHEDULE_SHARE * limit):
+            continue
         # the three best ranges; all of them, with coarser walks too, while limits reject every walk
         for found in search.ranges[:3] if best is not None else search.ranges:
             key = (round(found.a, 9), round(found.b, 9), found.a_first)
@@ -385,25 +463,35 @@ def plan(problem: Problem, options: Options) -> PlanResult:
             tried.add(key)
             turns = (FINE_TURN, 2 * FINE_TURN) if best is not None or not problem.limits.active \
                 else (FINE_TURN, 2 * FINE_TURN, 4 * FINE_TURN, math.inf)
-            cand, why_not = schedules(problem, found, turns, deadline=t0 + limit)
+            cand, why_not = schedules(problem, found, turns, deadline - reserve, rejected)
             if cand is not None and (best is None or cand.T < best.T - 1e-12):
-                best = cand
+                best, best_range = cand, found
                 search.upper = best.T
                 schedule_time = time.perf_counter() - t0
             elif cand is None:
                 why = why_not
-        if search.complete or left() <= reserve:
+        if search.complete:
             break
-        if search.exhausted:
-            search = widen()
-        search.run(left() - reserve)
+    if best is not None and left() > 0:  # the best range's walk with finer zig-zags: closer to its LP
+        cand, _ = schedules(problem, best_range, (FINE_TURN / 4,), deadline=deadline)
+        if cand is not None and cand.T < best.T - 1e-12:
+            best, schedule_time = cand, time.perf_counter() - t0
     how = f"LP-seeded walk of {len(best.theta) if best else 0} segments, projected onto the targets and shortened"
-    if (best is None or best.T > FEW_ARCS_GAP * search.lower) and left() > 0:
-        few, why_few = few_arcs(problem, t0 + limit, np.random.default_rng(options.seed))
+    if (best is None or best.T > FEW_ARCS_GAP * search.lower or problem.limits.active) and left() > 0:
+        # under a path limit a quarter of what is left goes to mending rejected walks
+        few_deadline = time.perf_counter() + (0.75 if path else 1.0) * left()
+        few, why_few = few_arcs(problem, few_deadline, np.random.default_rng(options.seed))
         if few is not None and (best is None or few.T < best.T - 1e-12):
             best, schedule_time = few, time.perf_counter() - t0
             how = f"{len(few.theta)} arcs by SLSQP from random starts (the LP's walks were longer)"
-        why = why or why_few
+        why = why_few or why
+    fixed = repair(problem, rejected, best, deadline)
+    if fixed is not None and fixed is not best:
+        best, schedule_time = fixed, time.perf_counter() - t0
+        names = [n for n, on in (("workspace", problem.limits.workspace is not None),
+                                 ("min_distance", problem.limits.min_distance > 0)) if on]
+        how = (f"{len(fixed.theta)} segments brought within the {' and '.join(names)} limit by SLSQP "
+               "with sampled path constraints (checked exactly)")
     if best is None:
         return failed(problem, METHOD, 0, "; ".join(filter(None, [why, note])), search.lower, t0, bound_kind="lp")
     lower = search.lower

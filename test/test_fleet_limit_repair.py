@@ -1,0 +1,95 @@
+"""How the fleet planner meets limits the LP's walks ignore: short segments lengthened to the
+dwell limit, and workspace/distance limits as sampled SLSQP constraints (core/planning/
+path_constraints) — their closed-form points and Jacobians against exact propagation and
+finite differences, and a mended breach checked by the exact limit code."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from microdubins_ros.core.planning import Limits, Problem
+from microdubins_ros.core.planning import fleet_lp
+from microdubins_ros.core.planning.fleet_bound import RangeSearch
+from microdubins_ros.core.planning.limits import Motion, arc_boxes
+from microdubins_ros.core.planning.path_constraints import centres_and_jacobian, limit_polish, sample_points
+from microdubins_ros.core.propagation import boundary_states
+
+# three robots of the benchmark's "dwell" suite (instance 0): their best walk has segments
+# shorter than 0.3 s
+STARTS = np.array([[3.242679762645715, 6.360239593235283, 2.553151426937517],
+                   [3.329080178577597, 2.13013944268444, 0.328124221465119],
+                   [4.42881555508706, 9.24288052403481, 1.6629056806607467]])
+RATES = np.array([1.380466948994017, 0.9543777304582014, 0.6334451598866639])
+GOALS = np.array([[2.348597664050741, 9.260044793468722], [3.228736813680299, 0.17561465025665268],
+                  [6.494473405170541, 9.851719206884821]])
+
+
+def _random_arcs(seed: int, n: int = 7, robots: int = 3):
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(0.05, 2.0, n)
+    signs = 1.0 - 2.0 * (np.arange(n) % 2)
+    starts = np.column_stack([rng.uniform(0, 5, (robots, 2)), rng.uniform(-3, 3, robots)])
+    return theta, signs, starts, rng.uniform(0.5, 1.5, robots), rng.uniform(0.6, 1.6, robots)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sampled_points_and_centres_are_exact_with_their_jacobians(seed):
+    theta, signs, starts, radius, omega = _random_arcs(seed)
+    f = np.array([0.25, 0.5, 1.0])
+    pts, jac = sample_points(theta, signs, starts, radius, omega, f)
+    for k in range(theta.size):  # the point at fraction f of arc k: propagate to it exactly
+        for i, frac in enumerate(f):
+            end = boundary_states(starts, radius, omega, np.r_[theta[:k], frac * theta[k]], signs[:k + 1])[-1]
+            np.testing.assert_allclose(pts[k, i], end[:, :2], atol=1e-12)
+    _, _, centres, cjac = centres_and_jacobian(theta, signs, starts, radius, omega)
+    eps = 1e-6
+    for j in range(theta.size):
+        e = np.zeros(theta.size)
+        e[j] = eps
+        num = (sample_points(theta + e, signs, starts, radius, omega, f)[0]
+               - sample_points(theta - e, signs, starts, radius, omega, f)[0]) / (2 * eps)
+        np.testing.assert_allclose(jac[..., j], num, atol=1e-7)
+        num_c = (centres_and_jacobian(theta + e, signs, starts, radius, omega)[2]
+                 - centres_and_jacobian(theta - e, signs, starts, radius, omega)[2]) / (2 * eps)
+        np.testing.assert_allclose(cjac[..., j], num_c, atol=1e-7)
+
+
+def test_a_dwell_limit_lengthens_the_walks_short_segments():
+    """Removing the best walk's short segments leaves as many durations as constraints (no
+    projection converges); lengthening them to min_dwell keeps the walk and its length."""
+    p = Problem("fleet", STARTS, 1.0, RATES, 1.0, GOALS, limits=Limits(min_dwell=0.3))
+    search = RangeSearch(fleet_lp.targeted_robots(p), 8 * math.pi / RATES.min())
+    search.run(5.0)
+    found = search.best
+    theta, first = fleet_lp.walk_from(found, RATES.max(), fleet_lp.FINE_TURN, None, 0.3)
+    assert theta.min() < 0.3
+    dropped, first_d = fleet_lp.drop_short(theta, first, 0.3)
+    assert dropped.size <= 2 * 3 and fleet_lp.polish(p, dropped, first_d, 0.3) is None
+    cand = fleet_lp.dwell_polish(p, theta, first, 0.3)
+    assert cand is not None and cand.theta.min() >= 0.3 - 1e-12
+    assert p.limits.violation(p, cand.schedule) is None
+    assert fleet_lp.TerminalConstraint(p, cand.theta.size, first).residual(cand.theta) <= 1e-10
+    assert cand.T <= 1.15 * found.value  # the limit costs little here; the bound ignores it
+
+
+def test_limit_polish_mends_a_small_workspace_breach_exactly():
+    """A few-arc schedule's exact path box, shrunk by 0.05 m on one wall: the schedule breaks
+    the new workspace; the mended one respects it (exact check) and still reaches every target."""
+    import time
+    base = Problem("fleet", STARTS, 1.0, RATES, 1.0, GOALS)
+    cand, _ = fleet_lp.few_arcs(base, time.perf_counter() + 2.0, np.random.default_rng(0), seeds=2)
+    assert cand is not None
+    lo, hi = arc_boxes(Motion.of(base.starts, base.radius, base.charge_to_mass, 1.0, cand.schedule))
+    box = np.r_[lo.reshape(-1, 2).min(0), hi.reshape(-1, 2).max(0)]
+    box[2] -= 0.05
+    p = replace(base, limits=Limits(workspace=tuple(box)))
+    assert p.limits.violation(p, cand.schedule) is not None
+    c = fleet_lp.TerminalConstraint(p, cand.theta.size, cand.first)
+    x = limit_polish(p, c, cand.theta, cand.first)
+    assert x is not None
+    mended = fleet_lp.Candidate(x, cand.first, float(x.sum())).schedule
+    assert p.limits.violation(p, mended) is None
+    assert c.residual(x) <= 1e-9
