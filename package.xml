@@ -23,6 +23,8 @@
   <depend>rosgraph_msgs</depend>
   <depend>diagnostic_msgs</depend>
   <depend>rcl_interfaces</depend>
+  <depend>visualization_msgs</depend>
+  <depend>lifecycle_msgs</depend>
   <!-- microdubins echo reads message definitions (the field types behind its field selection and array and string options) -->
   <exec_depend>rosidl_parser</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
