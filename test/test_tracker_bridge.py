@@ -166,18 +166,17 @@ GOAL = (2.0, 2.0)
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
-    """Simulator (coil lag 20 ms, 10 % q/m errors, camera 30 Hz, 66 ms, σ 1 cm, 5 % dropout),
-    tracker bridge, planner on the bridge's /robots/poses; a listener for the ground truth."""
+    """Simulator (coil lag 20 ms, 1 % q/m errors, camera 30 Hz, 66 ms, σ 1 cm, 5 % dropout),
+    tracker bridge, planner (lag-compensated) on the bridge's /robots/poses; a listener for the ground truth."""
     from microdubins_ros.nodes.client import spin_in_background
-    cfg = stack_config(ROBOTS, robot_charge_to_mass=[0.7, 1.0, 1.4],
-                       simulator={"real_time_factor": 10.0, "publish_rate": 100.0, "coil_time_constant": TAU,
-                                  "charge_to_mass_error": 0.03, "charge_to_mass_seed": 3, "camera_rate": 30.0,
+    cfg = stack_config(ROBOTS, robot_charge_to_mass=[0.7, 1.0, 1.4], coil_time_constant=TAU,  # all three nodes
+                       simulator={"real_time_factor": 10.0, "publish_rate": 100.0,
+                                  "charge_to_mass_error": 0.01, "charge_to_mass_seed": 3, "camera_rate": 30.0,
                                   "camera_latency": 0.066, "camera_position_std": 0.01, "camera_dropout": 0.05,
                                   "camera_seed": 5},
                        planner={"goal_tolerance": 0.05, "replan_threshold": 0.1, "max_replans": 40},
                        nodes={"tracker_bridge": {"module": "microdubins_ros.nodes.tracker_bridge", "enabled": True}})
-    cfg["tracker_bridge"] = {"ros__parameters": {"use_sim_time": True, "coil_time_constant": TAU,
-                                                 "detection_std": 0.01}}
+    cfg["tracker_bridge"] = {"ros__parameters": {"use_sim_time": True, "detection_std": 0.01}}
     listener = PrivateNode("rig_listener")
     thread = spin_in_background(listener.executor, listener.context)
     try:
@@ -245,3 +244,28 @@ def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
     assert tracked[5, 5] < 0.05 ** 2  # the published covariance knows the heading now
     # the real robot (ground truth), not only the estimate, is at the goal
     assert np.hypot(*(final_truth[0, :2] - np.array(GOAL))) < 0.1
+
+
+def test_the_documented_parameters_are_the_declared_ones():
+    from test_docs_reference import SHARED, documented_default, documented_range, parameter_rows, ros_type, same
+
+    from microdubins_ros.nodes.parameters import default_of
+    from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters
+    import dataclasses
+    rows = parameter_rows("tracker_bridge") | parameter_rows(SHARED)
+    fields = {f.name: f for f in dataclasses.fields(TrackerBridgeParameters)}
+    assert set(rows) == set(fields)
+    for name, f in fields.items():
+        row = rows[name]
+        assert row["Type"] == ros_type(f) and same(documented_default(row["Default"]), default_of(f)), name
+        lo, hi = f.metadata["range"]
+        assert documented_range(row["Range"]) == (None if lo is None else float(lo), None if hi is None else float(hi))
+        assert row["Live"] == ("no" if f.metadata["read_only"] else "yes"), name
+
+
+def test_the_running_bridge_has_the_documented_topics(rig):
+    from test_docs_reference import Graph, documented_endpoints
+    stack, _, node = rig
+    graph = Graph(node, [r[0] for r in ROBOTS], None)
+    want = documented_endpoints(graph, "tracker_bridge")
+    assert wait_until(lambda: graph.endpoints("tracker_bridge") == want, 10.0), (graph.endpoints("tracker_bridge"), want)

@@ -83,8 +83,7 @@ class TrackerBridge(Node):
         self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
         self.estimate_pubs = [self.create_publisher(PoseWithCovarianceStamped, f"/{n}/pose_estimate", qos.STATE)
                               for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
-        # the field first: of a field change and a frame ready together, the change is taken first
-        self.create_subscription(MagneticField, p.field_topic, self._on_field, qos.EVENTS)
+        self.field_sub = self.create_subscription(MagneticField, p.field_topic, self._on_field, qos.EVENTS)
         # best effort: matches a reliable simulator and a best-effort camera driver alike
         self.create_subscription(PoseArray, p.detections_topic, self._on_detections, qos_profile_sensor_data,
                                  raw=True)
@@ -100,7 +99,19 @@ class TrackerBridge(Node):
                                    throttle_duration_sec=5.0)
         self.field.applied(stamp, float(msg.magnetic_field.z))
 
+    def _drain_field(self) -> None:
+        """Take every field change already received before a frame is used: the executor takes
+        one message per subscription per round, so a burst of changes could straddle a frame."""
+        sub = self.field_sub
+        while True:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+            if got is None:
+                return
+            self._on_field(got[0])
+
     def _on_detections(self, data: bytes) -> None:
+        self._drain_field()
         stamp, frame, poses = decode_pose_array(data)
         if self.tracker is None:
             self.tracker = Tracker(self.fleet.initial, self.fleet.radius, self.fleet.charge_to_mass, self.field,
