@@ -25,7 +25,7 @@ launch:
       args: []               # extra command-line arguments before --ros-args
     visualizer:              # RViz markers on /robots/markers (config/microdubins.rviz)
       module: microdubins_ros.nodes.visualizer
-      enabled: false         # ~3 % of a core with one robot; set true to watch the run in RViz
+      enabled: true          # ~3 % of a core with one robot (docs/benchmarks.md); false: no markers
       respawn: true          # a viewer that died is restarted, not a reason to stop the stack
   demo:
     goal: [4.0, 4.0]         # m, map frame

@@ -305,6 +305,7 @@ def stack_config(robots: list[tuple[str, float, float, float]] | None = None, *,
     cfg["/**"]["ros__parameters"].update(shared)
     sim.update(simulator or {})
     cfg["planner"]["ros__parameters"].update(planner or {})
+    cfg["launch"]["nodes"]["visualizer"]["enabled"] = False  # a process fewer per stack; test_markers turns it on
     for name, settings in (nodes or {}).items():
         cfg["launch"]["nodes"].setdefault(name, {}).update(settings)
     return cfg

@@ -9,7 +9,7 @@ def test_bundled_default_is_the_papers_example():
     cfg = load_config(None)
     assert bundled_config().is_file()
     names = [n.name for n in cfg.enabled]
-    assert names == ["simulator", "planner"]
+    assert names == ["simulator", "planner", "visualizer"]
     rec = [n for n in cfg.nodes if n.name == "recorder"][0]
     assert rec.module == "microdubins_ros.nodes.recorder" and not rec.enabled
     sim = cfg.node_params("simulator")

@@ -41,7 +41,7 @@ def test_sigkill_of_the_launcher_leaves_no_node_and_a_closed_bag(tmp_path):
     try:
         def started() -> bool:
             pids.update((m[1], int(m[2])) for m in STARTED.finditer(log.read_text(errors="replace")))
-            return len(pids) == 3
+            return len(pids) == 4  # simulator, planner, visualizer, recorder
         assert wait_until(started, 20), log.read_text()
         # the recorder is up once it subscribed to the simulator's topics (it logs each one)
         assert wait_until(lambda: "[recorder]" in (t := log.read_text()) and "subscribed to /clock" in t, 30), \
