@@ -117,8 +117,6 @@ class Simulator(Node):
 
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
         self.truth_pub = self.create_publisher(PoseArray, "/robots/ground_truth", qos.STATE)
-        # the detections publisher exists in every mode (one interface); it publishes only with a camera
-        self.detections_pub = self.create_publisher(PoseArray, "/camera/detections", qos.STATE)
         self.applied_pub = self.create_publisher(MagneticField, "/field/applied", qos.EVENTS)
         if self.camera is None:  # exact states for the planner
             self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
@@ -126,6 +124,7 @@ class Simulator(Node):
             self.robot_pubs = [self.create_publisher(PoseStamped, f"/{n}/pose", qos.STATE)
                                for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
         else:  # a camera: the planner sees only what a tracker makes of the detections
+            self.detections_pub = self.create_publisher(PoseArray, "/camera/detections", qos.STATE)
             self.poses_pub = self.event_pub = None
             self.robot_pubs = []
             self.camera_timer = self.create_timer(model.period_ns / 1e9 / p.real_time_factor, self._camera_tick,
