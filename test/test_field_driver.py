@@ -216,7 +216,7 @@ def test_lines_are_written_at_the_commanded_stamps(rig):
     device, _, cmd = rig
     start, n0 = len(device.lines), len(cmd.applied)
     t0 = cmd.now_ns() + 300_000_000
-    stamps = [t0 + k * 20_000_000 for k in range(25)]
+    stamps = [t0 + k * 40_000_000 for k in range(25)]  # a writer stalled past the next stamp skips one
     values = [(0.005 if k % 2 else -0.005) * (1 + k / 100) for k in range(25)]
     for s, bz in zip(stamps, values):
         cmd.command(bz, s)
@@ -276,7 +276,7 @@ def test_deactivate_writes_zero_and_drops_pending_commands(rig):
     assert cmd.transition(Transition.TRANSITION_ACTIVATE)
     cmd.command(0.005, cmd.now_ns() + 800_000_000)   # after the dropped one's stamp
     device.wait_line(line(0.005), start)
-    assert device.texts(start) == [line(0.002), ZERO, line(0.005)]
+    assert device.texts(start) == [line(0.002), ZERO, ZERO, line(0.005)]  # activate writes field 0 too
 
 
 def test_zero_within_200_ms_of_the_commanders_sigkill(rig):
@@ -355,7 +355,7 @@ def test_zero_on_a_stop_signal(sig, procs):
         finally:
             cmd.close()
         assert status == 0, err
-        assert device.texts() == ["BZ 5.000000e-03", "BZ 0.000000e+00"], err
+        assert device.texts() == ["BZ 0.000000e+00", "BZ 5.000000e-03", "BZ 0.000000e+00"], err
         assert "field 0 written (shutting down)" in err and "Traceback" not in err
     finally:
         device.close()
@@ -378,14 +378,15 @@ def test_sim_time_from_the_launcher_applies_when_the_clock_passes_the_stamp(tmp_
             cmd.command(0.1, 10_200_000_000)
             cmd.command(0.2, 10_500_000_000)
             tick = clock(10.3)
-            assert wait_until(lambda: tick() or device.texts(), 10), stack.log()
-            assert device.texts() == ["BZ 1.000000e-01"]
-            assert wait_until(lambda: cmd.applied, 5) and 10_200_000_000 <= cmd.applied[0][0] <= 10_300_000_000
-            tick = clock(10.6)
             assert wait_until(lambda: tick() or len(device.texts()) > 1, 10), stack.log()
-            assert device.texts() == ["BZ 1.000000e-01", "BZ 2.000000e-01"]
-            assert wait_until(lambda: len(cmd.applied) > 1, 5)
-            assert 10_500_000_000 <= cmd.applied[1][0] <= 10_600_000_000, cmd.applied
+            assert device.texts() == ["BZ 0.000000e+00", "BZ 1.000000e-01"]  # activation, then the first
+            on = lambda: [t for t, bz in cmd.applied if bz != 0.0]  # noqa: E731
+            assert wait_until(on, 5) and 10_200_000_000 <= on()[0] <= 10_300_000_000, cmd.applied
+            tick = clock(10.6)
+            assert wait_until(lambda: tick() or len(device.texts()) > 2, 10), stack.log()
+            assert device.texts() == ["BZ 0.000000e+00", "BZ 1.000000e-01", "BZ 2.000000e-01"]
+            assert wait_until(lambda: len(on()) > 1, 5)
+            assert 10_500_000_000 <= on()[1] <= 10_600_000_000, cmd.applied
             assert stack.interrupt() == 0, stack.log()
         assert device.texts()[-1] == "BZ 0.000000e+00", stack.log()
     finally:

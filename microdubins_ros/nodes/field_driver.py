@@ -214,6 +214,14 @@ class FieldDriver(LifecycleNode):
         return SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
+        """Write field 0 (the amplifier's state is known from here on), then apply commands."""
+        with self.io:
+            try:
+                self._send(0.0)
+            except DeviceFault as exc:
+                self.error = str(exc)
+                self.get_logger().error(f"activate failed: cannot write field 0 to {self.params.port}: {exc}")
+                return ERROR
         with self.cond:
             self.epoch += 1
             self.queue.clear()
