@@ -27,6 +27,10 @@ launch:
       module: microdubins_ros.nodes.visualizer
       enabled: true          # ~3 % of a core with one robot (docs/benchmarks.md); false: no markers
       respawn: true          # a viewer that died is restarted, not a reason to stop the stack
+    tracker_bridge:          # camera detections + /field/applied -> /robots/poses (docs/ros-interface.md)
+      module: microdubins_ros.nodes.tracker_bridge
+      enabled: false         # true with the simulator's camera_rate > 0, and a tracker_bridge block
+      respawn: false         #   {ros__parameters: {use_sim_time: true, coil_time_constant: ...}}
   demo:
     goal: [4.0, 4.0]         # m, map frame
     robot: robot1
@@ -50,6 +54,9 @@ simulator:
     disturbance_turn_rate_std: 0.0
     disturbance_position_std: 0.0
     disturbance_seed: 0
+    coil_time_constant: 0.0    # s: first-order coil lag (0 = the field switches at once)
+    charge_to_mass_error: 0.0  # relative std of each robot's true q/m (the planner keeps the configured)
+    camera_rate: 0.0           # Hz: > 0 publishes /camera/detections instead of /robots/poses
 
 planner:
   ros__parameters:
