@@ -344,7 +344,8 @@ def test_zero_on_a_stop_signal(sig, procs):
     """Default template; the signal ends the process through shutdown: field 0, exit 0."""
     device = FakeDevice(ack=False)
     try:
-        proc = procs.start([*driver_args(device.path), "-r", f"__node:=field_driver_{sig.name.lower()}"])
+        extra = ["-p", "realtime_priority:=10"] if sig == signal.SIGINT else []  # one run with a real-time writer
+        proc = procs.start([*driver_args(device.path), *extra, "-r", f"__node:=field_driver_{sig.name.lower()}"])
         cmd = Commander(f"test_field_driver_{sig.name.lower()}")
         try:
             wait_for_line(proc, "active: applying", 30)
@@ -357,6 +358,8 @@ def test_zero_on_a_stop_signal(sig, procs):
         assert status == 0, err
         assert device.texts() == ["BZ 0.000000e+00", "BZ 5.000000e-03", "BZ 0.000000e+00"], err
         assert "field 0 written (shutting down)" in err and "Traceback" not in err
+        if extra:  # SCHED_FIFO needs root (or CAP_SYS_NICE): otherwise one warning, and it runs on
+            assert ("realtime_priority 10:" in err) == (os.geteuid() != 0), err
     finally:
         device.close()
 
