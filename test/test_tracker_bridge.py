@@ -132,6 +132,40 @@ def test_latency_is_compensated_by_prediction_to_now():
     assert np.median(now_err) < 0.01 and np.median(stale_err) > 0.05, (np.median(now_err), np.median(stale_err))
 
 
+def test_twelve_robots_one_radius_apart_stay_assigned_through_dropouts():
+    """12 robots 1 m (= R) apart, random headings with wrong priors (std 0.5 rad), distinct q/m,
+    20 % dropout, shuffled frames: their paths overlap, and every track ends on its own robot."""
+    rng = np.random.default_rng(2)
+    n = 12
+    init = np.column_stack([np.arange(n) % 4 * 1.0, np.arange(n) // 4 * 1.0, rng.uniform(-np.pi, np.pi, n)])
+    qm = rng.uniform(0.7, 1.4, n)
+    core = SimCore(init, 1.0, qm, t_ns=S, coil_time_constant=0.02)
+    cam = Camera(CameraModel(30.0, 0.066, 0.01, 0.2, 4), core.t_ns)
+    field = LaggedField(0.02)
+    prior = init.copy()
+    prior[:, 2] += rng.normal(0.0, 0.5, n)
+    tracker = Tracker(prior, 1.0, qm, field, core.t_ns)
+    for ts, bz in [(1.2, 1.0), (3.0, -1.0), (5.5, 1.0), (7.0, 0.0)]:
+        core.command(int(ts * S), bz)
+        field.applied(int(ts * S), bz)
+    t, closest = core.t_ns, np.inf
+    while t < 8 * S:
+        t += 5_000_000
+        for exposure in cam.exposures_until(t):
+            core.advance(exposure)
+            cam.expose(exposure, core.state)
+            d = np.hypot(*(core.state[:, None, :2] - core.state[None, :, :2]).transpose(2, 0, 1))
+            closest = min(closest, d[~np.eye(n, dtype=bool)].min())
+        core.advance(t)
+        for frame in cam.release(t):
+            tracker.update(frame.stamp_ns, frame.positions)
+    x, _ = tracker.predicted(core.t_ns)
+    assert closest < 0.3  # the paths did come close (a real test of the gating)
+    assert tracker.acquired.all()
+    assert np.hypot(*(x[:, :2] - core.state[:, :2]).T).max() < 0.01
+    assert np.abs(wrap_angle(x[:, 2] - core.state[:, 2])).max() < 0.03
+
+
 def test_fit_heading_recovers_the_parameters_from_noiseless_positions():
     field = LaggedField(0.02)
     for ts, bz in [(0.1, 1.0), (0.6, -1.0), (0.9, 0.0)]:
