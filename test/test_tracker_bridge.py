@@ -203,8 +203,8 @@ def rig(tmp_path_factory):
     """Simulator (coil lag 20 ms, 1 % q/m errors, camera 30 Hz, 66 ms, σ 1 cm, 5 % dropout),
     tracker bridge, planner (lag-compensated) on the bridge's /robots/poses; a listener for the ground truth."""
     from microdubins_ros.nodes.client import spin_in_background
-    cfg = stack_config(ROBOTS, robot_charge_to_mass=[0.7, 1.0, 1.4], coil_time_constant=TAU,  # all three nodes
-                       simulator={"real_time_factor": 10.0, "publish_rate": 100.0,
+    cfg = stack_config(ROBOTS, robot_charge_to_mass=[0.7, 1.0, 1.4], coil_time_constant=TAU,  # planner, bridge
+                       simulator={"real_time_factor": 10.0, "publish_rate": 100.0, "coil_time_constant": TAU,
                                   "charge_to_mass_error": 0.01, "charge_to_mass_seed": 3, "camera_rate": 30.0,
                                   "camera_latency": 0.066, "camera_position_std": 0.01, "camera_dropout": 0.05,
                                   "camera_seed": 5},
@@ -255,6 +255,7 @@ def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
     with lock:
         unknown = covariances[-1]
     assert unknown[5, 5] >= math.pi ** 2 and unknown[0, 0] > 0  # at rest: heading not yet observed
+    assert f"coil lag {TAU:g} s" in stack.log()  # the simulator's own block must not hide the lag
 
     goal_id = client.send_goal(*GOAL, robot="robot1")
     verdict = client.verdict(goal_id, 60.0)

@@ -45,6 +45,7 @@ class TrackerSettings:
     charge_to_mass_process_std: float = 1e-3  # [per √rad of nominal turn]
     acquire_turn: float = 0.5             # nominal turn [rad] seen before the heading is fitted
     history: int = 200                    # detections kept per robot until it is acquired
+    fits_per_frame: int = 4               # heading fits (~3 ms each) at most per frame; the rest wait
 
 
 def arc_jacobian(state: np.ndarray, radius: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -230,32 +231,36 @@ class Tracker:
             A[:, :, :2] -= K
             self.P[idx] = A @ P @ np.swapaxes(A, 1, 2) + r2 * K @ np.swapaxes(K, 1, 2)
             self.last_seen_ns[idx] = stamp_ns
+            fits = 0
             for i in idx:
                 if not self.acquired[i]:
                     self.history[i].append((int(stamp_ns), float(z[assign[i], 0]), float(z[assign[i], 1])))
-                    self._try_acquire(int(i))
+                    if fits < s.fits_per_frame:
+                        fits += self._try_acquire(int(i))
         self.x[:, 2] = wrap_angle(self.x[:, 2])
         return assign
 
-    def _try_acquire(self, i: int) -> None:
-        """Fit robot ``i``'s heading and q/m from its detections once it has turned enough."""
+    def _try_acquire(self, i: int) -> bool:
+        """Fit robot ``i``'s heading and q/m from its detections once it has turned enough;
+        whether a fit was computed."""
         s = self.settings
         hist = self.history[i]
         if len(hist) < 5:
-            return
+            return False
         t0, t1 = hist[0][0], hist[-1][0]
         turned = abs(self.charge_to_mass[i]) * sum(abs(p) for p in self.field.pieces(t0, t1))
         if turned < s.acquire_turn:
-            return
+            return False
         times = np.array([h[0] for h in hist], dtype=np.int64)
         pos = np.array([(h[1], h[2]) for h in hist])
         final, rms, cov = fit_heading(times, pos, self.field, float(self.radius[i]), float(self.charge_to_mass[i]))
         if rms > 4.0 * max(s.position_std, 1e-6):  # a misassigned detection or an unmodelled motion
             for _ in range(len(hist) // 2):
                 hist.popleft()
-            return
+            return True
         self.x[i] = final
         self.x[i, 2] = wrap_angle(final[2])
         self.P[i] = cov * s.position_std ** 2 + np.diag([1e-12, 1e-12, 1e-10, 1e-10])
         self.acquired[i] = True
         hist.clear()
+        return True
