@@ -54,9 +54,8 @@ simulator:
     disturbance_turn_rate_std: 0.0
     disturbance_position_std: 0.0
     disturbance_seed: 0
-    coil_time_constant: 0.0    # s: first-order coil lag (0 = the field switches at once)
-    charge_to_mass_error: 0.0  # relative std of each robot's true q/m (the planner keeps the configured)
-    camera_rate: 0.0           # Hz: > 0 publishes /camera/detections instead of /robots/poses
+    # realism (docs/ros-interface.md): coil_time_constant, charge_to_mass_error, camera_rate, ...
+    # are all off; set them here, not in /** (this block would hide a shared value)
 
 planner:
   ros__parameters:
