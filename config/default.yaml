@@ -55,7 +55,7 @@ simulator:
     disturbance_position_std: 0.0
     disturbance_seed: 0
     # realism (docs/ros-interface.md): coil_time_constant, charge_to_mass_error, camera_rate, ...
-    # are all off; set them here, not in /** (this block would hide a shared value)
+    # are all off; set them here or in /** (a key in this block wins over the same key in /**)
 
 planner:
   ros__parameters:
