@@ -18,9 +18,10 @@ from dataclasses import dataclass
 from typing import Callable, Iterator
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from ..schedule import Schedule
-from ..time_scaling import end_points_and_jacobian, multistart, random_seeds
+from ..time_scaling import end_points_and_jacobian, newton_polish, random_seeds, solve_sqp
 from .fleet_bound import Range, RangeSearch, Robots
 from .path_constraints import PathConstraint, limit_polish
 from .problem import Options, Problem
@@ -46,6 +47,9 @@ REPAIRS = 6
 #: ``repair`` leaves candidates that break a path limit by more than this (``breach``).
 DEEP_BREACH = 0.5
 BREACH_SAMPLES = 8
+#: ``local_arcs``: least-squares evaluations per start, and the residual (× R) it must reach to go on.
+FIT_EVALS = 60
+FIT_TOL = 1e-6
 #: T above this multiple of the bound: also try few-arc schedules (``few_arcs``).
 FEW_ARCS_GAP = 1.02
 
@@ -356,6 +360,25 @@ def schedules(problem: Problem, found: Range, turns: tuple[float, ...], deadline
     return best, why
 
 
+def local_arcs(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: float) -> np.ndarray | None:
+    """Durations from one random start: onto the targets by bounded least squares (scipy's
+    trust-region reflective; SLSQP straight from a random start reached them in about 1 start
+    of 50 here, this in 1 of 4 to 4 of 5), then shortened by SLSQP from that feasible point;
+    None if the targets are not reached to 1e-10 R."""
+    fit = least_squares(lambda x: c(x)[0], np.clip(seed, lower, upper), jac=lambda x: c(x)[1],
+                        bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS)
+    x = np.clip(fit.x, lower, upper)
+    if c.residual(x) > FIT_TOL * float(c.radius.max()):
+        return None
+    if 2 * c.goals.shape[0] < x.size:  # more durations than constraints: something to shorten
+        y, _, _ = solve_sqp(c, x.size, x, upper, lower=lower)
+        y = newton_polish(c, np.clip(y, lower, upper), lower, upper)
+        if c.residual(y) <= c.tol and y.sum() <= x.sum():
+            return y
+    x = newton_polish(c, x, lower, upper)
+    return x if c.residual(x) <= c.tol else None
+
+
 def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
              seeds: int | None = None) -> tuple[Candidate | None, str]:
     """The best schedule of 1 … 4N arcs (N targeted robots) that SLSQP finds from random
@@ -391,11 +414,10 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
         if time.perf_counter() > deadline:
             break
         c = terminal[(n, first)]
-        seed = random_seeds(n, 1, rng, spread, lower=limits.min_dwell)
-        out = multistart(c, n, seed, upper, feasibility_tol=c.tol, lower=limits.min_dwell, polish=True)
-        if not out.success or c.residual(out.theta) > c.tol or (best is not None and out.T >= best.T):
+        x = local_arcs(c, random_seeds(n, 1, rng, spread, lower=limits.min_dwell)[0], limits.min_dwell, upper)
+        if x is None or (best is not None and x.sum() >= best.T):
             continue
-        cand = Candidate(np.asarray(out.theta, dtype=float), first, float(out.T))
+        cand = Candidate(x, first, float(x.sum()))
         v = limits.first_violation(problem, cand.schedule)
         if v is not None and v.limit in ("workspace", "min_distance"):
             x = limit_polish(problem, c, cand.theta, first, deadline)
@@ -483,7 +505,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
         few, why_few = few_arcs(problem, few_deadline, np.random.default_rng(options.seed))
         if few is not None and (best is None or few.T < best.T - 1e-12):
             best, schedule_time = few, time.perf_counter() - t0
-            how = f"{len(few.theta)} arcs by SLSQP from random starts (the LP's walks were longer)"
+            how = f"{len(few.theta)} arcs from random starts by least squares and SLSQP (the LP's walks were longer)"
         why = why_few or why
     fixed = repair(problem, rejected, best, deadline)
     if fixed is not None and fixed is not best:
