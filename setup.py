@@ -57,6 +57,8 @@ setup(
             "planner_node = microdubins_ros.nodes.planner:main",
             "recorder_node = microdubins_ros.nodes.recorder:main",
             "field_driver_node = microdubins_ros.nodes.field_driver:main",
+            "visualizer_node = microdubins_ros.nodes.visualizer:main",
+            "tracker_bridge_node = microdubins_ros.nodes.tracker_bridge:main",
         ],
     },
 )
