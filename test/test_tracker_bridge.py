@@ -185,6 +185,22 @@ def test_fit_heading_recovers_the_parameters_from_noiseless_positions():
     assert cov.shape == (4, 4) and np.all(np.linalg.eigvalsh(cov) >= -1e-12)
 
 
+def test_parameters_reach_the_estimator_and_the_covariance_layout():
+    from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters, pose_covariance
+    p = TrackerBridgeParameters(detection_std=0.02, gate=4.0, initial_position_std=0.3, initial_heading_std=1.0,
+                                charge_to_mass_std=0.05, position_process_std=0.003, heading_process_std=0.02,
+                                charge_to_mass_process_std=0.004, acquire_turn=0.7)
+    assert p.settings() == TrackerSettings(position_std=0.02, gate=4.0, initial_position_std=0.3,
+                                           initial_heading_std=1.0, charge_to_mass_std=0.05,
+                                           position_process_std=0.003, heading_process_std=0.02,
+                                           charge_to_mass_process_std=0.004, acquire_turn=0.7)
+    P = np.arange(16.0).reshape(4, 4)
+    P = P + P.T
+    cov = pose_covariance(P)  # x, y, z, roll, pitch, yaw
+    assert cov[0, 0] == P[0, 0] and cov[0, 1] == P[0, 1] and cov[5, 5] == P[2, 2] and cov[0, 5] == P[0, 2]
+    assert cov[1, 5] == cov[5, 1] == P[1, 2] and not cov[2:5].any() and not cov[:, 2:5].any()
+
+
 def test_the_bridge_refuses_a_bad_configuration_with_one_line():
     out = subprocess.run([sys.executable, "-m", "microdubins_ros.nodes.tracker_bridge", "--ros-args",
                           "-p", "robot_names:=[a, a]"], capture_output=True, text=True, timeout=60)

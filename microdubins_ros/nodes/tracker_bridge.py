@@ -63,9 +63,15 @@ class TrackerBridgeParameters(FleetParameters):
                              why="the subscription is created at start-up")
 
     def settings(self) -> TrackerSettings:
-        return TrackerSettings(self.detection_std, self.gate, self.initial_position_std, self.initial_heading_std,
-                               self.charge_to_mass_std, self.position_process_std, self.heading_process_std,
-                               self.charge_to_mass_process_std, self.acquire_turn)
+        """The estimator's settings from these parameters."""
+        return TrackerSettings(position_std=self.detection_std, gate=self.gate,
+                               initial_position_std=self.initial_position_std,
+                               initial_heading_std=self.initial_heading_std,
+                               charge_to_mass_std=self.charge_to_mass_std,
+                               position_process_std=self.position_process_std,
+                               heading_process_std=self.heading_process_std,
+                               charge_to_mass_process_std=self.charge_to_mass_process_std,
+                               acquire_turn=self.acquire_turn)
 
 
 class TrackerBridge(Node):
