@@ -112,3 +112,29 @@ def test_coil_lag_open_loop_within_1e_3_R_only_when_compensated(launch):
     assert errors[TAU] < 1e-3, errors
     assert errors[0.0] > 0.05, errors  # measured 0.125 R
 
+
+
+def test_coil_lag_closed_loop_predicts_exactly_and_replans_while_the_field_is_on(launch):
+    """Simulator and planner with the same 20 ms lag, closed loop: without noise the lagged
+    prediction matches the robot (a 1e-4 m replan threshold is never crossed, no replan); with
+    turn-rate noise (and a 2 mm threshold) the planner replans mid-plan, from states it predicts through the lag with the
+    field still on, and arrives within 1e-3 R.  (Without min_dwell: its local planner takes ~0.5 s of
+    wall time a plan, 10 s of sim time at this real-time factor, over which the noise grows.)"""
+    from microdubins_ros.commands.param import ParamClient
+    cfg = stack_config(simulator={"coil_time_constant": TAU, "disturbance_seed": 7},
+                       planner={"closed_loop": True, "coil_time_constant": TAU, "goal_tolerance": 1e-3,
+                                "replan_threshold": 1e-4, "max_replans": 20})
+    stack, client = launch(cfg, client="test_coil_closed_loop")
+    v = client.verdict(client.send_goal(4.0, 4.0), 60)
+    assert v is not None and v["state"] == "arrived" and v["replans"] == "0", (v, stack.log()[-3000:])
+    sim = ParamClient(client.node, "simulator", 20.0)
+    assert sim.set("disturbance_turn_rate_std", 0.003)[0]
+    assert ParamClient(client.node, "planner", 20.0).set("replan_threshold", 0.002)[0]
+    assert client.call("/reset") is not None
+    gid = client.send_goal(-3.0, 2.0)
+    v = client.verdict(gid, 60)
+    assert v is not None and v["state"] == "arrived" and int(v["replans"]) >= 1, (v, stack.log()[-3000:])
+    assert float(v["final_error"]) < 1e-3 * R, v
+    plans = {d["plan_id"]: d for d in client.diagnostics if d.get("goal_id") == gid and d.get("state") == "executing"}
+    ordered = [plans[k] for k in sorted(plans, key=int)]
+    assert any(float(b["t_start"]) < float(a["t_field_off"]) for a, b in zip(ordered, ordered[1:])), ordered
