@@ -343,8 +343,10 @@ class Planner(Node):
             guess = 0 if lag is None or lag[1] == 0.0 else int(math.copysign(1.0, lag[1]))
             starts, result = plan_from(guess)
             sign = first_sign(result.schedule)
-            if lag is not None and sign not in (0, guess) and not self.slot.pending():
-                # the plan reverses the field still applied: plan again from the turning point
+            if lag is not None and sign not in (0, guess) and req.kind != "fleet" and not self.slot.pending():
+                # the plan reverses the field still applied: plan again from the turning point (not
+                # for a fleet plan, whose time limit this would double: it starts from the coast
+                # point, off by at most tau * |B| * ln 2 of the walk, which the closed loop corrects)
                 turn_starts, turn_result = plan_from(sign)
                 if first_sign(turn_result.schedule) in (0, sign):
                     starts, result = turn_starts, turn_result
