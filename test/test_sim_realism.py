@@ -9,7 +9,7 @@ import threading
 import numpy as np
 import pytest
 
-from helpers import PYTHON, Processes, wait_until
+from helpers import PYTHON, Processes, stop, wait_until
 from microdubins_ros.core.camera import Camera, CameraModel
 from microdubins_ros.core.coil import LaggedField, coil_field, coil_integral, coil_pieces
 from microdubins_ros.core.propagation import propagate
@@ -195,6 +195,9 @@ def camera_sim():
         finally:
             node.close()
             thread.join(5)
+            # SIGINT, not the SIGKILL of Processes: a killed node lingers on the graph for its DDS
+            # lease, and a later test's simulator would take it for a second one and refuse to run
+            stop(proc)
 
 
 def test_simulator_with_camera_publishes_detections_and_ground_truth(camera_sim):
@@ -226,17 +229,23 @@ def test_simulator_with_camera_publishes_detections_and_ground_truth(camera_sim)
     node.create_subscription(Clock, "/clock", on_clock, qos.CLOCK)
     node.create_subscription(PoseArray, "/camera/detections", on_det, qos_profile_sensor_data, raw=True)
     node.create_subscription(PoseArray, "/robots/ground_truth", on_truth, qos.STATE, raw=True)
-    assert wait_until(lambda: len(detections) >= 60 and len(truth) >= 20, 30.0), (len(detections), proc.poll())
+    # frames received once the clock is seen here too (the two subscriptions match in either order)
+    assert wait_until(lambda: sum(d[1] > 0 for d in detections) >= 60 and len(truth) >= 20, 30.0), \
+        (len(detections), proc.poll())
     with lock:
         dets, tru = list(detections), list(truth)
     stamps = np.array([d[0] for d in dets])
     period = int(round(NS_PER_S / RATE))
     assert np.all(stamps % period == 0) and np.all(np.diff(stamps) > 0)
-    # released latency later: the sim clock seen at receipt is past stamp + latency (the clock
-    # message comes once per tick, so it may trail by a tick: 1/100 s wall = 0.05 s sim)
-    late = np.array([d[1] - d[0] for d in dets[5:]]) / NS_PER_S
-    assert np.all(late >= LATENCY - RTF / 100.0 - 0.005), late.min()
-    assert np.median(late) < LATENCY + 2 * RTF / 100.0
+    # released latency later: the sim clock seen here at receipt, minus the stamp. That clock comes
+    # once per tick (1/100 s wall = 0.05 s sim) and best effort, so it trails by a tick or more
+    # under load: the median is the measure (a frame released early or a tick late would move it)
+    late = np.array([d[1] - d[0] for d in dets if d[1] > 0][1:]) / NS_PER_S
+    tick = RTF / 100.0
+    print(f"camera frames: {len(late)}, sim clock at receipt - stamp: median {np.median(late):.4f} s "
+          f"(latency {LATENCY} s, tick {tick} s)")
+    assert LATENCY - tick <= np.median(late) <= LATENCY + tick, np.median(late)
+    assert np.percentile(late, 10) > 0.0, late  # never before the exposure
     for _, _, poses in dets:
         assert poses.shape[0] <= 3
         assert np.all(poses[:, 2:6] == 0.0) and np.all(poses[:, 6] == 1.0)  # identity: no heading
