@@ -8,7 +8,7 @@ the veth pair 10.213.7.1 <-> 10.213.7.2/24, which has no route to any other netw
 namespace has only its loopback and the veth).  Two ways to discover: ``SUBNET``
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``, a multicast route on the veth) and ``STATIC_PEERS``
 (no multicast route, as where multicast is blocked: ``LOCALHOST`` plus ``ROS_STATIC_PEERS`` = the
-other side's address).  Each takes about 6 s here.  Fast DDS is held
+other side's address).  Each takes 6-11 s here.  Fast DDS is held
 to UDPv4 (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``), so that no sample takes its shared-memory
 transport, which two processes on this one host could share past the network namespaces; with
 ``LOCALHOST`` discovery alone the planning side finds no simulator (checked by hand).  Needs root and ``ip netns``;
@@ -118,6 +118,19 @@ class Side:
             self._log.close()
 
 
+def _field_subscribers_seen(env: dict[str, str], count: int, timeout: float = 15.0) -> bool:
+    """True once the planning side's graph shows ``count`` /field subscribers (the rig's simulator and
+    driver, across the veth): a command published before the driver is matched would not reach it."""
+    want = f" * /field [sensor_msgs/msg/MagneticField] {count} subscribers"
+
+    def seen() -> bool:
+        got = subprocess.run(["ip", "netns", "exec", NAMESPACES["planning"], PYTHON, "-m", "microdubins_ros.cli",
+                              "topics", "-v", "--wait", "1"], capture_output=True, text=True, env=env, cwd=ROOT,
+                             timeout=20)
+        return want in got.stdout
+    return bool(wait_until(seen, timeout))
+
+
 def _veth_bytes(side: str) -> tuple[int, int]:
     got = json.loads(_ip("-n", NAMESPACES[side], "-s", "-j", "link", "show", VETH[side]).stdout)[0]
     stats = got["stats64"]
@@ -151,6 +164,7 @@ def test_goal_across_two_hosts(two_hosts, tmp_path):
             running.callback(b.stop)
             assert wait_until(lambda: "active: applying" in a.log(), 20), a.log()
             assert wait_until(lambda: "started planner" in b.log(), 20), b.log()
+            assert _field_subscribers_seen(side_env(mode, "planning"), 2), (a.log()[-2000:], b.log()[-2000:])
             goal = subprocess.run(["ip", "netns", "exec", NAMESPACES["planning"], PYTHON, "-m", "microdubins_ros.cli",
                                    "goal", "4", "4", "--wait", "--timeout", "20"], capture_output=True, text=True,
                                   env=side_env(mode, "planning"), cwd=ROOT, timeout=30)
