@@ -239,6 +239,7 @@ def rig(tmp_path_factory):
 
 def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
     from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+    from std_msgs.msg import Float64MultiArray
 
     from microdubins_ros.core.cdr import decode_pose_array, yaw_from_quaternion
     from microdubins_ros.nodes import qos
@@ -267,11 +268,15 @@ def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
     node.create_subscription(PoseArray, "/robots/ground_truth", on_truth, qos.STATE, raw=True)
     node.create_subscription(PoseArray, "/robots/poses", on_estimate, qos.STATE, raw=True)
     node.create_subscription(PoseWithCovarianceStamped, "/robot1/pose_estimate", on_cov, qos.STATE)
+    ratios: list[list[float]] = []
+    node.create_subscription(Float64MultiArray, "/robots/charge_to_mass_estimate",
+                             lambda m: ratios.append(list(m.data)), qos.STATE)
     assert wait_until(lambda: len(covariances) > 3 and len(truth) > 3, 20.0), stack.log()[-3000:]
     with lock:
         unknown = covariances[-1]
     assert unknown[5, 5] >= math.pi ** 2 and unknown[0, 0] > 0  # at rest: heading not yet observed
     assert f"coil lag {TAU:g} s" in stack.log()  # the simulator's own block must not hide the lag
+    assert ratios and all(math.isnan(v) for v in ratios[-1])  # no q/m estimate before motion
 
     goal_id = client.send_goal(*GOAL, robot="robot1")
     verdict = client.verdict(goal_id, 60.0)
@@ -293,6 +298,12 @@ def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
     assert pos_err.max() < 0.05 and np.median(pos_err) < 0.015, (np.median(pos_err), pos_err.max())
     assert yaw_err.max() < 0.1 and np.median(yaw_err) < 0.03, (np.median(yaw_err), yaw_err.max())
     assert tracked[5, 5] < 0.05 ** 2  # the published covariance knows the heading now
+    # the q/m estimates against the simulator's drawn true values (its start-up line)
+    line = next(x for x in stack.log().splitlines() if "q/m error (true/configured)" in x)
+    true_factor = np.array([float(v) for v in line.split("(true/configured) ")[1].split(";")[0].split(", ")])
+    estimated = np.array(ratios[-1]) / np.array([0.7, 1.0, 1.4])
+    print(f"q/m ratio estimated {np.round(estimated, 4)}, true {true_factor}")
+    assert np.abs(estimated - true_factor).max() < 0.01, (estimated, true_factor)
     # the real robot (ground truth), not only the estimate, is at the goal
     assert np.hypot(*(final_truth[0, :2] - np.array(GOAL))) < 0.1
 

@@ -5,8 +5,8 @@ exposure) and to the field as applied (``/field/applied``: on a rig the field dr
 of each write, in simulation the simulator's), assigns detections to robots and estimates every
 robot's (x, y, α) and q/m ratio with ``core.tracking`` (ROS-free).  Each frame it publishes the
 estimate predicted from the exposure to now (latency compensation) on ``/robots/poses`` (robot
-order, for the planner) and ``/<name>/pose_estimate`` with the covariance.  Interface:
-docs/ros-interface.md.
+order, for the planner), ``/<name>/pose_estimate`` with the covariance, and each robot's
+estimated q/m on ``/robots/charge_to_mass_estimate``.  Interface: docs/ros-interface.md.
 """
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import MagneticField
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ..core.cdr import decode_pose_array, encode_pose_array, quaternion_from_yaw
 from ..core.coil import LaggedField
@@ -89,6 +90,7 @@ class TrackerBridge(Node):
         self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
         self.estimate_pubs = [self.create_publisher(PoseWithCovarianceStamped, f"/{n}/pose_estimate", qos.STATE)
                               for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
+        self.qm_pub = self.create_publisher(Float64MultiArray, "/robots/charge_to_mass_estimate", qos.STATE)
         self.field_sub = self.create_subscription(MagneticField, p.field_topic, self._on_field, qos.EVENTS)
         # best effort: matches a reliable simulator and a best-effort camera driver alike
         self.create_subscription(PoseArray, p.detections_topic, self._on_detections, qos_profile_sensor_data,
@@ -146,6 +148,7 @@ class TrackerBridge(Node):
         yaw = np.asarray(yaw_from_alpha(x[:, 2]))
         frame_id = self.params.frame_id
         self.poses_pub.publish(encode_pose_array(t_ns, frame_id, x[:, :2], yaw))
+        self.qm_pub.publish(self._charge_to_mass_message(x[:, 3]))
         if not self.estimate_pubs:
             return
         quats = quaternion_from_yaw(yaw)
@@ -158,6 +161,16 @@ class TrackerBridge(Node):
             pose.orientation.z, pose.orientation.w = float(quats[i, 2]), float(quats[i, 3])
             msg.pose.covariance = pose_covariance(P[i]).ravel().tolist()
             pub.publish(msg)
+
+
+    def _charge_to_mass_message(self, ratio: np.ndarray) -> Float64MultiArray:
+        """Estimated q/m [C/kg] per robot (robot order); NaN until the robot is acquired."""
+        msg = Float64MultiArray()
+        n = self.fleet.n
+        msg.layout.dim = [MultiArrayDimension(label="robots", size=n, stride=n)]
+        qm = np.where(self.tracker.acquired, ratio * self.fleet.charge_to_mass, np.nan)
+        msg.data = qm.tolist()
+        return msg
 
 
 def pose_covariance(P: np.ndarray) -> np.ndarray:
