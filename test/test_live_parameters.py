@@ -341,6 +341,29 @@ def _coil_time_constant(lv: Live) -> None:
     assert float(got["t_end"]) > float(got["t_field_off"]), got
 
 
+@check("planner", "use_charge_to_mass_estimate")
+def _qm_estimate(lv: Live) -> None:
+    from std_msgs.msg import Float64MultiArray
+    pub = lv.client.node.create_publisher(Float64MultiArray, "/robots/charge_to_mass_estimate", qos.STATE)
+    try:
+        t1 = float(lv.plan()["T"])
+        for _ in range(20):  # best effort: a few copies until the planner has one (its next plan shows it)
+            pub.publish(Float64MultiArray(data=[1.4, 2.0, 2.8]))  # twice the configured q/m
+            time.sleep(0.02)
+        got = lv.plan()
+        assert got["charge_to_mass"] == "1.4" and float(got["T"]) == pytest.approx(t1 / 2, rel=1e-3), (t1, got)
+        with lv.setting("planner", use_charge_to_mass_estimate=False):
+            got = lv.plan()
+        assert "charge_to_mass" not in got and float(got["T"]) == pytest.approx(t1, rel=1e-6), (t1, got)
+    finally:
+        for _ in range(20):  # NaN: no estimate, the configured q/m again
+            pub.publish(Float64MultiArray(data=[math.nan] * 3))
+            time.sleep(0.02)
+        lv.client.node.destroy_publisher(pub)
+    got = lv.plan()
+    assert "charge_to_mass" not in got and float(got["T"]) == pytest.approx(t1, rel=1e-6), (t1, got)
+
+
 def replans(lv: Live, **planner: Any) -> int:
     """Replans of a goal under position noise with a tight threshold (whatever ``planner`` overrides)."""
     settings = dict(closed_loop=True, replan_threshold=1e-3, replan_min_remaining=0.5, max_replans=2,

@@ -58,6 +58,7 @@ class ActivePlan:
     coil_time_constant: float = 0.0  # τ [s] the commands were compensated for (0: none)
     lag_states: np.ndarray | None = None  # (N, 3) predicted at t_start with the lagged field (τ > 0)
     lag_field: float = 0.0  # the applied (lagged) field at t_start [T]
+    qm: np.ndarray | None = None  # (N,) the q/m [C/kg] the plan was made and is checked with
 
     @property
     def t_end_ns(self) -> int:

@@ -25,6 +25,7 @@ from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import MagneticField
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
@@ -77,6 +78,10 @@ class PlannerParameters(FleetParameters):
                                   "segment in effect shorter.", lo=0.0, hi=3600.0, live=True)
     coil_time_constant: float = param(0.0, "First-order coil lag tau compensated in the command timing [s] "
                                            "(0 = off).", lo=0.0, hi=10.0, live=True)
+    use_charge_to_mass_estimate: bool = param(True, "Plan and predict with the q/m on "
+                                                    "/robots/charge_to_mass_estimate (the tracker bridge's) where "
+                                                    "it is finite and > 0, instead of robot_charge_to_mass.",
+                                              live=True)
 
     @property
     def switch_budget(self) -> int | str:
@@ -141,6 +146,9 @@ class Planner(Node):
         self.create_subscription(PoseStamped, p.goal_topic, self._on_goal_pose, qos.GOAL)
         self.create_subscription(PointStamped, "/clicked_point", self._on_point, qos.GOAL)
         self.create_subscription(PoseArray, "/robots/goals", self._on_fleet_goal, qos.GOAL)
+        self.qm_estimate: np.ndarray | None = None  # the latest /robots/charge_to_mass_estimate (N,) [C/kg]
+        self.create_subscription(Float64MultiArray, "/robots/charge_to_mass_estimate", self._on_qm_estimate,
+                                 qos.STATE)
         for k, name in enumerate(fleet.names[:p.max_plan_paths]):
             self.create_subscription(PointStamped, f"/{name}/goal",
                                      lambda m, k=k: self._on_point(m, robot=k), qos.GOAL)
@@ -186,6 +194,19 @@ class Planner(Node):
             self._command([(0, 0.0)])
         if plan is not None and not plan.replan_requested:
             self._check_execution(plan, t, states)
+
+    def _on_qm_estimate(self, msg: Float64MultiArray) -> None:
+        data = np.asarray(msg.data, dtype=float)
+        if data.shape == (self.fleet.n,):
+            self.qm_estimate = data
+
+    def charge_to_mass(self, params: PlannerParameters) -> np.ndarray:
+        """The q/m [C/kg] to plan with: the estimate where it is usable (and wanted), else the configured."""
+        qm, est = self.fleet.charge_to_mass, self.qm_estimate
+        if not params.use_charge_to_mass_estimate or est is None:
+            return qm
+        with np.errstate(invalid="ignore"):
+            return np.where(np.isfinite(est) & (est > 0), est, qm)
 
     def _on_goal_pose(self, msg: PoseStamped) -> None:
         self._goal(msg.header, msg.pose.position.x, msg.pose.position.y, self.active)
@@ -266,11 +287,11 @@ class Planner(Node):
         with self.state.lock:
             if plan.lag_states is None:
                 pred = self.state.timeline.predict(plan.start_states[idx], fleet.radius[idx],
-                                                   fleet.charge_to_mass[idx], plan.t_start_ns, t)
+                                                   plan.qm[idx], plan.t_start_ns, t)
             else:
                 segs = self.state.timeline.segments(plan.t_start_ns, t)
         if plan.lag_states is not None:  # the commands through the coil's lag, from the state at t_start
-            pred = lagged_predict(plan.lag_states[idx], fleet.radius[idx], fleet.charge_to_mass[idx], segs,
+            pred = lagged_predict(plan.lag_states[idx], fleet.radius[idx], plan.qm[idx], segs,
                                   plan.lag_field, plan.coil_time_constant)[0]
         dev = float(np.hypot(*(pred[:, :2] - states[idx, :2]).T).max())
         if dev > self.params.replan_threshold and plan.request.replans < self.params.max_replans:
@@ -312,6 +333,7 @@ class Planner(Node):
         generation = self.state.generation
         lead = max(params.command_lead_time, 1e-3)
         tau = params.coil_time_constant
+        qm = self.charge_to_mass(params)  # one q/m for the whole plan: prediction, planning, checks
         for _attempt in range(5):
             now = self.get_clock().now().nanoseconds
             with self.state.lock:
@@ -324,21 +346,21 @@ class Planner(Node):
                     b_meas = self.state.applied.at(timeline, t_meas, tau)
                     segs = timeline.segments(t_meas, t_start)
                 else:
-                    starts = timeline.predict(states, fleet.radius, fleet.charge_to_mass, t_meas, t_start)
+                    starts = timeline.predict(states, fleet.radius, qm, t_meas, t_start)
             lag = None
             if tau > 0.0:  # the coil still acts at t_start: plan from where the lagged field leaves the robots
-                at_start, b_start = lagged_predict(states, fleet.radius, fleet.charge_to_mass, segs, b_meas, tau)
-                coast = tau * abs(b_start) * float(np.max(fleet.radius * fleet.charge_to_mass))
+                at_start, b_start = lagged_predict(states, fleet.radius, qm, segs, b_meas, tau)
+                coast = tau * abs(b_start) * float(np.max(fleet.radius * qm))
                 static = static and coast <= 1e-12  # at rest only once the coil has decayed
                 lag = (at_start, b_start)
             solver = self.fleet_planning.solve if req.kind == "fleet" else solve
 
             def plan_from(sign: int) -> tuple[np.ndarray, object]:
-                begin = starts if lag is None else plan_start(lag[0], fleet.radius, fleet.charge_to_mass, lag[1],
+                begin = starts if lag is None else plan_start(lag[0], fleet.radius, qm, lag[1],
                                                               tau, sign, params.field_magnitude)
-                return begin, already_there(req, begin, fleet.radius, fleet.charge_to_mass, params.field_magnitude,
+                return begin, already_there(req, begin, fleet.radius, qm, params.field_magnitude,
                                             params.goal_tolerance) \
-                    or solver(req, begin, fleet.radius, fleet.charge_to_mass, params.switch_budget,
+                    or solver(req, begin, fleet.radius, qm, params.switch_budget,
                               params.field_magnitude, params.fleet_time_limit, params.min_dwell)
             guess = 0 if lag is None or lag[1] == 0.0 else int(math.copysign(1.0, lag[1]))
             starts, result = plan_from(guess)
@@ -371,10 +393,11 @@ class Planner(Node):
             commands = plan_commands(result.schedule, t_start, params.field_magnitude, tau, b_start)
             plan = ActivePlan(self.state.plan_count, req, t_start, result.schedule, starts, commands, result,
                               (time.perf_counter() - wall0) * 1e3)
+            plan.qm = qm
             if lag is not None:
                 on = [((b - a) / NS_PER_S, bz) for (a, bz), (b, _) in zip(commands[:-1], commands[1:])]
                 b_off = applied_after(b_start, on, tau)
-                speed = float(np.max(fleet.radius * fleet.charge_to_mass))
+                speed = float(np.max(fleet.radius * qm))
                 plan.settle_ns = int(round(settle_time(tau, b_off, speed, max(1e-3 * params.goal_tolerance, 1e-12))
                                            * NS_PER_S))
                 plan.coil_time_constant, plan.lag_states, plan.lag_field = tau, lag[0], b_start
@@ -400,7 +423,7 @@ class Planner(Node):
 
     def _publish_paths(self, plan: ActivePlan, field_magnitude: float) -> None:
         robots = sorted(set(range(len(self.path_pubs))) | {plan.request.robots[0]})
-        times, states = predicted_paths(plan, self.fleet.radius, self.fleet.charge_to_mass,
+        times, states = predicted_paths(plan, self.fleet.radius, plan.qm,
                                         field_magnitude, robots)
         for j, path in zip(robots, messages.paths(plan.t_start_ns, times, states, self.params.frame_id)):
             if j == plan.request.robots[0]:
@@ -420,6 +443,8 @@ class Planner(Node):
         f |= {"plan_id": str(plan.plan_id), "t_start": f"{plan.t_start_ns / NS_PER_S:.9f}",
               "t_end": f"{plan.t_end_ns / NS_PER_S:.9f}"}
         f |= _coordinates("target", plan.targets) | {"switches": str(max(0, len(plan.commands) - 2))}
+        if plan.qm is not None and not np.array_equal(plan.qm, self.fleet.charge_to_mass):
+            f["charge_to_mass"] = ",".join(f"{v:.6g}" for v in plan.qm[list(plan.request.robots)])
         if plan.coil_time_constant > 0.0:  # lag-compensated: the field goes off before the motion ends
             f |= {"coil_time_constant": f"{plan.coil_time_constant:g}",
                   "t_field_off": f"{plan.commands[-1][0] / NS_PER_S:.9f}"}
