@@ -58,6 +58,7 @@ planner:
     command_lead_time: 0.3   # s: planning + delivery to the driver must fit in it
     min_dwell: 0.1           # s: the shortest field-on segment your amplifier can switch
     coil_time_constant: 0.02 # s: the coil's L/R lag (step response to 63 %); 0 = no compensation
+    use_charge_to_mass_estimate: true      # plan with the tracker bridge's q/m estimate once it has one
     max_replans: 10
     active_robot: robot1
 
