@@ -1,0 +1,114 @@
+"""Seeded goal trials on a simulated real rig (issue 11's single-robot target).
+
+The stack: simulator with coil lag τ = 20 ms, 10 % q/m error, a camera (30 Hz, 66 ms latency,
+σ = 0.01 R, 5 % dropout: positions only, the heading never observed), the tracker bridge
+estimating the state from it, and the planner (``min_dwell`` 0.1 s, lag-compensated,
+closed loop on the estimate, tolerance 0.05 R).  Each trial sends a goal 2-6 R from where the
+robot is, in a random direction, and waits for the verdict; the error is measured on
+/robots/ground_truth once the robot is at rest.  Prints the success rate (true error ≤ 0.05 R),
+the error distribution and the replans.
+
+    python bench/bench_rig_trials.py --goals 100 --seed 1
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "test"))
+sys.path.insert(0, str(ROOT))
+
+import conftest  # noqa: E402,F401  (loopback DDS, a private domain)
+from helpers import ready_stack, stack_config, wait_until  # noqa: E402
+
+TAU, R = 0.02, 1.0
+
+
+FLEET = [("robot1", 0.0, 0.0, 0.0), ("robot2", 3.0, 0.0, 0.0), ("robot3", 6.0, 0.0, 0.0)]
+
+
+def config(seed: int, rtf: float, fleet: bool = False) -> dict:
+    robots = FLEET if fleet else FLEET[:1]
+    extra = {"robot_charge_to_mass": [0.7, 1.0, 1.4]} if fleet else {}
+    cfg = stack_config(robots, coil_time_constant=TAU, **extra,  # planner and bridge
+                       simulator={"real_time_factor": rtf, "publish_rate": 100.0, "coil_time_constant": TAU,
+                                  "charge_to_mass_error": 0.1, "charge_to_mass_seed": seed, "camera_rate": 30.0,
+                                  "camera_latency": 0.066, "camera_position_std": 0.01 * R,
+                                  "camera_dropout": 0.05, "camera_seed": seed},
+                       planner={"goal_tolerance": 0.05 * R, "min_dwell": 0.1, "replan_threshold": 0.1 * R,
+                                "max_replans": 40, "p": 0, "command_lead_time": 1.0},
+                       nodes={"tracker_bridge": {"module": "microdubins_ros.nodes.tracker_bridge", "enabled": True}})
+    cfg["tracker_bridge"] = {"ros__parameters": {"use_sim_time": True, "detection_std": 0.01 * R}}
+    return cfg
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--goals", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--rtf", type=float, default=10.0, help="real-time factor of the simulator")
+    ap.add_argument("--fleet", action="store_true", help="three robots (q/m 0.7, 1.0, 1.4), one fleet goal a trial")
+    args = ap.parse_args()
+    from geometry_msgs.msg import PoseArray
+
+    from microdubins_ros.core.cdr import decode_pose_array
+    from microdubins_ros.nodes import qos
+    rng = np.random.default_rng(args.seed)
+    truth: list[tuple[int, np.ndarray]] = []
+    lock = threading.Lock()
+
+    def on_truth(data: bytes) -> None:
+        t, _, p = decode_pose_array(data)
+        with lock:
+            truth.append((t, p[:, :2].copy()))
+            del truth[:-50]
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp, ready_stack(config(args.seed, args.rtf, args.fleet), Path(tmp),
+                                                          "rig_trials") \
+            as (stack, client):
+        client.node.create_subscription(PoseArray, "/robots/ground_truth", on_truth, qos.STATE, raw=True)
+        assert wait_until(lambda: truth, 20), stack.log()[-2000:]
+        wall0 = time.monotonic()
+        for k in range(args.goals):
+            with lock:
+                here = truth[-1][1]
+            d, th = rng.uniform(2.0, 6.0, here.shape[0]) * R, rng.uniform(-math.pi, math.pi, here.shape[0])
+            goal = here + d[:, None] * np.column_stack([np.cos(th), np.sin(th)])
+            gid = client.send_fleet_goal([tuple(g) for g in goal.tolist()]) if args.fleet \
+                else client.send_goal(float(goal[0, 0]), float(goal[0, 1]), robot="robot1")
+            v = client.verdict(gid, 120.0)
+            if v is None:
+                rows.append(("timeout", math.nan, -1, math.nan))
+                continue
+            t_end = int(round(float(v.get("t_end", "0")) * 1e9))
+            wait_until(lambda: truth and truth[-1][0] > t_end + int(0.5e9), 10)  # at rest, past the end
+            with lock:
+                err = float(np.hypot(*(truth[-1][1] - goal).T).max())  # the worst robot
+            rows.append((v["state"], err, int(v.get("replans", -1)), float(v.get("T", "nan"))))
+            print(f"{k:3d} {v['state']:8s} error {err / R:.4f} R  replans {v.get('replans')}  "
+                  f"T {float(v.get('T', 'nan')):.2f} s  {v.get('reason', '')[:80]}", flush=True)
+        wall = time.monotonic() - wall0
+    errs = np.array([r[1] for r in rows])
+    reps = np.array([r[2] for r in rows])
+    ok = errs <= 0.05 * R
+    states = {s: sum(1 for r in rows if r[0] == s) for s in sorted({r[0] for r in rows})}
+    q = np.nanpercentile(errs / R, [50, 90, 95, 99, 100])
+    print(f"\n{len(rows)} {'fleet goal sets (3 robots; worst robot)' if args.fleet else 'goals'} (seed {args.seed}, {wall:.0f} s wall): true error <= 0.05 R on {ok.sum()} "
+          f"({100 * ok.mean():.0f} %); verdicts {states}")
+    print(f"true final error / R: median {q[0]:.4f}, p90 {q[1]:.4f}, p95 {q[2]:.4f}, p99 {q[3]:.4f}, max {q[4]:.4f}")
+    print(f"replans: median {np.median(reps):.0f}, mean {reps.mean():.2f}, max {reps.max()}; "
+          f"histogram {np.bincount(np.clip(reps, 0, None)).tolist()}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
