@@ -50,9 +50,9 @@ def test_rig_config_runs_with_the_driver_on_a_pty(tmp_path):
             assert wait_until(lambda: "active: applying" in stack.log(), 30), stack.log()
             assert wait_until(lambda: all(stack.node_pids(f"microdubins_ros.nodes.{n} ") for n in DECLARED), 10), \
                 stack.log()
-            n = len(dev.lines)
+            i, _ = dev.wait_line("BZ 0.000000e+00", 0, 10.0)  # activation writes field 0 first
             assert stack.interrupt(15.0, signal.SIGINT) == 0, stack.log()
-            assert "BZ 0.000000e+00" in dev.texts(n), (dev.texts(), stack.log())
+            dev.wait_line("BZ 0.000000e+00", i + 1, 5.0)  # and the shutdown once more (read by a thread)
             log = stack.log()
         assert "Traceback" not in log and "FATAL" not in log, log
     finally:
