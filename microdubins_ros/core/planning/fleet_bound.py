@@ -397,11 +397,14 @@ class RangeSearch:
         self.ranges.sort(key=lambda r: r.value)
         del self.ranges[self.keep:]
 
-    def run(self, seconds: float, until: float | None = None) -> None:
-        """Search for ``seconds`` or until complete (or until lower/best ≥ 1 − ``until``)."""
+    def run(self, seconds: float, until: float | None = None, cells: int | None = None) -> None:
+        """Search for ``seconds`` or until complete (or until lower/best ≥ 1 − ``until``, or
+        ``cells`` cells have been split: a slice that ends at the same point on any machine)."""
         t_end = time.monotonic() + seconds
         grid = self.grid
-        while self.heap and time.monotonic() < t_end:
+        popped = 0
+        while self.heap and time.monotonic() < t_end and (cells is None or popped < cells):
+            popped += 1
             cell = self.heap[0]
             if cell.lower >= self._target():
                 break

@@ -40,13 +40,17 @@ SCHEDULE_SHARE = 0.3
 SETTLED = 0.01
 #: Share of the time limit after which no new step starts (the last one and the result fit in the rest).
 DEADLINE_SHARE = 0.92
-#: Share of the time limit the range search runs between two rounds of polishing.
+#: The range search runs this share of the time limit, or this many cells, between two rounds
+#: of polishing (whichever ends first: on a fast enough machine a result does not depend on its speed).
 SLICE = 0.02
+SLICE_CELLS = 24
 #: Rejected candidates ``repair`` tries to bring within the path limits, shortest first.
 REPAIRS = 6
 #: ``repair`` leaves candidates that break a path limit by more than this (``breach``).
 DEEP_BREACH = 0.5
 BREACH_SAMPLES = 8
+#: Most of the time limit spent first on schedules of fewer than 2N arcs (``few_arcs(fewest_only=True)``).
+FEWEST_SHARE = 0.05
 #: ``local_arcs``: least-squares evaluations per start, and the residual (× R) it must reach to go on.
 FIT_EVALS = 60
 FIT_TOL = 1e-6
@@ -365,10 +369,11 @@ def local_arcs(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: flo
     trust-region reflective; SLSQP straight from a random start reached them in about 1 start
     of 50 here, this in 1 of 4 to 4 of 5), then shortened by SLSQP from that feasible point;
     None if the targets are not reached to 1e-10 R."""
-    fit = least_squares(lambda x: c(x)[0], np.clip(seed, lower, upper), jac=lambda x: c(x)[1],
+    scale = float(c.radius.max())  # residuals in radii: the tolerances hold for micro-robots too
+    fit = least_squares(lambda x: c(x)[0] / scale, np.clip(seed, lower, upper), jac=lambda x: c(x)[1] / scale,
                         bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS)
     x = np.clip(fit.x, lower, upper)
-    if c.residual(x) > FIT_TOL * float(c.radius.max()):
+    if c.residual(x) > FIT_TOL * scale:
         return None
     if 2 * c.goals.shape[0] < x.size:  # more durations than constraints: something to shorten
         y, _, _ = solve_sqp(c, x.size, x, upper, lower=lower)
@@ -380,7 +385,7 @@ def local_arcs(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: flo
 
 
 def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
-             seeds: int | None = None) -> tuple[Candidate | None, str]:
+             seeds: int | None = None, fewest_only: bool = False) -> tuple[Candidate | None, str]:
     """The best schedule of 1 … 4N arcs (N targeted robots) that SLSQP finds from random
     starts, both first directions, respecting every limit: for targets a few arcs reach (the
     LP's ranges are then isolated points and its walks zig-zag needlessly) and for limits that
@@ -388,7 +393,7 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
     targets are reachable), then the multistart NLPs' counts (2N + 2, 4N, 2N, 2N + 4) one start
     each in turn for ``seeds`` rounds, then the fewer counts again; under a workspace
     or distance limit a schedule that breaks it is mended by ``limit_polish`` and the rounds
-    go on until ``deadline``."""
+    go on until ``deadline``; ``fewest_only``: only the first pass over the counts below 2N."""
     limits, t = problem.limits, problem.targeted
     rounds = seeds or (8 if limits.active else 3)  # limits push optima away from the LP's walks
     path = limits.workspace is not None or limits.min_distance > 0
@@ -403,6 +408,8 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
 
     def tries() -> Iterator[tuple[int, int]]:
         yield from ((n, first) for n in few for first in (1, -1))  # cheap (Gauss–Newton) and exact if any
+        if fewest_only:
+            return
         for _ in range(rounds):
             yield from ((n, first) for n in main for first in (1, -1))
         for _ in range(rounds - 1):
@@ -429,6 +436,11 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
         if best is None or cand.T < best.T:
             best = cand
     return best, why
+
+
+def walk_note(cand: Candidate) -> str:
+    """The message's account of a schedule built from an LP walk."""
+    return f"LP-seeded walk of {len(cand.theta)} segments, projected onto the targets and shortened"
 
 
 def plan(problem: Problem, options: Options) -> PlanResult:
@@ -465,12 +477,20 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     path = problem.limits.workspace is not None or problem.limits.min_distance > 0
     reserve = (0.4 if problem.limits.active else 0.1) * limit
     best, why, tried = None, f"no walk reaches every target within {limit:g} s of planning", set()
-    schedule_time, rejected = None, []
+    schedule_time, rejected, best_range, how = None, [], None, ""
+    # targets a few arcs reach exactly (fewer durations than constraints: cheap Gauss–Newton)
+    # are tried first; the LP's walks only approach them (their ranges are isolated points)
+    few, _ = few_arcs(problem, time.perf_counter() + FEWEST_SHARE * limit, np.random.default_rng(options.seed),
+                      fewest_only=True)
+    if few is not None:
+        best, schedule_time = few, time.perf_counter() - t0
+        search.upper = best.T
+        how = f"{len(few.theta)} arcs fitted exactly to the targets (fewer durations than constraints)"
     # The search runs in slices; after each, the best new ranges are polished at once (a
     # schedule as soon as its range is known), the first only once the search has settled
     # (its best range within SETTLED of its bound) or its share of the time is spent.
     while left() > reserve:
-        search.run(min(SLICE * limit, left() - reserve))
+        search.run(min(SLICE * limit, left() - reserve), cells=SLICE_CELLS)
         if search.exhausted:
             search = widen()
             continue
@@ -490,15 +510,15 @@ def plan(problem: Problem, options: Options) -> PlanResult:
                 best, best_range = cand, found
                 search.upper = best.T
                 schedule_time = time.perf_counter() - t0
+                how = walk_note(best)
             elif cand is None:
                 why = why_not
         if search.complete:
             break
-    if best is not None and left() > 0:  # the best range's walk with finer zig-zags: closer to its LP
+    if best_range is not None and left() > 0:  # the best range's walk with finer zig-zags: closer to its LP
         cand, _ = schedules(problem, best_range, (FINE_TURN / 4,), deadline=deadline)
         if cand is not None and cand.T < best.T - 1e-12:
-            best, schedule_time = cand, time.perf_counter() - t0
-    how = f"LP-seeded walk of {len(best.theta) if best else 0} segments, projected onto the targets and shortened"
+            best, schedule_time, how = cand, time.perf_counter() - t0, walk_note(cand)
     if (best is None or best.T > FEW_ARCS_GAP * search.lower or problem.limits.active) and left() > 0:
         # under a path limit a quarter of what is left goes to mending rejected walks
         few_deadline = time.perf_counter() + (0.75 if path else 1.0) * left()
