@@ -255,11 +255,11 @@ def test_a_field_above_max_field_is_refused_and_reported(rig):
     start, refused = len(device.lines), log_mark(proc)
     cmd.command(0.05)
     cmd.command(float("nan"))
-    wait_log(proc, "is above max_field = 0.01 T (nothing written)", refused)
+    wait_log(proc, "is above max_field = 0.01 T (not written; pending commands dropped, field 0", refused)
     assert wait_until(lambda: any(s["refused"] == "2" and s["level"] == "1" for s in cmd.status)), cmd.status[-3:]
     cmd.command(0.0011)  # a marker: the next line written
     device.wait_line(line(0.0011), start)
-    assert device.texts(start) == [line(0.0011)]
+    assert device.texts(start) == [line(0.0), line(0.0), line(0.0011)]  # each refusal: field 0, never the command
     warnings = [x for x in helpers._reader(proc)[refused:] if "refused field command" in x]
     assert len(warnings) == 2 and all("WARN" in x for x in warnings), warnings
 

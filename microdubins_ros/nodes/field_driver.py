@@ -290,7 +290,9 @@ class FieldDriver(LifecycleNode):
         if not math.isfinite(bz) or abs(bz) > self.params.max_field:
             self.counts["refused"] += 1
             self.last_refused = f"|Bz| = {abs(bz):.3g} T is above max_field = {self.params.max_field:g} T"
-            self.get_logger().warn(f"refused field command: {self.last_refused} (nothing written)")
+            self.get_logger().warn(f"refused field command: {self.last_refused} (not written; pending commands "
+                                   "dropped, field 0: a commander out of bounds is not trusted with the rest)")
+            self._stop("refused command", keep_active=True)
             self._publish_status(refused=True)
             return
         stamp, now = stamp_ns(msg.header.stamp), self.now_ns()
@@ -333,12 +335,15 @@ class FieldDriver(LifecycleNode):
             except (OSError, AttributeError) as exc:
                 self.get_logger().warn(f"realtime_priority {self.params.realtime_priority}: {exc} "
                                        "(the writer thread runs on the normal scheduler)")
-        while True:
-            with self.cond:
-                taken = self._next_due()
-                if taken is None:
-                    return
-            self._write(*taken)
+        try:
+            while True:
+                with self.cond:
+                    taken = self._next_due()
+                    if taken is None:
+                        return
+                self._write(*taken)
+        except Exception as exc:  # noqa: BLE001 - a dead writer would leave the last field on: fault, field 0
+            self._fault(f"writer thread failed: {type(exc).__name__}: {exc}")
 
     def _next_due(self) -> tuple[float, int] | None:
         """(Bz, epoch) of the command due now, waiting for it (under ``cond``); None to stop."""
@@ -370,6 +375,8 @@ class FieldDriver(LifecycleNode):
                 return True
             except DeviceFault as exc:
                 fault = str(exc)
+            except Exception as exc:  # noqa: BLE001 - any failure to write is a fault: field 0, stop commanding
+                fault = f"{type(exc).__name__}: {exc}"
         self._fault(fault)
         return False
 
@@ -379,7 +386,10 @@ class FieldDriver(LifecycleNode):
         t = self.device.send(line, self.now_ns)
         self.bz = bz
         self.counts["lines"] += 1
-        self.applied_pub.publish(field_command(t, bz, self.frame_id))
+        try:  # the line is out; a failed echo is no serial fault
+            self.applied_pub.publish(field_command(t, bz, self.frame_id))
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().warn(f"/field/applied not published: {type(exc).__name__}: {exc}")
 
     # -- stopping ----------------------------------------------------------------------------
     def _halt(self, keep_active: bool = False) -> None:
