@@ -56,6 +56,22 @@ def test_lagged_motion_is_exact_against_fine_numerical_integration():
     assert np.hypot(*(ideal[0, :2] - ref[:2])) > 0.05
 
 
+def test_a_lagged_field_switched_off_decays_to_rest_and_noise_stops():
+    """Process noise acts while the field is on: once the lagged field has decayed (well below
+    1e-9 of the command) the robot is at rest and stays exactly where it is."""
+    from microdubins_ros.core.sim_core import Disturbance
+    core = SimCore(np.zeros((1, 3)), [1.0], [1.0], Disturbance(0.1, 0.01, 3), coil_time_constant=0.02)
+    core.command(0, 1.0)
+    core.command(int(0.5 * NS_PER_S), 0.0)
+    for t in np.arange(0.01, 1.5, 0.01):
+        core.advance(int(round(t * NS_PER_S)))
+    assert core.bz_coil == 0.0  # 1 s after switch-off: e^-50
+    rest = core.state.copy()
+    for t in np.arange(1.5, 3.0, 0.01):
+        core.advance(int(round(t * NS_PER_S)))
+    np.testing.assert_array_equal(core.state, rest)
+
+
 def test_lag_is_exact_whatever_the_steps():
     core_a = SimCore(np.zeros((2, 3)), [1.0, 2.0], [1.0, 0.7], coil_time_constant=0.02)
     core_b = SimCore(np.zeros((2, 3)), [1.0, 2.0], [1.0, 0.7], coil_time_constant=0.02)

@@ -23,6 +23,9 @@ from .field_queue import FieldQueue
 from .model import wrap_angle
 from .units import NS_PER_S
 
+#: A lagged field switched off counts as gone (robots at rest) below this share of the last command.
+COIL_REST = 1e-9
+
 
 @dataclass
 class Disturbance:
@@ -70,6 +73,7 @@ class SimCore:
             raise ValueError("initial states must be finite")
         self.state = self.initial.copy()
         self.bz_coil = 0.0  # the field acting on the robots [T] (= bz without a lag)
+        self.bz_on = 0.0    # |Bz| of the last field-on command [T]
         self.queue = FieldQueue()
         self.rng = np.random.default_rng(self.disturbance.seed)
 
@@ -117,6 +121,7 @@ class SimCore:
 
     def _apply(self, stamp_ns: int, bz: float) -> FieldEvent:
         self.bz = float(bz)
+        self.bz_on = abs(self.bz) if self.bz != 0.0 else self.bz_on
         return FieldEvent(stamp_ns, self.bz, self.state.copy())
 
     def _integrate(self, t_ns: int) -> None:
@@ -127,7 +132,11 @@ class SimCore:
             if dt <= 0.0 or (self.bz == 0.0 and self.bz_coil == 0.0):
                 return
             pieces = coil_pieces(self.bz_coil, self.bz, tau, dt)
-            self.bz_coil = coil_field(self.bz_coil, self.bz, tau, dt)
+            decayed = coil_field(self.bz_coil, self.bz, tau, dt)
+            # switched off and decayed to nothing (COIL_REST of the last command): at rest from
+            # here on, so the disturbances, which act while the field is on, stop too
+            rest = self.bz == 0.0 and abs(decayed) <= COIL_REST * self.bz_on
+            self.bz_coil = 0.0 if rest else decayed
             if not pieces:
                 return
             turns = [self.charge_to_mass * integral for integral in pieces]

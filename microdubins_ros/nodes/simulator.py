@@ -217,6 +217,8 @@ class Simulator(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.core.reset()
+        if self.camera is not None:
+            self.camera.clear()  # frames exposed before the reset show robots that are no longer there
         self._publish_event(FieldEvent(self.core.t_ns, 0.0, self.core.state.copy()))
         response.success, response.message = True, "robots back at their initial states, field off"
         return response
