@@ -48,7 +48,8 @@ SCENE_TOPIC = "/scene"
 SCENE_RATE = 10.0
 DISCOVERY_PERIOD = 0.5
 PLANNER_STATUS = "microdubins/planner"
-SIMULATOR_PARAMETERS = "/simulator/get_parameters"
+#: Nodes that hold the shared robot parameters, asked in this order (a rig runs no simulator).
+ROBOT_PARAMETERS = ("/simulator/get_parameters", "/planner/get_parameters", "/tracker_bridge/get_parameters")
 #: Foxglove apps publish in the first of these they support: json first (see ``view.goals``).
 SUPPORTED_ENCODINGS = ["json", "cdr"]
 
@@ -178,7 +179,7 @@ class ViewServer:
             self.node = Node("microdubins_view", context=self.context, start_parameter_services=False)
             forwarded_to = dict(goals.GOAL_TOPICS.values())      # ROS topic -> message class
             self.goal_pubs = {t: self.node.create_publisher(cls, t, stack_qos.GOAL) for t, cls in forwarded_to.items()}
-            self.param_client = self.node.create_client(GetParameters, SIMULATOR_PARAMETERS)
+            self.param_clients = [self.node.create_client(GetParameters, srv) for srv in ROBOT_PARAMETERS]
             self.node.create_timer(DISCOVERY_PERIOD, self._discover)
             self.node.create_timer(1.0 / SCENE_RATE, self._draw)
             self.node.create_timer(0.25, self._ask_robots)
@@ -252,10 +253,14 @@ class ViewServer:
         self.forwarded[topic] = channel
 
     def _ask_robots(self) -> None:
-        """The robots' names and radii from the simulator's parameters (until they come)."""
-        if self._robots_known or self._param_future is not None or not self.param_client.service_is_ready():
+        """The robots' names and radii from the shared robot parameters (the simulator's, else
+        the planner's or the tracker bridge's), until they come."""
+        if self._robots_known or self._param_future is not None:
             return
-        self._param_future = self.param_client.call_async(
+        client = next((c for c in self.param_clients if c.service_is_ready()), None)
+        if client is None:
+            return
+        self._param_future = client.call_async(
             GetParameters.Request(names=["robot_names", "robot_radius"]))
         self._param_future.add_done_callback(self._on_robots)
 
