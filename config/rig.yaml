@@ -81,4 +81,6 @@ field_driver:
     max_field: 0.02          # T: commands above it are refused and reported (the coil's limit)
     ack_pattern: ""          # e.g. "OK": a reply the device sends per line; "" = none expected
     ack_timeout: 0.1         # s
-    realtime_priority: 0     # 1-99: SCHED_FIFO writer thread (needs root or CAP_SYS_NICE)
+    realtime_priority: 50    # SCHED_FIFO writer thread: p99 0.3 ms from the stamp, vs 0.9-3.5 ms on a busy
+                             # normal scheduler (docs/benchmarks.md); needs root or CAP_SYS_NICE, else one
+                             # warning and the normal scheduler; 0 = off
