@@ -762,7 +762,8 @@ propagation, residual ≤ 1e-9 R for every robot, every active limit checked exa
 file and by `Limits.violation`); T, bound and gap are over the instances ours solved, gap =
 T / certified lower bound − 1 (under a limit the planner's bound ignores the limit, so a large
 gap there is partly the bound's).  The planner's time limit is the issue's target for its N
-(2 s for N ≤ 5, 5 s at 10, 30 s at 20); it runs in one spawned, warmed-up worker process and is
+(2 s for N ≤ 5, 5 s at 10, 30 s at 20; 5 s under a workspace or distance limit, where the
+baseline takes longer still); it runs in one spawned, warmed-up worker process and is
 timed there (the whole call: schedule and certificate; "schedule" is `PlanResult.schedule_time`,
 when the returned schedule was found); a call past 2 × its limit + 20 s would be stopped and
 count as failed.  The baseline is the anchors' time-scaled NLP in CasADi (durations θ ≥ 0 in
