@@ -165,9 +165,18 @@ def test_goal_across_two_hosts(two_hosts, tmp_path):
             assert wait_until(lambda: "active: applying" in a.log(), 20), a.log()
             assert wait_until(lambda: "started planner" in b.log(), 20), b.log()
             assert _field_subscribers_seen(side_env(mode, "planning"), 2), (a.log()[-2000:], b.log()[-2000:])
-            goal = subprocess.run(["ip", "netns", "exec", NAMESPACES["planning"], PYTHON, "-m", "microdubins_ros.cli",
-                                   "goal", "4", "4", "--wait", "--timeout", "20"], capture_output=True, text=True,
-                                  env=side_env(mode, "planning"), cwd=ROOT, timeout=30)
+            sent: list[subprocess.CompletedProcess] = []
+
+            def send_goal() -> bool:
+                """The goal, again while the planner has not yet heard the rig's poses and clock
+                across the veth (discovery of the subscribers comes before their data)."""
+                sent.append(subprocess.run(["ip", "netns", "exec", NAMESPACES["planning"], PYTHON, "-m",
+                                            "microdubins_ros.cli", "goal", "4", "4", "--wait", "--timeout", "20"],
+                                           capture_output=True, text=True, env=side_env(mode, "planning"),
+                                           cwd=ROOT, timeout=30))
+                return "no robot state or clock received yet" not in sent[-1].stdout
+            wait_until(send_goal, 30, interval=0.5)
+            goal = sent[-1]
             assert goal.returncode == 0, (goal.stdout, goal.stderr, a.log()[-2000:], b.log()[-2000:])
             verdict = json.loads(goal.stdout)
             assert verdict["state"] == "arrived" and float(verdict["final_error"]) < 1e-6, verdict

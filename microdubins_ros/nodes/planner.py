@@ -391,6 +391,9 @@ class Planner(Node):
             self.state.plan_count += 1
             b_start = 0.0 if lag is None else lag[1]
             commands = plan_commands(result.schedule, t_start, params.field_magnitude, tau, b_start)
+            if len(commands) > qos.FIELD_DEPTH:
+                raise PlanningError(f"the plan has {len(commands)} field commands, more than the /field queue "
+                                    f"holds ({qos.FIELD_DEPTH}): limit its segments (max_segments)")
             plan = ActivePlan(self.state.plan_count, req, t_start, result.schedule, starts, commands, result,
                               (time.perf_counter() - wall0) * 1e3)
             plan.qm = qm

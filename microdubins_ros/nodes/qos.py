@@ -26,21 +26,26 @@ EVENTS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
 #: measures the reader's requested lease: docs/benchmarks.md, "Field driver").  0.05 s, so that
 #: an applier may request as little as FIELD_DRIVER_LEASE_S.
 FIELD_LEASE_S = 0.05
-FIELD = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+#: Every command of a plan must fit the /field history at once: a reliable keep_last writer
+#: overwrites samples its readers have not acknowledged yet, so a longer plan published in one
+#: burst would lose its first commands (fleet walks can have hundreds of segments); the
+#: planner refuses a plan with more commands than this.
+FIELD_DEPTH = 1000
+FIELD = QoSProfile(depth=FIELD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST,
                    liveliness=LivelinessPolicy.AUTOMATIC,
                    liveliness_lease_duration=Duration(nanoseconds=int(FIELD_LEASE_S * 1e9)))
 #: /field, the simulator: requests a 0.5 s lease, so a publisher that goes
 #: away (or never offers a lease ≤ 0.5 s: incompatible QoS) cannot leave the field on.
 FIELD_APPLIER_LEASE_S = 0.5
-FIELD_APPLIER = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+FIELD_APPLIER = QoSProfile(depth=FIELD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST,
                            liveliness=LivelinessPolicy.AUTOMATIC,
                            liveliness_lease_duration=Duration(nanoseconds=int(FIELD_APPLIER_LEASE_S * 1e9)))
 #: /field, the coil driver: requests 0.15 s, so that field 0 is written within 200 ms of the
 #: commander's death (3 writer leases: no false alarm from one late assertion).
 FIELD_DRIVER_LEASE_S = 0.15
-FIELD_DRIVER = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+FIELD_DRIVER = QoSProfile(depth=FIELD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST,
                           liveliness=LivelinessPolicy.AUTOMATIC,
                           liveliness_lease_duration=Duration(nanoseconds=int(FIELD_DRIVER_LEASE_S * 1e9)))
