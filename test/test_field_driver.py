@@ -400,6 +400,7 @@ def test_sim_time_from_the_launcher_applies_when_the_clock_passes_the_stamp(tmp_
 @pytest.mark.parametrize("args, says", [
     ([], "parameter port is not set"),
     (["-p", "port:=/dev/null", "-p", "line_format:=BZ {volts}"], "parameter line_format 'BZ {volts}'"),
+    (["-p", "port:=/dev/null", "-p", "line_format:=BZ {bz[0]}"], "parameter line_format 'BZ {bz[0]}'"),
 ])
 def test_a_bad_configuration_is_one_fatal_line_and_exit_2(args, says):
     out = subprocess.run([*NODE, *args], capture_output=True, text=True, timeout=60, env=helpers.ros_env())
@@ -422,3 +423,12 @@ def test_the_parameter_table_matches_the_declarations():
         assert ref.same(ref.documented_default(row["Default"]), ref.default_of(f)), (name, row["Default"])
         assert ref.documented_range(row["Range"]) == (None if lo is None else float(lo), None if hi is None else float(hi)), name
         assert row["Live"] == ("no" if f.metadata["read_only"] else "yes"), name
+
+
+def test_line_format_escapes_and_non_ascii_text():
+    """Only \\n, \\r, \\t and \\\\ are escapes; any other text, non-ASCII included, goes out as written."""
+    from microdubins_ros.nodes.field_driver import FieldDriverParameters
+    text = FieldDriverParameters(line_format="B {bz:.1f} µT\\t{current:.0f}\\r\\n").template()
+    assert text == "B {bz:.1f} µT\t{current:.0f}\r\n"
+    assert text.format(bz=1.0, current=2.0).encode() == "B 1.0 µT\t2\r\n".encode("utf-8")
+    assert FieldDriverParameters(line_format="a\\\\n\\q").template() == "a\\n\\q"  # \\\\ is one backslash; \\q stays

@@ -20,7 +20,6 @@ Topics, parameters and stop paths: docs/ros-interface.md ("Field driver").
 """
 from __future__ import annotations
 
-import codecs
 import math
 import os
 import re
@@ -59,6 +58,10 @@ SIM_POLL_S = 0.1
 SWITCH_INTERVAL_S = 0.0002
 
 
+#: The escapes ``line_format`` understands (a serial line needs its terminator: write it as \n).
+ESCAPE = re.compile(r"\\(.)")
+ESCAPES = {"n": "\n", "r": "\r", "t": "\t", "\\": "\\"}
+
 @dataclass(frozen=True)
 class FieldDriverParameters:
     """The driver's parameters: ``max_field`` is live, the rest are read at start-up."""
@@ -83,13 +86,14 @@ class FieldDriverParameters:
                                   "~/change_state.")
 
     def template(self) -> str:
-        """``line_format`` with backslash escapes decoded, checked (ValueError naming it)."""
-        text = codecs.decode(self.line_format, "unicode_escape") if "\\" in self.line_format else self.line_format
+        """``line_format`` with its escapes \\n, \\r, \\t and \\\\ decoded (other text, non-ASCII
+        included, as written), checked: any failure is a ValueError naming the parameter."""
+        text = ESCAPE.sub(lambda m: ESCAPES.get(m[1], m[0]), self.line_format)
         try:
             text.format(bz=0.0, current=0.0)
-        except (KeyError, IndexError, ValueError) as exc:
+        except Exception as exc:  # noqa: BLE001 - KeyError, IndexError, ValueError, TypeError, AttributeError...
             raise ValueError(f"parameter line_format {self.line_format!r}: not a format of {{bz}} and "
-                             f"{{current}}: {exc}") from None
+                             f"{{current}}: {type(exc).__name__}: {exc}") from None
         return text
 
     def ack(self) -> re.Pattern[str] | None:
