@@ -298,7 +298,9 @@ def test_zero_within_200_ms_of_the_commanders_sigkill(rig):
     assert latency < 350, latency  # the target is 200 ms (bench); generous here for a loaded CI host
     cmd.command(0.0012, killed + 700_000_000)        # after the dead commander's pending 0.008
     device.wait_line(line(0.0012), start)
-    assert device.texts(start) == [line(0.006), line(0.007), ZERO, line(0.0012)]
+    texts = device.texts(start)  # (from the commander's first line: a loaded host may have zeroed the
+    #                               previous test's field before it; the kill's zero is what is checked)
+    assert texts[texts.index(line(0.006)):] == [line(0.006), line(0.007), ZERO, line(0.0012)], texts
 
 
 def test_a_missing_acknowledgement_is_a_serial_fault_zero_written(rig):
