@@ -25,13 +25,11 @@ def _running(start: np.ndarray, steps: np.ndarray) -> np.ndarray:
     return np.cumsum(np.concatenate([start[None], steps]), axis=0)
 
 
-def end_points_and_jacobian(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray,
-                            radius: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """End positions (N, 2) of N robots and their Jacobian (N, 2, n) w.r.t. the n durations.
-
-    ``omega`` is each robot's turn rate |u| = (q/m)|B| (1 in the paper's scaled form).  All arcs
-    at once (cumulative sums of the chord form of ``propagation.arc``): no loop over arcs.
-    """
+def arc_geometry(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray, radius: np.ndarray,
+                 omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every arc of N robots at once (cumulative sums of the chord form of ``propagation.arc``):
+    (Δα (n, N), α at each arc's start (n, N), positions at every arc boundary (n + 1, N, 2),
+    each arc's centre (n, N, 2))."""
     s0 = np.asarray(states0, dtype=float).reshape(-1, 3)
     nr = s0.shape[0]
     radius = np.broadcast_to(np.asarray(radius, dtype=float), (nr,))
@@ -43,9 +41,23 @@ def end_points_and_jacobian(theta: np.ndarray, signs: np.ndarray, states0: np.nd
     mid = a_start + 0.5 * dal
     disp = np.stack([chord * np.sin(mid), -chord * np.cos(mid)], axis=-1)              # (n, N, 2)
     p_all = _running(s0[:, :2], disp)
-    p_start, end = p_all[:-1], p_all[-1]
     sr = sg[:, None] * radius[None, :]
-    centres = p_start + np.stack([sr * np.cos(a_start), sr * np.sin(a_start)], axis=-1)
+    centres = p_all[:-1] + np.stack([sr * np.cos(a_start), sr * np.sin(a_start)], axis=-1)
+    return dal, a_start, p_all, centres
+
+
+def end_points_and_jacobian(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray,
+                            radius: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """End positions (N, 2) of N robots and their Jacobian (N, 2, n) w.r.t. the n durations.
+
+    ``omega`` is each robot's turn rate |u| = (q/m)|B| (1 in the paper's scaled form).  All arcs
+    at once (``arc_geometry``): no loop over arcs.
+    """
+    sg = np.asarray(signs, dtype=float).reshape(-1)
+    _, _, p_all, centres = arc_geometry(theta, sg, states0, radius, omega)
+    end = p_all[-1]
+    nr = end.shape[0]
+    omega = np.broadcast_to(np.asarray(omega, dtype=float), (nr,))
     rel = end[None, :, :] - centres                                  # (n, N, 2)
     jac = np.empty((nr, 2, sg.size))
     scale = omega[None, :] * sg[:, None]                             # (n, N)

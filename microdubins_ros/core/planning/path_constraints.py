@@ -19,7 +19,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..schedule import Schedule
-from ..time_scaling import newton_polish
+from ..time_scaling import arc_geometry, newton_polish
 
 if TYPE_CHECKING:
     from .fleet_lp import TerminalConstraint
@@ -40,22 +40,6 @@ NEAR_DISTANCE = 8.0
 COVER_SLACK = 0.3
 
 
-def arc_geometry(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray, radius: np.ndarray,
-                 omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(Δα (n, N), α at each arc's start (n, N), start positions (n, N, 2), centres (n, N, 2))."""
-    s0 = np.asarray(states0, dtype=float).reshape(-1, 3)
-    sg = np.asarray(signs, dtype=float).reshape(-1)
-    dal = (sg * np.asarray(theta, dtype=float).reshape(-1))[:, None] * omega[None, :]
-    a_start = np.cumsum(np.vstack([s0[None, :, 2], dal]), axis=0)[:-1]
-    chord = 2.0 * radius[None, :] * np.sin(0.5 * np.abs(dal))
-    mid = a_start + 0.5 * dal
-    disp = np.stack([chord * np.sin(mid), -chord * np.cos(mid)], axis=-1)
-    p_start = np.cumsum(np.concatenate([s0[None, :, :2], disp]), axis=0)[:-1]
-    sr = sg[:, None] * radius[None, :]
-    centre = p_start + np.stack([sr * np.cos(a_start), sr * np.sin(a_start)], axis=-1)
-    return dal, a_start, p_start, centre
-
-
 def _rotation_jacobian(points: np.ndarray, centre: np.ndarray, signs: np.ndarray, omega: np.ndarray,
                        weight: np.ndarray) -> np.ndarray:
     """(…, N, 2, n): d points / dθ_j = weight_j ω s_j J (points − C_j), points (n, F, N, 2),
@@ -71,7 +55,8 @@ def sample_points(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray, rad
     Jacobian (n, F, N, 2, n) with respect to θ."""
     sg = np.asarray(signs, dtype=float).reshape(-1)
     f = np.asarray(fractions, dtype=float)
-    dal, _, p_start, centre = arc_geometry(theta, sg, states0, radius, omega)
+    dal, _, p_all, centre = arc_geometry(theta, sg, states0, radius, omega)
+    p_start = p_all[:-1]
     rot = f[None, :, None] * dal[:, None, :]                                       # (n, F, N)
     rel0 = (p_start - centre)[:, None]                                             # (n, 1, N, 2)
     c, s = np.cos(rot), np.sin(rot)
