@@ -223,3 +223,20 @@ def test_more_constraints_than_durations_never_reach_slsqp():
             "print('survived')\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "survived" in out.stdout, out.stderr[-500:]
+
+
+@pytest.mark.parametrize("lo, hi", [(-7.3, 4.1), (0.013, 0.02), (-30.0, -29.5), (-1e-3, 2e-3)])
+def test_the_certification_lattice_covers_any_interval(lo, hi):
+    """The cached lattice gives λ·c(ψ) at both ends of any interval and at points no more than
+    h apart between them (what the curvature term of the bound assumes), equal to the columns
+    computed afresh — also past the span cached so far."""
+    from microdubins_ros.core.planning.fleet_bound import Lattice
+    from microdubins_ros.core.planning.fleet_lp import targeted_robots
+    robots = targeted_robots(instance(3, 5))
+    lattice = Lattice(robots)
+    lattice.values(np.ones(6), -1.0, 1.0)  # a small cache first: the others must grow it
+    lam = np.random.default_rng(0).normal(size=6)
+    psi, g = lattice.values(lam, lo, hi)
+    assert psi[0] == lo and psi[-1] == hi and np.all(np.diff(psi) >= 0)
+    assert np.max(np.diff(psi)) <= lattice.h * (1 + 1e-12)
+    np.testing.assert_allclose(g, lam @ robots.columns(psi), rtol=0, atol=1e-12)

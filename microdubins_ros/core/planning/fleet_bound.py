@@ -113,6 +113,7 @@ def _highs() -> "highspy.Highs":
     else:
         h = highspy.Highs()
     h.setOptionValue("output_flag", False)
+    h.setOptionValue("threads", 1)  # these LPs are tiny: a thread pool only adds ~0.08 ms per solve (measured)
     h.setOptionValue("presolve", "off")  # keeps the basis between solves (a hot start)
     h.setOptionValue("solver", "simplex")
     h.setOptionValue("simplex_strategy", 4)  # primal: ~25 pivots from the last basis (dual: up to 120)
@@ -134,6 +135,7 @@ class GridLP:
 
     def __init__(self, robots: Robots, span: float) -> None:
         self.robots = robots
+        self.lattice = Lattice(robots)
         k = int(math.ceil(span / robots.step)) + 1
         self.psi = np.arange(-k, k + 1) * robots.step
         self.n0 = self.psi.size
@@ -193,6 +195,7 @@ class ScipyGridLP:
 
     def __init__(self, robots: Robots, span: float) -> None:
         self.robots = robots
+        self.lattice = Lattice(robots)
         k = int(math.ceil(span / robots.step)) + 1
         self.psi = np.arange(-k, k + 1) * robots.step
         self.m = 2 * robots.need.shape[0]
@@ -220,10 +223,39 @@ def grid_lp(robots: Robots, span: float) -> GridLP | ScipyGridLP:
     return GridLP(robots, span) if highspy is not None else ScipyGridLP(robots, span)
 
 
-def _fine(robots: Robots, lo: float, hi: float) -> tuple[np.ndarray, float]:
-    """The certification grid on [lo, hi] and its spacing."""
-    k = max(2, int(math.ceil(4 * (hi - lo) / robots.step)) + 1)
-    return np.linspace(lo, hi, k), (hi - lo) / (k - 1)
+class Lattice:
+    """The certification grid: ψ = j h (h a quarter of the LP grid's step) with every
+    column c(ψ) computed once, so that λ·c over any interval is one matrix product (the
+    search certifies thousands of intervals; recomputing their sines took ~15 % of it)."""
+
+    def __init__(self, robots: Robots) -> None:
+        self.robots = robots
+        self.h = robots.step / 4.0
+        self.j0 = 0  # index of the first cached point
+        self.cols = np.zeros((2 * robots.need.shape[0], 0))
+
+    def _cover(self, j1: int, j2: int) -> None:
+        """Cache the columns of points j1 … j2 (grown to twice what is asked: spans widen)."""
+        have = self.j0 + self.cols.shape[1] - 1
+        if self.cols.shape[1] and self.j0 <= j1 and j2 <= have:
+            return
+        lo = min(j1, self.j0) if self.cols.shape[1] else j1
+        hi = max(j2, have) if self.cols.shape[1] else j2
+        lo, hi = lo - (hi - lo) // 2, hi + (hi - lo) // 2
+        self.j0, self.cols = lo, self.robots.columns(np.arange(lo, hi + 1) * self.h)
+
+    def values(self, lam: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+        """(ψ, λ·c(ψ)) at the lattice points in [lo, hi] and at lo and hi themselves: no two
+        neighbours more than h apart."""
+        j1, j2 = int(math.ceil(lo / self.h)), int(math.floor(hi / self.h))
+        ends = np.array([lo, hi])
+        g_ends = lam @ self.robots.columns(ends)
+        if j2 < j1:
+            return ends, g_ends
+        self._cover(j1, j2)
+        psi = np.concatenate([[lo], np.arange(j1, j2 + 1) * self.h, [hi]])
+        inner = lam @ self.cols[:, j1 - self.j0:j2 - self.j0 + 1]
+        return psi, np.concatenate([[g_ends[0]], inner, [g_ends[1]]])
 
 
 def dual_lp(grid: GridLP | ScipyGridLP, lo: float, hi: float, rhs: np.ndarray, lp: RangeLP | None = None,
@@ -231,11 +263,9 @@ def dual_lp(grid: GridLP | ScipyGridLP, lo: float, hi: float, rhs: np.ndarray, l
     """A dual λ of the LP on [lo, hi] that is (nearly) feasible between grid points too: the
     points where λ·c(ψ) exceeds 1 on the fine grid join the columns and the LP is solved again
     (an exchange method for the semi-infinite LP); ``lp`` is the grid LP if already solved."""
-    robots = grid.robots
     lp = lp or grid.solve(lo, hi, rhs)
-    fine, _ = _fine(robots, lo, hi)
     for _ in range(rounds):
-        g = lp.lam @ robots.columns(fine)
+        fine, g = grid.lattice.values(lp.lam, lo, hi)
         over = fine[(g > 1.0 + EXCHANGE_TOL) & (g >= np.maximum(np.roll(g, 1), np.roll(g, -1)))]
         if over.size == 0:
             break
@@ -244,7 +274,7 @@ def dual_lp(grid: GridLP | ScipyGridLP, lo: float, hi: float, rhs: np.ndarray, l
     return lp.lam
 
 
-def certify(robots: Robots, lam: np.ndarray, rhs: np.ndarray, lo: float, hi: float) -> float:
+def certify(lattice: Lattice, lam: np.ndarray, rhs: np.ndarray, lo: float, hi: float) -> float:
     """A lower bound on Σμ over every μ ≥ 0 on [lo, hi] (any ψ, not just a grid) meeting rhs.
 
     Weak duality for the scaled dual λ / w, w ≥ max_ψ λ·c(ψ): between grid points h apart a
@@ -253,8 +283,8 @@ def certify(robots: Robots, lam: np.ndarray, rhs: np.ndarray, lo: float, hi: flo
     value = float(lam @ rhs)
     if value <= 0.0:
         return 0.0
-    fine, h = _fine(robots, lo, hi)
-    worst = float(np.max(lam @ robots.columns(fine))) + h * h / 8.0 * robots.curvature(lam)
+    _, g = lattice.values(lam, lo, hi)
+    worst = float(np.max(g)) + lattice.h ** 2 / 8.0 * lattice.robots.curvature(lam)
     if not math.isfinite(worst) or not math.isfinite(value):
         return 0.0  # nothing certified
     return value / worst if worst > 0.0 else math.inf
@@ -311,12 +341,12 @@ def cell_bound(grid: GridLP | ScipyGridLP, a1: float, a2: float, b1: float, b2: 
         support = lp.psi[lp.mu > 1e-9]
         if support.size:  # the range a walk through the LP's masses would have
             hint = (min(a2, float(support.min())), max(b1, float(support.max())))
-        bound = certify(robots, lam, rhs, a1, b2)
+        bound = certify(grid.lattice, lam, rhs, a1, b2)
         if length + bound < enough:
             lam = dual_lp(grid, a1, b2, rhs, lp)
-            bound = certify(robots, lam, rhs, a1, b2)
+            bound = certify(grid.lattice, lam, rhs, a1, b2)
     else:
-        bound = certify(robots, lam, rhs, a1, b2)
+        bound = certify(grid.lattice, lam, rhs, a1, b2)
     return Cell(length + bound, a1, a2, b1, b2, a_first, lam, hint)
 
 

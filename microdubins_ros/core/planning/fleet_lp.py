@@ -50,7 +50,7 @@ REPAIRS = 6
 DEEP_BREACH = 0.5
 BREACH_SAMPLES = 8
 #: Most of the time limit spent first on schedules of fewer than 2N arcs (``few_arcs(fewest_only=True)``).
-FEWEST_SHARE = 0.05
+FEWEST_SHARE = 0.02
 #: ``local_arcs``: least-squares evaluations per start, and the residual (× R) it must reach to go on.
 FIT_EVALS = 60
 FIT_TOL = 1e-6
@@ -477,7 +477,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     path = problem.limits.workspace is not None or problem.limits.min_distance > 0
     reserve = (0.4 if problem.limits.active else 0.1) * limit
     best, why, tried = None, f"no walk reaches every target within {limit:g} s of planning", set()
-    schedule_time, rejected, best_range, how = None, [], None, ""
+    schedule_time, rejected, best_range, how, refined = None, [], None, "", False
     # targets a few arcs reach exactly (fewer durations than constraints: cheap Gauss–Newton)
     # are tried first; the LP's walks only approach them (their ranges are isolated points)
     few, _ = few_arcs(problem, time.perf_counter() + FEWEST_SHARE * limit, np.random.default_rng(options.seed),
@@ -505,7 +505,12 @@ def plan(problem: Problem, options: Options) -> PlanResult:
             tried.add(key)
             turns = (FINE_TURN, 2 * FINE_TURN) if best is not None or not problem.limits.active \
                 else (FINE_TURN, 2 * FINE_TURN, 4 * FINE_TURN, math.inf)
-            cand, why_not = schedules(problem, found, turns, deadline - reserve, rejected)
+            cand = None
+            if search.complete and found is search.best:  # the final range: its finer walks
+                cand, why_not = schedules(problem, found, (FINE_TURN / 4, FINE_TURN), deadline - reserve, rejected)
+                refined = cand is not None
+            if cand is None:
+                cand, why_not = schedules(problem, found, turns, deadline - reserve, rejected)
             if cand is not None and (best is None or cand.T < best.T - 1e-12):
                 best, best_range = cand, found
                 search.upper = best.T
@@ -515,7 +520,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
                 why = why_not
         if search.complete:
             break
-    if best_range is not None and left() > 0:  # the best range's walk with finer zig-zags: closer to its LP
+    if best_range is not None and not refined and left() > 0:  # finer zig-zags: closer to its LP
         cand, _ = schedules(problem, best_range, (FINE_TURN / 4,), deadline=deadline)
         if cand is not None and cand.T < best.T - 1e-12:
             best, schedule_time, how = cand, time.perf_counter() - t0, walk_note(cand)
