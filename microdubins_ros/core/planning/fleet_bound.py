@@ -41,6 +41,9 @@ SLACK_TOL = 1e-9
 POINTS_PER_PERIOD = 48
 POINTS_PER_PERIOD_MANY = 24
 MANY_ROBOTS = 10
+#: Cells narrower than this share of the LP grid's step are not split (their bound is the grid's:
+#: halving them further, down to 1e-6 s, took up to half a search and never raised it).
+MIN_WIDTH = 1.0 / 256
 #: Dual excess over 1 between grid points that sends the point into the LP (exchange method).
 EXCHANGE_TOL = 5e-4
 
@@ -342,7 +345,7 @@ def cell_bound(grid: GridLP | ScipyGridLP, a1: float, a2: float, b1: float, b2: 
         if support.size:  # the range a walk through the LP's masses would have
             hint = (min(a2, float(support.min())), max(b1, float(support.max())))
         bound = certify(grid.lattice, lam, rhs, a1, b2)
-        if length + bound < enough:
+        if length + bound < enough <= length + float(lam @ rhs):  # only then can an exchange prune (its bound ≤ the LP value)
             lam = dual_lp(grid, a1, b2, rhs, lp)
             bound = certify(grid.lattice, lam, rhs, a1, b2)
     else:
@@ -370,8 +373,9 @@ class RangeSearch:
     """
 
     def __init__(self, robots: Robots, span: float, rel_tol: float = 1e-3, keep: int = 6,
-                 min_width: float = 1e-6, floor: float = 0.0) -> None:
-        self.robots, self.span, self.rel_tol, self.keep, self.min_width = robots, span, rel_tol, keep, min_width
+                 min_width: float | None = None, floor: float = 0.0) -> None:
+        self.robots, self.span, self.rel_tol, self.keep = robots, span, rel_tol, keep
+        self.min_width = robots.step * MIN_WIDTH if min_width is None else min_width
         self.floor = floor
         self.upper = math.inf  # the length of a walk known from elsewhere (a polished schedule)
         self.grid = grid_lp(robots, span)
@@ -405,6 +409,12 @@ class RangeSearch:
     def complete(self) -> bool:
         """Whether the bound has reached the incumbent within ``rel_tol``."""
         return self.lower >= self.incumbent * (1 - self.rel_tol)
+
+    @property
+    def stalled(self) -> bool:
+        """Whether the bound can rise no further: a cell split down to ``min_width`` holds it
+        (what is left is the LP grid's resolution there; more cells would only repeat it)."""
+        return not self.complete and self.dropped <= (self.heap[0].lower if self.heap else math.inf)
 
     @property
     def exhausted(self) -> bool:

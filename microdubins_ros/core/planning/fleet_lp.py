@@ -34,6 +34,8 @@ SAME_RATE = 1e-9
 NEAR_RATE = 1e-2
 #: Largest turn [rad] of the fastest robot per zig-zag traversal in the finest first walk.
 FINE_TURN = 0.25
+#: The final walk's zig-zags are this many times finer than ``FINE_TURN``.
+FINER = 4
 #: Share of the time limit after which the first schedule is built even if the search has not settled.
 SCHEDULE_SHARE = 0.3
 #: The search has settled when its bound is within this share of its best range value.
@@ -477,7 +479,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     path = problem.limits.workspace is not None or problem.limits.min_distance > 0
     reserve = (0.4 if problem.limits.active else 0.1) * limit
     best, why, tried = None, f"no walk reaches every target within {limit:g} s of planning", set()
-    schedule_time, rejected, best_range, how, refined = None, [], None, "", False
+    schedule_time, rejected, best_range, how, refined, polish_cost = None, [], None, "", False, 0.0
     # targets a few arcs reach exactly (fewer durations than constraints: cheap Gauss–Newton)
     # are tried first; the LP's walks only approach them (their ranges are isolated points)
     few, _ = few_arcs(problem, time.perf_counter() + FEWEST_SHARE * limit, np.random.default_rng(options.seed),
@@ -507,10 +509,12 @@ def plan(problem: Problem, options: Options) -> PlanResult:
                 else (FINE_TURN, 2 * FINE_TURN, 4 * FINE_TURN, math.inf)
             cand = None
             if search.complete and found is search.best:  # the final range: its finer walks
-                cand, why_not = schedules(problem, found, (FINE_TURN / 4, FINE_TURN), deadline - reserve, rejected)
+                cand, why_not = schedules(problem, found, (FINE_TURN / FINER, FINE_TURN), deadline - reserve, rejected)
                 refined = cand is not None
             if cand is None:
+                began = time.perf_counter()
                 cand, why_not = schedules(problem, found, turns, deadline - reserve, rejected)
+                polish_cost = (time.perf_counter() - began) / len(turns)
             if cand is not None and (best is None or cand.T < best.T - 1e-12):
                 best, best_range = cand, found
                 search.upper = best.T
@@ -518,10 +522,12 @@ def plan(problem: Problem, options: Options) -> PlanResult:
                 how = walk_note(best)
             elif cand is None:
                 why = why_not
-        if search.complete:
+        if search.complete or search.stalled:
             break
-    if best_range is not None and not refined and left() > 0:  # finer zig-zags: closer to its LP
-        cand, _ = schedules(problem, best_range, (FINE_TURN / 4,), deadline=deadline)
+    # the best range's walk with finer zig-zags (closer to its LP): about FINER times the segments
+    # of its last polish, and at least as many times its cost; only if that fits in the time left
+    if best_range is not None and not refined and left() > FINER * polish_cost:
+        cand, _ = schedules(problem, best_range, (FINE_TURN / FINER,), deadline=deadline)
         if cand is not None and cand.T < best.T - 1e-12:
             best, schedule_time, how = cand, time.perf_counter() - t0, walk_note(cand)
     if (best is None or best.T > FEW_ARCS_GAP * search.lower or problem.limits.active) and left() > 0:
@@ -544,6 +550,8 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     lower = search.lower
     if search.complete:
         converged = "; bound within 0.1 % of the best range value"
+    elif search.stalled:
+        converged = "; bound stalled at the LP grid's resolution (a range cell split to a point)"
     else:
         converged = "; bound not converged within the time limit"
     limited = "; the bound ignores the limits" if problem.limits.active else ""
