@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -56,6 +56,10 @@ FEWEST_SHARE = 0.02
 #: ``local_arcs``: least-squares evaluations per start, and the residual (× R) it must reach to go on.
 FIT_EVALS = 60
 FIT_TOL = 1e-6
+#: ``few_arcs``: share of the starts that perturb the best schedule of their count, and the
+#: perturbation (each duration times exp of a normal deviate of this spread).
+HOP_SHARE = 1.0 / 3.0
+HOP_SCALE = 0.3
 #: T above this multiple of the bound: also try few-arc schedules (``few_arcs``).
 FEW_ARCS_GAP = 1.02
 
@@ -387,25 +391,37 @@ def local_arcs(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: flo
 
 
 def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
-             seeds: int | None = None, fewest_only: bool = False) -> tuple[Candidate | None, str]:
+             seeds: int | None = None, fewest_only: bool = False,
+             incumbent: Candidate | None = None) -> tuple[Candidate | None, str]:
     """The best schedule of 1 … 4N arcs (N targeted robots) that SLSQP finds from random
     starts, both first directions, respecting every limit: for targets a few arcs reach (the
     LP's ranges are then isolated points and its walks zig-zag needlessly) and for limits that
     rule out the LP's walks.  One start of each count below 2N first (then only special
     targets are reachable), then the multistart NLPs' counts (2N + 2, 4N, 2N, 2N + 4) one start
-    each in turn for ``seeds`` rounds, then the fewer counts again; under a workspace
-    or distance limit a schedule that breaks it is mended by ``limit_polish`` and the rounds
-    go on until ``deadline``; ``fewest_only``: only the first pass over the counts below 2N."""
+    each in turn for ``seeds`` rounds, then the fewer counts once more; under any limit (the
+    bound ignores them, so a gap is left to close) the rounds go on until ``deadline``, and a
+    schedule that breaks a workspace or distance limit is mended by ``limit_polish``;
+    ``fewest_only``: only the first pass over the counts below 2N.  One start in ``HOP_SHARE``
+    of a count perturbs the best schedule of that count found so far (``incumbent``'s too, if
+    it has few enough segments): the LP's walks and earlier starts often lie in the right
+    basin but polish to a slightly longer local optimum next to it."""
     limits, t = problem.limits, problem.targeted
     rounds = seeds or (8 if limits.active else 3)  # limits push optima away from the LP's walks
-    path = limits.workspace is not None or limits.min_distance > 0
     upper = 4 * math.pi / float(problem.omega[t].min())
     spread = max(2.0 * limits.min_dwell, math.pi / float(problem.omega[t].mean()))  # starts: half a turn each
     k = int(t.sum())
-    allowed = [c for c in dict.fromkeys([2 * k + 2, 4 * k, 2 * k, 2 * k + 4] + list(range(1, 2 * k)))
-               if c >= 1 and (limits.max_segments is None or c <= limits.max_segments)]
-    main, few = allowed[:4] if allowed else [], allowed[4:]
-    terminal = {(n, first): TerminalConstraint(problem, n, first) for n in allowed for first in (1, -1)}
+    nlp = (2 * k + 2, 4 * k, 2 * k, 2 * k + 4)
+
+    def allowed(counts: Iterable[int]) -> list[int]:
+        return [c for c in dict.fromkeys(counts) if limits.max_segments is None or c <= limits.max_segments]
+    few = [c for c in allowed(range(1, 2 * k)) if c not in nlp]
+    main = allowed(nlp) or few  # (a segment limit below 2N leaves only the fewer counts)
+    anchors: dict[tuple[int, int], np.ndarray] = {}  # the shortest durations of each (count, first sign)
+    if incumbent is not None and incumbent.theta.size in allowed(range(1, 4 * k + 5)) and not fewest_only:
+        anchors[(incumbent.theta.size, incumbent.first)] = incumbent.theta
+        if incumbent.theta.size not in main:
+            main = main + [incumbent.theta.size]
+    terminal = {(n, first): TerminalConstraint(problem, n, first) for n in main + few for first in (1, -1)}
     best, why = None, ""
 
     def tries() -> Iterator[tuple[int, int]]:
@@ -414,16 +430,21 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
             return
         for _ in range(rounds):
             yield from ((n, first) for n in main for first in (1, -1))
-        for _ in range(rounds - 1):
+        for _ in range(1 if main is not few else 0):
             yield from ((n, first) for n in few for first in (1, -1))
-        while path and main:  # until the deadline
+        while limits.active and main:  # until the deadline
             yield from ((n, first) for n in main for first in (1, -1))
 
     for n, first in tries():
         if time.perf_counter() > deadline:
             break
         c = terminal[(n, first)]
-        x = local_arcs(c, random_seeds(n, 1, rng, spread, lower=limits.min_dwell)[0], limits.min_dwell, upper)
+        anchor = anchors.get((n, first))
+        if anchor is not None and rng.random() < HOP_SHARE:
+            seed = np.clip(anchor * np.exp(rng.normal(0.0, HOP_SCALE, n)), limits.min_dwell, upper)
+        else:
+            seed = random_seeds(n, 1, rng, spread, lower=limits.min_dwell)[0]
+        x = local_arcs(c, seed, limits.min_dwell, upper)
         if x is None or (best is not None and x.sum() >= best.T):
             continue
         cand = Candidate(x, first, float(x.sum()))
@@ -437,6 +458,8 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
             continue
         if best is None or cand.T < best.T:
             best = cand
+        if (n, first) not in anchors or cand.T < anchors[(n, first)].sum():
+            anchors[(n, first)] = cand.theta
     return best, why
 
 
@@ -533,10 +556,11 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     if (best is None or best.T > FEW_ARCS_GAP * search.lower or problem.limits.active) and left() > 0:
         # under a path limit a quarter of what is left goes to mending rejected walks
         few_deadline = time.perf_counter() + (0.75 if path else 1.0) * left()
-        few, why_few = few_arcs(problem, few_deadline, np.random.default_rng(options.seed))
+        few, why_few = few_arcs(problem, few_deadline, np.random.default_rng(options.seed), incumbent=best)
         if few is not None and (best is None or few.T < best.T - 1e-12):
             best, schedule_time = few, time.perf_counter() - t0
-            how = f"{len(few.theta)} arcs from random starts by least squares and SLSQP (the LP's walks were longer)"
+            how = (f"{len(few.theta)} arcs from random and perturbed starts by least squares and SLSQP "
+                   "(the LP's walks were longer)")
         why = why_few or why
     fixed = repair(problem, rejected, best, deadline)
     if fixed is not None and fixed is not best:
