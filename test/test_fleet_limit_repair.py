@@ -14,7 +14,7 @@ from microdubins_ros.core.planning import Limits, Problem
 from microdubins_ros.core.planning import fleet_lp
 from microdubins_ros.core.planning.fleet_bound import RangeSearch
 from microdubins_ros.core.planning.limits import Motion, arc_boxes
-from microdubins_ros.core.planning.path_constraints import centres_and_jacobian, limit_polish, sample_points
+from microdubins_ros.core.planning.path_constraints import PathPenalty, centres_and_jacobian, limit_polish, sample_points
 from microdubins_ros.core.propagation import boundary_states
 
 # three robots of the benchmark's "dwell" suite (instance 0): their best walk has segments
@@ -93,3 +93,33 @@ def test_limit_polish_mends_a_small_workspace_breach_exactly():
     mended = fleet_lp.Candidate(x, cand.first, float(x.sum())).schedule
     assert p.limits.violation(p, mended) is None
     assert c.residual(x) <= 1e-9
+
+
+@pytest.mark.parametrize("limits", [Limits(workspace=(0.5, 0.5, 4.5, 4.5)), Limits(min_distance=1.5)])
+def test_path_penalty_is_a_hinge_with_its_jacobian(limits):
+    """``PathPenalty``: 0 where the sampled points (and, for a workspace, the swept extremes)
+    respect the limit, negative where they break it, its Jacobian the finite differences'."""
+    theta, signs, starts, radius, omega = _random_arcs(3)
+    p = Problem("fleet", starts, radius, omega, 1.0, starts[:, :2] + 0.5, limits=limits)
+    pen = PathPenalty(p, theta.size, 1)
+    val, jac = pen(theta)
+    assert np.all(val <= 0) and np.any(val < 0) and np.all(jac[val == 0] == 0)
+    eps = 1e-7
+    for j in range(theta.size):
+        e = np.zeros(theta.size)
+        e[j] = eps
+        num = (pen(theta + e)[0] - pen(theta - e)[0]) / (2 * eps)
+        smooth = (pen(theta + e)[0] < 0) == (pen(theta - e)[0] < 0)  # off the hinge's kink
+        np.testing.assert_allclose(jac[smooth, j], num[smooth], atol=1e-5)
+    roomy = replace(p, limits=Limits(workspace=(-50.0, -50.0, 50.0, 50.0)) if limits.workspace
+                    else Limits(min_distance=1e-6))
+    assert np.all(PathPenalty(roomy, theta.size, 1)(theta)[0] == 0)
+
+
+def test_perturbed_starts_stay_near_the_schedule_above_the_dwell():
+    rng = np.random.default_rng(0)
+    theta = np.array([1.0, 0.0, 2.0, 0.5])
+    starts = np.array([fleet_lp.perturbed(theta, rng, 0.1) for _ in range(200)])
+    assert starts.min() >= 0.1 and np.all(starts[:, 1] > 0)  # a zero duration may grow back
+    ratio = np.median(starts[:, [0, 2, 3]] / theta[[0, 2, 3]], axis=0)
+    np.testing.assert_allclose(ratio, 1.0, atol=0.1)

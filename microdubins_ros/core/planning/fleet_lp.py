@@ -23,7 +23,7 @@ from scipy.optimize import least_squares
 from ..schedule import Schedule
 from ..time_scaling import end_points_and_jacobian, newton_polish, random_seeds, solve_sqp
 from .fleet_bound import Range, RangeSearch, Robots
-from .path_constraints import PathConstraint, limit_polish
+from .path_constraints import PathConstraint, PathPenalty, limit_polish
 from .problem import Options, Problem
 from .result import PlanResult, failed, finished
 
@@ -44,6 +44,8 @@ DEADLINE_SHARE = 0.92
 #: of polishing (whichever ends first: on a fast enough machine a result does not depend on its speed).
 SLICE = 0.02
 SLICE_CELLS = 24
+#: Share of the time left after the range search for ``repair`` (under a path limit; few arcs get the rest).
+REPAIR_SHARE = 0.25
 #: Rejected candidates ``repair`` tries to bring within the path limits, shortest first.
 REPAIRS = 6
 #: ``repair`` leaves candidates that break a path limit by more than this (``breach``).
@@ -56,6 +58,24 @@ FIT_EVALS = 60
 FIT_TOL = 1e-6
 #: T above this multiple of the bound: also try few-arc schedules (``few_arcs``).
 FEW_ARCS_GAP = 1.02
+#: ``within_arcs``: the path penalty's weight (against the targets' residual) is drawn
+#: log-uniformly from this range per start (no one weight suited every instance tried).
+PENALTY_WEIGHTS = (0.1, 3.0)
+#: ``fit_within``: how far [R] its fit may still break a path limit (``limit_polish`` mends that).
+FIT_BREACH = 0.05
+#: ``fit_within`` gives up a fit whose cost (½ Σ residual², in radii) is still above ``STALL_COST``
+#: after ``STALL_ITERS`` iterations (on the benchmark's suites 9 in 10 fits that succeeded were
+#: below it by then, and most that failed above it: they ran on to the evaluation limit).
+STALL_ITERS = 20
+STALL_COST = 0.2
+#: ``few_arcs`` under a path limit: one start in this many of each count is ``free_arcs``, the others
+#: ``within_arcs`` (whose starts reached the limits' optima more often on the benchmark's suites),
+#: half of them fitted to the targets first; and once one is found, one start in ``PERTURB_EVERY``
+#: is the best schedule ``perturbed`` (more often, the search stayed in the first optimum's basin).
+FREE_EVERY = 3
+PERTURB_EVERY = 4
+#: ``perturbed``: the log-normal spread of the factors on a found schedule's durations.
+PERTURB = 0.3
 
 
 def supports(problem: Problem) -> str | None:
@@ -384,6 +404,76 @@ def local_arcs(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: flo
     return x if c.residual(x) <= c.tol else None
 
 
+def fit_within(problem: Problem, c: TerminalConstraint, first: int, x0: np.ndarray, lower: float,
+               upper: float, weight: float) -> np.ndarray | None:
+    """Durations near ``x0`` fitted to the targets and, by a hinge penalty of the given weight,
+    within the sampled path limits at once (bounded least squares, as ``local_arcs``); None
+    unless the targets are reached to ``FIT_TOL`` R and the limits broken by ``FIT_BREACH`` R
+    at most (often the fit stops on the targets but well outside: no start for SLSQP)."""
+    scale = float(c.radius.max())
+    penalty = PathPenalty(problem, x0.size, first)
+    fit = least_squares(lambda x: np.r_[c(x)[0] / scale, weight * penalty(x)[0]], np.clip(x0, lower, upper),
+                        jac=lambda x: np.vstack([c(x)[1] / scale, weight * penalty(x)[1]]), bounds=(lower, upper),
+                        method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS, callback=stalled())
+    x = newton_polish(c, np.clip(fit.x, lower, upper), lower, upper)
+    inside = -float(np.min(penalty(x)[0], initial=0.0)) <= FIT_BREACH
+    return x if inside and c.residual(x) <= FIT_TOL * scale else None
+
+
+def stalled() -> Callable[..., None]:
+    """A least-squares callback that ends a fit still far from zero after ``STALL_ITERS`` iterations."""
+    iters = [0]
+
+    def callback(intermediate_result) -> None:
+        iters[0] += 1
+        if iters[0] >= STALL_ITERS and intermediate_result.cost > STALL_COST:
+            raise StopIteration
+    return callback
+
+
+def within_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.ndarray, lower: float,
+                upper: float, weight: float, deadline: float, targets_first: bool = False) -> np.ndarray | None:
+    """``fit_within`` from one start (``targets_first``: from where the targets alone fit it,
+    which reached the limits' optima from other starts), then shortened within the exact
+    limits by ``limit_polish`` (from a point that meets them, or nearly: SLSQP from the free
+    optimum, often far outside a workspace, seldom got back); None if any step fails."""
+    if targets_first:
+        scale = float(c.radius.max())
+        fit = least_squares(lambda x: c(x)[0] / scale, np.clip(seed, lower, upper), jac=lambda x: c(x)[1] / scale,
+                            bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                            max_nfev=FIT_EVALS)
+        if c.residual(np.clip(fit.x, lower, upper)) > FIT_TOL * scale:
+            return None
+        seed = fit.x
+    x = fit_within(problem, c, first, seed, lower, upper, weight)
+    return None if x is None else limit_polish(problem, c, x, first, deadline)
+
+
+def free_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.ndarray, lower: float,
+              upper: float, deadline: float, worse: float = math.inf) -> tuple[Candidate | None, str]:
+    """``local_arcs`` from one start, mended by ``limit_polish`` if it breaks a path limit by
+    little (``breach``: a deep breach seldom mends, slowly; ``within_arcs`` starts there);
+    (None, why) when it fails, breaks a limit or is no shorter than ``worse`` (the limits
+    would only lengthen it)."""
+    x = local_arcs(c, seed, lower, upper)
+    if x is None or x.sum() >= worse:
+        return None, ""
+    cand = Candidate(x, first, float(x.sum()))
+    v = problem.limits.first_violation(problem, cand.schedule)
+    if v is not None and v.limit in ("workspace", "min_distance") and breach(problem, cand) <= DEEP_BREACH:
+        x = limit_polish(problem, c, cand.theta, first, deadline)
+        if x is not None:
+            return Candidate(x, first, float(x.sum())), ""
+    return (None, v.reason) if v is not None else (cand, "")
+
+
+def perturbed(theta: np.ndarray, rng: np.random.Generator, lower: float) -> np.ndarray:
+    """A start near a found schedule: each duration scaled by a random factor (log-normal,
+    ``PERTURB`` wide), zero ones given a little length (a neighbouring optimum's starts)."""
+    base = np.maximum(theta, max(lower, PERTURB * float(theta.mean())))
+    return np.maximum(base * np.exp(rng.normal(0.0, PERTURB, theta.size)), lower)
+
+
 def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
              seeds: int | None = None, fewest_only: bool = False) -> tuple[Candidate | None, str]:
     """The best schedule of 1 … 4N arcs (N targeted robots) that SLSQP finds from random
@@ -392,8 +482,10 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
     rule out the LP's walks.  One start of each count below 2N first (then only special
     targets are reachable), then the multistart NLPs' counts (2N + 2, 4N, 2N, 2N + 4) one start
     each in turn for ``seeds`` rounds, then the fewer counts again; under a workspace
-    or distance limit a schedule that breaks it is mended by ``limit_polish`` and the rounds
-    go on until ``deadline``; ``fewest_only``: only the first pass over the counts below 2N."""
+    or distance limit most starts are ``within_arcs`` (fitted within the limits, then
+    shortened there), the others ``free_arcs`` (a small breach mended by ``limit_polish``),
+    some near the best found (``perturbed``), and the rounds go on until ``deadline``;
+    ``fewest_only``: only the first pass over the counts below 2N."""
     limits, t = problem.limits, problem.targeted
     rounds = seeds or (8 if limits.active else 3)  # limits push optima away from the LP's walks
     path = limits.workspace is not None or limits.min_distance > 0
@@ -417,23 +509,27 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
         while path and main:  # until the deadline
             yield from ((n, first) for n in main for first in (1, -1))
 
+    visits = {key: 0 for key in terminal}  # under a path limit: ``within_arcs``, but ``free_arcs`` now and then
     for n, first in tries():
         if time.perf_counter() > deadline:
             break
+        seed = random_seeds(n, 1, rng, spread, lower=limits.min_dwell)[0]
+        visits[(n, first)] += 1
+        if path and best is not None and (best.theta.size, best.first) in terminal \
+                and visits[(n, first)] % PERTURB_EVERY == 0:
+            # (its method then follows the best count's visits: a mix of all three)
+            n, first, seed = best.theta.size, best.first, perturbed(best.theta, rng, limits.min_dwell)
         c = terminal[(n, first)]
-        x = local_arcs(c, random_seeds(n, 1, rng, spread, lower=limits.min_dwell)[0], limits.min_dwell, upper)
-        if x is None or (best is not None and x.sum() >= best.T):
-            continue
-        cand = Candidate(x, first, float(x.sum()))
-        v = limits.first_violation(problem, cand.schedule)
-        if v is not None and v.limit in ("workspace", "min_distance"):
-            x = limit_polish(problem, c, cand.theta, first, deadline)
-            if x is not None:
-                cand, v = Candidate(x, first, float(x.sum())), None
-        if v is not None:
-            why = v.reason
-            continue
-        if best is None or cand.T < best.T:
+        mode = visits[(n, first)] % FREE_EVERY
+        if path and n > 2 * k and mode != 1:
+            weight = math.exp(rng.uniform(*np.log(PENALTY_WEIGHTS)))
+            x = within_arcs(problem, c, first, seed, limits.min_dwell, upper, weight, deadline, mode == 0)
+            cand, v = (None, "") if x is None else (Candidate(x, first, float(x.sum())), "")
+        else:
+            cand, v = free_arcs(problem, c, first, seed, limits.min_dwell, upper, deadline,
+                                math.inf if best is None else best.T)
+        why = v or why
+        if cand is not None and (best is None or cand.T < best.T):
             best = cand
     return best, why
 
@@ -474,7 +570,6 @@ def plan(problem: Problem, options: Options) -> PlanResult:
 
     # kept for polishing what the last search found and for few-arc schedules; more under
     # limits, which rule out the LP's walks more often than not (and which the bound ignores)
-    path = problem.limits.workspace is not None or problem.limits.min_distance > 0
     reserve = (0.4 if problem.limits.active else 0.1) * limit
     best, why, tried = None, f"no walk reaches every target within {limit:g} s of planning", set()
     schedule_time, rejected, best_range, how = None, [], None, ""
@@ -519,21 +614,20 @@ def plan(problem: Problem, options: Options) -> PlanResult:
         cand, _ = schedules(problem, best_range, (FINE_TURN / 4,), deadline=deadline)
         if cand is not None and cand.T < best.T - 1e-12:
             best, schedule_time, how = cand, time.perf_counter() - t0, walk_note(cand)
-    if (best is None or best.T > FEW_ARCS_GAP * search.lower or problem.limits.active) and left() > 0:
-        # under a path limit a quarter of what is left goes to mending rejected walks
-        few_deadline = time.perf_counter() + (0.75 if path else 1.0) * left()
-        few, why_few = few_arcs(problem, few_deadline, np.random.default_rng(options.seed))
-        if few is not None and (best is None or few.T < best.T - 1e-12):
-            best, schedule_time = few, time.perf_counter() - t0
-            how = f"{len(few.theta)} arcs from random starts by least squares and SLSQP (the LP's walks were longer)"
-        why = why_few or why
-    fixed = repair(problem, rejected, best, deadline)
+    # under a path limit a quarter of what is left goes to mending rejected walks, the rest to few arcs
+    fixed = repair(problem, rejected, best, time.perf_counter() + REPAIR_SHARE * max(0.0, left()))
     if fixed is not None and fixed is not best:
         best, schedule_time = fixed, time.perf_counter() - t0
         names = [n for n, on in (("workspace", problem.limits.workspace is not None),
                                  ("min_distance", problem.limits.min_distance > 0)) if on]
         how = (f"{len(fixed.theta)} segments brought within the {' and '.join(names)} limit by SLSQP "
                "with sampled path constraints (checked exactly)")
+    if (best is None or best.T > FEW_ARCS_GAP * search.lower or problem.limits.active) and left() > 0:
+        few, why_few = few_arcs(problem, deadline, np.random.default_rng(options.seed))
+        if few is not None and (best is None or few.T < best.T - 1e-12):
+            best, schedule_time = few, time.perf_counter() - t0
+            how = f"{len(few.theta)} arcs from random starts by least squares and SLSQP (the LP's walks were longer)"
+        why = why_few or why
     if best is None:
         return failed(problem, METHOD, 0, "; ".join(filter(None, [why, note])), search.lower, t0, bound_kind="lp")
     lower = search.lower

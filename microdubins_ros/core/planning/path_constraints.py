@@ -38,6 +38,9 @@ MAX_GROWTH = 1.25
 NEAR_DISTANCE = 8.0
 #: Extremes within this angle [rad] of an arc's sweep also get a row (they may enter it in a step).
 COVER_SLACK = 0.3
+#: ``PathPenalty``: samples per arc where a pair distance is penalised (a workspace needs only
+#: the arcs' end points and the extremes they sweep: the exact boxes).
+PENALTY_SAMPLES = 4
 
 
 def _rotation_jacobian(points: np.ndarray, centre: np.ndarray, signs: np.ndarray, omega: np.ndarray,
@@ -83,6 +86,24 @@ def centres_and_jacobian(theta: np.ndarray, signs: np.ndarray, states0: np.ndarr
 EXTREMES = ((math.pi, 0, -1), (1.5 * math.pi, 1, -1), (0.0, 0, 1), (0.5 * math.pi, 1, 1))
 
 
+def swept(dal: np.ndarray, a_start: np.ndarray, slack: float = 0.0) -> list[np.ndarray]:
+    """For each of ``EXTREMES``: which arcs (n, N) sweep it, or come within ``slack`` rad of it."""
+    sg = np.sign(dal)
+    beta0 = a_start + np.where(sg > 0, math.pi, 0.0)  # the robot's angle about its centre
+    return [(sg != 0) & (np.mod(sg * (ang - beta0), 2 * math.pi) <= np.abs(dal) + slack) for ang, _, _ in EXTREMES]
+
+
+def extreme_rows(centre: np.ndarray, cj: np.ndarray, radius: np.ndarray, workspace: tuple, margin: float,
+                 cover: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Distances [m] of the covered extremes C ± R inside their walls (≥ 0 inside), with the Jacobian."""
+    vals, jacs = [], []
+    for (_, axis, side), wall, on in zip(EXTREMES, workspace, cover):
+        c = centre[..., axis][on] + side * np.broadcast_to(radius, on.shape)[on]
+        vals.append(side * (wall - side * margin - c))
+        jacs.append(-side * cj[..., axis, :][on])
+    return vals, jacs
+
+
 class PathConstraint:
     """The active limits at sampled points as g(θ) ≥ 0 (dimensionless), with the Jacobian;
     rows are chosen once, near the limit at the initial point (``select``)."""
@@ -126,16 +147,8 @@ class PathConstraint:
         round), so that with the end points the arcs' exact boxes stay inside the walls."""
         dal, a_start, centre, cj = centres_and_jacobian(x, self.signs, self.starts, self.radius, self.omega)
         if self.cover is None:
-            sg = np.sign(dal)
-            beta0 = a_start + np.where(sg > 0, math.pi, 0.0)  # the robot's angle about its centre
-            self.cover = [(sg != 0) & (np.mod(sg * (ang - beta0), 2 * math.pi) <= np.abs(dal) + COVER_SLACK)
-                          for ang, _, _ in EXTREMES]
-        w, m, vals, jacs = self.limits.workspace, self.margin, [], []
-        for (_, axis, side), wall, cover in zip(EXTREMES, w, self.cover):
-            c = centre[..., axis][cover] + side * self.radius[None, :].repeat(x.size, 0)[cover]
-            vals.append(side * (wall - side * m - c))
-            jacs.append(-side * cj[..., axis, :][cover])
-        return vals, jacs
+            self.cover = swept(dal, a_start, COVER_SLACK)
+        return extreme_rows(centre, cj, self.radius, self.limits.workspace, self.margin, self.cover)
 
     def select(self, x: np.ndarray, near: float = 2.0) -> int:
         """Keep the rows within ``near`` (dimensionless) of their limit at ``x``: the others
@@ -151,6 +164,53 @@ class PathConstraint:
             val, jac = self._all(x)
             self._key, self._val = key, (val, jac) if self.rows is None else (val[self.rows], jac[self.rows])
         return self._val
+
+
+class PathPenalty:
+    """How far the sampled points lie outside the workspace or the robots come closer than the
+    minimum distance (0 where they do not: a hinge), in radii, with the Jacobian: least-squares
+    residuals that bring a random start within the limits together with the targets (SLSQP
+    from a point that breaks them far rarely reaches one that does not)."""
+
+    def __init__(self, problem: "Problem", n: int, first: int, samples: int = PENALTY_SAMPLES) -> None:
+        self.signs = first * (1.0 - 2.0 * (np.arange(n) % 2))
+        self.starts, self.radius, self.omega = problem.starts, problem.radius, problem.omega
+        samples = samples if problem.limits.min_distance > 0 else 1
+        self.fractions = np.arange(1, samples + 1) / samples
+        self.limits = problem.limits
+        self.scale = float(problem.radius.max())
+        self.pairs = np.triu_indices(problem.n, 1)
+        self._key: bytes | None = None
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self._key != x.tobytes():  # least squares asks for the values and the Jacobian apart
+            self._key, self._val = x.tobytes(), self._hinge(x)
+        return self._val
+
+    def _hinge(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = x.size
+        pts, jac = sample_points(x, self.signs, self.starts, self.radius, self.omega, self.fractions)
+        pts, jac = pts.reshape(-1, self.radius.size, 2), jac.reshape(-1, self.radius.size, 2, n)
+        vals, jacs = [], []
+        w = self.limits.workspace
+        if w is not None:
+            vals += [pts[..., 0] - w[0], pts[..., 1] - w[1], w[2] - pts[..., 0], w[3] - pts[..., 1]]
+            jacs += [jac[..., 0, :], jac[..., 1, :], -jac[..., 0, :], -jac[..., 1, :]]
+            dal, a_start, centre, cj = centres_and_jacobian(x, self.signs, self.starts, self.radius, self.omega)
+            for (_, axis, side), wall, on in zip(EXTREMES, w, swept(dal, a_start)):  # every row, 0 unless swept
+                vals.append(np.where(on, side * (wall - centre[..., axis]) - self.radius, 0.0))
+                jacs.append(-side * cj[..., axis, :])
+        d = self.limits.min_distance
+        if d > 0:
+            i, j = self.pairs
+            diff = pts[:, i] - pts[:, j]                                     # (S, P, 2)
+            dist = np.maximum(np.hypot(diff[..., 0], diff[..., 1]), 1e-12 * self.scale)
+            vals.append(dist - d)
+            jacs.append(np.einsum("spc,spcn->spn", diff, jac[:, i] - jac[:, j]) / dist[..., None])
+        val = np.concatenate([v.reshape(-1) for v in vals]) / self.scale
+        jac_all = np.concatenate([j.reshape(-1, n) for j in jacs]) / self.scale
+        out = val < 0
+        return np.where(out, val, 0.0), np.where(out[:, None], jac_all, 0.0)
 
 
 def stop_at(deadline: float):
