@@ -70,10 +70,12 @@ STALL_ITERS = 20
 STALL_COST = 0.2
 #: ``few_arcs`` under a path limit: one start in this many of each count is ``free_arcs``, the others
 #: ``within_arcs`` (whose starts reached the limits' optima more often on the benchmark's suites),
-#: half of them fitted to the targets first; and once one is found, one start in ``PERTURB_EVERY``
+#: a third of them fitted to the targets first; and once one is found, one start in ``PERTURB_EVERY``
 #: is the best schedule ``perturbed`` (more often, the search stayed in the first optimum's basin).
-FREE_EVERY = 3
+FREE_EVERY = 4
 PERTURB_EVERY = 4
+#: ``free_arcs``: the share of the time left that mending a deep breach may take.
+DEEP_POLISH_SHARE = 0.1
 #: ``perturbed``: the log-normal spread of the factors on a found schedule's durations.
 PERTURB = 0.3
 
@@ -451,17 +453,19 @@ def within_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.nd
 
 def free_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.ndarray, lower: float,
               upper: float, deadline: float, worse: float = math.inf) -> tuple[Candidate | None, str]:
-    """``local_arcs`` from one start, mended by ``limit_polish`` if it breaks a path limit by
-    little (``breach``: a deep breach seldom mends, slowly; ``within_arcs`` starts there);
-    (None, why) when it fails, breaks a limit or is no shorter than ``worse`` (the limits
-    would only lengthen it)."""
+    """``local_arcs`` from one start, mended by ``limit_polish`` if it breaks a path limit (a
+    deep ``breach`` for at most ``DEEP_POLISH_SHARE`` of the time left: it seldom mends, and
+    slowly); (None, why) when it fails, breaks a limit or is no shorter than ``worse`` (the
+    limits would only lengthen it)."""
     x = local_arcs(c, seed, lower, upper)
     if x is None or x.sum() >= worse:
         return None, ""
     cand = Candidate(x, first, float(x.sum()))
     v = problem.limits.first_violation(problem, cand.schedule)
-    if v is not None and v.limit in ("workspace", "min_distance") and breach(problem, cand) <= DEEP_BREACH:
-        x = limit_polish(problem, c, cand.theta, first, deadline)
+    if v is not None and v.limit in ("workspace", "min_distance"):
+        now = time.perf_counter()
+        share = 1.0 if breach(problem, cand) <= DEEP_BREACH else DEEP_POLISH_SHARE
+        x = limit_polish(problem, c, cand.theta, first, min(deadline, now + share * (deadline - now)))
         if x is not None:
             return Candidate(x, first, float(x.sum())), ""
     return (None, v.reason) if v is not None else (cand, "")
@@ -504,10 +508,11 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
             return
         for _ in range(rounds):
             yield from ((n, first) for n in main for first in (1, -1))
-        for _ in range(rounds - 1):
+        for _ in range(0 if path else rounds - 1):  # (a path limit makes the fewest counts rarer still)
             yield from ((n, first) for n in few for first in (1, -1))
-        while path and main:  # until the deadline
-            yield from ((n, first) for n in main for first in (1, -1))
+        longer = [n for n in main if n > 2 * k]  # counts ``within_arcs`` can shorten
+        while path and longer:  # until the deadline
+            yield from ((n, first) for n in longer for first in (1, -1))
 
     visits = {key: 0 for key in terminal}  # under a path limit: ``within_arcs``, but ``free_arcs`` now and then
     for n, first in tries():
