@@ -44,6 +44,9 @@ DEADLINE_SHARE = 0.92
 #: of polishing (whichever ends first: on a fast enough machine a result does not depend on its speed).
 SLICE = 0.02
 SLICE_CELLS = 24
+#: Share of the time limit kept from the range search under a workspace or distance limit (their
+#: optima are mostly few-arc schedules the walks miss: ``few_arcs`` gets the time).
+PATH_RESERVE = 0.6
 #: Share of the time left after the range search for ``repair`` (under a path limit; few arcs get the rest).
 REPAIR_SHARE = 0.25
 #: Rejected candidates ``repair`` tries to bring within the path limits, shortest first.
@@ -575,7 +578,8 @@ def plan(problem: Problem, options: Options) -> PlanResult:
 
     # kept for polishing what the last search found and for few-arc schedules; more under
     # limits, which rule out the LP's walks more often than not (and which the bound ignores)
-    reserve = (0.4 if problem.limits.active else 0.1) * limit
+    path = problem.limits.workspace is not None or problem.limits.min_distance > 0
+    reserve = (PATH_RESERVE if path else 0.4 if problem.limits.active else 0.1) * limit
     best, why, tried = None, f"no walk reaches every target within {limit:g} s of planning", set()
     schedule_time, rejected, best_range, how = None, [], None, ""
     # targets a few arcs reach exactly (fewer durations than constraints: cheap Gauss–Newton)
