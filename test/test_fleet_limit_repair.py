@@ -123,3 +123,13 @@ def test_perturbed_starts_stay_near_the_schedule_above_the_dwell():
     assert starts.min() >= 0.1 and np.all(starts[:, 1] > 0)  # a zero duration may grow back
     ratio = np.median(starts[:, [0, 2, 3]] / theta[[0, 2, 3]], axis=0)
     np.testing.assert_allclose(ratio, 1.0, atol=0.1)
+
+
+def test_fewer_segments_cuts_the_shortest_and_keeps_the_signs_alternating():
+    theta = np.array([1.0, 0.1, 2.0, 0.2, 3.0, 0.05, 1.5])
+    cut, first = fleet_lp.fewer_segments(theta, 1, 4)  # 0.05 goes (3 and 1.5 merge), then 0.1 (1 and 2)
+    np.testing.assert_allclose(cut, [3.0, 0.2, 4.5])
+    assert first == 1
+    again, first2 = fleet_lp.fewer_segments(theta, -1, theta.size)
+    np.testing.assert_array_equal(again, theta)
+    assert first2 == -1

@@ -78,7 +78,10 @@ STALL_COST = 0.2
 FREE_EVERY = 4
 PERTURB_EVERY = 4
 #: ``free_arcs``: the share of the time left that mending a deep breach may take.
-DEEP_POLISH_SHARE = 0.1
+DEEP_POLISH_SHARE = 0.03
+#: ``walk_starts``: how many of the shortest rejected walks give starts (the very shortest are
+#: often near copies of one another, and failed as starts where later ones succeeded).
+WALK_STARTS = 12
 #: ``perturbed``: the log-normal spread of the factors on a found schedule's durations.
 PERTURB = 0.3
 
@@ -474,6 +477,26 @@ def free_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.ndar
     return (None, v.reason) if v is not None else (cand, "")
 
 
+def fewer_segments(theta: np.ndarray, first: int, n: int) -> tuple[np.ndarray, int]:
+    """(θ, first sign) with at most ``n`` segments: the shortest removed (its neighbours merge)
+    until so; a long walk's shape as a start for ``n`` arcs."""
+    while theta.size > n:
+        signs = first * (1.0 - 2.0 * (np.arange(theta.size) % 2))
+        theta, first = _segments(np.delete(theta * signs, int(np.argmin(theta))))
+    return theta, first
+
+
+def walk_starts(problem: Problem, walks: list[Candidate], counts: list[int]) -> Iterator[tuple[np.ndarray, int]]:
+    """Starts for ``within_arcs`` from the shortest distinct walks the path limits rejected, each
+    cut to every count (``fewer_segments``): their shape is near the free optimum's."""
+    distinct = {(c.theta.size, round(c.T, 6)): c for c in walks}
+    for cand in sorted(distinct.values(), key=lambda c: c.T)[:WALK_STARTS]:
+        for n in counts:
+            theta, first = fewer_segments(cand.theta, cand.first, n)
+            if theta.size > 2 * int(problem.targeted.sum()):
+                yield theta, first
+
+
 def perturbed(theta: np.ndarray, rng: np.random.Generator, lower: float) -> np.ndarray:
     """A start near a found schedule: each duration scaled by a random factor (log-normal,
     ``PERTURB`` wide), zero ones given a little length (a neighbouring optimum's starts)."""
@@ -482,7 +505,8 @@ def perturbed(theta: np.ndarray, rng: np.random.Generator, lower: float) -> np.n
 
 
 def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
-             seeds: int | None = None, fewest_only: bool = False) -> tuple[Candidate | None, str]:
+             seeds: int | None = None, fewest_only: bool = False,
+             walks: list[Candidate] | None = None) -> tuple[Candidate | None, str]:
     """The best schedule of 1 … 4N arcs (N targeted robots) that SLSQP finds from random
     starts, both first directions, respecting every limit: for targets a few arcs reach (the
     LP's ranges are then isolated points and its walks zig-zag needlessly) and for limits that
@@ -492,7 +516,8 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
     or distance limit most starts are ``within_arcs`` (fitted within the limits, then
     shortened there), the others ``free_arcs`` (a small breach mended by ``limit_polish``),
     some near the best found (``perturbed``), and the rounds go on until ``deadline``;
-    ``fewest_only``: only the first pass over the counts below 2N."""
+    ``fewest_only``: only the first pass over the counts below 2N; ``walks``: rejected walks
+    whose shapes are tried first (``walk_starts``, under a path limit)."""
     limits, t = problem.limits, problem.targeted
     rounds = seeds or (8 if limits.active else 3)  # limits push optima away from the LP's walks
     path = limits.workspace is not None or limits.min_distance > 0
@@ -517,6 +542,14 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
         while path and longer:  # until the deadline
             yield from ((n, first) for n in longer for first in (1, -1))
 
+    if path and walks and not fewest_only:  # first from the rejected walks' shapes
+        for theta, first in walk_starts(problem, walks, [max(main)]):  # (the most arcs kept most shape)
+            if time.perf_counter() > deadline:
+                break
+            c = TerminalConstraint(problem, theta.size, first)
+            x = within_arcs(problem, c, first, theta, limits.min_dwell, upper, 1.0, deadline)
+            if x is not None and (best is None or x.sum() < best.T):
+                best = Candidate(x, first, float(x.sum()))
     visits = {key: 0 for key in terminal}  # under a path limit: ``within_arcs``, but ``free_arcs`` now and then
     for n, first in tries():
         if time.perf_counter() > deadline:
@@ -632,7 +665,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
         how = (f"{len(fixed.theta)} segments brought within the {' and '.join(names)} limit by SLSQP "
                "with sampled path constraints (checked exactly)")
     if (best is None or best.T > FEW_ARCS_GAP * search.lower or problem.limits.active) and left() > 0:
-        few, why_few = few_arcs(problem, deadline, np.random.default_rng(options.seed))
+        few, why_few = few_arcs(problem, deadline, np.random.default_rng(options.seed), walks=rejected)
         if few is not None and (best is None or few.T < best.T - 1e-12):
             best, schedule_time = few, time.perf_counter() - t0
             how = f"{len(few.theta)} arcs from random starts by least squares and SLSQP (the LP's walks were longer)"
