@@ -78,7 +78,7 @@ STALL_COST = 0.2
 FREE_EVERY = 4
 PERTURB_EVERY = 4
 #: ``free_arcs``: the share of the time left that mending a deep breach may take.
-DEEP_POLISH_SHARE = 0.03
+DEEP_POLISH_SHARE = 0.1
 #: ``walk_starts``: how many of the shortest rejected walks give starts (the very shortest are
 #: often near copies of one another, and failed as starts where later ones succeeded).
 WALK_STARTS = 12
