@@ -240,3 +240,28 @@ def test_the_certification_lattice_covers_any_interval(lo, hi):
     assert psi[0] == lo and psi[-1] == hi and np.all(np.diff(psi) >= 0)
     assert np.max(np.diff(psi)) <= lattice.h * (1 + 1e-12)
     np.testing.assert_allclose(g, lam @ robots.columns(psi), rtol=0, atol=1e-12)
+
+
+def test_few_arc_fits_run_on_a_scipy_without_least_squares_callbacks(monkeypatch):
+    """scipy < 1.16 (Ubuntu 24.04 has 1.11) takes no ``callback`` in least_squares: the fits
+    then run without the early stop, and a problem that needs them is still solved."""
+    from dataclasses import replace
+
+    from scipy.optimize import least_squares
+
+    from microdubins_ros.core.planning import Limits, fleet_lp
+    calls = []
+
+    def old_least_squares(fun, x0, jac="2-point", bounds=(-np.inf, np.inf), method="trf", ftol=1e-8, xtol=1e-8,
+                          gtol=1e-8, x_scale=1.0, loss="linear", f_scale=1.0, diff_step=None, tr_solver=None,
+                          tr_options=None, jac_sparsity=None, max_nfev=None, verbose=0, args=(), kwargs=None):
+        calls.append(1)
+        return least_squares(fun, x0, jac=jac, bounds=bounds, method=method, ftol=ftol, xtol=xtol, gtol=gtol,
+                             max_nfev=max_nfev)
+    monkeypatch.setattr(fleet_lp, "least_squares", old_least_squares)
+    monkeypatch.setattr(fleet_lp, "_LSQ_CALLBACK", "callback" in __import__("inspect").signature(
+        old_least_squares).parameters)
+    assert fleet_lp.stalled() == {}
+    p = replace(instance(3, 6), limits=Limits(max_segments=10))
+    res = solve(p, time_limit=1.5)
+    assert calls and res.success and res.residual <= 1e-9 and np.count_nonzero(res.signs) <= 10

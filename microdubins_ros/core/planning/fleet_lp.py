@@ -12,6 +12,7 @@ candidate is replaced by the next one (the bound ignores limits: still valid).
 """
 from __future__ import annotations
 
+import inspect
 import math
 import time
 from dataclasses import dataclass
@@ -403,7 +404,8 @@ def local_arcs(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: flo
     None if the targets are not reached to 1e-10 R."""
     scale = float(c.radius.max())  # residuals in radii: the tolerances hold for micro-robots too
     fit = least_squares(lambda x: c(x)[0] / scale, np.clip(seed, lower, upper), jac=lambda x: c(x)[1] / scale,
-                        bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS)
+                        bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS,
+                        **stalled())  # (a fit far off after STALL_ITERS seldom lands: on to the next start)
     x = np.clip(fit.x, lower, upper)
     if c.residual(x) > FIT_TOL * scale:
         return None
@@ -426,21 +428,28 @@ def fit_within(problem: Problem, c: TerminalConstraint, first: int, x0: np.ndarr
     penalty = PathPenalty(problem, x0.size, first)
     fit = least_squares(lambda x: np.r_[c(x)[0] / scale, weight * penalty(x)[0]], np.clip(x0, lower, upper),
                         jac=lambda x: np.vstack([c(x)[1] / scale, weight * penalty(x)[1]]), bounds=(lower, upper),
-                        method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS, callback=stalled())
+                        method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS, **stalled())
     x = newton_polish(c, np.clip(fit.x, lower, upper), lower, upper)
     inside = -float(np.min(penalty(x)[0], initial=0.0)) <= FIT_BREACH
     return x if inside and c.residual(x) <= FIT_TOL * scale else None
 
 
-def stalled() -> Callable[..., None]:
-    """A least-squares callback that ends a fit still far from zero after ``STALL_ITERS`` iterations."""
+def stalled() -> dict[str, Callable[..., None]]:
+    """``least_squares`` keyword arguments that end a fit still far from zero after
+    ``STALL_ITERS`` iterations: a callback, on scipy ≥ 1.16 (older ones, e.g. Ubuntu 24.04's
+    1.11, take none: the fit then runs to ``FIT_EVALS``)."""
+    if not _LSQ_CALLBACK:
+        return {}
     iters = [0]
 
     def callback(intermediate_result) -> None:
         iters[0] += 1
         if iters[0] >= STALL_ITERS and intermediate_result.cost > STALL_COST:
             raise StopIteration
-    return callback
+    return {"callback": callback}
+
+
+_LSQ_CALLBACK = "callback" in inspect.signature(least_squares).parameters
 
 
 def within_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.ndarray, lower: float,
