@@ -71,9 +71,9 @@ FEW_ARCS_GAP = 1.02
 PENALTY_WEIGHTS = (0.1, 3.0)
 #: ``fit_within``: how far [R] its fit may still break a path limit (``limit_polish`` mends that).
 FIT_BREACH = 0.05
-#: ``fit_within`` gives up a fit whose cost (½ Σ residual², in radii) is still above ``STALL_COST``
-#: after ``STALL_ITERS`` iterations (on the benchmark's suites 9 in 10 fits that succeeded were
-#: below it by then, and most that failed above it: they ran on to the evaluation limit).
+#: ``fit_targets`` and ``fit_within`` give up a fit whose cost (½ Σ residual², in radii) is still
+#: above ``STALL_COST`` after ``STALL_ITERS`` iterations (on the benchmark's suites 9 in 10 fits that
+#: succeeded were below it by then, and most that failed above it: they ran on to the evaluation limit).
 STALL_ITERS = 20
 STALL_COST = 0.2
 #: ``few_arcs`` under a path limit: one start in this many of each count is ``free_arcs``, the others
@@ -402,12 +402,8 @@ def local_arcs(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: flo
     trust-region reflective; SLSQP straight from a random start reached them in about 1 start
     of 50 here, this in 1 of 4 to 4 of 5), then shortened by SLSQP from that feasible point;
     None if the targets are not reached to 1e-10 R."""
-    scale = float(c.radius.max())  # residuals in radii: the tolerances hold for micro-robots too
-    fit = least_squares(lambda x: c(x)[0] / scale, np.clip(seed, lower, upper), jac=lambda x: c(x)[1] / scale,
-                        bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS,
-                        **stalled())  # (a fit far off after STALL_ITERS seldom lands: on to the next start)
-    x = np.clip(fit.x, lower, upper)
-    if c.residual(x) > FIT_TOL * scale:
+    x = fit_targets(c, seed, lower, upper)
+    if x is None:
         return None
     if 2 * c.goals.shape[0] < x.size:  # more durations than constraints: something to shorten
         y, _, _ = solve_sqp(c, x.size, x, upper, lower=lower)
@@ -416,6 +412,19 @@ def local_arcs(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: flo
             return y
     x = newton_polish(c, x, lower, upper)
     return x if c.residual(x) <= c.tol else None
+
+
+def fit_targets(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: float,
+                stall: bool = True) -> np.ndarray | None:
+    """Durations in [lower, upper] from ``seed`` onto the targets by bounded least squares
+    (residuals in radii: the tolerances hold for micro-robots too); None unless within
+    ``FIT_TOL`` R.  ``stall``: give up a fit still far off after ``STALL_ITERS`` (it seldom lands)."""
+    scale = float(c.radius.max())
+    fit = least_squares(lambda x: c(x)[0] / scale, np.clip(seed, lower, upper), jac=lambda x: c(x)[1] / scale,
+                        bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS,
+                        **(stalled() if stall else {}))
+    x = np.clip(fit.x, lower, upper)
+    return x if c.residual(x) <= FIT_TOL * scale else None
 
 
 def fit_within(problem: Problem, c: TerminalConstraint, first: int, x0: np.ndarray, lower: float,
@@ -459,13 +468,9 @@ def within_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.nd
     limits by ``limit_polish`` (from a point that meets them, or nearly: SLSQP from the free
     optimum, often far outside a workspace, seldom got back); None if any step fails."""
     if targets_first:
-        scale = float(c.radius.max())
-        fit = least_squares(lambda x: c(x)[0] / scale, np.clip(seed, lower, upper), jac=lambda x: c(x)[1] / scale,
-                            bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12,
-                            max_nfev=FIT_EVALS)
-        if c.residual(np.clip(fit.x, lower, upper)) > FIT_TOL * scale:
+        seed = fit_targets(c, seed, lower, upper, stall=False)
+        if seed is None:
             return None
-        seed = fit.x
     x = fit_within(problem, c, first, seed, lower, upper, weight)
     return None if x is None else limit_polish(problem, c, x, first, deadline)
 

@@ -197,9 +197,11 @@ class PathPenalty:
             vals += [pts[..., 0] - w[0], pts[..., 1] - w[1], w[2] - pts[..., 0], w[3] - pts[..., 1]]
             jacs += [jac[..., 0, :], jac[..., 1, :], -jac[..., 0, :], -jac[..., 1, :]]
             dal, a_start, centre, cj = centres_and_jacobian(x, self.signs, self.starts, self.radius, self.omega)
-            for (_, axis, side), wall, on in zip(EXTREMES, w, swept(dal, a_start)):  # every row, 0 unless swept
-                vals.append(np.where(on, side * (wall - centre[..., axis]) - self.radius, 0.0))
-                jacs.append(-side * cj[..., axis, :])
+            cover = swept(dal, a_start)
+            every = [np.ones_like(on) for on in cover]  # every row (a fixed residual count), 0 unless swept
+            for v, j, on in zip(*extreme_rows(centre, cj, self.radius, w, 0.0, every), cover):
+                vals.append(np.where(on.reshape(-1), v, 0.0))
+                jacs.append(j)
         d = self.limits.min_distance
         if d > 0:
             i, j = self.pairs
