@@ -1,20 +1,92 @@
-"""Test-run environment: DDS on loopback and a private ROS domain for this run; shared fixtures.
+"""Test-run environment, tiers and clean-up; shared fixtures.
 
-The environment is set at import time so that every process a test starts inherits it.  The
-domain comes from this process id, so parallel or leftover runs never share a domain.
+* DDS on loopback and a private ROS domain per pytest process (each pytest-xdist worker gets
+  its own), set at import time so that every process a test starts inherits them.
+* Tiers (markers in setup.cfg): ``ros`` — the test starts ROS processes or contexts; ``slow`` —
+  it takes more than 5 s.  A test not marked ``ros`` runs with ROS disabled (an in-process
+  ``rclpy`` context fails the test; a child's ``rclpy.init`` exits naming the marker), so the
+  ``-m "not ros"`` tier cannot start ROS by mistake.
+* Clean-up: every child carries this run's token; ``reaper.py`` stops whatever still carries it
+  once this process exits, however it exits (SIGKILL and CI time limits included).
 """
 import os
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("MICRODUBINS_TEST_DOMAIN", str(1 + os.getpid() % 100))
-os.environ["ROS_DOMAIN_ID"] = os.environ["MICRODUBINS_TEST_DOMAIN"]
 os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; the range variable rules
+os.environ.setdefault("MICRODUBINS_TEST_DOMAIN", str(1 + os.getpid() % 100))
+
+
+def _domain() -> str:
+    """The run's domain; pytest-xdist workers spread over 1..100 so that no two share one."""
+    base = int(os.environ["MICRODUBINS_TEST_DOMAIN"])
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if not worker.startswith("gw"):
+        return str(base)
+    count = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    return str((base - 1 + int(worker[2:]) * (100 // count)) % 100 + 1)
+
+
+os.environ["ROS_DOMAIN_ID"] = _domain()
+
+from reaper import VARIABLE as RUN_VARIABLE  # noqa: E402
+
+RUN_TOKEN = f"{os.getpid()}.{time.time_ns()}"
+os.environ[RUN_VARIABLE] = RUN_TOKEN
+# The reaper holds the read end of a pipe whose write end only this process has (os.pipe fds
+# are not inherited by children): its end of file is this process's exit, however it happens.
+_reaper_read, _reaper_write = os.pipe()
+_reaper = subprocess.Popen([sys.executable, str(Path(__file__).with_name("reaper.py")), RUN_TOKEN],
+                           stdin=_reaper_read, start_new_session=True, close_fds=True)
+os.close(_reaper_read)
 
 from contextlib import ExitStack  # noqa: E402
 
 import pytest  # noqa: E402
 
 from helpers import Processes, ready_stack, stack_config  # noqa: E402
+
+NO_RMW = "rmw_disabled_for_tests_not_marked_ros"
+SLOW_S = 5.0
+
+
+@pytest.fixture(autouse=True)
+def _ros_only_when_marked(request, monkeypatch):
+    """Without the ``ros`` marker: no rclpy context here, and none in any child."""
+    if request.node.get_closest_marker("ros") is not None:
+        yield
+        return
+    import rclpy.context
+
+    def refuse(*_args, **_kwargs):
+        pytest.fail(f"{request.node.nodeid} starts a ROS context: mark it @pytest.mark.ros", pytrace=False)
+
+    monkeypatch.setattr(rclpy.context.Context, "init", refuse)
+    monkeypatch.setenv("RMW_IMPLEMENTATION", NO_RMW)
+    yield
+
+
+_unmarked_slow: list[tuple[str, float]] = []
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    """Note the tests that ran longer than ``SLOW_S`` without the ``slow`` marker."""
+    start = time.monotonic()
+    yield
+    took = time.monotonic() - start
+    if took > SLOW_S and item.get_closest_marker("slow") is None:
+        _unmarked_slow.append((item.nodeid, took))
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _unmarked_slow:
+        terminalreporter.write_sep("-", f"over {SLOW_S:.0f} s without the slow marker")
+        for nodeid, took in sorted(_unmarked_slow, key=lambda t: -t[1]):
+            terminalreporter.write_line(f"{took:6.1f} s  {nodeid}")
 
 
 @pytest.fixture

@@ -125,6 +125,7 @@ class Processes:
 
     def start(self, args: Sequence[str], **kw: object) -> subprocess.Popen[str]:
         """Start ``args`` with the ROS environment, capturing text stdout/stderr."""
+        kw.setdefault("start_new_session", True)   # Ctrl-C reaches pytest, which stops these
         proc = subprocess.Popen(list(args), env=ros_env(), cwd=str(ROOT), text=True,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
         self.procs.append(proc)

@@ -36,6 +36,7 @@ def truncated_bag(good_bag: Path) -> Path:
     return folder
 
 
+@pytest.mark.ros
 def test_record_existing_bag(tmp_path: Path) -> None:
     (tmp_path / "there").mkdir()
     r = microdubins("record", "-a", "-o", str(tmp_path / "there"))
@@ -43,6 +44,7 @@ def test_record_existing_bag(tmp_path: Path) -> None:
     assert "already exists" in r.stderr
 
 
+@pytest.mark.ros
 def test_record_unwritable_folder(tmp_path: Path) -> None:
     (tmp_path / "file").write_text("not a folder")
     r = microdubins("record", "-a", "-o", str(tmp_path / "file" / "bag"))
@@ -50,6 +52,7 @@ def test_record_unwritable_folder(tmp_path: Path) -> None:
     assert "not writable" in r.stderr
 
 
+@pytest.mark.ros
 def test_recorder_node_refuses_existing_bag(tmp_path: Path, procs) -> None:
     (tmp_path / "there").mkdir()
     proc = procs.recorder("-p", f"output:={tmp_path / 'there'}", "-p", "all:=true")
@@ -57,6 +60,7 @@ def test_recorder_node_refuses_existing_bag(tmp_path: Path, procs) -> None:
     assert_one_line_error(rc, err)
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("command", [["bag", "info"], ["replay"], ["plot", "-o", "/tmp/x.png"]])
 def test_nonexistent_bag(tmp_path: Path, command: list[str]) -> None:
     r = microdubins(*command[:1], *([command[1]] if command[0] == "bag" else []),
@@ -65,6 +69,7 @@ def test_nonexistent_bag(tmp_path: Path, command: list[str]) -> None:
     assert "no such bag" in r.stderr
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("command", ["info", "replay", "plot"])
 def test_truncated_bag(truncated_bag: Path, tmp_path: Path, command: str) -> None:
     args = {"info": ["bag", "info", str(truncated_bag)],

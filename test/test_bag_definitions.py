@@ -165,6 +165,7 @@ def test_unknown_type_has_unknown_encoding() -> None:
     assert message_definition("not a type").encoding == "unknown"
 
 
+@pytest.mark.ros
 def test_bag_schema_is_the_rule_text_and_decodes(tmp_path: Path) -> None:
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock

@@ -116,6 +116,7 @@ def test_qos_v8_integers_parse() -> None:
         ("unknown", "reliable", "volatile", "automatic")
 
 
+@pytest.mark.ros
 def test_qos_enum_values_match_rclpy() -> None:
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, ReliabilityPolicy
     from microdubins_ros.bag import qos

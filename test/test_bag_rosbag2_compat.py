@@ -196,6 +196,7 @@ class Listener(PrivateNode):
                 lambda msg, name=name: self.got.setdefault(name, []).append(msg), qos)
 
 
+@pytest.mark.ros
 def test_replay_legacy_bag(legacy: Path, procs) -> None:
     listener = Listener()
     try:

@@ -23,6 +23,8 @@ from rclpy.serialization import serialize_message
 from microdubins_ros import cli
 from microdubins_ros.bag.writer import BagWriter
 
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_GOAL = ("plan", "--start", "0", "0", "0", "--goal", "4", "4", "--p", "3")
 PAPER_PAIR = ("rendezvous", "--robot", "0", "0", "0", "--robot", "7", "0", "1.0471976", "--p", "3")

@@ -87,6 +87,7 @@ def run(capsys, *argv: str) -> tuple[int, str, str]:
 
 # ---- 1: replay -s/--storage -----------------------------------------------------------------
 
+@pytest.mark.ros
 def test_replay_accepts_storage_mcap_only(bag: Path, capsys) -> None:
     for flag in ("-s", "--storage"):
         assert build_parser().parse_args(["replay", flag, "mcap", str(bag)]).storage == "mcap"
@@ -124,6 +125,7 @@ def _refused(capsys, command: str, flag: str, bag: Path) -> bool:
     return status == 2 and err.count("\n") == 1 and f"unrecognized arguments: {flag}" in err
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("command", sorted(JAZZY))
 def test_every_jazzy_flag_is_accepted_or_in_the_table_and_refused(command: str, bag: Path,
                                                                     capsys) -> None:
@@ -135,6 +137,7 @@ def test_every_jazzy_flag_is_accepted_or_in_the_table_and_refused(command: str, 
         assert _refused(capsys, command, flag, bag), (command, flag)
 
 
+@pytest.mark.ros
 def test_table_rows_are_true(capsys) -> None:
     status, out, _ = run(capsys, "--help")
     assert status == 0 and differences_table() in out
@@ -163,6 +166,7 @@ def _catches_sigint(pid: int) -> bool:
     return bool(caught >> (signal.SIGINT - 1) & 1)
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("command", ["replay", "echo", "record"])
 def test_sigint_stops_a_command_started_with_sigint_ignored(command: str, bag: Path,
                                                              tmp_path: Path) -> None:
@@ -191,6 +195,7 @@ def test_sigint_stops_a_command_started_with_sigint_ignored(command: str, bag: P
 
 # ---- 4: param's help ------------------------------------------------------------------------
 
+@pytest.mark.ros
 def test_param_help_says_a_wrong_type_exits_2(capsys) -> None:
     _, out, _ = run(capsys, "param", "--help")
     text = " ".join(out.split())
@@ -202,6 +207,7 @@ def test_param_help_says_a_wrong_type_exits_2(capsys) -> None:
 
 # ---- 5: record's bad regex ------------------------------------------------------------------
 
+@pytest.mark.ros
 @pytest.mark.parametrize("flags", [["-e", "("], ["-a", "-x", "["]])
 def test_record_bad_regex_is_one_usage_line(flags: list[str], tmp_path: Path, capsys) -> None:
     status, out, err = run(capsys, "record", *flags, "-o", str(tmp_path / "rec"))

@@ -41,6 +41,7 @@ def one_line_exit_2(*argv: str, capsys: pytest.CaptureFixture[str]) -> str:
 
 # ---- record: refused combinations (ros2bag's rules) ------------------------------------------
 
+@pytest.mark.ros
 @pytest.mark.parametrize("argv, words", [
     (["-a", "-s", "sqlite3"], "invalid choice"),
     (["-a", "--compression-format", "zstd"], "without --compression-mode"),
@@ -62,6 +63,7 @@ def test_record_refuses(tmp_path: Path, capsys, argv: list[str], words: str) -> 
     assert not (tmp_path / "bag").exists()
 
 
+@pytest.mark.ros
 def test_record_refuses_bad_files(tmp_path: Path, capsys) -> None:
     cases = {"compression: Brotli\n": "Zstd", "chunkSize: 10\n": "chunkSize",
              "noChunking: maybe\n": "true or false", "colour: red\n": "not an MCAP writer option",
@@ -149,6 +151,7 @@ def talker():
         node.close()
 
 
+@pytest.mark.ros
 def test_record_flags_at_work(tmp_path: Path, talker: Talker, procs) -> None:
     qos = tmp_path / "qos.yaml"
     qos.write_text("/flags/a: {history: keep_last, depth: 7, reliability: best_effort}\n")
@@ -250,6 +253,7 @@ def _play(bag: Path, procs, listener: Listener, *args: str) -> str:
     return err
 
 
+@pytest.mark.ros
 def test_replay_select_remap_override_duration(bag: Path, procs, tmp_path: Path) -> None:
     qos = tmp_path / "qos.yaml"   # recorded volatile; offered transient_local by the override
     qos.write_text("/p/a: {history: keep_last, depth: 20, reliability: reliable, "
@@ -272,6 +276,7 @@ def test_replay_select_remap_override_duration(bag: Path, procs, tmp_path: Path)
         listener.close()
 
 
+@pytest.mark.ros
 def test_replay_services_and_until(bag: Path, procs) -> None:
     plain = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
     listener = Listener({"/p/a": (String, plain), "/p/srv/_service_event": (Trigger.Event, plain)})
@@ -300,6 +305,7 @@ def test_playback_end_as_rosbag2_combines_duration_and_until() -> None:
     assert end(0.0) == -1 and end(0.0, nsec=T0) == T0          # duration 0 alone: nothing
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("argv, words", [
     (["-m", "/p/a"], "OLD:=NEW"),
     (["--playback-until-sec", "1", "--playback-until-nsec", "1"], "not allowed with"),

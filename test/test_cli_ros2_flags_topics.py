@@ -103,6 +103,7 @@ def in_process(*args: str, capsys, monkeypatch) -> SimpleNamespace:
 
 
 # -- topics ----------------------------------------------------------------------------------
+@pytest.mark.ros
 def test_topics_names_by_default_and_types_with_t(graph) -> None:
     names, typed, show = run(("topics", "--wait", WAIT), ("topics", "-t", "--wait", WAIT),
                              ("topics", "--show-types", "--no-daemon", "--spin-time", WAIT))
@@ -116,6 +117,7 @@ def test_topics_names_by_default_and_types_with_t(graph) -> None:
     assert f"{NS}/poses [geometry_msgs/msg/PoseArray]" in ok(show).stdout.splitlines()
 
 
+@pytest.mark.ros
 def test_topics_hidden_count_and_verbose(graph) -> None:
     hidden, count, verbose = run(("topics", "--include-hidden-topics", "--wait", WAIT),
                                  ("topics", "-c", "--include-hidden-topics", "--wait", WAIT),
@@ -133,6 +135,7 @@ def test_topics_hidden_count_and_verbose(graph) -> None:
 
 
 # -- echo ------------------------------------------------------------------------------------
+@pytest.mark.ros
 def test_echo_positional_type_and_field(graph) -> None:
     r = run(("echo", f"{NS}/chatter", "std_msgs/msg/String", "--once"),
             ("echo", f"{NS}/chatter", "--no-daemon", "--spin-time", "10", "--once"),
@@ -152,6 +155,7 @@ def test_echo_positional_type_and_field(graph) -> None:
     fails(1, r[5], words="nothing on")
 
 
+@pytest.mark.ros
 def test_echo_csv_no_arr_no_str(graph) -> None:
     r = run(("echo", f"{NS}/poses", "--csv", "--once"),
             ("echo", f"{NS}/poses", "--csv", "--no-arr", "--no-str", "--once"),
@@ -168,6 +172,8 @@ def test_echo_csv_no_arr_no_str(graph) -> None:
     assert out == "data: '<string length: <7>>'\n---\n"
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_echo_qos_flags_have_ros2_meaning(graph) -> None:
     latched_subscribers = lambda: graph.node.count_subscribers(f"{NS}/latched")  # noqa: E731
     with ThreadPoolExecutor(max_workers=4) as pool:
@@ -196,6 +202,8 @@ def test_echo_qos_flags_have_ros2_meaning(graph) -> None:
     ok(latched.result())
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_echo_truncation_filter_info_raw(graph) -> None:
     r = run(("echo", f"{NS}/chatter", "-l", "3", "--once"),
             ("echo", f"{NS}/chatter", "--truncate-length", "3", "--csv", "--once"),
@@ -232,6 +240,7 @@ def test_echo_truncation_filter_info_raw(graph) -> None:
     assert out.startswith("b'\\x00\\x01\\x00\\x00") and out.endswith("'\n---\n"), out
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("args, words", [
     (("-l", "0"), "--truncate-length: must be >= 1"),
     (("--filter", "m.("), "invalid --filter expression"),
@@ -251,6 +260,7 @@ def test_echo_bad_arguments_exit_2(args, words, capsys, monkeypatch) -> None:
                         monkeypatch=monkeypatch), words=words)
 
 
+@pytest.mark.ros
 def test_bag_info_flags_in_help(capsys, monkeypatch) -> None:
     monkeypatch.setenv("COLUMNS", "80")          # argparse's width, as in a child with pipes
     out = ok(in_process("bag", "info", "--help", capsys=capsys, monkeypatch=monkeypatch)).stdout

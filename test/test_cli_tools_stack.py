@@ -5,6 +5,8 @@ import pytest
 
 from helpers import Stack, microdubins, stack_config, wait_ready
 
+pytestmark = pytest.mark.ros
+
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
@@ -31,6 +33,7 @@ def test_bad_arguments_exit_2_with_one_line(args, words):
     assert len(r.stderr.strip().splitlines()) <= 2  # argparse adds a usage line at most
 
 
+@pytest.mark.slow
 def test_goal_wait_exits_0_on_arrival_and_1_on_failure(stack):
     r = microdubins("goal", "2", "3", "--wait", "--timeout", "30")
     assert r.returncode == 0, (r, stack.log())
@@ -49,6 +52,7 @@ def test_rendezvous_request_needs_two_robots(stack):
     assert r.returncode == 1 and "at least two robots" in r.stderr, r
 
 
+@pytest.mark.slow
 def test_topics_lists_names_and_types(stack):
     r = microdubins("topics", "-t", "--wait", "6")  # discovery of every endpoint can take seconds under load
     assert r.returncode == 0, r

@@ -297,6 +297,7 @@ def documented_endpoints(graph: Graph, node: str) -> dict[str, set[tuple[str, st
     return out
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("node", NODES)
 def test_topics_and_services_match_the_running_node(stack, node):
     want = documented_endpoints(stack, node)
@@ -308,6 +309,7 @@ def test_topics_and_services_match_the_running_node(stack, node):
             f"documented but absent {sorted(want[kind] - got[kind])}\n--- launcher log:\n{stack.log.getvalue()}")
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("node", NODES)
 def test_running_node_declares_exactly_its_dataclass(stack, node):
     names = stack.parameter_names(node)

@@ -16,6 +16,8 @@ import yaml
 
 from helpers import PYTHON, ROOT, alive, children_of, ros_env, stack_config
 
+pytestmark = pytest.mark.ros
+
 #: Simulator-side errors need no planner process (it costs a scipy import per case); the planner
 #: stays in the other cases, where the launcher stops it while it may still be importing.
 SIM_ONLY = {"nodes": {"planner": {"enabled": False}}}

@@ -18,6 +18,8 @@ from microdubins_ros.nodes import qos
 from microdubins_ros.nodes.messages import stamp_ns
 from microdubins_ros.nodes.runner import DUPLICATE_WINDOW
 
+pytestmark = pytest.mark.ros
+
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
@@ -110,6 +112,7 @@ def test_item6_a_second_stack_on_the_domain_refuses_and_the_first_keeps_its_cloc
     assert all(b >= a for a, b in zip(clock[n:], clock[n + 1:]))
 
 
+@pytest.mark.slow
 def test_item5_planner_killed_mid_plan_field_off_within_1_s_then_aborted_and_served(live):
     stack, client, _, _ = live
     x, y = client.poses.xy[0]

@@ -212,6 +212,7 @@ def rig():
             device.close()
 
 
+@pytest.mark.ros
 def test_lines_are_written_at_the_commanded_stamps(rig):
     device, _, cmd = rig
     start, n0 = len(device.lines), len(cmd.applied)
@@ -231,6 +232,7 @@ def test_lines_are_written_at_the_commanded_stamps(rig):
     assert all(0 <= r < 60_000_000 for r in read), read
 
 
+@pytest.mark.ros
 def test_the_template_gives_the_current(rig):
     device, _, cmd = rig
     start = len(device.lines)
@@ -238,6 +240,7 @@ def test_the_template_gives_the_current(rig):
     device.wait_line("BZ 4.000000e-03 I 0.0080", start)
 
 
+@pytest.mark.ros
 def test_a_later_plan_supersedes_pending_commands(rig):
     device, _, cmd = rig
     start = len(device.lines)
@@ -250,6 +253,7 @@ def test_a_later_plan_supersedes_pending_commands(rig):
     assert device.texts(start) == [line(0.001), line(0.003), line(0.0045)]
 
 
+@pytest.mark.ros
 def test_a_field_above_max_field_is_refused_and_reported(rig):
     device, proc, cmd = rig
     start, refused = len(device.lines), log_mark(proc)
@@ -264,6 +268,7 @@ def test_a_field_above_max_field_is_refused_and_reported(rig):
     assert len(warnings) == 2 and all("WARN" in x for x in warnings), warnings
 
 
+@pytest.mark.ros
 def test_deactivate_writes_zero_and_drops_pending_commands(rig):
     device, _, cmd = rig
     cmd.command(0.002)
@@ -279,6 +284,7 @@ def test_deactivate_writes_zero_and_drops_pending_commands(rig):
     assert device.texts(start) == [line(0.002), ZERO, ZERO, line(0.005)]  # activate writes field 0 too
 
 
+@pytest.mark.ros
 def test_zero_within_200_ms_of_the_commanders_sigkill(rig):
     """Killed once it has run a while (its second command written, 0.4 s): a commander killed
     right after discovery can take Fast DDS over a second to declare lost (benchmarks.md)."""
@@ -303,6 +309,7 @@ def test_zero_within_200_ms_of_the_commanders_sigkill(rig):
     assert texts[texts.index(line(0.006)):] == [line(0.006), line(0.007), ZERO, line(0.0012)], texts
 
 
+@pytest.mark.ros
 def test_a_missing_acknowledgement_is_a_serial_fault_zero_written(rig):
     device, proc, cmd = rig
     start, mark = len(device.lines), log_mark(proc)
@@ -322,6 +329,7 @@ def test_a_missing_acknowledgement_is_a_serial_fault_zero_written(rig):
     assert helpers.wait_until(lambda: cmd.command(0.0021) or line(0.0021) in device.texts(start), 10, 0.05)
 
 
+@pytest.mark.ros
 def test_a_dead_port_is_reported_and_the_driver_stops_commanding(rig):
     """Last on the shared driver: the device goes away (pty master closed), so field 0 cannot be
     written; the next write fails, the driver says so and leaves the active state."""
@@ -341,6 +349,7 @@ def test_a_dead_port_is_reported_and_the_driver_stops_commanding(rig):
     assert cmd.applied[n:] == []
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_zero_on_a_stop_signal(sig, procs):
     """Default template; the signal ends the process through shutdown: field 0, exit 0."""
@@ -366,6 +375,7 @@ def test_zero_on_a_stop_signal(sig, procs):
         device.close()
 
 
+@pytest.mark.ros
 def test_sim_time_from_the_launcher_applies_when_the_clock_passes_the_stamp(tmp_path):
     device = FakeDevice(ack=False)
     config = {"launch": {"nodes": {"field_driver_sim": {"module": "microdubins_ros.nodes.field_driver"}}},
@@ -399,6 +409,7 @@ def test_sim_time_from_the_launcher_applies_when_the_clock_passes_the_stamp(tmp_
         device.close()
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("args, says", [
     ([], "parameter port is not set"),
     (["-p", "port:=/dev/null", "-p", "line_format:=BZ {volts}"], "parameter line_format 'BZ {volts}'"),

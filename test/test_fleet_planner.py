@@ -59,6 +59,7 @@ def test_robots_turning_at_one_rate_need_consistent_targets():
         solve(inconsistent)
 
 
+@pytest.mark.ros
 def test_cli_plans_a_problem_file_and_names_a_bad_field(tmp_path):
     import json
 
@@ -160,6 +161,7 @@ def test_nearly_equal_turn_rates_are_named():
     assert "nearly the same rate (Δω = 0.001 rad/s)" in res.message and "π/Δω = 3.14e+03 s" in res.message
 
 
+@pytest.mark.slow
 def test_readme_shows_what_the_bundled_problem_prints():
     """The README's fleet figures are this command's output (the search completes well within
     its time limit, so the result does not depend on machine speed)."""

@@ -55,6 +55,7 @@ def test_the_planning_process_reports_what_the_planner_refuses():
         planning.close()
 
 
+@pytest.mark.ros
 def test_goal_fleet_with_a_bad_argument_exits_2_with_one_line():
     for args, says in [(["--fleet", "1", "2", "3"], "x y pairs"), (["--fleet", "1", "inf"], "finite"),
                        (["1", "2", "--fleet", "3", "4"], "one or the other")]:
@@ -86,6 +87,7 @@ def demo(fleet_stack):
     return fleet_demo(client, load_config(stack.config_path), time.monotonic() + 60.0)
 
 
+@pytest.mark.ros
 def test_demo_puts_every_robot_on_its_target_and_the_verdict_has_t_bound_gap(fleet_stack, demo):
     stack, client = fleet_stack
     assert demo["state"] == "arrived", (demo, stack.log()[-3000:])
@@ -108,6 +110,7 @@ def test_demo_puts_every_robot_on_its_target_and_the_verdict_has_t_bound_gap(fle
     assert len(planning) >= math.floor(planning_s), (len(planning), planning_s)
 
 
+@pytest.mark.ros
 def test_every_robot_gets_its_plan(fleet_stack, demo):
     from nav_msgs.msg import Path as PathMsg
 
@@ -124,6 +127,7 @@ def test_every_robot_gets_its_plan(fleet_stack, demo):
         assert math.hypot(end.x - target[0], end.y - target[1]) < 1e-6 * RADIUS, name
 
 
+@pytest.mark.ros
 def test_a_bad_fleet_goal_is_reported_and_the_planner_keeps_serving(fleet_stack, demo):
     stack, client = fleet_stack
     planner = stack.node_pid("planner")

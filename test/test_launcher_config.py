@@ -5,6 +5,7 @@ import yaml
 from microdubins_ros.launch import ConfigError, bundled_config, load_config, parse_config, write_params
 
 
+@pytest.mark.ros
 def test_bundled_default_is_the_papers_example():
     cfg = load_config(None)
     assert bundled_config().is_file()
@@ -27,6 +28,7 @@ def test_params_file_holds_only_ros_blocks(tmp_path):
     assert all(set(block) == {"ros__parameters"} for block in data.values())
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("doc, match", [
     ({}, "launch"),
     ({"launch": {"nodes": {}}}, "nodes"),

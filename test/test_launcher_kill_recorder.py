@@ -5,6 +5,7 @@ and stops itself.  The recorder then still closes its bag: the folder is a reada
 """
 from __future__ import annotations
 
+import pytest
 import os
 import re
 import signal
@@ -17,6 +18,8 @@ import yaml
 from helpers import PYTHON, ROOT, alive, ros_env, wait_until
 from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.launch import bundled_config
+
+pytestmark = pytest.mark.ros
 
 STARTED = re.compile(r"\[launch\] started (\w+) \(pid (\d+)\)")
 

@@ -7,7 +7,10 @@ import pytest
 
 from helpers import Stack, alive, stack_config, wait_ready, wait_started, wait_until
 
+pytestmark = pytest.mark.ros
 
+
+@pytest.mark.slow
 def test_killed_planner_is_respawned_and_serves_the_next_goal(launch):
     stack, client = launch(stack_config(nodes={"planner": {"respawn": True, "respawn_delay": 0.2}}),
                            client="test_respawn")

@@ -193,6 +193,7 @@ def test_segment_count_is_of_field_on_segments_of_the_compressed_schedule():
     assert v.limit == "max_segments" and v.time == pytest.approx(3.0)
 
 
+@pytest.mark.ros
 def test_limits_violation_names_the_first_broken_limit_or_none():
     problem = Problem("goal", ORIGIN, 1.0, 1.0, 1.0, np.array([[2.0, 0.0]]),
                       Limits(min_dwell=1.0, max_segments=1, workspace=(-1, -1.5, 3, 1.5)))
@@ -222,6 +223,7 @@ def goal_problem(min_dwell: float, **limits) -> Problem:
     return Problem("goal", ORIGIN, 2.0, 0.75, 2.0, np.array([[8.0, 8.0]]), Limits(min_dwell=min_dwell, **limits))
 
 
+@pytest.mark.ros
 def test_a_dwell_the_closed_form_optimum_meets_keeps_it_global():
     free = solve(goal_problem(0.0), "exact", p=3)
     res = solve(goal_problem(0.5), "exact", p=3)                      # shortest arc 0.927 rad = 0.62 s
@@ -230,6 +232,7 @@ def test_a_dwell_the_closed_form_optimum_meets_keeps_it_global():
     check_schedule(goal_problem(0.5), res, 0.5)
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("method", ["exact", "sqp"])
 def test_a_dwell_that_cuts_the_closed_form_gives_a_local_schedule_meeting_it(method):
     free = solve(goal_problem(0.0), "exact", p=3)
@@ -249,6 +252,7 @@ def test_rendezvous_under_min_dwell(qm, method):
     check_schedule(problem, res, 1.5)
 
 
+@pytest.mark.ros
 def test_max_segments_bounds_the_closed_form_and_no_four_arc_slsqp_point_beats_it():
     # (Not 3 arcs: (4, 4) is at their exact reach, where the constraints are degenerate and SLSQP
     # can gain ~1e-7 within float feasibility.)
@@ -265,6 +269,7 @@ def test_max_segments_bounds_the_closed_form_and_no_four_arc_slsqp_point_beats_i
     assert found
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("problem, words", [
     (goal_problem(0.0, max_segments=1), "max_segments = 1"),
     (goal_problem(1e7), "min_dwell = 1e+07 s"),

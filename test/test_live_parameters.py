@@ -532,6 +532,7 @@ def other_value(f: dataclasses.Field, value: Any) -> Any:
     return list(value) + ([value[0] + 1.0] if value and isinstance(value[0], float) else ["x"])
 
 
+@pytest.mark.ros
 def test_running_nodes_declare_exactly_their_dataclasses(live):
     for node, cls in PARAMETERS.items():
         assert set(live.params[node].names()) - STANDARD == {f.name for f in dataclasses.fields(cls)}, node
@@ -543,6 +544,7 @@ def test_every_check_is_of_a_live_parameter():
     assert all(not fields[k].metadata["read_only"] for k in CHECKS), [k for k in CHECKS if fields[k].metadata["read_only"]]
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("node,f", ALL, ids=[f"{n}.{f.name}" for n, f in ALL])
 def test_parameter_is_live_or_refused(live, node, f):
     desc = live.params[node].describe(f.name)[0]
@@ -591,6 +593,8 @@ def cli(capsys, *args: str) -> tuple[int, str, str]:
     return status, out, err
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_cli_param_list_get_set(live, capsys):
     status, out, _ = cli(capsys, "param", "list", "planner")
     assert status == 0 and "  p\n" in out and "  robot_names (read-only)\n" in out, out
@@ -612,6 +616,7 @@ def test_cli_param_list_get_set(live, capsys):
         assert status == 2 and err.count("\n") == 1 and not out, (args, status, out, err)
 
 
+@pytest.mark.ros
 def test_cli_value_conversion():
     """`param set` values: YAML, an int or a dotless exponent for a double, nothing else coerced."""
     from rclpy.parameter import Parameter
@@ -624,6 +629,7 @@ def test_cli_value_conversion():
             convert(value, kind)
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("node", sorted(PARAMETERS))
 def test_use_sim_time_is_refused_while_running(live, node):
     """rclpy would take a new use_sim_time, and the stack's one timeline would split (a goal

@@ -79,6 +79,7 @@ def test_pose_array_bytes_field_and_turning_circles():
     assert np.allclose(np.hypot(*(scene.circle_centres() - scene.xy).T), [1.0, 2.0])
 
 
+@pytest.mark.ros
 def test_goals_from_topics_and_from_the_planners_status():
     scene = Scene(["a", "b", "c"], [1.0])
     scene.set_goal("", 1.0, 2.0)
@@ -114,6 +115,7 @@ def _decoded(scene: Scene, style: mk.MarkerStyle, tracker: mk.MarkerTracker | No
     return msg
 
 
+@pytest.mark.ros
 def test_marker_bytes_are_rclpys_and_per_robot_markers_follow_the_scene():
     scene = _moving_scene(n=3)
     scene.update_field(1, 1.0)
@@ -142,6 +144,7 @@ def test_marker_bytes_are_rclpys_and_per_robot_markers_follow_the_scene():
     assert len(keys) == len(set(keys))  # RViz flags duplicate (ns, id) pairs
 
 
+@pytest.mark.ros
 def test_above_per_robot_max_one_sphere_list_and_a_capped_points_trail():
     scene = _moving_scene(n=4)
     msg = _decoded(scene, mk.MarkerStyle(per_robot_max=3, fleet_trail_points=10))
@@ -165,6 +168,7 @@ def test_tracker_deletes_what_a_frame_no_longer_draws():
     assert tracker.frame(2, a[:1])[0].action == mk.DELETEALL  # new robot set
 
 
+@pytest.mark.ros
 def test_the_bundled_launch_config_has_the_visualizer_entry():
     import importlib.util
     (node,) = [n for n in load_config().nodes if n.name == "visualizer"]
@@ -279,6 +283,7 @@ def check_robots(msg: Any, poses: np.ndarray) -> dict[str, list[Any]]:
     return ns
 
 
+@pytest.mark.ros
 def test_markers_match_the_poses_of_their_instant_at_rest(live):
     stack, client, watch = live
     msg, poses = watch.matched("/robots/markers")
@@ -289,6 +294,7 @@ def test_markers_match_the_poses_of_their_instant_at_rest(live):
     assert "robots/circle" not in ns  # no turning circle while the field is off
 
 
+@pytest.mark.ros
 def test_at_most_10_frames_per_wall_second_under_sim_time_at_20x(live):
     stack, client, watch = live
     start, t0 = watch.count("/robots/markers"), time.monotonic()
@@ -300,6 +306,7 @@ def test_at_most_10_frames_per_wall_second_under_sim_time_at_20x(live):
     assert rate <= 10.5, rate
 
 
+@pytest.mark.ros
 def test_goal_marker_and_moving_markers_follow_the_robot(live):
     stack, client, watch = live
     goal = (2.0, 1.5)
@@ -331,6 +338,7 @@ def test_goal_marker_and_moving_markers_follow_the_robot(live):
     assert by_ns(arrived[0])["goals/label"][0].text == "goal robot1 (arrived)"
 
 
+@pytest.mark.ros
 def test_meeting_point_marker_of_a_rendezvous(live):
     stack, client, watch = live
     response = client.call("/rendezvous")
@@ -348,6 +356,7 @@ def test_meeting_point_marker_of_a_rendezvous(live):
     assert client.verdict(gid, TIMEOUT) is not None
 
 
+@pytest.mark.ros
 def test_above_per_robot_pose_max_the_robots_are_one_sphere_list(live):
     stack, client, watch = live
     msg, poses = watch.matched(FLEET_TOPIC)
@@ -405,6 +414,7 @@ def test_every_marker_namespace_is_in_the_rviz_config():
     assert drawn == set(markers["Namespaces"])
 
 
+@pytest.mark.ros
 def test_visualizer_topics_and_parameters_are_the_documented_ones(live):
     import dataclasses
     import io
@@ -429,6 +439,7 @@ def test_visualizer_topics_and_parameters_are_the_documented_ones(live):
     assert names - ref.STANDARD_PARAMETERS == {f.name for f in dataclasses.fields(VisualizerParameters)}
 
 
+@pytest.mark.ros
 def test_live_parameters_take_effect_and_start_up_ones_are_refused(live):
     from microdubins_ros.commands.param import ParamClient
     stack, client, watch = live
@@ -450,6 +461,7 @@ def test_live_parameters_take_effect_and_start_up_ones_are_refused(live):
         params.set("frame_id", "map")
 
 
+@pytest.mark.ros
 def test_names_and_radii_are_enough_and_a_bad_radius_list_is_one_fatal_line():
     import subprocess
     import sys

@@ -17,6 +17,8 @@ from rclpy.node import Node
 
 from microdubins_ros.nodes.client import spin_in_background
 
+pytestmark = pytest.mark.ros
+
 
 @pytest.mark.parametrize("module, args, says", [
     ("simulator", ["-p", "robot_radius:=[-1.0]"], "robot_radius and robot_charge_to_mass must be > 0"),

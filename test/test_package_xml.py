@@ -134,6 +134,7 @@ def test_keyless_names_really_have_no_key():
     assert no_key() >= {"highspy"}
 
 
+@pytest.mark.ros
 def test_ci_builds_with_colcon_and_runs_the_readme_tests():
     """.ci/run keeps the ament path from rotting: the colcon build check, then README's tests."""
     lines = [line.strip() for line in (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()

@@ -90,6 +90,7 @@ def test_exact_is_global_against_many_start_sqp(seed):
         assert exact.T <= ref.T + 1e-7
 
 
+@pytest.mark.slow
 def test_bound_below_and_approached_as_p_grows():
     rng = np.random.default_rng(9)
     for _ in range(40):

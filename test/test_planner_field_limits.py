@@ -8,6 +8,7 @@ noisy run commands 0.23 s segments, with min_dwell = 0.3 s none is shorter.
 """
 from __future__ import annotations
 
+import pytest
 import math
 
 import numpy as np
@@ -36,6 +37,7 @@ def on_segments(applied: list[tuple[int, float]]) -> list[tuple[int, float, floa
 
 # -- ROS-free ------------------------------------------------------------------------------------
 
+@pytest.mark.ros
 def test_a_replan_near_the_goal_keeps_min_dwell():
     """The correction a replan computes 2 mm from the goal has a 0.05 s arc; with min_dwell = 0.1 s
     every field-on segment lasts at least 0.1 s (a longer manoeuvre), and the goal is still met."""
@@ -63,6 +65,8 @@ def test_dwell_start_never_cuts_the_segment_in_effect_short():
 
 # -- through the stack ---------------------------------------------------------------------------
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_min_dwell_holds_for_every_commanded_segment_with_replans(launch):
     """Turn-rate noise makes the planner replan mid-plan and near the end; every field-on
     segment the simulator applied (the planner's commands) lasts at least min_dwell."""
@@ -83,6 +87,8 @@ def test_min_dwell_holds_for_every_commanded_segment_with_replans(launch):
     assert not short, (short, v)
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_coil_lag_open_loop_within_1e_3_R_only_when_compensated(launch):
     """Simulator coil lag 20 ms, open loop: uncompensated the robot misses by 0.125 R; with the
     planner's coil_time_constant = 20 ms it lands within 1e-3 R (the arrival check waits for the
@@ -114,6 +120,8 @@ def test_coil_lag_open_loop_within_1e_3_R_only_when_compensated(launch):
 
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_coil_lag_closed_loop_predicts_exactly_and_replans_while_the_field_is_on(launch):
     """Simulator and planner with the same 20 ms lag, closed loop: without noise the lagged
     prediction matches the robot (a 1e-4 m replan threshold is never crossed, no replan); with

@@ -12,6 +12,8 @@ from microdubins_ros.core.planning import PLANNERS, Problem, methods, registry, 
 from microdubins_ros.core.planning.result import finished
 from microdubins_ros.core.schedule import Schedule
 
+pytestmark = pytest.mark.ros
+
 PAIR = np.array([[0.0, 0.0, 0.0], [7.0, 0.0, np.pi / 3]])
 
 

@@ -150,6 +150,7 @@ def test_the_tables_list_the_state_topics_and_clock():
     assert qos.CLOCK.reliability == ReliabilityPolicy.BEST_EFFORT and qos.CLOCK.depth == 1
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("topic", sorted(PUBLISHED))
 def test_offered_qos_is_what_the_table_says(run, topic):
     probe, client, log = run
@@ -164,6 +165,7 @@ def test_offered_qos_is_what_the_table_says(run, topic):
             f"{info.qos_profile.durability.name}; the table says {cell!r}")
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("kind", sorted(SUBSCRIBERS))
 @pytest.mark.parametrize("topic", sorted(PUBLISHED))
 def test_subscriber_receives_what_the_table_promises(run, topic, kind):

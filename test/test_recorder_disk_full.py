@@ -113,6 +113,7 @@ def publish_until_exit(rec: subprocess.Popen[bytes], seconds: float) -> float:
         rclpy.try_shutdown(context=context)
 
 
+@pytest.mark.ros
 def test_recorder_stops_on_full_disk(disk: Path, tmp_path: Path) -> None:
     bag = disk / "bag"
     log = tmp_path / "recorder.log"
@@ -206,6 +207,7 @@ def test_reindex_on_full_disk(disk: Path, cut_bag: Path, damage: str) -> None:
         assert reader.message_count == kept > 0
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("output", ["new", "new/sub"])
 def test_record_into_full_disk(disk: Path, output: str) -> None:
     fill(disk)

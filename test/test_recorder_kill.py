@@ -1,6 +1,7 @@
 """SIGKILL mid-recording, then ``bag reindex``: every message of a finished chunk survives."""
 from __future__ import annotations
 
+import pytest
 import io
 import signal
 from pathlib import Path
@@ -10,6 +11,8 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from microdubins_ros.bag.reader import BagReader
 from helpers import microdubins, stop, wait_for_line, wait_until
+
+pytestmark = pytest.mark.ros
 
 
 def finished_chunk_messages(data: bytes) -> int:

@@ -16,6 +16,8 @@ from rosbags.typesys import Stores, get_typestore
 from helpers import (LATCHED_TOPIC, TOPICS, Processes, assert_all_same, assert_same,
                      latched_message, make_messages, stop)
 
+pytestmark = pytest.mark.ros
+
 COUNT = 40
 
 

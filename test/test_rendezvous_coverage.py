@@ -111,6 +111,7 @@ def test_coverage_is_feasible_not_better_than_optimal():
     assert opt.T <= sch.total_time + 1e-9
 
 
+@pytest.mark.slow
 def test_heterogeneous_auto_p_raises_p_while_it_pays():
     robots = [RobotParams(1.0, 1.0), RobotParams(1.0, 1.3)]
     auto = plan_rendezvous(PAPER_PAIR, robots, "auto", p_max=6)

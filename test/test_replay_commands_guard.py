@@ -24,6 +24,8 @@ from microdubins_ros.bag.qos import QosProfile
 from helpers import wait_until
 from microdubins_ros.bag.writer import BagWriter
 
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parent.parent
 T0 = 1_700_000_000_000_000_000
 COUNT = 3   # messages per topic
@@ -132,6 +134,7 @@ def skip_lines(lines: list[str]) -> list[str]:
     return [line for line in lines if line.startswith(SKIP_LINE)]
 
 
+@pytest.mark.slow
 def test_a_field_subscriber_keeps_field_and_goals_from_being_replayed(bag: Path, graph: Any) -> None:
     live = graph(list(TOPICS), listener="coil_driver")   # subscribes to /field: a driver
     want = {topic: COUNT if topic == "/robots/poses" else 0 for topic in TOPICS}
@@ -142,6 +145,7 @@ def test_a_field_subscriber_keeps_field_and_goals_from_being_replayed(bag: Path,
     assert "coil_driver subscribes to /field" in line and "--allow-commands" in line, line
 
 
+@pytest.mark.slow
 def test_a_node_named_simulator_keeps_goals_from_being_replayed(bag: Path, graph: Any) -> None:
     live = graph([t for t in TOPICS if t != "/field"], extra="simulator")
     want = {topic: COUNT if topic == "/robots/poses" else 0 for topic in live.got}
@@ -151,6 +155,7 @@ def test_a_node_named_simulator_keeps_goals_from_being_replayed(bag: Path, graph
     assert all(topic in line for topic in COMMANDS) and "node /simulator" in line, line
 
 
+@pytest.mark.slow
 def test_allow_commands_replays_everything_to_a_live_driver(bag: Path, graph: Any) -> None:
     live = graph(list(TOPICS), listener="coil_driver")
     want = {topic: COUNT for topic in TOPICS}
@@ -159,6 +164,7 @@ def test_allow_commands_replays_everything_to_a_live_driver(bag: Path, graph: An
     assert skip_lines(lines) == []
 
 
+@pytest.mark.slow
 def test_with_nothing_live_every_topic_is_replayed(bag: Path, graph: Any) -> None:
     live = graph([t for t in TOPICS if t != "/field"])   # goals heard, but nobody drives
     want = {topic: COUNT for topic in live.got}

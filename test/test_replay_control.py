@@ -106,6 +106,8 @@ def published(listener: Listener) -> int:
     return int(answer.message.split(", ")[1].split()[0])
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_services_pause_step_rate_resume(bag: Path, listener: Listener, procs) -> None:
     proc = procs.replay(str(bag), "-p", "--wait-for-subscribers", TOPIC)
     _reader(proc)  # drains stderr
@@ -156,6 +158,8 @@ def start_on_pty(procs, slave: int, *args: str) -> subprocess.Popen[str]:
     return proc
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_keyboard_through_a_pty(quick_bag: Path, listener: Listener, procs) -> None:
     master, slave = pty.openpty()
     try:
@@ -189,6 +193,7 @@ def test_keyboard_through_a_pty(quick_bag: Path, listener: Listener, procs) -> N
         os.close(slave)
 
 
+@pytest.mark.ros
 def test_ctrl_c_while_paused_restores_the_terminal(bag: Path, procs) -> None:
     master, slave = pty.openpty()
     try:
@@ -206,6 +211,7 @@ def test_ctrl_c_while_paused_restores_the_terminal(bag: Path, procs) -> None:
         os.close(slave)
 
 
+@pytest.mark.ros
 def test_no_keyboard_without_a_terminal_or_when_disabled(bag: Path, listener: Listener,
                                                          procs) -> None:
     master, slave = pty.openpty()
@@ -275,6 +281,7 @@ def test_key_sequences() -> None:
     assert calls == ["toggle"] and rates == [1.1, 0.9]
 
 
+@pytest.mark.ros
 def test_record_space_pauses_and_resumes(tmp_path: Path, procs) -> None:
     """``record`` on a terminal: SPACE toggles pause like ros2 bag record's keyboard."""
     from microdubins_ros.bag.reader import BagReader

@@ -18,6 +18,8 @@ from microdubins_ros.bag.writer import BagWriter
 from microdubins_ros.core.units import NS_PER_S, to_seconds
 from helpers import PrivateNode, assert_all_same, assert_same, latched_message, make_messages, stop
 
+pytestmark = pytest.mark.ros
+
 N = 30
 GAP_NS = 20_000_000
 T0 = 1_700_000_000_000_000_000
@@ -84,6 +86,7 @@ def replay(listener: Listener, bag: Path, procs):
     return run
 
 
+@pytest.mark.slow
 def test_every_message_arrives_with_timing(listener: Listener, replay) -> None:
     # The listener starts with the player: --wait-for-subscribers waits for it to match (with the
     # default 3 s discovery wait alone, 2 of 6 loaded CI runs lost the first poses).
@@ -99,6 +102,7 @@ def test_every_message_arrives_with_timing(listener: Listener, replay) -> None:
     assert listener.got["/clock"][0][1].clock.sec == 42
 
 
+@pytest.mark.slow
 def test_clock_from_bag_time(listener: Listener, replay) -> None:
     rc, err = replay("--clock", "100", "--rate", "2", "--topics",
                      "/robots/poses", "/clock", "--wait-for-subscribers", "/robots/poses")

@@ -2,6 +2,7 @@
 simulator, system time; its parameters are ones the nodes declare, and it runs (the driver on a pty)."""
 from __future__ import annotations
 
+import pytest
 import dataclasses
 import signal
 
@@ -13,6 +14,8 @@ from microdubins_ros.nodes.field_driver import FieldDriverParameters
 from microdubins_ros.nodes.planner import PlannerParameters
 from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters
 from test_field_driver import FakeDevice
+
+pytestmark = pytest.mark.ros
 
 RIG = ROOT / "config" / "rig.yaml"
 DECLARED = {"planner": PlannerParameters, "tracker_bridge": TrackerBridgeParameters,

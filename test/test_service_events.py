@@ -215,6 +215,7 @@ def test_bag_info_topic_names(bag: Path) -> None:
     assert r.returncode == 0 and "Request Count: 2" in r.stdout and "-t is ignored" in r.stderr
 
 
+@pytest.mark.ros
 def test_replay_bag_with_topics_and_service_events(bag: Path, procs) -> None:
     listener = PrivateNode("service_event_listener")
     got: dict[str, list[Any]] = {}
@@ -237,6 +238,7 @@ def test_replay_bag_with_topics_and_service_events(bag: Path, procs) -> None:
         listener.close()
 
 
+@pytest.mark.ros
 def test_recorder_writes_live_service_events_in_the_jazzy_layout(tmp_path: Path, procs) -> None:
     """A GetParameters service with introspection (contents) on; the recorder records its
     event topic; three calls give six events, bag info -v counts 3 requests, 3 responses."""

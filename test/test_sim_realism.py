@@ -216,6 +216,7 @@ def camera_sim():
             stop(proc)
 
 
+@pytest.mark.ros
 def test_simulator_with_camera_publishes_detections_and_ground_truth(camera_sim):
     from geometry_msgs.msg import PoseArray
     from rclpy.qos import qos_profile_sensor_data

@@ -113,6 +113,7 @@ def test_timeline_predicts_like_the_simulator():
     assert tl.bz_at(3 * NS_PER_S) == 1.0 and tl.off_after(5 * NS_PER_S) and not tl.off_after(4 * NS_PER_S)
 
 
+@pytest.mark.ros
 def test_pose_array_cdr_round_trip_matches_rclpy():
     from geometry_msgs.msg import PoseArray
     from rclpy.serialization import deserialize_message, serialize_message
@@ -129,6 +130,7 @@ def test_pose_array_cdr_round_trip_matches_rclpy():
         np.testing.assert_allclose(np.cos(yaw_from_quaternion(poses[:, 3:]) - yaw), 1.0)
 
 
+@pytest.mark.ros
 def test_pose_stamped_cdr_matches_rclpy():
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import deserialize_message

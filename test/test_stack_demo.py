@@ -1,4 +1,5 @@
 """`microdubins demo`: the README's main job, as a user runs it (its own stack, own processes)."""
+import pytest
 import json
 import math
 import re
@@ -8,10 +9,13 @@ import yaml
 
 from helpers import microdubins, stack_config
 
+pytestmark = pytest.mark.ros
+
 STACK_TOPICS = {"/clock", "/robots/poses", "/robots/poses_at_events", "/robot1/pose", "/field",
                 "/field/applied", "/plan", "/robot1/plan", "/diagnostics", "/robot1/goal"}
 
 
+@pytest.mark.slow
 def test_demo_json_runs_the_papers_example_and_records_it(tmp_path):
     r = microdubins("demo", "--json", "--quiet", "--output-dir", str(tmp_path), timeout=90)
     assert r.returncode == 0, r

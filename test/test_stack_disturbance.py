@@ -15,9 +15,12 @@ import pytest
 from microdubins_ros.core.units import to_ns
 from helpers import stack_config
 
+pytestmark = pytest.mark.ros
+
 TOLERANCE = 0.05
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 11])
 def test_noisy_robot_ends_within_tolerance(launch, seed):
     cfg = stack_config(simulator={"disturbance_turn_rate_std": 0.05, "disturbance_position_std": 0.005,

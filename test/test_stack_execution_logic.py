@@ -17,6 +17,7 @@ def test_commands_are_stamped_at_the_switch_times_and_end_with_field_off():
     assert cmds == [(10 * S, 0.5), (11_500_000_000, -0.5), (13_750_000_000, 0.0)]
 
 
+@pytest.mark.ros
 def test_solve_reports_failures_as_planning_errors():
     starts = np.zeros((1, 3))
     one = np.ones(1)
@@ -35,6 +36,7 @@ def test_solve_dispatches_rendezvous_through_the_registry():
     assert hetero.method == "sqp" and hetero.residual < 1e-7
 
 
+@pytest.mark.ros
 def test_final_error_for_goals_and_rendezvous():
     pos = np.array([[1.0, 1.0], [4.0, 5.0], [1.0, 2.0]])
     goal = ActivePlan(1, Request("goal", (1,), (4.0, 4.0), "g"), 0, Schedule.from_theta([1.0]),
@@ -45,6 +47,7 @@ def test_final_error_for_goals_and_rendezvous():
     assert final_error(meet, pos) == 1.0
 
 
+@pytest.mark.ros
 def test_latest_slot_coalesces_and_wakes_the_worker():
     slot = LatestSlot()
     for k in range(1000):

@@ -1,10 +1,13 @@
 """The paper's examples (Section IV-A and IV-B) executed through the topics, between processes."""
+import pytest
 import math
 
 import numpy as np
 
 from microdubins_ros.core.units import to_ns, to_seconds
 from helpers import stack_config
+
+pytestmark = pytest.mark.ros
 
 R = 1.0
 
@@ -39,6 +42,7 @@ def test_single_robot_goal_is_reached_exactly_at_T(launch):
     assert float(v["final_error"]) < 1e-6 * R
 
 
+@pytest.mark.slow
 def test_two_robot_rendezvous_meets_within_1e_6_R(launch):
     robots = [("robot1", 0.0, 0.0, 0.0), ("robot2", 7.0, 0.0, math.pi / 3)]
     # the paper's angles given directly as alpha (robot_alpha overrides robot_yaw)

@@ -35,6 +35,8 @@ from microdubins_ros.nodes import qos
 from helpers import (PrivateNode, assert_all_same, assert_same, header_ns, ready_stack,
                      stack_config, stop, wait_until)
 
+pytestmark = pytest.mark.ros
+
 #: Reliable topics of the stack: the bag must hold every message the collector received.
 RELIABLE = {"/field": (MagneticField, qos.FIELD), "/field/applied": (MagneticField, qos.EVENTS),
             "/robots/poses_at_events": (PoseArray, qos.EVENTS),
@@ -183,6 +185,7 @@ def test_the_bag_holds_every_message_of_the_run_in_order(run: dict[str, Any], re
     assert math.hypot(last.x - 4.0, last.y - 4.0) < 1e-6
 
 
+@pytest.mark.slow
 def test_replay_with_the_stack_off_reproduces_the_robot_states(run: dict[str, Any], procs) -> None:
     recorded = read_mcap_ros2(run["bag"])
     listener = Collector("test_replay_listener", {POSES: (PoseArray, POSES_QOS),

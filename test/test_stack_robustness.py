@@ -9,6 +9,8 @@ from microdubins_ros.core.units import NS_PER_S, to_ns, to_seconds
 from microdubins_ros.nodes.client import SetBool
 from helpers import alive, ready_stack, rss_kib, stack_config
 
+pytestmark = pytest.mark.ros
+
 
 @pytest.fixture(scope="module")
 def running(tmp_path_factory):

@@ -201,6 +201,7 @@ def test_parameters_reach_the_estimator_and_the_covariance_layout():
     assert cov[1, 5] == cov[5, 1] == P[1, 2] and not cov[2:5].any() and not cov[:, 2:5].any()
 
 
+@pytest.mark.ros
 def test_the_bridge_refuses_a_bad_configuration_with_one_line():
     out = subprocess.run([sys.executable, "-m", "microdubins_ros.nodes.tracker_bridge", "--ros-args",
                           "-p", "robot_names:=[a, a]"], capture_output=True, text=True, timeout=60)
@@ -237,6 +238,7 @@ def rig(tmp_path_factory):
         thread.join(5)
 
 
+@pytest.mark.ros
 def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
     from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
     from std_msgs.msg import Float64MultiArray
@@ -325,6 +327,7 @@ def test_the_documented_parameters_are_the_declared_ones():
         assert row["Live"] == ("no" if f.metadata["read_only"] else "yes"), name
 
 
+@pytest.mark.ros
 def test_the_running_bridge_has_the_documented_topics(rig):
     from test_docs_reference import Graph, documented_endpoints
     stack, _, node = rig

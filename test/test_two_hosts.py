@@ -30,6 +30,8 @@ import yaml
 from helpers import PYTHON, ROOT, ros_env, stack_config, wait_until
 from test_field_driver import FakeDevice
 
+pytestmark = pytest.mark.ros
+
 TAG = f"{os.getpid() % 100000}"
 NAMESPACES = {"rig": f"md2h_rig_{TAG}", "planning": f"md2h_plan_{TAG}"}
 VETH = {"rig": f"md2hr{TAG}", "planning": f"md2hp{TAG}"}  # interface names: at most 15 characters
@@ -155,6 +157,7 @@ def side_env(mode: str, side: str) -> dict[str, str]:
     return env
 
 
+@pytest.mark.slow
 def test_goal_across_two_hosts(two_hosts, tmp_path):
     mode = two_hosts
     dev = FakeDevice(ack=False)

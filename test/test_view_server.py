@@ -106,6 +106,7 @@ def ws(view):
         yield Client(conn)
 
 
+@pytest.mark.ros
 def test_server_info_and_channels(ws):
     """serverInfo offers client publish with json and cdr; the stack's topics are advertised as
     raw CDR with rosbag2's ros2msg schema text, and the scene as foxglove.SceneUpdate."""
@@ -131,6 +132,7 @@ def _scene_class(channel: dict[str, Any]) -> Any:
     return message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.SceneUpdate"))
 
 
+@pytest.mark.ros
 def test_poses_and_scene(ws, view):
     """A subscribed /robots/poses message decodes (CDR) to both robots where they stand, and the
     scene draws them: a disc each of diameter 2R at the same positions, their names, turning circles."""
@@ -183,6 +185,7 @@ def _arrived(client: Any, goal_id: str, goal: tuple[float, float], robot_radius:
     assert err < 1e-6 * robot_radius, err
 
 
+@pytest.mark.ros
 def test_goal_from_the_app_cdr(ws, view):
     """A client advertises /goal_pose (cdr, as an app whose server lists cdr first would) and
     publishes a PoseStamped: the planner drives robot1 there to 1e-6 R."""
@@ -194,6 +197,7 @@ def test_goal_from_the_app_cdr(ws, view):
     _arrived(client, "1001.000000000", (4.0, 4.0), RADII[0])
 
 
+@pytest.mark.ros
 def test_goal_from_the_app_json(ws, view):
     """What Foxglove and Lichtblick send with this server (json, its first encoding): a
     /clicked_point PointStamped with a {sec, nsec} stamp; the planner drives robot1 there."""
@@ -207,6 +211,7 @@ def test_goal_from_the_app_json(ws, view):
     _arrived(client, "1002.000000005", (1.0, -2.0), RADII[0])
 
 
+@pytest.mark.ros
 def test_refused_publications(ws, view):
     """Publishing on a topic that is not a goal topic, or bytes that are not the goal's type,
     gets a warning status and reaches no ROS topic (the planner gets no goal)."""
@@ -225,6 +230,7 @@ def test_refused_publications(ws, view):
     assert not [d for d in client.diagnostics[before:] if d.get("state") in ("planning", "executing")]
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("argv, words", [
     (("--port", "65536"), "argument --port: must be from 0 to 65535"),
     (("--port", "http"), "argument --port: not a port number"),
