@@ -46,6 +46,20 @@ def arrives(client, x: float, y: float, timeout: float = 40.0) -> dict:
     return verdict
 
 
+def arrives_once_heard(client, x: float, y: float, timeout: float = 40.0) -> dict:
+    """``arrives`` for a planner that has just (re)started: a goal published before its
+    subscription matched is lost (volatile QoS), so it is sent again until the planner reports it."""
+    deadline = time.monotonic() + timeout
+    while True:
+        gid = client.send_goal(x, y)
+        if client.wait_for(lambda: any(d.get("goal_id") == gid for d in client.diagnostics), 3.0):
+            break
+        assert time.monotonic() < deadline, f"no planner reported goal {gid}"
+    verdict = client.verdict(gid, max(1.0, deadline - time.monotonic()))
+    assert verdict is not None and verdict["state"] == "arrived", verdict
+    return verdict
+
+
 def test_item1_any_finite_field_leaves_the_state_finite_and_goals_served(live):
     stack, client, field, _ = live
     command(field, 1e308)
@@ -143,5 +157,5 @@ def test_item5_planner_killed_mid_plan_field_off_within_1_s_then_aborted_and_ser
     assert goal.returncode == 1, (out, err, stack.log()[-3000:])
     assert '"state": "aborted"' in out and "planner process stopped" in out, (out, err, stack.log()[-3000:])
     x, y = client.poses.xy[0]
-    assert float(arrives(client, x - 2.0, y + 2.0)["final_error"]) < 1e-6  # the respawned planner serves
+    assert float(arrives_once_heard(client, x - 2.0, y + 2.0)["final_error"]) < 1e-6  # the respawned planner serves
     assert "Traceback" not in stack.log()

@@ -90,12 +90,16 @@ class Live:
             del self.status[:-500]
             self.cv.notify_all()
 
-    def wait(self, predicate: Callable[[], Any], timeout: float = TIMEOUT, what: str = "") -> Any:
-        """``predicate()`` (under the lock) once truthy; fails after ``timeout`` seconds."""
+    def wait(self, predicate: Callable[[], Any], timeout: float = TIMEOUT, what: str = "",
+             fail: bool = True) -> Any:
+        """``predicate()`` (under the lock) once truthy; after ``timeout`` seconds a failure (or
+        None with ``fail=False``)."""
         deadline = time.monotonic() + timeout
         with self.cv:
             while not (value := predicate()):
                 left = deadline - time.monotonic()
+                if left <= 0 and not fail:
+                    return None
                 assert left > 0, f"timed out waiting for {what or predicate}\n{self.stack.log()[-3000:]}"
                 self.cv.wait(min(left, 0.05))
             return value
@@ -143,15 +147,23 @@ class Live:
         assert got["state"] != "failed", got
         return got
 
-    def settle(self) -> None:
-        """Field off, robots back at their initial states, and the planner has seen that."""
-        assert self.client.call("/cancel") is not None, "no /cancel"
-        assert self.client.call("/reset") is not None, "no /reset"
-        with self.cv:
-            n = len(self.poses)
+    def settle(self, tries: int = 3) -> None:
+        """Field off, robots back at their initial states, and the planner has seen that.
+
+        /reset can overtake field commands of the cancelled plan still in flight to the
+        simulator (another topic than the service): on a busy machine one of them may then
+        move the robots again before the planner's "field off" lands, so the pair is repeated.
+        """
         initial = self.initial
-        self.wait(lambda: len(self.poses) >= n + 3 and all(
-            np.allclose(p[3][:, :2], initial, atol=1e-9) for p in self.poses[-2:]), what="robots back at start")
+        for attempt in range(tries):
+            assert self.client.call("/cancel") is not None, "no /cancel"
+            assert self.client.call("/reset") is not None, "no /reset"
+            with self.cv:
+                n = len(self.poses)
+            back = lambda: len(self.poses) >= n + 3 and all(  # noqa: E731
+                np.allclose(p[3][:, :2], initial, atol=1e-9) for p in self.poses[-2:])
+            if self.wait(back, TIMEOUT / tries, "robots back at start", fail=attempt == tries - 1):
+                return
 
     # -- the simulator -----------------------------------------------------------------------
     def field(self, bz: float) -> None:
