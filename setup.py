@@ -44,6 +44,8 @@ setup(
         # `microdubins view`: the Foxglove WebSocket server (Foxglove and Lichtblick connect to it).
         "foxglove": ["foxglove-sdk>=0.30"],
         "bench": ["casadi>=3.6"],
+        # scripts/lint.sh; the checkers pinned so that a new release cannot fail CI by itself.
+        "lint": ["ruff==0.17.8", "mypy==2.5.0", "types-PyYAML", "scipy-stubs"],
     },
     zip_safe=True,
     maintainer="microdubins_ros maintainers",
