@@ -9,6 +9,8 @@ import sys
 import threading
 from typing import Any, Sequence
 
+from microdubins_ros.commands.tool_args import UsageError
+
 # Subcommand name -> module defining ``add_arguments(parser)`` and ``run(args) -> int``.
 COMMANDS: dict[str, str] = {
     "plan": "microdubins_ros.commands.plan",
@@ -69,10 +71,6 @@ def differences_table(rows: Sequence[tuple[str, str]] = ()) -> str:
              f"  {'-' * width}  {'-' * 10}"]
     lines += [f"  {c.ljust(width)}  {d}" for c, d in rows]
     return "\n".join(lines)
-
-
-class UsageError(ValueError):
-    """A user error: printed as one line, exit status 2."""
 
 
 class _NegativeNumber:

@@ -15,9 +15,7 @@ from typing import Any, Sequence
 
 import numpy
 
-from .tool_args import UsageError as ArgError
-from .tool_args import count, positive_float, ros_env
-from ..cli import UsageError
+from .tool_args import UsageError, count, positive_float, ros_env
 
 # rclpy's short keys (QoSPresetProfiles / *Policy.short_keys() of Jazzy's rclpy; a test checks
 # they still agree), spelled here so that building the parser does not import rclpy.
@@ -93,7 +91,7 @@ def positive_int(text: str) -> int:
     """argparse type: a whole number >= 1."""
     value = count(text)
     if value < 1:
-        raise ArgError(f"must be >= 1: {text!r}")
+        raise UsageError(f"must be >= 1: {text!r}")
     return value
 
 

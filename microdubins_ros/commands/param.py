@@ -19,8 +19,7 @@ from typing import Any
 
 import yaml
 
-from ..cli import UsageError
-from .tool_args import positive_float, ros_env
+from .tool_args import UsageError, positive_float, ros_env
 
 VERBS = ("list", "get", "set")
 #: What `get` prints before the value (ros2 param get's wording), by ParameterType value.

@@ -1,10 +1,14 @@
-"""Argument types and environment defaults of the ROS command-line tools (ROS-free)."""
+"""Argument types, the usage error and environment defaults of the command-line tools (ROS-free)."""
 from __future__ import annotations
 
+import argparse
 import math
 import os
 
-from argparse import ArgumentTypeError as UsageError
+class UsageError(ValueError, argparse.ArgumentTypeError):
+    """A user error: one line, exit status 2. Raised by a command's ``run`` (``cli`` prints it)
+    or by an argument type (argparse prints its message as it is)."""
+
 
 #: The longest duration a time option takes [s] (about 32 years): its nanoseconds fit an int64.
 MAX_SECONDS = 1e9
