@@ -496,7 +496,7 @@ def _publish(count: int, period: float, wait: float, need: Sequence[str] | None,
     from rclpy.duration import Duration
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    from microdubins_ros.nodes.recorder import message_class
+    from microdubins_ros.nodes.messages import message_class
 
     rclpy.init()
     node = rclpy.create_node("test_publisher")

@@ -19,7 +19,7 @@ from std_msgs.msg import String
 
 from microdubins_ros.bag.qos import parse_profiles
 from microdubins_ros.bag.reader import BagReader
-from microdubins_ros.nodes.recorder import message_class
+from microdubins_ros.nodes.messages import message_class
 from helpers import PrivateNode, assert_all_same, microdubins, stop
 
 T0 = 1_585_866_235_112_411_371

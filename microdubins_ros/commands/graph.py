@@ -1,7 +1,6 @@
 """Graph helpers of the topics/echo tools: a short-lived node, type lookup and message import."""
 from __future__ import annotations
 
-import importlib
 import time
 from typing import Any
 
@@ -10,7 +9,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from ..cli import UsageError
+from .tool_args import UsageError
 
 
 def make_node(name: str) -> tuple[Context, Node]:
@@ -32,28 +31,14 @@ def discover(node: Node, seconds: float) -> dict[str, list[str]]:
         time.sleep(0.05)
 
 
-_SRV_PARTS = ("_Event", "_Request", "_Response")
-
-
 def import_type(type_name: str) -> Any:
-    """Message class of ``pkg/msg/Type`` (also ``pkg/Type``, and a service's
-    ``pkg/srv/Name_Event`` / ``_Request`` / ``_Response``: rclpy's ``pkg.srv.Name.Event``...)
-    via importlib; UsageError if it is not a type name or not installed."""
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3 or not all(parts) or parts[1] not in ("msg", "srv"):
-        raise UsageError(f"not a message type: {type_name!r}")
-    package, kind, name = parts
+    """Message class of a type name given on the command line or seen on the graph
+    (:func:`~microdubins_ros.nodes.messages.message_class`); UsageError if it is not a type
+    name or not installed."""
+    from ..nodes.messages import TypeNameError, message_class   # numpy and message packages: only when needed
     try:
-        module = importlib.import_module(f"{package}.{kind}")
-        if kind == "srv":
-            for suffix in _SRV_PARTS:
-                if name.endswith(suffix) and not hasattr(module, name):
-                    return getattr(getattr(module, name[:-len(suffix)]), suffix[1:])
-        cls = getattr(module, name)
-    except (ImportError, AttributeError, ValueError):
+        return message_class(type_name)
+    except TypeNameError:
+        raise UsageError(f"not a message type: {type_name!r}") from None
+    except ImportError:
         raise UsageError(f"message type {type_name!r} is not installed") from None
-    if not hasattr(cls, "get_fields_and_field_types"):
-        raise UsageError(f"not a message type: {type_name!r}")
-    return cls

@@ -1,6 +1,8 @@
-"""Message helpers of the nodes: stamps from/to nanoseconds, the planner's paths, commands, diagnostics."""
+"""Message helpers of the nodes: message classes by type name, stamps from/to nanoseconds, the
+planner's paths, commands, diagnostics."""
 from __future__ import annotations
 
+import importlib
 from typing import Any
 
 import numpy as np
@@ -17,6 +19,56 @@ STATUS_NAME = "microdubins/planner"
 LEVELS = {"idle": DiagnosticStatus.OK, "planning": DiagnosticStatus.OK, "executing": DiagnosticStatus.OK,
           "arrived": DiagnosticStatus.OK, "cancelled": DiagnosticStatus.OK, "failed": DiagnosticStatus.ERROR,
           "aborted": DiagnosticStatus.ERROR}
+
+#: Interface kinds a topic type may name (``pkg/<kind>/Name``): only these modules are imported.
+TYPE_KINDS = ("msg", "srv", "action")
+_SRV_PARTS = ("_Event", "_Request", "_Response")
+_ACTION_PARTS = {"_FeedbackMessage": ("FeedbackMessage",),
+                 "_SendGoal_Event": ("SendGoalService", "Event"),
+                 "_GetResult_Event": ("GetResultService", "Event")}
+
+
+class TypeNameError(ImportError):
+    """A type name that is not ``pkg/msg/Type`` (or a form below), or names no message class."""
+
+
+def message_class(type_name: str) -> type:
+    """The Python class of a topic type, imported by name (graph and bag types: the name is checked
+    before anything is imported); TypeNameError for a bad name, ImportError if not installed.
+
+    Understands ``pkg/msg/Type``, the pre-Foxy ``pkg/Type``, service types as rosbag2 Jazzy
+    records service events (``pkg/srv/Name_Event``, also ``_Request``/``_Response``: rclpy's
+    ``pkg.srv.Name.Event``) and the action topic types ``pkg/action/Name_...``."""
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(part.isidentifier() for part in parts) or parts[1] not in TYPE_KINDS:
+        raise TypeNameError(f"not a pkg/msg/Type name: {type_name}")
+    package, kind, name = parts
+    try:
+        cls = _interface_class(importlib.import_module(f"{package}.{kind}"), kind, name)
+    except (ImportError, AttributeError, ValueError):
+        raise ImportError(f"message type {type_name} is not installed") from None
+    if not hasattr(cls, "get_fields_and_field_types"):
+        raise TypeNameError(f"not a message type: {type_name}")
+    return cls
+
+
+def _interface_class(module: Any, kind: str, name: str) -> Any:
+    """``name`` from an interface module, a service's or action's inner message class too."""
+    if not hasattr(module, name):
+        if kind == "srv":
+            for suffix in _SRV_PARTS:
+                if name.endswith(suffix):
+                    return getattr(getattr(module, name[:-len(suffix)]), suffix[1:])
+        if kind == "action":
+            for suffix, path in _ACTION_PARTS.items():
+                if name.endswith(suffix):
+                    cls = getattr(getattr(module, name[:-len(suffix)]), "Impl")
+                    for attr in path:
+                        cls = getattr(cls, attr)
+                    return cls
+    return getattr(module, name)
 
 
 def stamp_ns(stamp: Any) -> int:

@@ -1,8 +1,13 @@
-"""Every QoS profile of the stack, defined once (see docs/ros-interface.md)."""
+"""Every QoS profile of the stack, defined once (see docs/ros-interface.md), and the conversion
+between rclpy's profiles and the bag layer's (recorded, replayed and graph-matched topics)."""
 from __future__ import annotations
+
+from typing import Any
 
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+
+from ..bag import qos as bag_qos
 
 #: /clock: as rclcpp::ClockQoS and rclpy's time source (depth 1, best effort).  Stays best
 #: effort: every ROS node on sim time subscribes with exactly this, a late tick is worthless
@@ -58,3 +63,46 @@ DIAGNOSTICS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
 #: /plan and /<name>/plan: latched, so a late RViz still shows the current plan.
 PLAN = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                   durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+
+
+def _name(enum_value: Any) -> str:
+    return enum_value.name.lower()
+
+
+def qos_from_rclpy(profile: QoSProfile) -> bag_qos.QosProfile:
+    """An offered rclpy profile (from the graph) as the bag layer's QosProfile."""
+    return bag_qos.QosProfile(
+        history=_name(profile.history), depth=int(profile.depth),
+        reliability=_name(profile.reliability), durability=_name(profile.durability),
+        deadline=bag_qos.Duration.from_ns(profile.deadline.nanoseconds),
+        lifespan=bag_qos.Duration.from_ns(profile.lifespan.nanoseconds),
+        liveliness=_name(profile.liveliness),
+        liveliness_lease_duration=bag_qos.Duration.from_ns(profile.liveliness_lease_duration.nanoseconds),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def _duration(value: bag_qos.Duration) -> Duration:
+    return Duration() if value.to_ns() == 0 or value.is_infinite() else Duration(nanoseconds=value.to_ns())
+
+
+def qos_to_rclpy(profile: bag_qos.QosProfile) -> QoSProfile:
+    """A bag-layer QosProfile as an rclpy QoSProfile ('unknown' history becomes keep_last)."""
+    history = HistoryPolicy.KEEP_ALL if profile.history == "keep_all" else HistoryPolicy.KEEP_LAST
+    return QoSProfile(
+        history=history, depth=max(1, profile.depth),
+        reliability=ReliabilityPolicy[profile.reliability.upper()]
+        if profile.reliability != "unknown" else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy[profile.durability.upper()]
+        if profile.durability != "unknown" else DurabilityPolicy.VOLATILE,
+        deadline=_duration(profile.deadline), lifespan=_duration(profile.lifespan),
+        liveliness=LivelinessPolicy[profile.liveliness.upper()]
+        if profile.liveliness not in ("unknown", "manual_by_node")
+        else LivelinessPolicy.SYSTEM_DEFAULT,
+        liveliness_lease_duration=_duration(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
+
+
+def subscription_qos(publishers: list[Any], depth: int = 10) -> QoSProfile:
+    """rosbag2's subscription rule for the graph's ``publishers`` (their ``qos_profile``): reliable
+    and transient_local only if every publisher offers them."""
+    return qos_to_rclpy(bag_qos.adapt_request([qos_from_rclpy(p.qos_profile) for p in publishers], depth=depth))

@@ -9,105 +9,33 @@ closes the bag with what is complete and logs one error line.
 from __future__ import annotations
 
 import functools
-import importlib
 import sys
 import time
 from dataclasses import dataclass
 from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.duration import Duration as RosDuration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                       ReliabilityPolicy)
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.msgdefs import installed_type_hash
-from microdubins_ros.bag.qos import Duration, QosProfile, adapt_request
+from microdubins_ros.bag.qos import adapt_request
 from microdubins_ros.bag.qos_overrides import load_qos_overrides
 from microdubins_ros.bag.selection import TopicSelection
 from microdubins_ros.bag.writer import BagWriter
 from microdubins_ros.nodes.control import add_pause_services
+from microdubins_ros.nodes.messages import message_class
 from microdubins_ros.nodes.parameters import declare_parameters, param, watch_parameters
+from microdubins_ros.nodes.qos import qos_from_rclpy, qos_to_rclpy
 from microdubins_ros.nodes.runner import run_node
 
 NODE_NAME = "recorder"
 DRAIN_MAX = 5000     # messages taken per executor callback at most
 STATUS_TOPIC = "~/status"
-
-
-def _name(enum_value: Any) -> str:
-    return enum_value.name.lower()
-
-
-def qos_from_rclpy(profile: QoSProfile) -> QosProfile:
-    """An offered rclpy profile (from the graph) as the bag layer's QosProfile."""
-    return QosProfile(
-        history=_name(profile.history), depth=int(profile.depth),
-        reliability=_name(profile.reliability), durability=_name(profile.durability),
-        deadline=Duration.from_ns(profile.deadline.nanoseconds),
-        lifespan=Duration.from_ns(profile.lifespan.nanoseconds),
-        liveliness=_name(profile.liveliness),
-        liveliness_lease_duration=Duration.from_ns(profile.liveliness_lease_duration.nanoseconds),
-        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
-
-
-def _duration(value: Duration) -> RosDuration:
-    return RosDuration() if value.to_ns() == 0 or value.is_infinite() \
-        else RosDuration(nanoseconds=value.to_ns())
-
-
-def qos_to_rclpy(profile: QosProfile) -> QoSProfile:
-    """A bag-layer QosProfile as an rclpy QoSProfile ('unknown' history becomes keep_last)."""
-    history = HistoryPolicy.KEEP_ALL if profile.history == "keep_all" else HistoryPolicy.KEEP_LAST
-    return QoSProfile(
-        history=history, depth=max(1, profile.depth),
-        reliability=ReliabilityPolicy[profile.reliability.upper()]
-        if profile.reliability != "unknown" else ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy[profile.durability.upper()]
-        if profile.durability != "unknown" else DurabilityPolicy.VOLATILE,
-        deadline=_duration(profile.deadline), lifespan=_duration(profile.lifespan),
-        liveliness=LivelinessPolicy[profile.liveliness.upper()]
-        if profile.liveliness not in ("unknown", "manual_by_node")
-        else LivelinessPolicy.SYSTEM_DEFAULT,
-        liveliness_lease_duration=_duration(profile.liveliness_lease_duration),
-        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
-
-
-_SRV_PARTS = ("_Event", "_Request", "_Response")
-_ACTION_PARTS = {"_FeedbackMessage": ("FeedbackMessage",),
-                 "_SendGoal_Event": ("SendGoalService", "Event"),
-                 "_GetResult_Event": ("GetResultService", "Event")}
-
-
-def message_class(type_name: str) -> type:
-    """Import the Python class of a topic type; ImportError/AttributeError if absent.
-
-    Understands ``pkg/msg/Type``, the pre-Foxy ``pkg/Type``, service types as rosbag2
-    Jazzy records service events (``pkg/srv/Name_Event``, also ``_Request``/``_Response``:
-    rclpy's ``pkg.srv.Name.Event``) and the action topic types ``pkg/action/Name_...``."""
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3 or not all(parts):
-        raise ImportError(f"not a pkg/msg/Type name: {type_name}")
-    package, kind, name = parts
-    module = importlib.import_module(f"{package}.{kind}")
-    if kind == "srv":
-        for suffix in _SRV_PARTS:
-            if name.endswith(suffix) and not hasattr(module, name):
-                return getattr(getattr(module, name[:-len(suffix)]), suffix[1:])
-    if kind == "action":
-        for suffix, path in _ACTION_PARTS.items():
-            if name.endswith(suffix) and not hasattr(module, name):
-                cls = getattr(getattr(module, name[:-len(suffix)]), "Impl")
-                for attr in path:
-                    cls = getattr(cls, attr)
-                return cls
-    return getattr(module, name)
 
 
 def default_bag_name() -> str:

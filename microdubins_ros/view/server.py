@@ -29,18 +29,17 @@ from rcl_interfaces.srv import GetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import MagneticField
 
 from ..bag.msgdefs import is_service_event_topic, message_definition
 from ..bag.selection import is_hidden
-from ..commands.graph import import_type
 from ..core.cdr import decode_pose_array
 from ..core.scene import Scene
 from ..core.units import NS_PER_S
 from ..nodes import qos as stack_qos
+from ..nodes.messages import message_class
 from . import goals
 from .scene_update import scene_update
 
@@ -56,16 +55,6 @@ SUPPORTED_ENCODINGS = ["json", "cdr"]
 
 def _ns(stamp: Any) -> int:
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
-
-
-def subscription_qos(publishers: list[Any]) -> QoSProfile:
-    """Keep-last 10, reliable only if every publisher is, transient_local only if every one is
-    (a latched /plan still reaches a late view; a best-effort publisher still matches)."""
-    reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
-    latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
-    return QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 class SceneFeed:
@@ -231,7 +220,7 @@ class ViewServer:
     def _forward(self, topic: str, type_name: str, publishers: list[Any]) -> None:
         definition = message_definition(type_name)
         try:
-            cls = import_type(type_name)
+            cls = message_class(type_name)
         except Exception:
             cls = None
         if cls is None or definition.encoding not in ("ros2msg", "ros2idl"):
@@ -249,7 +238,7 @@ class ViewServer:
                     feed(data)
                 except Exception as exc:   # a message the scene cannot use: the data still went out
                     print(f"microdubins view: {topic}: {exc}", file=self.out)
-        self.node.create_subscription(cls, topic, on_message, subscription_qos(publishers), raw=True)
+        self.node.create_subscription(cls, topic, on_message, stack_qos.subscription_qos(publishers), raw=True)
         self.forwarded[topic] = channel
 
     def _ask_robots(self) -> None:
