@@ -33,6 +33,11 @@ def normalize(topic: str) -> str:
     return topic if topic.startswith("/") else "/" + topic
 
 
+def absolute(name: str) -> str:
+    """A bag's topic name made absolute as it is (old rosbag2 bags may store ``chatter``)."""
+    return name if name.startswith("/") else "/" + name
+
+
 @dataclass
 class TopicSelection:
     """Selection rules; :meth:`wants` answers for one topic name."""

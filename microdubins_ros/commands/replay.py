@@ -30,34 +30,24 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import sys
 import threading
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from microdubins_ros.bag.errors import BagError
-from microdubins_ros.bag.playback import PlaybackClock, PlaybackControl, play
-from microdubins_ros.bag.qos import playback_profile
+from microdubins_ros.bag.playback import PlaybackControl
 from microdubins_ros.bag.qos_overrides import load_qos_overrides
-from microdubins_ros.bag.reader import BagReader, RawMessage
-from microdubins_ros.bag.selection import TopicSelection, normalize
+from microdubins_ros.bag.reader import BagReader
+from microdubins_ros.bag.selection import TopicSelection, absolute, normalize
 from microdubins_ros.core.units import NS_PER_S
 
 from .keys import terminal_keys
 from .tool_args import MAX_SECONDS, count, positive_float, seconds
 
-CLOCK_TOPIC = "/clock"
-#: After our side matched, the subscriber's side may still be matching (a message sent then is
-#: lost); 0.25 s lost the first message a few times in loaded test runs.
-SETTLE_S = 0.5
-READ_AHEAD_MESSAGES = 20_000      # read-ahead buffer bounds (whichever is reached first)
-READ_AHEAD_BYTES = 64 << 20
-#: Topics that command the robots (``/<name>/goal`` as well): skipped while a driver is live.
-COMMAND_TOPICS = ("/field", "/goal_pose", "/clicked_point", "/move_base_simple/goal")
-LIVE_NODE = "simulator"
+if TYPE_CHECKING:
+    from microdubins_ros.nodes.player import Player
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -122,12 +112,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "driver is live (by default they are skipped then)")
 
 
-@dataclass
-class _Out:
-    publisher: Any
-    reliable: bool
-
-
 def _validate(args: argparse.Namespace) -> None:
     """What the argument types leave: bounds that keep bag and wall times finite."""
     if args.rate < 1 / MAX_SECONDS:
@@ -175,165 +159,74 @@ def run(args: argparse.Namespace) -> int:
         bag.close()
 
 
-def _absolute(name: str) -> str:
-    return name if name.startswith("/") else "/" + name
-
-
 def _topics_to_play(bag: BagReader, args: argparse.Namespace) -> list[str]:
     """Bag topic names to replay. Old rosbag2 bags may store relative names (``chatter``);
     ``--topics`` matches them with or without the leading slash."""
+    from microdubins_ros.nodes.player import CLOCK_TOPIC
+
     if args.topics is None:
         names = list(bag.topics)
     else:
-        by_absolute = {_absolute(t): t for t in bag.topics}
+        by_absolute = {absolute(t): t for t in bag.topics}
         names = []
         for wanted in args.topics:
             if wanted in bag.topics:
                 names.append(wanted)
-            elif _absolute(wanted) in by_absolute:
-                names.append(by_absolute[_absolute(wanted)])
+            elif absolute(wanted) in by_absolute:
+                names.append(by_absolute[absolute(wanted)])
             else:
-                raise BagError(f"topic not in bag: {_absolute(wanted)}")
+                raise BagError(f"topic not in bag: {absolute(wanted)}")
     filtered = bool(args.topics is not None or args.services or args.regex)
-    selection = TopicSelection(topics=[_absolute(t) for t in names] if args.topics is not None
+    selection = TopicSelection(topics=[absolute(t) for t in names] if args.topics is not None
                                else [], regex=args.regex, exclude_regex=args.exclude_regex,
                                exclude_topics=args.exclude_topics, all=not filtered,
                                include_hidden=True, services=args.services,
                                all_services=not filtered,
                                exclude_services=args.exclude_services)
-    names = [t for t in names if selection.wants(_absolute(t))]
+    names = [t for t in names if selection.wants(absolute(t))]
     if args.clock is not None:
-        names = [t for t in names if _absolute(t) != CLOCK_TOPIC]
+        names = [t for t in names if absolute(t) != CLOCK_TOPIC]
     return names
 
 
+def _say(text: str) -> None:
+    """One line for the user on stderr."""
+    print(f"replay: {text}", file=sys.stderr)
+
+
 def _play(bag: BagReader, args: argparse.Namespace) -> int:
-    import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
-    from rclpy.signals import SignalHandlerOptions
-    from rosgraph_msgs.msg import Clock
-
-    from microdubins_ros.nodes.recorder import message_class, qos_to_rclpy
-
-    names = _topics_to_play(bag, args)
-    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("player")
-    started = time.monotonic()
-    spinner: Any = None
-    try:
-        outs: dict[str, _Out] = {}
-        for name in names:
-            topic = bag.topics[name]
-            try:
-                cls = message_class(topic.type)
-            except (ImportError, AttributeError):
-                print(f"replay: skipping {name}: type {topic.type} not installed",
-                      file=sys.stderr)
-                continue
-            qos = args.qos_overrides.get(_absolute(name)) \
-                or playback_profile(topic.offered_qos_profiles)
-            published_as = args.remap_rules.get(_absolute(name), name)
-            outs[name] = _Out(node.create_publisher(cls, published_as, qos_to_rclpy(qos)),
-                              qos.reliability == "reliable")
-        clock_pub = None
-        if args.clock is not None:
-            clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(
-                depth=1, history=HistoryPolicy.KEEP_LAST,
-                reliability=ReliabilityPolicy.BEST_EFFORT,
-                durability=DurabilityPolicy.VOLATILE))
-        start_ns = bag.start_ns + int(args.start_offset * NS_PER_S)
-        clock = PlaybackClock(origin_ns=start_ns, rate=args.rate)
-        control = PlaybackControl(clock, paused=args.start_paused,
-                                  on_change=lambda text: print(f"replay: {text}", file=sys.stderr))
-        spinner, set_rate = _serve_controls(node, control)   # served from now on, as rosbag2's
-        if args.wait_for_subscribers is not None:
-            _wait_for_subscribers(node, outs, args.wait_for_subscribers, args.wait_timeout)
-        _wait_for_matching(node, outs, args.match_timeout,
-                           0.0 if args.wait_for_subscribers is not None else args.discovery_wait)
-        if not args.allow_commands:
-            _skip_commands(node, outs, started + args.discovery_wait)
-        if args.delay:
-            time.sleep(args.delay)
-        with _keyboard(control, set_rate, not args.disable_keyboard_controls):
-            played = _loop(bag, outs, clock_pub, args, control)
-        for out in outs.values():
-            if out.reliable:
-                out.publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=2.0))
-        if clock_pub is not None:
-            time.sleep(0.05)
-        print(f"replay: published {played} messages on {len(outs)} topics", file=sys.stderr)
-        return 0
-    finally:
-        if spinner is not None:      # stop serving before the node goes
-            spinner.shutdown(timeout_sec=2.0)
-            spinner.thread.join(5.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
-
-
-def _serve_controls(node: Any, control: PlaybackControl) -> Any:
-    """The player's control services (and its ``rate`` parameter), served by an executor in
-    a daemon thread; returns the executor (shut it down at the end) and ``set_rate(r) -> bool``
-    (through the parameter, so it always shows the rate)."""
-    from rcl_interfaces.msg import ParameterType, SetParametersResult
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.executors import SingleThreadedExecutor
+    """Run the player node (``nodes/player.py``) with the playback in the foreground."""
     from rclpy.parameter import Parameter
-    from std_srvs.srv import Trigger
 
-    from microdubins_ros.nodes.control import add_pause_services
+    from microdubins_ros.nodes.player import Playback, Player
+    from microdubins_ros.nodes.runner import run_node
 
-    add_pause_services(node, lambda paused: (control.pause if paused else control.resume)(),
-                       lambda: control.paused, "play",
-                       lambda paused: f"{'paused' if paused else 'playing'}, "
-                                      f"{control.played} messages published")
-
-    def rate_result(value: Any) -> Any:
-        ok = isinstance(value, float) and control.set_rate(value)
-        return SetParametersResult(successful=ok, reason="" if ok else "rate must be a double "
-                                   "in (0, 1e6]")
-
-    node.declare_parameter("rate", float(control.rate))
-    node.add_on_set_parameters_callback(
-        lambda params: next((rate_result(p.value) for p in params if p.name == "rate"),
-                            SetParametersResult(successful=True)))
-
-    def set_rate(request: Any, response: Any) -> Any:
-        results = []
-        for p in request.parameters:
-            if p.name != "rate" or p.value.type != ParameterType.PARAMETER_DOUBLE:
-                results.append(SetParametersResult(successful=False, reason="give one double "
-                                                   "parameter named rate"))
-                continue
-            results.append(apply_rate(p.value.double_value))
-        response.results = results or [SetParametersResult(successful=False,
-                                                           reason="no rate given")]
-        return response
-
-    def play_next(request: Any, response: Any) -> Any:
-        response.success = control.play_next()
-        response.message = "played the next message" if response.success else \
-            ("not paused" if not control.paused else "no message left")
-        return response
-
-    def apply_rate(rate: float) -> Any:
-        return node.set_parameters([Parameter("rate", Parameter.Type.DOUBLE, float(rate))])[0]
-
-    node.create_service(SetParameters, "~/set_rate", set_rate)
-    node.create_service(Trigger, "~/play_next", play_next)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    executor.thread = threading.Thread(target=_spin, args=(executor,), name="player-services",
-                                       daemon=True)
-    executor.thread.start()
-    return executor, lambda rate: apply_rate(rate).successful
+    start_ns = bag.start_ns + int(args.start_offset * NS_PER_S)
+    playback = Playback(topics=_topics_to_play(bag, args), remap=args.remap_rules,
+                        qos_overrides=args.qos_overrides, clock_hz=args.clock, start_ns=start_ns,
+                        end_ns=_end_ns(start_ns, args), loop=args.loop,
+                        start_paused=args.start_paused, realtime_priority=args.realtime_priority)
+    rate = [Parameter("rate", Parameter.Type.DOUBLE, float(args.rate))]
+    return run_node(lambda: Player(bag, playback, _say, rate), [],
+                    foreground=lambda player: _session(player, args))
 
 
-def _spin(executor: Any) -> None:
-    try:
-        executor.spin()
-    except Exception:  # noqa: BLE001 - shutdown while spinning
-        pass
+def _session(player: "Player", args: argparse.Namespace) -> int:
+    """The replay once the player is up (its controls served from now on, as rosbag2's): wait
+    for subscribers and matching, skip the command topics, play, flush; the exit status."""
+    if args.wait_for_subscribers is not None:
+        player.wait_for_subscribers(args.wait_for_subscribers, args.wait_timeout)
+    player.wait_for_matching(args.match_timeout,
+                             0.0 if args.wait_for_subscribers is not None else args.discovery_wait)
+    if not args.allow_commands:
+        player.skip_commands(player.started + args.discovery_wait)
+    if args.delay:
+        time.sleep(args.delay)
+    with _keyboard(player.control, player.set_rate, not args.disable_keyboard_controls):
+        played = player.play()
+    player.flush()
+    _say(f"published {played} messages on {len(player.outs)} topics")
+    return 0
 
 
 #: Key sequences (as a terminal sends them) -> control.
@@ -378,111 +271,3 @@ def _keyboard(control: PlaybackControl, set_rate: Any, enabled: bool) -> Any:
                        "Message, CURSOR_UP for Increase Rate 10%, CURSOR_DOWN for Decrease "
                        "Rate 10%", enabled):
         yield
-
-
-def _is_command(topic: str) -> bool:
-    """True for /field and the goal topics (``COMMAND_TOPICS`` and ``/<name>/goal``)."""
-    name = _absolute(topic)
-    return name in COMMAND_TOPICS or re.fullmatch(r"/[^/]+/goal", name) is not None
-
-
-def _live_driver(node: Any) -> str | None:
-    """Who drives live robots on the graph (a node named ``simulator``, a /field subscriber), or None."""
-    for name, namespace in node.get_node_names_and_namespaces():
-        if name == LIVE_NODE:
-            return f"node {namespace.rstrip('/')}/{name} is running"
-    for info in node.get_subscriptions_info_by_topic("/field"):
-        return f"{info.node_namespace.rstrip('/')}/{info.node_name} subscribes to /field"
-    return None
-
-
-def _skip_commands(node: Any, outs: dict[str, _Out], discovered_at: float) -> None:
-    """Drop the command topics from ``outs`` (one line on stderr) if a driver is live by
-    ``discovered_at`` (monotonic time)."""
-    commands = [t for t, o in outs.items() if _is_command(o.publisher.topic_name)]
-    if not commands:
-        return
-    time.sleep(max(0.0, discovered_at - time.monotonic()))
-    live = _live_driver(node)
-    if live is None:
-        return
-    for topic in commands:
-        node.destroy_publisher(outs.pop(topic).publisher)
-    print(f"replay: not replaying {', '.join(_absolute(t) for t in commands)}: {live} (a live "
-          "simulator or field driver); --allow-commands replays them", file=sys.stderr)
-
-
-def _wait_for_subscribers(node: Any, outs: dict[str, _Out], topics: list[str],
-                          timeout: float) -> None:
-    by_absolute = {_absolute(t): t for t in outs}
-    unknown = [_absolute(t) for t in topics if _absolute(t) not in by_absolute]
-    if unknown:
-        raise BagError(f"--wait-for-subscribers: {unknown[0]} is not replayed")
-    wanted = [by_absolute[_absolute(t)] for t in topics] or list(outs)
-    deadline = time.monotonic() + timeout
-    while True:
-        waiting = [t for t in wanted if outs[t].publisher.get_subscription_count() == 0]
-        if not waiting:
-            return
-        if time.monotonic() > deadline:
-            raise BagError(f"no subscriber on {waiting[0]} after {timeout:g} s")
-        time.sleep(0.02)
-
-
-def _wait_for_matching(node: Any, outs: dict[str, _Out], timeout: float,
-                       discovery: float) -> None:
-    """Give discovery ``discovery`` s, then wait until every subscriber the graph shows has
-    matched our publisher (at most ``timeout`` s in all), then let the other side settle."""
-    start = time.monotonic()
-    while True:
-        elapsed = time.monotonic() - start
-        pending = [t for t, o in outs.items()      # the published (maybe remapped) name
-                   if o.publisher.get_subscription_count() < node.count_subscribers(o.publisher.topic_name)]
-        if (not pending and elapsed >= discovery) or elapsed >= max(timeout, discovery):
-            break
-        time.sleep(0.02)
-    if any(o.publisher.get_subscription_count() for o in outs.values()):
-        time.sleep(SETTLE_S)
-
-
-def _loop(bag: BagReader, outs: dict[str, _Out], clock_pub: Any,
-          args: argparse.Namespace, control: PlaybackControl) -> int:
-    """Publish every message at its due time (:func:`~microdubins_ros.bag.playback.play`:
-    a read-ahead thread reads and parses the bag; this thread only sleeps and publishes)."""
-    from rosgraph_msgs.msg import Clock
-    clock = control.clock
-    start_ns = clock.origin_ns
-    end_ns = _end_ns(start_ns, args)
-    period_ns = int(NS_PER_S / args.clock) if args.clock else 0
-    next_tick = [0]
-    publishers = {name: out.publisher.publish for name, out in outs.items()}
-    topics = list(outs)
-
-    def tick() -> None:
-        if clock.now_ns() < next_tick[0]:
-            return
-        ns = control.bag_time_ns()
-        msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(ns, NS_PER_S)
-        clock_pub.publish(msg)
-        next_tick[0] = clock.now_ns() + period_ns
-
-    def restart() -> None:
-        next_tick[0] = 0
-
-    def publish(message: RawMessage) -> None:
-        publishers[message.topic](message.data)
-
-    def messages() -> Any:
-        for message in bag.messages(topics=topics, start_ns=start_ns):
-            if end_ns is not None and message.log_time_ns > end_ns:
-                return
-            yield message
-
-    return play(messages, publish,
-                lambda m: m.log_time_ns, clock, loop=args.loop,
-                between=tick if clock_pub is not None else None, on_pass=restart,
-                max_items=READ_AHEAD_MESSAGES, max_bytes=READ_AHEAD_BYTES,
-                size=lambda m: len(m.data), realtime_priority=args.realtime_priority,
-                warn=lambda text: print(f"replay: warning: {text}", file=sys.stderr),
-                control=control)

@@ -1,6 +1,7 @@
 """The one entry point of every node: init, construct, spin until SIGINT/SIGTERM, clean shutdown.
 
-``run_node(Simulator)`` is each node module's ``main``.  Signals only set a flag that the spin
+``run_node(Simulator)`` is each node module's ``main``; commands start their nodes through it too
+(the replay's player with its playback loop in the foreground).  Signals only set a flag that the spin
 loop checks between callbacks (rclpy's own handler shuts the context down from another thread,
 which can fail a ``take_message`` in progress).  A node started by the launcher also stops
 when the launcher dies (even by SIGKILL).  A configuration error raised while the node is
@@ -137,18 +138,45 @@ def _node_name(factory: Callable[..., Node]) -> str:
     return getattr(getattr(factory, "func", factory), "__name__", "node").lower()
 
 
+def _spin_in_thread(spinner: rclpy.executors.Executor, period: float) -> Callable[[], None]:
+    """Spin ``spinner`` on a daemon thread (the calling one runs a foreground loop); returns the
+    function that stops it, so the node can be destroyed while nothing spins it."""
+    done = threading.Event()
+
+    def spin() -> None:
+        try:
+            while not done.is_set() and rclpy.ok():
+                spinner.spin_once(timeout_sec=period)
+        except ExternalShutdownException:
+            pass
+
+    thread = threading.Thread(target=spin, name="node-executor", daemon=True)
+    thread.start()
+
+    def stop() -> None:
+        done.set()
+        thread.join(5.0)
+    return stop
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
-             period: float = 0.1, executor: str = DEFAULT_EXECUTOR) -> int:
+             period: float = 0.1, executor: str = DEFAULT_EXECUTOR, *,
+             foreground: Callable[[Node], int] | None = None) -> int:
     """Run the node ``factory()`` builds with ``executor`` ("single" or "events") until
     SIGINT/SIGTERM or ROS shutdown; the exit status.
 
     A node stops itself by setting ``exit_status``; its ``close()`` (if any) runs before it is
-    destroyed, whatever happened.
+    destroyed, whatever happened.  With ``foreground`` (a command's own loop, e.g. the replay's
+    playback) the executor spins on a background thread while ``foreground(node)`` runs on this
+    one and returns the exit status; signals then stay as the caller set them (the CLI's Ctrl-C
+    raises KeyboardInterrupt, passed on once the node is gone) and no duplicate-name check runs.
     """
     rclpy.init(args=list(args) if args is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopRequest()
-    watch_parent(stop)
+    stop = StopRequest() if foreground is None else None
+    if stop is not None:
+        watch_parent(stop)
+    stop_spinning: Callable[[], None] | None = None
     node: Node | None = None
     try:
         try:
@@ -160,6 +188,9 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
             return CONFIG_ERROR
         spinner.add_node(node)
         gc.freeze()  # start-up objects out of the cyclic collector: no 25-50 ms gen-2 pauses
+        if foreground is not None:
+            stop_spinning = _spin_in_thread(spinner, period)
+            return foreground(node)
         unique = UniqueName(node, 0.0 if os.environ.get(RESPAWN_ENV) else DUPLICATE_WINDOW)
         while not stop.requested and rclpy.ok() and unique.wait_before_spinning():
             pass
@@ -168,8 +199,11 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         if unique.duplicate:
             return CONFIG_ERROR
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        if foreground is not None:
+            raise
     finally:
+        if stop_spinning is not None:
+            stop_spinning()
         if node is not None:
             close = getattr(node, "close", None)
             if close is not None:

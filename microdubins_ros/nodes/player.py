@@ -1,0 +1,259 @@
+"""Player node: a bag's recorded CDR bytes republished with their original timing and QoS.
+
+``microdubins replay`` (``commands/replay.py``: the flags, the bag, the topics) starts it through
+:func:`~microdubins_ros.nodes.runner.run_node`: the executor serves the controls on a thread of
+its own (~/pause, ~/resume, ~/toggle_paused, ~/is_paused from ``nodes/control``, ~/play_next,
+~/set_rate and the ``rate`` parameter) while the command's foreground waits for matching and
+plays (:meth:`Player.play`).  Lines for the user go to ``say`` (the command prints them).
+"""
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rcl_interfaces.srv import SetParameters
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from microdubins_ros.bag.errors import BagError
+from microdubins_ros.bag.playback import PlaybackClock, PlaybackControl, play
+from microdubins_ros.bag.qos import QosProfile, playback_profile
+from microdubins_ros.bag.reader import BagReader, RawMessage
+from microdubins_ros.bag.selection import absolute
+from microdubins_ros.core.units import NS_PER_S
+from microdubins_ros.nodes import qos as stack_qos
+from microdubins_ros.nodes.control import add_pause_services
+from microdubins_ros.nodes.messages import message_class
+from microdubins_ros.nodes.parameters import declare_parameters, param
+
+NODE_NAME = "player"
+CLOCK_TOPIC = "/clock"
+#: After our side matched, the subscriber's side may still be matching (a message sent then is
+#: lost); 0.25 s lost the first message a few times in loaded test runs.
+SETTLE_S = 0.5
+READ_AHEAD_MESSAGES = 20_000      # read-ahead buffer bounds (whichever is reached first)
+READ_AHEAD_BYTES = 64 << 20
+#: Topics that command the robots (``/<name>/goal`` as well): skipped while a driver is live.
+COMMAND_TOPICS = ("/field", "/goal_pose", "/clicked_point", "/move_base_simple/goal")
+LIVE_NODE = "simulator"
+
+
+@dataclass(frozen=True)
+class PlayerParameters:
+    """The player's ROS parameter (the rest of ``ros2 bag play``'s options are :class:`Playback`)."""
+
+    rate: float = param(1.0, "playback rate, in (0, 1e6]; ~/set_rate sets it too", live=True)
+
+
+@dataclass(frozen=True)
+class Playback:
+    """What the player plays and how: bag topic names, their published names and QoS, the time span."""
+
+    topics: Sequence[str]
+    remap: Mapping[str, str] = field(default_factory=dict)                # absolute bag name -> published
+    qos_overrides: Mapping[str, QosProfile] = field(default_factory=dict)  # absolute bag name -> offered
+    clock_hz: float | None = None       # publish /clock from bag time at this rate (None: no /clock)
+    start_ns: int = 0                   # bag time of the start
+    end_ns: int | None = None           # last bag time played (None: the end; -1: before every message)
+    loop: bool = False
+    start_paused: bool = False
+    realtime_priority: int = 0          # SCHED_FIFO priority of the publishing loop (0: off)
+
+
+@dataclass
+class _Out:
+    publisher: Any
+    reliable: bool
+
+
+def is_command(topic: str) -> bool:
+    """True for /field and the goal topics (``COMMAND_TOPICS`` and ``/<name>/goal``)."""
+    name = absolute(topic)
+    return name in COMMAND_TOPICS or re.fullmatch(r"/[^/]+/goal", name) is not None
+
+
+class Player(Node):
+    """Re-offers each bag topic with its recorded QoS and publishes its raw messages on time."""
+
+    def __init__(self, bag: BagReader, playback: Playback, say: Callable[[str], None],
+                 parameter_overrides: Sequence[Parameter] = ()) -> None:
+        super().__init__(NODE_NAME, parameter_overrides=list(parameter_overrides))
+        self.started = time.monotonic()
+        self.bag, self.playback, self.say = bag, playback, say
+        self.outs: dict[str, _Out] = {}
+        for name in playback.topics:
+            topic = bag.topics[name]
+            try:
+                cls = message_class(topic.type)
+            except ImportError:
+                say(f"skipping {name}: type {topic.type} not installed")
+                continue
+            qos = playback.qos_overrides.get(absolute(name)) or playback_profile(topic.offered_qos_profiles)
+            published_as = playback.remap.get(absolute(name), name)
+            self.outs[name] = _Out(self.create_publisher(cls, published_as, stack_qos.qos_to_rclpy(qos)),
+                                   qos.reliability == "reliable")
+        self.clock_pub = None if playback.clock_hz is None \
+            else self.create_publisher(Clock, CLOCK_TOPIC, stack_qos.CLOCK)
+        rate = declare_parameters(self, PlayerParameters).rate
+        self.control = PlaybackControl(PlaybackClock(origin_ns=playback.start_ns, rate=rate),
+                                       paused=playback.start_paused, on_change=say)
+        self._add_controls()
+
+    # ---- controls (executor thread) ---------------------------------------------------------
+    def _add_controls(self) -> None:
+        """~/pause, ~/resume, ~/toggle_paused, ~/is_paused, ~/play_next, ~/set_rate; the ``rate``
+        parameter checked and applied on every set."""
+        control = self.control
+        add_pause_services(self, lambda paused: (control.pause if paused else control.resume)(),
+                           lambda: control.paused, "play",
+                           lambda paused: f"{'paused' if paused else 'playing'}, "
+                                          f"{control.played} messages published")
+
+        def rate_result(value: Any) -> SetParametersResult:
+            ok = isinstance(value, float) and control.set_rate(value)
+            return SetParametersResult(successful=ok, reason="" if ok else "rate must be a double "
+                                       "in (0, 1e6]")
+
+        self.add_on_set_parameters_callback(
+            lambda params: next((rate_result(p.value) for p in params if p.name == "rate"),
+                                SetParametersResult(successful=True)))
+        self.create_service(SetParameters, "~/set_rate", self._set_rate_service)
+        self.create_service(Trigger, "~/play_next", self._play_next_service)
+
+    def _set_rate_service(self, request: Any, response: Any) -> Any:
+        results = []
+        for p in request.parameters:
+            if p.name != "rate" or p.value.type != ParameterType.PARAMETER_DOUBLE:
+                results.append(SetParametersResult(successful=False, reason="give one double "
+                                                   "parameter named rate"))
+                continue
+            results.append(self._apply_rate(p.value.double_value))
+        response.results = results or [SetParametersResult(successful=False, reason="no rate given")]
+        return response
+
+    def _play_next_service(self, request: Any, response: Any) -> Any:
+        control = self.control
+        response.success = control.play_next()
+        response.message = "played the next message" if response.success else \
+            ("not paused" if not control.paused else "no message left")
+        return response
+
+    def _apply_rate(self, rate: float) -> SetParametersResult:
+        return self.set_parameters([Parameter("rate", Parameter.Type.DOUBLE, float(rate))])[0]
+
+    def set_rate(self, rate: float) -> bool:
+        """Change the rate through the ``rate`` parameter (so it always shows the rate); False if refused."""
+        return self._apply_rate(rate).successful
+
+    # ---- before playing (foreground) --------------------------------------------------------
+    def wait_for_subscribers(self, topics: Sequence[str], timeout: float) -> None:
+        """Wait until each of ``topics`` (every replayed one if none) has a matched subscriber;
+        BagError for a topic not replayed or after ``timeout`` s."""
+        outs = self.outs
+        by_absolute = {absolute(t): t for t in outs}
+        unknown = [absolute(t) for t in topics if absolute(t) not in by_absolute]
+        if unknown:
+            raise BagError(f"--wait-for-subscribers: {unknown[0]} is not replayed")
+        wanted = [by_absolute[absolute(t)] for t in topics] or list(outs)
+        deadline = time.monotonic() + timeout
+        while True:
+            waiting = [t for t in wanted if outs[t].publisher.get_subscription_count() == 0]
+            if not waiting:
+                return
+            if time.monotonic() > deadline:
+                raise BagError(f"no subscriber on {waiting[0]} after {timeout:g} s")
+            time.sleep(0.02)
+
+    def wait_for_matching(self, timeout: float, discovery: float) -> None:
+        """Give discovery ``discovery`` s, then wait until every subscriber the graph shows has
+        matched our publisher (at most ``timeout`` s in all), then let the other side settle."""
+        start = time.monotonic()
+        while True:
+            elapsed = time.monotonic() - start
+            pending = [t for t, o in self.outs.items()      # the published (maybe remapped) name
+                       if o.publisher.get_subscription_count() < self.count_subscribers(o.publisher.topic_name)]
+            if (not pending and elapsed >= discovery) or elapsed >= max(timeout, discovery):
+                break
+            time.sleep(0.02)
+        if any(o.publisher.get_subscription_count() for o in self.outs.values()):
+            time.sleep(SETTLE_S)
+
+    def live_driver(self) -> str | None:
+        """Who drives live robots on the graph (a node named ``simulator``, a /field subscriber), or None."""
+        for name, namespace in self.get_node_names_and_namespaces():
+            if name == LIVE_NODE:
+                return f"node {namespace.rstrip('/')}/{name} is running"
+        for info in self.get_subscriptions_info_by_topic("/field"):
+            return f"{info.node_namespace.rstrip('/')}/{info.node_name} subscribes to /field"
+        return None
+
+    def skip_commands(self, discovered_at: float) -> None:
+        """Stop replaying the command topics (one line to ``say``) if a driver is live by
+        ``discovered_at`` (monotonic time)."""
+        commands = [t for t, o in self.outs.items() if is_command(o.publisher.topic_name)]
+        if not commands:
+            return
+        time.sleep(max(0.0, discovered_at - time.monotonic()))
+        live = self.live_driver()
+        if live is None:
+            return
+        for topic in commands:
+            self.destroy_publisher(self.outs.pop(topic).publisher)
+        self.say(f"not replaying {', '.join(absolute(t) for t in commands)}: {live} (a live "
+                 "simulator or field driver); --allow-commands replays them")
+
+    # ---- playing (foreground) ---------------------------------------------------------------
+    def play(self) -> int:
+        """Publish every message at its due time; how many (:func:`~microdubins_ros.bag.playback.play`:
+        a read-ahead thread reads and parses the bag; this thread only sleeps and publishes)."""
+        control, playback, clock_pub = self.control, self.playback, self.clock_pub
+        clock = control.clock
+        start_ns, end_ns = clock.origin_ns, playback.end_ns
+        period_ns = int(NS_PER_S / playback.clock_hz) if playback.clock_hz else 0
+        next_tick = [0]
+        publishers = {name: out.publisher.publish for name, out in self.outs.items()}
+        topics = list(self.outs)
+
+        def tick() -> None:
+            if clock.now_ns() < next_tick[0]:
+                return
+            ns = control.bag_time_ns()
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = divmod(ns, NS_PER_S)
+            clock_pub.publish(msg)
+            next_tick[0] = clock.now_ns() + period_ns
+
+        def restart() -> None:
+            next_tick[0] = 0
+
+        def publish(message: RawMessage) -> None:
+            publishers[message.topic](message.data)
+
+        def messages() -> Any:
+            for message in self.bag.messages(topics=topics, start_ns=start_ns):
+                if end_ns is not None and message.log_time_ns > end_ns:
+                    return
+                yield message
+
+        return play(messages, publish,
+                    lambda m: m.log_time_ns, clock, loop=playback.loop,
+                    between=tick if clock_pub is not None else None, on_pass=restart,
+                    max_items=READ_AHEAD_MESSAGES, max_bytes=READ_AHEAD_BYTES,
+                    size=lambda m: len(m.data), realtime_priority=playback.realtime_priority,
+                    warn=lambda text: self.say(f"warning: {text}"),
+                    control=control)
+
+    def flush(self) -> None:
+        """Wait (2 s at most each) until the reliable topics' subscribers acknowledged everything,
+        and let the last /clock go out."""
+        for out in self.outs.values():
+            if out.reliable:
+                out.publisher.wait_for_all_acked(Duration(seconds=2.0))
+        if self.clock_pub is not None:
+            time.sleep(0.05)
