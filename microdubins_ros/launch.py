@@ -27,6 +27,7 @@ from typing import Any, Callable, TextIO
 
 import yaml
 
+from .core.yaml_file import read_yaml
 
 DEFAULT_CONFIG = "default.yaml"
 #: Exit status of a node that refused its configuration (``nodes/runner.CONFIG_ERROR``).
@@ -149,15 +150,7 @@ def _module_exists(name: str) -> bool:
 def load_config(path: str | os.PathLike[str] | None = None) -> LaunchConfig:
     """Read and validate a launch file (the bundled default when ``path`` is None)."""
     p = Path(path) if path is not None else bundled_config()
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(f"cannot read config {str(p)!r}: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: invalid YAML: {str(exc).splitlines()[0]}") from None
-    return parse_config(data, str(p))
+    return parse_config(read_yaml(p, "config", ConfigError), str(p))
 
 
 def write_params(config: LaunchConfig, directory: str | os.PathLike[str]) -> Path:

@@ -14,9 +14,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from microdubins_ros.bag.errors import BagError
+from microdubins_ros.core.yaml_file import read_yaml
 from microdubins_ros.bag.qos import (DURABILITY, HISTORY, LIVELINESS, RELIABILITY, Duration,
                                      QosProfile)
 
@@ -67,12 +66,7 @@ def profile_from_override(data: Any, where: str = "profile") -> QosProfile:
 
 def load_qos_overrides(path: str | Path) -> dict[str, QosProfile]:
     """``{absolute topic: profile}`` from the file; BagError (one line) if unreadable or bad."""
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise BagError(f"cannot read QoS overrides '{path}': {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise BagError(f"QoS overrides '{path}': not YAML ({str(exc).splitlines()[0]})") from None
+    data = read_yaml(path, "QoS overrides", BagError)
     if data is None:
         return {}
     if not isinstance(data, dict):

@@ -28,6 +28,21 @@ QOS_LIVELINESS = ("system_default", "automatic", "manual_by_topic", "unknown", "
 DEFAULT_PROFILE = "sensor_data"
 
 
+#: echo's on/off switches as (flags, help), named as in ``ros2 topic echo``.
+SWITCHES: list[tuple[tuple[str, ...], str]] = [
+    (("--csv",), "one line of comma-separated values per message (all fields, recursively)"),
+    (("--no-arr",), "print array fields as their type and length only"),
+    (("--no-str",), "print string fields as their length only"),
+    (("-i", "--include-message-info"), "also print each message's info (timestamps, sequence numbers)"),
+    (("--raw",), "print the serialized (CDR) bytes instead of the fields"),
+    (("--no-lost-messages",), "do not report messages the middleware lost (reported on stderr)"),
+    (("--flow-style",), "print each message as one YAML flow mapping ({a: 1, b: [..]})"),
+    (("--once",), "print one message and exit"),
+    (("--no-daemon",), "accepted for ros2's sake: there is no daemon, discovery is direct"),
+    (("-f", "--full-length"), "print every item and character (no truncation)"),
+]
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("topic", help="topic name, e.g. /robots/poses")
     parser.add_argument("message_type", nargs="?",
@@ -49,42 +64,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="liveliness (overrides the preset's)")
     parser.add_argument("--qos-liveliness-lease-duration-seconds", type=positive_float,
                         metavar="S", help="liveliness lease duration (overrides the preset's)")
-    parser.add_argument("--csv", action="store_true",
-                        help="one line of comma-separated values per message (all fields, "
-                             "recursively)")
     parser.add_argument("--field", metavar="A.B",
                         help="print only this field; '.' selects sub-fields, e.g. "
                              "poses or header.stamp")
-    parser.add_argument("--no-arr", action="store_true",
-                        help="print array fields as their type and length only")
-    parser.add_argument("--no-str", action="store_true",
-                        help="print string fields as their length only")
     parser.add_argument("--filter", dest="filter_expr", metavar="EXPR",
                         help="print only messages for which this Python expression of m (the "
                              "message, or the --field) is true, e.g. \"m.data == 'hi'\"")
-    parser.add_argument("-i", "--include-message-info", action="store_true",
-                        help="also print each message's info (timestamps, sequence numbers)")
-    parser.add_argument("--raw", action="store_true",
-                        help="print the serialized (CDR) bytes instead of the fields")
-    parser.add_argument("--no-lost-messages", action="store_true",
-                        help="do not report messages the middleware lost (reported on stderr)")
-    parser.add_argument("--flow-style", action="store_true",
-                        help="print each message as one YAML flow mapping ({a: 1, b: [..]})")
-    parser.add_argument("--once", action="store_true", help="print one message and exit")
     parser.add_argument("--wait", "--spin-time", dest="wait", type=positive_float, default=5.0,
                         metavar="S",
                         help="seconds to wait for the topic to appear (default 5)")
-    parser.add_argument("--no-daemon", action="store_true",
-                        help="accepted for ros2's sake: there is no daemon, discovery is direct")
     parser.add_argument("--timeout", type=positive_float,
                         help="exit 1 if nothing arrives in this time [s]")
+    for flags, help_text in SWITCHES:
+        parser.add_argument(*flags, action="store_true", help=help_text)
     parser.add_argument("--max-items", type=count, default=16,
                         help="show at most this many items of a sequence (0 = all; default 16)")
     parser.add_argument("-l", "--truncate-length", type=positive_int, metavar="N",
                         help="cut sequences, strings and bytes after N (ros2's default is 128; "
                              "without it only sequences are cut, at --max-items)")
-    parser.add_argument("-f", "--full-length", action="store_true",
-                        help="print every item and character (no truncation)")
 
 
 def positive_int(text: str) -> int:

@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import argparse
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from ..core.model import alpha_from_yaw
 from ..core.planning import Limits, Problem, solve
+from ..core.yaml_file import read_yaml
 from .common import dump_json, plot_file
 from .tool_args import positive_float
 
@@ -47,12 +46,7 @@ def _number(where: str, value: Any, positive: bool = False) -> float:
 
 def load_problem(path: str) -> tuple[Problem, list[str]]:
     """(problem, robot names) from the file; ValueError naming the bad field."""
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise ValueError(f"cannot read {path!r}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{path}: invalid YAML: {str(exc).splitlines()[0]}") from None
+    data = read_yaml(path, "problem file")
     if not isinstance(data, dict) or not isinstance(data.get("robots"), list) or not data["robots"]:
         raise ValueError(f"{path}: needs a non-empty 'robots:' list")
     unknown = set(data) - {"field_magnitude", "robots", "limits"}

@@ -17,12 +17,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.qos_overrides import load_qos_overrides
 from microdubins_ros.bag.selection import TopicSelection
 from microdubins_ros.bag.writer import CHUNK_SIZE, check_new_bag_folder
+from microdubins_ros.core.yaml_file import read_yaml
+
+from .tool_args import add_selection_arguments
 
 #: rosbag2_storage_mcap's presets: (chunk compression, chunk size). ``fastwrite`` (libmcap:
 #: no chunks) keeps chunks here (crash recovery needs them), uncompressed.
@@ -51,22 +53,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="storage plugin (only mcap, the default)")
     parser.add_argument("--topics", nargs="+", default=[], metavar="TOPIC",
                         help="topics to record")
-    parser.add_argument("--services", nargs="+", default=[], metavar="SERVICE",
-                        help="services to record (their <service>/_service_event topics; the "
-                             "server or client must have service introspection on)")
     parser.add_argument("-a", "--all", action="store_true",
                         help="record all topics and services (not hidden topics)")
     parser.add_argument("--all-topics", action="store_true", help="record all topics")
     parser.add_argument("--all-services", action="store_true",
-                        help="record all services (their event topics)")
-    parser.add_argument("-e", "--regex", default="",
-                        help="record topics and services matching this regex")
-    parser.add_argument("--exclude-regex", "-x", default="",
-                        help="exclude topics and services matching this regex")
-    parser.add_argument("--exclude-topics", nargs="+", default=[], metavar="TOPIC",
-                        help="exclude these topics (with -a, --all-topics or -e)")
-    parser.add_argument("--exclude-services", nargs="+", default=[], metavar="SERVICE",
-                        help="exclude these services (with -a, --all-services or -e)")
+                        help="record all services (their event topics; the server or client "
+                             "must have service introspection on)")
+    add_selection_arguments(parser, "record", " (with -a, --all-topics, --all-services or -e)")
     parser.add_argument("--include-hidden-topics", action="store_true",
                         help="also record hidden (/_name) topics with --all or --regex")
     parser.add_argument("-p", "--polling-interval", type=int, default=100, metavar="MS",
@@ -111,12 +104,7 @@ def storage_options(preset: str, config_file: str) -> tuple[str, int]:
     compression, chunk_size = PRESETS[preset]
     if not config_file:
         return compression, chunk_size
-    try:
-        data = yaml.safe_load(Path(config_file).read_text())
-    except OSError as exc:
-        raise BagError(f"cannot read storage config '{config_file}': {exc.strerror}") from None
-    except yaml.YAMLError:
-        raise BagError(f"storage config '{config_file}' is not YAML") from None
+    data = read_yaml(config_file, "storage config", BagError)
     if data is None:
         return compression, chunk_size
     if not isinstance(data, dict):

@@ -44,7 +44,7 @@ from microdubins_ros.bag.selection import TopicSelection, absolute, normalize
 from microdubins_ros.core.units import NS_PER_S
 
 from .keys import terminal_keys
-from .tool_args import MAX_SECONDS, count, positive_float, seconds
+from .tool_args import MAX_SECONDS, add_selection_arguments, count, positive_float, seconds
 
 if TYPE_CHECKING:
     from microdubins_ros.nodes.player import Player
@@ -83,16 +83,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "graph is checked for a live driver)")
     parser.add_argument("-p", "--start-paused", action="store_true",
                         help="start paused (~/resume, ~/toggle_paused or SPACE plays)")
-    parser.add_argument("--services", nargs="+", default=[], metavar="SERVICE",
-                        help="replay these services' event topics (<service>/_service_event)")
-    parser.add_argument("-e", "--regex", default="",
-                        help="replay only topics and services matching this regex")
-    parser.add_argument("-x", "--exclude-regex", default="",
-                        help="do not replay topics and services matching this regex")
-    parser.add_argument("--exclude-topics", nargs="+", default=[], metavar="TOPIC",
-                        help="do not replay these topics")
-    parser.add_argument("--exclude-services", nargs="+", default=[], metavar="SERVICE",
-                        help="do not replay these services' events")
+    add_selection_arguments(parser, "replay")
     parser.add_argument("-m", "--remap", nargs="+", default=[], metavar="OLD:=NEW",
                         help="publish topic OLD as NEW")
     parser.add_argument("--qos-profile-overrides-path", default="", metavar="FILE",

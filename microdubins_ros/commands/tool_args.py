@@ -55,3 +55,17 @@ def count(text: str) -> int:
     if v < 0:
         raise UsageError(f"must be >= 0: {text!r}")
     return v
+
+
+def add_selection_arguments(parser: argparse.ArgumentParser, verb: str, exclude_note: str = "") -> None:
+    """The topic and service selection options ``ros2 bag record`` and ``ros2 bag play`` share
+    (same names, same meaning); ``verb`` ("record", "replay") words their help."""
+    parser.add_argument("--services", nargs="+", default=[], metavar="SERVICE",
+                        help=f"{verb} these services' event topics (<service>/_service_event)")
+    parser.add_argument("-e", "--regex", default="", help=f"{verb} only topics and services matching this regex")
+    parser.add_argument("-x", "--exclude-regex", default="",
+                        help=f"do not {verb} topics and services matching this regex")
+    parser.add_argument("--exclude-topics", nargs="+", default=[], metavar="TOPIC",
+                        help=f"do not {verb} these topics{exclude_note}")
+    parser.add_argument("--exclude-services", nargs="+", default=[], metavar="SERVICE",
+                        help=f"do not {verb} these services' events{exclude_note}")
