@@ -14,7 +14,7 @@ echo "setting up $VENV (ROS 2 Jazzy wheels, numpy, scipy, mcap, pytest) ..." >&2
 [ -x "$VENV/bin/python" ] || timeout 300 "$PY" -m venv "$VENV"
 timeout 900 "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e ".[ros,test,foxglove,lint]" 2>&1 \
   | grep -v "^WARNING: Location" >&2 || true
-"$VENV/bin/python" -c "import rclpy, numpy, scipy, highspy, mcap, mcap_ros2, rosbags, pytest, serial, foxglove, websockets, google.protobuf, microdubins_ros" \
+"$VENV/bin/python" -c "import rclpy, numpy, scipy, highspy, mcap, mcap_ros2, rosbags, pytest, xdist, serial, foxglove, websockets, google.protobuf, microdubins_ros" \
   || { echo "setup-env: the environment is incomplete (see pip output above)" >&2; exit 1; }
 [ -x "$VENV/bin/ruff" ] && [ -x "$VENV/bin/mypy" ] \
   || { echo "setup-env: ruff or mypy is missing (see pip output above)" >&2; exit 1; }

@@ -72,14 +72,11 @@ def _ros_only_when_marked(request, monkeypatch):
 _unmarked_slow: list[tuple[str, float]] = []
 
 
-@pytest.hookimpl(hookwrapper=True)
-def pytest_runtest_call(item):
-    """Note the tests that ran longer than ``SLOW_S`` without the ``slow`` marker."""
-    start = time.monotonic()
-    yield
-    took = time.monotonic() - start
-    if took > SLOW_S and item.get_closest_marker("slow") is None:
-        _unmarked_slow.append((item.nodeid, took))
+def pytest_runtest_logreport(report):
+    """Note the tests that ran longer than ``SLOW_S`` without the ``slow`` marker (reports reach
+    the controlling process from pytest-xdist workers too)."""
+    if report.when == "call" and report.duration > SLOW_S and "slow" not in report.keywords:
+        _unmarked_slow.append((report.nodeid, report.duration))
 
 
 def pytest_terminal_summary(terminalreporter):
