@@ -44,6 +44,8 @@
        `pip install foxglove-sdk`. -->
 
   <test_depend>python3-pytest</test_depend>
+  <!-- scripts/run-tests.sh runs the suite on two pytest-xdist workers -->
+  <test_depend>python3-pytest-xdist</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
   <!-- the view server test's plain WebSocket client and its SceneUpdate decoding -->
   <test_depend>python3-websockets</test_depend>

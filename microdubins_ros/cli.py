@@ -7,7 +7,8 @@ import os
 import signal
 import sys
 import threading
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from microdubins_ros.commands.tool_args import UsageError
 

@@ -5,8 +5,9 @@ field direction sign(Bz) over time below (``field_axes``)."""
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

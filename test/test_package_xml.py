@@ -26,7 +26,8 @@ MODULE_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "pyth
                "mcap_ros2": "mcap-ros2-support", "mcap-ros2-support": "mcap-ros2-support",
                "pytest": "python3-pytest", "rosbags": "python3-rosbags-pip",
                "serial": "python3-serial", "pyserial": "python3-serial",
-               "websockets": "python3-websockets", "protobuf": "python3-protobuf"}
+               "websockets": "python3-websockets", "protobuf": "python3-protobuf",
+               "pytest-xdist": "python3-pytest-xdist"}
 
 
 def keys() -> dict[str, tuple[str, str]]:

@@ -18,7 +18,7 @@ import os
 import re
 import sys
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 _TYPENAME = re.compile(r"^([a-zA-Z0-9_]+)/(?:msg/|srv/)?([a-zA-Z0-9_]+)$")
@@ -81,7 +81,7 @@ def share_prefixes() -> list[Path]:
     return prefixes
 
 
-@lru_cache(maxsize=None)
+@cache
 def package_share(package: str) -> Path | None:
     """The ``share/<package>`` folder of the first prefix that has the package, or None."""
     for prefix in share_prefixes():
@@ -176,7 +176,7 @@ def _service_text(root: str) -> MessageDefinition:
     return MessageDefinition(root, encoding, out)
 
 
-@lru_cache(maxsize=None)
+@cache
 def message_definition(type_name: str) -> MessageDefinition:
     """The schema rosbag2 would store for ``type_name`` (``.msg`` first, ``.idl`` fallback;
     a ``pkg/srv/Name`` service in Jazzy's service layout, see :func:`definition_type`)."""
@@ -199,7 +199,7 @@ def message_definition(type_name: str) -> MessageDefinition:
         return MessageDefinition(type_name, "unknown", "")
 
 
-@lru_cache(maxsize=None)
+@cache
 def installed_type_hash(type_name: str) -> str:
     """The ``RIHS01_...`` hash from the installed ``share/<pkg>/msg/<T>.json``, or ''."""
     try:

@@ -18,9 +18,10 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Callable, Generic, Iterable, Iterator, TypeVar
+from typing import Generic, TypeVar
 
 SPIN_NS = 500_000          # busy-wait the last 0.5 ms
 SLICE_NS = 10_000_000      # coarse sleeps at most 10 ms (the `between` hook runs each slice)
@@ -298,7 +299,7 @@ class ReadAhead(Generic[T]):
         self._thread = threading.Thread(target=self._run, name="bag-read-ahead", daemon=True)
         self._thread.start()
 
-    def __enter__(self) -> "ReadAhead[T]":
+    def __enter__(self) -> ReadAhead[T]:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -5,8 +5,9 @@ serializes and parses them, so the file layer can be tested without rclpy.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import yaml
 
@@ -34,7 +35,7 @@ class Duration:
     nsec: int = INFINITE_NSEC
 
     @classmethod
-    def from_ns(cls, ns: int) -> "Duration":
+    def from_ns(cls, ns: int) -> Duration:
         """From integer nanoseconds (rclpy's Duration.nanoseconds)."""
         return cls(int(ns) // NS_PER_S, int(ns) % NS_PER_S)
 

@@ -15,9 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from microdubins_ros.bag.errors import BagError
+from microdubins_ros.bag.qos import DURABILITY, HISTORY, LIVELINESS, RELIABILITY, Duration, QosProfile
 from microdubins_ros.core.yaml_file import read_yaml
-from microdubins_ros.bag.qos import (DURABILITY, HISTORY, LIVELINESS, RELIABILITY, Duration,
-                                     QosProfile)
 
 _POLICIES = {"history": HISTORY, "reliability": RELIABILITY, "durability": DURABILITY,
              "liveliness": LIVELINESS}

@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import heapq
 import re
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO, Iterable, Iterator
+from typing import BinaryIO
 
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader, make_reader
@@ -128,7 +129,7 @@ class BagReader:
             self.close()
             raise
 
-    def __enter__(self) -> "BagReader":
+    def __enter__(self) -> BagReader:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -5,8 +5,8 @@ those, the regexes match the event topic's name; ``topics`` / ``all`` never sele
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.msgdefs import SERVICE_EVENT_SUFFIX

@@ -19,20 +19,36 @@ import struct
 import time
 import zlib
 from collections import defaultdict
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, NoReturn, Sequence
+from typing import NoReturn
 
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Metadata, MetadataIndex, Schema,
-                          Statistics, SummaryOffset)
+from mcap.records import (
+    Channel,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 from mcap.writer import MCAP0_MAGIC as MAGIC
 from mcap.writer import CompressionType, IndexType, Writer
 
 from microdubins_ros.bag.errors import BagError
-from microdubins_ros.bag.metadata import (METADATA_FILE, BagMetadata, FileInfo, TopicInfo,
-                                          serialized_metadata, write_metadata_file)
+from microdubins_ros.bag.metadata import (
+    METADATA_FILE,
+    BagMetadata,
+    FileInfo,
+    TopicInfo,
+    serialized_metadata,
+    write_metadata_file,
+)
 from microdubins_ros.bag.msgdefs import MessageDefinition, definition_type, message_definition
 from microdubins_ros.bag.qos import QosProfile, dump_profiles
 from microdubins_ros.core.units import NS_PER_S
@@ -174,7 +190,7 @@ class BagWriter:
         self.metadata = BagMetadata(custom_data=dict(custom_data or {}))
 
     # ---- lifecycle ----------------------------------------------------------------------
-    def open(self) -> "BagWriter":
+    def open(self) -> BagWriter:
         """Create the folder (never an existing one) and the first file; on failure neither
         stays (a full disk must not leave an empty folder)."""
         check_new_bag_folder(self.folder)
@@ -197,7 +213,7 @@ class BagWriter:
         self._opened = True
         return self
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self.open()
 
     def __exit__(self, *exc: object) -> None:

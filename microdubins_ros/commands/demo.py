@@ -17,12 +17,13 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-from ..launch import LaunchConfig, Launcher, NodeSpec, load_config
 from ..core.units import to_ns
+from ..launch import LaunchConfig, Launcher, NodeSpec, load_config
 from .tool_args import positive_float, ros_env
 from .view import DEFAULT_PORT as VIEW_PORT
 from .view import port_number

@@ -11,7 +11,8 @@ import argparse
 import array
 import sys
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy
 
@@ -330,8 +331,8 @@ def overrides_given(args: argparse.Namespace) -> bool:
 def choose_qos(args: argparse.Namespace, publishers: list[Any]) -> Any:
     """ros2 topic echo's profile: the preset with the overrides, or (no override) the preset
     with reliability and durability each matched to what every publisher offers."""
-    from rclpy.duration import Duration
     from rclpy import qos
+    from rclpy.duration import Duration
     profile = qos.QoSPresetProfiles.get_from_short_key(args.qos_profile)
     if overrides_given(args):
         if args.qos_history:
@@ -392,6 +393,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"invalid --field {args.field!r}: {exc}") from None
     ros_env()
     from rclpy.executors import SingleThreadedExecutor
+
     from .graph import make_node
     topic = args.topic if args.topic.startswith("/") else "/" + args.topic
     ctx, node = make_node("microdubins_echo")

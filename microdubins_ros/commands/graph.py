@@ -35,7 +35,7 @@ def import_type(type_name: str) -> Any:
     """Message class of a type name given on the command line or seen on the graph
     (:func:`~microdubins_ros.nodes.messages.message_class`); UsageError if it is not a type
     name or not installed."""
-    from ..nodes.messages import TypeNameError, message_class   # numpy and message packages: only when needed
+    from ..nodes.messages import TypeNameError, message_class  # numpy and message packages: only when needed
     try:
         return message_class(type_name)
     except TypeNameError:

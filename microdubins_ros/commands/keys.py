@@ -14,8 +14,8 @@ import os
 import select
 import sys
 import threading
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Callable, Iterator
 
 
 def foreground(fd: int) -> bool:

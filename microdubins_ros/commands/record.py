@@ -17,7 +17,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.qos_overrides import load_qos_overrides
 from microdubins_ros.bag.selection import TopicSelection

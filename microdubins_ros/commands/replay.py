@@ -202,7 +202,7 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
                     foreground=lambda player: _session(player, args))
 
 
-def _session(player: "Player", args: argparse.Namespace) -> int:
+def _session(player: Player, args: argparse.Namespace) -> int:
     """The replay once the player is up (its controls served from now on, as rosbag2's): wait
     for subscribers and matching, skip the command topics, play, flush; the exit status."""
     if args.wait_for_subscribers is not None:

@@ -5,6 +5,7 @@ import argparse
 import math
 import os
 
+
 class UsageError(ValueError, argparse.ArgumentTypeError):
     """A user error: one line, exit status 2. Raised by a command's ``run`` (``cli`` prints it)
     or by an argument type (argparse prints its message as it is)."""

@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Pose, PointStamped, PoseArray, PoseStamped
+from geometry_msgs.msg import PointStamped, Pose, PoseArray, PoseStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -21,11 +21,10 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
 
+from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from ..core.goal_record import TERMINAL_STATES
 from . import qos
-from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from .messages import stamp_ns, to_stamp
-
 
 #: The planner's fleet-goal topic: one target per robot.
 FLEET_GOAL_TOPIC = "/robots/goals"
@@ -267,7 +266,7 @@ class StackClient:
             self.executor.shutdown(timeout_sec=1.0)
             self.node.destroy_node()
 
-    def __enter__(self) -> "StackClient":
+    def __enter__(self) -> StackClient:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -14,7 +14,8 @@ service            rosbag2_interfaces type         here
 """
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from std_srvs.srv import Empty, Trigger
 

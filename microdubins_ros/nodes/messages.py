@@ -11,8 +11,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from sensor_msgs.msg import MagneticField
 
-from ..core.model import yaw_from_alpha
 from ..core.cdr import quaternion_from_yaw
+from ..core.model import yaw_from_alpha
 from ..core.units import NS_PER_S
 
 STATUS_NAME = "microdubins/planner"
@@ -64,7 +64,7 @@ def _interface_class(module: Any, kind: str, name: str) -> Any:
         if kind == "action":
             for suffix, path in _ACTION_PARTS.items():
                 if name.endswith(suffix):
-                    cls = getattr(getattr(module, name[:-len(suffix)]), "Impl")
+                    cls = getattr(module, name[:-len(suffix)]).Impl
                     for attr in path:
                         cls = getattr(cls, attr)
                     return cls

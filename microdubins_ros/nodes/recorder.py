@@ -11,8 +11,9 @@ from __future__ import annotations
 import functools
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -60,7 +61,7 @@ class _TopicSink:
     messages were taken (so timers and the stop flag are still served under a flood).
     """
 
-    def __init__(self, recorder: "Recorder", counter: _Counter) -> None:
+    def __init__(self, recorder: Recorder, counter: _Counter) -> None:
         self.recorder = recorder
         self.counter = counter
         self.subscription: Any = None      # set once created; None = no draining

@@ -22,16 +22,15 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
 
-from ..core.model import yaw_from_alpha
 from ..core.camera import Camera, CameraModel
 from ..core.cdr import encode_pose_array, encode_pose_stamped_many
+from ..core.model import yaw_from_alpha
 from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore
 from ..core.units import NS_PER_S, to_ns
 from . import qos
 from .messages import stamp_ns, to_stamp
 from .parameters import FleetParameters, declare_parameters, param, watch_parameters
 from .runner import run_node
-
 
 _REALISM = "the simulated rig (coil, robots, camera) is built once at start-up; restart the simulator to change it"
 

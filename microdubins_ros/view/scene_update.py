@@ -13,10 +13,24 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from foxglove.messages import (ArrowPrimitive, Color, CylinderPrimitive, LinePrimitive, LinePrimitiveLineType,
-                               Point3, Pose, Quaternion, SceneEntity, SceneEntityDeletion,
-                               SceneEntityDeletionType, SceneUpdate, SpherePrimitive, TextPrimitive,
-                               Timestamp, Vector3)
+from foxglove.messages import (
+    ArrowPrimitive,
+    Color,
+    CylinderPrimitive,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneEntityDeletion,
+    SceneEntityDeletionType,
+    SceneUpdate,
+    SpherePrimitive,
+    TextPrimitive,
+    Timestamp,
+    Vector3,
+)
 
 from ..core.scene import FLEET, MEETING, Scene
 from ..core.units import NS_PER_S

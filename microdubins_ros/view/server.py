@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import sys
 import threading
-from typing import Any, Callable, TextIO
+from collections.abc import Callable
+from typing import Any, TextIO
 
 import foxglove
 import numpy as np
@@ -108,7 +109,7 @@ class SceneFeed:
 class _Listener:
     """The WebSocket server's callbacks (foxglove-sdk threads): client channels and their data."""
 
-    def __init__(self, view: "ViewServer") -> None:
+    def __init__(self, view: ViewServer) -> None:
         self.view = view
         self.lock = threading.Lock()
         self.channels: dict[tuple[int, int], goals.GoalChannel] = {}
@@ -280,7 +281,7 @@ class ViewServer:
             self.context.try_shutdown()
             self._thread.join(timeout=2.0)
 
-    def __enter__(self) -> "ViewServer":
+    def __enter__(self) -> ViewServer:
         return self
 
     def __exit__(self, *exc: object) -> None:
