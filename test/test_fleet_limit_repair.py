@@ -10,8 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from microdubins_ros.core.planning import Limits, Problem
-from microdubins_ros.core.planning import fleet_lp
+from microdubins_ros.core.planning import Limits, Problem, fleet_candidate, fleet_few_arcs, fleet_plan, fleet_walks
 from microdubins_ros.core.planning.fleet_bound import RangeSearch
 from microdubins_ros.core.planning.limits import Motion, arc_boxes
 from microdubins_ros.core.planning.path_constraints import PathPenalty, centres_and_jacobian, limit_polish, sample_points
@@ -61,17 +60,17 @@ def test_a_dwell_limit_lengthens_the_walks_short_segments():
     """Removing the best walk's short segments leaves as many durations as constraints (no
     projection converges); lengthening them to min_dwell keeps the walk and its length."""
     p = Problem("fleet", STARTS, 1.0, RATES, 1.0, GOALS, limits=Limits(min_dwell=0.3))
-    search = RangeSearch(fleet_lp.targeted_robots(p), 8 * math.pi / RATES.min())
+    search = RangeSearch(fleet_plan.targeted_robots(p), 8 * math.pi / RATES.min())
     search.run(5.0)
     found = search.best
-    theta, first = fleet_lp.walk_from(found, RATES.max(), fleet_lp.FINE_TURN, None, 0.3)
+    theta, first = fleet_walks.walk_from(found, RATES.max(), fleet_walks.FINE_TURN, None, 0.3)
     assert theta.min() < 0.3
-    dropped, first_d = fleet_lp.drop_short(theta, first, 0.3)
-    assert dropped.size <= 2 * 3 and fleet_lp.polish(p, dropped, first_d, 0.3) is None
-    cand = fleet_lp.dwell_polish(p, theta, first, 0.3)
+    dropped, first_d = fleet_walks.drop_short(theta, first, 0.3)
+    assert dropped.size <= 2 * 3 and fleet_walks.polish(p, dropped, first_d, 0.3) is None
+    cand = fleet_walks.dwell_polish(p, theta, first, 0.3)
     assert cand is not None and cand.theta.min() >= 0.3 - 1e-12
     assert p.limits.violation(p, cand.schedule) is None
-    assert fleet_lp.TerminalConstraint(p, cand.theta.size, first).residual(cand.theta) <= 1e-10
+    assert fleet_candidate.TerminalConstraint(p, cand.theta.size, first).residual(cand.theta) <= 1e-10
     assert cand.T <= 1.15 * found.value  # the limit costs little here; the bound ignores it
 
 
@@ -80,17 +79,17 @@ def test_limit_polish_mends_a_small_workspace_breach_exactly():
     the new workspace; the mended one respects it (exact check) and still reaches every target."""
     import time
     base = Problem("fleet", STARTS, 1.0, RATES, 1.0, GOALS)
-    cand, _ = fleet_lp.few_arcs(base, time.perf_counter() + 2.0, np.random.default_rng(0), seeds=2)
+    cand, _ = fleet_few_arcs.few_arcs(base, time.perf_counter() + 2.0, np.random.default_rng(0), seeds=2)
     assert cand is not None
     lo, hi = arc_boxes(Motion.of(base.starts, base.radius, base.charge_to_mass, 1.0, cand.schedule))
     box = np.r_[lo.reshape(-1, 2).min(0), hi.reshape(-1, 2).max(0)]
     box[2] -= 0.05
     p = replace(base, limits=Limits(workspace=tuple(box)))
     assert p.limits.violation(p, cand.schedule) is not None
-    c = fleet_lp.TerminalConstraint(p, cand.theta.size, cand.first)
+    c = fleet_candidate.TerminalConstraint(p, cand.theta.size, cand.first)
     x = limit_polish(p, c, cand.theta, cand.first)
     assert x is not None
-    mended = fleet_lp.Candidate(x, cand.first, float(x.sum())).schedule
+    mended = fleet_candidate.Candidate(x, cand.first, float(x.sum())).schedule
     assert p.limits.violation(p, mended) is None
     assert c.residual(x) <= 1e-9
 
@@ -119,7 +118,7 @@ def test_path_penalty_is_a_hinge_with_its_jacobian(limits):
 def test_perturbed_starts_stay_near_the_schedule_above_the_dwell():
     rng = np.random.default_rng(0)
     theta = np.array([1.0, 0.0, 2.0, 0.5])
-    starts = np.array([fleet_lp.perturbed(theta, rng, 0.1) for _ in range(200)])
+    starts = np.array([fleet_few_arcs.perturbed(theta, rng, 0.1) for _ in range(200)])
     assert starts.min() >= 0.1 and np.all(starts[:, 1] > 0)  # a zero duration may grow back
     ratio = np.median(starts[:, [0, 2, 3]] / theta[[0, 2, 3]], axis=0)
     np.testing.assert_allclose(ratio, 1.0, atol=0.1)
@@ -127,9 +126,9 @@ def test_perturbed_starts_stay_near_the_schedule_above_the_dwell():
 
 def test_fewer_segments_cuts_the_shortest_and_keeps_the_signs_alternating():
     theta = np.array([1.0, 0.1, 2.0, 0.2, 3.0, 0.05, 1.5])
-    cut, first = fleet_lp.fewer_segments(theta, 1, 4)  # 0.05 goes (3 and 1.5 merge), then 0.1 (1 and 2)
+    cut, first = fleet_few_arcs.fewer_segments(theta, 1, 4)  # 0.05 goes (3 and 1.5 merge), then 0.1 (1 and 2)
     np.testing.assert_allclose(cut, [3.0, 0.2, 4.5])
     assert first == 1
-    again, first2 = fleet_lp.fewer_segments(theta, -1, theta.size)
+    again, first2 = fleet_few_arcs.fewer_segments(theta, -1, theta.size)
     np.testing.assert_array_equal(again, theta)
     assert first2 == -1

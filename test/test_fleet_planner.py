@@ -1,4 +1,4 @@
-"""The fleet planner (core/planning/fleet_lp + fleet_bound): every robot to its own target, with
+"""The fleet planner (core/planning/fleet_plan + fleet_bound): every robot to its own target, with
 a certified lower bound — checked against exact propagation, the single-robot Dubins limit, and
 schedules found independently by the time-scaled SLSQP."""
 from __future__ import annotations
@@ -231,7 +231,7 @@ def test_the_certification_lattice_covers_any_interval(lo, hi):
     h apart between them (what the curvature term of the bound assumes), equal to the columns
     computed afresh — also past the span cached so far."""
     from microdubins_ros.core.planning.fleet_bound import Lattice
-    from microdubins_ros.core.planning.fleet_lp import targeted_robots
+    from microdubins_ros.core.planning.fleet_plan import targeted_robots
     robots = targeted_robots(instance(3, 5))
     lattice = Lattice(robots)
     lattice.values(np.ones(6), -1.0, 1.0)  # a small cache first: the others must grow it
@@ -249,7 +249,7 @@ def test_few_arc_fits_run_on_a_scipy_without_least_squares_callbacks(monkeypatch
 
     from scipy.optimize import least_squares
 
-    from microdubins_ros.core.planning import Limits, fleet_lp
+    from microdubins_ros.core.planning import Limits, fleet_few_arcs
     calls = []
 
     def old_least_squares(fun, x0, jac="2-point", bounds=(-np.inf, np.inf), method="trf", ftol=1e-8, xtol=1e-8,
@@ -258,10 +258,10 @@ def test_few_arc_fits_run_on_a_scipy_without_least_squares_callbacks(monkeypatch
         calls.append(1)
         return least_squares(fun, x0, jac=jac, bounds=bounds, method=method, ftol=ftol, xtol=xtol, gtol=gtol,
                              max_nfev=max_nfev)
-    monkeypatch.setattr(fleet_lp, "least_squares", old_least_squares)
-    monkeypatch.setattr(fleet_lp, "_LSQ_CALLBACK", "callback" in __import__("inspect").signature(
+    monkeypatch.setattr(fleet_few_arcs, "least_squares", old_least_squares)
+    monkeypatch.setattr(fleet_few_arcs, "_LSQ_CALLBACK", "callback" in __import__("inspect").signature(
         old_least_squares).parameters)
-    assert fleet_lp.stalled() == {}
+    assert fleet_few_arcs.stalled() == {}
     p = replace(instance(3, 6), limits=Limits(max_segments=10))
     res = solve(p, time_limit=1.5)
     assert calls and res.success and res.residual <= 1e-9 and np.count_nonzero(res.signs) <= 10

@@ -22,7 +22,7 @@ from ..schedule import Schedule
 from ..time_scaling import arc_geometry, newton_polish
 
 if TYPE_CHECKING:
-    from .fleet_lp import TerminalConstraint
+    from .fleet_candidate import TerminalConstraint
     from .problem import Problem
 
 #: Samples per arc of each refinement round (the last round also moves the walls inward): a

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from . import fleet_lp, meeting_exact, meeting_sqp, point_exact, point_sqp
+from . import fleet_plan, meeting_exact, meeting_sqp, point_exact, point_sqp
 from .problem import Options, Problem
 from .result import PlanResult
 
@@ -18,7 +18,7 @@ PLANNERS: dict[tuple[str, str], ModuleType] = {
     ("goal", "sqp"): point_sqp,
     ("rendezvous", "exact"): meeting_exact,
     ("rendezvous", "sqp"): meeting_sqp,
-    ("fleet", "lp"): fleet_lp,
+    ("fleet", "lp"): fleet_plan,
 }
 
 
