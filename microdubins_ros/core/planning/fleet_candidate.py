@@ -5,7 +5,9 @@ orchestration (``fleet_plan``); ``breach`` measures how far a candidate breaks a
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -36,7 +38,7 @@ class Candidate:
     @property
     def schedule(self) -> Schedule:
         """The durations as a compressed ``Schedule`` [s]."""
-        return Schedule.from_theta(self.theta, self.first).compressed()
+        return Schedule.from_theta(cast("Sequence[float]", self.theta), self.first).compressed()
 
 
 class TerminalConstraint:
@@ -51,7 +53,8 @@ class TerminalConstraint:
         self.goals = problem.goals[t]
         self.tol = 1e-10 * float(self.radius.min())
         self._key: bytes | None = None
-        self._val = self._jac = np.zeros(0)
+        self._val: np.ndarray = np.zeros(0)
+        self._jac: np.ndarray = np.zeros((0, n))
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(residuals (2M,) [m], Jacobian (2M, n)) at durations ``x`` [s]."""

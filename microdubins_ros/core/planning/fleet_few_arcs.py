@@ -11,7 +11,8 @@ from __future__ import annotations
 import inspect
 import math
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -74,7 +75,15 @@ def fit_targets(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: fl
     (residuals in radii: the tolerances hold for micro-robots too); None unless within
     ``FIT_TOL`` R.  ``stall``: give up a fit still far off after ``STALL_ITERS`` (it seldom lands)."""
     scale = float(c.radius.max())
-    fit = least_squares(lambda x: c(x)[0] / scale, np.clip(seed, lower, upper), jac=lambda x: c(x)[1] / scale,
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        r: np.ndarray = c(x)[0] / scale
+        return r
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        jac: np.ndarray = c(x)[1] / scale
+        return jac
+    fit = least_squares(residuals, np.clip(seed, lower, upper), jac=jacobian,
                         bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS,
                         **(stalled() if stall else {}))
     x = np.clip(fit.x, lower, upper)
@@ -89,15 +98,21 @@ def fit_within(problem: Problem, c: TerminalConstraint, first: int, x0: np.ndarr
     at most (often the fit stops on the targets but well outside: no start for SLSQP)."""
     scale = float(c.radius.max())
     penalty = PathPenalty(problem, x0.size, first)
-    fit = least_squares(lambda x: np.r_[c(x)[0] / scale, weight * penalty(x)[0]], np.clip(x0, lower, upper),
-                        jac=lambda x: np.vstack([c(x)[1] / scale, weight * penalty(x)[1]]), bounds=(lower, upper),
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        r: np.ndarray = np.r_[c(x)[0] / scale, weight * penalty(x)[0]]
+        return r
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        return np.vstack([c(x)[1] / scale, weight * penalty(x)[1]])
+    fit = least_squares(residuals, np.clip(x0, lower, upper), jac=jacobian, bounds=(lower, upper),
                         method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS, **stalled())
     x = newton_polish(c, np.clip(fit.x, lower, upper), lower, upper)
     inside = -float(np.min(penalty(x)[0], initial=0.0)) <= FIT_BREACH
     return x if inside and c.residual(x) <= FIT_TOL * scale else None
 
 
-def stalled() -> dict[str, Callable[..., None]]:
+def stalled() -> dict[str, Any]:
     """``least_squares`` keyword arguments that end a fit still far from zero after
     ``STALL_ITERS`` iterations: a callback, on scipy ≥ 1.16 (older ones, e.g. Ubuntu 24.04's
     1.11, take none: the fit then runs to ``FIT_EVALS``)."""
@@ -105,7 +120,7 @@ def stalled() -> dict[str, Callable[..., None]]:
         return {}
     iters = [0]
 
-    def callback(intermediate_result) -> None:
+    def callback(intermediate_result: Any) -> None:  # an OptimizeResult
         iters[0] += 1
         if iters[0] >= STALL_ITERS and intermediate_result.cost > STALL_COST:
             raise StopIteration
@@ -122,9 +137,10 @@ def within_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.nd
     limits by ``limit_polish`` (from a point that meets them, or nearly: SLSQP from the free
     optimum, often far outside a workspace, seldom got back); None if any step fails."""
     if targets_first:
-        seed = fit_targets(c, seed, lower, upper, stall=False)
-        if seed is None:
+        fitted = fit_targets(c, seed, lower, upper, stall=False)
+        if fitted is None:
             return None
+        seed = fitted
     x = fit_within(problem, c, first, seed, lower, upper, weight)
     return None if x is None else limit_polish(problem, c, x, first, deadline)
 
@@ -173,7 +189,8 @@ def perturbed(theta: np.ndarray, rng: np.random.Generator, lower: float) -> np.n
     """A start near a found schedule: each duration scaled by a random factor (log-normal,
     ``PERTURB`` wide), zero ones given a little length (a neighbouring optimum's starts)."""
     base = np.maximum(theta, max(lower, PERTURB * float(theta.mean())))
-    return np.maximum(base * np.exp(rng.normal(0.0, PERTURB, theta.size)), lower)
+    start: np.ndarray = np.maximum(base * np.exp(rng.normal(0.0, PERTURB, theta.size)), lower)
+    return start
 
 
 def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,

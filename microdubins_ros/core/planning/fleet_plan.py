@@ -68,6 +68,7 @@ def check_rates(problem: Problem) -> None:
     R_j e^{iα_j} W for one common W, so their targets must agree on W.
     """
     omega, t = problem.omega, problem.targeted
+    assert problem.goals is not None  # (``supports``)
     need = (problem.goals - problem.starts[:, :2]) @ np.array([1.0, 1j])
     m = problem.radius * np.exp(1j * problem.starts[:, 2])
     for i in range(problem.n):
@@ -102,6 +103,7 @@ def targeted_robots(problem: Problem) -> Robots:
     largest radius (the LP's slack and tolerances are then the same for micro- and metre-scale
     robots; times stay seconds, so the bound is unchanged)."""
     t = problem.targeted
+    assert problem.goals is not None  # (``supports``)
     scale = float(problem.radius[t].max())
     return Robots(problem.starts[t], problem.radius[t] / scale, problem.omega[t],
                   (problem.goals[t] - problem.starts[t, :2]) / scale)

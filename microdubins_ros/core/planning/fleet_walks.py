@@ -34,6 +34,7 @@ def walk_from(found: Range, omega_max: float, max_turn: float, max_pieces: int |
     ``max_pieces`` zig-zags in all, each at least ``min_piece`` s long).  A mass on the side
     walked twice zig-zags on the way out when ``outbound(k)`` says so (same length and end
     points, another path: what a distance or workspace limit may need), else on the way back."""
+    assert found.lp is not None  # (a range the search valued)
     psi, mu = cluster(found.lp.psi, found.lp.mu, 2.0 * min_piece)
     keep = np.flatnonzero(mu > 1e-9 * max(1.0, float(mu.sum())))
     order = np.argsort(-mu[keep])
@@ -108,7 +109,8 @@ def drop_short(theta: np.ndarray, first: int, min_dwell: float) -> tuple[np.ndar
 def project(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, steps: int = 30) -> np.ndarray | None:
     """Gauss–Newton minimum-norm corrections onto the terminal constraints within the bounds;
     None if they do not converge (durations pinned at a bound take no correction)."""
-    x = np.clip(x, lower, upper)
+    clipped: np.ndarray = np.clip(x, lower, upper)
+    x = clipped
     for _ in range(steps):
         r, jac = c(x)
         if c.residual(x) <= c.tol:
@@ -145,9 +147,9 @@ def shorten(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, it
         alpha = min(step / float(np.max(np.abs(d))), room)
         y = x.copy()
         y[free] = np.clip(x[free] + alpha * d, lower, upper)
-        y = project(c, y, lower, upper, steps=8)
-        if y is not None and y.sum() < x.sum() - 1e-13 * x.sum():
-            x = y
+        z = project(c, y, lower, upper, steps=8)
+        if z is not None and z.sum() < x.sum() - 1e-13 * x.sum():
+            x = z
             step *= 1.5
         else:
             step *= 0.3
