@@ -10,12 +10,12 @@ into two arcs (CCW then CW, or the reverse).  ROS-free.
 """
 from __future__ import annotations
 
-import bisect
 import math
 from typing import Sequence
 
 import numpy as np
 
+from .field_queue import FieldTimeline
 from .propagation import arc
 from .units import NS_PER_S
 
@@ -62,7 +62,8 @@ def lagged_arcs(states: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarr
 
 class LaggedField:
     """The coil field over time from a history of set-point changes (stamped, as on
-    /field/applied) and the time constant τ: the sign-constant pieces of ∫Bz over any interval.
+    /field/applied: a ``FieldTimeline`` of set-points) and the time constant τ: the
+    sign-constant pieces of ∫Bz over any interval.
 
     History older than ``memory`` time constants before a query is treated as settled (the
     neglected term is below e^−memory of the field).
@@ -71,35 +72,23 @@ class LaggedField:
     def __init__(self, tau: float = 0.0, memory: float = 40.0) -> None:
         self.tau = max(0.0, float(tau))
         self.memory = memory
-        self.stamps: list[int] = [0]
-        self.values: list[float] = [0.0]
+        self.setpoints = FieldTimeline()  # the set-points over time (the supersede rule)
 
     def applied(self, stamp_ns: int, bz: float) -> None:
         """A set-point change that took effect at ``stamp_ns`` (later ones are dropped first)."""
-        k = bisect.bisect_left(self.stamps, int(stamp_ns))
-        del self.stamps[k:], self.values[k:]
-        self.stamps.append(int(stamp_ns))
-        self.values.append(float(bz))
+        self.setpoints.command(int(stamp_ns), bz)
 
     def setpoint_at(self, t_ns: int) -> float:
-        k = bisect.bisect_right(self.stamps, t_ns) - 1
-        return self.values[k] if k >= 0 else 0.0
-
-    def _segments(self, t0_ns: int, t1_ns: int) -> list[tuple[float, float]]:
-        """(duration [s], set-point) pieces covering [t0, t1]."""
-        if t1_ns <= t0_ns:
-            return []
-        k = bisect.bisect_right(self.stamps, t0_ns)
-        cuts = [t0_ns] + [s for s in self.stamps[k:] if s < t1_ns] + [t1_ns]
-        return [((b - a) / NS_PER_S, self.setpoint_at(a)) for a, b in zip(cuts[:-1], cuts[1:])]
+        """The set-point in effect at ``t_ns`` [T]."""
+        return self.setpoints.bz_at(t_ns)
 
     def bz_at(self, t_ns: int) -> float:
         """The coil's field at ``t_ns`` [T]."""
         if self.tau <= 0.0:
             return self.setpoint_at(t_ns)
-        start = max(self.stamps[0], t_ns - int(self.memory * self.tau * NS_PER_S))
+        start = max(self.setpoints.stamps[0], t_ns - int(self.memory * self.tau * NS_PER_S))
         b = self.setpoint_at(start)
-        for dt, sp in self._segments(start, t_ns):
+        for dt, sp in self.setpoints.segments(start, t_ns):
             b = coil_field(b, sp, self.tau, dt)
         return b
 
@@ -107,14 +96,11 @@ class LaggedField:
         """Signed ∫Bz [T s] over [t0, t1], split into pieces of constant sign."""
         b = self.bz_at(t0_ns)
         out: list[float] = []
-        for dt, sp in self._segments(t0_ns, t1_ns):
+        for dt, sp in self.setpoints.segments(t0_ns, t1_ns):
             out += coil_pieces(b, sp, self.tau, dt)
             b = coil_field(b, sp, self.tau, dt)
         return out
 
     def prune(self, before_ns: int) -> None:
         """Forget set-points superseded well before ``before_ns`` (keeps what queries after it need)."""
-        horizon = before_ns - int(self.memory * self.tau * NS_PER_S)
-        k = bisect.bisect_right(self.stamps, horizon) - 1
-        if k > 0:
-            del self.stamps[:k], self.values[:k]
+        self.setpoints.prune(before_ns - int(self.memory * self.tau * NS_PER_S))

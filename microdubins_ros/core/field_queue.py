@@ -7,7 +7,10 @@ A command is (stamp [ns], Bz [T]).  The rule (documented in docs/ros-interface.m
 * a future stamp first drops every pending command stamped at or after it, then is queued.
 
 So a new plan, whose first command is stamped at its start time, supersedes all commands of the
-plan it preempts that have not yet taken effect, with no plan id needed.  ROS-free.
+plan it preempts that have not yet taken effect, with no plan id needed.  ``supersede`` is that
+rule, used by ``FieldQueue`` (the simulator's and the field driver's pending commands) and by
+``FieldTimeline`` (the field over time: the planner's commands, and ``coil.LaggedField``'s
+set-points).  ROS-free.
 """
 from __future__ import annotations
 
@@ -18,6 +21,15 @@ import numpy as np
 
 from .propagation import arc
 from .units import NS_PER_S
+
+
+def supersede(stamps: list[int], values: list[float], stamp_ns: int, bz: float) -> None:
+    """The supersede rule on sorted ``stamps`` and their ``values``: drop every entry stamped at
+    or after ``stamp_ns``, then append (``stamp_ns``, ``bz``)."""
+    k = bisect.bisect_left(stamps, stamp_ns)
+    del stamps[k:], values[k:]
+    stamps.append(int(stamp_ns))
+    values.append(float(bz))
 
 
 @dataclass
@@ -32,10 +44,7 @@ class FieldQueue:
         if stamp_ns <= now_ns:
             self.clear()
             return True
-        k = bisect.bisect_left(self.stamps, stamp_ns)
-        del self.stamps[k:], self.values[k:]
-        self.stamps.append(int(stamp_ns))
-        self.values.append(float(bz))
+        supersede(self.stamps, self.values, stamp_ns, bz)
         return False
 
     def pop_due(self, t_ns: int) -> list[tuple[int, float]]:
@@ -56,17 +65,15 @@ class FieldQueue:
 
 @dataclass
 class FieldTimeline:
-    """The field as commanded over time (past and future), to predict robot states exactly."""
+    """The field as commanded over time (past and future), to predict robot states exactly; also
+    the set-points under ``coil.LaggedField``."""
 
     stamps: list[int] = field(default_factory=lambda: [0])
     values: list[float] = field(default_factory=lambda: [0.0])
 
     def command(self, stamp_ns: int, bz: float) -> None:
         """Record a command by the same supersede rule the simulator applies."""
-        k = bisect.bisect_left(self.stamps, stamp_ns)
-        del self.stamps[k:], self.values[k:]
-        self.stamps.append(int(stamp_ns))
-        self.values.append(float(bz))
+        supersede(self.stamps, self.values, stamp_ns, bz)
 
     def bz_at(self, t_ns: int) -> float:
         """Field in effect at ``t_ns`` (a command takes effect at its stamp)."""
