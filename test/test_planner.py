@@ -9,7 +9,8 @@ import pytest
 
 from microdubins_ros.core.dubins import dubins_point_bound
 from microdubins_ros.core.model import RobotParams
-from microdubins_ros.core.planner import plan_min_time, smallest_p
+from microdubins_ros.core.planning import plan_min_time
+from microdubins_ros.core.planning.point_exact import smallest_p
 from microdubins_ros.core.time_scaling import (multistart, random_seeds, single_robot_constraint,
                                           end_points_and_jacobian)
 
@@ -159,3 +160,19 @@ def test_cli_bad_input_exits_2_with_one_line(argv):
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+
+
+def test_the_old_core_planner_module_still_imports_and_warns():
+    """``microdubins_ros.core.planner`` moved to ``core.planning.point``: the old import still
+    works for users' scripts, with a DeprecationWarning (a fresh interpreter: imports are cached)."""
+    code = ("import warnings\n"
+            "with warnings.catch_warnings(record=True) as caught:\n"
+            "    warnings.simplefilter('always')\n"
+            "    from microdubins_ros.core.planner import plan_min_time, point_problem\n"
+            "from microdubins_ros.core import planning\n"
+            "assert plan_min_time is planning.plan_min_time and point_problem is planning.point_problem\n"
+            "assert any(issubclass(w.category, DeprecationWarning) and 'core.planning' in str(w.message)\n"
+            "           for w in caught), [str(w.message) for w in caught]\n"
+            "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

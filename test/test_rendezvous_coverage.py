@@ -105,7 +105,7 @@ def test_coverage_lands_on_random_targets(seed):
 def test_coverage_is_feasible_not_better_than_optimal():
     start, goal = RobotState(0, 0, 0), (4.0, 4.0)
     sch = coverage_schedule(start, goal, 1.0)
-    from microdubins_ros.core.planner import plan_min_time
+    from microdubins_ros.core.planning import plan_min_time
     n_arcs = len(sch.compressed())
     opt = plan_min_time(start, goal, p=math.ceil(n_arcs / 2), free_first=True)
     assert opt.T <= sch.total_time + 1e-9

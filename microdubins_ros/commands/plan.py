@@ -12,8 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..core.model import RobotParams, RobotState
-from ..core.planner import point_problem
-from ..core.planning import Limits, Options, solve
+from ..core.planning import Limits, Options, point_problem, solve
 from .common import P_MAX, add_robot_arguments, check_reach, distance, float_range, report, robot_params
 from .tool_args import finite_float, seconds
 

@@ -173,7 +173,7 @@ class GridLP:
         self.psi = np.concatenate([self.psi, points])
         self.on = np.concatenate([self.on, np.zeros(n, dtype=bool)])
 
-    def solve(self, lo: float, hi: float, rhs: np.ndarray) -> RangeLP:
+    def range_lp(self, lo: float, hi: float, rhs: np.ndarray) -> RangeLP:
         """min Σμ s.t. Σ μ_k c(ψ_k) + s⁺ − s⁻ = rhs over the grid points ψ_k ∈ [lo, hi]."""
         want = (self.psi >= lo - 1e-12) & (self.psi <= hi + 1e-12)
         flip = np.flatnonzero(want != self.on)
@@ -207,7 +207,7 @@ class ScipyGridLP:
         """More mass columns."""
         self.psi = np.concatenate([self.psi, points])
 
-    def solve(self, lo: float, hi: float, rhs: np.ndarray) -> RangeLP:
+    def range_lp(self, lo: float, hi: float, rhs: np.ndarray) -> RangeLP:
         """min Σμ s.t. Σ μ_k c(ψ_k) + s⁺ − s⁻ = rhs over the grid points ψ_k ∈ [lo, hi]."""
         psi = self.psi[(self.psi >= lo - 1e-12) & (self.psi <= hi + 1e-12)]
         k, m = psi.size, self.m
@@ -266,14 +266,14 @@ def dual_lp(grid: GridLP | ScipyGridLP, lo: float, hi: float, rhs: np.ndarray, l
     """A dual λ of the LP on [lo, hi] that is (nearly) feasible between grid points too: the
     points where λ·c(ψ) exceeds 1 on the fine grid join the columns and the LP is solved again
     (an exchange method for the semi-infinite LP); ``lp`` is the grid LP if already solved."""
-    lp = lp or grid.solve(lo, hi, rhs)
+    lp = lp or grid.range_lp(lo, hi, rhs)
     for _ in range(rounds):
         fine, g = grid.lattice.values(lp.lam, lo, hi)
         over = fine[(g > 1.0 + EXCHANGE_TOL) & (g >= np.maximum(np.roll(g, 1), np.roll(g, -1)))]
         if over.size == 0:
             break
         grid.add_points(over)
-        lp = grid.solve(lo, hi, rhs)
+        lp = grid.range_lp(lo, hi, rhs)
     return lp.lam
 
 
@@ -308,7 +308,7 @@ def range_value(grid: GridLP | ScipyGridLP, a: float, b: float, a_first: bool) -
     """The infimum of walks with exactly range [a, b] (inf when no mass in it meets the targets)."""
     robots = grid.robots
     length, rhs = robots.rhs(a, b, a_first)
-    lp = grid.solve(a, b, rhs)
+    lp = grid.range_lp(a, b, rhs)
     value = length + lp.mass if lp.slack <= SLACK_TOL * max(1.0, float(np.max(robots.radius))) else math.inf
     return Range(value, a, b, a_first, lp)
 
@@ -339,7 +339,7 @@ def cell_bound(grid: GridLP | ScipyGridLP, a1: float, a2: float, b1: float, b2: 
     length, rhs = robots.rhs(a2, b1, a_first)
     hint = None
     if lam is None:
-        lp = grid.solve(a1, b2, rhs)
+        lp = grid.range_lp(a1, b2, rhs)
         lam = lp.lam
         support = lp.psi[lp.mu > 1e-9]
         if support.size:  # the range a walk through the LP's masses would have
