@@ -50,7 +50,7 @@ def test_the_planning_process_reports_what_the_planner_refuses():
         starts = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
         req = Request("fleet", (0, 1), None, "g", targets=((2.0, 2.0), (4.0, -2.0)))
         with pytest.raises(PlanningError, match="same rate"):  # equal q/m, inconsistent targets
-            planning.solve(req, starts, np.ones(2), np.ones(2), "auto", 1.0, 1.0)
+            planning.plan_request(req, starts, np.ones(2), np.ones(2), "auto", 1.0, 1.0)
     finally:
         planning.close()
 

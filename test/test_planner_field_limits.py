@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from helpers import stack_config
-from microdubins_ros.core.execution import Request, dwell_start, solve
+from microdubins_ros.core.execution import Request, dwell_start, plan_request
 from microdubins_ros.core.field_queue import FieldTimeline
 from microdubins_ros.core.units import NS_PER_S, to_ns
 
@@ -41,10 +41,10 @@ def test_a_replan_near_the_goal_keeps_min_dwell():
     every field-on segment lasts at least 0.1 s (a longer manoeuvre), and the goal is still met."""
     start = np.array([[0.0, 0.0, 0.3]])
     req = Request("goal", (0,), (0.002, 0.001), "g")
-    free = solve(req, start, np.ones(1), np.ones(1), "auto", 1.0)
+    free = plan_request(req, start, np.ones(1), np.ones(1), "auto", 1.0)
     c = free.schedule.compressed()
     assert c.durations[c.signs != 0].min() < 0.1
-    held = solve(req, start, np.ones(1), np.ones(1), "auto", 1.0, min_dwell=0.1)
+    held = plan_request(req, start, np.ones(1), np.ones(1), "auto", 1.0, min_dwell=0.1)
     c = held.schedule.compressed()
     assert c.durations[c.signs != 0].min() >= 0.1 * (1 - 1e-9), c.durations
     assert held.residual < 1e-9 and held.T >= free.T

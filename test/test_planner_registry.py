@@ -7,7 +7,7 @@ import types
 import numpy as np
 import pytest
 
-from microdubins_ros.core.execution import Request, solve as node_solve
+from microdubins_ros.core.execution import Request, plan_request
 from microdubins_ros.core.planning import PLANNERS, Problem, methods, registry, solve
 from microdubins_ros.core.planning.result import finished
 from microdubins_ros.core.schedule import Schedule
@@ -45,7 +45,7 @@ def test_auto_takes_the_first_planner_that_applies():
 
 
 def test_a_new_planner_is_one_module_and_one_registry_line(monkeypatch):
-    """What docs/planners.md promises: the node's solve() finds a planner added to PLANNERS."""
+    """What docs/planners.md promises: the node's plan_request() finds a planner added to PLANNERS."""
     def plan(problem, options):
         sched = Schedule.from_theta([np.pi])  # half a turn on the start circle
         return finished(problem, "half-turn", sched, np.array([np.pi]), 1, 1, "half a turn", 0.0,
@@ -53,5 +53,5 @@ def test_a_new_planner_is_one_module_and_one_registry_line(monkeypatch):
     module = types.SimpleNamespace(plan=plan, supports=lambda problem: None)
     # registered first, so that method "auto" (what the node asks for) picks it
     monkeypatch.setattr(registry, "PLANNERS", {("goal", "half-turn"): module, **registry.PLANNERS})
-    res = node_solve(Request("goal", (0,), (2.0, 0.0), "g"), np.zeros((1, 3)), np.ones(1), np.ones(1), 1, 1.0)
+    res = plan_request(Request("goal", (0,), (2.0, 0.0), "g"), np.zeros((1, 3)), np.ones(1), np.ones(1), 1, 1.0)
     assert res.method == "half-turn" and res.final_states[0, :2] == pytest.approx([2.0, 0.0])

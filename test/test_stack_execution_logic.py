@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from microdubins_ros.core.execution import (ActivePlan, LatestSlot, PlanningError, Request, final_error,
-                                             plan_commands, solve)
+                                             plan_commands, plan_request)
 from microdubins_ros.core.schedule import Schedule
 from microdubins_ros.core.units import NS_PER_S as S
 
@@ -20,18 +20,18 @@ def test_commands_are_stamped_at_the_switch_times_and_end_with_field_off():
 def test_solve_reports_failures_as_planning_errors():
     starts = np.zeros((1, 3))
     one = np.ones(1)
-    res = solve(Request("goal", (0,), (4.0, 4.0), "g"), starts, one, one, 3, 1.0)
+    res = plan_request(Request("goal", (0,), (4.0, 4.0), "g"), starts, one, one, 3, 1.0)
     assert abs(res.T - 7.778) < 1e-3 and abs(res.schedule.total_time - res.T) < 1e-9
     for goal, match in [((1000.0, 0.0), "smallest p that reaches it"), ((0.0, 0.0), "coincides")]:
         with pytest.raises(PlanningError, match=match):  # out of reach for p = 3; goal on the start
-            solve(Request("goal", (0,), goal, "g"), starts, one, one, 3, 1.0)
+            plan_request(Request("goal", (0,), goal, "g"), starts, one, one, 3, 1.0)
 
 
 def test_solve_dispatches_rendezvous_through_the_registry():
     starts = np.array([[0.0, 0.0, 0.0], [7.0, 0.0, np.pi / 3]])
-    res = solve(Request("rendezvous", (0, 1), None, "r"), starts, np.ones(2), np.ones(2), 3, 1.0)
+    res = plan_request(Request("rendezvous", (0, 1), None, "r"), starts, np.ones(2), np.ones(2), 3, 1.0)
     assert res.method == "exact" and abs(res.T - 9.84) < 5e-3 and res.residual < 1e-8
-    hetero = solve(Request("rendezvous", (0, 1), None, "r"), starts, np.ones(2), np.array([1.0, 1.3]), 3, 1.0)
+    hetero = plan_request(Request("rendezvous", (0, 1), None, "r"), starts, np.ones(2), np.array([1.0, 1.3]), 3, 1.0)
     assert hetero.method == "sqp" and hetero.residual < 1e-7
 
 

@@ -3,7 +3,9 @@
 A ``Request`` (a goal for one robot, a rendezvous of several, or a fleet goal: each addressed
 robot to its own target, the others free) is turned into an ``ActivePlan``: the core planner's
 schedule placed on the sim clock at ``t_start``, planned from the states predicted at
-``t_start``, as a list of timed field commands ending with field off.
+``t_start``, as a list of timed field commands ending with field off (``place_plan`` finds
+``t_start`` and the states, ``start_plan`` records and sends the commands; ``plan_on_clock``
+does both for the node).
 """
 from __future__ import annotations
 
@@ -14,15 +16,14 @@ import signal
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
 from .field_queue import FieldTimeline
-from .lag_compensation import applied_after, compensate
-from .planning import Limits, PlanResult, Problem
+from .lag_compensation import applied_after, compensate, first_sign, lagged_predict, plan_start, settle_time
+from .planning import Limits, PlanResult, Problem, solve
 from .planning.result import finished
-from .planning import solve as plan_problem
 from .propagation import sample, schedule_field
 from .schedule import Schedule
 from .units import NS_PER_S, to_ns
@@ -116,13 +117,13 @@ def problem_for(request: Request, starts: np.ndarray, radius: np.ndarray, charge
     return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goals, limits)
 
 
-def solve(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
-          p: int | str, field_magnitude: float, time_limit: float = 2.0, min_dwell: float = 0.0) -> PlanResult:
+def plan_request(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+                 p: int | str, field_magnitude: float, time_limit: float = 2.0, min_dwell: float = 0.0) -> PlanResult:
     """Plan ``request`` from ``starts`` (N, 3) through the planner registry (``time_limit`` [s wall]
     bounds a fleet plan and its certificate; ``min_dwell`` [s] the shortest field-on segment);
     PlanningError if unusable."""
     try:
-        res = plan_problem(problem_for(request, starts, radius, charge_to_mass, field_magnitude, min_dwell), p=p,
+        res = solve(problem_for(request, starts, radius, charge_to_mass, field_magnitude, min_dwell), p=p,
                            time_limit=time_limit)
     except ValueError as exc:
         raise PlanningError(str(exc)) from None
@@ -142,7 +143,7 @@ def target_errors(request: Request, positions: np.ndarray) -> np.ndarray:
 
 
 class PlanningProcess:
-    """``solve`` in a child process of its own, started on first use and kept: a fleet plan computes
+    """``plan_request`` in a child process of its own, started on first use and kept: a fleet plan computes
     for seconds in Python, and in a thread it would hold the node's GIL for most of them (the
     executor then lags, and so does the node's clock: commands get stamped in the past)."""
 
@@ -152,15 +153,16 @@ class PlanningProcess:
         self._proc: Any = None
         self._conn: Any = None
 
-    def solve(self, request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
-              p: int | str, field_magnitude: float, time_limit: float = 2.0, min_dwell: float = 0.0) -> PlanResult:
-        """:func:`solve` in the child process; PlanningError as there, or if the child fails."""
+    def plan_request(self, request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+                     p: int | str, field_magnitude: float, time_limit: float = 2.0, min_dwell: float = 0.0
+                     ) -> PlanResult:
+        """:func:`plan_request` in the child process; PlanningError as there, or if the child fails."""
         args = (request, starts, radius, charge_to_mass, p, field_magnitude, time_limit, min_dwell)
         with self._lock:
             try:
                 if self._proc is None or not self._proc.is_alive():
                     self._start()
-                self._conn.send((solve, args))
+                self._conn.send((plan_request, args))
                 if not self._conn.poll(self._timeout(time_limit)):
                     self._stop()
                     raise PlanningError(f"planning took longer than {self._timeout(time_limit):g} s")
@@ -169,7 +171,8 @@ class PlanningProcess:
                 self._stop()
                 raise PlanningError("the planning process stopped") from None
         if ok:
-            return value
+            result: PlanResult = value
+            return result
         raise value
 
     def _start(self) -> None:
@@ -342,3 +345,171 @@ class PlannerState:
     generation: int = 0  # bumped by /cancel: in-flight planning results are then dropped
     sent_stop: bool = False  # the start-up field-off command went out
     status: dict[str, str] = field(default_factory=lambda: {"state": "idle"})  # last reported
+
+
+class PlanSettings(Protocol):
+    """The parameter values one plan is placed with (the node's ``PlannerParameters``, read once)."""
+
+    @property
+    def command_lead_time(self) -> float: ...  # [s] between planning and the first command
+    @property
+    def coil_time_constant(self) -> float: ...  # τ [s] compensated (0: off)
+    @property
+    def min_dwell(self) -> float: ...  # [s] the shortest field-on segment
+    @property
+    def field_magnitude(self) -> float: ...  # |B| [T]
+    @property
+    def goal_tolerance(self) -> float: ...  # [m]
+    @property
+    def fleet_time_limit(self) -> float: ...  # [s wall]
+    @property
+    def switch_budget(self) -> int | str: ...  # p, or "auto"
+
+
+#: ``plan_request``'s signature: (request, starts, radius, q/m, p, |B|, time limit, min dwell) → result.
+Solver = Callable[[Request, np.ndarray, np.ndarray, np.ndarray, int | str, float, float, float], PlanResult]
+
+
+@dataclass
+class Placement:
+    """A new plan's place on the sim clock, before its commands go out."""
+
+    t_start_ns: int  # its first command
+    t_meas_ns: int  # the stamp of the measured states it was predicted from
+    starts: np.ndarray  # (N, 3) the states planned from (at ``t_start_ns``)
+    result: PlanResult
+    lag: tuple[np.ndarray, float] | None  # τ > 0: (states, applied field [T]) at t_start under the lag
+
+
+def wait_for_state(state: PlannerState, now: Callable[[], int], superseded: Callable[[], bool],
+                   timeout: float = 5.0) -> None:
+    """Wait until a robot state was measured and the clock runs (``now()`` [ns] > 0); PlanningError
+    after ``timeout`` [s wall] or once ``superseded()``."""
+    deadline = time.monotonic() + timeout
+    while state.measured is None or now() == 0:
+        if time.monotonic() > deadline or superseded():
+            raise PlanningError("no robot state or clock received yet")
+        time.sleep(0.01)
+
+
+def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius: np.ndarray, qm: np.ndarray,
+               now: Callable[[], int], superseded: Callable[[], bool], fleet_solver: Solver = plan_request
+               ) -> Placement | None:
+    """Plan ``req`` to start ``command_lead_time`` after now, from the states predicted then under
+    the field already commanded (and, with τ > 0, as the lagged coil leaves them); the start never
+    cuts the field-on segment in effect below ``min_dwell``.  Robots at rest: the start slides to
+    the clock after planning plus the lead; moving robots that planning overtook: planned again,
+    further ahead (5 tries, then PlanningError).  None if ``superseded()`` meanwhile."""
+    lead = max(settings.command_lead_time, 1e-3)
+    tau = settings.coil_time_constant
+    solver = fleet_solver if req.kind == "fleet" else plan_request
+    for _attempt in range(5):
+        t_now = now()
+        with state.lock:
+            assert state.measured is not None  # (``wait_for_state``)
+            t_meas, states = state.measured
+            timeline = state.timeline
+            # a new first command ends the field-on segment in effect: never before min_dwell
+            t_start = dwell_start(timeline, max(t_now, t_meas) + int(lead * NS_PER_S), settings.min_dwell)
+            static = timeline.off_after(t_meas)
+            if tau > 0.0:
+                b_meas = state.applied.at(timeline, t_meas, tau)
+                segs = timeline.segments(t_meas, t_start)
+            else:
+                starts = timeline.predict(states, radius, qm, t_meas, t_start)
+        lag = None
+        if tau > 0.0:  # the coil still acts at t_start: plan from where the lagged field leaves the robots
+            at_start, b_start = lagged_predict(states, radius, qm, segs, b_meas, tau)
+            coast = tau * abs(b_start) * float(np.max(radius * qm))
+            static = static and coast <= 1e-12  # at rest only once the coil has decayed
+            lag = (at_start, b_start)
+        starts, result = _plan_from_start(req, lag, starts if lag is None else None, radius, qm, settings,
+                                          solver, superseded)
+        if superseded():
+            return None  # superseded while planning: the newer request wins
+        planned_at, t_now = t_now, now()
+        if static:  # robots stand still: the start may slide to now + lead
+            t_start = max(t_start, t_now + int(lead * NS_PER_S))
+        elif t_now + int(0.5 * lead * NS_PER_S) > t_start:
+            # robots moved on while we planned: plan further ahead (at least twice the sim
+            # time this planning took, so a slow fleet plan needs one retry, not five)
+            lead = max(2.0 * lead, 2.0 * (t_now - planned_at) / NS_PER_S)
+            continue
+        return Placement(t_start, t_meas, starts, result, lag)
+    raise PlanningError("could not plan ahead of the moving robots (raise command_lead_time)")
+
+
+def _plan_from_start(req: Request, lag: tuple[np.ndarray, float] | None, starts: np.ndarray | None,
+                     radius: np.ndarray, qm: np.ndarray, settings: PlanSettings, solver: Solver,
+                     superseded: Callable[[], bool]) -> tuple[np.ndarray, PlanResult]:
+    """(states planned from, result) for ``req`` from ``starts`` (no lag) or from where the first
+    command leaves the lagged field ``lag``: guessed from the applied field's sign, then, if the
+    plan reverses that field (not for a fleet plan, whose time limit this would double: it starts
+    from the coast point, off by at most τ |B| ln 2 of the walk, which the closed loop corrects),
+    planned again from the turning point."""
+    tau = settings.coil_time_constant
+
+    def plan_from(sign: int) -> tuple[np.ndarray, PlanResult]:
+        begin = starts if lag is None else plan_start(lag[0], radius, qm, lag[1], tau, sign,
+                                                      settings.field_magnitude)
+        assert begin is not None
+        return begin, already_there(req, begin, radius, qm, settings.field_magnitude, settings.goal_tolerance) \
+            or solver(req, begin, radius, qm, settings.switch_budget, settings.field_magnitude,
+                      settings.fleet_time_limit, settings.min_dwell)
+    guess = 0 if lag is None or lag[1] == 0.0 else int(math.copysign(1.0, lag[1]))
+    begin, result = plan_from(guess)
+    sign = first_sign(result.schedule)
+    if lag is not None and sign not in (0, guess) and req.kind != "fleet" and not superseded():
+        turn_begin, turn_result = plan_from(sign)
+        if first_sign(turn_result.schedule) in (0, sign):
+            begin, result = turn_begin, turn_result
+    return begin, result
+
+
+def start_plan(state: PlannerState, req: Request, placed: Placement, settings: PlanSettings, radius: np.ndarray,
+               qm: np.ndarray, generation: int, wall0: float, max_commands: int,
+               publish: Callable[[list[tuple[int, float]]], None]) -> ActivePlan | None:
+    """Under ``state.lock``: the placed plan's commands (lag-compensated with τ > 0, and its settling
+    time) made the executing plan, recorded in the timeline and ``publish``ed (under the lock:
+    a /cancel comes after them).  None if cancelled since ``generation``; PlanningError if there
+    are more commands than ``max_commands`` (the /field queue's depth).  ``wall0``: when
+    planning began (``time.perf_counter``), for ``planning_ms``."""
+    tau = settings.coil_time_constant
+    lag = placed.lag
+    with state.lock:
+        if generation != state.generation:
+            return None  # cancelled while planning
+        state.plan_count += 1
+        b_start = 0.0 if lag is None else lag[1]
+        commands = plan_commands(placed.result.schedule, placed.t_start_ns, settings.field_magnitude, tau, b_start)
+        if len(commands) > max_commands:
+            raise PlanningError(f"the plan has {len(commands)} field commands, more than the /field queue "
+                                f"holds ({max_commands}): limit its segments (max_segments)")
+        plan = ActivePlan(state.plan_count, req, placed.t_start_ns, placed.result.schedule, placed.starts,
+                          commands, placed.result, (time.perf_counter() - wall0) * 1e3)
+        plan.qm = qm
+        if lag is not None:
+            on = [((b - a) / NS_PER_S, bz) for (a, bz), (b, _) in zip(commands[:-1], commands[1:], strict=True)]
+            b_off = applied_after(b_start, on, tau)
+            speed = float(np.max(radius * qm))
+            plan.settle_ns = int(round(settle_time(tau, b_off, speed, max(1e-3 * settings.goal_tolerance, 1e-12))
+                                       * NS_PER_S))
+            plan.coil_time_constant, plan.lag_states, plan.lag_field = tau, lag[0], b_start
+        state.plan = plan
+        state.applied.advance(state.timeline, placed.t_meas_ns, tau)
+        for stamp, bz in plan.commands:
+            state.timeline.command(stamp, bz)
+        state.timeline.prune(placed.t_meas_ns)
+        publish(plan.commands)
+    return plan
+
+
+def plan_on_clock(req: Request, state: PlannerState, settings: PlanSettings, radius: np.ndarray, qm: np.ndarray,
+                  now: Callable[[], int], superseded: Callable[[], bool], generation: int, wall0: float,
+                  max_commands: int, publish: Callable[[list[tuple[int, float]]], None],
+                  fleet_solver: Solver = plan_request) -> ActivePlan | None:
+    """``place_plan`` then ``start_plan``: the executing plan, or None if superseded or cancelled."""
+    placed = place_plan(req, state, settings, radius, qm, now, superseded, fleet_solver)
+    if placed is None:
+        return None
+    return start_plan(state, req, placed, settings, radius, qm, generation, wall0, max_commands, publish)

@@ -30,9 +30,9 @@ from std_srvs.srv import Trigger
 
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from ..core.execution import (ActivePlan, LatestSlot, PlannerState, PlanningError, PlanningProcess, Request,
-                              already_there, dwell_start, final_error, fleet_goal_error, plan_commands,
-                              predicted_paths, solve, target_errors)
-from ..core.lag_compensation import applied_after, first_sign, lagged_predict, plan_start, settle_time
+                              final_error, fleet_goal_error, plan_on_clock, predicted_paths, target_errors,
+                              wait_for_state)
+from ..core.lag_compensation import lagged_predict
 from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
 from ..core.model import alpha_from_yaw
@@ -320,96 +320,22 @@ class Planner(Node):
                 self._report("failed", self._request_fields(req), reason=f"internal error: {exc!r}")
 
     def _plan(self, req: Request) -> None:
+        """Plan ``req`` on the sim clock and send its commands (``core.execution.plan_on_clock``)."""
         wall0 = time.perf_counter()
         params = self.params  # one set of values for the whole plan, however they change meanwhile
         if req.replans == 0:
             self._report("planning", self._request_fields(req))
-        deadline = time.monotonic() + 5.0
-        while self.state.measured is None or self.get_clock().now().nanoseconds == 0:
-            if time.monotonic() > deadline or self.slot.pending():
-                raise PlanningError("no robot state or clock received yet")
-            time.sleep(0.01)
-        fleet = self.fleet
-        generation = self.state.generation
-        lead = max(params.command_lead_time, 1e-3)
-        tau = params.coil_time_constant
-        qm = self.charge_to_mass(params)  # one q/m for the whole plan: prediction, planning, checks
-        for _attempt in range(5):
-            now = self.get_clock().now().nanoseconds
-            with self.state.lock:
-                t_meas, states = self.state.measured
-                timeline = self.state.timeline
-                # a new first command ends the field-on segment in effect: never before min_dwell
-                t_start = dwell_start(timeline, max(now, t_meas) + int(lead * NS_PER_S), params.min_dwell)
-                static = timeline.off_after(t_meas)
-                if tau > 0.0:
-                    b_meas = self.state.applied.at(timeline, t_meas, tau)
-                    segs = timeline.segments(t_meas, t_start)
-                else:
-                    starts = timeline.predict(states, fleet.radius, qm, t_meas, t_start)
-            lag = None
-            if tau > 0.0:  # the coil still acts at t_start: plan from where the lagged field leaves the robots
-                at_start, b_start = lagged_predict(states, fleet.radius, qm, segs, b_meas, tau)
-                coast = tau * abs(b_start) * float(np.max(fleet.radius * qm))
-                static = static and coast <= 1e-12  # at rest only once the coil has decayed
-                lag = (at_start, b_start)
-            solver = self.fleet_planning.solve if req.kind == "fleet" else solve
 
-            def plan_from(sign: int) -> tuple[np.ndarray, object]:
-                begin = starts if lag is None else plan_start(lag[0], fleet.radius, qm, lag[1],
-                                                              tau, sign, params.field_magnitude)
-                return begin, already_there(req, begin, fleet.radius, qm, params.field_magnitude,
-                                            params.goal_tolerance) \
-                    or solver(req, begin, fleet.radius, qm, params.switch_budget,
-                              params.field_magnitude, params.fleet_time_limit, params.min_dwell)
-            guess = 0 if lag is None or lag[1] == 0.0 else int(math.copysign(1.0, lag[1]))
-            starts, result = plan_from(guess)
-            sign = first_sign(result.schedule)
-            if lag is not None and sign not in (0, guess) and req.kind != "fleet" and not self.slot.pending():
-                # the plan reverses the field still applied: plan again from the turning point (not
-                # for a fleet plan, whose time limit this would double: it starts from the coast
-                # point, off by at most tau * |B| * ln 2 of the walk, which the closed loop corrects)
-                turn_starts, turn_result = plan_from(sign)
-                if first_sign(turn_result.schedule) in (0, sign):
-                    starts, result = turn_starts, turn_result
-            if self.slot.pending():
-                return  # superseded while planning: the newer request wins
-            planned_at, now = now, self.get_clock().now().nanoseconds
-            if static:  # robots stand still: the start may slide to now + lead
-                t_start = max(t_start, now + int(lead * NS_PER_S))
-            elif now + int(0.5 * lead * NS_PER_S) > t_start:
-                # robots moved on while we planned: plan further ahead (at least twice the sim
-                # time this planning took, so a slow fleet plan needs one retry, not five)
-                lead = max(2.0 * lead, 2.0 * (now - planned_at) / NS_PER_S)
-                continue
-            break
-        else:
-            raise PlanningError("could not plan ahead of the moving robots (raise command_lead_time)")
-        with self.state.lock:
-            if generation != self.state.generation:
-                return  # cancelled while planning
-            self.state.plan_count += 1
-            b_start = 0.0 if lag is None else lag[1]
-            commands = plan_commands(result.schedule, t_start, params.field_magnitude, tau, b_start)
-            if len(commands) > qos.FIELD_DEPTH:
-                raise PlanningError(f"the plan has {len(commands)} field commands, more than the /field queue "
-                                    f"holds ({qos.FIELD_DEPTH}): limit its segments (max_segments)")
-            plan = ActivePlan(self.state.plan_count, req, t_start, result.schedule, starts, commands, result,
-                              (time.perf_counter() - wall0) * 1e3)
-            plan.qm = qm
-            if lag is not None:
-                on = [((b - a) / NS_PER_S, bz) for (a, bz), (b, _) in zip(commands[:-1], commands[1:])]
-                b_off = applied_after(b_start, on, tau)
-                speed = float(np.max(fleet.radius * qm))
-                plan.settle_ns = int(round(settle_time(tau, b_off, speed, max(1e-3 * params.goal_tolerance, 1e-12))
-                                           * NS_PER_S))
-                plan.coil_time_constant, plan.lag_states, plan.lag_field = tau, lag[0], b_start
-            self.state.plan = plan
-            self.state.applied.advance(self.state.timeline, t_meas, tau)
-            for stamp, bz in plan.commands:
-                self.state.timeline.command(stamp, bz)
-            self.state.timeline.prune(t_meas)
-            self._command(plan.commands, record=False)  # under the lock: /cancel comes after
+        def now() -> int:
+            return self.get_clock().now().nanoseconds
+        wait_for_state(self.state, now, self.slot.pending)
+        generation = self.state.generation
+        qm = self.charge_to_mass(params)  # one q/m for the whole plan: prediction, planning, checks
+        plan = plan_on_clock(req, self.state, params, self.fleet.radius, qm, now, self.slot.pending, generation,
+                             wall0, qos.FIELD_DEPTH, lambda commands: self._command(commands, record=False),
+                             self.fleet_planning.plan_request)
+        if plan is None:
+            return  # superseded or cancelled while planning
         self._report("executing", self._plan_fields(plan))
         self._publish_paths(plan, params.field_magnitude)
 
