@@ -156,9 +156,8 @@ def fewest_arcs(state: FleetPlan, seed: int) -> None:
     few, _ = few_arcs(state.problem, time.perf_counter() + FEWEST_SHARE * state.limit, np.random.default_rng(seed),
                       fewest_only=True)
     if few is not None:
-        state.best, state.schedule_time = few, time.perf_counter() - state.t0
+        state.adopt(few, f"{len(few.theta)} arcs fitted exactly to the targets (fewer durations than constraints)")
         state.search.upper = few.T
-        state.how = f"{len(few.theta)} arcs fitted exactly to the targets (fewer durations than constraints)"
 
 
 def search_walks(state: FleetPlan) -> None:
@@ -201,10 +200,9 @@ def polish_range(state: FleetPlan, found: Range) -> None:
         cand, why_not = schedules(problem, found, turns, walks_until, state.rejected)
         state.polish_cost = (time.perf_counter() - began) / len(turns)
     if cand is not None and (best is None or cand.T < best.T - 1e-12):
-        state.best, state.best_range = cand, found
+        state.adopt(cand, walk_note(cand))
+        state.best_range = found
         search.upper = cand.T
-        state.schedule_time = time.perf_counter() - state.t0
-        state.how = walk_note(cand)
     elif cand is None:
         state.why = why_not
 
@@ -224,11 +222,10 @@ def repair_walks(state: FleetPlan) -> None:
     problem = state.problem
     fixed = repair(problem, state.rejected, state.best, time.perf_counter() + REPAIR_SHARE * max(0.0, state.left()))
     if fixed is not None and fixed is not state.best:
-        state.best, state.schedule_time = fixed, time.perf_counter() - state.t0
         names = [n for n, on in (("workspace", problem.limits.workspace is not None),
                                  ("min_distance", problem.limits.min_distance > 0)) if on]
-        state.how = (f"{len(fixed.theta)} segments brought within the {' and '.join(names)} limit by SLSQP "
-                     "with sampled path constraints (checked exactly)")
+        state.adopt(fixed, f"{len(fixed.theta)} segments brought within the {' and '.join(names)} limit by SLSQP "
+                           "with sampled path constraints (checked exactly)")
 
 
 def more_arcs(state: FleetPlan, seed: int) -> None:
@@ -240,9 +237,8 @@ def more_arcs(state: FleetPlan, seed: int) -> None:
         few, why_few = few_arcs(state.problem, state.deadline, np.random.default_rng([seed, 1]), incumbent=best,
                                 walks=state.rejected)
         if few is not None and (best is None or few.T < best.T - 1e-12):
-            state.best, state.schedule_time = few, time.perf_counter() - state.t0
-            state.how = (f"{len(few.theta)} arcs from random, perturbed or rejected walks' starts by least squares "
-                         "and SLSQP (the LP's walks were longer)")
+            state.adopt(few, f"{len(few.theta)} arcs from random, perturbed or rejected walks' starts by least "
+                             "squares and SLSQP (the LP's walks were longer)")
         state.why = why_few or state.why
 
 
