@@ -16,7 +16,7 @@ from scipy.integrate import solve_ivp
 
 from microdubins_ros.core.execution import plan_commands
 from microdubins_ros.core.lag_compensation import (applied_after, compensate, first_sign, lagged_predict, plan_start,
-                                                   settle_time, walk_schedule)
+                                                   settle_time, without_pauses)
 from microdubins_ros.core.planning import plan_min_time
 from microdubins_ros.core.propagation import propagate
 from microdubins_ros.core.schedule import Schedule
@@ -120,7 +120,7 @@ def test_durations_and_dwell():
     """Compensated segments are never shorter than planned (a min_dwell the plan meets holds for
     the commands); long segments gain τ ln 2 at each end that reverses the field; τ = 0 changes nothing."""
     sched = Schedule(np.array([1.0, 0.1, 0.0, 2.0, 0.5]), np.array([1, -1, 0, -1, 1]))
-    w = walk_schedule(sched)
+    w = without_pauses(sched)
     assert w.durations.tolist() == [1.0, 2.1, 0.5] and w.signs.tolist() == [1, -1, 1]
     comp = compensate(sched, 1.0, TAU)
     assert np.all(comp.durations >= w.durations) and comp.signs.tolist() == w.signs.tolist()

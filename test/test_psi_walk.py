@@ -2,7 +2,7 @@
 import numpy as np
 
 from microdubins_ros.core.propagation import propagate
-from microdubins_ros.core.psi_walk import schedule_turns, walk_displacement, walk_schedule
+from microdubins_ros.core.psi_walk import schedule_turns, walk_displacement, schedule_from_turns
 from microdubins_ros.core.schedule import Schedule
 
 
@@ -13,7 +13,7 @@ def test_walk_displacement_is_what_propagation_gives():
         states = np.column_stack([rng.uniform(-5, 5, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
         radius, qm, field = rng.uniform(0.2, 2.0, n), rng.uniform(0.5, 2.0, n), float(rng.uniform(0.5, 2.0))
         turns = np.concatenate([[0.0], np.cumsum(rng.uniform(-3, 3, int(rng.integers(1, 12))))])
-        sched = walk_schedule(turns)
+        sched = schedule_from_turns(turns)
         end = propagate(states, radius, qm, sched.durations, sched.signs.astype(float) * field)
         want = walk_displacement(states, radius, qm * field, turns)
         np.testing.assert_allclose(end[:, :2] - states[:, :2], want, atol=1e-12)

@@ -33,7 +33,7 @@ from .propagation import arc
 from .schedule import Schedule
 
 
-def walk_schedule(schedule: Schedule) -> Schedule:
+def without_pauses(schedule: Schedule) -> Schedule:
     """The schedule's field-on segments in order, equal neighbours merged (field-off pauses
     between them dropped: a pause moves no robot, so the path is the same)."""
     c = schedule.compressed()
@@ -51,7 +51,7 @@ def compensate(schedule: Schedule, field_magnitude: float, tau: float, applied_f
     already applied (then it is the planned one): a ``min_dwell`` the plan meets, the commands meet.
     ``tau`` = 0 returns the walk unchanged.
     """
-    walk = walk_schedule(schedule)
+    walk = without_pauses(schedule)
     if tau <= 0.0 or len(walk) == 0:
         return walk
     b0 = float(field_magnitude)
@@ -93,7 +93,7 @@ def plan_start(states: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarra
 
 def first_sign(schedule: Schedule) -> int:
     """The direction of the schedule's first field-on segment (0 if it has none)."""
-    w = walk_schedule(schedule)
+    w = without_pauses(schedule)
     return int(w.signs[0]) if len(w) else 0
 
 
@@ -161,4 +161,4 @@ def uncompensated_turn_shift(tau: float) -> float:
 
 
 __all__ = ["applied_after", "compensate", "first_sign", "lagged_pieces", "lagged_predict", "plan_start",
-           "settle_time", "uncompensated_turn_shift", "walk_schedule"]
+           "settle_time", "uncompensated_turn_shift", "without_pauses"]

@@ -29,7 +29,7 @@ ZERO_ARC = 1e-12
 
 
 @dataclass(frozen=True)
-class Candidate:
+class ClosedFormCandidate:
     """One closed-form candidate: first direction, first arc a, k arcs of φ; T = a + kφ."""
 
     first_sign: int
@@ -70,9 +70,9 @@ def start_centre(x0: float, y0: float, alpha0: float, sign: int) -> np.ndarray:
 
 
 def candidates(x0: float, y0: float, alpha0: float, gx: float, gy: float,
-               max_k: dict[int, int]) -> list[Candidate]:
+               max_k: dict[int, int]) -> list[ClosedFormCandidate]:
     """All closed-form candidates; ``max_k[s]`` is the largest k allowed for first direction s."""
-    out: list[Candidate] = []
+    out: list[ClosedFormCandidate] = []
     for s, kmax in max_k.items():
         if kmax < 0:
             continue
@@ -81,7 +81,7 @@ def candidates(x0: float, y0: float, alpha0: float, gx: float, gy: float,
         d = math.hypot(v[0], v[1])
         if abs(d - 1.0) <= _ON_CIRCLE_TOL:  # k = 0: the goal is on the start circle
             a = (s * (math.atan2(-s * v[1], -s * v[0]) - alpha0)) % TWO_PI
-            out.append(Candidate(s, a, 0, 0.0))
+            out.append(ClosedFormCandidate(s, a, 0, 0.0))
         if kmax < 1 or d < 1.0 - _ON_CIRCLE_TOL or d == 0.0:
             continue
         k = np.arange(1, kmax + 1, dtype=float)
@@ -106,7 +106,7 @@ def candidates(x0: float, y0: float, alpha0: float, gx: float, gy: float,
             ang_to = np.arctan2(w[:, 1], w[:, 0])
             phi = (-s * (ang_to - ang_from)) % TWO_PI
             for ai, ki, fi in zip(a, k, phi):
-                out.append(Candidate(s, float(ai), int(ki), float(fi)))
+                out.append(ClosedFormCandidate(s, float(ai), int(ki), float(fi)))
     return out
 
 
@@ -117,7 +117,7 @@ def max_arcs_after_first(p: int, free_first: bool) -> dict[int, int]:
 
 def best_candidate(x0: float, y0: float, alpha0: float, gx: float, gy: float, p: int,
                    free_first: bool = False, min_dwell: float = 0.0,
-                   max_arcs: int | None = None) -> Candidate | None:
+                   max_arcs: int | None = None) -> ClosedFormCandidate | None:
     """The minimum-time candidate for switch budget p, or None when no path reaches the goal.
 
     ``max_arcs`` keeps only candidates with at most that many arcs (still the global optimum:

@@ -37,7 +37,7 @@ def walk_displacement(states0: np.ndarray, radius: np.ndarray, omega: np.ndarray
                np.zeros((np.atleast_2d(states0).shape[0], 2)))
 
 
-def walk_schedule(turns: np.ndarray) -> Schedule:
+def schedule_from_turns(turns: np.ndarray) -> Schedule:
     """The schedule [s] of a walk through ``turns`` (ψ_0 = 0 first): |Δψ| with direction sign(Δψ)."""
     steps = np.diff(np.asarray(turns, dtype=float))
     return Schedule(np.abs(steps), np.sign(steps)).compressed()

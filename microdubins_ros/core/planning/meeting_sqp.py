@@ -45,7 +45,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     upper = TWO_PI / float(omega.min())
     rng = np.random.default_rng(options.seed)
     dwell = problem.limits.min_dwell
-    search = dwell_search(problem, options, upper) if dwell > 0 else None
+    search = meeting_dwell_search(problem, options, upper) if dwell > 0 else None
 
     def solve_at(p: int) -> Attempt:
         if search is not None:
@@ -70,7 +70,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
                                      math.nan, t0, bound_kind="", nit=att.nit))
 
 
-def dwell_search(problem: Problem, options: Options, turn: float) -> ArcSearch:
+def meeting_dwell_search(problem: Problem, options: Options, turn: float) -> ArcSearch:
     """The meeting's ``ArcSearch`` in seconds: every arc in [min_dwell, min_dwell + ``turn``]."""
     d = problem.limits.min_dwell
     return ArcSearch(lambda signs: meeting_constraint(problem.starts, problem.radius, problem.omega, signs),

@@ -21,7 +21,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..dubins import dubins_point_bound
-from ..min_time_exact import Candidate, best_candidate, candidates, max_arcs_after_first, start_centre
+from ..min_time_exact import ClosedFormCandidate, best_candidate, candidates, max_arcs_after_first, start_centre
 from ..schedule import Schedule
 from ..time_scaling import SqpOutcome, multistart, newton_roots, random_seeds, single_robot_constraint
 from ..units import TWO_PI
@@ -197,7 +197,7 @@ class ArcSearch:
                       f"SLSQP over 1..{top} arcs, each at least min_dwell")
 
 
-def dwell_search(unit: tuple[float, float, float, float, float], limits: ArcLimits, options: Options,
+def point_dwell_search(unit: tuple[float, float, float, float, float], limits: ArcLimits, options: Options,
                  random_starts: int | None = None) -> ArcSearch:
     """The ``ArcSearch`` of a unit robot to its goal with every arc ≥ ``limits.dwell`` (scaled time)."""
     return ArcSearch(lambda signs: single_robot_constraint(*unit, signs), 2, limits.dwell,
@@ -205,7 +205,7 @@ def dwell_search(unit: tuple[float, float, float, float, float], limits: ArcLimi
                      options.starts if random_starts is None else random_starts, options.seed, TWO_PI)
 
 
-def add_candidate_seeds(search: ArcSearch, cands: Sequence[Candidate]) -> None:
+def add_candidate_seeds(search: ArcSearch, cands: Sequence[ClosedFormCandidate]) -> None:
     """Every candidate as SLSQP starts: its short arcs lengthened by whole turns (same end point,
     feasible) and raised to the dwell (near the optimum when that bound is active)."""
     d = search.lower
@@ -231,7 +231,7 @@ def closed_form(unit: tuple[float, float, float, float, float], p: int, free_fir
     if c.meets_dwell(limits.dwell):
         note = " (its arcs meet min_dwell)" if limits.dwell > 0 else ""
         return padded(c.theta(), c.first_sign, p, free_first, c.T, 0, f"closed form{note}")
-    search = search or dwell_search(unit, limits, Options(free_first=free_first))
+    search = search or point_dwell_search(unit, limits, Options(free_first=free_first))
     cands = [c for c in candidates(*unit, max_arcs_after_first(p, free_first))
              if limits.max_arcs is None or c.arcs <= limits.max_arcs]
     add_candidate_seeds(search, cands)
@@ -253,7 +253,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     searches: dict[ArcLimits, ArcSearch] = {}
 
     def solve_at(unit: tuple[float, ...], p: int, limits: ArcLimits) -> Attempt:
-        search = searches.get(limits) or searches.setdefault(limits, dwell_search(unit, limits, options,
+        search = searches.get(limits) or searches.setdefault(limits, point_dwell_search(unit, limits, options,
                                                                                   EXACT_RANDOM_STARTS))
         return closed_form(unit, p, options.free_first, limits, search)
     return plan_with(problem, options, METHOD, solve_at)

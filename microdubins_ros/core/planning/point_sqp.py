@@ -13,7 +13,7 @@ import numpy as np
 
 from ..time_scaling import multistart, random_seeds, single_robot_constraint
 from ..units import TWO_PI
-from .point_exact import ArcLimits, ArcSearch, dwell_search, plan_with, supports
+from .point_exact import ArcLimits, ArcSearch, point_dwell_search, plan_with, supports
 from .problem import Options, Problem
 from .result import PlanResult
 from .switch_budget import Attempt
@@ -42,6 +42,6 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     def solve_at(unit: tuple[float, ...], p: int, limits: ArcLimits) -> Attempt:
         if limits.dwell <= 0:
             return slsqp(unit, p, options)
-        att = (searches.get(limits) or searches.setdefault(limits, dwell_search(unit, limits, options))).best(p)
+        att = (searches.get(limits) or searches.setdefault(limits, point_dwell_search(unit, limits, options))).best(p)
         return replace(att, message=f"{att.message} (local)")
     return plan_with(problem, options, METHOD, solve_at)
