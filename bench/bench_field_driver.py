@@ -31,8 +31,9 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(60 + os.getpid() % 30))
 
 from bench_common import write_section  # noqa: E402
-from helpers import PYTHON, Processes, stop, wait_for_line, wait_until  # noqa: E402
 from test_field_driver import COMMANDER, Commander, FakeDevice  # noqa: E402
+
+from helpers import PYTHON, Processes, stop, wait_for_line, wait_until  # noqa: E402
 
 BEGIN, END = "<!-- field_driver:begin -->", "<!-- field_driver:end -->"
 

@@ -34,12 +34,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from bench_common import ipopt_options, sym_arc, write_section
 
 from microdubins_ros.core.planning import Limits, Problem, solve
 from microdubins_ros.core.propagation import boundary_states, propagate, states_at
 from microdubins_ros.core.schedule import Schedule
-
-from bench_common import ipopt_options, sym_arc, write_section
 
 #: Residual (per robot, relative to its radius) below which a robot counts as at its target.
 RESIDUAL_TOL = 1e-9
@@ -699,6 +698,7 @@ def planner_source() -> str:
     """Which planner code ran: the git revision of the imported package (and whether its
     files differ from it), or its path when it is not in a git checkout."""
     import subprocess
+
     import microdubins_ros
     pkg = microdubins_ros.__path__[0]
     try:

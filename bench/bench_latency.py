@@ -16,15 +16,14 @@ from ``$MICRODUBINS_EXECUTOR``, else SingleThreadedExecutor).
 from __future__ import annotations
 
 import argparse
-import sys
 import copy
 import os
+import sys
 import threading
 import time
 
 import numpy as np
 import yaml
-
 from bench_simulator import cpu_seconds
 from executor_option import add_executor_option, use_executor
 
@@ -32,7 +31,9 @@ from executor_option import add_executor_option, use_executor
 def run(p: int, goals: int, period: float) -> dict[str, float]:
     """Latencies [ms] of ``goals`` goals with switch budget ``p``."""
     import io
+
     from sensor_msgs.msg import MagneticField
+
     from microdubins_ros.launch import Launcher, bundled_config, parse_config
     from microdubins_ros.nodes import qos
     from microdubins_ros.nodes.client import StackClient

@@ -135,6 +135,7 @@ def node_cpu(n: int, window: float) -> tuple[float, int]:
         node.create_subscription(MarkerArray, "/robots/markers", lambda m: frames.append(time.monotonic()),
                                  QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE), raw=True)
         from sensor_msgs.msg import MagneticField
+
         from microdubins_ros.nodes import qos
         field = node.create_publisher(MagneticField, "/field", qos.FIELD)
         try:

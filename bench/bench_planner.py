@@ -18,15 +18,19 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from bench_common import ipopt_options, sym_arc, write_section
 
 from microdubins_ros.core.model import RobotState
 from microdubins_ros.core.planning import plan_min_time
 from microdubins_ros.core.planning.point_exact import smallest_p
 from microdubins_ros.core.rendezvous import common_displacement, plan_rendezvous
-from microdubins_ros.core.time_scaling import (TWO_PI, meeting_constraint, multistart, random_seeds,
-                                          single_robot_constraint)
-
-from bench_common import ipopt_options, sym_arc, write_section
+from microdubins_ros.core.time_scaling import (
+    TWO_PI,
+    meeting_constraint,
+    multistart,
+    random_seeds,
+    single_robot_constraint,
+)
 
 TOL = 1e-6
 

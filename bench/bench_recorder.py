@@ -224,6 +224,7 @@ def replay_bag(folder: Path, n: int, n_poses: int) -> list[float]:
     returns the gaps in seconds."""
     from geometry_msgs.msg import Pose, PoseArray
     from rclpy.serialization import serialize_message
+
     from microdubins_ros.bag.qos import QosProfile
     from microdubins_ros.bag.writer import BagWriter
     rng = random.Random(1)

@@ -27,6 +27,7 @@ sys.path.insert(0, str(ROOT / "test"))
 sys.path.insert(0, str(ROOT))
 
 import conftest  # noqa: E402,F401  (loopback DDS, a private domain)
+
 from helpers import ready_stack, stack_config, wait_until  # noqa: E402
 
 TAU, R = 0.02, 1.0

@@ -40,10 +40,10 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from executor_option import add_executor_option, use_executor
 
 from microdubins_ros.core.cdr import encode_pose_array, quaternion_from_yaw
 from microdubins_ros.core.sim_core import SimCore
-from executor_option import add_executor_option, use_executor
 
 S = 1_000_000_000
 
@@ -166,6 +166,7 @@ def node_cpu(n: int, rate: float, seconds: float,
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import MagneticField
+
     from microdubins_ros.nodes import qos
 
     rng = np.random.default_rng(1)

@@ -32,7 +32,8 @@ sys.path.insert(0, str(ROOT / "test"))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_simulator import cpu_seconds  # noqa: E402
-from helpers import PYTHON, Processes, PrivateNode, Stack, stack_config, stop, wait_ready, wait_until  # noqa: E402
+
+from helpers import PYTHON, PrivateNode, Processes, Stack, stack_config, stop, wait_ready, wait_until  # noqa: E402
 
 SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
 STAMPED = ("geometry_msgs/msg/PoseArray", "geometry_msgs/msg/PoseStamped", "rosgraph_msgs/msg/Clock")

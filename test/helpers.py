@@ -20,9 +20,10 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 import yaml
 
@@ -108,7 +109,7 @@ class Processes:
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen[str]] = []
 
-    def __enter__(self) -> "Processes":
+    def __enter__(self) -> Processes:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -371,7 +372,7 @@ class Stack:
         self.proc: subprocess.Popen[bytes] | None = None
         self._known: set[int] = set()
 
-    def __enter__(self) -> "Stack":
+    def __enter__(self) -> Stack:
         self._log = open(self.log_path, "wb")
         self.proc = subprocess.Popen([PYTHON, "-m", "microdubins_ros.cli", "launch", str(self.config_path)],
                                      stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,

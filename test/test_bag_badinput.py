@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
+from helpers import microdubins, stop
 from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.writer import BagWriter
-from helpers import microdubins, stop
 
 
 def assert_one_line_error(rc: int, stderr: str) -> None:

@@ -10,8 +10,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from microdubins_ros.bag.msgdefs import (message_definition, msg_dependencies, package_share,
-                                         split_type)
+from microdubins_ros.bag.msgdefs import message_definition, msg_dependencies, package_share, split_type
 from microdubins_ros.bag.writer import BagWriter
 
 SEP = "=" * 80
@@ -167,10 +166,10 @@ def test_unknown_type_has_unknown_encoding() -> None:
 
 @pytest.mark.ros
 def test_bag_schema_is_the_rule_text_and_decodes(tmp_path: Path) -> None:
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path as PathMsg
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock
-    from nav_msgs.msg import Path as PathMsg
-    from geometry_msgs.msg import PoseStamped
     path_msg = PathMsg(poses=[PoseStamped()])
     path_msg.poses[0].pose.position.x = 4.25
     with BagWriter(tmp_path / "defs") as writer:

@@ -10,8 +10,7 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 
 from microdubins_ros.bag.errors import BagError
-from microdubins_ros.bag.qos import (QosProfile, adapt_request, dump_profiles, parse_profiles,
-                                     playback_profile)
+from microdubins_ros.bag.qos import QosProfile, adapt_request, dump_profiles, parse_profiles, playback_profile
 from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.bag.selection import TopicSelection
 from microdubins_ros.bag.writer import BagWriter
@@ -119,6 +118,7 @@ def test_qos_v8_integers_parse() -> None:
 @pytest.mark.ros
 def test_qos_enum_values_match_rclpy() -> None:
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, ReliabilityPolicy
+
     from microdubins_ros.bag import qos
     for names, enum in [(qos.HISTORY, HistoryPolicy), (qos.RELIABILITY, ReliabilityPolicy),
                         (qos.DURABILITY, DurabilityPolicy), (qos.LIVELINESS, LivelinessPolicy)]:

@@ -17,10 +17,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
+from helpers import PrivateNode, assert_all_same, microdubins, stop
 from microdubins_ros.bag.qos import parse_profiles
 from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.nodes.messages import message_class
-from helpers import PrivateNode, assert_all_same, microdubins, stop
 
 T0 = 1_585_866_235_112_411_371
 FOXY_INF = "    sec: 2147483647\n    nsec: 4294967295"

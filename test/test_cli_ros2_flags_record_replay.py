@@ -16,12 +16,12 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 from std_srvs.srv import Empty, Trigger
 
+from helpers import PYTHON, PrivateNode, _reader, microdubins_here, stop
 from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.bag.writer import CHUNK_SIZE, BagWriter
 from microdubins_ros.cli import main as cli_main
 from microdubins_ros.commands.record import storage_options
-from helpers import PYTHON, PrivateNode, _reader, microdubins_here, stop
 
 T0 = 1_700_000_000_000_000_000
 GAP_NS = 100_000_000
@@ -292,6 +292,7 @@ def test_replay_services_and_until(bag: Path, procs) -> None:
 
 def test_playback_end_as_rosbag2_combines_duration_and_until() -> None:
     from argparse import Namespace
+
     from microdubins_ros.commands.replay import _end_ns
 
     def end(duration: float = -1.0, sec: float = -1.0, nsec: int = -1) -> int | None:

@@ -7,9 +7,9 @@ child processes against it; the QoS choice is also checked without DDS."""
 from __future__ import annotations
 
 import threading
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from types import SimpleNamespace
-from typing import Iterator
 
 import pytest
 from geometry_msgs.msg import Pose, PoseArray
@@ -17,8 +17,8 @@ from rclpy import qos
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from microdubins_ros.commands import echo
 from helpers import PrivateNode, microdubins, microdubins_many, wait_until
+from microdubins_ros.commands import echo
 
 NS = "/md_flags"
 WAIT = "4"                   # discovery seconds for `topics` (the machine is shared, and

@@ -22,12 +22,13 @@ import math
 import pathlib
 import re
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
-import helpers
 import pytest
 import yaml
 
+import helpers
 from microdubins_ros.launch import Launcher, load_config
 from microdubins_ros.nodes.client import StackClient
 from microdubins_ros.nodes.parameters import FleetParameters, default_of

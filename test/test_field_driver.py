@@ -17,7 +17,8 @@ import subprocess
 import threading
 import time
 import tty
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -443,5 +444,5 @@ def test_line_format_escapes_and_non_ascii_text():
     from microdubins_ros.nodes.field_driver import FieldDriverParameters
     text = FieldDriverParameters(line_format="B {bz:.1f} µT\\t{current:.0f}\\r\\n").template()
     assert text == "B {bz:.1f} µT\t{current:.0f}\r\n"
-    assert text.format(bz=1.0, current=2.0).encode() == "B 1.0 µT\t2\r\n".encode("utf-8")
+    assert text.format(bz=1.0, current=2.0).encode() == "B 1.0 µT\t2\r\n".encode()
     assert FieldDriverParameters(line_format="a\\\\n\\q").template() == "a\\n\\q"  # \\\\ is one backslash; \\q stays

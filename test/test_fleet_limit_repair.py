@@ -13,7 +13,12 @@ import pytest
 from microdubins_ros.core.planning import Limits, Problem, fleet_candidate, fleet_few_arcs, fleet_plan, fleet_walks
 from microdubins_ros.core.planning.fleet_bound import RangeSearch
 from microdubins_ros.core.planning.limits import Motion, arc_boxes
-from microdubins_ros.core.planning.path_constraints import PathPenalty, centres_and_jacobian, limit_polish, sample_points
+from microdubins_ros.core.planning.path_constraints import (
+    PathPenalty,
+    centres_and_jacobian,
+    limit_polish,
+    sample_points,
+)
 from microdubins_ros.core.propagation import boundary_states
 
 # three robots of the benchmark's "dwell" suite (instance 0): their best walk has segments

@@ -18,8 +18,15 @@ import yaml
 from helpers import microdubins, ready_stack, wait_until
 from microdubins_ros import cli
 from microdubins_ros.commands.demo import fleet_demo, fleet_settings, summary_lines
-from microdubins_ros.core.execution import (PlanningError, PlanningProcess, Request, fleet_goal_error, problem_for,
-                                             request_error, target_errors)
+from microdubins_ros.core.execution import (
+    PlanningError,
+    PlanningProcess,
+    Request,
+    fleet_goal_error,
+    problem_for,
+    request_error,
+    target_errors,
+)
 from microdubins_ros.launch import load_config
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -15,8 +15,15 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from microdubins_ros.core.execution import plan_commands
-from microdubins_ros.core.lag_compensation import (applied_after, compensate, first_sign, lagged_predict, plan_start,
-                                                   settle_time, without_pauses)
+from microdubins_ros.core.lag_compensation import (
+    applied_after,
+    compensate,
+    first_sign,
+    lagged_predict,
+    plan_start,
+    settle_time,
+    without_pauses,
+)
 from microdubins_ros.core.planning import plan_min_time
 from microdubins_ros.core.propagation import propagate
 from microdubins_ros.core.schedule import Schedule

@@ -5,7 +5,6 @@ and stops itself.  The recorder then still closes its bag: the folder is a reada
 """
 from __future__ import annotations
 
-import pytest
 import os
 import re
 import signal
@@ -13,6 +12,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 
 from helpers import PYTHON, ROOT, alive, ros_env, wait_until

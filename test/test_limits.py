@@ -17,8 +17,15 @@ import pytest
 
 from microdubins_ros import cli
 from microdubins_ros.core.planning import Limits, Problem, solve
-from microdubins_ros.core.planning.limits import (Motion, arc_boxes, closest_approach, distance_violation,
-                                                  dwell_violation, segment_violation, workspace_violation)
+from microdubins_ros.core.planning.limits import (
+    Motion,
+    arc_boxes,
+    closest_approach,
+    distance_violation,
+    dwell_violation,
+    segment_violation,
+    workspace_violation,
+)
 from microdubins_ros.core.propagation import propagate, states_at
 from microdubins_ros.core.schedule import Schedule
 from microdubins_ros.core.time_scaling import multistart, random_seeds, single_robot_constraint

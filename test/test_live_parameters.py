@@ -22,8 +22,9 @@ import dataclasses
 import math
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -632,6 +633,7 @@ def test_cli_param_list_get_set(live, capsys):
 def test_cli_value_conversion():
     """`param set` values: YAML, an int or a dotless exponent for a double, nothing else coerced."""
     from rclpy.parameter import Parameter
+
     from microdubins_ros.commands.param import convert
     T = Parameter.Type
     assert convert(yaml.safe_load("1e-3"), T.DOUBLE) == 1e-3 and convert(3, T.DOUBLE) == 3.0

@@ -14,11 +14,11 @@ import threading
 import time
 from typing import Any
 
-import helpers
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
+import helpers
 from microdubins_ros.core import markers as mk
 from microdubins_ros.core.cdr import decode_pose_array, encode_pose_array, yaw_from_quaternion
 from microdubins_ros.core.model import alpha_from_yaw, circle_centre
@@ -180,6 +180,7 @@ def test_visualizer_parameter_table_matches_its_declarations():
     import dataclasses
 
     import test_docs_reference as ref
+
     from microdubins_ros.nodes.parameters import FleetParameters, default_of
     from microdubins_ros.nodes.visualizer import VisualizerParameters
     rows = ref.parameter_rows("visualizer")
@@ -420,6 +421,7 @@ def test_visualizer_topics_and_parameters_are_the_documented_ones(live):
     import io
 
     import test_docs_reference as ref
+
     from microdubins_ros.nodes.visualizer import VisualizerParameters
     stack, client, watch = live
     graph = ref.Graph(client.node, NAMES, io.StringIO())

@@ -11,8 +11,7 @@ from microdubins_ros.core.dubins import dubins_point_bound
 from microdubins_ros.core.model import RobotParams
 from microdubins_ros.core.planning import plan_min_time
 from microdubins_ros.core.planning.point_exact import smallest_p
-from microdubins_ros.core.time_scaling import (multistart, random_seeds, single_robot_constraint,
-                                          end_points_and_jacobian)
+from microdubins_ros.core.time_scaling import end_points_and_jacobian, multistart, random_seeds, single_robot_constraint
 
 # Paper IV-A: (0, 0), α0 = 0 → (4, 4), R = 1.
 PAPER_SINGLE = {

@@ -8,10 +8,10 @@ noisy run commands 0.23 s segments, with min_dwell = 0.3 s none is shorter.
 """
 from __future__ import annotations
 
-import pytest
 import math
 
 import numpy as np
+import pytest
 
 from helpers import stack_config
 from microdubins_ros.core.execution import Request, dwell_start, plan_request

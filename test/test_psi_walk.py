@@ -2,7 +2,7 @@
 import numpy as np
 
 from microdubins_ros.core.propagation import propagate
-from microdubins_ros.core.psi_walk import schedule_turns, walk_displacement, schedule_from_turns
+from microdubins_ros.core.psi_walk import schedule_from_turns, schedule_turns, walk_displacement
 from microdubins_ros.core.schedule import Schedule
 
 

@@ -15,17 +15,18 @@ import dataclasses
 import importlib
 import io
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.qos import DurabilityPolicy, QoSPolicyKind, ReliabilityPolicy, qos_profile_sensor_data
+from test_docs_reference import read_tables, ticked
 
 import helpers
-import pytest
-from rclpy.qos import DurabilityPolicy, QoSPolicyKind, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.event_handler import SubscriptionEventCallbacks
-
 from microdubins_ros.launch import Launcher, load_config
 from microdubins_ros.nodes import qos
 from microdubins_ros.nodes.client import StackClient
-from test_docs_reference import read_tables, ticked
 
 TIMEOUT = 30.0
 NODES = ("simulator", "planner", "recorder")

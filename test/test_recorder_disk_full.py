@@ -12,18 +12,18 @@ import re
 import subprocess
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import pytest
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
+from helpers import PYTHON, ROOT, microdubins, ros_env
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.bag.writer import BagWriter
-from helpers import PYTHON, ROOT, microdubins, ros_env
 
 TOPIC = "/disk_filler"
 PAYLOAD = 10_000        # bytes per message

@@ -1,16 +1,16 @@
 """SIGKILL mid-recording, then ``bag reindex``: every message of a finished chunk survives."""
 from __future__ import annotations
 
-import pytest
 import io
 import signal
 from pathlib import Path
 
+import pytest
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from microdubins_ros.bag.reader import BagReader
 from helpers import microdubins, stop, wait_for_line, wait_until
+from microdubins_ros.bag.reader import BagReader
 
 pytestmark = pytest.mark.ros
 
@@ -55,8 +55,8 @@ def test_sigkill_then_reindex(tmp_path: Path, procs) -> None:
         messages = list(reader.messages())
         assert reader.message_count == len(messages) >= before
     per_topic: dict[str, int] = {}
-    from mcap_ros2.decoder import DecoderFactory  # decode to check the order and values
     from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory  # decode to check the order and values
     for m in messages:
         per_topic[m.topic] = per_topic.get(m.topic, 0) + 1
     assert set(per_topic) == {"/robots/poses", "/field"}

@@ -13,8 +13,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 
-from helpers import (LATCHED_TOPIC, TOPICS, Processes, assert_all_same, assert_same,
-                     latched_message, make_messages, stop)
+from helpers import LATCHED_TOPIC, TOPICS, Processes, assert_all_same, assert_same, latched_message, make_messages, stop
 
 pytestmark = pytest.mark.ros
 

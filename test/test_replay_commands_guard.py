@@ -11,8 +11,9 @@ import os
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import pytest
 from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
@@ -20,8 +21,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import MagneticField
 
-from microdubins_ros.bag.qos import QosProfile
 from helpers import wait_until
+from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.writer import BagWriter
 
 pytestmark = pytest.mark.ros

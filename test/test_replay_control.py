@@ -23,11 +23,11 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 from std_srvs.srv import Empty, Trigger
 
+from helpers import PYTHON, ROOT, PrivateNode, _reader, ros_env, stop, wait_until
 from microdubins_ros.bag.playback import PlaybackClock, PlaybackControl
 from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.writer import BagWriter
 from microdubins_ros.commands.replay import handle_keys
-from helpers import PYTHON, ROOT, PrivateNode, _reader, ros_env, stop, wait_until
 
 N = 20
 GAP_NS = 200_000_000

@@ -5,13 +5,20 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from typing import Iterator
+from collections.abc import Iterator
 
 import pytest
 
-from microdubins_ros.bag.playback import (PASS_END, SPIN_NS, PlaybackClock, ReadAhead,
-                                          fine_gil_switching, play, realtime_thread,
-                                          sleep_until)
+from microdubins_ros.bag.playback import (
+    PASS_END,
+    SPIN_NS,
+    PlaybackClock,
+    ReadAhead,
+    fine_gil_switching,
+    play,
+    realtime_thread,
+    sleep_until,
+)
 from microdubins_ros.core.units import NS_PER_S
 
 

@@ -13,10 +13,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
+from helpers import PrivateNode, assert_all_same, assert_same, latched_message, make_messages, stop
 from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.writer import BagWriter
 from microdubins_ros.core.units import NS_PER_S, to_seconds
-from helpers import PrivateNode, assert_all_same, assert_same, latched_message, make_messages, stop
 
 pytestmark = pytest.mark.ros
 

@@ -2,18 +2,18 @@
 simulator, system time; its parameters are ones the nodes declare, and it runs (the driver on a pty)."""
 from __future__ import annotations
 
-import pytest
 import dataclasses
 import signal
 
+import pytest
 import yaml
+from test_field_driver import FakeDevice
 
 from helpers import ROOT, Stack, wait_until
 from microdubins_ros.launch import bundled_config, load_config
 from microdubins_ros.nodes.field_driver import FieldDriverParameters
 from microdubins_ros.nodes.planner import PlannerParameters
 from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters
-from test_field_driver import FakeDevice
 
 pytestmark = pytest.mark.ros
 

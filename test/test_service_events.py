@@ -22,11 +22,10 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from microdubins_ros.bag.info import event_info
-from microdubins_ros.bag.msgdefs import (definition_type, is_service_event_topic,
-                                         message_definition)
-from microdubins_ros.bag.writer import BagWriter
 from helpers import PYTHON, PrivateNode, assert_all_same, microdubins_here, stop
+from microdubins_ros.bag.info import event_info
+from microdubins_ros.bag.msgdefs import definition_type, is_service_event_topic, message_definition
+from microdubins_ros.bag.writer import BagWriter
 
 SEP = "=" * 80
 SHARE = Path(sys.prefix) / "share"

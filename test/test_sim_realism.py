@@ -194,8 +194,8 @@ RATE, LATENCY, RTF = 30.0, 0.066, 5.0
 @pytest.fixture(scope="module")
 def camera_sim():
     """A simulator with coil lag, q/m errors and a camera, and a listener in a private context."""
-    from microdubins_ros.nodes.client import spin_in_background
     import helpers
+    from microdubins_ros.nodes.client import spin_in_background
 
     args = [PYTHON, "-m", "microdubins_ros.nodes.simulator", "--ros-args",
             "-p", "robot_names:=[a, b, c]", "-p", "robot_x:=[0.0, 3.0, 6.0]", "-p", "robot_y:=[0.0, 0.0, 0.0]",

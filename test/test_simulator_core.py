@@ -4,13 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from microdubins_ros.core.cdr import (decode_pose_array, encode_pose_array, encode_pose_stamped_many,
-                                       yaw_from_quaternion)
+from microdubins_ros.core.cdr import decode_pose_array, encode_pose_array, encode_pose_stamped_many, yaw_from_quaternion
 from microdubins_ros.core.field_queue import FieldQueue, FieldTimeline
-from microdubins_ros.core.sim_core import Disturbance, SimCore
-from microdubins_ros.core.propagation import propagate
 from microdubins_ros.core.model import wrap_angle
+from microdubins_ros.core.propagation import propagate
 from microdubins_ros.core.schedule import Schedule
+from microdubins_ros.core.sim_core import Disturbance, SimCore
 from microdubins_ros.core.units import NS_PER_S
 
 

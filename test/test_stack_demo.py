@@ -1,10 +1,10 @@
 """`microdubins demo`: the README's main job, as a user runs it (its own stack, own processes)."""
-import pytest
 import json
 import math
 import re
 from pathlib import Path
 
+import pytest
 import yaml
 
 from helpers import microdubins, stack_config

@@ -12,8 +12,8 @@ import math
 
 import pytest
 
-from microdubins_ros.core.units import to_ns
 from helpers import stack_config
+from microdubins_ros.core.units import to_ns
 
 pytestmark = pytest.mark.ros
 

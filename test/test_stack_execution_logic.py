@@ -4,11 +4,17 @@ import threading
 import numpy as np
 import pytest
 
-from microdubins_ros.core.execution import (ActivePlan, LatestSlot, PlanningError, Request, final_error,
-                                             plan_commands, plan_request)
+from microdubins_ros.core.execution import (
+    ActivePlan,
+    LatestSlot,
+    PlanningError,
+    Request,
+    final_error,
+    plan_commands,
+    plan_request,
+)
 from microdubins_ros.core.schedule import Schedule
 from microdubins_ros.core.units import NS_PER_S as S
-
 
 
 def test_commands_are_stamped_at_the_switch_times_and_end_with_field_off():

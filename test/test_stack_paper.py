@@ -1,11 +1,11 @@
 """The paper's examples (Section IV-A and IV-B) executed through the topics, between processes."""
-import pytest
 import math
 
 import numpy as np
+import pytest
 
-from microdubins_ros.core.units import to_ns, to_seconds
 from helpers import stack_config
+from microdubins_ros.core.units import to_ns, to_seconds
 
 pytestmark = pytest.mark.ros
 

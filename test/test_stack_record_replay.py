@@ -29,11 +29,10 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import MagneticField
 
+from helpers import PrivateNode, assert_all_same, assert_same, header_ns, ready_stack, stack_config, stop, wait_until
 from microdubins_ros.commands.demo import STATUS_PERIOD, wait_recording
 from microdubins_ros.core.units import to_ns
 from microdubins_ros.nodes import qos
-from helpers import (PrivateNode, assert_all_same, assert_same, header_ns, ready_stack,
-                     stack_config, stop, wait_until)
 
 pytestmark = pytest.mark.ros
 

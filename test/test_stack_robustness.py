@@ -5,9 +5,9 @@ import time
 import numpy as np
 import pytest
 
+from helpers import alive, ready_stack, rss_kib, stack_config
 from microdubins_ros.core.units import NS_PER_S, to_ns, to_seconds
 from microdubins_ros.nodes.client import SetBool
-from helpers import alive, ready_stack, rss_kib, stack_config
 
 pytestmark = pytest.mark.ros
 

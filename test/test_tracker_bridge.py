@@ -311,11 +311,12 @@ def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
 
 
 def test_the_documented_parameters_are_the_declared_ones():
+    import dataclasses
+
     from test_docs_reference import SHARED, documented_default, documented_range, parameter_rows, ros_type, same
 
     from microdubins_ros.nodes.parameters import default_of
     from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters
-    import dataclasses
     rows = parameter_rows("tracker_bridge") | parameter_rows(SHARED)
     fields = {f.name: f for f in dataclasses.fields(TrackerBridgeParameters)}
     assert set(rows) == set(fields)

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from test_field_driver import FakeDevice
 
 from helpers import PYTHON, ROOT, ros_env, stack_config, wait_until
-from test_field_driver import FakeDevice
 
 pytestmark = pytest.mark.ros
 

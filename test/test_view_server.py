@@ -14,7 +14,8 @@ import re
 import struct
 import subprocess
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import pytest
 

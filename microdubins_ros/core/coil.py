@@ -11,7 +11,7 @@ into two arcs (CCW then CW, or the reverse).  ROS-free.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -21,7 +21,6 @@ from .schedule import Schedule
 from .units import TWO_PI
 
 
-
 def _angle_on(centre: np.ndarray, point: np.ndarray, sign: int) -> float:
     """Paper α of a robot at ``point`` turning with ``sign`` around ``centre`` (pos = O − sR(cos α, sin α))."""
     v = point - centre

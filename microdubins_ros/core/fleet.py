@@ -1,8 +1,8 @@
 """The configured robots as parallel arrays: names, initial states (x, y, α), radii, q/m."""
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -32,7 +32,7 @@ class Fleet:
     @classmethod
     def from_columns(cls, names: Sequence[str], x: Sequence[float], y: Sequence[float],
                      yaw: Sequence[float], radius: Sequence[float], charge_to_mass: Sequence[float],
-                     alpha: Sequence[float] | None = None) -> "Fleet":
+                     alpha: Sequence[float] | None = None) -> Fleet:
         """Validate per-robot columns: one entry per robot (radius and q/m may give one value for
         all); α wins over yaw when given.
 

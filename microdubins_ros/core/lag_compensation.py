@@ -25,7 +25,7 @@ field decays as e^{−t/τ}: ``settle_time``).  ROS-free.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -19,7 +19,6 @@ import numpy as np
 from .units import HALF_PI, TWO_PI
 
 
-
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap an angle to [−π, π), as a ROS yaw is usually reported."""
     return (np.asarray(angle) + math.pi) % TWO_PI - math.pi if isinstance(angle, np.ndarray) \
@@ -93,7 +92,7 @@ class RobotState:
         finite("alpha", self.alpha)
 
     @classmethod
-    def from_yaw(cls, x: float, y: float, yaw: float) -> "RobotState":
+    def from_yaw(cls, x: float, y: float, yaw: float) -> RobotState:
         """State from a REP 103 pose (x, y, yaw)."""
         return cls(x, y, float(alpha_from_yaw(finite("yaw", yaw))))
 

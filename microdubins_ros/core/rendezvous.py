@@ -8,8 +8,7 @@ method, as the message says).  The meeting geometry of eq. (12) is here too.
 from __future__ import annotations
 
 import math
-from typing import Sequence
-
+from collections.abc import Sequence
 
 from .model import RobotParams, RobotState, finite, positive
 from .planning import Options, PlanResult, Problem, solve

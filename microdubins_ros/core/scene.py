@@ -11,8 +11,8 @@ speed C it is C·trail_seconds long), whatever the real-time factor.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
 
 import numpy as np
 

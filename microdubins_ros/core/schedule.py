@@ -7,8 +7,8 @@ time (radians turned, eq. 10) in the planner, seconds on ROS topics.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -38,13 +38,13 @@ class Schedule:
         object.__setattr__(self, "signs", s)
 
     @classmethod
-    def from_segments(cls, segments: Iterable[tuple[float, int]]) -> "Schedule":
+    def from_segments(cls, segments: Iterable[tuple[float, int]]) -> Schedule:
         """Build from (duration, direction) pairs."""
         seg = list(segments)
         return cls(np.array([d for d, _ in seg], dtype=float), np.array([s for _, s in seg]))
 
     @classmethod
-    def from_theta(cls, theta: Sequence[float], first_sign: int = 1) -> "Schedule":
+    def from_theta(cls, theta: Sequence[float], first_sign: int = 1) -> Schedule:
         """The paper's θ_1..θ_n with alternating directions starting at ``first_sign``."""
         if first_sign not in (-1, 1):
             raise ValueError(f"first_sign must be +1 or -1, got {first_sign!r}")
@@ -69,7 +69,7 @@ class Schedule:
             theta = np.concatenate([theta, np.zeros(2 * p - theta.size)])
         return theta, first
 
-    def compressed(self) -> "Schedule":
+    def compressed(self) -> Schedule:
         """Equivalent schedule with zero-length segments dropped and equal neighbours merged."""
         durations: list[float] = []
         signs: list[int] = []
@@ -83,7 +83,7 @@ class Schedule:
                 signs.append(int(s))
         return Schedule(np.array(durations, dtype=float), np.array(signs, dtype=np.int8))
 
-    def scaled(self, factor: float) -> "Schedule":
+    def scaled(self, factor: float) -> Schedule:
         """The same directions with every duration multiplied by ``factor`` (unit change)."""
         return Schedule(self.durations * float(factor), self.signs)
 

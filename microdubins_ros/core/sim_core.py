@@ -12,15 +12,15 @@ through a first-order lag (``core.coil``: exact, the arcs split where the field 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from .coil import coil_field, coil_pieces
-from .propagation import arc
 from .field_queue import FieldQueue
 from .model import wrap_angle
+from .propagation import arc
 from .units import NS_PER_S
 
 #: A lagged field switched off counts as gone (robots at rest) below this share of the last command.

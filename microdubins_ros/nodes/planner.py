@@ -15,8 +15,8 @@ import math
 import os
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -29,12 +29,23 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
-from ..core.execution import (ActivePlan, LatestSlot, PlannerState, PlanningError, PlanningProcess, Request,
-                              final_error, fleet_goal_error, plan_on_clock, predicted_paths, target_errors,
-                              wait_for_state)
-from ..core.lag_compensation import lagged_predict
+from ..core.execution import (
+    ActivePlan,
+    LatestSlot,
+    PlannerState,
+    PlanningError,
+    PlanningProcess,
+    Request,
+    final_error,
+    fleet_goal_error,
+    plan_on_clock,
+    predicted_paths,
+    target_errors,
+    wait_for_state,
+)
 from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
+from ..core.lag_compensation import lagged_predict
 from ..core.model import alpha_from_yaw
 from ..core.units import NS_PER_S
 from . import messages, qos

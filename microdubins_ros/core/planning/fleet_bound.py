@@ -99,7 +99,7 @@ class RangeLP:
     slack: float
 
 
-def _highs() -> "highspy.Highs":
+def _highs() -> highspy.Highs:
     """A silent HiGHS instance (the library prints a banner on stdout when the first is made)."""
     global _BANNER_SHOWN
     if not _BANNER_SHOWN:
@@ -421,7 +421,7 @@ class RangeSearch:
         """Whether every walk shorter than ``span`` is ruled out (a longer span may still help)."""
         return not self.complete and self.lower >= self.span * (1 - self.rel_tol)
 
-    def widened(self, span: float) -> "RangeSearch":
+    def widened(self, span: float) -> RangeSearch:
         """A search over a longer span that starts from this one's bound and ranges."""
         wider = RangeSearch(self.robots, span, self.rel_tol, self.keep, self.min_width, floor=self.lower)
         wider.upper = self.upper

@@ -19,8 +19,9 @@ dα/dt = s (q/m)_i |B| on the circle of centre (x, y) + s R_i (cos α, sin α) (
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -105,7 +106,7 @@ class Limits:
         return bool(self.min_dwell > 0 or self.max_segments is not None or self.workspace is not None
                     or self.min_distance > 0)
 
-    def start_violation(self, problem: "Problem") -> Violation | None:
+    def start_violation(self, problem: Problem) -> Violation | None:
         """A limit the start states themselves break (outside the workspace, robots too close), or None."""
         if self.workspace is not None and (v := start_outside(problem.starts, self.workspace)):
             return v
@@ -113,7 +114,7 @@ class Limits:
             return v
         return None
 
-    def first_violation(self, problem: "Problem", schedule: Schedule) -> Violation | None:
+    def first_violation(self, problem: Problem, schedule: Schedule) -> Violation | None:
         """The first active limit ``schedule`` [s] breaks for ``problem`` (start states first), or None."""
         args = (problem.starts, problem.radius, problem.charge_to_mass, problem.field_magnitude)
         if v := self.start_violation(problem):
@@ -128,13 +129,13 @@ class Limits:
             return v
         return None
 
-    def violation(self, problem: "Problem", schedule: Schedule) -> str | None:
+    def violation(self, problem: Problem, schedule: Schedule) -> str | None:
         """The first violated limit as one line (limit, robot(s), time), or None if all hold."""
         v = self.first_violation(problem, schedule)
         return None if v is None else v.reason
 
 
-def enforce(problem: "Problem", result: "PlanResult") -> "PlanResult":
+def enforce(problem: Problem, result: PlanResult) -> PlanResult:
     """``result`` as is if its schedule respects ``problem.limits``, else marked failed with the reason
     (the schedule is kept for inspection; nothing executes a failed result)."""
     if not result.success or not problem.limits.active:
@@ -184,7 +185,7 @@ class Motion:
 
     @classmethod
     def of(cls, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray, field_magnitude: float,
-           schedule: Schedule) -> "Motion":
+           schedule: Schedule) -> Motion:
         """Propagated exactly (``propagation.boundary_states``) over the compressed schedule."""
         s = np.asarray(starts, dtype=float).reshape(-1, 3)
         n = s.shape[0]
@@ -335,7 +336,7 @@ class _Intervals:
     accel: np.ndarray   # A = a_i + a_j [m/s²]
     apart: np.ndarray   # |C_i − C_j| − ρ_i − ρ_j [m]: the circles' own separation
 
-    def take(self, mask: np.ndarray) -> "_Intervals":
+    def take(self, mask: np.ndarray) -> _Intervals:
         """The intervals where ``mask`` holds."""
         return _Intervals(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
 
@@ -350,7 +351,7 @@ class _Intervals:
         chord = np.hypot(*(self.ra + s[:, None] * e).T) - self.accel * h * h / 8.0
         return np.maximum(np.maximum(lipschitz, chord), self.apart)
 
-    def halves(self, m: Motion) -> tuple["_Intervals", np.ndarray, np.ndarray]:
+    def halves(self, m: Motion) -> tuple[_Intervals, np.ndarray, np.ndarray]:
         """Both halves of every interval, and the midpoints' times and distances (exact positions)."""
         tm = 0.5 * (self.ta + self.tb)
         rm = m.positions(self.k, self.i, tm) - m.positions(self.k, self.j, tm)

@@ -13,11 +13,10 @@ start states and the workspace are checked on the result (``limits.enforce``).
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
-
-import math
 
 from ..schedule import Schedule
 from . import point_exact

@@ -108,7 +108,7 @@ class PathConstraint:
     """The active limits at sampled points as g(θ) ≥ 0 (dimensionless), with the Jacobian;
     rows are chosen once, near the limit at the initial point (``select``)."""
 
-    def __init__(self, problem: "Problem", n: int, first: int, samples: int, margin: float = 0.0) -> None:
+    def __init__(self, problem: Problem, n: int, first: int, samples: int, margin: float = 0.0) -> None:
         self.signs = first * (1.0 - 2.0 * (np.arange(n) % 2))
         self.starts, self.radius, self.omega = problem.starts, problem.radius, problem.omega
         self.fractions = np.arange(1, samples + 1) / samples
@@ -172,7 +172,7 @@ class PathPenalty:
     residuals that bring a random start within the limits together with the targets (SLSQP
     from a point that breaks them far rarely reaches one that does not)."""
 
-    def __init__(self, problem: "Problem", n: int, first: int, samples: int = PENALTY_SAMPLES) -> None:
+    def __init__(self, problem: Problem, n: int, first: int, samples: int = PENALTY_SAMPLES) -> None:
         self.signs = first * (1.0 - 2.0 * (np.arange(n) % 2))
         self.starts, self.radius, self.omega = problem.starts, problem.radius, problem.omega
         samples = samples if problem.limits.min_distance > 0 else 1
@@ -223,7 +223,7 @@ def stop_at(deadline: float):
     return callback
 
 
-def limit_polish(problem: "Problem", terminal: "TerminalConstraint", x0: np.ndarray, first: int,
+def limit_polish(problem: Problem, terminal: TerminalConstraint, x0: np.ndarray, first: int,
                  deadline: float = math.inf, maxiter: int = 100) -> np.ndarray | None:
     """Durations near ``x0`` that meet the terminal constraints and respect the workspace and
     distance limits exactly (θ ≥ min_dwell), as short as SLSQP makes them; None if no round

@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -89,7 +89,7 @@ class ArcLimits:
     max_arcs: int | None = None
 
     @classmethod
-    def of(cls, problem: Problem, omega: float) -> "ArcLimits":
+    def of(cls, problem: Problem, omega: float) -> ArcLimits:
         """Those of ``problem.limits`` for a robot turning at ``omega`` [rad/s]."""
         return cls(problem.limits.min_dwell * omega, problem.limits.max_segments)
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..time_scaling import multistart, random_seeds, single_robot_constraint
 from ..units import TWO_PI
-from .point_exact import ArcLimits, ArcSearch, point_dwell_search, plan_with, supports
+from .point_exact import ArcLimits, ArcSearch, plan_with, point_dwell_search, supports
 from .problem import Options, Problem
 from .result import PlanResult
 from .switch_budget import Attempt

@@ -9,8 +9,8 @@ switch budget and solver settings.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -129,7 +129,7 @@ class Problem:
     @classmethod
     def of_robots(cls, kind: str, starts: Sequence[RobotState], robots: Sequence[RobotParams],
                   field_magnitude: float = 1.0, goals: np.ndarray | None = None,
-                  limits: Limits | None = None) -> "Problem":
+                  limits: Limits | None = None) -> Problem:
         """From model objects (one RobotParams per start)."""
         return cls(kind, np.array([[s.x, s.y, s.alpha] for s in starts]),
                    np.array([r.radius for r in robots]), np.array([r.charge_to_mass for r in robots]),

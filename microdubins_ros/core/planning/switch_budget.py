@@ -3,8 +3,8 @@ T improves by more than ``p_tol``), the same rule for every planner."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -22,7 +22,7 @@ class Attempt:
     message: str = ""
 
     @classmethod
-    def none(cls, p: int, message: str) -> "Attempt":
+    def none(cls, p: int, message: str) -> Attempt:
         return cls(np.full(2 * p, np.nan), 1, math.nan, 0, message)
 
 
