@@ -51,7 +51,7 @@ def recorder_round(executor: str, small_rates: list[float], large_rates: list[fl
         if not rates:
             continue
         best, _, cases = bench_recorder.sweep(n_poses, rates, seconds, stop_at_loss=False)
-        for rate, case in zip(rates, cases):
+        for rate, case in zip(rates, cases, strict=True):
             key = f"recorder {label} {rate:g}/s"
             if case.recorder_status == bench_recorder.HUNG:
                 out[f"{key}: recorder hung at stop (runs)"] = 1

@@ -3,7 +3,8 @@ latency from a /field commander's SIGKILL to the field 0 line.
 
 Run by hand (not a test)::
 
-    timeout 900 .venv/bin/python bench/bench_field_driver.py --commands 1000 --kills 20 --early-kills 20 [--write docs/benchmarks.md]
+    timeout 900 .venv/bin/python bench/bench_field_driver.py --commands 1000 --kills 20 --early-kills 20 \
+        [--write docs/benchmarks.md]
 
 One driver process (``python -m microdubins_ros.nodes.field_driver``, system time, no
 acknowledgement) writes to the fake amplifier of ``test/test_field_driver.py`` (a pty read by a
@@ -78,12 +79,12 @@ def kill_trials(procs: Processes, device: FakeDevice, trials: int, alive: float)
         plan = ["0.002@0", *([f"0.003@{alive}"] if alive else []), f"0.004@{alive + 5}"]  # the last one pending
         commander = procs.start([PYTHON, "-c", COMMANDER, *plan])
         wait_for_line(commander, "commander: published", 30)
-        assert wait_until(lambda: ("BZ 3.000000e-03" if alive else "BZ 2.000000e-03")
+        assert wait_until(lambda start=start: ("BZ 3.000000e-03" if alive else "BZ 2.000000e-03")
                           in [x for _, x in device.lines[start:]], 10)
         on = len(device.lines)
         killed = time.time_ns()
         commander.kill()
-        got = wait_until(lambda: next((t for t, x in device.lines[on:] if x == "BZ 0.000000e+00"), None), 5.0)
+        got = wait_until(lambda on=on: next((t for t, x in device.lines[on:] if x == "BZ 0.000000e+00"), None), 5.0)
         assert got is not None, "no field 0 after the kill"
         out.append((got - killed) / 1e6)
         commander.wait(5)
@@ -133,9 +134,11 @@ def main() -> int:
                     stream(cmd, device, 50, a.period, a.lead)  # warm-up, not counted
                     written, read, missing = stream(cmd, device, a.commands, a.period, a.lead)
                     load = os.getloadavg()[0]
-                    name = f"realtime_priority {priority}" + (" (normal scheduler)" if not priority else " (SCHED_FIFO)")
+                    scheduler = " (SCHED_FIFO)" if priority else " (normal scheduler)"
+                    name = f"realtime_priority {priority}{scheduler}"
                     print(f"{name}: written - stamp {percentiles(written)}; read - stamp {percentiles(read)}; "
-                          f"early {sum(w < 0 for w in written)}, without an echo {missing}, load {load:.2f}", flush=True)
+                          f"early {sum(w < 0 for w in written)}, without an echo {missing}, load {load:.2f}",
+                          flush=True)
                     rows += [row(f"{name}: line written − command stamp [ms]", written),
                              row(f"{name}: line read by the device − command stamp [ms]", read)]
                     notes.append(f"{name}: {sum(w < 0 for w in written)} early writes, {missing} commands without a "

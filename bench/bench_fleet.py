@@ -144,7 +144,7 @@ def make_instance(suite: Suite, k: int, seed: int) -> Instance:
 def merged(durations: np.ndarray, signs: np.ndarray) -> list[tuple[float, int]]:
     """The physical segments: zero-length pieces dropped, equal neighbours joined."""
     out: list[list] = []
-    for d, s in zip(np.asarray(durations, float), np.asarray(signs, float)):
+    for d, s in zip(np.asarray(durations, float), np.asarray(signs, float), strict=True):
         if d <= 0.0:
             continue
         if out and out[-1][1] == s:
@@ -165,7 +165,7 @@ def path_box(problem: Problem, durations: np.ndarray, signs: np.ndarray) -> np.n
     states = boundary_states(problem.starts, problem.radius, problem.charge_to_mass, durations, bz)
     lo = states[:, :, :2].min(axis=(0, 1)).copy()
     hi = states[:, :, :2].max(axis=(0, 1)).copy()
-    for k, (d, s) in enumerate(zip(durations, signs)):
+    for k, (d, s) in enumerate(zip(durations, signs, strict=True)):
         if d <= 0 or s == 0:
             continue
         for i in range(problem.n):
@@ -405,7 +405,7 @@ class IpoptBaseline:
                         ineq += [xs - box[0], ys - box[1], box[2] - xs, box[3] - ys]
                     else:
                         ineq += [(xs[i] - xs[j]) ** 2 + (ys[i] - ys[j]) ** 2 - dmin ** 2
-                                 for i, j in zip(iu, ju)]
+                                 for i, j in zip(iu, ju, strict=True)]
             x, y, a = sym_arc(ca, x, y, a, R, w * th[k], sign)
         g = ca.vertcat(x - gx, y - gy, *ineq)
         m = int(g.shape[0]) - 2 * N
@@ -618,7 +618,7 @@ def run(args: argparse.Namespace) -> tuple[str, list[SuiteRun]]:
         except ImportError:
             print("casadi not installed: pip install -e '.[bench]' for the baseline (or --no-baseline)",
                   file=sys.stderr)
-            raise SystemExit(1)
+            raise SystemExit(1) from None
     planner = Planner(make_instance(BY_NAME["n2"], 10**6, args.seed).problem)
     runs = []
     for s in suites:

@@ -41,7 +41,8 @@ def run(p: int, goals: int, period: float) -> dict[str, float]:
     cfg = copy.deepcopy(yaml.safe_load(bundled_config().read_text()))
     cfg["simulator"]["ros__parameters"]["real_time_factor"] = 1.0
     cfg["planner"]["ros__parameters"].update({"p": p, "command_lead_time": 0.05, "closed_loop": False})
-    launcher = Launcher(parse_config(cfg, "bench"), out=(sys.stderr if os.environ.get("BENCH_VERBOSE") else io.StringIO()))
+    log = sys.stderr if os.environ.get("BENCH_VERBOSE") else io.StringIO()
+    launcher = Launcher(parse_config(cfg, "bench"), out=log)
     launcher.start()
     sup = threading.Thread(target=launcher.run, daemon=True)
     sup.start()
@@ -108,7 +109,8 @@ def main() -> int:
           " | planner, simulator CPU [cores]")
     for p in args.p:
         r = run(p, args.goals, args.period)
-        print(f"{r['p']:2d}  {r['n']:5d}  {r['rejected']:6d}  {r['median_ms']:16.2f} {r['p99_ms']:6.2f} {r['max_ms']:6.1f}"
+        print(f"{r['p']:2d}  {r['n']:5d}  {r['rejected']:6d}  {r['median_ms']:16.2f} {r['p99_ms']:6.2f} "
+              f"{r['max_ms']:6.1f}"
               f"   | {r['pub_median_ms']:17.2f} {r['pub_p99_ms']:6.2f} {r['pub_max_ms']:6.1f}"
               f"  | {r['planner_cpu']:.3f}, {r['simulator_cpu']:.3f}")
     return 0

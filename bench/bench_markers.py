@@ -97,12 +97,12 @@ def part1(counts: list[int]) -> list[str]:
     for n in counts:
         scene = full_scene(n)
         repeat = 50 if n <= 100 else 10
-        t_np, data = timed(lambda: numpy_frame(scene, style), repeat)
-        t_rc, data2 = timed(lambda: rclpy_frame(scene, style), max(3, repeat // 5))
+        t_np, data = timed(lambda scene=scene: numpy_frame(scene, style), repeat)
+        t_rc, data2 = timed(lambda scene=scene: rclpy_frame(scene, style), max(3, repeat // 5))
         assert len(data) == len(data2), (len(data), len(data2))
         count = len(mk.MarkerTracker().frame(scene.generation, mk.scene_markers(scene, style)))
         pose_bytes = encode_pose_array(10**10, "map", scene.xy, scene.yaw)
-        t_in, _ = timed(lambda: scene.update_pose_array(pose_bytes), repeat)
+        t_in, _ = timed(lambda scene=scene, pose_bytes=pose_bytes: scene.update_pose_array(pose_bytes), repeat)
         layout = "per robot" if n <= PER_ROBOT_MAX else "SPHERE_LIST + POINTS"
         rows.append(f"| {n:,} | {layout} | {count} | {len(data):,} | {t_np:.3g} | {t_rc:.3g} | {t_in:.3g} |")
         print(rows[-1], flush=True)

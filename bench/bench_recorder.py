@@ -273,8 +273,8 @@ def replay_timing(n: int, n_poses: int = 0, realtime: int = 0) -> list[float]:
             proc.wait()
             node.destroy_node()
             rclpy.try_shutdown()
-    recv = [(b - a) / 1e9 for a, b in zip(times, times[1:])]
-    return [abs(r - g) * 1e3 for r, g in zip(recv, gaps)] if len(times) == n else []
+    recv = [(b - a) / 1e9 for a, b in zip(times, times[1:], strict=False)]
+    return [abs(r - g) * 1e3 for r, g in zip(recv, gaps, strict=False)] if len(times) == n else []
 
 
 def player_lateness(n: int, n_poses: int, realtime: int = 0,

@@ -91,7 +91,7 @@ def main() -> int:
                 rows.append(("timeout", math.nan, -1, math.nan))
                 continue
             t_end = int(round(float(v.get("t_end", "0")) * 1e9))
-            wait_until(lambda: truth and truth[-1][0] > t_end + int(0.5e9), 10)  # at rest, past the end
+            wait_until(lambda t_end=t_end: truth and truth[-1][0] > t_end + int(0.5e9), 10)  # at rest, past the end
             with lock:
                 err = float(np.hypot(*(truth[-1][1] - goal).T).max())  # the worst robot
             rows.append((v["state"], err, int(v.get("replans", -1)), float(v.get("T", "nan"))))
@@ -103,7 +103,8 @@ def main() -> int:
     ok = errs <= 0.05 * R
     states = {s: sum(1 for r in rows if r[0] == s) for s in sorted({r[0] for r in rows})}
     q = np.nanpercentile(errs / R, [50, 90, 95, 99, 100])
-    print(f"\n{len(rows)} {'fleet goal sets (3 robots; worst robot)' if args.fleet else 'goals'} (seed {args.seed}, {wall:.0f} s wall): true error <= 0.05 R on {ok.sum()} "
+    what = "fleet goal sets (3 robots; worst robot)" if args.fleet else "goals"
+    print(f"\n{len(rows)} {what} (seed {args.seed}, {wall:.0f} s wall): true error <= 0.05 R on {ok.sum()} "
           f"({100 * ok.mean():.0f} %); verdicts {states}")
     print(f"true final error / R: median {q[0]:.4f}, p90 {q[1]:.4f}, p95 {q[2]:.4f}, p99 {q[3]:.4f}, max {q[4]:.4f}")
     print(f"replans: median {np.median(reps):.0f}, mean {reps.mean():.2f}, max {reps.max()}; "

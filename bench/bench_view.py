@@ -174,7 +174,8 @@ def run_case(n: int, rate: float, seconds: float, warmup: float, workdir: Path) 
     return {"robots": n, "rate": rate, "topics": len(topics), "published": published, "received": received,
             "missing": missing, "cpu": (cpu1 - cpu0) / wall, "mbps": client.bytes / wall / 1e6,
             "scene_hz": client.counts.get("/scene", 0) / wall, "wall": wall,
-            "short": short, "resubscribed": client.resubscribed, "drop_lines": sum("drop" in ln.lower() or "backlog" in ln.lower() for ln in err.splitlines())}
+            "short": short, "resubscribed": client.resubscribed,
+            "drop_lines": sum("drop" in ln.lower() or "backlog" in ln.lower() for ln in err.splitlines())}
 
 
 def main() -> None:

@@ -271,7 +271,7 @@ def assert_same(decoded: Any, expected: Any, path: str = "msg") -> None:
             assert_same(getattr(decoded, name), getattr(expected, name), f"{path}.{name}")
     elif hasattr(expected, "__len__") and not isinstance(expected, (str, bytes)):
         assert len(decoded) == len(expected), path
-        for i, (d, e) in enumerate(zip(decoded, expected)):
+        for i, (d, e) in enumerate(zip(decoded, expected, strict=True)):
             assert_same(d, e, f"{path}[{i}]")
     else:
         assert _value(decoded) == _value(expected), f"{path}: {decoded!r} != {expected!r}"
@@ -280,7 +280,7 @@ def assert_same(decoded: Any, expected: Any, path: str = "msg") -> None:
 def assert_all_same(got: Sequence[Any], expected: Sequence[Any], path: str) -> None:
     """Two message lists of equal length, equal message by message (``expected``: rclpy)."""
     assert len(got) == len(expected), (path, len(got), len(expected))
-    for i, (g, e) in enumerate(zip(got, expected)):
+    for i, (g, e) in enumerate(zip(got, expected, strict=True)):
         assert_same(g, e, f"{path}[{i}]")
 
 

@@ -101,7 +101,8 @@ def test_slugs_follow_github():
     assert slug("Python API (no ROS needed)") == "python-api-no-ros-needed"
     assert slug("Tracker bridge (node `tracker_bridge`, `microdubins_ros/nodes/tracker_bridge.py`)") == \
         "tracker-bridge-node-tracker_bridge-microdubins_rosnodestracker_bridgepy"
-    assert slug("Goal trials on a simulated rig (issue 11, targets)") == "goal-trials-on-a-simulated-rig-issue-11-targets"
+    assert (slug("Goal trials on a simulated rig (issue 11, targets)")
+            == "goal-trials-on-a-simulated-rig-issue-11-targets")
     assert slug("Field driver (issue 11, part 4)") == "field-driver-issue-11-part-4"
     assert slug("Simulator & planner") == "simulator--planner"
 

@@ -79,7 +79,7 @@ def read_tables(paths=REFERENCE) -> dict[tuple[str, str], list[dict[str, str]]]:
             elif header is not None and not re.fullmatch(r"\|[\s:|-]*", line):
                 row = _cells(line)
                 assert len(row) == len(header), f"{path.name}:{i + 1}: {len(row)} cells, header has {len(header)}"
-                tables[(owner, header[0])].append(dict(zip(header, row)))
+                tables[(owner, header[0])].append(dict(zip(header, row, strict=False)))
     return {k: v for k, v in tables.items() if k[0] is not None}
 
 
@@ -139,7 +139,7 @@ def same(a: Any, b: Any) -> bool:
     if type(a) is not type(b):
         return False
     if isinstance(a, list):
-        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
     return a == b
 
 

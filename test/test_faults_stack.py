@@ -52,7 +52,7 @@ def arrives_once_heard(client, x: float, y: float, timeout: float = 40.0) -> dic
     deadline = time.monotonic() + timeout
     while True:
         gid = client.send_goal(x, y)
-        if client.wait_for(lambda: any(d.get("goal_id") == gid for d in client.diagnostics), 3.0):
+        if client.wait_for(lambda gid=gid: any(d.get("goal_id") == gid for d in client.diagnostics), 3.0):
             break
         assert time.monotonic() < deadline, f"no planner reported goal {gid}"
     verdict = client.verdict(gid, max(1.0, deadline - time.monotonic()))
@@ -123,7 +123,7 @@ def test_item6_a_second_stack_on_the_domain_refuses_and_the_first_keeps_its_cloc
     # a second or two to discover a running participant (77 backward jumps were seen once; the
     # issue saw 107 in 4 s of two stacks running on): the first stack's clock may go back only
     # while the second is still starting, never once it has refused.
-    assert all(b >= a for a, b in zip(clock[n:], clock[n + 1:]))
+    assert all(b >= a for a, b in zip(clock[n:], clock[n + 1:], strict=False))
 
 
 @pytest.mark.slow

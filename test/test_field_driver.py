@@ -220,12 +220,12 @@ def test_lines_are_written_at_the_commanded_stamps(rig):
     t0 = cmd.now_ns() + 300_000_000
     stamps = [t0 + k * 40_000_000 for k in range(25)]  # a writer stalled past the next stamp skips one
     values = [(0.005 if k % 2 else -0.005) * (1 + k / 100) for k in range(25)]
-    for s, bz in zip(stamps, values):
+    for s, bz in zip(stamps, values, strict=True):
         cmd.command(bz, s)
     assert wait_until(lambda: len(device.lines) >= start + 25 and len(cmd.applied) >= n0 + 25), device.texts(start)
     assert device.texts(start) == [line(bz) for bz in values]
-    read = [t - s for (t, _), s in zip(device.lines[start:], stamps)]
-    written = [t - s for (t, _), s in zip(cmd.applied[n0:], stamps)]
+    read = [t - s for (t, _), s in zip(device.lines[start:], stamps, strict=False)]
+    written = [t - s for (t, _), s in zip(cmd.applied[n0:], stamps, strict=False)]
     assert [bz for _, bz in cmd.applied[n0:]] == values
     print(f"written - stamp [ms]: median {statistics.median(written) / 1e6:.3f}, max {max(written) / 1e6:.3f}; "
           f"read by the device - stamp: median {statistics.median(read) / 1e6:.3f}, max {max(read) / 1e6:.3f}")
@@ -435,7 +435,8 @@ def test_the_parameter_table_matches_the_declarations():
         row, (lo, hi) = rows[name], f.metadata["range"]
         assert row["Type"] == ref.ros_type(f), name
         assert ref.same(ref.documented_default(row["Default"]), ref.default_of(f)), (name, row["Default"])
-        assert ref.documented_range(row["Range"]) == (None if lo is None else float(lo), None if hi is None else float(hi)), name
+        want = (None if lo is None else float(lo), None if hi is None else float(hi))
+        assert ref.documented_range(row["Range"]) == want, name
         assert row["Live"] == ("no" if f.metadata["read_only"] else "yes"), name
 
 

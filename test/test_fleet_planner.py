@@ -74,14 +74,15 @@ def test_cli_plans_a_problem_file_and_names_a_bad_field(tmp_path):
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
     assert res["success"] and res["names"] == ["r1", "r2", "r3"] and res["residual"] <= 1e-9
-    assert min(d for d, s in zip(res["durations"], res["signs"]) if s) >= 0.1 - 1e-12
+    assert min(d for d, s in zip(res["durations"], res["signs"], strict=True) if s) >= 0.1 - 1e-12
     assert res["goal"][2] == [None, None]  # the free robot
     assert set(res) >= {"T", "durations", "signs", "switch_times", "final_states", "lower_bound", "gap",
                         "message", "solve_time"}
     bad = tmp_path / "bad.yaml"
     bad.write_text("robots:\n  - {x: 0, y: 0, alpha: 0, radius: -1, target: [1, 1]}\n")
     out = microdubins("fleet", str(bad))
-    assert out.returncode == 2 and out.stderr.strip().endswith("robots[0].radius must be a positive finite number, got -1")
+    assert out.returncode == 2
+    assert out.stderr.strip().endswith("robots[0].radius must be a positive finite number, got -1")
     bad.write_text("robots:\n  - {x: 0, y: 0, alpha: 0, target: [1, 1]}\nlimits: {min_dwell: -1}\n")
     out = microdubins("fleet", str(bad))
     assert out.returncode == 2 and out.stderr.strip().endswith("limits.min_dwell must be a finite number >= 0, got -1")
@@ -109,7 +110,7 @@ def _samples(p: Problem, res, per_segment: int = 400) -> np.ndarray:
     from microdubins_ros.core.propagation import arc
     out, state = [], p.starts.copy()
     f = np.linspace(0.0, 1.0, per_segment)[:, None]
-    for duration, sign in zip(res.durations, res.signs.astype(float)):
+    for duration, sign in zip(res.durations, res.signs.astype(float), strict=True):
         turn = sign * p.omega * duration  # (N,) radians this segment
         out.append(arc(state[None], p.radius, f * turn[None])[..., :2])
         state = arc(state, p.radius, turn)

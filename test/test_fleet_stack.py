@@ -109,7 +109,7 @@ def test_demo_puts_every_robot_on_its_target_and_the_verdict_has_t_bound_gap(fle
     assert [float(e) for e in verdict["final_errors"].split(",")] == pytest.approx(demo["final_errors"], abs=1e-9)
     lines = summary_lines(demo)
     assert lines[0].startswith("state arrived: T = ") and len(lines) == 4
-    assert all(line.startswith(f"{n}: final error ") for n, line in zip(NAMES, lines[1:]))
+    assert all(line.startswith(f"{n}: final error ") for n, line in zip(NAMES, lines[1:], strict=False))
 
     # Planning (up to fleet_time_limit) ran beside the executor: the 1 Hz status kept coming.
     planning = [d for d in client.diagnostics if d.get("goal_id") == demo["goal_id"] and d["state"] == "planning"]
@@ -127,7 +127,7 @@ def test_every_robot_gets_its_plan(fleet_stack, demo):
     for name in NAMES:  # latched: the demo's paths arrive on subscribing (kept: the client spins)
         client.node.create_subscription(PathMsg, f"/{name}/plan", lambda m, n=name: got.__setitem__(n, m), qos.PLAN)
     assert wait_until(lambda: len(got) == 3, 10.0), sorted(got)
-    for name, target in zip(NAMES, demo["targets"]):
+    for name, target in zip(NAMES, demo["targets"], strict=True):
         poses = got[name].poses
         assert got[name].header.frame_id == "map" and len(poses) > 2
         end = poses[-1].pose.position

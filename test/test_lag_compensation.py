@@ -53,7 +53,7 @@ def lagged_ode(states: np.ndarray, radius: np.ndarray, qm: np.ndarray, commands:
         return v[-1]
     crossing.terminal = True
 
-    for (t0, u), t1 in zip(commands, cuts[1:]):
+    for (t0, u), t1 in zip(commands, cuts[1:], strict=False):
         t = t0
         while t1 - t > 1e-15:
             sol = solve_ivp(rhs, (t, t1), y, method="DOP853", rtol=1e-12, atol=1e-14, args=(u,),
@@ -105,7 +105,7 @@ def test_fleet_with_short_segments_follows_the_planned_walk_exactly():
     raw, _ = lagged_ode(starts, r, qm, timed(sched, 0.5), TAU)
     assert np.abs(raw[:, :2] - ideal[:, :2]).max() > 1e-2
     # the module's own exact lag propagation agrees with the ODE
-    segs = [(dt, s * 0.5) for dt, s in zip(comp.durations, comp.signs)] + [(60 * TAU, 0.0)]
+    segs = [(dt, s * 0.5) for dt, s in zip(comp.durations, comp.signs, strict=True)] + [(60 * TAU, 0.0)]
     mine, _ = lagged_predict(starts, r, qm, segs, 0.0, TAU)
     assert np.abs(mine - got).max() < 1e-7
 

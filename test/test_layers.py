@@ -135,7 +135,8 @@ def test_every_import_goes_down_the_layers():
 @pytest.mark.parametrize("module, line, offender", [
     ("core/units.py", "from microdubins_ros.nodes import runner", "microdubins_ros.nodes.runner (nodes)"),
     ("core/units.py", "from .. import cli", "microdubins_ros.cli (cli)"),
-    ("bag/errors.py", "def later():\n    from ..commands.replay import run", "microdubins_ros.commands.replay (commands)"),
+    ("bag/errors.py", "def later():\n    from ..commands.replay import run",
+     "microdubins_ros.commands.replay (commands)"),
     ("view/goals.py", "import microdubins_ros.commands.graph", "microdubins_ros.commands.graph (commands)"),
     ("nodes/control.py", "from ..view import server", "microdubins_ros.view.server (view)"),
 ])

@@ -309,7 +309,7 @@ def test_cli_min_dwell(argv):
     code, out, _ = microdubins(*argv, "--p", "2", "--min-dwell", "2.5", "--json")
     d = json.loads(out)
     assert code == 0 and d["success"], d["message"]
-    on = [t for t, s in zip(d["durations"], d["signs"]) if t > 0 and s != 0]
+    on = [t for t, s in zip(d["durations"], d["signs"], strict=True) if t > 0 and s != 0]
     assert on and min(on) >= 2.5 * (1 - 1e-12)
     for bad, words in (("-1", "must be from 0"), ("nan", "must be finite"), ("x", "not a number")):
         code, out, err = microdubins(*argv, "--min-dwell", bad)

@@ -161,7 +161,7 @@ class Live:
             assert self.client.call("/reset") is not None, "no /reset"
             with self.cv:
                 n = len(self.poses)
-            back = lambda: len(self.poses) >= n + 3 and all(  # noqa: E731
+            back = lambda n=n: len(self.poses) >= n + 3 and all(  # noqa: E731
                 np.allclose(p[3][:, :2], initial, atol=1e-9) for p in self.poses[-2:])
             if self.wait(back, TIMEOUT / tries, "robots back at start", fail=attempt == tries - 1):
                 return
@@ -258,7 +258,7 @@ def _real_time_factor(lv: Live) -> None:
     for rtf in (5.0, 40.0):
         with lv.setting("simulator", real_time_factor=rtf):
             after = time.monotonic() + 0.05
-            lv.wait(lambda: lv.poses[-1][0] > after + 0.6, what="0.6 s of poses")
+            lv.wait(lambda after=after: lv.poses[-1][0] > after + 0.6, what="0.6 s of poses")
             with lv.cv:
                 got = [(p[0], p[1] * 1e-9) for p in lv.poses if p[0] > after]
             wall, sim = np.array(got).T
@@ -508,7 +508,7 @@ def _split(lv: Live) -> None:
         with lv.setting("recorder", status_period=0.1):
             before = lv.statuses(1)[0]["file"]
             with lv.setting("recorder", **{name: value}):
-                lv.wait(lambda: lv.status[-1][1]["file"] != before, timeout=10, what=f"a split by {name}")
+                lv.wait(lambda before=before: lv.status[-1][1]["file"] != before, timeout=10, what=f"a split by {name}")
             settled = lv.statuses(2)[-1]["file"]
             assert all(s["file"] == settled for s in lv.statuses(5)), f"still splitting after {name} = 0"
 
@@ -554,7 +554,8 @@ def test_running_nodes_declare_exactly_their_dataclasses(live):
 def test_every_check_is_of_a_live_parameter():
     fields = {(node, f.name): f for node, f in ALL}
     assert set(CHECKS) <= set(fields), set(CHECKS) - set(fields)
-    assert all(not fields[k].metadata["read_only"] for k in CHECKS), [k for k in CHECKS if fields[k].metadata["read_only"]]
+    read_only = [k for k in CHECKS if fields[k].metadata["read_only"]]
+    assert not read_only, read_only
 
 
 @pytest.mark.ros

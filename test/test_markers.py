@@ -4,8 +4,8 @@ the ROS-free scene model and marker encoding behind it.
 One stack for the module (sim time 20x wall time): three robots of radii 0.5, 1 and 1.5 m, the
 bundled visualizer (on ``use_sim_time``), and a second visualizer (``visualizer_fleet``,
 ``per_robot_pose_max: 2``, remapped to ``/robots/markers_fleet``) that draws the same robots
-the fleet way (one SPHERE_LIST).  Markers are compared with the poses of the same instant (a frame's stamp is the stamp of the poses it
-was drawn from), so positions must agree exactly.
+the fleet way (one SPHERE_LIST).  Markers are compared with the poses of the same instant (a
+frame's stamp is the stamp of the poses it was drawn from), so positions must agree exactly.
 """
 from __future__ import annotations
 
@@ -127,10 +127,10 @@ def test_marker_bytes_are_rclpys_and_per_robot_markers_follow_the_scene():
         by_ns.setdefault(m.ns, []).append(m)
     assert by_ns[""][0].action == mk.DELETEALL and msg.markers[0].ns == ""
     assert [m.id for m in by_ns["robots/disc"]] == [0, 1, 2]
-    for m, (x, y) in zip(by_ns["robots/disc"], scene.xy):
+    for m, (x, y) in zip(by_ns["robots/disc"], scene.xy, strict=True):
         assert (m.type, m.pose.position.x, m.pose.position.y, m.scale.x) == (mk.CYLINDER, x, y, 2.0)
     assert [m.text for m in by_ns["robots/name"]] == ["r0", "r1", "r2"]
-    for m, yaw in zip(by_ns["robots/heading"], scene.yaw):
+    for m, yaw in zip(by_ns["robots/heading"], scene.yaw, strict=True):
         assert math.isclose(2 * math.atan2(m.pose.orientation.z, m.pose.orientation.w), yaw, abs_tol=1e-12)
     trail = by_ns["robots/trail"][2]
     assert trail.type == mk.LINE_STRIP and len(trail.points) == len(trail.colors) >= 2
@@ -253,7 +253,7 @@ def live(tmp_path_factory):
     """The stack with both visualizers, its client, and the marker watch."""
     fleet_node = {"module": "microdubins_ros.nodes.visualizer", "enabled": True, "respawn": False,
                   "args": ["--ros-args", "-r", f"/robots/markers:={FLEET_TOPIC}"]}
-    cfg = helpers.stack_config([(n, x, y, a) for n, (x, y, a) in zip(NAMES, START)], robot_radius=RADII,
+    cfg = helpers.stack_config([(n, x, y, a) for n, (x, y, a) in zip(NAMES, START, strict=True)], robot_radius=RADII,
                                planner={"p": 0, "rendezvous_robots": NAMES[:2]},
                                nodes={"visualizer": {"module": "microdubins_ros.nodes.visualizer", "enabled": True},
                                       "visualizer_fleet": fleet_node})
@@ -271,7 +271,8 @@ def check_robots(msg: Any, poses: np.ndarray) -> dict[str, list[Any]]:
     ns = by_ns(msg)
     for kind in ("robots/disc", "robots/heading", "robots/name"):
         assert [m.id for m in ns[kind]] == [0, 1, 2], kind
-    for i, (disc, arrow, name) in enumerate(zip(ns["robots/disc"], ns["robots/heading"], ns["robots/name"])):
+    per_robot = zip(ns["robots/disc"], ns["robots/heading"], ns["robots/name"], strict=True)
+    for i, (disc, arrow, name) in enumerate(per_robot):
         x, y, yaw = poses[i]
         assert (disc.type, disc.header.frame_id) == (mk.CYLINDER, "map")
         assert (disc.pose.position.x, disc.pose.position.y) == (x, y)

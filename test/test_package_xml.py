@@ -80,7 +80,7 @@ def setup_requirements(extra: str | None = None) -> list[str]:
         if isinstance(node, ast.keyword) and extra is None and node.arg == "install_requires":
             return _names(node.value.elts)
         if isinstance(node, ast.keyword) and extra is not None and node.arg == "extras_require":
-            for k, v in zip(node.value.keys, node.value.values):
+            for k, v in zip(node.value.keys, node.value.values, strict=True):
                 if ast.literal_eval(k) == extra:
                     return _names(v.elts)
     raise AssertionError(f"setup.py has no {extra or 'install_requires'}")

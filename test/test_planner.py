@@ -99,7 +99,7 @@ def test_bound_below_and_approached_as_p_grows():
         Ts = [plan_min_time((0, 0, a0), goal, p=p, free_first=True) for p in range(1, 25)]
         Ts = [r.T for r in Ts if r.success]
         assert all(T >= bound - 1e-9 for T in Ts)
-        assert all(b <= a + 1e-12 for a, b in zip(Ts, Ts[1:]))  # more switches never hurt
+        assert all(b <= a + 1e-12 for a, b in zip(Ts, Ts[1:], strict=False))  # more switches never hurt
         assert Ts[-1] / bound - 1 < 5e-3
 
 

@@ -102,12 +102,12 @@ def test_coil_lag_open_loop_within_1e_3_R_only_when_compensated(launch):
     for tau in (0.0, TAU):
         assert params.set("coil_time_constant", tau)[0]
         assert client.call("/reset") is not None
-        assert client.wait_for(lambda: client.poses is not None and np.allclose(client.poses.xy[0], 0.0, atol=1e-12), 10)
+        assert client.wait_for(lambda: client.poses is not None
+                               and np.allclose(client.poses.xy[0], 0.0, atol=1e-12), 10)
         v = client.verdict(client.send_goal(4.0, 4.0), 60)
         assert v is not None, stack.log()[-3000:]
         t_end = to_ns(float(v["t_end"]))
-        stamp = lambda: client.poses.stamp_ns  # noqa: E731
-        assert client.wait_for(lambda: stamp() > t_end + to_ns(30 * TAU), 10)
+        assert client.wait_for(lambda t_end=t_end: client.poses.stamp_ns > t_end + to_ns(30 * TAU), 10)
         errors[tau] = math.hypot(*(client.poses.xy[0] - [4.0, 4.0])) / R
         if tau > 0:
             assert v["state"] == "arrived" and float(v["final_error"]) < 1e-3 * R, v
@@ -125,9 +125,10 @@ def test_coil_lag_open_loop_within_1e_3_R_only_when_compensated(launch):
 def test_coil_lag_closed_loop_predicts_exactly_and_replans_while_the_field_is_on(launch):
     """Simulator and planner with the same 20 ms lag, closed loop: without noise the lagged
     prediction matches the robot (a 1e-4 m replan threshold is never crossed, no replan); with
-    turn-rate noise (and a 2 mm threshold) the planner replans mid-plan, from states it predicts through the lag with the
-    field still on, and arrives within 1e-3 R.  (Without min_dwell: its local planner takes ~0.5 s of
-    wall time a plan, 10 s of sim time at this real-time factor, over which the noise grows.)"""
+    turn-rate noise (and a 2 mm threshold) the planner replans mid-plan, from states it predicts
+    through the lag with the field still on, and arrives within 1e-3 R.  (Without min_dwell: its
+    local planner takes ~0.5 s of wall time a plan, 10 s of sim time at this real-time factor,
+    over which the noise grows.)"""
     from microdubins_ros.commands.param import ParamClient
     cfg = stack_config(simulator={"coil_time_constant": TAU, "disturbance_seed": 7},
                        planner={"closed_loop": True, "coil_time_constant": TAU, "goal_tolerance": 1e-3,
@@ -145,4 +146,5 @@ def test_coil_lag_closed_loop_predicts_exactly_and_replans_while_the_field_is_on
     assert float(v["final_error"]) < 1e-3 * R, v
     plans = {d["plan_id"]: d for d in client.diagnostics if d.get("goal_id") == gid and d.get("state") == "executing"}
     ordered = [plans[k] for k in sorted(plans, key=int)]
-    assert any(float(b["t_start"]) < float(a["t_field_off"]) for a, b in zip(ordered, ordered[1:])), ordered
+    pairs = zip(ordered, ordered[1:], strict=False)
+    assert any(float(b["t_start"]) < float(a["t_field_off"]) for a, b in pairs), ordered

@@ -23,7 +23,7 @@ def test_every_registered_planner_answers_its_kind_with_one_result_type():
                 "fleet": Problem("fleet", PAIR, np.ones(2), np.array([1.0, 1.4]), 1.0,
                                  PAIR[:, :2] + np.array([[1.0, 2.0], [-1.0, 1.0]]))}
     assert {kind for kind, _ in PLANNERS} == set(problems)
-    for (kind, method), module in PLANNERS.items():
+    for kind, method in PLANNERS:
         res = solve(problems[kind], method, p=3, starts=20, time_limit=1.0)
         assert res.success, (kind, method, res.message)
         assert (res.kind, res.method) == (kind, method)

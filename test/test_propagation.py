@@ -11,12 +11,12 @@ def _ode_final(state0, radius, qm, durations, bz):
     out = []
     for j in range(state0.shape[0]):
         y = state0[j].copy()
-        for dt, b in zip(durations, bz):
+        for dt, b in zip(durations, bz, strict=True):
             if dt == 0:
                 continue
             u = qm[j] * b
             c = qm[j] * abs(b) * radius[j]
-            sol = solve_ivp(lambda t, s: [c * np.sin(s[2]), -c * np.cos(s[2]), u], (0, dt), y,
+            sol = solve_ivp(lambda t, s, c=c, u=u: [c * np.sin(s[2]), -c * np.cos(s[2]), u], (0, dt), y,
                             method="DOP853", rtol=1e-13, atol=1e-13)
             y = sol.y[:, -1]
         out.append(y)
@@ -34,7 +34,7 @@ def test_random_schedule_matches_ode_and_single_call(seed):
     bz = rng.choice([-1.3, 0.0, 1.3], m)
     # segment by segment
     s = state0
-    for dt, b in zip(durations, bz):
+    for dt, b in zip(durations, bz, strict=True):
         s = propagate(s, radius, qm, [dt], [b])
     ode = _ode_final(state0, radius, qm, durations, bz)
     scale = radius[:, None]

@@ -28,6 +28,6 @@ def test_python_blocks_run_and_print_what_they_say(path):
         prints = [line for line in code.splitlines() if line.startswith("print(")]
         printed = out.stdout.splitlines()
         assert len(printed) == len(prints), (prints, printed)  # one line per print: nothing missing
-        for statement, got in zip(prints, printed):
+        for statement, got in zip(prints, printed, strict=True):
             if "  # " in statement:
                 assert got.strip() == statement.split("  # ", 1)[1].strip(), statement

@@ -153,7 +153,7 @@ def test_play_publishes_in_order_on_time_and_loops() -> None:
                   lambda s: s, clock, on_pass=lambda: restarts.append(len(got)))
     assert played == len(stamps) and [s for s, _ in got] == stamps and restarts == [0]
     wall = [t - got[0][1] for _, t in got]
-    for w, s in zip(wall, stamps):
+    for w, s in zip(wall, stamps, strict=True):
         assert w >= s - stamps[0] - 200_000            # never early (beyond start jitter)
     assert wall[-1] < (stamps[-1] - stamps[0]) + 50_000_000
 

@@ -96,7 +96,7 @@ def test_every_message_arrives_with_timing(listener: Listener, replay) -> None:
     assert_all_same([msg for _, msg in poses], [make_messages(i)["/robots/poses"] for i in range(N)],
                     f"poses ({err})")
     assert_same(listener.got["/robots/status"][0][1], latched_message())
-    gaps = [b[0] - a[0] for a, b in zip(poses, poses[1:])]
+    gaps = [b[0] - a[0] for a, b in zip(poses, poses[1:], strict=False)]
     assert abs(sum(gaps) - to_seconds((N - 1) * GAP_NS)) < 0.1, gaps
     assert "/clock" in listener.got   # without --clock the bag's /clock is replayed as data
     assert listener.got["/clock"][0][1].clock.sec == 42

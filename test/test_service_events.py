@@ -152,7 +152,7 @@ def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
         for topic, type_name, _ in MESSAGES:
             if topic not in ids:
                 ids[topic] = writer.add_topic(topic, type_name)
-        for i, ((topic, _, _), data) in enumerate(zip(MESSAGES, PAYLOADS)):
+        for i, ((topic, _, _), data) in enumerate(zip(MESSAGES, PAYLOADS, strict=True)):
             writer.write(ids[topic], data, T0 + i * 1_000_000, T0 + i * 1_000_000)
     return folder
 

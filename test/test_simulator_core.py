@@ -27,7 +27,7 @@ def test_queue_orders_and_supersedes():
     assert not q.push(7 * NS_PER_S, 0.0, now_ns=NS_PER_S)
     # a new plan stamped at 4 s drops everything at or after 4 s
     assert not q.push(4 * NS_PER_S, -1.0, now_ns=NS_PER_S)
-    assert list(zip(q.stamps, q.values)) == [(3 * NS_PER_S, 1.0), (4 * NS_PER_S, -1.0)]
+    assert list(zip(q.stamps, q.values, strict=True)) == [(3 * NS_PER_S, 1.0), (4 * NS_PER_S, -1.0)]
     assert q.pop_due(3 * NS_PER_S) == [(3 * NS_PER_S, 1.0)]
     # a past or zero stamp applies now and clears what is pending
     assert q.push(0, 0.0, now_ns=3 * NS_PER_S) and len(q) == 0
@@ -103,7 +103,8 @@ def test_disturbance_is_seeded_and_only_while_moving():
 def test_timeline_predicts_like_the_simulator():
     tl = FieldTimeline()
     sim = SimCore(np.array([[0.5, -1.0, 0.3]]), 1.5, 0.7, t_ns=0)
-    for stamp, bz in [(NS_PER_S, 1.0), (2 * NS_PER_S, -1.0), (4 * NS_PER_S, 1.0), (3 * NS_PER_S, 1.0), (5 * NS_PER_S, 0.0)]:
+    commands = [(NS_PER_S, 1.0), (2 * NS_PER_S, -1.0), (4 * NS_PER_S, 1.0), (3 * NS_PER_S, 1.0), (5 * NS_PER_S, 0.0)]
+    for stamp, bz in commands:
         tl.command(stamp, bz)
         sim.command(stamp, bz)
     sim.advance(4 * NS_PER_S + NS_PER_S // 3)

@@ -144,7 +144,7 @@ def read_mcap_ros2(bag: Path) -> dict[str, list[Any]]:
         with open(file, "rb") as f:
             reader = make_reader(f, decoder_factories=[DecoderFactory()])
             assert reader.get_header().profile == "ros2"
-            for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
                 assert message.log_time >= last and message.log_time > 0
                 last = message.log_time
                 got.setdefault(channel.topic, []).append(decoded)
@@ -175,7 +175,7 @@ def test_the_bag_holds_every_message_of_the_run_in_order(run: dict[str, Any], re
     poses = recorded[POSES]
     stamps = [header_ns(m) for m in poses]
     assert stamps == sorted(stamps)  # (a field change may repeat a tick's instant)
-    by_stamp = dict(zip(stamps, poses))
+    by_stamp = dict(zip(stamps, poses, strict=True))
     seen = [m for m in collected[POSES] if header_ns(m) in by_stamp]
     assert len(seen) >= 0.95 * len(collected[POSES]), (len(seen), len(collected[POSES]))
     for k, msg in enumerate(seen):

@@ -59,7 +59,7 @@ def frozen_clock(client, timeout=5):
     deadline = time.monotonic() + timeout
     last = client.poses
     while time.monotonic() < deadline:
-        new = client.wait_for(lambda: client.poses is not last and client.poses, deadline - time.monotonic())
+        new = client.wait_for(lambda last=last: client.poses is not last and client.poses, deadline - time.monotonic())
         if new is not None and new.stamp_ns == last.stamp_ns:
             return new.stamp_ns
         last = new or last

@@ -334,4 +334,5 @@ def test_the_running_bridge_has_the_documented_topics(rig):
     stack, _, node = rig
     graph = Graph(node, [r[0] for r in ROBOTS], None)
     want = documented_endpoints(graph, "tracker_bridge")
-    assert wait_until(lambda: graph.endpoints("tracker_bridge") == want, 10.0), (graph.endpoints("tracker_bridge"), want)
+    assert wait_until(lambda: graph.endpoints("tracker_bridge") == want, 10.0), \
+        (graph.endpoints("tracker_bridge"), want)

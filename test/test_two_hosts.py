@@ -76,7 +76,7 @@ def two_hosts(request):
         pytest.skip(why)
     _teardown()
     try:
-        for side, ns in NAMESPACES.items():
+        for ns in NAMESPACES.values():
             _ip("netns", "add", ns)
             _ip("-n", ns, "link", "set", "lo", "up")
         _ip("link", "add", VETH["rig"], "netns", NAMESPACES["rig"], "type", "veth",
