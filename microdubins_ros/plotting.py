@@ -117,21 +117,21 @@ def draw_run(data: Any, out: str | Path, title: str) -> None:
     plt, fig, ax, axf = _figure((8, 9.5), (3, 1))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, (topic, plan) in enumerate(data.plans):
-        xs, ys = zip(*plan)
+        xs, ys = zip(*plan, strict=True)
         ax.plot(xs, ys, "--", color="k", lw=0.9, zorder=3,
                 label=f"planned ({topic if len(data.plans) == 1 else '/<name>/plan'})" if k == 0 else None)
     for i, path in enumerate(data.paths):
         if not path:
             continue
         c = colors[i % len(colors)]
-        xs, ys = zip(*path)
+        xs, ys = zip(*path, strict=True)
         ax.plot(xs, ys, "-", color=c, lw=1.8, label=f"{data.names[i]} (/robots/poses)")
         ax.plot(xs[0], ys[0], "o", color=c, ms=8, mec="k", label="start" if i == 0 else None)
         if data.switch_points[i]:
-            sx, sy = zip(*data.switch_points[i])
+            sx, sy = zip(*data.switch_points[i], strict=True)
             ax.plot(sx, sy, "x", color="k", ms=7, mew=1.5, label="field switch" if i == 0 else None)
         if data.stop_points[i]:
-            sx, sy = zip(*data.stop_points[i])
+            sx, sy = zip(*data.stop_points[i], strict=True)
             ax.plot(sx, sy, "s", mfc="none", mec=c, ms=9, mew=1.5, label="field off" if i == 0 else None)
     for j, (label, x, y) in enumerate(data.goals):
         ax.plot(x, y, "*", color="tab:red", ms=14, mec="k", zorder=4,

@@ -199,10 +199,10 @@ def load_run(bag: BagReader) -> RunData:
     run.field_times = [(t - t0) / NS_PER_S for t, _ in changes]
     run.field_signs = [s for _, s in changes]
     run.switch_times = [t for t, s, before in zip(run.field_times[1:], run.field_signs[1:],
-                                                  run.field_signs) if s != 0 and before != 0]
+                                                  run.field_signs, strict=False) if s != 0 and before != 0]
     run.switch_points = [[p for p in (position_at(run, i, t) for t in run.switch_times) if p]
                          for i in range(count)]
-    stops = [t for t, s in zip(run.field_times, run.field_signs) if s == 0]
+    stops = [t for t, s in zip(run.field_times, run.field_signs, strict=True) if s == 0]
     run.stop_points = [[p for p in (position_at(run, i, t) for t in stops) if p] for i in range(count)]
     topics = sorted(plans)
     per_robot = [t for t in topics if t != PLAN_TOPIC]
@@ -219,7 +219,8 @@ def position_at(run: RunData, robot: int, t: float) -> Point | None:
         return None
     if t <= times[0]:
         return path[0]
-    for (t1, p1), (t2, p2) in zip(zip(times, path), zip(times[1:], path[1:])):
+    segments = zip(zip(times, path, strict=True), zip(times[1:], path[1:], strict=True), strict=False)
+    for (t1, p1), (t2, p2) in segments:  # consecutive samples (times and path are appended together)
         if t1 <= t <= t2:
             a = 0.0 if t2 == t1 else (t - t1) / (t2 - t1)
             return (p1[0] + a * (p2[0] - p1[0]), p1[1] + a * (p2[1] - p1[1]))

@@ -285,7 +285,7 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
         errors = summary.get("final_errors", [math.nan] * len(summary["targets"]))
         names = summary["robots"] if len(summary["robots"]) == len(errors) else ["?"] * len(errors)
         lines += [f"{name}: final error {err:.3e} m at target ({x:g}, {y:g})"
-                  for name, err, (x, y) in zip(names, errors, summary["targets"])]
+                  for name, err, (x, y) in zip(names, errors, summary["targets"], strict=True)]
     if summary.get("reason"):
         lines.append(f"reason: {summary['reason']}")
     if "bag" in summary:

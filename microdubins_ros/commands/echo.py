@@ -148,7 +148,7 @@ def to_yaml(value: Any, indent: int = 0, max_items: int = 16, no_arr: bool = Fal
     pad = "  " * indent
     if _is_msg(value):
         lines = []
-        for name, field_type in zip(value.get_fields_and_field_types(), _slot_types(value)):
+        for name, field_type in zip(value.get_fields_and_field_types(), _slot_types(value), strict=True):
             v = getattr(value, name)
             if no_arr and _is_seq(v) and field_type is not None:
                 lines.append(f"{pad}{name}: {_scalar(array_summary(v, field_type), 0)}")
@@ -221,7 +221,7 @@ def to_csv(msg: Any, max_items: int = 0, no_arr: bool = False, no_str: bool = Fa
         return str(value.item() if hasattr(value, "item") else value)
 
     return ",".join(text(getattr(msg, name), field_type) for name, field_type in
-                    zip(msg.get_fields_and_field_types(), _slot_types(msg)))
+                    zip(msg.get_fields_and_field_types(), _slot_types(msg), strict=True))
 
 
 def field_path(text: str | None) -> list[str] | None:
@@ -296,7 +296,7 @@ def to_plain(value: Any, max_items: int = 0, no_arr: bool = False, no_str: bool 
     a sequence longer than ``max_items`` keeps that many items and a '...' one."""
     if _is_msg(value):
         return {name: to_plain(getattr(value, name), max_items, no_arr, no_str, chars, ft)
-                for name, ft in zip(value.get_fields_and_field_types(), _slot_types(value))}
+                for name, ft in zip(value.get_fields_and_field_types(), _slot_types(value), strict=True)}
     if isinstance(value, bytes):
         return value[0] if len(value) == 1 else list(value)
     if _is_seq(value):

@@ -171,7 +171,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             if args.verb == "list":
                 names = client.names()
-                for name, desc in zip(names, client.describe(*names)):
+                # the reply comes from the other node (rclpy answers [] if a name vanished meanwhile)
+                for name, desc in zip(names, client.describe(*names), strict=False):
                     print(f"  {name}" + (" (read-only)" if desc.read_only else ""))
                 return 0
             if args.verb == "get":

@@ -190,7 +190,8 @@ class Recorder(Node):
         self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
         self.output = p.output or default_bag_name()
         self.writer = BagWriter(self.output, max_bag_size=p.max_bag_size, max_bag_duration_s=p.max_bag_duration,
-                                compression=p.compression.lower(), chunk_size=p.chunk_size, chunk_max_age_s=p.chunk_max_age,
+                                compression=p.compression.lower(), chunk_size=p.chunk_size,
+                                chunk_max_age_s=p.chunk_max_age,
                                 custom_data=dict(kv.split("=", 1) for kv in _nonempty(p.custom_data) if "=" in kv))
         self.writer.open()
         self.counters: dict[str, _Counter] = {}

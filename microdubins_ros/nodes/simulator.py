@@ -259,7 +259,8 @@ class Simulator(Node):
         if event:
             self.poses_pub.publish(data)
         if self.robot_pubs:
-            for pub, msg in zip(self.robot_pubs, encode_pose_stamped_many(t_ns, self.params.frame_id, states[:, :2], yaw)):
+            msgs = encode_pose_stamped_many(t_ns, self.params.frame_id, states[:, :2], yaw)
+            for pub, msg in zip(self.robot_pubs, msgs, strict=True):
                 pub.publish(msg)
 
 def main(args: list[str] | None = None) -> int:
