@@ -78,7 +78,7 @@ def service_counts(bag: BagReader) -> dict[str, ServiceCounts]:
     a request is a REQUEST_SENT or REQUEST_RECEIVED event, a response a RESPONSE_* one, each
     (client gid, sequence number) once (client and server introspection both see it)."""
     events = [t.name for t in split_topics(bag)[1]]
-    seen: dict[str, tuple[set, set]] = {name: (set(), set()) for name in events}
+    seen: dict[str, tuple[set[tuple[bytes, int]], set[tuple[bytes, int]]]] = {name: (set(), set()) for name in events}
     counts = {name: ServiceCounts() for name in events}
     if events:
         for message in bag.messages(events):

@@ -27,7 +27,7 @@ from mcap.writer import CompressionType, Writer
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.metadata import BagMetadata, FileInfo, TopicInfo, metadata_from_node
 from microdubins_ros.bag.reader import MAGIC, BagReader
-from microdubins_ros.bag.writer import CHUNK_SIZE, COMPRESSION, save_metadata
+from microdubins_ros.bag.writer import CHUNK_SIZE, COMPRESSION, finish_writer, flush_writer, save_metadata
 
 
 @dataclass
@@ -83,7 +83,7 @@ class _Rewriter:
             return
         for item in inner:
             self.emit(item)
-        self.writer.flush()
+        flush_writer(self.writer)
 
 
 def _readable_records(src: BinaryIO) -> Iterator[object]:
@@ -115,7 +115,7 @@ def _copy_readable(src: BinaryIO, dst: BinaryIO) -> int:
             out.emit(record)
     if out is None:
         out = _Rewriter(dst, header, "")
-    out.writer.finish()
+    finish_writer(out.writer)
     return out.messages
 
 

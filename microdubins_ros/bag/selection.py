@@ -5,7 +5,7 @@ those, the regexes match the event topic's name; ``topics`` / ``all`` never sele
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 
 from microdubins_ros.bag.errors import BagError
@@ -45,13 +45,13 @@ class TopicSelection:
     topics: Sequence[str] = ()
     regex: str = ""
     exclude_regex: str = ""
-    exclude_topics: Sequence[str] = ()
+    exclude_topics: Collection[str] = ()   # a set after __post_init__
     all: bool = False
     include_hidden: bool = False
     always_exclude: Sequence[str] = ()
-    services: Sequence[str] = ()
+    services: Collection[str] = ()   # a set after __post_init__
     all_services: bool = False
-    exclude_services: Sequence[str] = ()
+    exclude_services: Collection[str] = ()   # a set after __post_init__
     _include: re.Pattern[str] | None = field(init=False, default=None)
     _exclude: re.Pattern[str] | None = field(init=False, default=None)
 

@@ -161,14 +161,16 @@ def load_run(bag: BagReader) -> RunData:
         elif kind in ("field", "applied"):
             fields[kind].append((t, sign(msg.magnetic_field.z)))
         elif kind == "robot_pose":
-            name = _ROBOT_POSE.match(message.topic).group(1)
+            match = _ROBOT_POSE.match(message.topic)
+            assert match is not None  # _roles gives "robot_pose" only to names it matches
+            name = match.group(1)
             singles.setdefault(name, {})[t] = (msg.pose.position.x, msg.pose.position.y)
         elif kind == "plan":
             plans[message.topic] = [(p.pose.position.x, p.pose.position.y) for p in msg.poses]
         elif kind == "status":
-            for point in _meeting_points(msg):
-                if point not in run.goals:
-                    run.goals.append(point)
+            for goal in _meeting_points(msg):
+                if goal not in run.goals:
+                    run.goals.append(goal)
         elif kind == "goal_pose":
             run.goals.append((message.topic, msg.pose.position.x, msg.pose.position.y))
         elif kind == "fleet_goals":  # one target per addressed robot

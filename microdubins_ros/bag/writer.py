@@ -22,7 +22,7 @@ from collections import defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NoReturn
+from typing import IO, NoReturn, cast
 
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
@@ -31,6 +31,7 @@ from mcap.records import (
     ChunkIndex,
     DataEnd,
     Footer,
+    McapRecord,
     Metadata,
     MetadataIndex,
     Schema,
@@ -61,6 +62,12 @@ MESSAGE_OVERHEAD = 31            # opcode + length + channel + sequence + two ti
 COMPRESSION = {"none": CompressionType.NONE, "": CompressionType.NONE,
                "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
+
+# mcap 1.6 leaves Writer.flush/finish and RecordBuilder.end unannotated (no-untyped-call under
+# --strict): the package calls them through these typed views.
+flush_writer: Callable[[Writer], None] = Writer.flush
+finish_writer: Callable[[Writer], None] = Writer.finish
+end_records: Callable[[RecordBuilder], bytes] = RecordBuilder.end
 
 
 def check_new_bag_folder(folder: Path) -> None:
@@ -327,7 +334,7 @@ class BagWriter:
 
     def _flush_chunk(self, f: _File) -> None:
         try:
-            f.mcap.flush()
+            flush_writer(f.mcap)
         except OSError as exc:
             self._stop(exc, f)
         f.pending_bytes = 0
@@ -344,9 +351,8 @@ class BagWriter:
         if f is not None:
             f.sink.cut()
             f.info.message_count, f.info.starting_time_ns, f.end_ns = f.kept
-            for topic, count in itertools.zip_longest(self._topics, self._kept_topics,
-                                                      fillvalue=0):
-                topic.info.message_count = count
+            for k, topic in enumerate(self._topics):  # topics added since that chunk kept none
+                topic.info.message_count = self._kept_topics[k] if k < len(self._kept_topics) else 0
             self._file, self._cut = None, f
         kept = sum(info.message_count for info in self._file_infos())
         what = "disk full" if exc.errno in DISK_FULL else "writing stopped"
@@ -364,7 +370,8 @@ class BagWriter:
             if exc.errno in DISK_FULL:
                 self._stop(exc, None, path)
             raise BagError(f"cannot create '{path}': {exc.strerror}") from None
-        writer = Writer(sink, chunk_size=1 << 62, compression=COMPRESSION[self.compression],
+        # the writer uses only write, tell and flush of its stream (it closes only a file it opened)
+        writer = Writer(cast(IO[bytes], sink), chunk_size=1 << 62, compression=COMPRESSION[self.compression],
                         index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
                         use_chunking=True, use_statistics=True, use_summary_offsets=True,
                         enable_crcs=True)
@@ -407,7 +414,7 @@ class BagWriter:
         try:
             f.mcap.add_metadata("rosbag2", {"serialized_metadata":
                                             serialized_metadata(self._bag_metadata())})
-            f.mcap.finish()
+            finish_writer(f.mcap)
         except OSError as exc:
             self._stop(exc, f)
         self._commit(f)
@@ -426,7 +433,7 @@ class BagWriter:
             index.metadata.append(MetadataIndex(offset=f.sink.good, length=data.count,
                                                 name="rosbag2"))
             DataEnd(data_section_crc=0).write(data)
-            head = data.end()
+            head = end_records(data)
             f.sink.write(head + index.summary(f.sink.good + len(head), *self._records_of(f)))
             return True
         except (OSError, struct.error, UnicodeDecodeError):
@@ -512,7 +519,7 @@ class _DiskIndex:
             message_end_time=max((c.message_end_time for c in self.chunks), default=0))
         out = RecordBuilder()
         offsets = []
-        groups: list[tuple[Opcode, list]] = [
+        groups: list[tuple[Opcode, Sequence[McapRecord]]] = [
             (Opcode.SCHEMA, schemas), (Opcode.CHANNEL, channels), (Opcode.STATISTICS, [stats]),
             (Opcode.CHUNK_INDEX, self.chunks), (Opcode.ATTACHMENT_INDEX, []),
             (Opcode.METADATA_INDEX, self.metadata)]
@@ -525,9 +532,9 @@ class _DiskIndex:
         offset_start = start + out.count
         for offset in offsets:
             offset.write(out)
-        summary = out.end()
+        summary = end_records(out)
         crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, start, offset_start),
                          zlib.crc32(summary))
         Footer(summary_start=start, summary_offset_start=offset_start,
                summary_crc=crc).write(out)
-        return summary + out.end() + MAGIC
+        return summary + end_records(out) + MAGIC
