@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from microdubins_ros.commands.tool_args import UsageError
 
@@ -94,7 +94,8 @@ class _Parser(argparse.ArgumentParser):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self._negative_number_matcher = _NegativeNumber()
+        # argparse only calls .match() on it and tests the result (typeshed: a compiled Pattern)
+        self._negative_number_matcher = _NegativeNumber()  # type: ignore[assignment]
 
     def _parse_optional(self, arg_string: str) -> Any:
         # A negative number is a value before any option abbreviation is tried (-inf is not -i nf).
@@ -102,7 +103,7 @@ class _Parser(argparse.ArgumentParser):
             return None
         return super()._parse_optional(arg_string)
 
-    def error(self, message: str) -> None:  # one line, exit 2, like argparse but terse
+    def error(self, message: str) -> NoReturn:  # one line, exit 2, like argparse but terse
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 

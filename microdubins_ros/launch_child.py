@@ -25,7 +25,7 @@ def main() -> None:
     try:
         runpy.run_module(module, run_name="__main__", alter_sys=True)
     except ImportError as exc:
-        if getattr(exc, "name", None) and module.startswith(exc.name):
+        if exc.name and module.startswith(exc.name):
             sys.exit(f"[launch] cannot start {module}: {exc}")
         raise
 

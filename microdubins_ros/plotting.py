@@ -74,9 +74,10 @@ def plot_schedule(path: str, states0: np.ndarray, radius: Sequence[float] | np.n
     """Draw every robot's trajectory, start, switch points and goal(s), plus the field panel."""
     plt, fig, ax, axf = _figure((7.5, 9.0), (3.2, 1))
     states0 = np.atleast_2d(np.asarray(states0, dtype=float))
+    r, qm = np.asarray(radius, dtype=float), np.asarray(charge_to_mass, dtype=float)  # as propagation reads them
     bz = schedule.signs.astype(float) * field_magnitude
-    _, traj = sample(states0, radius, charge_to_mass, schedule.durations, bz, per_segment=200)
-    sw = boundary_states(states0, radius, charge_to_mass, schedule.durations, bz)[1:-1]
+    _, traj = sample(states0, r, qm, schedule.durations, bz, per_segment=200)
+    sw = boundary_states(states0, r, qm, schedule.durations, bz)[1:-1]
     names = list(names) if names else [f"robot {j + 1}" for j in range(states0.shape[0])]
     for j in range(states0.shape[0]):
         line, = ax.plot(traj[:, j, 0], traj[:, j, 1], lw=1.8, label=f"{names[j]} path")

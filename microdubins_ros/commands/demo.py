@@ -73,7 +73,7 @@ def with_recorder(config: LaunchConfig, bag: Path) -> LaunchConfig:
     old = next((n for n in config.nodes if n.name == RECORDER), None)
     nodes.append(replace(old, enabled=True) if old else NodeSpec(RECORDER, RECORDER_MODULE))
     params = dict(config.params)
-    block = {"status_period": STATUS_PERIOD}
+    block: dict[str, Any] = {"status_period": STATUS_PERIOD}
     block |= (params.get(RECORDER) or {}).get("ros__parameters", {}) or {}
     block |= {"output": str(bag), "all": True}
     params[RECORDER] = {"ros__parameters": block}
@@ -172,6 +172,8 @@ def fleet_demo(client: Any, config: LaunchConfig, deadline: float) -> dict[str, 
     with every addressed robot's final position and error [m] (measured from /robots/poses)."""
     import numpy as np
     targets = fleet_settings(config)
+    if targets is None:
+        raise ValueError("a fleet demo needs launch.demo.fleet: [[x, y], ...]")
     gid = client.send_fleet_goal(targets)
     verdict = _verdict(client, gid, deadline)
     poses = _poses_at_end(client, verdict)
@@ -309,7 +311,8 @@ def run(args: argparse.Namespace) -> int:
     output_dir = None if args.no_record else prepare_output_dir(Path(args.output_dir))
     import io
     log = io.StringIO() if args.quiet else sys.stderr
-    view, shown = None, False
+    view: Any = None   # a ViewServer once started (view.start imports foxglove lazily, returns Any)
+    shown = False
 
     def hold(summary: dict[str, Any]) -> None:   # --view: the verdict, the URL, then until Ctrl-C
         nonlocal shown

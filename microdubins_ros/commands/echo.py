@@ -433,12 +433,13 @@ def run(args: argparse.Namespace) -> int:
             from rclpy.event_handler import SubscriptionEventCallbacks
             callbacks = SubscriptionEventCallbacks(message_lost=_lost)
         try:
-            node.create_subscription(cls, topic, on_msg, profile, raw=args.raw,
+            # rclpy 7.1 types the callback (msg) only; it calls one taking (msg, info) with the info
+            node.create_subscription(cls, topic, on_msg, profile, raw=args.raw,  # type: ignore[arg-type]
                                      event_callbacks=callbacks)
         except Exception as exc:     # UnsupportedEventTypeError: this rmw has no lost events
             if callbacks is None or type(exc).__name__ != "UnsupportedEventTypeError":
                 raise
-            node.create_subscription(cls, topic, on_msg, profile, raw=args.raw)
+            node.create_subscription(cls, topic, on_msg, profile, raw=args.raw)  # type: ignore[arg-type]  # as above
         executor.add_node(node)
         start = time.monotonic()
         while ctx.ok():

@@ -52,6 +52,9 @@ def _plan(args: argparse.Namespace, robot: RobotParams, starts: list[RobotState]
                       [robot.charge_to_mass] * len(starts), res.schedule, args.field,
                       goals=np.array([res.meeting_point]),
                       title=f"rendezvous T = {res.T:.4g} s, p = {res.p}")
-    headline = (f"T = {res.T:.6g} s with p = {res.p}; meeting point "
-                f"({res.meeting_point[0]:.6g}, {res.meeting_point[1]:.6g}) m" if res.success else "")
+    headline = ""
+    if res.success:
+        assert res.meeting_point is not None  # a solved problem without goals has one (planning.result.finished)
+        x, y = res.meeting_point
+        headline = f"T = {res.T:.6g} s with p = {res.p}; meeting point ({x:.6g}, {y:.6g}) m"
     return report(args, res, draw, headline, "largest distance at T")
