@@ -9,15 +9,18 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, Pose, PoseArray, PoseStamped
+from rclpy.client import Client
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
 
@@ -25,6 +28,8 @@ from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from ..core.goal_record import TERMINAL_STATES
 from . import qos
 from .messages import stamp_ns, to_stamp
+
+T = TypeVar("T")
 
 #: The planner's fleet-goal topic: one target per robot.
 FLEET_GOAL_TOPIC = "/robots/goals"
@@ -73,8 +78,8 @@ class StackClient:
         self.goal_pub = n.create_publisher(PoseStamped, "/goal_pose", qos.GOAL)
         self.point_pub = n.create_publisher(PointStamped, "/clicked_point", qos.GOAL)
         self._fleet_pub = None
-        self._robot_pubs: dict[str, object] = {}
-        self._clients: dict[tuple[str, type], object] = {}
+        self._robot_pubs: dict[str, Publisher] = {}
+        self._clients: dict[tuple[str, type], Client] = {}
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(n)
         self._thread = spin_in_background(self.executor, self.context)
@@ -111,7 +116,7 @@ class StackClient:
             self._cv.notify_all()
 
     # -- waiting -----------------------------------------------------------------------------
-    def wait_for(self, predicate: Callable[[], object], timeout: float) -> object:
+    def wait_for(self, predicate: Callable[[], T], timeout: float) -> T | None:
         """Wait until ``predicate()`` (called under the lock) is truthy; its value, or None."""
         deadline = time.monotonic() + timeout
         with self._cv:
@@ -137,7 +142,7 @@ class StackClient:
     def verdict(self, goal_id: str, timeout: float,
                 states: tuple[str, ...] = TERMINAL_STATES) -> dict[str, str] | None:
         """The first diagnostics of ``goal_id`` in one of ``states`` (None on timeout)."""
-        def find():
+        def find() -> dict[str, str] | None:
             for d in self.diagnostics:
                 if d.get("goal_id") == goal_id and d.get("state") in states:
                     return d

@@ -129,23 +129,23 @@ class SerialDevice:
             self.serial.write(line)
             t = now_ns()
             if self.ack is not None:
-                self._await_ack(line)
+                self._await_ack(line, self.ack)
             return t
         except (serial.SerialException, OSError, termios.error) as exc:  # SerialTimeoutException is one
             raise DeviceFault(f"writing {line!r}: {exc or type(exc).__name__}") from None
 
-    def _await_ack(self, line: bytes) -> None:
+    def _await_ack(self, line: bytes, ack: re.Pattern[str]) -> None:
         deadline = time.monotonic() + self.ack_timeout
         pending = b""
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
-                raise DeviceFault(f"no acknowledgement matching {self.ack.pattern!r} within "
+                raise DeviceFault(f"no acknowledgement matching {ack.pattern!r} within "
                                   f"{self.ack_timeout:g} s of {line!r}")
             self.serial.timeout = remaining
             pending += self.serial.read_until(b"\n")
             *lines, pending = pending.split(b"\n")
-            if any(self.ack.search(x.decode("utf-8", "replace").strip("\r")) for x in lines):
+            if any(ack.search(x.decode("utf-8", "replace").strip("\r")) for x in lines):
                 return
 
     def close(self) -> None:
@@ -165,7 +165,8 @@ class FieldDriver(LifecycleNode):
             raise ValueError("parameter port is not set: give the amplifier's serial device "
                              "(-p port:=/dev/ttyACM0)")
         self.template = p.template()
-        if p.ack_pattern and p.ack().pattern != p.ack_pattern:
+        ack = p.ack()   # None without an ack_pattern
+        if ack is not None and ack.pattern != p.ack_pattern:
             self.get_logger().info(f"ack_pattern {p.ack_pattern!r} is not a regular expression: matched literally")
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.device: SerialDevice | None = None
@@ -388,6 +389,8 @@ class FieldDriver(LifecycleNode):
     def _send(self, bz: float) -> None:
         """Format, write (under ``io``) and echo one line on /field/applied."""
         line = self.template.format(bz=bz, current=bz * self.params.amps_per_tesla).encode()
+        if self.device is None:  # callers check under ``io``, which _close takes to drop the port
+            raise DeviceFault(f"writing {line!r}: the port is not open")
         t = self.device.send(line, self.now_ns)
         self.bz = bz
         self.counts["lines"] += 1

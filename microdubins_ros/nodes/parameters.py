@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import Any, ClassVar, Protocol, TypeVar
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -24,7 +24,13 @@ from rclpy.parameter import Parameter
 
 from ..core.fleet import Fleet
 
-T = TypeVar("T")
+
+class _Dataclass(Protocol):
+    """Any dataclass (what typeshed's DataclassInstance checks for)."""
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
+
+
+T = TypeVar("T", bound=_Dataclass)   # a node's parameter dataclass
 #: Declared type of a parameter whose default is None (unset unless given).
 ARRAY_TYPES = {"double[]": Parameter.Type.DOUBLE_ARRAY, "string[]": Parameter.Type.STRING_ARRAY}
 

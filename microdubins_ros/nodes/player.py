@@ -222,6 +222,7 @@ class Player(Node):
         topics = list(self.outs)
 
         def tick() -> None:
+            assert clock_pub is not None  # tick is passed to play() only with a /clock publisher
             if clock.now_ns() < next_tick[0]:
                 return
             ns = control.bag_time_ns()

@@ -252,8 +252,8 @@ class Recorder(Node):
         self.counters[topic] = counter
         sink = _TopicSink(self, counter)
         request = self.qos_overrides.get(topic) or adapt_request(offers, depth=self.params.qos_depth)
-        sub = self.create_subscription(
-            cls, topic, sink, qos_to_rclpy(request), raw=True,
+        sub = self.create_subscription(  # rclpy 7.1 types the callback (msg) only; it also calls (msg, info)
+            cls, topic, sink, qos_to_rclpy(request), raw=True,  # type: ignore[arg-type]
             event_callbacks=SubscriptionEventCallbacks(message_lost=sink.lost))
         sink.subscription = sub
         self._raw_subs.append(sub)

@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 import rclpy.executors
@@ -128,9 +128,9 @@ class UniqueName:
         return True
 
 
-def exit_status(node: Node) -> int | None:
+def exit_status(node: Node | None) -> int | None:
     """The status a node asks to exit with (its ``exit_status``, e.g. the recorder on a full
-    disk), or None while it wants to run."""
+    disk), or None while it wants to run (and for no node)."""
     return getattr(node, "exit_status", None)
 
 
@@ -160,9 +160,12 @@ def _spin_in_thread(spinner: rclpy.executors.Executor, period: float) -> Callabl
     return stop
 
 
-def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
+NodeT = TypeVar("NodeT", bound=Node)
+
+
+def run_node(factory: Callable[[], NodeT], args: Sequence[str] | None = None,
              period: float = 0.1, executor: str = DEFAULT_EXECUTOR, *,
-             foreground: Callable[[Node], int] | None = None) -> int:
+             foreground: Callable[[NodeT], int] | None = None) -> int:
     """Run the node ``factory()`` builds with ``executor`` ("single" or "events") until
     SIGINT/SIGTERM or ROS shutdown; the exit status.
 
@@ -178,7 +181,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     if stop is not None:
         watch_parent(stop)
     stop_spinning: Callable[[], None] | None = None
-    node: Node | None = None
+    node: NodeT | None = None
     try:
         try:
             spinner = make_executor(executor)
@@ -192,6 +195,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         if foreground is not None:
             stop_spinning = _spin_in_thread(spinner, period)
             return foreground(node)
+        assert stop is not None  # made whenever there is no foreground
         unique = UniqueName(node, 0.0 if os.environ.get(RESPAWN_ENV) else DUPLICATE_WINDOW)
         while not stop.requested and rclpy.ok() and unique.wait_before_spinning():
             pass

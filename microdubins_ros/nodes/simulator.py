@@ -18,6 +18,7 @@ from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
@@ -118,8 +119,8 @@ class Simulator(Node):
         self.truth_pub = self.create_publisher(PoseArray, "/robots/ground_truth", qos.STATE)
         self.applied_pub = self.create_publisher(MagneticField, "/field/applied", qos.EVENTS)
         if self.camera is None:  # exact states for the planner
-            self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
-            self.event_pub = self.create_publisher(PoseArray, "/robots/poses_at_events", qos.EVENTS)
+            self.poses_pub: Publisher | None = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
+            self.event_pub: Publisher | None = self.create_publisher(PoseArray, "/robots/poses_at_events", qos.EVENTS)
             self.robot_pubs = [self.create_publisher(PoseStamped, f"/{n}/pose", qos.STATE)
                                for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
         else:  # a camera: the planner sees only what a tracker makes of the detections
@@ -182,12 +183,14 @@ class Simulator(Node):
 
     def _camera_tick(self) -> None:
         """Publish the frames due by now; wake again when the next one is due (steady timer)."""
+        camera = self.camera
+        assert camera is not None  # the camera timer exists only with a camera
         t = self._advance()
         frame_id = self.params.frame_id
-        for frame in self.camera.release(t):
+        for frame in camera.release(t):
             n = frame.positions.shape[0]
             self.detections_pub.publish(encode_pose_array(frame.stamp_ns, frame_id, frame.positions, np.zeros(n)))
-        wait = (self.camera.next_release_ns() - t) / NS_PER_S
+        wait = (camera.next_release_ns() - t) / NS_PER_S
         period = 0.05 if self.clock.paused else min(0.05, max(1e-4, wait / self.clock.rtf))
         self.camera_timer.timer_period_ns = int(period * 1e9)
         self.camera_timer.reset()
@@ -253,7 +256,7 @@ class Simulator(Node):
         yaw = np.asarray(yaw_from_alpha(states[:, 2]))
         data = encode_pose_array(t_ns, self.params.frame_id, states[:, :2], yaw)
         self.truth_pub.publish(data)
-        if self.poses_pub is None:
+        if self.poses_pub is None or self.event_pub is None:  # both None together: a camera
             return
         (self.event_pub if event else self.poses_pub).publish(data)
         if event:

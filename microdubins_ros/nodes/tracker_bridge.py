@@ -129,26 +129,26 @@ class TrackerBridge(Node):
             self.get_logger().warn(f"detections stamped {(tracker.t_ns - stamp) * 1e-6:.3f} ms before the "
                                    "previous frame: ignored", throttle_duration_sec=5.0)
             return
-        self._report_acquired()
+        self._report_acquired(tracker)
         oldest = min([h[0][0] for h in tracker.history if h] + [tracker.t_ns])
         self.field.prune(oldest)
-        self._publish(max(self.get_clock().now().nanoseconds, stamp))
+        self._publish(tracker, max(self.get_clock().now().nanoseconds, stamp))
 
-    def _report_acquired(self) -> None:
-        new = np.flatnonzero(self.tracker.acquired & ~self.reported)
+    def _report_acquired(self, tracker: Tracker) -> None:
+        new = np.flatnonzero(tracker.acquired & ~self.reported)
         for i in new:
-            x, P = self.tracker.x[i], self.tracker.P[i]
+            x, P = tracker.x[i], tracker.P[i]
             self.get_logger().info(f"{self.fleet.names[i]}: heading acquired, yaw {float(yaw_from_alpha(x[2])):.4f} "
                                    f"rad (std {math.sqrt(P[2, 2]):.2g}), q/m x {x[3]:.4f} of the configured")
         self.reported[new] = True
 
-    def _publish(self, t_ns: int) -> None:
+    def _publish(self, tracker: Tracker, t_ns: int) -> None:
         """The estimate at ``t_ns``: predicted from the last frame under the known field."""
-        x, P = self.tracker.predicted(t_ns)
+        x, P = tracker.predicted(t_ns)
         yaw = np.asarray(yaw_from_alpha(x[:, 2]))
         frame_id = self.params.frame_id
         self.poses_pub.publish(encode_pose_array(t_ns, frame_id, x[:, :2], yaw))
-        self.qm_pub.publish(self._charge_to_mass_message(x[:, 3]))
+        self.qm_pub.publish(self._charge_to_mass_message(tracker, x[:, 3]))
         if not self.estimate_pubs:
             return
         quats = quaternion_from_yaw(yaw)
@@ -163,12 +163,12 @@ class TrackerBridge(Node):
             pub.publish(msg)
 
 
-    def _charge_to_mass_message(self, ratio: np.ndarray) -> Float64MultiArray:
+    def _charge_to_mass_message(self, tracker: Tracker, ratio: np.ndarray) -> Float64MultiArray:
         """Estimated q/m [C/kg] per robot (robot order); NaN until the robot is acquired."""
         msg = Float64MultiArray()
         n = self.fleet.n
         msg.layout.dim = [MultiArrayDimension(label="robots", size=n, stride=n)]
-        qm = np.where(self.tracker.acquired, ratio * self.fleet.charge_to_mass, np.nan)
+        qm = np.where(tracker.acquired, ratio * self.fleet.charge_to_mass, np.nan)
         msg.data = qm.tolist()
         return msg
 

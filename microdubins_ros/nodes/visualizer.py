@@ -7,6 +7,7 @@ per wall-clock tick (a steady timer, also under ``use_sim_time``), serialized wi
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,8 +81,9 @@ class Visualizer(Node):
         self.create_subscription(PoseArray, "/robots/goals", self._on_fleet_goal, qos.GOAL)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_status, qos.DIAGNOSTICS)
         for name in fleet.names[:p.max_plan_paths]:
-            self.create_subscription(PointStamped, f"/{name}/goal", lambda m, n=name: self._on_point(m, n), qos.GOAL)
-            self.create_subscription(Path, f"/{name}/plan", lambda m, n=name: self._on_plan(m, n), qos.PLAN)
+            self.create_subscription(PointStamped, f"/{name}/goal", functools.partial(self._on_point, robot=name),
+                                     qos.GOAL)
+            self.create_subscription(Path, f"/{name}/plan", functools.partial(self._on_plan, robot=name), qos.PLAN)
         self.timer = self.create_timer(1.0 / p.publish_rate, self._publish,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         watch_parameters(self, lambda: self.params, lambda new, changed: None, self._apply_parameters)

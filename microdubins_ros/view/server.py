@@ -23,7 +23,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from foxglove.channels import SceneUpdateChannel
-from foxglove.websocket import Capability
+from foxglove.websocket import Capability, ServerListener
 from geometry_msgs.msg import PointStamped, PoseStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.srv import GetParameters
@@ -106,8 +106,9 @@ class SceneFeed:
                             np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses]).reshape(-1, 2))
 
 
-class _Listener:
-    """The WebSocket server's callbacks (foxglove-sdk threads): client channels and their data."""
+class _Listener(ServerListener):
+    """The WebSocket server's callbacks (foxglove-sdk threads): client channels and their data
+    (the protocol's other callbacks, for capabilities not offered, keep its do-nothing bodies)."""
 
     def __init__(self, view: ViewServer) -> None:
         self.view = view
