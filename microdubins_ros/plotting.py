@@ -74,9 +74,10 @@ def plot_schedule(path: str, states0: np.ndarray, radius: Sequence[float] | np.n
     """Draw every robot's trajectory, start, switch points and goal(s), plus the field panel."""
     plt, fig, ax, axf = _figure((7.5, 9.0), (3.2, 1))
     states0 = np.atleast_2d(np.asarray(states0, dtype=float))
+    r, qm = np.asarray(radius, dtype=float), np.asarray(charge_to_mass, dtype=float)  # as propagation reads them
     bz = schedule.signs.astype(float) * field_magnitude
-    _, traj = sample(states0, radius, charge_to_mass, schedule.durations, bz, per_segment=200)
-    sw = boundary_states(states0, radius, charge_to_mass, schedule.durations, bz)[1:-1]
+    _, traj = sample(states0, r, qm, schedule.durations, bz, per_segment=200)
+    sw = boundary_states(states0, r, qm, schedule.durations, bz)[1:-1]
     names = list(names) if names else [f"robot {j + 1}" for j in range(states0.shape[0])]
     for j in range(states0.shape[0]):
         line, = ax.plot(traj[:, j, 0], traj[:, j, 1], lw=1.8, label=f"{names[j]} path")
@@ -117,21 +118,21 @@ def draw_run(data: Any, out: str | Path, title: str) -> None:
     plt, fig, ax, axf = _figure((8, 9.5), (3, 1))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, (topic, plan) in enumerate(data.plans):
-        xs, ys = zip(*plan)
+        xs, ys = zip(*plan, strict=True)
         ax.plot(xs, ys, "--", color="k", lw=0.9, zorder=3,
                 label=f"planned ({topic if len(data.plans) == 1 else '/<name>/plan'})" if k == 0 else None)
     for i, path in enumerate(data.paths):
         if not path:
             continue
         c = colors[i % len(colors)]
-        xs, ys = zip(*path)
+        xs, ys = zip(*path, strict=True)
         ax.plot(xs, ys, "-", color=c, lw=1.8, label=f"{data.names[i]} (/robots/poses)")
         ax.plot(xs[0], ys[0], "o", color=c, ms=8, mec="k", label="start" if i == 0 else None)
         if data.switch_points[i]:
-            sx, sy = zip(*data.switch_points[i])
+            sx, sy = zip(*data.switch_points[i], strict=True)
             ax.plot(sx, sy, "x", color="k", ms=7, mew=1.5, label="field switch" if i == 0 else None)
         if data.stop_points[i]:
-            sx, sy = zip(*data.stop_points[i])
+            sx, sy = zip(*data.stop_points[i], strict=True)
             ax.plot(sx, sy, "s", mfc="none", mec=c, ms=9, mew=1.5, label="field off" if i == 0 else None)
     for j, (label, x, y) in enumerate(data.goals):
         ax.plot(x, y, "*", color="tab:red", ms=14, mec="k", zorder=4,

@@ -73,7 +73,7 @@ def with_recorder(config: LaunchConfig, bag: Path) -> LaunchConfig:
     old = next((n for n in config.nodes if n.name == RECORDER), None)
     nodes.append(replace(old, enabled=True) if old else NodeSpec(RECORDER, RECORDER_MODULE))
     params = dict(config.params)
-    block = {"status_period": STATUS_PERIOD}
+    block: dict[str, Any] = {"status_period": STATUS_PERIOD}
     block |= (params.get(RECORDER) or {}).get("ros__parameters", {}) or {}
     block |= {"output": str(bag), "all": True}
     params[RECORDER] = {"ros__parameters": block}
@@ -172,6 +172,8 @@ def fleet_demo(client: Any, config: LaunchConfig, deadline: float) -> dict[str, 
     with every addressed robot's final position and error [m] (measured from /robots/poses)."""
     import numpy as np
     targets = fleet_settings(config)
+    if targets is None:
+        raise ValueError("a fleet demo needs launch.demo.fleet: [[x, y], ...]")
     gid = client.send_fleet_goal(targets)
     verdict = _verdict(client, gid, deadline)
     poses = _poses_at_end(client, verdict)
@@ -285,7 +287,7 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
         errors = summary.get("final_errors", [math.nan] * len(summary["targets"]))
         names = summary["robots"] if len(summary["robots"]) == len(errors) else ["?"] * len(errors)
         lines += [f"{name}: final error {err:.3e} m at target ({x:g}, {y:g})"
-                  for name, err, (x, y) in zip(names, errors, summary["targets"])]
+                  for name, err, (x, y) in zip(names, errors, summary["targets"], strict=True)]
     if summary.get("reason"):
         lines.append(f"reason: {summary['reason']}")
     if "bag" in summary:
@@ -309,7 +311,8 @@ def run(args: argparse.Namespace) -> int:
     output_dir = None if args.no_record else prepare_output_dir(Path(args.output_dir))
     import io
     log = io.StringIO() if args.quiet else sys.stderr
-    view, shown = None, False
+    view: Any = None   # a ViewServer once started (view.start imports foxglove lazily, returns Any)
+    shown = False
 
     def hold(summary: dict[str, Any]) -> None:   # --view: the verdict, the URL, then until Ctrl-C
         nonlocal shown
