@@ -137,12 +137,19 @@ def test_keyless_names_really_have_no_key():
 
 @pytest.mark.ros
 def test_ci_builds_with_colcon_and_runs_the_readme_tests():
-    """.ci/run keeps the ament path from rotting: the colcon build check, then README's tests."""
+    """.ci/run keeps the ament path from rotting: the colcon build check, the lint step, then
+    README's tests."""
     lines = [line.strip() for line in (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
              if line.strip() and not line.lstrip().startswith("#")]
     colcon = next(i for i, line in enumerate(lines) if "scripts/check-colcon.sh" in line)
     tests = next(i for i, line in enumerate(lines) if line == "bash scripts/run-tests.sh")
     assert colcon < tests and lines[colcon].startswith("timeout ")
+    lint = next(i for i, line in enumerate(lines) if "scripts/lint.sh" in line)
+    assert lint < tests and lines[lint].startswith("timeout ")
+    steps = (ROOT / "scripts" / "lint.sh").read_text(encoding="utf-8")
+    for needle in ("ruff check microdubins_ros test bench scripts",
+                   "mypy --strict microdubins_ros/core microdubins_ros/bag", "mypy microdubins_ros"):
+        assert needle in steps, needle
     script = (ROOT / "scripts" / "check-colcon.sh").read_text(encoding="utf-8")
     for needle in ("colcon-core colcon-ros", "mktemp", "_node", "share/$PKG/package.xml", "as data is deprecated"):
         assert needle in script, needle
