@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .units import NS_PER_S
+from .units import NS_PER_S, FloatArray
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ class Frame:
 
     stamp_ns: int
     release_ns: int
-    positions: np.ndarray
+    positions: FloatArray
 
 
 class Camera:
@@ -72,7 +72,7 @@ class Camera:
             t += self.model.period_ns
         return out
 
-    def expose(self, stamp_ns: int, positions: np.ndarray) -> Frame:
+    def expose(self, stamp_ns: int, positions: FloatArray) -> Frame:
         """Take the exposure at ``stamp_ns`` of the exact ``positions`` (N, 2); queued for release."""
         m = self.model
         xy = np.asarray(positions, dtype=float)[:, :2]

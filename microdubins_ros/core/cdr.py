@@ -10,19 +10,19 @@ import struct
 
 import numpy as np
 
-from .units import NS_PER_S
+from .units import NS_PER_S, FloatArray
 
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR little endian
 
 
-def quaternion_from_yaw(yaw: np.ndarray) -> np.ndarray:
+def quaternion_from_yaw(yaw: FloatArray) -> FloatArray:
     """(…, 4) quaternions x, y, z, w of a rotation by ``yaw`` about z (REP 103)."""
     h = 0.5 * np.asarray(yaw, dtype=float)
     z = np.zeros_like(h)
     return np.stack([z, z, np.sin(h), np.cos(h)], axis=-1)
 
 
-def yaw_from_quaternion(q: np.ndarray) -> np.ndarray:
+def yaw_from_quaternion(q: FloatArray) -> FloatArray:
     """Yaw of (…, 4) quaternions x, y, z, w (any rotation; its heading about z)."""
     q = np.asarray(q, dtype=float)
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
@@ -33,7 +33,7 @@ def _pad(n: int, align: int) -> int:
     return (-n) % align
 
 
-def encode_pose_array(stamp_ns: int, frame_id: str, xy: np.ndarray, yaw: np.ndarray) -> bytes:
+def encode_pose_array(stamp_ns: int, frame_id: str, xy: FloatArray, yaw: FloatArray) -> bytes:
     """Serialized PoseArray (z = 0, yaw-only orientations) from positions (N, 2) and yaws (N,)."""
     sec, nsec = divmod(int(stamp_ns), NS_PER_S)
     name = frame_id.encode() + b"\x00"
@@ -51,7 +51,7 @@ def encode_pose_array(stamp_ns: int, frame_id: str, xy: np.ndarray, yaw: np.ndar
     return _ENCAPSULATION + body + arr.tobytes()
 
 
-def decode_pose_array(data: bytes) -> tuple[int, str, np.ndarray]:
+def decode_pose_array(data: bytes) -> tuple[int, str, FloatArray]:
     """(stamp [ns], frame_id, poses (N, 7): x y z qx qy qz qw) from a serialized PoseArray."""
     if data[:2] != b"\x00\x01":
         raise ValueError("only little-endian CDR is supported")
@@ -69,7 +69,7 @@ def decode_pose_array(data: bytes) -> tuple[int, str, np.ndarray]:
     return sec * NS_PER_S + nsec, frame, poses
 
 
-def encode_pose_stamped_many(stamp_ns: int, frame_id: str, xy: np.ndarray, yaw: np.ndarray) -> list[bytes]:
+def encode_pose_stamped_many(stamp_ns: int, frame_id: str, xy: FloatArray, yaw: FloatArray) -> list[bytes]:
     """Serialized geometry_msgs/PoseStamped, one per robot, all with the same header."""
     sec, nsec = divmod(int(stamp_ns), NS_PER_S)
     name = frame_id.encode() + b"\x00"

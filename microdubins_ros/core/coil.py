@@ -17,7 +17,7 @@ import numpy as np
 
 from .field_queue import FieldTimeline
 from .propagation import arc
-from .units import NS_PER_S
+from .units import NS_PER_S, FloatArray
 
 
 def coil_field(b0: float, setpoint: float, tau: float, dt: float) -> float:
@@ -51,8 +51,8 @@ def coil_pieces(b0: float, setpoint: float, tau: float, dt: float) -> list[float
     return [total] if total != 0.0 else []
 
 
-def lagged_arcs(states: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
-                pieces: Sequence[float]) -> np.ndarray:
+def lagged_arcs(states: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
+                pieces: Sequence[float]) -> FloatArray:
     """States after the signed field integrals ``pieces`` (each of constant sign)."""
     s = np.asarray(states, dtype=float)
     for integral in pieces:

@@ -18,10 +18,10 @@ import numpy as np
 
 from .model import RobotState, finite, positive
 from .schedule import Schedule
-from .units import TWO_PI
+from .units import TWO_PI, FloatArray
 
 
-def _angle_on(centre: np.ndarray, point: np.ndarray, sign: int) -> float:
+def _angle_on(centre: FloatArray, point: FloatArray, sign: int) -> float:
     """Paper α of a robot at ``point`` turning with ``sign`` around ``centre`` (pos = O − sR(cos α, sin α))."""
     v = point - centre
     return math.atan2(-sign * v[1], -sign * v[0])

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import math
 
-from .min_time_exact import TWO_PI, candidates, start_centre
+from .min_time_exact import candidates, start_centre
+from .units import TWO_PI
 
 
 def cs_length(x0: float, y0: float, alpha0: float, gx: float, gy: float, sign: int) -> float:

@@ -27,7 +27,7 @@ from .planning import Limits, PlanResult, Problem, solve
 from .planning.result import finished
 from .propagation import sample, schedule_field
 from .schedule import Schedule
-from .units import NS_PER_S, to_ns
+from .units import NS_PER_S, FloatArray, IntArray, to_ns
 
 
 @dataclass(frozen=True)
@@ -51,16 +51,16 @@ class ActivePlan:
     request: Request
     t_start_ns: int
     schedule: Schedule  # seconds
-    start_states: np.ndarray  # (N, 3) predicted at t_start, every robot
+    start_states: FloatArray  # (N, 3) predicted at t_start, every robot
     commands: list[tuple[int, float]]  # (stamp ns, Bz)
     result: PlanResult | None = None  # what the core planner returned (T, bound, gap, p, ...)
     planning_ms: float = math.nan  # wall time from the request to the commands
     replan_requested: bool = False  # set once a replan of this plan is queued
     settle_ns: int = 0  # after the field-off command, until a lagged field has decayed (coil lag)
     coil_time_constant: float = 0.0  # τ [s] the commands were compensated for (0: none)
-    lag_states: np.ndarray | None = None  # (N, 3) predicted at t_start with the lagged field (τ > 0)
+    lag_states: FloatArray | None = None  # (N, 3) predicted at t_start with the lagged field (τ > 0)
     lag_field: float = 0.0  # the applied (lagged) field at t_start [T]
-    qm: np.ndarray | None = None  # (N,) the q/m [C/kg] the plan was made and is checked with
+    qm: FloatArray | None = None  # (N,) the q/m [C/kg] the plan was made and is checked with
 
     @property
     def t_end_ns(self) -> int:
@@ -72,7 +72,10 @@ class ActivePlan:
         """Where the plan takes its robots: the goal, the planned meeting point, or the fleet targets."""
         if self.request.targets is not None:
             return list(self.request.targets)
-        return [self.request.goal if self.request.goal is not None else self.result.meeting_point]
+        if self.request.goal is not None:
+            return [self.request.goal]
+        assert self.result is not None and self.result.meeting_point is not None  # a rendezvous (``finished``)
+        return [self.result.meeting_point]
 
 
 class PlanningError(Exception):
@@ -92,18 +95,18 @@ def plan_commands(schedule: Schedule, t_start_ns: int, field_magnitude: float, c
             for t, s in schedule.field_changes()]
 
 
-def fleet_goal_error(targets: np.ndarray, names: Sequence[str]) -> str | None:
+def fleet_goal_error(targets: FloatArray, names: Sequence[str]) -> str | None:
     """Why a fleet goal (M, 2) [m] for the robots ``names`` is unusable, or None: one finite
     target per robot."""
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
     if targets.shape[0] != len(names):
         return (f"fleet goal has {targets.shape[0]} poses for {len(names)} robots "
                 f"({', '.join(names)}): give one pose per robot, in that order")
-    bad = [n for n, row in zip(names, targets) if not np.all(np.isfinite(row))]
+    bad = [n for n, row in zip(names, targets, strict=True) if not np.all(np.isfinite(row))]
     return f"fleet goal target of {', '.join(bad)} is not finite" if bad else None
 
 
-def problem_for(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+def problem_for(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                 field_magnitude: float, min_dwell: float = 0.0) -> Problem:
     """The core planner's ``Problem`` for ``request``: its robots' rows of the fleet arrays (a
     fleet goal: every robot, a row of NaN for each free one), every field-on segment at least
@@ -114,11 +117,11 @@ def problem_for(request: Request, starts: np.ndarray, radius: np.ndarray, charge
         goals[list(request.robots)] = np.asarray(request.targets, dtype=float).reshape(-1, 2)
         return Problem("fleet", starts, radius, charge_to_mass, field_magnitude, goals, limits)
     idx = list(request.robots)
-    goals = None if request.goal is None else np.array([request.goal], dtype=float)
-    return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goals, limits)
+    goal = None if request.goal is None else np.array([request.goal], dtype=float)
+    return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goal, limits)
 
 
-def plan_request(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+def plan_request(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                  p: int | str, field_magnitude: float, time_limit: float = 2.0, min_dwell: float = 0.0) -> PlanResult:
     """Plan ``request`` from ``starts`` (N, 3) through the planner registry (``time_limit`` [s wall]
     bounds a fleet plan and its certificate; ``min_dwell`` [s] the shortest field-on segment);
@@ -135,12 +138,13 @@ def plan_request(request: Request, starts: np.ndarray, radius: np.ndarray, charg
     return res
 
 
-def target_errors(request: Request, positions: np.ndarray) -> np.ndarray:
+def target_errors(request: Request, positions: FloatArray) -> FloatArray:
     """Each addressed robot's distance to its target [m] (a goal or a fleet goal), in ``robots`` order."""
     pts = np.asarray(positions, dtype=float)[list(request.robots)]
     targets = np.asarray(request.targets if request.targets is not None else [request.goal], dtype=float)
     with np.errstate(over="ignore", invalid="ignore"):
-        return np.hypot(pts[:, 0] - targets[:, 0], pts[:, 1] - targets[:, 1])
+        errors: FloatArray = np.hypot(pts[:, 0] - targets[:, 0], pts[:, 1] - targets[:, 1])
+    return errors
 
 
 class PlanningProcess:
@@ -154,7 +158,7 @@ class PlanningProcess:
         self._proc: Any = None
         self._conn: Any = None
 
-    def plan_request(self, request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+    def plan_request(self, request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                      p: int | str, field_magnitude: float, time_limit: float = 2.0, min_dwell: float = 0.0
                      ) -> PlanResult:
         """:func:`plan_request` in the child process; PlanningError as there, or if the child fails."""
@@ -219,25 +223,26 @@ def _serve(conn: Any) -> None:
             conn.send((False, PlanningError(f"planning result could not be returned: {exc!r}")))
 
 
-def request_error(request: Request, positions: np.ndarray) -> float:
+def request_error(request: Request, positions: FloatArray) -> float:
     """Distance of the robot to its goal, the largest distance of a fleet robot to its target, or
     the largest distance between meeting robots [m]."""
     pts = positions[list(request.robots)]
     if request.kind == "fleet":
         return float(target_errors(request, positions).max())
     if request.kind == "goal":  # Python floats: a goal near 1.8e308 gives inf, not an overflow warning
+        assert request.goal is not None  # (a goal request)
         return math.hypot(float(pts[0, 0]) - request.goal[0], float(pts[0, 1]) - request.goal[1])
     d = pts[:, None, :] - pts[None, :, :]
     with np.errstate(over="ignore"):
         return float(np.sqrt((d ** 2).sum(-1)).max())
 
 
-def final_error(plan: ActivePlan, positions: np.ndarray) -> float:
+def final_error(plan: ActivePlan, positions: FloatArray) -> float:
     """``request_error`` of the plan's request at ``positions`` (N, 2)."""
     return request_error(plan.request, positions)
 
 
-def already_there(request: Request, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+def already_there(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                   field_magnitude: float, tolerance: float) -> PlanResult | None:
     """An empty plan (T = 0: the field goes off, nothing moves) when ``request`` is met within
     ``tolerance`` at ``starts``; None otherwise (then plan as usual)."""
@@ -250,9 +255,9 @@ def already_there(request: Request, starts: np.ndarray, radius: np.ndarray, char
     return res
 
 
-def predicted_paths(plan: ActivePlan, radius: np.ndarray, charge_to_mass: np.ndarray,
+def predicted_paths(plan: ActivePlan, radius: FloatArray, charge_to_mass: FloatArray,
                     field_magnitude: float, robots: Sequence[int], per_segment: int = 32
-                    ) -> tuple[np.ndarray, np.ndarray]:
+                    ) -> tuple[IntArray, FloatArray]:
     """Sample times [ns] (K,) and predicted states (K, len(robots), 3) along the plan."""
     idx = list(robots)
     d, bz = schedule_field(plan.schedule, field_magnitude)
@@ -340,7 +345,7 @@ class PlannerState:
     lock: threading.Lock = field(default_factory=threading.Lock)
     timeline: FieldTimeline = field(default_factory=FieldTimeline)  # the field as commanded
     applied: AppliedField = field(default_factory=AppliedField)  # ... and as the lagged coil applies it
-    measured: tuple[int, np.ndarray] | None = None  # latest (stamp ns, (N, 3) x y α)
+    measured: tuple[int, FloatArray] | None = None  # latest (stamp ns, (N, 3) x y α)
     plan: ActivePlan | None = None  # the plan being executed
     plan_count: int = 0
     generation: int = 0  # bumped by /cancel: in-flight planning results are then dropped
@@ -368,7 +373,7 @@ class PlanSettings(Protocol):
 
 
 #: ``plan_request``'s signature: (request, starts, radius, q/m, p, |B|, time limit, min dwell) → result.
-Solver = Callable[[Request, np.ndarray, np.ndarray, np.ndarray, int | str, float, float, float], PlanResult]
+Solver = Callable[[Request, FloatArray, FloatArray, FloatArray, int | str, float, float, float], PlanResult]
 
 
 @dataclass
@@ -377,9 +382,9 @@ class Placement:
 
     t_start_ns: int  # its first command
     t_meas_ns: int  # the stamp of the measured states it was predicted from
-    starts: np.ndarray  # (N, 3) the states planned from (at ``t_start_ns``)
+    starts: FloatArray  # (N, 3) the states planned from (at ``t_start_ns``)
     result: PlanResult
-    lag: tuple[np.ndarray, float] | None  # τ > 0: (states, applied field [T]) at t_start under the lag
+    lag: tuple[FloatArray, float] | None  # τ > 0: (states, applied field [T]) at t_start under the lag
 
 
 def wait_for_state(state: PlannerState, now: Callable[[], int], superseded: Callable[[], bool],
@@ -393,7 +398,7 @@ def wait_for_state(state: PlannerState, now: Callable[[], int], superseded: Call
         time.sleep(0.01)
 
 
-def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius: np.ndarray, qm: np.ndarray,
+def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius: FloatArray, qm: FloatArray,
                now: Callable[[], int], superseded: Callable[[], bool], fleet_solver: Solver = plan_request
                ) -> Placement | None:
     """Plan ``req`` to start ``command_lead_time`` after now, from the states predicted then under
@@ -440,9 +445,9 @@ def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius
     raise PlanningError("could not plan ahead of the moving robots (raise command_lead_time)")
 
 
-def _plan_from_start(req: Request, lag: tuple[np.ndarray, float] | None, starts: np.ndarray | None,
-                     radius: np.ndarray, qm: np.ndarray, settings: PlanSettings, solver: Solver,
-                     superseded: Callable[[], bool]) -> tuple[np.ndarray, PlanResult]:
+def _plan_from_start(req: Request, lag: tuple[FloatArray, float] | None, starts: FloatArray | None,
+                     radius: FloatArray, qm: FloatArray, settings: PlanSettings, solver: Solver,
+                     superseded: Callable[[], bool]) -> tuple[FloatArray, PlanResult]:
     """(states planned from, result) for ``req`` from ``starts`` (no lag) or from where the first
     command leaves the lagged field ``lag``: guessed from the applied field's sign, then, if the
     plan reverses that field (not for a fleet plan, whose time limit this would double: it starts
@@ -450,7 +455,7 @@ def _plan_from_start(req: Request, lag: tuple[np.ndarray, float] | None, starts:
     planned again from the turning point."""
     tau = settings.coil_time_constant
 
-    def plan_from(sign: int) -> tuple[np.ndarray, PlanResult]:
+    def plan_from(sign: int) -> tuple[FloatArray, PlanResult]:
         begin = starts if lag is None else plan_start(lag[0], radius, qm, lag[1], tau, sign,
                                                       settings.field_magnitude)
         assert begin is not None
@@ -467,8 +472,8 @@ def _plan_from_start(req: Request, lag: tuple[np.ndarray, float] | None, starts:
     return begin, result
 
 
-def start_plan(state: PlannerState, req: Request, placed: Placement, settings: PlanSettings, radius: np.ndarray,
-               qm: np.ndarray, generation: int, wall0: float, max_commands: int,
+def start_plan(state: PlannerState, req: Request, placed: Placement, settings: PlanSettings, radius: FloatArray,
+               qm: FloatArray, generation: int, wall0: float, max_commands: int,
                publish: Callable[[list[tuple[int, float]]], None]) -> ActivePlan | None:
     """Under ``state.lock``: the placed plan's commands (lag-compensated with τ > 0, and its settling
     time) made the executing plan, recorded in the timeline and ``publish``ed (under the lock:
@@ -505,7 +510,7 @@ def start_plan(state: PlannerState, req: Request, placed: Placement, settings: P
     return plan
 
 
-def plan_on_clock(req: Request, state: PlannerState, settings: PlanSettings, radius: np.ndarray, qm: np.ndarray,
+def plan_on_clock(req: Request, state: PlannerState, settings: PlanSettings, radius: FloatArray, qm: FloatArray,
                   now: Callable[[], int], superseded: Callable[[], bool], generation: int, wall0: float,
                   max_commands: int, publish: Callable[[list[tuple[int, float]]], None],
                   fleet_solver: Solver = plan_request) -> ActivePlan | None:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .propagation import arc
-from .units import NS_PER_S
+from .units import NS_PER_S, FloatArray
 
 
 def supersede(stamps: list[int], values: list[float], stamp_ns: int, bz: float) -> None:
@@ -50,7 +50,7 @@ class FieldQueue:
     def pop_due(self, t_ns: int) -> list[tuple[int, float]]:
         """Remove and return, in order, the commands stamped at or before ``t_ns``."""
         k = bisect.bisect_right(self.stamps, t_ns)
-        due = list(zip(self.stamps[:k], self.values[:k]))
+        due = list(zip(self.stamps[:k], self.values[:k], strict=True))
         del self.stamps[:k], self.values[:k]
         return due
 
@@ -93,10 +93,10 @@ class FieldTimeline:
             return []
         k = bisect.bisect_right(self.stamps, t0_ns)
         cuts = [t0_ns] + [s for s in self.stamps[k:] if s < t1_ns] + [t1_ns]
-        return [((b - a) / NS_PER_S, self.bz_at(a)) for a, b in zip(cuts[:-1], cuts[1:])]
+        return [((b - a) / NS_PER_S, self.bz_at(a)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
 
-    def predict(self, states: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
-                t0_ns: int, t1_ns: int) -> np.ndarray:
+    def predict(self, states: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
+                t0_ns: int, t1_ns: int) -> FloatArray:
         """States (N, 3) at t1 from states at t0 under the commanded field (exact arcs)."""
         s = np.array(states, dtype=float)
         for dt, bz in self.segments(t0_ns, t1_ns):

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import alpha_from_yaw
+from .units import FloatArray
 
 
 @dataclass(frozen=True)
@@ -14,9 +15,9 @@ class Fleet:
     """The robots of one stack: ``initial`` is (N, 3) x [m], y [m], α [rad]."""
 
     names: list[str]
-    initial: np.ndarray
-    radius: np.ndarray
-    charge_to_mass: np.ndarray
+    initial: FloatArray
+    radius: FloatArray
+    charge_to_mass: FloatArray
 
     @property
     def n(self) -> int:
@@ -52,7 +53,7 @@ class Fleet:
         return cls(names, initial, r, qm)
 
 
-def _column(name: str, values: Sequence[float], n: int, broadcast: bool = False) -> np.ndarray:
+def _column(name: str, values: Sequence[float], n: int, broadcast: bool = False) -> FloatArray:
     a = np.asarray(list(values), dtype=float)
     if a.size == 1 and broadcast:
         a = np.full(n, a[0])

@@ -31,6 +31,7 @@ import numpy as np
 
 from .propagation import arc
 from .schedule import Schedule
+from .units import FloatArray
 
 
 def without_pauses(schedule: Schedule) -> Schedule:
@@ -70,8 +71,8 @@ def compensate(schedule: Schedule, field_magnitude: float, tau: float, applied_f
     return Schedule(out, s)
 
 
-def plan_start(states: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray, applied_field: float,
-               tau: float, first_sign: int, field_magnitude: float) -> np.ndarray:
+def plan_start(states: FloatArray, radius: FloatArray, charge_to_mass: FloatArray, applied_field: float,
+               tau: float, first_sign: int, field_magnitude: float) -> FloatArray:
     """The states (N, 3) to plan from when the first command (direction ``first_sign``) is given
     with ``applied_field`` [T] still acting on robots at ``states``.
 
@@ -82,7 +83,8 @@ def plan_start(states: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarra
     s = np.asarray(states, dtype=float)
     b = float(applied_field)
     if tau <= 0.0 or b == 0.0:
-        return s.copy()
+        unchanged: FloatArray = s.copy()
+        return unchanged
     if first_sign == 0 or math.copysign(1.0, b) == first_sign:
         dpsi = tau * b
     else:
@@ -120,9 +122,9 @@ def lagged_pieces(applied_field: float, bz: float, dt: float, tau: float) -> tup
     return pieces, bz + (b - bz) * math.exp(-dt / tau)
 
 
-def lagged_predict(states: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+def lagged_predict(states: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                    segments: Sequence[tuple[float, float]], applied_field: float, tau: float
-                   ) -> tuple[np.ndarray, float]:
+                   ) -> tuple[FloatArray, float]:
     """States (N, 3) after the command ``segments`` [(duration s, Bz T), ...] under the lag (exact:
     each monotone piece of ψ is one arc), and the applied field [T] at the end."""
     s = np.array(states, dtype=float)

@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .scene import MEETING, Scene
-from .units import NS_PER_S
+from .units import NS_PER_S, FloatArray
 
 # visualization_msgs/Marker types and actions
 ARROW, CUBE, SPHERE, CYLINDER, LINE_STRIP, LINE_LIST, CUBE_LIST, SPHERE_LIST, POINTS, TEXT_VIEW_FACING = range(10)
@@ -48,8 +50,8 @@ class Marker:
     pose: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
     scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     color: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
-    points: np.ndarray | None = None
-    colors: np.ndarray | None = None
+    points: FloatArray | None = None
+    colors: NDArray[np.float32] | None = None
     text: str = ""
 
     @property
@@ -61,11 +63,11 @@ def _pose(x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> tuple[float, 
     return (float(x), float(y), float(z), 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
 
 
-def _rgba(rgb, a: float) -> tuple[float, float, float, float]:
+def _rgba(rgb: Sequence[float] | FloatArray, a: float) -> tuple[float, float, float, float]:
     return (float(rgb[0]), float(rgb[1]), float(rgb[2]), float(a))
 
 
-def _xyz(xy: np.ndarray, z: float = 0.0) -> np.ndarray:
+def _xyz(xy: FloatArray, z: float = 0.0) -> FloatArray:
     out = np.full((len(xy), 3), z)
     out[:, :2] = xy
     return out
@@ -83,7 +85,11 @@ class MarkerStyle:
     fleet_trail_points: int = 20_000
 
 
-def scene_markers(scene: Scene, style: MarkerStyle = MarkerStyle()) -> list[Marker]:
+#: The style ``scene_markers`` draws with unless given one.
+DEFAULT_STYLE = MarkerStyle()
+
+
+def scene_markers(scene: Scene, style: MarkerStyle = DEFAULT_STYLE) -> list[Marker]:
     """Every marker of ``scene`` (robots, trails, field, goals), without deletions."""
     out: list[Marker] = []
     if scene.has_poses and scene.n:
@@ -101,7 +107,8 @@ def plan_markers(scene: Scene, style: MarkerStyle) -> list[Marker]:
     for i, name in enumerate(scene.names):
         plan = scene.plans.get(name)
         if plan is not None and len(plan.xy) >= 2:
-            out.append(Marker("plans", i, LINE_STRIP, scale=(0.5 * style.trail_width * float(scene.radius[i]), 0.0, 0.0),
+            width = 0.5 * style.trail_width * float(scene.radius[i])
+            out.append(Marker("plans", i, LINE_STRIP, scale=(width, 0.0, 0.0),
                               color=_rgba(PALETTE[i % len(PALETTE)], 0.5), points=_xyz(plan.xy)))
     return out
 
@@ -179,7 +186,7 @@ def goal_markers(scene: Scene, style: MarkerStyle) -> list[Marker]:
         return [Marker("goals", 0, SPHERE_LIST, scale=(0.3 * r,) * 3, color=_rgba(GOAL_COLOUR, 1.0),
                        points=_xyz(pts), colors=colors)]
     out: list[Marker] = []
-    for k, (g, rgb) in enumerate(zip(goals, colours)):
+    for k, (g, rgb) in enumerate(zip(goals, colours, strict=True)):
         ns, size, label = ("meeting", 0.5, f"meeting point {g.robot}") if g.kind == MEETING else \
             ("goals", 0.3, f"{'target' if g.kind == 'fleet' else 'goal'} {g.robot}".rstrip())
         if g.state:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .units import TWO_PI
+from .units import TWO_PI, FloatArray
 
 _ON_CIRCLE_TOL = 1e-12
 #: Arcs at most this long [rad] are zero-length (dropped: their neighbours merge).
@@ -41,7 +41,7 @@ class ClosedFormCandidate:
     def T(self) -> float:
         return self.a + self.k * self.phi
 
-    def theta(self) -> np.ndarray:
+    def theta(self) -> FloatArray:
         """Arc durations (a, φ, ..., φ) with alternating directions from ``first_sign`` (arcs of at
         most ``ZERO_ARC`` set to 0, so that they merge their neighbours)."""
         th = np.concatenate([[self.a], np.full(self.k, self.phi)])
@@ -57,14 +57,15 @@ class ClosedFormCandidate:
         th = self.theta()
         return bool(np.all((th == 0.0) | (th >= dwell)))
 
-    def lifted(self, dwell: float) -> np.ndarray:
+    def lifted(self, dwell: float) -> FloatArray:
         """θ with every arc shorter than ``dwell`` lengthened by whole turns: the same path end, each arc ≥ dwell."""
         th = self.theta()
         short = (th > 0.0) & (th < dwell)
-        return th + np.where(short, TWO_PI * np.ceil((dwell - th) / TWO_PI), 0.0)
+        lifted: FloatArray = th + np.where(short, TWO_PI * np.ceil((dwell - th) / TWO_PI), 0.0)
+        return lifted
 
 
-def start_centre(x0: float, y0: float, alpha0: float, sign: int) -> np.ndarray:
+def start_centre(x0: float, y0: float, alpha0: float, sign: int) -> FloatArray:
     """Centre of the unit start circle for first direction ``sign`` (model.circle_centre)."""
     return np.array([x0 + sign * math.cos(alpha0), y0 + sign * math.sin(alpha0)])
 
@@ -105,7 +106,7 @@ def candidates(x0: float, y0: float, alpha0: float, gx: float, gy: float,
             ang_from = np.arctan2(-u[:, 1], -u[:, 0])
             ang_to = np.arctan2(w[:, 1], w[:, 0])
             phi = (-s * (ang_to - ang_from)) % TWO_PI
-            for ai, ki, fi in zip(a, k, phi):
+            for ai, ki, fi in zip(a, k, phi, strict=True):
                 out.append(ClosedFormCandidate(s, float(ai), int(ki), float(fi)))
     return out
 

@@ -16,21 +16,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .units import HALF_PI, TWO_PI
+from .units import HALF_PI, TWO_PI, FloatArray
 
 
-def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+def wrap_angle(angle: FloatArray | float) -> FloatArray | float:
     """Wrap an angle to [−π, π), as a ROS yaw is usually reported."""
     return (np.asarray(angle) + math.pi) % TWO_PI - math.pi if isinstance(angle, np.ndarray) \
         else (float(angle) + math.pi) % TWO_PI - math.pi
 
 
-def yaw_from_alpha(alpha: np.ndarray | float) -> np.ndarray | float:
+def yaw_from_alpha(alpha: FloatArray | float) -> FloatArray | float:
     """REP 103 heading (yaw) of a robot whose paper angle is α: yaw = α − π/2."""
     return wrap_angle(alpha - HALF_PI)
 
 
-def alpha_from_yaw(yaw: np.ndarray | float) -> np.ndarray | float:
+def alpha_from_yaw(yaw: FloatArray | float) -> FloatArray | float:
     """Paper angle α of a robot heading along ``yaw``: α = yaw + π/2."""
     return wrap_angle(yaw + HALF_PI)
 
@@ -101,11 +101,11 @@ class RobotState:
         """REP 103 heading of this state."""
         return float(yaw_from_alpha(self.alpha))
 
-    def as_array(self) -> np.ndarray:
+    def as_array(self) -> FloatArray:
         return np.array([self.x, self.y, self.alpha], dtype=float)
 
 
-def circle_centre(x: np.ndarray | float, y: np.ndarray | float, alpha: np.ndarray | float,
-                  radius: np.ndarray | float, sign: np.ndarray | float) -> np.ndarray:
+def circle_centre(x: FloatArray | float, y: FloatArray | float, alpha: FloatArray | float,
+                  radius: FloatArray | float, sign: FloatArray | float) -> FloatArray:
     """Centre of the circle traced when turning with ``sign`` (+1 CCW, −1 CW); shape (..., 2)."""
     return np.stack([x + sign * radius * np.cos(alpha), y + sign * radius * np.sin(alpha)], axis=-1)

@@ -11,16 +11,17 @@ from __future__ import annotations
 import numpy as np
 
 from .schedule import Schedule
+from .units import FloatArray
 
 
-def _as_states(state: np.ndarray) -> np.ndarray:
+def _as_states(state: FloatArray) -> FloatArray:
     s = np.asarray(state, dtype=float)
     if s.shape[-1] != 3:
         raise ValueError(f"states must have shape (..., 3) for x, y, alpha; got {s.shape}")
     return s
 
 
-def arc(state: np.ndarray, radius: np.ndarray | float, dalpha: np.ndarray | float) -> np.ndarray:
+def arc(state: FloatArray, radius: FloatArray | float, dalpha: FloatArray | float) -> FloatArray:
     """State after turning by ``dalpha`` [rad] (signed, + is counter-clockwise) on radius R."""
     s = _as_states(state)
     dalpha = np.asarray(dalpha, dtype=float)
@@ -31,8 +32,8 @@ def arc(state: np.ndarray, radius: np.ndarray | float, dalpha: np.ndarray | floa
                      s[..., 2] + dalpha], axis=-1)
 
 
-def turn_angles(charge_to_mass: np.ndarray | float, durations: np.ndarray,
-                bz: np.ndarray) -> np.ndarray:
+def turn_angles(charge_to_mass: FloatArray | float, durations: FloatArray,
+                bz: FloatArray) -> FloatArray:
     """Signed turn of every robot in every segment, (M, N): (q/m)_j · Bz_k · dt_k."""
     qm = np.atleast_1d(np.asarray(charge_to_mass, dtype=float))
     dt = np.asarray(durations, dtype=float).reshape(-1)
@@ -41,12 +42,13 @@ def turn_angles(charge_to_mass: np.ndarray | float, durations: np.ndarray,
         raise ValueError(f"{dt.size} durations but {b.size} field values")
     if np.any(dt < 0) or not np.all(np.isfinite(dt)) or not np.all(np.isfinite(b)):
         raise ValueError("durations must be finite and >= 0, field values finite")
-    return (b * dt)[:, None] * qm[None, :]
+    turns: FloatArray = (b * dt)[:, None] * qm[None, :]
+    return turns
 
 
-def boundary_states(state0: np.ndarray, radius: np.ndarray | float,
-                    charge_to_mass: np.ndarray | float, durations: np.ndarray,
-                    bz: np.ndarray) -> np.ndarray:
+def boundary_states(state0: FloatArray, radius: FloatArray | float,
+                    charge_to_mass: FloatArray | float, durations: FloatArray,
+                    bz: FloatArray) -> FloatArray:
     """States at t_0 = 0, t_1, ..., t_M (segment ends): shape (M + 1, N, 3)."""
     s = np.atleast_2d(_as_states(state0))
     dal = turn_angles(charge_to_mass, durations, bz)
@@ -57,14 +59,15 @@ def boundary_states(state0: np.ndarray, radius: np.ndarray | float,
     return out
 
 
-def propagate(state0: np.ndarray, radius: np.ndarray | float, charge_to_mass: np.ndarray | float,
-              durations: np.ndarray, bz: np.ndarray) -> np.ndarray:
+def propagate(state0: FloatArray, radius: FloatArray | float, charge_to_mass: FloatArray | float,
+              durations: FloatArray, bz: FloatArray) -> FloatArray:
     """Final states (N, 3) after the whole field schedule."""
-    return boundary_states(state0, radius, charge_to_mass, durations, bz)[-1]
+    final: FloatArray = boundary_states(state0, radius, charge_to_mass, durations, bz)[-1]
+    return final
 
 
-def states_at(state0: np.ndarray, radius: np.ndarray | float, charge_to_mass: np.ndarray | float,
-              durations: np.ndarray, bz: np.ndarray, times: np.ndarray) -> np.ndarray:
+def states_at(state0: FloatArray, radius: FloatArray | float, charge_to_mass: FloatArray | float,
+              durations: FloatArray, bz: FloatArray, times: FloatArray) -> FloatArray:
     """States at arbitrary ``times`` (K,), shape (K, N, 3); the field is off before 0 and after T."""
     bounds = boundary_states(state0, radius, charge_to_mass, durations, bz)
     starts = np.concatenate([[0.0], np.cumsum(np.asarray(durations, dtype=float))])
@@ -77,14 +80,14 @@ def states_at(state0: np.ndarray, radius: np.ndarray | float, charge_to_mass: np
     return arc(bounds[k], radius, dal)
 
 
-def schedule_field(schedule: Schedule, field_magnitude: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def schedule_field(schedule: Schedule, field_magnitude: float = 1.0) -> tuple[FloatArray, FloatArray]:
     """(durations, Bz values) of a ``Schedule`` under a field of magnitude |B| [T]."""
     return schedule.durations, schedule.signs.astype(float) * float(field_magnitude)
 
 
-def sample(state0: np.ndarray, radius: np.ndarray | float, charge_to_mass: np.ndarray | float,
-           durations: np.ndarray, bz: np.ndarray, max_step: float | None = None,
-           per_segment: int = 64) -> tuple[np.ndarray, np.ndarray]:
+def sample(state0: FloatArray, radius: FloatArray | float, charge_to_mass: FloatArray | float,
+           durations: FloatArray, bz: FloatArray, max_step: float | None = None,
+           per_segment: int = 64) -> tuple[FloatArray, FloatArray]:
     """Times and states (K, N, 3) along the schedule, including every switching point exactly.
 
     ``per_segment`` samples cover each segment (more with ``max_step``, a bound on the time
@@ -92,7 +95,7 @@ def sample(state0: np.ndarray, radius: np.ndarray | float, charge_to_mass: np.nd
     """
     starts = np.concatenate([[0.0], np.cumsum(np.asarray(durations, dtype=float))])
     pieces = []
-    for a, b in zip(starts[:-1], starts[1:]):
+    for a, b in zip(starts[:-1], starts[1:], strict=True):
         n = per_segment if max_step is None else max(per_segment, int(np.ceil((b - a) / max_step)))
         pieces.append(np.linspace(a, b, n + 1)[:-1] if b > a else np.empty(0))
     pieces.append(starts[-1:])

@@ -11,38 +11,42 @@ from __future__ import annotations
 import numpy as np
 
 from .schedule import Schedule
+from .units import FloatArray
 
 
-def F(alpha: np.ndarray) -> np.ndarray:
+def F(alpha: FloatArray) -> FloatArray:
     """(…, 2): the antiderivative of the unit velocity v(α) = (sin α, −cos α): F(α) = (−cos α, −sin α)."""
     alpha = np.asarray(alpha, dtype=float)
     return np.stack([-np.cos(alpha), -np.sin(alpha)], axis=-1)
 
 
-def interval_displacement(states0: np.ndarray, radius: np.ndarray, omega: np.ndarray,
-                          a: float, b: float) -> np.ndarray:
+def interval_displacement(states0: FloatArray, radius: FloatArray, omega: FloatArray,
+                          a: float, b: float) -> FloatArray:
     """(N, 2): how far each robot moves when ψ goes from ``a`` to ``b`` (or back: the same)."""
     s = np.atleast_2d(np.asarray(states0, dtype=float))
     r = np.asarray(radius, dtype=float)[:, None]
     w = np.asarray(omega, dtype=float)
     lo, hi = min(a, b), max(a, b)
-    return r * (F(s[:, 2] + w * hi) - F(s[:, 2] + w * lo))
+    moved: FloatArray = r * (F(s[:, 2] + w * hi) - F(s[:, 2] + w * lo))
+    return moved
 
 
-def walk_displacement(states0: np.ndarray, radius: np.ndarray, omega: np.ndarray,
-                      turns: np.ndarray) -> np.ndarray:
+def walk_displacement(states0: FloatArray, radius: FloatArray, omega: FloatArray,
+                      turns: FloatArray) -> FloatArray:
     """(N, 2): displacement after walking ψ through ``turns`` (ψ_0 = 0, ψ_1, …, ψ_K)."""
     psi = np.asarray(turns, dtype=float)
-    return sum((interval_displacement(states0, radius, omega, a, b) for a, b in zip(psi[:-1], psi[1:])),
-               np.zeros((np.atleast_2d(states0).shape[0], 2)))
+    total: FloatArray = sum((interval_displacement(states0, radius, omega, a, b)
+                             for a, b in zip(psi[:-1], psi[1:], strict=True)),
+                            np.zeros((np.atleast_2d(states0).shape[0], 2)))
+    return total
 
 
-def schedule_from_turns(turns: np.ndarray) -> Schedule:
+def schedule_from_turns(turns: FloatArray) -> Schedule:
     """The schedule [s] of a walk through ``turns`` (ψ_0 = 0 first): |Δψ| with direction sign(Δψ)."""
     steps = np.diff(np.asarray(turns, dtype=float))
     return Schedule(np.abs(steps), np.sign(steps)).compressed()
 
 
-def schedule_turns(schedule: Schedule) -> np.ndarray:
+def schedule_turns(schedule: Schedule) -> FloatArray:
     """The walk of a schedule [s]: ψ at every segment end, from ψ_0 = 0 (field-off segments add nothing)."""
     return np.concatenate([[0.0], np.cumsum(schedule.durations * schedule.signs)])

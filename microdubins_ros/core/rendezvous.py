@@ -15,7 +15,7 @@ from .planning import Options, PlanResult, Problem, solve
 from .planning.meeting_exact import common_displacement
 
 
-def plan_rendezvous(starts: Sequence[RobotState], robots: Sequence[RobotParams] | RobotParams = RobotParams(),
+def plan_rendezvous(starts: Sequence[RobotState], robots: Sequence[RobotParams] | RobotParams = RobotParams(),  # noqa: B008 (frozen)
                     p: int | str = "auto", *, field_magnitude: float = 1.0, free_first: bool = False,
                     p_max: int = 12, p_tol: float = 1e-3, method: str = "auto",
                     multistarts: int = 20, seed: int = 0) -> PlanResult:

@@ -18,7 +18,7 @@ import numpy as np
 
 from .cdr import decode_pose_array, yaw_from_quaternion
 from .model import alpha_from_yaw
-from .units import NS_PER_S
+from .units import NS_PER_S, FloatArray, IntArray
 
 #: Goal kinds: a single goal (/goal_pose, /clicked_point, /<name>/goal), a fleet target
 #: (/robots/goals) and a rendezvous meeting point (the planner's target of a rendezvous).
@@ -46,8 +46,8 @@ class PlannedPath:
     """A robot's planned trajectory (from its ``/<name>/plan``): times [ns] (K,), positions (K, 2)."""
 
     robot: str
-    stamps_ns: np.ndarray
-    xy: np.ndarray
+    stamps_ns: IntArray
+    xy: FloatArray
 
     @property
     def end(self) -> tuple[float, float] | None:
@@ -67,12 +67,12 @@ class Scene:
     """
 
     names: list[str] = field(default_factory=list)
-    radius: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    radius: FloatArray = field(default_factory=lambda: np.zeros(0))
     trail_seconds: float = 5.0
     trail_samples: int = 100
     default_radius: float = 1.0
-    xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    yaw: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    xy: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    yaw: FloatArray = field(default_factory=lambda: np.zeros(0))
     stamp_ns: int = 0
     has_poses: bool = False
     generation: int = 0
@@ -97,7 +97,7 @@ class Scene:
         """Number of robots."""
         return len(self.names)
 
-    def set_robots(self, names: Sequence[str], radius: Sequence[float] | np.ndarray | float | None = None) -> None:
+    def set_robots(self, names: Sequence[str], radius: Sequence[float] | FloatArray | float | None = None) -> None:
         """The configured robots (names and turning radii [m]; one radius = all; None = the
         default).  A different set starts a new ``generation`` and clears poses and trails."""
         names = list(names)
@@ -121,7 +121,7 @@ class Scene:
         self._trail_len = 0
         self._trail_head = 0  # index of the next write
 
-    def update_poses(self, stamp_ns: int, xy: np.ndarray, yaw: np.ndarray) -> None:
+    def update_poses(self, stamp_ns: int, xy: FloatArray, yaw: FloatArray) -> None:
         """New poses of every robot at ``stamp_ns``: positions (N, 2) [m], yaws (N,) [rad].
 
         A different count than the configured robots makes the robots ``robot_<i>`` with the
@@ -163,7 +163,7 @@ class Scene:
         """Forget every trail sample (the next poses start new trails)."""
         self._trail_len, self._trail_head = 0, 0
 
-    def trail(self) -> tuple[np.ndarray, np.ndarray]:
+    def trail(self) -> tuple[IntArray, FloatArray]:
         """The trail of the last ``trail_seconds`` up to ``stamp_ns``, oldest first: stamps (K,)
         [ns] and positions (K, N, 2) [m] (copies).  Samples are at least ``trail_spacing_ns``
         apart; the last is always the current pose."""
@@ -178,7 +178,7 @@ class Scene:
             t, xy = np.append(t, self.stamp_ns), np.concatenate([xy, self.xy[None]])
         return t, xy
 
-    def trail_fade(self, stamps_ns: np.ndarray) -> np.ndarray:
+    def trail_fade(self, stamps_ns: IntArray) -> FloatArray:
         """Opacity of trail samples by age: 1 at ``stamp_ns``, 0 at ``trail_seconds`` ago."""
         if self.trail_seconds <= 0:
             return np.ones(len(stamps_ns))
@@ -200,12 +200,13 @@ class Scene:
         words = {1: "+1 (CCW)", -1: "-1 (CW)", 0: "off"}[self.field_sign]
         return f"field {words}, Bz = {self.bz:.3g} T"
 
-    def circle_centres(self, sign: int | None = None) -> np.ndarray:
+    def circle_centres(self, sign: int | None = None) -> FloatArray:
         """(N, 2) centres of the circles the robots turn on with ``sign`` (default: the current
         field's; +1 is used while the field is off): (x, y) + s R (cos α, sin α)."""
         s = (self.field_sign or 1) if sign is None else int(sign)
         alpha = np.asarray(alpha_from_yaw(self.yaw))
-        return self.xy + s * self.radius[:, None] * np.column_stack([np.cos(alpha), np.sin(alpha)])
+        centres: FloatArray = self.xy + s * self.radius[:, None] * np.column_stack([np.cos(alpha), np.sin(alpha)])
+        return centres
 
     # -- goals and plans ---------------------------------------------------------------------
     def set_goal(self, robot: str, x: float, y: float, kind: str = GOAL, stamp_ns: int = 0,
@@ -220,12 +221,12 @@ class Scene:
         key = self.meeting_key if kind == MEETING else robot
         self.goals = {key: Goal(robot, float(x), float(y), kind, state, int(stamp_ns))}
 
-    def set_fleet_goals(self, robots: Sequence[str], targets: np.ndarray, stamp_ns: int = 0,
+    def set_fleet_goals(self, robots: Sequence[str], targets: FloatArray, stamp_ns: int = 0,
                         state: str = "") -> None:
         """A fleet goal: ``targets`` (M, 2) of ``robots`` (M names); replaces every goal."""
         targets = np.asarray(targets, dtype=float).reshape(-1, 2)
         self.goals = {r: Goal(r, float(x), float(y), FLEET, state, int(stamp_ns))
-                      for r, (x, y) in zip(robots, targets) if math.isfinite(x) and math.isfinite(y)}
+                      for r, (x, y) in zip(robots, targets, strict=True) if math.isfinite(x) and math.isfinite(y)}
 
     def clear_goals(self) -> None:
         """No goal (e.g. after /cancel or /reset)."""
@@ -263,12 +264,12 @@ class Scene:
         g = self.goals.get(self.meeting_key)
         return (g.x, g.y) if g is not None else None
 
-    def set_plan(self, robot: str, stamps_ns: np.ndarray, xy: np.ndarray) -> None:
+    def set_plan(self, robot: str, stamps_ns: IntArray, xy: FloatArray) -> None:
         """The planned trajectory of ``robot`` (its /<name>/plan): stamps (K,) [ns], positions (K, 2)."""
         self.plans[robot] = PlannedPath(robot, np.asarray(stamps_ns, dtype=np.int64).reshape(-1),
                                         np.asarray(xy, dtype=float).reshape(-1, 2))
 
-    def goal_points(self) -> tuple[list[Goal], np.ndarray]:
+    def goal_points(self) -> tuple[list[Goal], FloatArray]:
         """Every goal and their points (G, 2), in a stable order (by key)."""
         goals = [self.goals[k] for k in sorted(self.goals)]
         return goals, np.array([(g.x, g.y) for g in goals], dtype=float).reshape(-1, 2)

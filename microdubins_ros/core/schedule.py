@@ -12,13 +12,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .units import FloatArray, IntArray
+
 
 @dataclass(frozen=True)
 class Schedule:
     """Ordered segments: ``durations[i] ≥ 0`` with field direction ``signs[i] ∈ {−1, 0, +1}``."""
 
-    durations: np.ndarray
-    signs: np.ndarray
+    durations: FloatArray
+    signs: IntArray | FloatArray  # ±1 or 0, any numeric dtype given; int8 after __post_init__
 
     def __post_init__(self) -> None:
         d = np.asarray(self.durations, dtype=float).reshape(-1)
@@ -44,15 +46,15 @@ class Schedule:
         return cls(np.array([d for d, _ in seg], dtype=float), np.array([s for _, s in seg]))
 
     @classmethod
-    def from_theta(cls, theta: Sequence[float], first_sign: int = 1) -> Schedule:
+    def from_theta(cls, theta: FloatArray | Sequence[float], first_sign: int = 1) -> Schedule:
         """The paper's θ_1..θ_n with alternating directions starting at ``first_sign``."""
         if first_sign not in (-1, 1):
             raise ValueError(f"first_sign must be +1 or -1, got {first_sign!r}")
-        theta = np.asarray(theta, dtype=float).reshape(-1)
-        signs = first_sign * (1 - 2 * (np.arange(theta.size) % 2))
-        return cls(theta, signs)
+        arcs = np.asarray(theta, dtype=float).reshape(-1)
+        signs = first_sign * (1 - 2 * (np.arange(arcs.size) % 2))
+        return cls(arcs, signs)
 
-    def to_theta(self, p: int | None = None) -> tuple[np.ndarray, int]:
+    def to_theta(self, p: int | None = None) -> tuple[FloatArray, int]:
         """Return (θ, first_sign) with alternating ±1 directions, padded with zeros to 2p.
 
         Zero-length segments are dropped and equal neighbours merged first; a schedule that
@@ -73,7 +75,7 @@ class Schedule:
         """Equivalent schedule with zero-length segments dropped and equal neighbours merged."""
         durations: list[float] = []
         signs: list[int] = []
-        for d, s in zip(self.durations, self.signs):
+        for d, s in zip(self.durations, self.signs, strict=True):
             if d <= 0.0:
                 continue
             if signs and signs[-1] == s:
@@ -93,19 +95,19 @@ class Schedule:
         return float(self.durations.sum())
 
     @property
-    def boundaries(self) -> np.ndarray:
+    def boundaries(self) -> FloatArray:
         """t_0 = 0, t_1, ..., t_n = T: segment start and end times."""
         return np.concatenate([[0.0], np.cumsum(self.durations)])
 
     @property
-    def switch_times(self) -> np.ndarray:
+    def switch_times(self) -> FloatArray:
         """t_1..t_{n-1}: the interior boundaries, where the field may switch (may coincide)."""
         return self.boundaries[1:-1]
 
     def field_changes(self) -> list[tuple[float, int]]:
         """(time, direction) events of the compressed schedule, ending with (T, 0): field off."""
         c = self.compressed()
-        events = [(float(t), int(s)) for t, s in zip(c.boundaries[:-1], c.signs)]
+        events = [(float(t), int(s)) for t, s in zip(c.boundaries[:-1], c.signs, strict=True)]
         events.append((c.total_time, 0))
         return events
 

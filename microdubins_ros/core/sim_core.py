@@ -21,7 +21,7 @@ from .coil import coil_field, coil_pieces
 from .field_queue import FieldQueue
 from .model import wrap_angle
 from .propagation import arc
-from .units import NS_PER_S
+from .units import NS_PER_S, FloatArray
 
 #: A lagged field switched off counts as gone (robots at rest) below this share of the last command.
 COIL_REST = 1e-9
@@ -46,16 +46,16 @@ class FieldEvent:
 
     stamp_ns: int
     bz: float
-    states: np.ndarray
+    states: FloatArray
 
 
 @dataclass
 class SimCore:
     """Vectorised state (N, 3: x, y, α) of every robot and the field acting on them."""
 
-    initial: np.ndarray
-    radius: np.ndarray
-    charge_to_mass: np.ndarray
+    initial: FloatArray
+    radius: FloatArray
+    charge_to_mass: FloatArray
     disturbance: Disturbance = field(default_factory=Disturbance)
     t_ns: int = 0
     bz: float = 0.0

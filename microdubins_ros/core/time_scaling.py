@@ -17,16 +17,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from .units import TWO_PI
+from .units import TWO_PI, FloatArray
 
 
-def _running(start: np.ndarray, steps: np.ndarray) -> np.ndarray:
+def _running(start: FloatArray, steps: FloatArray) -> FloatArray:
     """start, start + steps[0], ... (axis 0, one row more than ``steps``), summed in propagation's order."""
     return np.cumsum(np.concatenate([start[None], steps]), axis=0)
 
 
-def arc_geometry(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray, radius: np.ndarray,
-                 omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def arc_geometry(theta: FloatArray, signs: FloatArray, states0: FloatArray, radius: FloatArray | float,
+                 omega: FloatArray | float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Every arc of N robots at once (cumulative sums of the chord form of ``propagation.arc``):
     (Δα (n, N), α at each arc's start (n, N), positions at every arc boundary (n + 1, N, 2),
     each arc's centre (n, N, 2))."""
@@ -46,8 +46,8 @@ def arc_geometry(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray, radi
     return dal, a_start, p_all, centres
 
 
-def end_points_and_jacobian(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray,
-                            radius: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def end_points_and_jacobian(theta: FloatArray, signs: FloatArray, states0: FloatArray,
+                            radius: FloatArray | float, omega: FloatArray | float) -> tuple[FloatArray, FloatArray]:
     """End positions (N, 2) of N robots and their Jacobian (N, 2, n) w.r.t. the n durations.
 
     ``omega`` is each robot's turn rate |u| = (q/m)|B| (1 in the paper's scaled form).  All arcs
@@ -70,7 +70,7 @@ def end_points_and_jacobian(theta: np.ndarray, signs: np.ndarray, states0: np.nd
 class SqpOutcome:
     """Best SLSQP solution found: durations, cost, terminal residual, iterations, status."""
 
-    theta: np.ndarray
+    theta: FloatArray
     T: float
     residual: float
     nit: int
@@ -79,20 +79,20 @@ class SqpOutcome:
     starts: int
 
 
-def solve_sqp(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], n: int,
-              x0: np.ndarray, upper: float, tol: float = 1e-10,
-              maxiter: int = 200, lower: float = 0.0) -> tuple[np.ndarray, int, str]:
+def solve_sqp(constraint: Callable[[FloatArray], tuple[FloatArray, FloatArray]], n: int,
+              x0: FloatArray, upper: float, tol: float = 1e-10,
+              maxiter: int = 200, lower: float = 0.0) -> tuple[FloatArray, int, str]:
     """One SLSQP run of min Σθ s.t. constraint(θ) = 0, lower ≤ θ ≤ upper; returns (θ, nit, msg).
 
     ``lower`` > 0 is a minimum dwell: every arc lasts at least that long."""
-    cache: dict[str, np.ndarray] = {}
+    cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}  # the last x (its bytes): (value, Jacobian)
 
-    def value_jac(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def value_jac(x: FloatArray) -> tuple[FloatArray, FloatArray]:
         key = x.tobytes()
-        if cache.get("key") != key:
-            cache["key"] = key
-            cache["val"], cache["jac"] = constraint(x)
-        return cache["val"], cache["jac"]
+        if key not in cache:
+            cache.clear()
+            cache[key] = constraint(x)
+        return cache[key]
 
     if value_jac(np.clip(x0, lower, upper))[0].size > n:
         # the durations are then isolated points (nothing to minimise), and scipy 1.17's SLSQP
@@ -102,7 +102,8 @@ def solve_sqp(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
     ones = np.ones(n)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        res = minimize(lambda x: float(x.sum()), np.clip(x0, lower, upper), jac=lambda x: ones,
+        # scipy-stubs type a constraint dict's "fun" as scalar-valued; SLSQP takes vector equalities
+        res = minimize(lambda x: float(x.sum()), np.clip(x0, lower, upper), jac=lambda x: ones,  # type: ignore[call-overload]
                        method="SLSQP", bounds=[(lower, upper)] * n,
                        constraints=[{"type": "eq", "fun": lambda x: value_jac(x)[0],
                                      "jac": lambda x: value_jac(x)[1]}],
@@ -110,8 +111,8 @@ def solve_sqp(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
     return np.asarray(res.x, dtype=float), int(res.nit), str(res.message)
 
 
-def multistart(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], n: int,
-               seeds: Sequence[np.ndarray], upper: float, feasibility_tol: float = 1e-8,
+def multistart(constraint: Callable[[FloatArray], tuple[FloatArray, FloatArray]], n: int,
+               seeds: Sequence[FloatArray], upper: float, feasibility_tol: float = 1e-8,
                lower: float = 0.0, polish: bool = False) -> SqpOutcome:
     """SLSQP from every seed; the best start whose result is finite and feasible wins.
 
@@ -144,8 +145,8 @@ def multistart(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
     return best
 
 
-def newton_polish(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], x: np.ndarray,
-                  lower: float, upper: float, steps: int = 4) -> np.ndarray:
+def newton_polish(constraint: Callable[[FloatArray], tuple[FloatArray, FloatArray]], x: FloatArray,
+                  lower: float, upper: float, steps: int = 4) -> FloatArray:
     """Minimum-norm Newton steps on constraint(θ) = 0 over the θ_i strictly inside [lower, upper]
     (bounds kept), each kept only if it lowers the residual: SLSQP's 1e-9 becomes ~1e-15."""
     best, res = x, float(np.max(np.abs(constraint(x)[0])))
@@ -164,14 +165,14 @@ def newton_polish(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarra
     return best
 
 
-def newton_roots(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
-                 seeds: Sequence[np.ndarray], lower: float, upper: float, period: float | None = None,
+def newton_roots(constraint: Callable[[FloatArray], tuple[FloatArray, FloatArray]],
+                 seeds: Sequence[FloatArray], lower: float, upper: float, period: float | None = None,
                  steps: int = 30, feasibility_tol: float = 1e-8) -> SqpOutcome:
     """Gauss–Newton from every seed on constraint(θ) = 0 with θ in [lower, upper]; the shortest
     feasible root wins.  For as many θ as equations (or fewer), where the feasible points are
     isolated and SLSQP mostly runs out of iterations.  With ``period`` (one robot: a whole turn
     changes nothing) θ is wrapped into [lower, lower + period) instead of clipped."""
-    def keep(x: np.ndarray) -> np.ndarray:
+    def keep(x: FloatArray) -> FloatArray:
         return lower + np.mod(x - lower, period) if period else np.clip(x, lower, upper)
     best: SqpOutcome | None = None
     for x0 in seeds:
@@ -190,27 +191,27 @@ def newton_roots(constraint: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray
 
 
 def random_seeds(n: int, count: int, rng: np.random.Generator, upper: float = TWO_PI,
-                 lower: float = 0.0) -> list[np.ndarray]:
+                 lower: float = 0.0) -> list[FloatArray]:
     """``count`` uniformly random duration vectors in [lower, upper]^n."""
     return [rng.uniform(lower, upper, n) for _ in range(count)]
 
 
 def single_robot_constraint(x0: float, y0: float, alpha0: float, gx: float, gy: float,
-                            signs: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+                            signs: FloatArray) -> Callable[[FloatArray], tuple[FloatArray, FloatArray]]:
     """Terminal constraint P(T) − G of one unit robot (scaled form, eq. 10) and its Jacobian."""
     start = np.array([[x0, y0, alpha0]])
     goal = np.array([gx, gy])
 
-    def c(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def c(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
         end, jac = end_points_and_jacobian(theta, signs, start, 1.0, 1.0)
         return end[0] - goal, jac[0]
     return c
 
 
-def meeting_constraint(states0: np.ndarray, radius: np.ndarray, omega: np.ndarray,
-                       signs: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+def meeting_constraint(states0: FloatArray, radius: FloatArray, omega: FloatArray,
+                       signs: FloatArray) -> Callable[[FloatArray], tuple[FloatArray, FloatArray]]:
     """Constraint P_j(T) − P_1(T) = 0 for j ≥ 2 (eq. 18 for N robots) and its Jacobian."""
-    def c(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def c(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
         end, jac = end_points_and_jacobian(theta, signs, states0, radius, omega)
         return (end[1:] - end[0]).reshape(-1), (jac[1:] - jac[0]).reshape(-1, len(theta))
     return c

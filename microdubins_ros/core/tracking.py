@@ -27,6 +27,7 @@ from scipy.optimize import linear_sum_assignment
 from .coil import LaggedField
 from .model import wrap_angle
 from .propagation import arc
+from .units import FloatArray, IntArray
 
 K_MIN, K_MAX = 0.2, 5.0  # bounds of the q/m ratio estimate
 
@@ -48,7 +49,7 @@ class TrackerSettings:
     fits_per_frame: int = 4               # heading fits (~3 ms each) at most per frame; the rest wait
 
 
-def arc_jacobian(state: np.ndarray, radius: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def arc_jacobian(state: FloatArray, radius: FloatArray, nominal: FloatArray) -> tuple[FloatArray, FloatArray]:
     """States (N, 4: x, y, α, k) after turning by ``k · nominal`` [rad], and the Jacobians (N, 4, 4)."""
     x, y, a, k = state.T
     d = k * nominal
@@ -68,8 +69,8 @@ def arc_jacobian(state: np.ndarray, radius: np.ndarray, nominal: np.ndarray) -> 
     return out, jac
 
 
-def associate(predicted: np.ndarray, innovation_cov: np.ndarray, detections: np.ndarray,
-              gate: float) -> np.ndarray:
+def associate(predicted: FloatArray, innovation_cov: FloatArray, detections: FloatArray,
+              gate: float) -> IntArray:
     """Index of the detection assigned to each robot (−1: none): minimum total squared
     Mahalanobis distance, pairs beyond ``gate`` σ never assigned."""
     n, m = predicted.shape[0], detections.shape[0]
@@ -87,9 +88,9 @@ def associate(predicted: np.ndarray, innovation_cov: np.ndarray, detections: np.
     return out
 
 
-def fit_heading(times: np.ndarray, positions: np.ndarray, field: LaggedField, radius: float,
+def fit_heading(times: IntArray, positions: FloatArray, field: LaggedField, radius: float,
                 charge_to_mass: float, k_bounds: tuple[float, float] = (0.5, 1.5)
-                ) -> tuple[np.ndarray, float, np.ndarray]:
+                ) -> tuple[FloatArray, float, FloatArray]:
     """Least-squares (x0, y0, α0, k) of one robot from detections at ``times`` [ns] (sorted)
     under the known field; returns (state x, y, α, k at the last time, RMS residual [m],
     parameter covariance (4, 4) per unit measurement variance).
@@ -97,9 +98,10 @@ def fit_heading(times: np.ndarray, positions: np.ndarray, field: LaggedField, ra
     Positions along the known turns are the canonical path (start (0, 0), α = 0) rotated by α0
     and shifted by (x0, y0): for each k a 2-D Procrustes fit; k by a grid and a finer grid.
     """
-    pieces = [np.array(field.pieces(int(a), int(b))) * charge_to_mass for a, b in zip(times[:-1], times[1:])]
+    pieces = [np.array(field.pieces(int(a), int(b))) * charge_to_mass
+              for a, b in zip(times[:-1], times[1:], strict=True)]
 
-    def canonical(ks: np.ndarray) -> np.ndarray:
+    def canonical(ks: FloatArray) -> FloatArray:
         s = np.zeros((ks.size, 3))
         g = np.zeros((ks.size, times.size, 3))
         for j, ps in enumerate(pieces):
@@ -111,7 +113,7 @@ def fit_heading(times: np.ndarray, positions: np.ndarray, field: LaggedField, ra
     z = np.asarray(positions, dtype=float)
     zc = z - z.mean(axis=0)
 
-    def residuals(ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def residuals(ks: FloatArray) -> tuple[FloatArray, FloatArray]:
         g = canonical(ks)[:, :, :2]
         gc = g - g.mean(axis=1, keepdims=True)
         dot = np.einsum("kni,ni->k", gc, zc)
@@ -132,7 +134,7 @@ def fit_heading(times: np.ndarray, positions: np.ndarray, field: LaggedField, ra
     p0 = z.mean(axis=0) - rot @ g[:, :2].mean(axis=0)
     params = np.array([p0[0], p0[1], a0, k])
 
-    def model(par: np.ndarray) -> np.ndarray:
+    def model(par: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Predicted positions (n, 2) and the final state for parameters (x0, y0, α0, k)."""
         gg = canonical(np.array([par[3]]))[0]
         c, s_ = math.cos(par[2]), math.sin(par[2])
@@ -156,7 +158,7 @@ def fit_heading(times: np.ndarray, positions: np.ndarray, field: LaggedField, ra
 class Tracker:
     """EKF of every robot's (x, y, α, k) from unordered position detections and the field."""
 
-    def __init__(self, initial: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+    def __init__(self, initial: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                  field: LaggedField, t_ns: int, settings: TrackerSettings = TrackerSettings()) -> None:
         init = np.asarray(initial, dtype=float).reshape(-1, 3)
         n = init.shape[0]
@@ -178,7 +180,7 @@ class Tracker:
         self.associations = 0
 
     # -- prediction ----------------------------------------------------------------------------
-    def _propagate(self, x: np.ndarray, P: np.ndarray, t0_ns: int, t1_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    def _propagate(self, x: FloatArray, P: FloatArray, t0_ns: int, t1_ns: int) -> tuple[FloatArray, FloatArray]:
         s = self.settings
         for integral in self.field.pieces(t0_ns, t1_ns):
             nominal = self.charge_to_mass * integral
@@ -200,14 +202,14 @@ class Tracker:
             self.x, self.P = self._propagate(self.x, self.P, self.t_ns, t_ns)
             self.t_ns = int(t_ns)
 
-    def predicted(self, t_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    def predicted(self, t_ns: int) -> tuple[FloatArray, FloatArray]:
         """States (N, 4) and covariances (N, 4, 4) at ``t_ns`` ≥ the filter's time (filter unchanged)."""
         if t_ns <= self.t_ns:
             return self.x.copy(), self.P.copy()
         return self._propagate(self.x.copy(), self.P.copy(), self.t_ns, t_ns)
 
     # -- measurement ---------------------------------------------------------------------------
-    def update(self, stamp_ns: int, detections: np.ndarray) -> np.ndarray | None:
+    def update(self, stamp_ns: int, detections: FloatArray) -> IntArray | None:
         """One frame: predict to its stamp, assign its detections (M, 2), correct; the assignment
         (detection index per robot, −1 none), or None for a frame older than the filter."""
         if stamp_ns < self.t_ns:

@@ -20,17 +20,21 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.optimize import linprog
 
 try:
     import highspy
 except ImportError:  # no rosdep key: a ROS install may lack it; scipy's linprog then solves each LP
-    highspy = None
+    highspy = None  # type: ignore[assignment]  # optional: grid_lp tests for None
 
 from ..psi_walk import interval_displacement
+from ..units import FloatArray, IntArray
 
 #: Penalty per metre of unmet displacement: keeps the LP feasible; its dual still certifies.
 SLACK_COST = 1e4
@@ -52,10 +56,10 @@ EXCHANGE_TOL = 5e-4
 class Robots:
     """What the bound needs: start states (N, 3), radii, turn rates ω [rad/s], displacements (N, 2)."""
 
-    states: np.ndarray
-    radius: np.ndarray
-    omega: np.ndarray
-    need: np.ndarray
+    states: FloatArray
+    radius: FloatArray
+    omega: FloatArray
+    need: FloatArray
 
     @property
     def step(self) -> float:
@@ -63,18 +67,18 @@ class Robots:
         per = POINTS_PER_PERIOD if self.omega.size <= MANY_ROBOTS else POINTS_PER_PERIOD_MANY
         return float(np.min(2 * math.pi / self.omega)) / per
 
-    def columns(self, psi: np.ndarray) -> np.ndarray:
+    def columns(self, psi: FloatArray) -> FloatArray:
         """(2N, K): c(ψ_k) for every grid point."""
         alpha = self.states[:, 2][:, None] + self.omega[:, None] * psi[None, :]
         scale = (self.radius * self.omega)[:, None]
         return np.stack([scale * np.sin(alpha), -scale * np.cos(alpha)], axis=1).reshape(-1, psi.size)
 
-    def curvature(self, lam: np.ndarray) -> float:
+    def curvature(self, lam: FloatArray) -> float:
         """A bound on |d²/dψ² λ·c(ψ)|: each robot's term is R ω |λ_i| sin(ω ψ + φ)."""
         per = np.hypot(lam[0::2], lam[1::2])
         return float(np.sum(per * self.radius * self.omega ** 3))
 
-    def base(self, a: float, b: float, a_first: bool) -> tuple[float, np.ndarray]:
+    def base(self, a: float, b: float, a_first: bool) -> tuple[float, FloatArray]:
         """(length, displacement (N, 2)) of the base walk of range [a, b]."""
         da = interval_displacement(self.states, self.radius, self.omega, a, 0.0)
         db = interval_displacement(self.states, self.radius, self.omega, 0.0, b)
@@ -82,7 +86,7 @@ class Robots:
             return 2.0 * -a + b, 2.0 * da + db
         return 2.0 * b - a, da + 2.0 * db
 
-    def rhs(self, a: float, b: float, a_first: bool) -> tuple[float, np.ndarray]:
+    def rhs(self, a: float, b: float, a_first: bool) -> tuple[float, FloatArray]:
         """(base length, displacement still needed (2N,)) for range [a, b]."""
         length, disp = self.base(a, b, a_first)
         return length, (self.need - disp).reshape(-1)
@@ -92,9 +96,9 @@ class Robots:
 class RangeLP:
     """A solved point-mass LP on [lo, hi]: grid ψ, masses μ, dual λ, cost Σμ, unmet displacement."""
 
-    psi: np.ndarray
-    mu: np.ndarray
-    lam: np.ndarray
+    psi: FloatArray
+    mu: FloatArray
+    lam: FloatArray
     mass: float
     slack: float
 
@@ -102,19 +106,21 @@ class RangeLP:
 def _highs() -> highspy.Highs:
     """A silent HiGHS instance (the library prints a banner on stdout when the first is made)."""
     global _BANNER_SHOWN
+    # a typed view: highspy leaves Highs.__init__ unannotated (no-untyped-call under --strict)
+    new_highs: Callable[[], highspy.Highs] = highspy.Highs
     if not _BANNER_SHOWN:
         sys.stdout.flush()
         saved, null = os.dup(1), os.open(os.devnull, os.O_WRONLY)
         os.dup2(null, 1)
         try:
-            h = highspy.Highs()
+            h = new_highs()
         finally:
             os.dup2(saved, 1)
             os.close(saved)
             os.close(null)
         _BANNER_SHOWN = True
     else:
-        h = highspy.Highs()
+        h = new_highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("threads", 1)  # these LPs are tiny: a thread pool only adds ~0.08 ms per solve (measured)
     h.setOptionValue("presolve", "off")  # keeps the basis between solves (a hot start)
@@ -140,7 +146,8 @@ class GridLP:
         self.robots = robots
         self.lattice = Lattice(robots)
         k = int(math.ceil(span / robots.step)) + 1
-        self.psi = np.arange(-k, k + 1) * robots.step
+        # numpy's stubs type an int array times a float as floating[Any]; it is float64
+        self.psi = cast(FloatArray, np.arange(-k, k + 1) * robots.step)
         self.n0 = self.psi.size
         self.m = m = 2 * robots.need.shape[0]
         self.rows = np.arange(m, dtype=np.int32)
@@ -160,11 +167,11 @@ class GridLP:
         self.h.passModel(lp)
         self.on = np.zeros(self.n0, dtype=bool)
 
-    def _column(self, i: np.ndarray) -> np.ndarray:
+    def _column(self, i: IntArray) -> NDArray[np.int32]:
         """Model column of grid point i."""
         return np.where(i < self.n0, i, i + 2 * self.m).astype(np.int32)
 
-    def add_points(self, points: np.ndarray) -> None:
+    def add_points(self, points: FloatArray) -> None:
         """More mass columns (off until a range includes them)."""
         n = points.size
         self.h.addCols(n, np.ones(n), np.zeros(n), np.zeros(n), n * self.m,
@@ -173,7 +180,7 @@ class GridLP:
         self.psi = np.concatenate([self.psi, points])
         self.on = np.concatenate([self.on, np.zeros(n, dtype=bool)])
 
-    def range_lp(self, lo: float, hi: float, rhs: np.ndarray) -> RangeLP:
+    def range_lp(self, lo: float, hi: float, rhs: FloatArray) -> RangeLP:
         """min Σμ s.t. Σ μ_k c(ψ_k) + s⁺ − s⁻ = rhs over the grid points ψ_k ∈ [lo, hi]."""
         want = (self.psi >= lo - 1e-12) & (self.psi <= hi + 1e-12)
         flip = np.flatnonzero(want != self.on)
@@ -181,7 +188,8 @@ class GridLP:
             self.h.changeColsBounds(flip.size, self._column(flip), np.zeros(flip.size),
                                     np.where(want[flip], highspy.kHighsInf, 0.0))
             self.on = want
-        self.h.changeRowsBounds(self.m, self.rows, rhs, rhs)
+        # changeRowsBounds is bound at run time but missing from highspy's _core stub
+        self.h.changeRowsBounds(self.m, self.rows, rhs, rhs)  # type: ignore[attr-defined]
         self.h.run()
         if self.h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
             return RangeLP(self.psi[want], np.zeros(int(want.sum())), np.zeros(self.m), math.inf, math.inf)
@@ -200,14 +208,15 @@ class ScipyGridLP:
         self.robots = robots
         self.lattice = Lattice(robots)
         k = int(math.ceil(span / robots.step)) + 1
-        self.psi = np.arange(-k, k + 1) * robots.step
+        # numpy's stubs type an int array times a float as floating[Any]; it is float64
+        self.psi = cast(FloatArray, np.arange(-k, k + 1) * robots.step)
         self.m = 2 * robots.need.shape[0]
 
-    def add_points(self, points: np.ndarray) -> None:
+    def add_points(self, points: FloatArray) -> None:
         """More mass columns."""
         self.psi = np.concatenate([self.psi, points])
 
-    def range_lp(self, lo: float, hi: float, rhs: np.ndarray) -> RangeLP:
+    def range_lp(self, lo: float, hi: float, rhs: FloatArray) -> RangeLP:
         """min Σμ s.t. Σ μ_k c(ψ_k) + s⁺ − s⁻ = rhs over the grid points ψ_k ∈ [lo, hi]."""
         psi = self.psi[(self.psi >= lo - 1e-12) & (self.psi <= hi + 1e-12)]
         k, m = psi.size, self.m
@@ -247,7 +256,7 @@ class Lattice:
         lo, hi = lo - (hi - lo) // 2, hi + (hi - lo) // 2
         self.j0, self.cols = lo, self.robots.columns(np.arange(lo, hi + 1) * self.h)
 
-    def values(self, lam: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+    def values(self, lam: FloatArray, lo: float, hi: float) -> tuple[FloatArray, FloatArray]:
         """(ψ, λ·c(ψ)) at the lattice points in [lo, hi] and at lo and hi themselves: no two
         neighbours more than h apart."""
         j1, j2 = int(math.ceil(lo / self.h)), int(math.floor(hi / self.h))
@@ -261,8 +270,8 @@ class Lattice:
         return psi, np.concatenate([[g_ends[0]], inner, [g_ends[1]]])
 
 
-def dual_lp(grid: GridLP | ScipyGridLP, lo: float, hi: float, rhs: np.ndarray, lp: RangeLP | None = None,
-            rounds: int = 3) -> np.ndarray:
+def dual_lp(grid: GridLP | ScipyGridLP, lo: float, hi: float, rhs: FloatArray, lp: RangeLP | None = None,
+            rounds: int = 3) -> FloatArray:
     """A dual λ of the LP on [lo, hi] that is (nearly) feasible between grid points too: the
     points where λ·c(ψ) exceeds 1 on the fine grid join the columns and the LP is solved again
     (an exchange method for the semi-infinite LP); ``lp`` is the grid LP if already solved."""
@@ -277,7 +286,7 @@ def dual_lp(grid: GridLP | ScipyGridLP, lo: float, hi: float, rhs: np.ndarray, l
     return lp.lam
 
 
-def certify(lattice: Lattice, lam: np.ndarray, rhs: np.ndarray, lo: float, hi: float) -> float:
+def certify(lattice: Lattice, lam: FloatArray, rhs: FloatArray, lo: float, hi: float) -> float:
     """A lower bound on Σμ over every μ ≥ 0 on [lo, hi] (any ψ, not just a grid) meeting rhs.
 
     Weak duality for the scaled dual λ / w, w ≥ max_ψ λ·c(ψ): between grid points h apart a
@@ -323,7 +332,7 @@ class Cell:
     b1: float = field(compare=False)
     b2: float = field(compare=False)
     a_first: bool = field(compare=False)
-    lam: np.ndarray | None = field(default=None, compare=False)
+    lam: FloatArray | None = field(default=None, compare=False)
     hint: tuple[float, float] | None = field(default=None, compare=False)  # where the LP put its mass
 
     @property
@@ -332,7 +341,7 @@ class Cell:
 
 
 def cell_bound(grid: GridLP | ScipyGridLP, a1: float, a2: float, b1: float, b2: float, a_first: bool,
-               lam: np.ndarray | None = None, enough: float = math.inf) -> Cell:
+               lam: FloatArray | None = None, enough: float = math.inf) -> Cell:
     """The cell with its certified bound: from ``lam`` (a parent's dual) alone if given, else
     from its own LP's dual, refined by the exchange method unless it already reaches ``enough``."""
     robots = grid.robots
@@ -345,7 +354,8 @@ def cell_bound(grid: GridLP | ScipyGridLP, a1: float, a2: float, b1: float, b2: 
         if support.size:  # the range a walk through the LP's masses would have
             hint = (min(a2, float(support.min())), max(b1, float(support.max())))
         bound = certify(grid.lattice, lam, rhs, a1, b2)
-        if length + bound < enough <= length + float(lam @ rhs):  # only then can an exchange prune (its bound ≤ the LP value)
+        # only then can an exchange prune (its bound ≤ the LP value)
+        if length + bound < enough <= length + float(lam @ rhs):
             lam = dual_lp(grid, a1, b2, rhs, lp)
             bound = certify(grid.lattice, lam, rhs, a1, b2)
     else:

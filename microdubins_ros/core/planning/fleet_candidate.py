@@ -13,6 +13,7 @@ import numpy as np
 
 from ..schedule import Schedule
 from ..time_scaling import end_points_and_jacobian
+from ..units import FloatArray
 from .path_constraints import PathConstraint
 from .problem import Problem
 
@@ -22,7 +23,7 @@ DEEP_BREACH = 0.5
 BREACH_SAMPLES = 8
 
 
-def merge_steps(steps: np.ndarray) -> tuple[np.ndarray, int]:
+def merge_steps(steps: FloatArray) -> tuple[FloatArray, int]:
     """(θ, first sign): ψ steps merged into alternating-direction segments."""
     return Schedule(np.abs(steps), np.sign(steps)).compressed().to_theta()
 
@@ -31,7 +32,7 @@ def merge_steps(steps: np.ndarray) -> tuple[np.ndarray, int]:
 class Candidate:
     """A polished schedule: durations [s] with alternating signs from ``first``; T [s]."""
 
-    theta: np.ndarray
+    theta: FloatArray
     first: int
     T: float
 
@@ -53,17 +54,17 @@ class TerminalConstraint:
         self.goals = problem.goals[t]
         self.tol = 1e-10 * float(self.radius.min())
         self._key: bytes | None = None
-        self._val: np.ndarray = np.zeros(0)
-        self._jac: np.ndarray = np.zeros((0, n))
+        self._val: FloatArray = np.zeros(0)
+        self._jac: FloatArray = np.zeros((0, n))
 
-    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(residuals (2M,) [m], Jacobian (2M, n)) at durations ``x`` [s]."""
         if self._key != x.tobytes():
             end, jac = end_points_and_jacobian(x, self.signs, self.starts, self.radius, self.omega)
             self._key, self._val, self._jac = x.tobytes(), (end - self.goals).reshape(-1), jac.reshape(-1, x.size)
         return self._val, self._jac
 
-    def residual(self, x: np.ndarray) -> float:
+    def residual(self, x: FloatArray) -> float:
         """Largest distance of a targeted robot from its target, in metres."""
         return float(np.max(np.hypot(*self(x)[0].reshape(-1, 2).T)))
 

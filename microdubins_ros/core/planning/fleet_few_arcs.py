@@ -18,6 +18,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..time_scaling import newton_polish, random_seeds, solve_sqp
+from ..units import FloatArray
 from .fleet_candidate import DEEP_BREACH, Candidate, TerminalConstraint, breach, merge_steps
 from .path_constraints import PathPenalty, limit_polish
 from .problem import Problem
@@ -52,7 +53,7 @@ WALK_STARTS = 12
 PERTURB = 0.3
 
 
-def local_arcs(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: float) -> np.ndarray | None:
+def local_arcs(c: TerminalConstraint, seed: FloatArray, lower: float, upper: float) -> FloatArray | None:
     """Durations from one random start: onto the targets by bounded least squares (scipy's
     trust-region reflective; SLSQP straight from a random start reached them in about 1 start
     of 50 here, this in 1 of 4 to 4 of 5), then shortened by SLSQP from that feasible point;
@@ -69,19 +70,19 @@ def local_arcs(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: flo
     return x if c.residual(x) <= c.tol else None
 
 
-def fit_targets(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: float,
-                stall: bool = True) -> np.ndarray | None:
+def fit_targets(c: TerminalConstraint, seed: FloatArray, lower: float, upper: float,
+                stall: bool = True) -> FloatArray | None:
     """Durations in [lower, upper] from ``seed`` onto the targets by bounded least squares
     (residuals in radii: the tolerances hold for micro-robots too); None unless within
     ``FIT_TOL`` R.  ``stall``: give up a fit still far off after ``STALL_ITERS`` (it seldom lands)."""
     scale = float(c.radius.max())
 
-    def residuals(x: np.ndarray) -> np.ndarray:
-        r: np.ndarray = c(x)[0] / scale
+    def residuals(x: FloatArray) -> FloatArray:
+        r: FloatArray = c(x)[0] / scale
         return r
 
-    def jacobian(x: np.ndarray) -> np.ndarray:
-        jac: np.ndarray = c(x)[1] / scale
+    def jacobian(x: FloatArray) -> FloatArray:
+        jac: FloatArray = c(x)[1] / scale
         return jac
     fit = least_squares(residuals, np.clip(seed, lower, upper), jac=jacobian,
                         bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS,
@@ -90,8 +91,8 @@ def fit_targets(c: TerminalConstraint, seed: np.ndarray, lower: float, upper: fl
     return x if c.residual(x) <= FIT_TOL * scale else None
 
 
-def fit_within(problem: Problem, c: TerminalConstraint, first: int, x0: np.ndarray, lower: float,
-               upper: float, weight: float) -> np.ndarray | None:
+def fit_within(problem: Problem, c: TerminalConstraint, first: int, x0: FloatArray, lower: float,
+               upper: float, weight: float) -> FloatArray | None:
     """Durations near ``x0`` fitted to the targets and, by a hinge penalty of the given weight,
     within the sampled path limits at once (bounded least squares, as ``local_arcs``); None
     unless the targets are reached to ``FIT_TOL`` R and the limits broken by ``FIT_BREACH`` R
@@ -99,11 +100,11 @@ def fit_within(problem: Problem, c: TerminalConstraint, first: int, x0: np.ndarr
     scale = float(c.radius.max())
     penalty = PathPenalty(problem, x0.size, first)
 
-    def residuals(x: np.ndarray) -> np.ndarray:
-        r: np.ndarray = np.r_[c(x)[0] / scale, weight * penalty(x)[0]]
+    def residuals(x: FloatArray) -> FloatArray:
+        r: FloatArray = np.r_[c(x)[0] / scale, weight * penalty(x)[0]]
         return r
 
-    def jacobian(x: np.ndarray) -> np.ndarray:
+    def jacobian(x: FloatArray) -> FloatArray:
         return np.vstack([c(x)[1] / scale, weight * penalty(x)[1]])
     fit = least_squares(residuals, np.clip(x0, lower, upper), jac=jacobian, bounds=(lower, upper),
                         method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=FIT_EVALS, **stalled())
@@ -130,8 +131,8 @@ def stalled() -> dict[str, Any]:
 _LSQ_CALLBACK = "callback" in inspect.signature(least_squares).parameters
 
 
-def within_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.ndarray, lower: float,
-                upper: float, weight: float, deadline: float, targets_first: bool = False) -> np.ndarray | None:
+def within_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: FloatArray, lower: float,
+                upper: float, weight: float, deadline: float, targets_first: bool = False) -> FloatArray | None:
     """``fit_within`` from one start (``targets_first``: from where the targets alone fit it,
     which reached the limits' optima from other starts), then shortened within the exact
     limits by ``limit_polish`` (from a point that meets them, or nearly: SLSQP from the free
@@ -145,7 +146,7 @@ def within_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.nd
     return None if x is None else limit_polish(problem, c, x, first, deadline)
 
 
-def free_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.ndarray, lower: float,
+def free_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: FloatArray, lower: float,
               upper: float, deadline: float, worse: float = math.inf) -> tuple[Candidate | None, str]:
     """``local_arcs`` from one start, mended by ``limit_polish`` if it breaks a path limit (a
     deep ``breach`` for at most ``DEEP_POLISH_SHARE`` of the time left: it seldom mends, and
@@ -165,7 +166,7 @@ def free_arcs(problem: Problem, c: TerminalConstraint, first: int, seed: np.ndar
     return (None, v.reason) if v is not None else (cand, "")
 
 
-def fewer_segments(theta: np.ndarray, first: int, n: int) -> tuple[np.ndarray, int]:
+def fewer_segments(theta: FloatArray, first: int, n: int) -> tuple[FloatArray, int]:
     """(θ, first sign) with at most ``n`` segments: the shortest removed (its neighbours merge)
     until so; a long walk's shape as a start for ``n`` arcs."""
     while theta.size > n:
@@ -174,7 +175,7 @@ def fewer_segments(theta: np.ndarray, first: int, n: int) -> tuple[np.ndarray, i
     return theta, first
 
 
-def walk_starts(problem: Problem, walks: list[Candidate], counts: list[int]) -> Iterator[tuple[np.ndarray, int]]:
+def walk_starts(problem: Problem, walks: list[Candidate], counts: list[int]) -> Iterator[tuple[FloatArray, int]]:
     """Starts for ``within_arcs`` from the shortest distinct walks the path limits rejected, each
     cut to every count (``fewer_segments``): their shape is near the free optimum's."""
     distinct = {(c.theta.size, round(c.T, 6)): c for c in walks}
@@ -185,11 +186,11 @@ def walk_starts(problem: Problem, walks: list[Candidate], counts: list[int]) -> 
                 yield theta, first
 
 
-def perturbed(theta: np.ndarray, rng: np.random.Generator, lower: float) -> np.ndarray:
+def perturbed(theta: FloatArray, rng: np.random.Generator, lower: float) -> FloatArray:
     """A start near a found schedule: each duration scaled by a random factor (log-normal,
     ``PERTURB`` wide), zero ones given a little length (a neighbouring optimum's starts)."""
     base = np.maximum(theta, max(lower, PERTURB * float(theta.mean())))
-    start: np.ndarray = np.maximum(base * np.exp(rng.normal(0.0, PERTURB, theta.size)), lower)
+    start: FloatArray = np.maximum(base * np.exp(rng.normal(0.0, PERTURB, theta.size)), lower)
     return start
 
 
@@ -248,7 +249,7 @@ def few_arcs(problem: Problem, deadline: float, rng: np.random.Generator,
 
 
 def arc_counts(problem: Problem, incumbent: Candidate | None, no_anchor: bool
-               ) -> tuple[list[int], list[int], dict[tuple[int, int], np.ndarray]]:
+               ) -> tuple[list[int], list[int], dict[tuple[int, int], FloatArray]]:
     """(the counts below 2N, the multistart NLPs' counts, the anchors): the counts within
     ``max_segments``; the anchors (the shortest durations of each (count, first sign)) start
     with ``incumbent``'s, its count joining the NLPs' if missing, unless ``no_anchor``."""
@@ -259,7 +260,7 @@ def arc_counts(problem: Problem, incumbent: Candidate | None, no_anchor: bool
         return [c for c in dict.fromkeys(counts) if limits.max_segments is None or c <= limits.max_segments]
     few = [c for c in allowed(range(1, 2 * k)) if c not in nlp]
     main = allowed(nlp) or few  # (a segment limit below 2N leaves only the fewer counts)
-    anchors: dict[tuple[int, int], np.ndarray] = {}
+    anchors: dict[tuple[int, int], FloatArray] = {}
     if incumbent is not None and incumbent.theta.size in allowed(range(1, 4 * k + 5)) and not no_anchor:
         anchors[(incumbent.theta.size, incumbent.first)] = incumbent.theta
         if incumbent.theta.size not in main:
@@ -299,7 +300,7 @@ def from_walks(problem: Problem, walks: list[Candidate], count: int, upper: floa
     return best
 
 
-def fit_start(problem: Problem, c: TerminalConstraint, first: int, seed: np.ndarray, upper: float,
+def fit_start(problem: Problem, c: TerminalConstraint, first: int, seed: FloatArray, upper: float,
               deadline: float, rng: np.random.Generator, best: Candidate | None,
               within_mode: int | None) -> tuple[Candidate | None, str]:
     """One start's schedule: ``within_arcs`` with a random penalty weight when ``within_mode`` is

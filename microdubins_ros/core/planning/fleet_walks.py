@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..units import FloatArray
 from .fleet_bound import Range
 from .fleet_candidate import DEEP_BREACH, Candidate, TerminalConstraint, breach, merge_steps
 from .path_constraints import limit_polish
@@ -27,7 +28,7 @@ REPAIRS = 6
 
 
 def walk_from(found: Range, omega_max: float, max_turn: float, max_pieces: int | None = None,
-              min_piece: float = 0.0, outbound: Callable[[int], bool] | None = None) -> tuple[np.ndarray, int]:
+              min_piece: float = 0.0, outbound: Callable[[int], bool] | None = None) -> tuple[FloatArray, int]:
     """(θ [s], first sign) of a range's walk: to its first end, then to the other, with
     back-and-forths at each LP mass point (mass μ: extra traversals of total length μ, split
     into zig-zags that turn the fastest robot by at most ``max_turn`` rad; at most
@@ -72,7 +73,7 @@ def walk_from(found: Range, omega_max: float, max_turn: float, max_pieces: int |
     return merge_steps(np.diff(turns))
 
 
-def cluster(psi: np.ndarray, mu: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray]:
+def cluster(psi: FloatArray, mu: FloatArray, within: float) -> tuple[FloatArray, FloatArray]:
     """Mass points closer than ``within`` merged into one at their mass-weighted centre (a
     dwell limit cannot walk the short passes between them)."""
     if within <= 0:
@@ -93,7 +94,7 @@ def cluster(psi: np.ndarray, mu: np.ndarray, within: float) -> tuple[np.ndarray,
     return np.array(out_x), np.array(out_m)
 
 
-def drop_short(theta: np.ndarray, first: int, min_dwell: float) -> tuple[np.ndarray, int]:
+def drop_short(theta: FloatArray, first: int, min_dwell: float) -> tuple[FloatArray, int]:
     """Remove segments shorter than ``min_dwell`` (their neighbours merge), shortest first."""
     theta = theta.copy()
     while theta.size and min_dwell > 0 and theta.min() < min_dwell:
@@ -106,10 +107,10 @@ def drop_short(theta: np.ndarray, first: int, min_dwell: float) -> tuple[np.ndar
     return theta, first
 
 
-def project(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, steps: int = 30) -> np.ndarray | None:
+def project(c: TerminalConstraint, x: FloatArray, lower: float, upper: float, steps: int = 30) -> FloatArray | None:
     """Gauss–Newton minimum-norm corrections onto the terminal constraints within the bounds;
     None if they do not converge (durations pinned at a bound take no correction)."""
-    clipped: np.ndarray = np.clip(x, lower, upper)
+    clipped: FloatArray = np.clip(x, lower, upper)
     x = clipped
     for _ in range(steps):
         r, jac = c(x)
@@ -126,7 +127,7 @@ def project(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, st
     return x if c.residual(x) <= c.tol else None
 
 
-def shorten(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, iters: int = 60) -> np.ndarray:
+def shorten(c: TerminalConstraint, x: FloatArray, lower: float, upper: float, iters: int = 60) -> FloatArray:
     """Gradient projection on min Σθ: step along −1 projected onto the constraints' null space
     (durations at ``lower`` that would shrink stay pinned), back onto the constraints by
     ``project``; keep a step only if it shortens the feasible walk."""
@@ -158,7 +159,7 @@ def shorten(c: TerminalConstraint, x: np.ndarray, lower: float, upper: float, it
     return x
 
 
-def polish(problem: Problem, theta0: np.ndarray, first: int, min_dwell: float = 0.0) -> Candidate | None:
+def polish(problem: Problem, theta0: FloatArray, first: int, min_dwell: float = 0.0) -> Candidate | None:
     """The walk projected onto the targets, then shortened; None unless feasible to 1e-10 R.
     (Gradient projection, not SLSQP: SLSQP converged far more slowly on these flat problems.)"""
     c = TerminalConstraint(problem, theta0.size, first)
@@ -170,7 +171,7 @@ def polish(problem: Problem, theta0: np.ndarray, first: int, min_dwell: float = 
     return Candidate(x, first, float(x.sum()))
 
 
-def dwell_polish(problem: Problem, theta0: np.ndarray, first: int, min_dwell: float) -> Candidate | None:
+def dwell_polish(problem: Problem, theta0: FloatArray, first: int, min_dwell: float) -> Candidate | None:
     """``polish`` under a dwell limit: the walk's short segments lengthened to ``min_dwell``
     (the projection then absorbs the change), else, if that fails, removed (``drop_short``)."""
     if theta0.size == 0:
@@ -234,7 +235,7 @@ def schedules(problem: Problem, found: Range, turns: tuple[float, ...], deadline
     return best, why
 
 
-def _mixed(draws: np.ndarray) -> Callable[[int], bool]:
+def _mixed(draws: FloatArray) -> Callable[[int], bool]:
     """An ``outbound`` that zig-zags mass point k on the way out when ``draws[k % 64]`` < ½."""
     return lambda k: bool(draws[k % 64] < 0.5)
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..propagation import arc, boundary_states
 from ..schedule import Schedule
-from ..units import TWO_PI
+from ..units import TWO_PI, BoolArray, FloatArray, IntArray
 
 if TYPE_CHECKING:  # problem.py imports this module
     from .problem import Problem
@@ -178,13 +178,13 @@ def segment_violation(schedule: Schedule, max_segments: int) -> Violation | None
 class Motion:
     """Every robot's exact path under a schedule: per segment of positive length, the start states and turn rates."""
 
-    times: np.ndarray   # (M + 1,) segment boundaries [s]
-    states: np.ndarray  # (M + 1, N, 3) states at the boundaries
-    rate: np.ndarray    # (M, N) signed dα/dt [rad/s] (0 with the field off)
-    radius: np.ndarray  # (N,)
+    times: FloatArray   # (M + 1,) segment boundaries [s]
+    states: FloatArray  # (M + 1, N, 3) states at the boundaries
+    rate: FloatArray    # (M, N) signed dα/dt [rad/s] (0 with the field off)
+    radius: FloatArray  # (N,)
 
     @classmethod
-    def of(cls, starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray, field_magnitude: float,
+    def of(cls, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray, field_magnitude: float,
            schedule: Schedule) -> Motion:
         """Propagated exactly (``propagation.boundary_states``) over the compressed schedule."""
         s = np.asarray(starts, dtype=float).reshape(-1, 3)
@@ -197,17 +197,17 @@ class Motion:
         return cls(c.boundaries, states, bz[:, None] * qm[None, :], r)
 
     @property
-    def turn(self) -> np.ndarray:
+    def turn(self) -> FloatArray:
         """(M, N) signed angle every robot turns in every segment [rad]."""
         return self.rate * np.diff(self.times)[:, None]
 
-    def centres(self) -> np.ndarray:
+    def centres(self) -> FloatArray:
         """(M, N, 2) centre of each robot's circle in each segment (its position when still)."""
         a = self.states[:-1]
         sr = np.sign(self.rate) * self.radius[None, :]
         return np.stack([a[..., 0] + sr * np.cos(a[..., 2]), a[..., 1] + sr * np.sin(a[..., 2])], axis=-1)
 
-    def positions(self, k: np.ndarray, robots: np.ndarray, t: np.ndarray) -> np.ndarray:
+    def positions(self, k: IntArray, robots: IntArray, t: FloatArray) -> FloatArray:
         """(K, 2) positions of robots ``robots`` at times ``t`` inside segments ``k`` (exact arcs)."""
         return arc(self.states[k, robots], self.radius[robots], self.rate[k, robots] * (t - self.times[k]))[:, :2]
 
@@ -219,7 +219,7 @@ class Motion:
 
 # ---- workspace ----------------------------------------------------------------------------
 
-def start_outside(starts: np.ndarray, workspace: Sequence[float]) -> Violation | None:
+def start_outside(starts: FloatArray, workspace: Sequence[float]) -> Violation | None:
     """A robot whose start position is outside ``workspace`` (x_min, y_min, x_max, y_max) [m], or None."""
     xy = np.asarray(starts, dtype=float).reshape(-1, 3)[:, :2]
     w = np.asarray(workspace, dtype=float)
@@ -232,7 +232,7 @@ def start_outside(starts: np.ndarray, workspace: Sequence[float]) -> Violation |
                                   f"({xy[i, 0]:.6g}, {xy[i, 1]:.6g}) m (t = 0)", 0.0, (i,))
 
 
-def arc_boxes(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+def arc_boxes(motion: Motion) -> tuple[FloatArray, FloatArray]:
     """(lo, hi), each (M, N, 2): the exact bounding box of every robot's arc in every segment.
 
     An arc's box is spanned by its end points and those of its circle's four axis-extreme
@@ -254,7 +254,7 @@ def arc_boxes(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def workspace_violation(starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+def workspace_violation(starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                         field_magnitude: float, schedule: Schedule,
                         workspace: Sequence[float]) -> Violation | None:
     """The first robot to leave ``workspace`` (x_min, y_min, x_max, y_max) [m], with the exact exit time, or None."""
@@ -270,7 +270,7 @@ def workspace_violation(starts: np.ndarray, radius: np.ndarray, charge_to_mass: 
     if not bad.any():
         return None
     k = int(np.flatnonzero(bad.any(axis=(1, 2)))[0])
-    t, i, wall = min((exit_time(m, k, int(i), w, wall), int(i), wall)
+    t, i, wall = min((exit_time(m, k, int(i), w, int(wall)), int(i), wall)
                      for i in np.flatnonzero(bad[k].any(axis=1)) for wall in np.flatnonzero(bad[k, i]))
     name, axis, side = WALLS[wall]
     reach = hi[k, i, axis] if side > 0 else lo[k, i, axis]
@@ -278,7 +278,7 @@ def workspace_violation(starts: np.ndarray, radius: np.ndarray, charge_to_mass: 
                                   f"at t = {t:.6g} s (reaching {'xy'[axis]} = {reach:.10g} m)", t, (i,))
 
 
-def exit_time(m: Motion, k: int, i: int, w: np.ndarray, wall: int) -> float:
+def exit_time(m: Motion, k: int, i: int, w: FloatArray, wall: int) -> float:
     """When robot i, inside at the start of segment k, first crosses ``wall`` outwards [s] (closed form)."""
     _, axis, side = WALLS[wall]
     r, rate = float(m.radius[i]), float(m.rate[k, i])
@@ -298,14 +298,14 @@ def exit_time(m: Motion, k: int, i: int, w: np.ndarray, wall: int) -> float:
     return float(m.times[k]) + delta / abs(rate)
 
 
-def _box(w: np.ndarray) -> str:
+def _box(w: FloatArray) -> str:
     """The workspace as text: [x_min, y_min, x_max, y_max] m."""
     return "[" + ", ".join(f"{v:g}" for v in w) + "] m"
 
 
 # ---- distance -----------------------------------------------------------------------------
 
-def start_too_close(starts: np.ndarray, min_distance: float) -> Violation | None:
+def start_too_close(starts: FloatArray, min_distance: float) -> Violation | None:
     """The closest pair of robots if it starts nearer than ``min_distance`` [m], or None."""
     xy = np.asarray(starts, dtype=float).reshape(-1, 3)[:, :2]
     if xy.shape[0] < 2:
@@ -325,22 +325,22 @@ def start_too_close(starts: np.ndarray, min_distance: float) -> Violation | None
 class _Intervals:
     """Time intervals [ta, tb] of segment k for pairs (i, j), with relative positions at both ends."""
 
-    k: np.ndarray
-    i: np.ndarray
-    j: np.ndarray
-    ta: np.ndarray
-    tb: np.ndarray
-    ra: np.ndarray
-    rb: np.ndarray
-    speed: np.ndarray   # L = v_i + v_j [m/s]
-    accel: np.ndarray   # A = a_i + a_j [m/s²]
-    apart: np.ndarray   # |C_i − C_j| − ρ_i − ρ_j [m]: the circles' own separation
+    k: IntArray
+    i: IntArray
+    j: IntArray
+    ta: FloatArray
+    tb: FloatArray
+    ra: FloatArray
+    rb: FloatArray
+    speed: FloatArray   # L = v_i + v_j [m/s]
+    accel: FloatArray   # A = a_i + a_j [m/s²]
+    apart: FloatArray   # |C_i − C_j| − ρ_i − ρ_j [m]: the circles' own separation
 
-    def take(self, mask: np.ndarray) -> _Intervals:
+    def take(self, mask: BoolArray) -> _Intervals:
         """The intervals where ``mask`` holds."""
         return _Intervals(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
 
-    def lower(self) -> np.ndarray:
+    def lower(self) -> FloatArray:
         """A certified lower bound on the pair's distance over each interval [m]."""
         h = self.tb - self.ta
         da, db = np.hypot(*self.ra.T), np.hypot(*self.rb.T)
@@ -349,9 +349,10 @@ class _Intervals:
         ee = np.einsum("ij,ij->i", e, e)
         s = np.clip(-np.einsum("ij,ij->i", self.ra, e) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
         chord = np.hypot(*(self.ra + s[:, None] * e).T) - self.accel * h * h / 8.0
-        return np.maximum(np.maximum(lipschitz, chord), self.apart)
+        bound: FloatArray = np.maximum(np.maximum(lipschitz, chord), self.apart)
+        return bound
 
-    def halves(self, m: Motion) -> tuple[_Intervals, np.ndarray, np.ndarray]:
+    def halves(self, m: Motion) -> tuple[_Intervals, FloatArray, FloatArray]:
         """Both halves of every interval, and the midpoints' times and distances (exact positions)."""
         tm = 0.5 * (self.ta + self.tb)
         rm = m.positions(self.k, self.i, tm) - m.positions(self.k, self.j, tm)
@@ -362,7 +363,7 @@ class _Intervals:
         return both, tm, np.hypot(*rm.T)
 
 
-def _segments_by_pair(m: Motion) -> tuple[_Intervals, np.ndarray, np.ndarray, np.ndarray]:
+def _segments_by_pair(m: Motion) -> tuple[_Intervals, FloatArray, IntArray, IntArray]:
     """Every (segment, pair) as one interval; and the (M + 1, P) boundary distances with the pairs."""
     n = m.radius.size
     pi, pj = np.triu_indices(n, 1)
@@ -408,7 +409,7 @@ def _search(m: Motion, threshold: float | None, tol: float) -> Approach:
     return Approach(*best, lower=min(bound, float(np.min(iv.lower())), best[0]), complete=False)
 
 
-def closest_approach(starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+def closest_approach(starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                      field_magnitude: float, schedule: Schedule, tol: float = 1e-9) -> Approach:
     """The smallest distance between any two robots at any time, certified to within ``tol`` [m]."""
     m = Motion.of(starts, radius, charge_to_mass, field_magnitude, schedule)
@@ -417,7 +418,7 @@ def closest_approach(starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.
     return _search(m, None, tol)
 
 
-def distance_violation(starts: np.ndarray, radius: np.ndarray, charge_to_mass: np.ndarray,
+def distance_violation(starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                        field_magnitude: float, schedule: Schedule, min_distance: float) -> Violation | None:
     """Two robots nearer than ``min_distance`` [m] at some time (the pair and the time), or None when it
     is proved that no pair ever is (certified bounds, not samples alone)."""

@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from ..schedule import Schedule
+from ..units import FloatArray
 from . import point_exact
 from .limits import Limits, enforce
 from .problem import Options, Problem
@@ -36,7 +37,7 @@ def supports(problem: Problem) -> str | None:
     return None
 
 
-def common_displacement(starts: np.ndarray, radii: np.ndarray, tol: float = 1e-9) -> complex | None:
+def common_displacement(starts: FloatArray, radii: FloatArray, tol: float = 1e-9) -> complex | None:
     """The unit displacement D every robot must make for all to meet, or None if none is needed.
 
     Raises ValueError with the reason when the robots can never meet (lockstep robots apart,
@@ -67,7 +68,7 @@ def reduced(problem: Problem, d: complex) -> Problem:
     """The unit robot's point problem: from (0, 0, α = 0) to D, with the robots' q/m and |B| and
     the limits on the field (min_dwell, max_segments)."""
     lim = problem.limits
-    return Problem("goal", np.zeros((1, 3)), 1.0, problem.charge_to_mass[:1], problem.field_magnitude,
+    return Problem("goal", np.zeros((1, 3)), np.ones(1), problem.charge_to_mass[:1], problem.field_magnitude,
                    np.array([[d.real, d.imag]]), Limits(min_dwell=lim.min_dwell, max_segments=lim.max_segments))
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -20,6 +21,7 @@ from scipy.optimize import minimize
 
 from ..schedule import Schedule
 from ..time_scaling import arc_geometry, newton_polish
+from ..units import BoolArray, FloatArray, IntArray
 
 if TYPE_CHECKING:
     from .fleet_candidate import TerminalConstraint
@@ -43,8 +45,8 @@ COVER_SLACK = 0.3
 PENALTY_SAMPLES = 4
 
 
-def _rotation_jacobian(points: np.ndarray, centre: np.ndarray, signs: np.ndarray, omega: np.ndarray,
-                       weight: np.ndarray) -> np.ndarray:
+def _rotation_jacobian(points: FloatArray, centre: FloatArray, signs: FloatArray, omega: FloatArray,
+                       weight: FloatArray) -> FloatArray:
     """(…, N, 2, n): d points / dθ_j = weight_j ω s_j J (points − C_j), points (n, F, N, 2),
     weight (j, n, F): lengthening arc j turns what follows it about C_j."""
     rel = points[None] - centre[:, None, None]                                     # (j, k, F, N, 2)
@@ -52,8 +54,8 @@ def _rotation_jacobian(points: np.ndarray, centre: np.ndarray, signs: np.ndarray
     return np.moveaxis(np.stack([-scale * rel[..., 1], scale * rel[..., 0]], axis=-1), 0, -1)
 
 
-def sample_points(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray, radius: np.ndarray,
-                  omega: np.ndarray, fractions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def sample_points(theta: FloatArray, signs: FloatArray, states0: FloatArray, radius: FloatArray,
+                  omega: FloatArray, fractions: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Positions P (n, F, N, 2) of N robots at the fractions F of each of the n arcs, and their
     Jacobian (n, F, N, 2, n) with respect to θ."""
     sg = np.asarray(signs, dtype=float).reshape(-1)
@@ -71,8 +73,8 @@ def sample_points(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray, rad
     return pts, _rotation_jacobian(pts, centre, sg, omega, weight)
 
 
-def centres_and_jacobian(theta: np.ndarray, signs: np.ndarray, states0: np.ndarray, radius: np.ndarray,
-                         omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def centres_and_jacobian(theta: FloatArray, signs: FloatArray, states0: FloatArray, radius: FloatArray,
+                         omega: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """(Δα (n, N), α at each arc's start (n, N), centres (n, N, 2), their Jacobian (n, N, 2, n))."""
     sg = np.asarray(signs, dtype=float).reshape(-1)
     dal, a_start, _, centre = arc_geometry(theta, sg, states0, radius, omega)
@@ -86,18 +88,18 @@ def centres_and_jacobian(theta: np.ndarray, signs: np.ndarray, states0: np.ndarr
 EXTREMES = ((math.pi, 0, -1), (1.5 * math.pi, 1, -1), (0.0, 0, 1), (0.5 * math.pi, 1, 1))
 
 
-def swept(dal: np.ndarray, a_start: np.ndarray, slack: float = 0.0) -> list[np.ndarray]:
+def swept(dal: FloatArray, a_start: FloatArray, slack: float = 0.0) -> list[BoolArray]:
     """For each of ``EXTREMES``: which arcs (n, N) sweep it, or come within ``slack`` rad of it."""
     sg = np.sign(dal)
     beta0 = a_start + np.where(sg > 0, math.pi, 0.0)  # the robot's angle about its centre
     return [(sg != 0) & (np.mod(sg * (ang - beta0), 2 * math.pi) <= np.abs(dal) + slack) for ang, _, _ in EXTREMES]
 
 
-def extreme_rows(centre: np.ndarray, cj: np.ndarray, radius: np.ndarray, workspace: tuple, margin: float,
-                 cover: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def extreme_rows(centre: FloatArray, cj: FloatArray, radius: FloatArray, workspace: tuple[float, float, float, float],
+                 margin: float, cover: list[BoolArray]) -> tuple[list[FloatArray], list[FloatArray]]:
     """Distances [m] of the covered extremes C ± R inside their walls (≥ 0 inside), with the Jacobian."""
     vals, jacs = [], []
-    for (_, axis, side), wall, on in zip(EXTREMES, workspace, cover):
+    for (_, axis, side), wall, on in zip(EXTREMES, workspace, cover, strict=True):
         c = centre[..., axis][on] + side * np.broadcast_to(radius, on.shape)[on]
         vals.append(side * (wall - side * margin - c))
         jacs.append(-side * cj[..., axis, :][on])
@@ -116,11 +118,11 @@ class PathConstraint:
         self.scale = float(problem.radius.max())
         self.margin = margin * self.scale
         self.pairs = np.triu_indices(problem.n, 1)
-        self.rows: np.ndarray | None = None
-        self.cover: list[np.ndarray] | None = None  # which extremes each arc sweeps, fixed at ``select``
+        self.rows: IntArray | None = None
+        self.cover: list[BoolArray] | None = None  # which extremes each arc sweeps, fixed at ``select``
         self._key: bytes | None = None
 
-    def _all(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _all(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         pts, jac = sample_points(x, self.signs, self.starts, self.radius, self.omega, self.fractions)
         n = x.size
         pts, jac = pts.reshape(-1, self.radius.size, 2), jac.reshape(-1, self.radius.size, 2, n)
@@ -130,7 +132,7 @@ class PathConstraint:
             m = self.margin
             vals += [pts[..., 0] - w[0] - m, pts[..., 1] - w[1] - m, w[2] - m - pts[..., 0], w[3] - m - pts[..., 1]]
             jacs += [jac[..., 0, :], jac[..., 1, :], -jac[..., 0, :], -jac[..., 1, :]]
-            ev, ej = self._extremes(x)
+            ev, ej = self._extremes(x, w)
             vals, jacs = [v / self.scale for v in vals + ev], [j / self.scale for j in jacs + ej]
         d = self.limits.min_distance
         if d > 0:
@@ -142,15 +144,16 @@ class PathConstraint:
             jacs.append(2.0 * np.einsum("spc,spcn->spn", diff, dj) / d2)
         return np.concatenate([v.reshape(-1) for v in vals]), np.concatenate([j.reshape(-1, n) for j in jacs])
 
-    def _extremes(self, x: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    def _extremes(self, x: FloatArray, workspace: tuple[float, float, float, float]
+                  ) -> tuple[list[FloatArray], list[FloatArray]]:
         """Rows for the circle's extreme points C ± R that the arcs sweep (``cover``, fixed per
         round), so that with the end points the arcs' exact boxes stay inside the walls."""
         dal, a_start, centre, cj = centres_and_jacobian(x, self.signs, self.starts, self.radius, self.omega)
         if self.cover is None:
             self.cover = swept(dal, a_start, COVER_SLACK)
-        return extreme_rows(centre, cj, self.radius, self.limits.workspace, self.margin, self.cover)
+        return extreme_rows(centre, cj, self.radius, workspace, self.margin, self.cover)
 
-    def select(self, x: np.ndarray, near: float = 2.0) -> int:
+    def select(self, x: FloatArray, near: float = 2.0) -> int:
         """Keep the rows within ``near`` (dimensionless) of their limit at ``x``: the others
         cannot become active in a local step; returns how many."""
         val, _ = self._all(x)
@@ -158,7 +161,7 @@ class PathConstraint:
         self._key = None
         return int(self.rows.size)
 
-    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         key = x.tobytes()
         if self._key != key:  # SLSQP asks for the values and the Jacobian at the same point
             val, jac = self._all(x)
@@ -182,12 +185,12 @@ class PathPenalty:
         self.pairs = np.triu_indices(problem.n, 1)
         self._key: bytes | None = None
 
-    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         if self._key != x.tobytes():  # least squares asks for the values and the Jacobian apart
             self._key, self._val = x.tobytes(), self._hinge(x)
         return self._val
 
-    def _hinge(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _hinge(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         n = x.size
         pts, jac = sample_points(x, self.signs, self.starts, self.radius, self.omega, self.fractions)
         pts, jac = pts.reshape(-1, self.radius.size, 2), jac.reshape(-1, self.radius.size, 2, n)
@@ -199,9 +202,9 @@ class PathPenalty:
             dal, a_start, centre, cj = centres_and_jacobian(x, self.signs, self.starts, self.radius, self.omega)
             cover = swept(dal, a_start)
             every = [np.ones_like(on) for on in cover]  # every row (a fixed residual count), 0 unless swept
-            for v, j, on in zip(*extreme_rows(centre, cj, self.radius, w, 0.0, every), cover):
+            for v, jv, on in zip(*extreme_rows(centre, cj, self.radius, w, 0.0, every), cover, strict=True):
                 vals.append(np.where(on.reshape(-1), v, 0.0))
-                jacs.append(j)
+                jacs.append(jv)
         d = self.limits.min_distance
         if d > 0:
             i, j = self.pairs
@@ -215,16 +218,16 @@ class PathPenalty:
         return np.where(out, val, 0.0), np.where(out[:, None], jac_all, 0.0)
 
 
-def stop_at(deadline: float):
+def stop_at(deadline: float) -> Callable[[FloatArray], None]:
     """An SLSQP callback that ends the run at ``deadline`` (``time.perf_counter()``)."""
-    def callback(_x: np.ndarray) -> None:
+    def callback(_x: FloatArray) -> None:
         if time.perf_counter() > deadline:
             raise StopIteration
     return callback
 
 
-def limit_polish(problem: Problem, terminal: TerminalConstraint, x0: np.ndarray, first: int,
-                 deadline: float = math.inf, maxiter: int = 100) -> np.ndarray | None:
+def limit_polish(problem: Problem, terminal: TerminalConstraint, x0: FloatArray, first: int,
+                 deadline: float = math.inf, maxiter: int = 100) -> FloatArray | None:
     """Durations near ``x0`` that meet the terminal constraints and respect the workspace and
     distance limits exactly (θ ≥ min_dwell), as short as SLSQP makes them; None if no round
     of sampled constraints gives a schedule the exact checks accept, or if SLSQP wanders far
@@ -246,11 +249,13 @@ def limit_polish(problem: Problem, terminal: TerminalConstraint, x0: np.ndarray,
             path.rows = None  # (a workspace keeps every row: a few per arc)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            res = minimize(lambda v: float(v.sum()), x, jac=lambda v: ones, method="SLSQP",
+            # scipy-stubs type a constraint dict's "fun" as scalar-valued; SLSQP takes vector (in)equalities
+            res = minimize(lambda v: float(v.sum()), x, jac=lambda v: ones, method="SLSQP",  # type: ignore[call-overload]
                            bounds=[(lower, upper)] * n,
                            constraints=[{"type": "eq", "fun": lambda v: terminal(v)[0],
                                          "jac": lambda v: terminal(v)[1]},
-                                        {"type": "ineq", "fun": lambda v: path(v)[0], "jac": lambda v: path(v)[1]}],
+                                        {"type": "ineq", "fun": lambda v, path=path: path(v)[0],
+                                         "jac": lambda v, path=path: path(v)[1]}],
                            options={"ftol": 1e-10, "maxiter": maxiter}, callback=stop_at(deadline))
         y = np.asarray(res.x, dtype=float)
         if not np.all(np.isfinite(y)) or y.sum() > MAX_GROWTH * float(x0.sum()):

@@ -24,7 +24,7 @@ from ..dubins import dubins_point_bound
 from ..min_time_exact import ClosedFormCandidate, best_candidate, candidates, max_arcs_after_first, start_centre
 from ..schedule import Schedule
 from ..time_scaling import SqpOutcome, multistart, newton_roots, random_seeds, single_robot_constraint
-from ..units import TWO_PI
+from ..units import TWO_PI, FloatArray
 from .limits import enforce
 from .problem import Options, Problem
 from .result import PlanResult, failed, finished
@@ -73,6 +73,7 @@ def smallest_p(x0: float, y0: float, alpha0: float, gx: float, gy: float,
 def unit_problem(problem: Problem) -> tuple[tuple[float, float, float, float, float], float]:
     """((x0, y0, α0, gx, gy) divided by R, turn rate ω) of a one-robot problem."""
     R = float(problem.radius[0])
+    assert problem.goals is not None  # (``supports``)
     x0, y0, a0 = problem.starts[0]
     gx, gy = problem.goals[0]
     if math.hypot(gx - x0, gy - y0) <= 1e-9 * R:
@@ -95,17 +96,17 @@ class ArcLimits:
 
 
 def plan_with(problem: Problem, options: Options, method: str,
-              solve_at: Callable[[tuple[float, ...], int, ArcLimits], Attempt]) -> PlanResult:
+              solve_at: Callable[[tuple[float, float, float, float, float], int, ArcLimits], Attempt]) -> PlanResult:
     """The shared frame of one-robot planners: start limits, reach check, p choice, bound, result
     (checked against every limit: ``limits.enforce``)."""
     t0 = time.perf_counter()
     unit, omega = unit_problem(problem)
     why = problem.limits.start_violation(problem) or dwell_too_long(problem)
     if why:
-        return failed(problem, method, 1 if options.p == "auto" else options.p, str(why), math.nan, t0)
+        return failed(problem, method, 1 if options.p == "auto" else int(options.p), str(why), math.nan, t0)
     distance = math.hypot(unit[3] - unit[0], unit[4] - unit[1])  # in radii; inf past ~1.8e308
     if not distance <= FAR_RADII:
-        budget = options.p_max if options.p == "auto" else options.p
+        budget = options.p_max if options.p == "auto" else int(options.p)
         away = distance * float(problem.radius[0])
         away_text = f"{away:.3g} m" if math.isfinite(away) else f"more than {sys.float_info.max:.3g} m"
         return failed(problem, method, budget, f"goal is {away_text} away: beyond reach for p <= {budget} "
@@ -125,7 +126,7 @@ def plan_with(problem: Problem, options: Options, method: str,
                                      bound, t0, min_p=need, nit=att.nit))
 
 
-def padded(arcs: np.ndarray, first: int, p: int, free_first: bool, T: float, nit: int, message: str) -> Attempt:
+def padded(arcs: FloatArray, first: int, p: int, free_first: bool, T: float, nit: int, message: str) -> Attempt:
     """Arcs with alternating directions from ``first`` as θ padded to 2p (a −1 start gets θ_1 = 0 unless free)."""
     if first == -1 and not free_first:
         arcs, first = np.concatenate([[0.0], arcs]), 1
@@ -139,7 +140,7 @@ def arc_plans(p: int, free_first: bool, max_arcs: int | None) -> list[tuple[int,
     return [(1, n) for n in range(1, top + 1)] + [(-1, n) for n in range(1, minus + 1)]
 
 
-def nonzero_arcs(theta: np.ndarray, first: int) -> tuple[int, np.ndarray]:
+def nonzero_arcs(theta: FloatArray, first: int) -> tuple[int, FloatArray]:
     """(first direction, arcs) of a candidate's θ without its zero arcs (only the first arc a, or
     all the equal arcs after it, can be zero)."""
     if theta[0] == 0.0:
@@ -147,7 +148,7 @@ def nonzero_arcs(theta: np.ndarray, first: int) -> tuple[int, np.ndarray]:
     return first, theta[: int(np.count_nonzero(theta))]
 
 
-Constraint = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+Constraint = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
 
 
 @dataclass
@@ -159,7 +160,7 @@ class ArcSearch:
     ``equations`` rows; ``period``: a whole-turn period of every θ (one robot), or None;
     ``seeds`` adds starts per (first, count) to ``random_starts`` random ones."""
 
-    constraint_for: Callable[[np.ndarray], Constraint]
+    constraint_for: Callable[[FloatArray], Constraint]
     equations: int
     lower: float
     upper: float
@@ -168,7 +169,7 @@ class ArcSearch:
     random_starts: int
     seed: int
     period: float | None = None
-    seeds: dict[tuple[int, int], list[np.ndarray]] = field(default_factory=dict)
+    seeds: dict[tuple[int, int], list[FloatArray]] = field(default_factory=dict)
     solved: dict[tuple[int, int], SqpOutcome] = field(default_factory=dict)
 
     def outcome(self, first: int, n: int) -> SqpOutcome:
@@ -252,7 +253,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     unless min_dwell cuts the closed form's optimum: then local, as the message says)."""
     searches: dict[ArcLimits, ArcSearch] = {}
 
-    def solve_at(unit: tuple[float, ...], p: int, limits: ArcLimits) -> Attempt:
+    def solve_at(unit: tuple[float, float, float, float, float], p: int, limits: ArcLimits) -> Attempt:
         search = searches.get(limits) or searches.setdefault(limits, point_dwell_search(unit, limits, options,
                                                                                   EXACT_RANDOM_STARTS))
         return closed_form(unit, p, options.free_first, limits, search)

@@ -39,7 +39,7 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     """Minimum-time schedule for one robot by time-scaled SLSQP (local; best of the starts)."""
     searches: dict[ArcLimits, ArcSearch] = {}
 
-    def solve_at(unit: tuple[float, ...], p: int, limits: ArcLimits) -> Attempt:
+    def solve_at(unit: tuple[float, float, float, float, float], p: int, limits: ArcLimits) -> Attempt:
         if limits.dwell <= 0:
             return slsqp(unit, p, options)
         att = (searches.get(limits) or searches.setdefault(limits, point_dwell_search(unit, limits, options))).best(p)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model import RobotParams, RobotState
+from ..units import BoolArray, FloatArray
 from .limits import Limits
 
 KINDS = ("goal", "rendezvous", "fleet")
@@ -64,11 +65,11 @@ class Problem:
     """Robots under one shared field: start states, parameters and (optional) target points."""
 
     kind: str
-    starts: np.ndarray
-    radius: np.ndarray
-    charge_to_mass: np.ndarray
+    starts: FloatArray
+    radius: FloatArray
+    charge_to_mass: FloatArray
     field_magnitude: float = 1.0
-    goals: np.ndarray | None = None
+    goals: FloatArray | None = None
     limits: Limits = field(default_factory=Limits)
 
     def __post_init__(self) -> None:
@@ -97,7 +98,8 @@ class Problem:
                 raise ValueError(f"{n} robots but {g.shape[0]} goals")
             free = np.all(np.isnan(g), axis=1)
             if not np.all(np.isfinite(g[~free])) or (self.kind != "fleet" and np.any(free)):
-                raise ValueError("goals must be finite" + (" (or NaN, NaN for a free robot)" if self.kind == "fleet" else ""))
+                raise ValueError("goals must be finite"
+                                 + (" (or NaN, NaN for a free robot)" if self.kind == "fleet" else ""))
             if np.all(free):
                 raise ValueError("at least one robot needs a target")
             object.__setattr__(self, "goals", g)
@@ -109,14 +111,14 @@ class Problem:
         return int(self.starts.shape[0])
 
     @property
-    def targeted(self) -> np.ndarray:
+    def targeted(self) -> BoolArray:
         """(N,) bool: which robots have a target (all False without goals)."""
         if self.goals is None:
             return np.zeros(self.n, dtype=bool)
         return ~np.isnan(self.goals[:, 0])
 
     @property
-    def omega(self) -> np.ndarray:
+    def omega(self) -> FloatArray:
         """Each robot's turn rate |u| = (q/m)|B| [rad/s]."""
         return self.charge_to_mass * self.field_magnitude
 
@@ -128,7 +130,7 @@ class Problem:
 
     @classmethod
     def of_robots(cls, kind: str, starts: Sequence[RobotState], robots: Sequence[RobotParams],
-                  field_magnitude: float = 1.0, goals: np.ndarray | None = None,
+                  field_magnitude: float = 1.0, goals: FloatArray | None = None,
                   limits: Limits | None = None) -> Problem:
         """From model objects (one RobotParams per start)."""
         return cls(kind, np.array([[s.x, s.y, s.alpha] for s in starts]),

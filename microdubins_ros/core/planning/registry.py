@@ -7,6 +7,7 @@ module and one line in ``PLANNERS``; the planner node and the CLI dispatch throu
 from __future__ import annotations
 
 from types import ModuleType
+from typing import Any
 
 from . import fleet_plan, meeting_exact, meeting_sqp, point_exact, point_sqp
 from .problem import Options, Problem
@@ -48,7 +49,7 @@ def planner_for(problem: Problem, method: str = "auto") -> ModuleType:
     raise ValueError(f"no planner for this {problem.kind} problem ({'; '.join(reasons)})")
 
 
-def solve(problem: Problem, method: str = "auto", options: Options | None = None, **kwargs) -> PlanResult:
+def solve(problem: Problem, method: str = "auto", options: Options | None = None, **kwargs: Any) -> PlanResult:
     """Plan ``problem`` with ``method`` ("auto": the first registered planner that applies).
 
     ``options`` or keyword arguments of ``Options`` (p, p_max, p_tol, free_first, starts, seed).
@@ -57,7 +58,7 @@ def solve(problem: Problem, method: str = "auto", options: Options | None = None
     """
     options = options or Options(**kwargs)
     module = planner_for(problem, method)
-    result = module.plan(problem, options)
+    result: PlanResult = module.plan(problem, options)
     if options.free_first and result.success:
         fixed = module.plan(problem, Options(result.p, options.p_max, options.p_tol, False,
                                              options.starts, options.seed, options.time_limit))

@@ -8,11 +8,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ..propagation import propagate
 from ..schedule import Schedule
+from ..units import FloatArray, IntArray
 from .problem import Problem
 
 #: Relative terminal residual (of max(1, R)) below which a plan counts as reaching its target.
@@ -35,33 +37,33 @@ class PlanResult:
     T: float
     schedule: Schedule
     p: int
-    theta: np.ndarray
+    theta: FloatArray
     first_sign: int
     residual: float
     lower_bound: float
-    final_states: np.ndarray
+    final_states: FloatArray
     bound_kind: str = "dubins"
     solve_time: float = 0.0
     nit: int = 0
     min_p: int | None = None
-    starts: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    goals: np.ndarray | None = None
+    starts: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    goals: FloatArray | None = None
     meeting_point: tuple[float, float] | None = None
     fixed_first_T: float | None = None
     schedule_time: float | None = None  # s until the schedule was found, when a certificate follows
 
     @property
-    def durations(self) -> np.ndarray:
+    def durations(self) -> FloatArray:
         """Segment durations [s], one per θ_i."""
         return self.schedule.durations
 
     @property
-    def signs(self) -> np.ndarray:
+    def signs(self) -> IntArray | FloatArray:
         """Field direction of each segment (+1 CCW, −1 CW)."""
         return self.schedule.signs
 
     @property
-    def switch_times(self) -> np.ndarray:
+    def switch_times(self) -> FloatArray:
         """t_1..t_{2p−1} [s] (coinciding where some θ_i = 0)."""
         return self.schedule.switch_times
 
@@ -79,14 +81,15 @@ class PlanResult:
     @property
     def start(self) -> tuple[float, float, float]:
         """The first robot's start (x, y, α)."""
-        return tuple(float(v) for v in self.starts[0])
+        x, y, alpha = self.starts[0]
+        return float(x), float(y), float(alpha)
 
     @property
     def goal(self) -> tuple[float, float] | None:
         """The first robot's goal, if it has one."""
         return None if self.goals is None else (float(self.goals[0, 0]), float(self.goals[0, 1]))
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (floats, lists); keys absent when they do not apply."""
         d = {
             "kind": self.kind, "method": self.method, "success": self.success, "message": self.message,
@@ -99,8 +102,8 @@ class PlanResult:
         }
         if self.bound_kind == "dubins":
             d["dubins_bound"] = self.lower_bound
-        if self.goals is not None:
-            d["goal"] = list(self.goal) if self.goals.shape[0] == 1 else self.goals.tolist()
+        if self.goals is not None and (goal := self.goal) is not None:
+            d["goal"] = list(goal) if self.goals.shape[0] == 1 else self.goals.tolist()
         if self.meeting_point is not None:
             d["meeting_point"] = list(self.meeting_point)
         if self.fixed_first_T is not None:
@@ -110,7 +113,7 @@ class PlanResult:
         return d
 
 
-def end_residual(problem: Problem, final_states: np.ndarray) -> float:
+def end_residual(problem: Problem, final_states: FloatArray) -> float:
     """Largest distance to a target (free robots have none), or to the first robot for a meeting [m]."""
     end = final_states[:, :2]
     if problem.goals is not None:
@@ -119,8 +122,8 @@ def end_residual(problem: Problem, final_states: np.ndarray) -> float:
     return float(np.max(np.hypot(*(end - end[0]).T)))
 
 
-def finished(problem: Problem, method: str, schedule: Schedule, theta: np.ndarray, first_sign: int,
-             p: int, message: str, lower_bound: float, t0: float, **extra) -> PlanResult:
+def finished(problem: Problem, method: str, schedule: Schedule, theta: FloatArray, first_sign: int,
+             p: int, message: str, lower_bound: float, t0: float, **extra: Any) -> PlanResult:
     """A result for ``schedule`` [s]: every robot propagated exactly, residual checked."""
     end = propagate(problem.starts, problem.radius, problem.charge_to_mass, schedule.durations,
                     schedule.signs.astype(float) * problem.field_magnitude)
@@ -137,7 +140,7 @@ def finished(problem: Problem, method: str, schedule: Schedule, theta: np.ndarra
 
 
 def failed(problem: Problem, method: str, p: int, message: str, lower_bound: float, t0: float,
-           **extra) -> PlanResult:
+           **extra: Any) -> PlanResult:
     """A result saying why no schedule was found (T = nan, empty schedule)."""
     return PlanResult(problem.kind, method, False, message, math.nan, Schedule(np.zeros(0), np.zeros(0)), p,
                       np.full(2 * p, np.nan), 1, math.inf, lower_bound, problem.starts.copy(),

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..units import FloatArray
 from .problem import Options
 
 
@@ -15,7 +16,7 @@ from .problem import Options
 class Attempt:
     """One solve at a fixed p: θ padded to 2p (scaled time), first direction, T (nan = none found)."""
 
-    theta: np.ndarray
+    theta: FloatArray
     first_sign: int
     T: float
     nit: int = 0
@@ -40,7 +41,7 @@ def choose_p(solve_at: Callable[[int], Attempt], options: Options, need: int = 1
 
     Raises OutOfReach when ``need`` exceeds the budget.
     """
-    if options.p == "auto":
+    if isinstance(options.p, str):  # "auto", the only string Options accepts
         if need > options.p_max:
             raise OutOfReach(options.p_max, f"{target} out of reach with p <= p_max = {options.p_max}; "
                                             f"the smallest p that reaches it is {need}")
