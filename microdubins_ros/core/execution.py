@@ -17,7 +17,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
@@ -299,15 +299,18 @@ class AppliedField:
             self.b_ref, self.t_ref_ns = self.at(timeline, t_ns, tau), t_ns
 
 
-class LatestSlot:
+T = TypeVar("T")
+
+
+class LatestSlot(Generic[T]):
     """A one-element mailbox: ``put`` replaces what is there (floods coalesce, latest wins)."""
 
     def __init__(self) -> None:
         self._cv = threading.Condition()
-        self._item: object | None = None
+        self._item: T | None = None
         self._closed = False
 
-    def put(self, item: object, only_if_empty: bool = False) -> bool:
+    def put(self, item: T, only_if_empty: bool = False) -> bool:
         """Store ``item`` (dropping an unconsumed one unless ``only_if_empty``); True if stored."""
         with self._cv:
             if only_if_empty and self._item is not None:
@@ -316,7 +319,7 @@ class LatestSlot:
             self._cv.notify()
             return True
 
-    def take(self, timeout: float | None = None) -> object | None:
+    def take(self, timeout: float | None = None) -> T | None:
         """Wait for and remove the item; None on timeout or close."""
         with self._cv:
             if self._item is None and not self._closed:

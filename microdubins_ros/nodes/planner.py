@@ -17,6 +17,7 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -142,7 +143,7 @@ class Planner(Node):
         self.active, self.rendezvous = p.active_index(fleet), p.rendezvous_indices(fleet)
         self.fleet_goal_robots = p.fleet_indices(fleet)
         self.state = PlannerState(sent_stop=not p.stop_field_on_start)
-        self.slot = LatestSlot()
+        self.slot: LatestSlot[Request] = LatestSlot()
         self.fleet_planning = PlanningProcess()  # started on the first fleet goal
         self.record = GoalRecord(record_path(self.get_fully_qualified_name(), os.environ.get("ROS_DOMAIN_ID", "0"),
                                              os.environ.get(RUN_DIR_ENV), os.environ.get("ROS_HOME")))
@@ -162,7 +163,7 @@ class Planner(Node):
                                  qos.STATE)
         for k, name in enumerate(fleet.names[:p.max_plan_paths]):
             self.create_subscription(PointStamped, f"/{name}/goal",
-                                     lambda m, k=k: self._on_point(m, robot=k), qos.GOAL)
+                                     partial(self._on_point, robot=k), qos.GOAL)
         self.create_service(Trigger, "/rendezvous", self._on_rendezvous)
         self.create_service(Trigger, "/cancel", self._on_cancel)
         self.create_timer(1.0, self._publish_status, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -288,13 +289,15 @@ class Planner(Node):
             else:
                 with self.state.lock:
                     self.state.plan = None
-                self._report("failed", fields, reason=f"final error {err:.3g} m > tolerance {self.params.goal_tolerance:g} m")
+                self._report("failed", fields,
+                             reason=f"final error {err:.3g} m > tolerance {self.params.goal_tolerance:g} m")
             return
         if not self.params.closed_loop or t < plan.t_start_ns:
             return
         if (plan.t_end_ns - t) / NS_PER_S < self.params.replan_min_remaining:
             return
         idx = list(plan.request.robots)
+        assert plan.qm is not None  # (``start_plan`` sets it)
         with self.state.lock:
             if plan.lag_states is None:
                 pred = self.state.timeline.predict(plan.start_states[idx], fleet.radius[idx],
@@ -363,9 +366,10 @@ class Planner(Node):
 
     def _publish_paths(self, plan: ActivePlan, field_magnitude: float) -> None:
         robots = sorted(set(range(len(self.path_pubs))) | {plan.request.robots[0]})
+        assert plan.qm is not None  # (``start_plan`` sets it)
         times, states = predicted_paths(plan, self.fleet.radius, plan.qm,
                                         field_magnitude, robots)
-        for j, path in zip(robots, messages.paths(plan.t_start_ns, times, states, self.params.frame_id)):
+        for j, path in zip(robots, messages.paths(plan.t_start_ns, times, states, self.params.frame_id), strict=True):
             if j == plan.request.robots[0]:
                 self.plan_pub.publish(path)
             if j < len(self.path_pubs):
@@ -374,8 +378,10 @@ class Planner(Node):
     def _request_fields(self, req: Request) -> dict[str, str]:
         f = {"goal_id": req.goal_id, "kind": req.kind,
              "robot": ",".join(self.fleet.names[j] for j in req.robots), "replans": str(req.replans)}
-        if req.goal is not None or req.targets is not None:
-            f |= _coordinates("goal", req.targets if req.targets is not None else [req.goal])
+        if req.targets is not None:
+            f |= _coordinates("goal", req.targets)
+        elif req.goal is not None:
+            f |= _coordinates("goal", [req.goal])
         return f
 
     def _plan_fields(self, plan: ActivePlan) -> dict[str, str]:
