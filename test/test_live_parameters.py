@@ -67,8 +67,10 @@ class Live:
         self.stack, self.client, node = stack, client, client.node
         self.params = {name: ParamClient(node, name, TIMEOUT) for name in PARAMETERS}
         self.cv = threading.Condition()
-        self.poses: list[tuple[float, int, str, np.ndarray]] = []  # (wall, stamp, frame, (N, 7))
-        self.status: list[tuple[float, dict[str, str]]] = []  # recorder ~/status: (wall, values)
+        self.poses: list[tuple[float, int, str, np.ndarray]] = []  # (wall, stamp, frame, (N, 7)), the latest
+        self.pose_total = 0  # poses received so far
+        self.status: list[tuple[float, dict[str, str]]] = []  # recorder ~/status: (wall, values), the latest
+        self.status_total = 0
         node.create_subscription(PoseArray, "/robots/poses", self._on_poses,
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
         node.create_subscription(DiagnosticArray, "/recorder/status", self._on_status, QoSProfile(
@@ -81,14 +83,16 @@ class Live:
         t, frame, poses = decode_pose_array(data)
         with self.cv:
             self.poses.append((time.monotonic(), t, frame, poses.copy()))
-            del self.poses[:-2000]
+            self.pose_total += 1
+            del self.poses[:-2000]  # bounded: count with pose_total, not len(poses)
             self.cv.notify_all()
 
     def _on_status(self, msg: Any) -> None:
         with self.cv:
             for st in msg.status:
                 self.status.append((time.monotonic(), {kv.key: kv.value for kv in st.values}))
-            del self.status[:-500]
+                self.status_total += 1
+            del self.status[:-500]  # bounded: count with status_total, not len(status)
             self.cv.notify_all()
 
     def wait(self, predicate: Callable[[], Any], timeout: float = TIMEOUT, what: str = "",
@@ -156,15 +160,19 @@ class Live:
         move the robots again before the planner's "field off" lands, so the pair is repeated.
         """
         initial = self.initial
-        for attempt in range(tries):
+        for _ in range(tries):
             assert self.client.call("/cancel") is not None, "no /cancel"
             assert self.client.call("/reset") is not None, "no /reset"
             with self.cv:
-                n = len(self.poses)
-            back = lambda n=n: len(self.poses) >= n + 3 and all(  # noqa: E731
+                n = self.pose_total
+            back = lambda n=n: self.pose_total >= n + 3 and all(  # noqa: E731
                 np.allclose(p[3][:, :2], initial, atol=1e-9) for p in self.poses[-2:])
-            if self.wait(back, TIMEOUT / tries, "robots back at start", fail=attempt == tries - 1):
+            if self.wait(back, TIMEOUT / tries, fail=False):
                 return
+        with self.cv:
+            since, last = self.pose_total - n, self.poses[-1][3][:, :2].tolist() if self.poses else None
+        raise AssertionError(f"robots not back at start after {tries} /cancel + /reset: {since} poses since the "
+                             f"last, the latest at {last}, start {initial.tolist()}\n{self.stack.log()[-3000:]}")
 
     # -- the simulator -----------------------------------------------------------------------
     def field(self, bz: float) -> None:
@@ -211,11 +219,15 @@ class Live:
     # -- the recorder ------------------------------------------------------------------------
     def statuses(self, count: int) -> list[dict[str, str]]:
         """The next ``count`` recorder status messages."""
+        return [s for _, s in self.timed_statuses(count)]
+
+    def timed_statuses(self, count: int) -> list[tuple[float, dict[str, str]]]:
+        """The next ``count`` recorder status messages with their arrival (wall) times."""
         with self.cv:
-            n = len(self.status)
-        self.wait(lambda: len(self.status) >= n + count, what=f"{count} recorder status messages")
+            n = self.status_total
+        self.wait(lambda: self.status_total >= n + count, what=f"{count} recorder status messages")
         with self.cv:
-            return [s for _, s in self.status[n:n + count]]
+            return self.status[len(self.status) - (self.status_total - n):][:count]
 
 
 @pytest.fixture(scope="module")
@@ -476,12 +488,8 @@ def _planner_frame(lv: Live) -> None:
 def _status_period(lv: Live) -> None:
     for period in (0.1, 0.3):
         with lv.setting("recorder", status_period=period):
-            lv.statuses(1)
-            with lv.cv:
-                n = len(lv.status)
-            lv.statuses(5)
-            with lv.cv:
-                times = [t for t, _ in lv.status[n - 1:n + 5]]
+            lv.statuses(1)  # the first may still come at the old period
+            times = [t for t, _ in lv.timed_statuses(6)]
             assert float(np.median(np.diff(times))) == pytest.approx(period, rel=0.4), (period, np.diff(times))
 
 

@@ -103,6 +103,18 @@ def test_superseded_or_cancelled_plans_send_nothing():
     assert sent == [] and state.plan is None and state.plan_count == 0
 
 
+def test_a_goal_that_came_before_a_cancel_sends_nothing_however_late_it_is_planned():
+    """The request carries the generation it came in; a /cancel bumps the state's, so a goal (or
+    a replan of it, which keeps its generation) taken from the queue before the cancel is dropped."""
+    state = measured(0.9)
+    queued = Request("goal", (0,), (4.0, 4.0), "g", generation=state.generation)
+    state.generation += 1                          # /cancel while it waited or was being planned
+    placed = place_plan(queued, state, Settings(), ONE, ONE, clock(1.0), never)
+    sent = []
+    assert start_plan(state, queued, placed, Settings(), ONE, ONE, queued.generation, 0.0, 100, sent.append) is None
+    assert sent == [] and state.plan is None
+
+
 def test_a_started_plan_is_recorded_and_published_under_the_lock():
     state = measured(0.9)
     held = []

@@ -116,6 +116,11 @@ def graph() -> Iterator[Any]:
         g.close()
 
 
+#: Where the guard must find the live driver: the default 3 s of discovery was too short once on a
+#: loaded machine (two test suites at once): the replay process saw the listener only later.
+GUARD_WAIT = ("--discovery-wait", "8")
+
+
 def replay(bag: Path, live: LiveGraph, expected: dict[str, int], *extra: str) -> tuple[dict[str, int], list[str]]:
     """Run ``microdubins replay BAG EXTRA`` to its end (with its default discovery wait, 1 s missed
     the listener once in CI, and 0.5 s more before the first message: the first of three was lost
@@ -139,7 +144,7 @@ def skip_lines(lines: list[str]) -> list[str]:
 def test_a_field_subscriber_keeps_field_and_goals_from_being_replayed(bag: Path, graph: Any) -> None:
     live = graph(list(TOPICS), listener="coil_driver")   # subscribes to /field: a driver
     want = {topic: COUNT if topic == "/robots/poses" else 0 for topic in TOPICS}
-    got, lines = replay(bag, live, want)
+    got, lines = replay(bag, live, want, *GUARD_WAIT)
     assert got == want, lines
     (line,) = skip_lines(lines)
     assert all(topic in line for topic in COMMANDS) and "/robots/poses" not in line, line
@@ -150,7 +155,7 @@ def test_a_field_subscriber_keeps_field_and_goals_from_being_replayed(bag: Path,
 def test_a_node_named_simulator_keeps_goals_from_being_replayed(bag: Path, graph: Any) -> None:
     live = graph([t for t in TOPICS if t != "/field"], extra="simulator")
     want = {topic: COUNT if topic == "/robots/poses" else 0 for topic in live.got}
-    got, lines = replay(bag, live, want)
+    got, lines = replay(bag, live, want, *GUARD_WAIT)
     assert got == want, lines
     (line,) = skip_lines(lines)
     assert all(topic in line for topic in COMMANDS) and "node /simulator" in line, line

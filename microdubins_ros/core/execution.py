@@ -41,6 +41,7 @@ class Request:
     goal_id: str
     replans: int = 0
     targets: tuple[tuple[float, float], ...] | None = None  # fleet: one (x, y) [m] per robot of ``robots``
+    generation: int = 0  # PlannerState.generation when the goal came: a /cancel since then drops it
 
 
 @dataclass

@@ -235,7 +235,7 @@ class Planner(Node):
         elif header.frame_id not in self.params.frames:
             self._report("failed", base, reason=f"goal frame {header.frame_id!r} is not the fixed frame")
         else:
-            self.slot.put(Request("goal", (robot,), (float(x), float(y)), gid))
+            self.slot.put(Request("goal", (robot,), (float(x), float(y)), gid, generation=self.state.generation))
 
     def _on_fleet_goal(self, msg: PoseArray) -> None:
         gid = f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
@@ -246,7 +246,8 @@ class Planner(Node):
         if (reason := fleet_goal_error(targets, names)) is None and msg.header.frame_id not in self.params.frames:
             reason = f"goal frame {msg.header.frame_id!r} is not the fixed frame"
         if reason is None:
-            self.slot.put(Request("fleet", robots, None, gid, targets=tuple(map(tuple, targets.tolist()))))
+            self.slot.put(Request("fleet", robots, None, gid, targets=tuple(map(tuple, targets.tolist())),
+                                  generation=self.state.generation))
         else:
             self._report("failed", base | _coordinates("goal", targets), reason=reason)
 
@@ -255,7 +256,7 @@ class Planner(Node):
             response.success, response.message = False, "rendezvous needs at least two robots"
             return response
         gid = f"rendezvous-{self.get_clock().now().nanoseconds}"
-        self.slot.put(Request("rendezvous", self.rendezvous, None, gid))
+        self.slot.put(Request("rendezvous", self.rendezvous, None, gid, generation=self.state.generation))
         names = ", ".join(self.fleet.names[j] for j in self.rendezvous)
         response.success, response.message = True, f"planning a rendezvous of {names} (goal_id {gid})"
         return response
@@ -343,7 +344,7 @@ class Planner(Node):
         def now() -> int:
             return self.get_clock().now().nanoseconds
         wait_for_state(self.state, now, self.slot.pending)
-        generation = self.state.generation
+        generation = req.generation  # not the state's now: a /cancel after the goal came must drop it
         qm = self.charge_to_mass(params)  # one q/m for the whole plan: prediction, planning, checks
         plan = plan_on_clock(req, self.state, params, self.fleet.radius, qm, now, self.slot.pending, generation,
                              wall0, qos.FIELD_DEPTH, lambda commands: self._command(commands, record=False),
