@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -216,16 +217,28 @@ def run(args: argparse.Namespace) -> int:
     from .keys import terminal_keys
     overrides = parameter_overrides(args, compression, chunk_size)
     made: list[Any] = []
+    early = [0]                     # SPACEs typed before the node existed (the banner comes first)
+    lock = threading.Lock()
+
+    def toggle(node: Any) -> None:
+        node.paused = not node.paused
+        node.get_logger().info(f"{'Pausing' if node.paused else 'Resuming'} recording.")
 
     def recorder() -> Any:
-        made.append(Recorder(overrides))
-        return made[-1]
+        node = Recorder(overrides)
+        with lock:
+            made.append(node)
+            if early[0] % 2:
+                toggle(node)
+        return node
 
     def on_input(data: bytes) -> bytes:
-        if b" " in data and made:       # SPACE: pause/resume, as ros2 bag record's keyboard
-            node = made[-1]
-            node.paused = not node.paused
-            node.get_logger().info(f"{'Pausing' if node.paused else 'Resuming'} recording.")
+        if b" " in data:            # SPACE: pause/resume, as ros2 bag record's keyboard
+            with lock:
+                if made:
+                    toggle(made[-1])
+                else:
+                    early[0] += 1
         return b""
 
     with terminal_keys(on_input, "record: Press SPACE for pausing/resuming",
