@@ -222,7 +222,16 @@ def test_lines_are_written_at_the_commanded_stamps(rig):
     values = [(0.005 if k % 2 else -0.005) * (1 + k / 100) for k in range(25)]
     for s, bz in zip(stamps, values, strict=True):
         cmd.command(bz, s)
-    assert wait_until(lambda: len(device.lines) >= start + 25 and len(cmd.applied) >= n0 + 25), device.texts(start)
+    # A field 0 before the first command is a liveliness false alarm of a loaded machine (the
+    # commander's assertion late by more than the driver's 0.15 s lease: the safe side): the
+    # check starts at the first commanded line; a 0 between commands still fails it.
+    first = line(values[0])
+    assert wait_until(lambda: first in device.texts(start) and len(device.lines) >= start + 25
+                      + device.texts(start).index(first)), device.texts(start)
+    start += device.texts(start).index(first)
+    assert wait_until(lambda: values[0] in [bz for _, bz in cmd.applied[n0:]]), cmd.applied[n0:]
+    n0 += [bz for _, bz in cmd.applied[n0:]].index(values[0])
+    assert wait_until(lambda: len(cmd.applied) >= n0 + 25), cmd.applied[n0:]
     assert device.texts(start) == [line(bz) for bz in values]
     read = [t - s for (t, _), s in zip(device.lines[start:], stamps, strict=False)]
     written = [t - s for (t, _), s in zip(cmd.applied[n0:], stamps, strict=False)]

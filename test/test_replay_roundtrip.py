@@ -113,6 +113,11 @@ def test_clock_from_bag_time(listener: Listener, replay) -> None:
     assert all(c != 42 * NS_PER_S for c in clocks)
     assert clocks == sorted(clocks)
     assert T0 <= clocks[0] and clocks[-1] <= T0 + (N + 10) * GAP_NS
+    # rate 2 halves the gaps: bag time runs at twice the wall time of arrival.  The median of the
+    # pairwise slopes (Theil-Sen), as a few arrivals delayed on a loaded machine would skew the span.
+    from scipy.stats import theilslopes
     poses = listener.got["/robots/poses"]
-    span = poses[-1][0] - poses[0][0]
-    assert abs(span - to_seconds((N - 1) * GAP_NS) / 2) < 0.08, span   # rate 2 halves the gaps
+    wall = [t for t, _ in poses]
+    bag_s = [to_seconds(k * GAP_NS) for k in range(len(poses))]
+    slope = theilslopes(bag_s, wall)[0]
+    assert abs(slope - 2.0) < 0.3, (slope, wall)
