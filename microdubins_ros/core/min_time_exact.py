@@ -30,7 +30,8 @@ ZERO_ARC = 1e-12
 
 @dataclass(frozen=True)
 class ClosedFormCandidate:
-    """One closed-form candidate: first direction, first arc a, k arcs of φ; T = a + kφ."""
+    """One closed-form candidate: first direction, first arc a, k arcs of φ; T = a + kφ (all in
+    the scaled time of a unit robot: radians turned)."""
 
     first_sign: int
     a: float
