@@ -84,7 +84,9 @@ def test_limit_polish_mends_a_small_workspace_breach_exactly():
     the new workspace; the mended one respects it (exact check) and still reaches every target."""
     import time
     base = Problem("fleet", STARTS, 1.0, RATES, 1.0, GOALS)
-    cand, _ = fleet_few_arcs.few_arcs(base, time.perf_counter() + 2.0, np.random.default_rng(0), seeds=2)
+    # (its seeds end the search in about 1 s here; the deadline is far enough that a loaded
+    # machine gets the same candidate)
+    cand, _ = fleet_few_arcs.few_arcs(base, time.perf_counter() + 30.0, np.random.default_rng(0), seeds=2)
     assert cand is not None
     lo, hi = arc_boxes(Motion.of(base.starts, base.radius, base.charge_to_mass, 1.0, cand.schedule))
     box = np.r_[lo.reshape(-1, 2).min(0), hi.reshape(-1, 2).max(0)]

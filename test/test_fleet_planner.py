@@ -117,7 +117,8 @@ def _samples(p: Problem, res, per_segment: int = 400) -> np.ndarray:
     return np.concatenate(out)
 
 
-@pytest.mark.parametrize("limit", ["min_dwell", "max_segments", "workspace", "min_distance"])
+@pytest.mark.parametrize("limit", ["min_dwell", "max_segments", pytest.param("workspace", marks=pytest.mark.slow),
+                                   "min_distance"])
 def test_every_limit_holds_on_the_returned_schedule(limit):
     from dataclasses import replace
 
@@ -128,7 +129,9 @@ def test_every_limit_holds_on_the_returned_schedule(limit):
     limits = {"min_dwell": Limits(min_dwell=0.3), "max_segments": Limits(max_segments=12),
               "workspace": Limits(workspace=tuple(box)), "min_distance": Limits(min_distance=0.3)}[limit]
     p = replace(base, limits=limits)
-    res = solve(p, time_limit=3.0)
+    # The planner's search is bounded by wall time: under a workspace limit this case needed more
+    # than 3 s on a machine running two test suites at once (a second copy got a third of a core).
+    res = solve(p, time_limit=6.0 if limit == "workspace" else 3.0)
     assert res.success, res.message
     assert res.residual <= 1e-9 and 0 < res.lower_bound <= res.T
     on = res.durations[res.signs != 0]

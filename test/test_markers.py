@@ -318,11 +318,17 @@ def test_goal_marker_and_moving_markers_follow_the_robot(live):
         ns = by_ns(msg)
         return "goals" in ns and "robots/circle" in ns and ns["field"][0].text.startswith("field ")\
             and not ns["field"][0].text.startswith("field off")
-    found = helpers.wait_until(lambda: watch.matched("/robots/markers", moving_frame), TIMEOUT)
-    assert found, stack.log()[-3000:]
+    start = [s[:2] for s in START]
+
+    def moved() -> tuple[Any, np.ndarray] | None:
+        """A frame with the field on whose robots have left the start (the first frame of a plan
+        can be drawn at the switching instant itself, robots still at the start)."""
+        found = watch.matched("/robots/markers", moving_frame)
+        return found if found is not None and not np.allclose(found[1][:, :2], start) else None
+    found = helpers.wait_until(moved, TIMEOUT)
+    assert found, stack.log()[-3000:]  # the robots moved, and the markers show it
     msg, poses = found
     ns = check_robots(msg, poses)
-    assert not np.allclose(poses[:, :2], [s[:2] for s in START])  # they moved
     (sphere,) = ns["goals"]
     assert (sphere.pose.position.x, sphere.pose.position.y) == goal
     for i, trail in enumerate(ns["robots/trail"]):

@@ -34,9 +34,9 @@ def test_a_killed_test_run_leaves_no_process(tmp_path, sig):
 
         inner.send_signal(sig)
         inner.wait(timeout=30)
-        left = wait_until(lambda: not carriers(token), 30, 0.1)
-        assert left, [cmdline(p) for p in carriers(token)]
-        assert not any(alive(p) for p in launched)
+        # (a process still exiting may no longer show its environment: wait for both)
+        gone = wait_until(lambda: not carriers(token) and not any(alive(p) for p in launched), 30, 0.1)
+        assert gone, [cmdline(p) for p in carriers(token) + [p for p in launched if alive(p)]]
     finally:
         if inner.poll() is None:
             inner.kill()

@@ -284,14 +284,18 @@ def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
     verdict = client.verdict(goal_id, 60.0)
     assert verdict is not None and verdict["state"] == "arrived", (verdict, stack.log()[-4000:])
     assert wait_until(lambda: "robot3: heading acquired" in stack.log(), 5.0), stack.log()[-3000:]
+    # from 2 s (sim) after the first field change on, every robot is tracked tightly; the poses are
+    # best effort, and a loaded machine drops some: wait until more than 50 of those are paired
+    t_move = min(t for t, bz in client.applied if bz != 0.0)
+
+    def paired_late() -> list[tuple[np.ndarray, np.ndarray]]:
+        with lock:
+            return [(e, truth[t]) for t, e in estimates if t in truth and t > t_move + 2 * S]
+    assert wait_until(lambda: len(paired_late()) > 50, 20.0), len(paired_late())
+    late = paired_late()
     with lock:
-        pairs = [(t, e, truth[t]) for t, e in estimates if t in truth]
         final_truth = truth[max(truth)]
         tracked = covariances[-1]
-    # from 2 s (sim) after the first field change on, every robot is tracked tightly
-    t_move = min(t for t, bz in client.applied if bz != 0.0)
-    late = [(e, g) for t, e, g in pairs if t > t_move + 2 * S]
-    assert len(late) > 50, len(pairs)
     pos_err = np.array([np.hypot(*(e[:, :2] - g[:, :2]).T).max() for e, g in late])
     yaw_err = np.array([np.abs(wrap_angle(e[:, 2] - g[:, 2])).max() for e, g in late])
     print(f"estimate vs ground truth over {len(late)} poses: position error median {np.median(pos_err):.4f} "
