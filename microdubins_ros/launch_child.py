@@ -1,18 +1,26 @@
 """How the launcher starts a node process: ``python -m microdubins_ros.launch_child MODULE ARGS...``.
 
 Until the node's own handlers are installed (``nodes/runner.py``), SIGINT and SIGTERM end the
-process quietly instead of raising KeyboardInterrupt in the middle of an import (the launcher may
-stop a node that is still loading scipy); then MODULE runs as ``__main__`` with ARGS.
+process at once and quietly (the launcher may stop a node that is still loading scipy); then
+MODULE runs as ``__main__`` with ARGS.
 """
 from __future__ import annotations
 
+import os
 import runpy
 import signal
 import sys
 
 
 def _quit(signum: int, frame: object) -> None:
-    raise SystemExit(128 + signum)
+    """Exit now: nothing is open yet.  Not SystemExit: raised while the import machinery runs a
+    callback, it is printed as "Exception ignored" and lost, and the node went on starting."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(128 + signum)
 
 
 def main() -> None:
