@@ -3,14 +3,13 @@ by the run's reaper whether pytest got Ctrl-C (SIGINT), ``timeout``'s SIGTERM or
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 
 import pytest
 
 from helpers import PYTHON, ROOT, alive, cmdline, ros_env, wait_until
-from reaper import carriers
+from reaper import carriers, signal_all
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -42,8 +41,4 @@ def test_a_killed_test_run_leaves_no_process(tmp_path, sig):
             inner.kill()
             inner.wait()
         if token:                                  # whatever this test's own failure left
-            for pid in carriers(token):
-                try:
-                    os.kill(pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
+            signal_all(carriers(token), signal.SIGKILL)
