@@ -7,8 +7,9 @@ every node.  Children run in their own process groups; SIGINT/SIGTERM to the lau
 forwarded to them, and after ``stop_timeout`` seconds any survivor is SIGKILLed.  A node that
 dies is restarted if it has ``respawn: true``; otherwise the others are stopped and the launcher
 exits with status 1.  A node that exits with status 2 refused its configuration: it is never
-respawned, the others are stopped and the launcher exits with status 2.  ROS-free: only the
-children import rclpy.
+respawned, the others are stopped and the launcher exits with status 2.  When a field driver
+dies (or had to be SIGKILLed on stop) the launcher writes field 0 to its port first
+(``zero_coil``).  ROS-free: only the children import rclpy.
 """
 from __future__ import annotations
 
@@ -28,11 +29,15 @@ from typing import Any, TextIO
 
 import yaml
 
+from .core.amplifier import DeviceFault, LineSettings, write_zero
 from .core.yaml_file import read_yaml
 
 DEFAULT_CONFIG = "default.yaml"
 #: Exit status of a node that refused its configuration (``nodes/runner.CONFIG_ERROR``).
 CONFIG_ERROR = 2
+#: The node module that owns the coil amplifier's port: when its process dies the launcher
+#: writes field 0 to that port itself (``zero_coil``).
+FIELD_DRIVER_MODULE = "microdubins_ros.nodes.field_driver"
 
 
 class ConfigError(ValueError):
@@ -170,6 +175,19 @@ def launch_env(base: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
+def zero_coil(config: LaunchConfig, spec: NodeSpec) -> str:
+    """Write field 0 to the port of the field driver ``spec`` (its process is gone: whatever it
+    wrote last may still drive the coil), from its parameters in ``config``; one line saying
+    what happened, for the launcher's log."""
+    params = config.node_params(spec.name)
+    port = params.get("port", "")
+    try:
+        line = write_zero(LineSettings.from_params(params))
+    except (DeviceFault, ValueError) as exc:
+        return f"[launch] {spec.name} is gone and field 0 could NOT be written to its port {port!r}: {exc}"
+    return f"[launch] {spec.name} is gone: field 0 written to {port} ({line.decode(errors='replace').strip()!r})"
+
+
 class _Child:
     """A running node process and its log-forwarding thread."""
 
@@ -212,6 +230,7 @@ class Launcher:
         self._due: dict[str, float] = {}
         self._stop = threading.Event()
         self.exit_code: int | None = None
+        self._zeroed: set[int] = set()   # pids of dead field drivers whose port got field 0 from us
 
     def _sink(self, line: str) -> None:
         with self._out_lock:
@@ -230,6 +249,13 @@ class Launcher:
         self.children[spec.name] = _Child(spec, self.params_file, env, self._sink)
         self._sink(f"[launch] started {spec.name} (pid {self.children[spec.name].proc.pid})")
 
+    def _zero_after(self, child: _Child, rc: int) -> None:
+        """A field driver exited (not a refused configuration: it never owned the port): write
+        field 0 to its port, once per process, before anything else happens."""
+        if child.spec.module == FIELD_DRIVER_MODULE and rc != CONFIG_ERROR and child.proc.pid not in self._zeroed:
+            self._zeroed.add(child.proc.pid)
+            self._sink(zero_coil(self.config, child.spec))
+
     def request_stop(self, *_: Any) -> None:
         """Ask ``run`` to stop every node (safe from a signal handler)."""
         self._stop.set()
@@ -243,6 +269,7 @@ class Launcher:
                 continue
             spec = child.spec
             used = self.respawns.get(name, 0)
+            self._zero_after(child, rc)   # before the others are stopped or it is respawned
             if rc == CONFIG_ERROR:
                 self._sink(f"[launch] {name} refused its configuration (exit status 2, see its line "
                            "above); stopping the others")
@@ -289,6 +316,8 @@ class Launcher:
                 child.signal(signal.SIGKILL)
             child.proc.wait()
             child.thread.join(timeout=1.0)
+            if child.proc.returncode != 0:   # killed, or died: it may not have written field 0
+                self._zero_after(child, child.proc.returncode)
         self._tmp.cleanup()
 
     def pids(self) -> dict[str, int]:

@@ -1,8 +1,9 @@
 """Field driver node: applies /field commands at their stamps and writes each to a coil
 amplifier's serial port as one text line.
 
-A lifecycle node (``rclpy.lifecycle.Node``): *configure* opens the port, *activate* starts
-applying commands, *deactivate*, *cleanup* and *shutdown* write field 0; with ``autostart``
+A lifecycle node (``rclpy.lifecycle.Node``): *configure* opens the port and writes field 0 (the
+first line of every (re)start), *activate* starts applying commands, *deactivate*, *cleanup*
+and *shutdown* write field 0; with ``autostart``
 (the default, Nav2's convention) it configures and activates itself once it spins.  Commands
 follow the simulator's rule exactly (``core/field_queue.py``: a stamp at or before now takes
 effect on receipt, a future one supersedes every pending command stamped at or after it).
@@ -10,12 +11,16 @@ effect on receipt, a future one supersedes every pending command stamped at or a
 Timing: a dedicated writer thread sleeps until each command's stamp on the node's ROS clock
 (system time, or sim time from /clock with ``use_sim_time``: then it wakes at every /clock
 message and writes once the clock has passed the stamp).  Each line written is echoed on
-/field/applied, stamped with the instant it was written.
+/field/applied, stamped with the instant it was written.  Keep-alive: while active, the last
+field is re-sent when no line went out for ``1 / keepalive_rate`` s (not echoed), so that an
+amplifier-side watchdog (firmware/coil_watchdog) zeroes the coil when the lines stop.
 
 Safety: field 0 is written on deactivate, cleanup, shutdown (SIGINT/SIGTERM end the process
 through shutdown), when a /field publisher's liveliness is lost (the planner died: nobody is in
 charge of the field), and on a serial fault (a write error or a missing acknowledgement), after
-which the node goes through ErrorProcessing to *unconfigured* (port closed) and says so.
+which the node goes through ErrorProcessing to *unconfigured* (port closed) and says so.  A
+driver process that dies cannot write: the launcher then writes field 0 to its port
+(``core.amplifier.write_zero``, the same line format).
 Topics, parameters and stop paths: docs/ros-interface.md ("Field driver").
 """
 from __future__ import annotations
@@ -24,14 +29,11 @@ import math
 import os
 import re
 import sys
-import termios
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import serial
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
@@ -41,6 +43,14 @@ from rclpy.lifecycle import State, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import MagneticField
 
+from ..core.amplifier import (
+    KEEPALIVE_RATE,
+    AmplifierPort,
+    DeviceFault,
+    LineSettings,
+    ack_matcher,
+    template,
+)
 from ..core.field_queue import FieldQueue
 from ..core.units import NS_PER_S
 from . import qos
@@ -48,7 +58,6 @@ from .messages import field_command, stamp_ns
 from .parameters import declare_parameters, param, watch_parameters
 from .runner import run_node
 
-LINE_FORMAT = "BZ {bz:.6e}\n"
 STATUS_NAME = "microdubins/field_driver"
 SUCCESS, FAILURE, ERROR = (TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE,
                            TransitionCallbackReturn.ERROR)
@@ -57,102 +66,49 @@ SIM_POLL_S = 0.1
 #: Python's GIL switch interval in the driver process: a writer thread woken at its stamp waits at
 #: most this long for the executor thread to hand over the interpreter (the default is 5 ms).
 SWITCH_INTERVAL_S = 0.0002
+#: The serial line's defaults (``core.amplifier``: the launcher's field-0 write uses the same).
+LINE = LineSettings()
 
-
-#: The escapes ``line_format`` understands (a serial line needs its terminator: write it as \n).
-ESCAPE = re.compile(r"\\(.)")
-ESCAPES = {"n": "\n", "r": "\r", "t": "\t", "\\": "\\"}
 
 @dataclass(frozen=True)
 class FieldDriverParameters:
     """The driver's parameters: ``max_field`` is live, the rest are read at start-up."""
 
     port: str = param("", "Serial device of the coil amplifier, e.g. /dev/ttyACM0 (required).")
-    baud: int = param(115200, "Baud rate of the serial port.", lo=50, hi=4_000_000)
-    line_format: str = param(LINE_FORMAT, "Line written per command: a Python format string with {bz} [T] "
+    baud: int = param(LINE.baud, "Baud rate of the serial port.", lo=50, hi=4_000_000)
+    line_format: str = param(LINE.line_format, "Line written per command: a Python format string with {bz} [T] "
                                           "and {current} [A]; backslash escapes (\\n, \\r) are understood.")
-    amps_per_tesla: float = param(1.0, "Coil constant: {current} = Bz × this [A/T].", lo=-1e9, hi=1e9)
+    amps_per_tesla: float = param(LINE.amps_per_tesla, "Coil constant: {current} = Bz × this [A/T].", lo=-1e9, hi=1e9)
     max_field: float = param(0.05, "Field commands with |Bz| above this [T] (or non-finite) are refused "
                                    "and reported; nothing is written.", lo=0.0, hi=1e6, live=True)
-    ack_pattern: str = param("", "Acknowledgement the device sends after each line: a regular expression "
+    ack_pattern: str = param(LINE.ack_pattern, "Acknowledgement the device sends after each line: a regular expression "
                                  "searched in each line it sends back (text that is not a valid expression "
                                  "is matched literally); empty = none expected.")
-    ack_timeout: float = param(0.1, "Seconds to wait for the acknowledgement; a missing one is a serial fault.",
-                               lo=0.001, hi=60.0)
-    write_timeout: float = param(0.5, "Seconds a line may take to be accepted by the port; longer is a "
+    ack_timeout: float = param(LINE.ack_timeout, "Seconds to wait for the acknowledgement; a missing one is "
+                                                 "a serial fault.", lo=0.001, hi=60.0)
+    write_timeout: float = param(LINE.write_timeout, "Seconds a line may take to be accepted by the port; longer is a "
                                       "serial fault.", lo=0.001, hi=60.0)
     realtime_priority: int = param(0, "SCHED_FIFO priority of the writer thread (1-99; needs root or "
                                       "CAP_SYS_NICE, else one warning); 0 = the normal scheduler.", lo=0, hi=99)
+    keepalive_rate: float = param(KEEPALIVE_RATE, "Keep-alive [Hz]: while active, the last field written is "
+                                                  "re-sent when no line went out for 1/rate s, so an amplifier-side "
+                                                  "watchdog can zero the coil when lines stop; 0 = off.",
+                                  lo=0.0, hi=1000.0)
     autostart: bool = param(True, "Configure and activate at start-up (Nav2's convention); false: wait for "
                                   "~/change_state.")
 
     def template(self) -> str:
-        """``line_format`` with its escapes \\n, \\r, \\t and \\\\ decoded (other text, non-ASCII
-        included, as written), checked: any failure is a ValueError naming the parameter."""
-        text = ESCAPE.sub(lambda m: ESCAPES.get(m[1], m[0]), self.line_format)
-        try:
-            text.format(bz=0.0, current=0.0)
-        except Exception as exc:  # noqa: BLE001 - KeyError, IndexError, ValueError, TypeError, AttributeError...
-            raise ValueError(f"parameter line_format {self.line_format!r}: not a format of {{bz}} and "
-                             f"{{current}}: {type(exc).__name__}: {exc}") from None
-        return text
+        """``line_format`` decoded and checked (``core.amplifier.template``; a ValueError names it)."""
+        return template(self.line_format)
 
     def ack(self) -> re.Pattern[str] | None:
         """The acknowledgement matcher (None: no acknowledgement)."""
-        if not self.ack_pattern:
-            return None
-        try:
-            return re.compile(self.ack_pattern)
-        except re.error:
-            return re.compile(re.escape(self.ack_pattern))
+        return ack_matcher(self.ack_pattern)
 
-
-class DeviceFault(Exception):
-    """The serial port failed: a write error, a write timeout or a missing acknowledgement."""
-
-
-class SerialDevice:
-    """The amplifier's port: writes a line, then waits for the acknowledgement if one is configured."""
-
-    def __init__(self, p: FieldDriverParameters) -> None:
-        self.ack, self.ack_timeout, self.port = p.ack(), p.ack_timeout, p.port
-        try:
-            self.serial = serial.Serial(p.port, p.baud, timeout=0, write_timeout=p.write_timeout, exclusive=True)
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise DeviceFault(f"cannot open {p.port!r}: {exc}") from None
-
-    def send(self, line: bytes, now_ns: Callable[[], int]) -> int:
-        """Write ``line``; the ROS-clock instant [ns] the write returned (DeviceFault on failure)."""
-        try:
-            if self.ack is not None:
-                self.serial.reset_input_buffer()  # an acknowledgement counts only after its line
-            self.serial.write(line)
-            t = now_ns()
-            if self.ack is not None:
-                self._await_ack(line, self.ack)
-            return t
-        except (serial.SerialException, OSError, termios.error) as exc:  # SerialTimeoutException is one
-            raise DeviceFault(f"writing {line!r}: {exc or type(exc).__name__}") from None
-
-    def _await_ack(self, line: bytes, ack: re.Pattern[str]) -> None:
-        deadline = time.monotonic() + self.ack_timeout
-        pending = b""
-        while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0.0:
-                raise DeviceFault(f"no acknowledgement matching {ack.pattern!r} within "
-                                  f"{self.ack_timeout:g} s of {line!r}")
-            self.serial.timeout = remaining
-            pending += self.serial.read_until(b"\n")
-            *lines, pending = pending.split(b"\n")
-            if any(ack.search(x.decode("utf-8", "replace").strip("\r")) for x in lines):
-                return
-
-    def close(self) -> None:
-        try:
-            self.serial.close()
-        except (serial.SerialException, OSError):
-            pass
+    def line_settings(self) -> LineSettings:
+        """The serial line's settings (``core.amplifier``, shared with the launcher's field-0 write)."""
+        return LineSettings(self.port, self.baud, self.line_format, self.amps_per_tesla, self.ack_pattern,
+                            self.ack_timeout, self.write_timeout)
 
 
 class FieldDriver(LifecycleNode):
@@ -169,12 +125,14 @@ class FieldDriver(LifecycleNode):
         if ack is not None and ack.pattern != p.ack_pattern:
             self.get_logger().info(f"ack_pattern {p.ack_pattern!r} is not a regular expression: matched literally")
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
-        self.device: SerialDevice | None = None
+        self.device: AmplifierPort | None = None
         self.field_sub: Any = None
         self.error = ""                  # the serial fault being handled ('' = none)
         self.bz: float | None = None     # last value written (None: unknown, e.g. before the first line)
         self.frame_id = "map"
-        self.counts = {"lines": 0, "refused": 0, "skipped": 0, "ignored": 0}
+        self.counts = {"lines": 0, "keepalives": 0, "refused": 0, "skipped": 0, "ignored": 0}
+        self.keepalive_period = 1.0 / p.keepalive_rate if p.keepalive_rate > 0.0 else 0.0
+        self.last_line = 0.0             # time.monotonic() of the last line written (keep-alive timing)
         self.last_refused = ""
         # the writer thread's state, under `cond`; `io` keeps one line on the wire at a time
         self.cond = threading.Condition()
@@ -203,15 +161,28 @@ class FieldDriver(LifecycleNode):
 
     # -- lifecycle ---------------------------------------------------------------------------
     def on_configure(self, state: State) -> TransitionCallbackReturn:
-        """Open the port and subscribe to /field (commands count only once active)."""
+        """Open the port and write field 0 at once (the first line of a (re)started driver: one
+        that died may have left the coil on), then subscribe to /field (commands count only once
+        active)."""
         try:
-            self.device = SerialDevice(self.params)
+            self.device = AmplifierPort(self.params.line_settings())
         except DeviceFault as exc:
             self.get_logger().error(f"configure failed: {exc}; still unconfigured")
             self.error = str(exc)
             self._publish_status()
             return FAILURE
         self.error, self.bz = "", None
+        with self.io:
+            try:
+                self._send(0.0)
+            except DeviceFault as exc:
+                self.error = str(exc)
+        if self.error:
+            self._close()
+            self.get_logger().error(f"configure failed: cannot write field 0 to {self.params.port}: {self.error}; "
+                                    "port closed, still unconfigured")
+            self._publish_status()
+            return FAILURE
         self.field_sub = self.create_subscription(
             MagneticField, "/field", self._on_field, qos.FIELD_DRIVER,
             event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness))
@@ -220,10 +191,11 @@ class FieldDriver(LifecycleNode):
         return SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
-        """Write field 0 (the amplifier's state is known from here on), then apply commands."""
+        """Field 0 on the port (written again unless it was the last line), then apply commands."""
         with self.io:
             try:
-                self._send(0.0)
+                if self.bz != 0.0:   # configure wrote 0, deactivate too: the coil is off unless a write failed
+                    self._send(0.0)
             except DeviceFault as exc:
                 self.error = str(exc)
                 self.get_logger().error(f"activate failed: cannot write field 0 to {self.params.port}: {exc}")
@@ -347,28 +319,56 @@ class FieldDriver(LifecycleNode):
                     taken = self._next_due()
                     if taken is None:
                         return
-                self._write(*taken)
+                if taken[0] is None:
+                    self._keepalive(taken[1])
+                else:
+                    self._write(taken[0], taken[1])
         except Exception as exc:  # noqa: BLE001 - a dead writer would leave the last field on: fault, field 0
             self._fault(f"writer thread failed: {type(exc).__name__}: {exc}")
 
-    def _next_due(self) -> tuple[float, int] | None:
-        """(Bz, epoch) of the command due now, waiting for it (under ``cond``); None to stop."""
+    def _next_due(self) -> tuple[float | None, int] | None:
+        """(Bz, epoch) of the command due now, or (None, epoch) for a keep-alive, waiting for
+        either (under ``cond``); None to stop."""
         while not self.stopping:
-            if not self.active or (self.immediate is None and not self.queue):
+            if not self.active:
                 self.cond.wait()
                 continue
             if self.immediate is not None:
                 bz, self.immediate = self.immediate, None
                 return bz, self.epoch
-            now = self.now_ns()
-            wait_ns = self.queue.stamps[0] - now
-            if wait_ns <= 0:
-                due = self.queue.pop_due(now)
-                self.counts["skipped"] += len(due) - 1  # superseded by a later one already due
-                return due[-1][1], self.epoch
+            wait: float | None = None   # seconds to the next command (None: none pending)
+            if self.queue:
+                now = self.now_ns()
+                wait_ns = self.queue.stamps[0] - now
+                if wait_ns <= 0:
+                    due = self.queue.pop_due(now)
+                    self.counts["skipped"] += len(due) - 1  # superseded by a later one already due
+                    return due[-1][1], self.epoch
+                wait = wait_ns / NS_PER_S
+            keepalive = self._keepalive_wait(wait)
+            if keepalive is not None and keepalive <= 0.0:
+                return None, self.epoch
             # system time: sleep to the stamp; sim time: until the next /clock (it wakes us)
-            self.cond.wait(min(wait_ns / NS_PER_S, SIM_POLL_S) if self.sim_time else wait_ns / NS_PER_S)
+            if wait is not None and self.sim_time:
+                wait = min(wait, SIM_POLL_S)
+            self.cond.wait(min(w for w in (wait, keepalive) if w is not None)
+                           if wait is not None or keepalive is not None else None)
         return None
+
+    def _keepalive_wait(self, command_in: float | None) -> float | None:
+        """Seconds until a keep-alive is due (<= 0: now; None: off, or nothing written yet).
+
+        Due once no line went out for a period; a command due within half a period after that
+        (``command_in`` s from now, ROS clock) is the keep-alive instead, unless it has not gone
+        out 1.5 periods after the last line (a stalled sim clock): the watchdog's 2 periods
+        always see a line.  (Under ``cond``.)"""
+        period = self.keepalive_period
+        if period <= 0.0 or self.bz is None:
+            return None
+        due = period - (time.monotonic() - self.last_line)
+        if command_in is not None and command_in <= due + 0.5 * period:
+            due += 0.5 * period
+        return due
 
     def _write(self, bz: float, epoch: int) -> bool:
         """Write one line unless a stop came in between; a failure is a serial fault."""
@@ -386,12 +386,34 @@ class FieldDriver(LifecycleNode):
         self._fault(fault)
         return False
 
-    def _send(self, bz: float) -> None:
-        """Format, write (under ``io``) and echo one line on /field/applied."""
+    def _keepalive(self, epoch: int) -> None:
+        """Re-send the last field written (not echoed on /field/applied: no set-point change),
+        unless a stop or a command came in between; a failure is a serial fault."""
+        with self.io:
+            with self.cond:
+                if epoch != self.epoch or self.device is None or self.bz is None:
+                    return
+                if time.monotonic() - self.last_line < 0.5 * self.keepalive_period:
+                    return   # a command line went out meanwhile
+            try:
+                self._send(self.bz, keepalive=True)
+                return
+            except DeviceFault as exc:
+                fault = str(exc)
+            except Exception as exc:  # noqa: BLE001 - as for a command line
+                fault = f"{type(exc).__name__}: {exc}"
+        self._fault(f"keep-alive: {fault}")
+
+    def _send(self, bz: float, keepalive: bool = False) -> None:
+        """Format, write (under ``io``) and echo one line on /field/applied (a keep-alive: counted only)."""
         line = self.template.format(bz=bz, current=bz * self.params.amps_per_tesla).encode()
         if self.device is None:  # callers check under ``io``, which _close takes to drop the port
             raise DeviceFault(f"writing {line!r}: the port is not open")
         t = self.device.send(line, self.now_ns)
+        self.last_line = time.monotonic()
+        if keepalive:
+            self.counts["keepalives"] += 1
+            return
         self.bz = bz
         self.counts["lines"] += 1
         try:  # the line is out; a failed echo is no serial fault
