@@ -35,9 +35,10 @@ from microdubins_ros.nodes.field_driver import STATUS_NAME, FieldDriverParameter
 from microdubins_ros.nodes.messages import field_command, stamp_ns
 
 NODE = [PYTHON, "-m", "microdubins_ros.nodes.field_driver", "--ros-args"]
-#: The shared driver: both template fields, 2 A/T, a 10 mT limit, an acknowledgement.
+#: The shared driver: both template fields, 2 A/T, a 10 mT limit, an acknowledgement; no keep-alive
+#: (these tests check the exact lines; keep-alive is test_coil_off.py's).
 SHARED_PARAMS = {"line_format": "BZ {bz:.6e} I {current:.4f}\\n", "amps_per_tesla": 2.0, "max_field": 0.01,
-                 "ack_pattern": "^OK$", "ack_timeout": 0.2}
+                 "ack_pattern": "^OK$", "ack_timeout": 0.2, "keepalive_rate": 0.0}
 ZERO = "BZ 0.000000e+00 I 0.0000"
 #: A /field commander in its own process (killed by a test): publishes each argument BZ@OFFSET
 #: as a command stamped OFFSET s from now (0: on receipt); then it idles (DDS asserts its liveliness).
@@ -291,7 +292,24 @@ def test_deactivate_writes_zero_and_drops_pending_commands(rig):
     assert cmd.transition(Transition.TRANSITION_ACTIVATE)
     cmd.command(0.005, cmd.now_ns() + 800_000_000)   # after the dropped one's stamp
     device.wait_line(line(0.005), start)
-    assert device.texts(start) == [line(0.002), ZERO, ZERO, line(0.005)]  # activate writes field 0 too
+    assert device.texts(start) == [line(0.002), ZERO, line(0.005)]  # activate: field 0 was the last line
+
+
+@pytest.mark.ros
+def test_configure_writes_zero_first(rig):
+    """Opening the port, the driver writes field 0 before anything else (a driver that died may have
+    left the coil on): the first line of every (re)start, before activation."""
+    device, _, cmd = rig
+    cmd.command(0.0022)
+    start, _ = device.wait_line(line(0.0022), len(device.lines))
+    assert cmd.transition(Transition.TRANSITION_DEACTIVATE) and cmd.transition(Transition.TRANSITION_CLEANUP)
+    assert wait_until(lambda: device.texts(start) == [line(0.0022), ZERO, ZERO]), device.texts(start)  # port closed
+    assert cmd.transition(Transition.TRANSITION_CONFIGURE)
+    assert wait_until(lambda: len(device.lines) > start + 3), device.texts(start)
+    assert device.texts(start + 3) == [ZERO] and cmd.state() == "inactive"
+    assert cmd.transition(Transition.TRANSITION_ACTIVATE)
+    assert helpers.wait_until(lambda: cmd.command(0.0023) or line(0.0023) in device.texts(start), 10, 0.05)
+    assert device.texts(start)[:5] == [line(0.0022), ZERO, ZERO, ZERO, line(0.0023)]
 
 
 @pytest.mark.ros
@@ -366,7 +384,8 @@ def test_zero_on_a_stop_signal(sig, procs):
     device = FakeDevice(ack=False)
     try:
         extra = ["-p", "realtime_priority:=10"] if sig == signal.SIGINT else []  # one run with a real-time writer
-        proc = procs.start([*driver_args(device.path), *extra, "-r", f"__node:=field_driver_{sig.name.lower()}"])
+        proc = procs.start([*driver_args(device.path, keepalive_rate=0.0), *extra,
+                            "-r", f"__node:=field_driver_{sig.name.lower()}"])
         cmd = Commander(f"test_field_driver_{sig.name.lower()}")
         try:
             wait_for_line(proc, "active: applying", 30)
@@ -389,7 +408,8 @@ def test_zero_on_a_stop_signal(sig, procs):
 def test_sim_time_from_the_launcher_applies_when_the_clock_passes_the_stamp(tmp_path):
     device = FakeDevice(ack=False)
     config = {"launch": {"nodes": {"field_driver_sim": {"module": "microdubins_ros.nodes.field_driver"}}},
-              "field_driver_sim": {"ros__parameters": {"use_sim_time": True, "port": device.path, "max_field": 1.0}}}
+              "field_driver_sim": {"ros__parameters": {"use_sim_time": True, "port": device.path, "max_field": 1.0,
+                                                           "keepalive_rate": 0.0}}}
     cmd = Commander("test_field_driver_sim")
     try:
         with Stack(config, tmp_path) as stack:
