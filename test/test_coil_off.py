@@ -209,8 +209,10 @@ def test_a_killed_driver_is_zeroed_by_the_launcher_before_its_respawn_then_a_fro
             assert dev.texts()[0] == RIG_ZERO          # the driver's first line: field 0 (configure)
             on = plan_on(cmd, dev, stack)
             pid = stack.node_pid("field_driver")
+            killed = time.time_ns()
             os.kill(pid, signal.SIGKILL)
-            i, _ = dev.wait_line(RIG_ZERO, on, 10)
+            i, t_zero = dev.wait_line(RIG_ZERO, on, 10)
+            print(f"driver SIGKILL -> the launcher's field 0 on the port: {(t_zero - killed) / 1e6:.1f} ms")
             assert not stack.node_pids(DRIVER), "field 0 came from the respawned driver, not the launcher"
             assert set(dev.texts(on)[:i - on]) == {"BZ 1.000000e-02"}, dev.texts(on)   # held until the kill
             assert wait_until(lambda: "field_driver is gone: field 0 written to" in stack.log(), 10), stack.log()
