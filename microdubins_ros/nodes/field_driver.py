@@ -77,17 +77,18 @@ class FieldDriverParameters:
     port: str = param("", "Serial device of the coil amplifier, e.g. /dev/ttyACM0 (required).")
     baud: int = param(LINE.baud, "Baud rate of the serial port.", lo=50, hi=4_000_000)
     line_format: str = param(LINE.line_format, "Line written per command: a Python format string with {bz} [T] "
-                                          "and {current} [A]; backslash escapes (\\n, \\r) are understood.")
-    amps_per_tesla: float = param(LINE.amps_per_tesla, "Coil constant: {current} = Bz × this [A/T].", lo=-1e9, hi=1e9)
+                                               "and {current} [A]; backslash escapes (\\n, \\r) are understood.")
+    amps_per_tesla: float = param(LINE.amps_per_tesla, "Coil constant: {current} = Bz × this [A/T].",
+                                  lo=-1e9, hi=1e9)
     max_field: float = param(0.05, "Field commands with |Bz| above this [T] (or non-finite) are refused "
                                    "and reported; nothing is written.", lo=0.0, hi=1e6, live=True)
-    ack_pattern: str = param(LINE.ack_pattern, "Acknowledgement the device sends after each line: a regular expression "
-                                 "searched in each line it sends back (text that is not a valid expression "
-                                 "is matched literally); empty = none expected.")
+    ack_pattern: str = param(LINE.ack_pattern, "Acknowledgement the device sends after each line: a regular "
+                                               "expression searched in each line it sends back (text that is not "
+                                               "a valid expression is matched literally); empty = none expected.")
     ack_timeout: float = param(LINE.ack_timeout, "Seconds to wait for the acknowledgement; a missing one is "
                                                  "a serial fault.", lo=0.001, hi=60.0)
-    write_timeout: float = param(LINE.write_timeout, "Seconds a line may take to be accepted by the port; longer is a "
-                                      "serial fault.", lo=0.001, hi=60.0)
+    write_timeout: float = param(LINE.write_timeout, "Seconds a line may take to be accepted by the port; "
+                                                     "longer is a serial fault.", lo=0.001, hi=60.0)
     realtime_priority: int = param(0, "SCHED_FIFO priority of the writer thread (1-99; needs root or "
                                       "CAP_SYS_NICE, else one warning); 0 = the normal scheduler.", lo=0, hi=99)
     keepalive_rate: float = param(KEEPALIVE_RATE, "Keep-alive [Hz]: while active, the last field written is "
@@ -423,9 +424,11 @@ class FieldDriver(LifecycleNode):
 
     # -- stopping ----------------------------------------------------------------------------
     def _halt(self, keep_active: bool = False) -> None:
-        """Drop everything pending and stop the writer from writing what it has taken."""
+        """Drop everything pending and stop the writer from writing what it has taken (nor a
+        keep-alive of the old field before the caller's field 0)."""
         with self.cond:
             self.epoch += 1
+            self.last_line = time.monotonic()
             self.queue.clear()
             self.immediate = None
             self.active = self.active and keep_active
