@@ -96,6 +96,7 @@ def start_driver(procs: Processes, device: FakeDevice, priority: int) -> subproc
     """A driver on ``device`` (node ``bench_field_driver_<priority>``), once active."""
     driver = procs.start([PYTHON, "-m", "microdubins_ros.nodes.field_driver", "--ros-args",
                           "-p", f"port:={device.path}", "-p", f"realtime_priority:={priority}",
+                          "-p", "keepalive_rate:=0.0",  # keep-alive repeats would blur the read latencies
                           "-r", f"__node:=bench_field_driver_{priority}"])
     wait_for_line(driver, "active: applying", 30)
     return driver

@@ -28,7 +28,7 @@ launch:
     field_driver:
       module: microdubins_ros.nodes.field_driver
       enabled: true
-      respawn: false         # a driver that died has written field 0 (or could not): look first
+      respawn: false         # a dead driver: the launcher writes field 0 to its port, then stops the stack
     recorder:
       module: microdubins_ros.nodes.recorder
       enabled: false         # true: record every topic of the run (docs/recording.md)
