@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import yaml
@@ -154,13 +154,42 @@ def metadata_from_node(node: dict[str, Any]) -> BagMetadata:
         version=int(node.get("version", VERSION)))
 
 
+def file_in_bag(folder: Path, name: str, named_by: str = METADATA_FILE) -> Path:
+    """``folder / name`` for a file a bag names; BagError (one line) unless it lies inside the
+    folder: a relative path without ``..`` that, symlinks followed, stays in the folder (a
+    crafted bag must not make ``bag info`` or ``reindex`` read or rewrite ``/etc/passwd``)."""
+    relative = PurePosixPath(name)
+    path = Path(folder) / relative
+    inside = bool(name) and not relative.is_absolute() and ".." not in relative.parts
+    if inside:
+        try:
+            inside = path.resolve().is_relative_to(Path(folder).resolve())
+        except (OSError, RuntimeError):    # a symlink loop
+            inside = False
+    if not inside:
+        raise BagError(f"{Path(folder) / named_by}: file '{name}' is outside the bag folder; "
+                       "refusing to read it")
+    return path
+
+
+def _named_files(node: Any) -> list[str]:
+    """Every file path a metadata mapping names (``relative_file_paths`` and ``files[].path``)."""
+    names = [str(p) for p in node.get("relative_file_paths") or []]
+    return names + [str(f["path"]) for f in node.get("files") or []]
+
+
 def read_metadata_file(folder: Path) -> BagMetadata:
-    """Read a bag folder's ``metadata.yaml``; BagError (one line) if missing or malformed."""
+    """Read a bag folder's ``metadata.yaml``; BagError (one line) if missing or malformed, or if
+    it names a file outside the folder (:func:`file_in_bag`)."""
     path = Path(folder) / METADATA_FILE
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-        return metadata_from_node(data[ROOT_KEY])
+        node = yaml.safe_load(path.read_text(encoding="utf-8"))[ROOT_KEY]
+        names = _named_files(node)
+        meta = metadata_from_node(node)
     except FileNotFoundError:
         raise BagError(f"{folder}: no {METADATA_FILE}") from None
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise BagError(f"{path}: malformed metadata ({type(exc).__name__})") from None
+    for name in names:
+        file_in_bag(folder, name)
+    return meta

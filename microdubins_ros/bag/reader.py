@@ -18,7 +18,7 @@ from mcap.records import Channel, Schema
 from mcap.stream_reader import StreamReader
 
 from microdubins_ros.bag.errors import BagError
-from microdubins_ros.bag.metadata import METADATA_FILE, BagMetadata, read_metadata_file
+from microdubins_ros.bag.metadata import METADATA_FILE, BagMetadata, file_in_bag, read_metadata_file
 from microdubins_ros.bag.qos import QosProfile, parse_profiles
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -76,13 +76,13 @@ def bag_files(path: Path) -> list[Path]:
         if meta.storage_identifier != "mcap":
             raise BagError(f"{path}: storage '{meta.storage_identifier}' is not supported "
                            "(only mcap)")
-        files = [path / f.path for f in meta.files]
+        files = [file_in_bag(path, f.path) for f in meta.files]
         missing = [f.name for f in files if not f.exists()]
         if missing:
             raise BagError(f"{path}: file listed in metadata.yaml is missing: {missing[0]}")
         if files:
             return files
-    files = list(path.glob("*.mcap"))
+    files = [file_in_bag(path, p.name, "") for p in path.glob("*.mcap")]
     if not files:
         raise BagError(f"{path}: no .mcap files in this folder")
 

@@ -25,7 +25,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from microdubins_ros.bag.errors import BagError
-from microdubins_ros.bag.metadata import BagMetadata, FileInfo, TopicInfo, metadata_from_node
+from microdubins_ros.bag.metadata import BagMetadata, FileInfo, TopicInfo, file_in_bag, metadata_from_node
 from microdubins_ros.bag.reader import MAGIC, BagReader
 from microdubins_ros.bag.writer import CHUNK_SIZE, COMPRESSION, finish_writer, flush_writer, save_metadata
 
@@ -145,7 +145,7 @@ def recover_file(path: Path) -> RecoveryReport:
 
 def _bag_files_on_disk(folder: Path) -> list[Path]:
     pattern = re.compile(r"_(\d+)\.mcap$")
-    files = list(folder.glob("*.mcap"))
+    files = [file_in_bag(folder, p.name, "") for p in folder.glob("*.mcap")]
 
     def order(p: Path) -> tuple[int, str]:
         match = pattern.search(p.name)

@@ -3,6 +3,11 @@ planner's paths, commands, diagnostics."""
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import os
+import sys
+from pathlib import Path as FilePath  # nav_msgs' Path is the message
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -22,6 +27,8 @@ LEVELS = {"idle": DiagnosticStatus.OK, "planning": DiagnosticStatus.OK, "executi
 
 #: Interface kinds a topic type may name (``pkg/<kind>/Name``): only these modules are imported.
 TYPE_KINDS = ("msg", "srv", "action")
+#: Folders an interface package must be installed in (pip, Debian's Python, a ROS install).
+INSTALL_FOLDERS = ("site-packages", "dist-packages")
 _SRV_PARTS = ("_Event", "_Request", "_Response")
 _ACTION_PARTS = {"_FeedbackMessage": ("FeedbackMessage",),
                  "_SendGoal_Event": ("SendGoalService", "Event"),
@@ -34,7 +41,8 @@ class TypeNameError(ImportError):
 
 def message_class(type_name: str) -> type:
     """The Python class of a topic type, imported by name (graph and bag types: the name is checked
-    before anything is imported); TypeNameError for a bad name, ImportError if not installed.
+    before anything is imported, and only installed rosidl packages are: :func:`interface_module`);
+    TypeNameError for a bad name, ImportError if not installed.
 
     Understands ``pkg/msg/Type``, the pre-Foxy ``pkg/Type``, service types as rosbag2 Jazzy
     records service events (``pkg/srv/Name_Event``, also ``_Request``/``_Response``: rclpy's
@@ -46,12 +54,58 @@ def message_class(type_name: str) -> type:
         raise TypeNameError(f"not a pkg/msg/Type name: {type_name}")
     package, kind, name = parts
     try:
-        cls = _interface_class(importlib.import_module(f"{package}.{kind}"), kind, name)
+        module = interface_module(package, kind)
+    except ImportError as exc:
+        raise ImportError(f"message type {type_name} is not installed: {exc}") from None
+    try:
+        cls = _interface_class(module, kind, name)
     except (ImportError, AttributeError, ValueError):
         raise ImportError(f"message type {type_name} is not installed") from None
-    if not hasattr(cls, "get_fields_and_field_types"):
+    if not all(hasattr(cls, attr) for attr in ("get_fields_and_field_types", "_TYPE_SUPPORT",
+                                                "__slots__")):
         raise TypeNameError(f"not a message type: {type_name}")
     return cls
+
+
+def _install_folders() -> set[FilePath]:
+    """The sys.path entries packages may be imported from: site-packages or dist-packages
+    folders, never '' or the working directory (a bag or a hostile folder may be there)."""
+    cwd = FilePath.cwd().resolve()
+    folders = set()
+    for entry in sys.path:
+        if not entry or not os.path.isabs(entry) or FilePath(entry).name not in INSTALL_FOLDERS:
+            continue
+        folder = FilePath(entry).resolve()
+        if folder != cwd and folder.is_dir():
+            folders.add(folder)
+    return folders
+
+
+def interface_module(package: str, kind: str) -> ModuleType:
+    """``package.kind`` (e.g. ``std_msgs.msg``) of an installed rosidl interface package; it is
+    located without running any of its code (``importlib.util.find_spec`` of the top-level
+    package) and imported only if it lies in a site-packages folder (:func:`_install_folders`)
+    with rosidl's type support library beside it. ImportError (one line) otherwise."""
+    not_installed = ImportError(f"{package} is not a ROS interface package installed in "
+                                f"{' or '.join(INSTALL_FOLDERS)}")
+    try:
+        spec = importlib.util.find_spec(package)
+    except (ImportError, ValueError):
+        raise not_installed from None
+    if spec is None or spec.origin is None or not spec.submodule_search_locations:
+        raise not_installed       # no package (e.g. the module ``this``), or a namespace one
+    folder = FilePath(spec.origin).resolve().parent
+    init = folder / kind / "__init__.py"
+    if folder.parent not in _install_folders() or not init.is_file() \
+            or not any(folder.glob(f"{package}_s__rosidl_typesupport_c*")):
+        raise not_installed
+    try:
+        module = importlib.import_module(f"{package}.{kind}")
+    except ImportError:
+        raise not_installed from None
+    if FilePath(getattr(module, "__file__", "") or "").resolve() != init.resolve():
+        raise not_installed       # another copy came first on sys.path
+    return module
 
 
 def _interface_class(module: Any, kind: str, name: str) -> Any:
