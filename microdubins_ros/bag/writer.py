@@ -8,7 +8,9 @@ full summary. Chunks are closed by size and by age, so a killed recorder loses l
 When a write fails (a full disk), writing stops for good: the file is cut back to its last
 complete chunk (which frees the partial one's space), every further ``write`` raises the same
 one-line :class:`BagError`, and ``close`` appends a summary rebuilt from what is on disk, or says
-to run ``microdubins bag reindex`` after freeing space if even that cannot be written.
+to run ``microdubins bag reindex`` after freeing space if even that cannot be written. A bag
+folder deleted or moved while writing (:meth:`BagWriter.check_in_place`) stops it the same way,
+with a line that says so.
 """
 from __future__ import annotations
 
@@ -194,6 +196,8 @@ class BagWriter:
         self._opened = False
         self._closed = False
         self.failure: BagError | None = None    # set when writing stopped (e.g. a full disk)
+        self._folder_id: tuple[int, int] | None = None   # (device, inode) of the folder made
+        self._gone = False                  # the folder was deleted or moved while writing
         self.metadata = BagMetadata(custom_data=dict(custom_data or {}))
 
     # ---- lifecycle ----------------------------------------------------------------------
@@ -218,6 +222,7 @@ class BagWriter:
                     break
             raise
         self._opened = True
+        self._folder_id = _file_id(self.folder)
         return self
 
     def __enter__(self) -> BagWriter:
@@ -235,6 +240,9 @@ class BagWriter:
             self._closed = True
             return self.metadata
         self._closed = True
+        if self._gone:          # nothing to finish where the bag was: no metadata.yaml, no advice
+            assert self.failure is not None
+            raise BagError(str(self.failure))
         try:
             self._close_file()
         except BagError:
@@ -319,6 +327,34 @@ class BagWriter:
             return False
         self._flush_chunk(f)
         return True
+
+    def check_in_place(self) -> None:
+        """Stop writing for good (BagError, one line) if the bag folder or its open file was
+        deleted, moved or replaced since ``open``: the data would go to a file nobody can find
+        (a full disk's advice, ``bag reindex``, would be wrong). The recorder calls it on its
+        chunk timer. A moved folder's open file is still finished (summary) where it now is."""
+        f = self._file
+        if self._gone or f is None:
+            return
+        try:
+            deleted = os.fstat(f.sink.fd).st_nlink == 0
+        except OSError:
+            deleted = True
+        if not deleted and _file_id(self.folder) == self._folder_id:
+            return
+        kept = sum(info.message_count for info in self._file_infos())
+        self._gone = True
+        try:
+            self._close_file()
+        except BagError:
+            pass
+        if self._cut is not None:
+            self._cut.sink.close()
+        self._file = self._cut = None
+        what = "was deleted" if deleted else "was deleted or moved"
+        self.failure = BagError(f"bag folder '{self.folder}' {what} while recording: recording "
+                                f"stopped after {kept} messages (they were in it)")
+        raise BagError(str(self.failure))
 
     def split(self) -> None:
         """Close the current file and continue in the next ``<name>_<n>.mcap``."""
@@ -475,6 +511,15 @@ class BagWriter:
             end = max(f.starting_time_ns + f.duration_ns for f in used)
             meta.starting_time_ns, meta.duration_ns = start, end - start
         return meta
+
+
+def _file_id(path: Path) -> tuple[int, int] | None:
+    """(device, inode) of ``path``, or None if it is gone."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
 
 
 class _DiskIndex:

@@ -4,7 +4,8 @@ Run: ``python -m microdubins_ros.nodes.recorder --ros-args --params-file config/
 The file layer is :mod:`microdubins_ros.bag`; this node only discovers topics, subscribes
 with rosbag2's QoS rule, stamps messages and publishes ``~/status`` (DiagnosticArray).
 When the bag cannot be written any more (a full disk), the node stops (``exit_status`` 1),
-closes the bag with what is complete and logs one error line.
+closes the bag with what is complete and logs one error line; so it does, within the chunk
+timer's period (at most 0.25 s), when the bag folder is deleted or moved while it records.
 """
 from __future__ import annotations
 
@@ -279,8 +280,12 @@ class Recorder(Node):
             self.write_failed(exc)
 
     def flush_stale_chunk(self) -> None:
-        """Timer: close a chunk that is too old (crash recovery); a failure stops the node."""
+        """Timer: stop if the bag folder was deleted, close a chunk that is too old (crash
+        recovery); a failure stops the node."""
+        if self.write_error is not None:
+            return
         try:
+            self.writer.check_in_place()
             self.writer.flush_stale_chunk()
         except BagError as exc:
             self.write_failed(exc)
