@@ -1,6 +1,9 @@
-"""Replay into a live stack: /field and the goal topics are not replayed while a simulator or
-field driver is on the graph (a /field subscriber, or a node named ``simulator``), unless
---allow-commands is given; with nothing live every topic is replayed as before.
+"""Replay into a live stack (issue 23, item 8): no topic that commands the robots or feeds the
+planner (``nodes/stack_inputs.py``: /field, goals of every kind, poses, detections, /clock, q/m
+estimates, the service events of /cancel, /reset, /rendezvous) is replayed while a stack is on
+the graph (a /field subscriber, or a node named as one of the stack's), also when the stack
+appears only after playback started; --allow-commands replays them; with nothing live every
+topic is replayed as before.
 
 Self-contained: a bag written by ``BagWriter``, listener nodes in a private rclpy context spun
 by a thread of this process, and ``microdubins replay`` as a child process.
@@ -17,45 +20,69 @@ from typing import Any
 
 import pytest
 from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
+from nav_msgs.msg import Path as PathMsg
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import MagneticField
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import SetBool, Trigger
 
 from helpers import wait_until
 from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.writer import BagWriter
+from microdubins_ros.nodes.stack_inputs import is_stack_input
 
 pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parent.parent
 T0 = 1_700_000_000_000_000_000
 COUNT = 3   # messages per topic
-TOPICS: dict[str, Any] = {
-    "/robots/poses": PoseArray, "/field": MagneticField, "/goal_pose": PoseStamped,
+#: Every kind of stack input, and two topics that are not inputs.
+INPUTS: dict[str, Any] = {
+    "/field": MagneticField, "/field/applied": MagneticField, "/goal_pose": PoseStamped,
     "/clicked_point": PointStamped, "/move_base_simple/goal": PoseStamped, "/robot1/goal": PointStamped,
+    "/robots/goals": PoseArray, "/robots/poses": PoseArray, "/robots/poses_at_events": PoseArray,
+    "/camera/detections": PoseArray, "/robots/charge_to_mass_estimate": Float64MultiArray,
+    "/clock": Clock, "/cancel/_service_event": Trigger.Event, "/reset/_service_event": Trigger.Event,
+    "/rendezvous/_service_event": Trigger.Event, "/pause/_service_event": SetBool.Event,
 }
-COMMANDS = sorted(set(TOPICS) - {"/robots/poses"})
+OTHERS: dict[str, Any] = {"/robot1/plan": PathMsg, "/chatter": String}
+TOPICS = {**INPUTS, **OTHERS}
+COMMANDS = sorted(INPUTS)
 SKIP_LINE = "replay: not replaying"
 
 
 def type_name(cls: Any) -> str:
-    """'pkg/msg/Type' of a message class."""
-    return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+    """'pkg/msg/Type' (or 'pkg/srv/Name_Event') of a message class."""
+    package, kind = cls.__module__.split(".")[:2]
+    return f"{package}/{kind}/{cls.__name__}"
+
+
+def write_bag(folder: Path, first: dict[str, Any], then: dict[str, Any], gap_s: float = 0.0) -> Path:
+    """COUNT messages on every topic of ``first``, then (``gap_s`` later) of ``then``, 10 ms
+    apart, reliable and volatile."""
+    with BagWriter(folder) as writer:
+        ids = {topic: writer.add_topic(topic, type_name(cls), [QosProfile(reliability="reliable")])
+               for topic, cls in {**first, **then}.items()}
+        stamp = T0
+        for group, gap in ((first, 0), (then, int(gap_s * 1e9))):
+            stamp += gap
+            for _ in range(COUNT):
+                for topic, cls in group.items():
+                    stamp += 10_000_000
+                    writer.write(ids[topic], serialize_message(cls()), stamp, stamp)
+    return folder
 
 
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """COUNT messages on every topic of TOPICS, 10 ms apart, reliable and volatile."""
-    folder = tmp_path_factory.mktemp("guard") / "bag"
-    with BagWriter(folder) as writer:
-        ids = {topic: writer.add_topic(topic, type_name(cls), [QosProfile(reliability="reliable")])
-               for topic, cls in TOPICS.items()}
-        stamp = T0
-        for _ in range(COUNT):
-            for topic, cls in TOPICS.items():
-                stamp += 10_000_000
-                writer.write(ids[topic], serialize_message(cls()), stamp, stamp)
-    return folder
+    """COUNT messages on every topic of TOPICS."""
+    return write_bag(tmp_path_factory.mktemp("guard") / "bag", TOPICS, {})
+
+
+def test_every_input_here_is_a_stack_input() -> None:
+    assert all(is_stack_input(t) for t in INPUTS) and not any(is_stack_input(t) for t in OTHERS)
 
 
 class LiveGraph:
@@ -140,25 +167,67 @@ def skip_lines(lines: list[str]) -> list[str]:
     return [line for line in lines if line.startswith(SKIP_LINE)]
 
 
+def harmless(counts: dict[str, int]) -> dict[str, int]:
+    """What a guarded replay delivers: COUNT on the topics that are not inputs, 0 on the rest."""
+    return {topic: 0 if topic in INPUTS else COUNT for topic in counts}
+
+
 @pytest.mark.slow
-def test_a_field_subscriber_keeps_field_and_goals_from_being_replayed(bag: Path, graph: Any) -> None:
+def test_a_field_subscriber_keeps_every_input_from_being_replayed(bag: Path, graph: Any) -> None:
     live = graph(list(TOPICS), listener="coil_driver")   # subscribes to /field: a driver
-    want = {topic: COUNT if topic == "/robots/poses" else 0 for topic in TOPICS}
+    want = harmless(live.got)
     got, lines = replay(bag, live, want, *GUARD_WAIT)
     assert got == want, lines
     (line,) = skip_lines(lines)
-    assert all(topic in line for topic in COMMANDS) and "/robots/poses" not in line, line
+    assert all(topic in line for topic in COMMANDS) and not any(t in line for t in OTHERS), line
     assert "coil_driver subscribes to /field" in line and "--allow-commands" in line, line
+    assert "published 6 messages on 2 topics" in lines[-1], lines
 
 
 @pytest.mark.slow
-def test_a_node_named_simulator_keeps_goals_from_being_replayed(bag: Path, graph: Any) -> None:
+def test_a_node_named_simulator_keeps_every_input_from_being_replayed(bag: Path, graph: Any) -> None:
     live = graph([t for t in TOPICS if t != "/field"], extra="simulator")
-    want = {topic: COUNT if topic == "/robots/poses" else 0 for topic in live.got}
+    want = harmless(live.got)
     got, lines = replay(bag, live, want, *GUARD_WAIT)
     assert got == want, lines
     (line,) = skip_lines(lines)
     assert all(topic in line for topic in COMMANDS) and "node /simulator" in line, line
+
+
+@pytest.mark.slow
+def test_a_live_stack_gets_no_clock_from_the_clock_option(bag: Path, graph: Any) -> None:
+    live = graph(["/clock", "/chatter"], extra="planner")
+    want = {"/clock": 0, "/chatter": COUNT}
+    got, lines = replay(bag, live, want, *GUARD_WAIT, "--clock", "50", "--topics", "/chatter")
+    assert got == want, lines
+    (line,) = skip_lines(lines)
+    assert "/clock (--clock)" in line and "node /planner" in line, line
+
+
+@pytest.mark.slow
+def test_a_stack_that_starts_after_playback_began_gets_no_input(tmp_path: Path, graph: Any) -> None:
+    late_bag = write_bag(tmp_path / "late", {"/chatter": String}, INPUTS, gap_s=10.0)
+    observer = graph(["/chatter"], listener="replay_observer")    # not a stack node
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = subprocess.Popen([sys.executable, "-m", "microdubins_ros.cli", "replay", str(late_bag),
+                             "--wait-for-subscribers", "/chatter", "--discovery-wait", "1",
+                             "--delay", "0.5"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_until(lambda: observer.got["/chatter"] or proc.poll() is not None, 60), "no /chatter"
+        assert proc.poll() is None, (observer.got, proc.communicate())
+        live = graph(list(INPUTS), listener="coil_driver")    # the stack appears now
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    lines = err.splitlines()
+    assert proc.returncode == 0, err
+    assert observer.got["/chatter"] == COUNT, lines
+    assert live.got == {topic: 0 for topic in INPUTS}, lines
+    (line,) = skip_lines(lines)
+    assert all(topic in line for topic in COMMANDS) and "coil_driver subscribes to /field" in line, line
 
 
 @pytest.mark.slow

@@ -13,11 +13,13 @@ message. --wait-for-subscribers [TOPIC ...] instead waits (up to --wait-timeout)
 until those topics (all if none named) have a matched subscriber, then starts at once.
 Reliable topics are flushed (wait for acknowledgements) before exit.
 
-Commands: while a simulator or field driver is live (a node named ``simulator``, or any
-subscriber to /field), /field and the goal topics (/goal_pose, /clicked_point,
-/move_base_simple/goal, /<name>/goal) are not replayed, so a bag cannot drive the live
-robots; one line on stderr names them. --allow-commands replays them anyway (as rosbag2 does).
-The graph is checked once, after discovery (at least --discovery-wait s after start-up).
+Commands: while a stack is live (a node named as one of the stack's, or any subscriber to
+/field), the topics that command the robots or feed the planner (``nodes/stack_inputs.py``:
+/field, goals of every kind, poses, detections, /clock, q/m estimates, service events of
+/cancel, /reset, ...) are not replayed, so a bag cannot drive the live robots; one line on
+stderr names them. --allow-commands replays them anyway (as rosbag2 does). The graph is
+checked after discovery (at least --discovery-wait s after start-up) and again right before
+the first such message would be published (then at most every 0.2 s).
 
 Control while playing, like ``ros2 bag play``: the player node (``player``) serves ~/pause,
 ~/resume, ~/toggle_paused (std_srvs/Empty), ~/is_paused (std_srvs/Trigger, success = paused),
@@ -99,8 +101,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--disable-keyboard-controls", action="store_true",
                         help="no keyboard controls even when stdin is a terminal")
     parser.add_argument("--allow-commands", action="store_true",
-                        help="replay /field and the goal topics even while a simulator or field "
-                             "driver is live (by default they are skipped then)")
+                        help="replay the topics that command or feed a stack (/field, goals, "
+                             "poses, detections, /clock, q/m estimates, service events of "
+                             "/cancel, /reset, ...) even while a stack is live (by default "
+                             "they are not published then)")
 
 
 def _validate(args: argparse.Namespace) -> None:
@@ -204,7 +208,8 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
 
 def _session(player: Player, args: argparse.Namespace) -> int:
     """The replay once the player is up (its controls served from now on, as rosbag2's): wait
-    for subscribers and matching, skip the command topics, play, flush; the exit status."""
+    for subscribers and matching, skip the stack's inputs if a stack is live, play (checking
+    again before the first input), flush; the exit status."""
     if args.wait_for_subscribers is not None:
         player.wait_for_subscribers(args.wait_for_subscribers, args.wait_timeout)
     player.wait_for_matching(args.match_timeout,

@@ -8,7 +8,6 @@ plays (:meth:`Player.play`).  Lines for the user go to ``say`` (the command prin
 """
 from __future__ import annotations
 
-import re
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -32,6 +31,7 @@ from microdubins_ros.nodes import qos as stack_qos
 from microdubins_ros.nodes.control import add_pause_services
 from microdubins_ros.nodes.messages import message_class
 from microdubins_ros.nodes.parameters import declare_parameters, param
+from microdubins_ros.nodes.stack_inputs import STACK_NODES, is_stack_input
 
 NODE_NAME = "player"
 CLOCK_TOPIC = "/clock"
@@ -40,9 +40,9 @@ CLOCK_TOPIC = "/clock"
 SETTLE_S = 0.5
 READ_AHEAD_MESSAGES = 20_000      # read-ahead buffer bounds (whichever is reached first)
 READ_AHEAD_BYTES = 64 << 20
-#: Topics that command the robots (``/<name>/goal`` as well): skipped while a driver is live.
-COMMAND_TOPICS = ("/field", "/goal_pose", "/clicked_point", "/move_base_simple/goal")
-LIVE_NODE = "simulator"
+#: While playing, the graph is checked again for a live stack before an input message is
+#: published, at most this often (the first one always), so a stack that starts late is kept safe.
+RECHECK_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -74,9 +74,8 @@ class _Out:
 
 
 def is_command(topic: str) -> bool:
-    """True for /field and the goal topics (``COMMAND_TOPICS`` and ``/<name>/goal``)."""
-    name = absolute(topic)
-    return name in COMMAND_TOPICS or re.fullmatch(r"/[^/]+/goal", name) is not None
+    """True for a topic that commands or feeds the stack (:func:`~.stack_inputs.is_stack_input`)."""
+    return is_stack_input(absolute(topic))
 
 
 class Player(Node):
@@ -92,8 +91,8 @@ class Player(Node):
             topic = bag.topics[name]
             try:
                 cls = message_class(topic.type)
-            except ImportError:
-                say(f"skipping {name}: type {topic.type} not installed")
+            except ImportError as exc:      # not an installed ROS interface: nothing imported
+                say(f"skipping {name}: {exc}")
                 continue
             qos = playback.qos_overrides.get(absolute(name)) or playback_profile(topic.offered_qos_profiles)
             published_as = playback.remap.get(absolute(name), name)
@@ -104,6 +103,10 @@ class Player(Node):
         rate = declare_parameters(self, PlayerParameters).rate
         self.control = PlaybackControl(PlaybackClock(origin_ns=playback.start_ns, rate=rate),
                                        paused=playback.start_paused, on_change=say)
+        self.guarded = False               # the stack's inputs are checked for a live stack
+        self.blocked = False               # a live stack was found: they are not replayed
+        self.withheld = 0                  # input messages not published since
+        self._checked_at = -float("inf")
         self._add_controls()
 
     # ---- controls (executor thread) ---------------------------------------------------------
@@ -186,28 +189,70 @@ class Player(Node):
             time.sleep(SETTLE_S)
 
     def live_driver(self) -> str | None:
-        """Who drives live robots on the graph (a node named ``simulator``, a /field subscriber), or None."""
+        """Who runs a live stack on the graph (a node named as one of the stack's, or any
+        /field subscriber), or None."""
         for name, namespace in self.get_node_names_and_namespaces():
-            if name == LIVE_NODE:
+            if name in STACK_NODES:
                 return f"node {namespace.rstrip('/')}/{name} is running"
         for info in self.get_subscriptions_info_by_topic("/field"):
             return f"{info.node_namespace.rstrip('/')}/{info.node_name} subscribes to /field"
         return None
 
+    def _live_inputs(self) -> set[str]:
+        """Topics the live stack nodes subscribe to (renamed inputs, e.g. a planner's goal_topic)."""
+        topics: set[str] = set()
+        for name, namespace in self.get_node_names_and_namespaces():
+            if name in STACK_NODES:
+                try:
+                    topics.update(t for t, _ in self.get_subscriber_names_and_types_by_node(name, namespace))
+                except Exception:  # noqa: BLE001 - gone again (NodeNameNonExistentError)
+                    continue
+        return topics
+
+    def _inputs(self) -> list[str]:
+        """The replayed bag topics that are stack inputs (by their published names)."""
+        live = self._live_inputs()
+        return [t for t, o in self.outs.items()
+                if is_command(o.publisher.topic_name) or o.publisher.topic_name in live]
+
     def skip_commands(self, discovered_at: float) -> None:
-        """Stop replaying the command topics (one line to ``say``) if a driver is live by
-        ``discovered_at`` (monotonic time)."""
-        commands = [t for t, o in self.outs.items() if is_command(o.publisher.topic_name)]
-        if not commands:
+        """Stop replaying the stack's inputs (one line to ``say``) if a stack is live by
+        ``discovered_at`` (monotonic time); :meth:`play` checks again before the first one."""
+        self.guarded = True
+        if not self._inputs() and self.clock_pub is None:
             return
         time.sleep(max(0.0, discovered_at - time.monotonic()))
+        self._check_live()
+
+    def _check_live(self) -> bool:
+        """True (and the inputs' publishers destroyed, one line said) once a stack is live."""
+        if self.blocked:
+            return True
+        self._checked_at = time.monotonic()
         live = self.live_driver()
         if live is None:
-            return
-        for topic in commands:
+            return False
+        self.blocked = True
+        inputs = self._inputs()
+        for topic in inputs:
             self.destroy_publisher(self.outs.pop(topic).publisher)
-        self.say(f"not replaying {', '.join(absolute(t) for t in commands)}: {live} (a live "
-                 "simulator or field driver); --allow-commands replays them")
+        names = [absolute(t) for t in inputs]
+        if self.clock_pub is not None:
+            self.destroy_publisher(self.clock_pub)
+            self.clock_pub = None
+            names.append(f"{CLOCK_TOPIC} (--clock)")
+        if names:
+            self.say(f"not replaying {', '.join(names)}: {live} (a live stack: these topics "
+                     "command or feed it); --allow-commands replays them")
+        return True
+
+    def allows_input(self) -> bool:
+        """Whether an input message may be published now (checks the graph again, at most every
+        RECHECK_S; always for the first one)."""
+        if not self.guarded:
+            return True
+        return not (self.blocked or (time.monotonic() - self._checked_at >= RECHECK_S
+                                     and self._check_live()))
 
     # ---- playing (foreground) ---------------------------------------------------------------
     def play(self) -> int:
@@ -220,10 +265,12 @@ class Player(Node):
         next_tick = [0]
         publishers = {name: out.publisher.publish for name, out in self.outs.items()}
         topics = list(self.outs)
+        inputs = set(self._inputs()) if self.guarded else set()
+        self._checked_at = -float("inf")      # check again right before the first input goes out
 
         def tick() -> None:
             assert clock_pub is not None  # tick is passed to play() only with a /clock publisher
-            if clock.now_ns() < next_tick[0]:
+            if clock.now_ns() < next_tick[0] or self.clock_pub is None or not self.allows_input():
                 return
             ns = control.bag_time_ns()
             msg = Clock()
@@ -235,6 +282,10 @@ class Player(Node):
             next_tick[0] = 0
 
         def publish(message: RawMessage) -> None:
+            if (message.topic in inputs and not self.allows_input()) or \
+                    (self.blocked and message.topic not in self.outs):
+                self.withheld += 1
+                return
             publishers[message.topic](message.data)
 
         def messages() -> Any:
@@ -243,13 +294,14 @@ class Player(Node):
                     return
                 yield message
 
-        return play(messages, publish,
+        played = play(messages, publish,
                     lambda m: m.log_time_ns, clock, loop=playback.loop,
                     between=tick if clock_pub is not None else None, on_pass=restart,
                     max_items=READ_AHEAD_MESSAGES, max_bytes=READ_AHEAD_BYTES,
                     size=lambda m: len(m.data), realtime_priority=playback.realtime_priority,
                     warn=lambda text: self.say(f"warning: {text}"),
                     control=control)
+        return played - self.withheld
 
     def flush(self) -> None:
         """Wait (2 s at most each) until the reliable topics' subscribers acknowledged everything,

@@ -1,0 +1,43 @@
+"""The stack's inputs: every topic that commands the robots or feeds the planner, in one place.
+
+The replay's command guard (``nodes/player.py``) keeps a bag from publishing on any of them
+while a stack is live; ``test/test_stack_inputs.py`` checks this list against what the
+simulator, planner, tracker bridge and field driver really subscribe to and serve.
+"""
+from __future__ import annotations
+
+import re
+
+#: Topics the stack's nodes subscribe to (with their default names): the field command and
+#: the applied field, goals of every kind, poses, detections, q/m estimates and the sim clock.
+INPUT_TOPICS = (
+    "/field",                            # simulator, field_driver: the coil command
+    "/field/applied",                    # tracker_bridge: field changes as applied
+    "/goal_pose", "/clicked_point",      # planner: RViz goals
+    "/move_base_simple/goal",            # the older RViz goal topic (a planner goal_topic)
+    "/robots/goals",                     # planner: fleet goals
+    "/robots/poses", "/robots/poses_at_events",        # planner: the robots' states
+    "/camera/detections",                # tracker_bridge: camera detections
+    "/robots/charge_to_mass_estimate",   # planner: q/m estimates
+    "/clock",                            # every node with use_sim_time
+)
+#: Per-robot inputs (``/<name>/goal``).
+INPUT_PATTERNS = (re.compile(r"/[^/]+/goal"),)
+#: Services that change what the stack does; their recorded events are guarded too.
+INPUT_SERVICES = ("/cancel", "/rendezvous", "/reset", "/pause")
+#: Names of the stack's nodes: one of them on the graph means a live stack; their own services
+#: (``/<node>/...``: parameters, the field driver's lifecycle) count as inputs as well.
+STACK_NODES = ("simulator", "planner", "field_driver", "tracker_bridge")
+SERVICE_EVENT_SUFFIX = "/_service_event"
+
+
+def is_stack_input(topic: str) -> bool:
+    """True for a topic (absolute name) that commands or feeds the stack: :data:`INPUT_TOPICS`,
+    :data:`INPUT_PATTERNS`, or the service events of :data:`INPUT_SERVICES` and of the stack
+    nodes' own services."""
+    if topic in INPUT_TOPICS or any(p.fullmatch(topic) for p in INPUT_PATTERNS):
+        return True
+    if topic.endswith(SERVICE_EVENT_SUFFIX):
+        service = topic[:-len(SERVICE_EVENT_SUFFIX)]
+        return service in INPUT_SERVICES or any(service.startswith(f"/{node}/") for node in STACK_NODES)
+    return False
