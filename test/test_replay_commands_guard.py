@@ -1,5 +1,5 @@
 """Replay into a live stack (issue 23, item 8): no topic that commands the robots or feeds the
-planner (``nodes/stack_inputs.py``: /field, goals of every kind, poses, detections, /clock, q/m
+planner (``core/stack_inputs.py``: /field, goals of every kind, poses, detections, /clock, q/m
 estimates, the service events of /cancel, /reset, /rendezvous) is replayed while a stack is on
 the graph (a /field subscriber, or a node named as one of the stack's), also when the stack
 appears only after playback started; --allow-commands replays them; with nothing live every
@@ -31,7 +31,7 @@ from std_srvs.srv import SetBool, Trigger
 from helpers import wait_until
 from microdubins_ros.bag.qos import QosProfile
 from microdubins_ros.bag.writer import BagWriter
-from microdubins_ros.nodes.stack_inputs import is_stack_input
+from microdubins_ros.core.stack_inputs import is_stack_input
 
 pytestmark = pytest.mark.ros
 

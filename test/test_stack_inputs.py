@@ -1,4 +1,4 @@
-"""``nodes/stack_inputs.py`` (what the replay guard keeps from a live stack) against the nodes:
+"""``core/stack_inputs.py`` (what the replay guard keeps from a live stack) against the nodes:
 every topic the simulator, planner, tracker bridge and field driver subscribe to, and every
 service they serve, is a stack input; and every listed input topic is one some node subscribes
 to (or says why not).
@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from helpers import PYTHON, ROOT, ros_env
-from microdubins_ros.nodes.stack_inputs import INPUT_SERVICES, INPUT_TOPICS, STACK_NODES, is_stack_input
+from microdubins_ros.core.stack_inputs import INPUT_SERVICES, INPUT_TOPICS, STACK_NODES, is_stack_input
 
 #: Listed although no node subscribes to it by default (the planner's goal_topic may name it).
 NOT_SUBSCRIBED_BY_DEFAULT = {"/move_base_simple/goal"}
@@ -89,5 +89,5 @@ def test_inputs_are_told_from_other_topics() -> None:
 
 
 def test_the_module_is_where_the_docs_say() -> None:
-    assert (Path(ROOT) / "microdubins_ros" / "nodes" / "stack_inputs.py").is_file()
-    assert "nodes/stack_inputs.py" in (Path(ROOT) / "docs" / "recording.md").read_text()
+    assert (Path(ROOT) / "microdubins_ros" / "core" / "stack_inputs.py").is_file()
+    assert "core/stack_inputs.py" in (Path(ROOT) / "docs" / "recording.md").read_text()

@@ -14,7 +14,7 @@ until those topics (all if none named) have a matched subscriber, then starts at
 Reliable topics are flushed (wait for acknowledgements) before exit.
 
 Commands: while a stack is live (a node named as one of the stack's, or any subscriber to
-/field), the topics that command the robots or feed the planner (``nodes/stack_inputs.py``:
+/field), the topics that command the robots or feed the planner (``core/stack_inputs.py``:
 /field, goals of every kind, poses, detections, /clock, q/m estimates, service events of
 /cancel, /reset, ...) are not replayed, so a bag cannot drive the live robots; one line on
 stderr names them. --allow-commands replays them anyway (as rosbag2 does). The graph is

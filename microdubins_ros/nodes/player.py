@@ -26,12 +26,12 @@ from microdubins_ros.bag.playback import PlaybackClock, PlaybackControl, play
 from microdubins_ros.bag.qos import QosProfile, playback_profile
 from microdubins_ros.bag.reader import BagReader, RawMessage
 from microdubins_ros.bag.selection import absolute
+from microdubins_ros.core.stack_inputs import STACK_NODES, is_stack_input
 from microdubins_ros.core.units import NS_PER_S
 from microdubins_ros.nodes import qos as stack_qos
 from microdubins_ros.nodes.control import add_pause_services
 from microdubins_ros.nodes.messages import message_class
 from microdubins_ros.nodes.parameters import declare_parameters, param
-from microdubins_ros.nodes.stack_inputs import STACK_NODES, is_stack_input
 
 NODE_NAME = "player"
 CLOCK_TOPIC = "/clock"
@@ -74,7 +74,7 @@ class _Out:
 
 
 def is_command(topic: str) -> bool:
-    """True for a topic that commands or feeds the stack (:func:`~.stack_inputs.is_stack_input`)."""
+    """True for a topic that commands or feeds the stack (:func:`~microdubins_ros.core.stack_inputs.is_stack_input`)."""
     return is_stack_input(absolute(topic))
 
 
