@@ -6,7 +6,8 @@ Pause and resume: the node's ~/pause, ~/resume, ~/toggle_paused (std_srvs/Empty)
 Stops cleanly on Ctrl-C or SIGTERM (summary and metadata.yaml written). After a SIGKILL,
 run ``microdubins bag reindex BAG``. When the disk fills it stops with exit status 1 and one
 line: how many messages the bag keeps (its complete chunks) and, if even the summary could not
-be written, to run ``bag reindex`` after freeing space. Status: ``/recorder/status``
+be written, to run ``bag reindex`` after freeing space; so it does (without that advice) when
+the bag folder is deleted or moved while recording. Status: ``/recorder/status``
 (diagnostic_msgs/DiagnosticArray).
 """
 from __future__ import annotations
