@@ -92,3 +92,16 @@ def test_writer_stops_when_its_folder_is_moved(tmp_path: Path) -> None:
     assert "reindex" not in str(closed.value) and not bag.exists()
     with BagReader(moved / "bag_0.mcap") as reader:    # the open file was finished where it is
         assert reader.message_count == 20
+
+
+def test_a_split_into_a_deleted_folder_ends_with_the_deleted_line(tmp_path: Path) -> None:
+    bag = tmp_path / "bag"
+    writer = BagWriter(bag, max_bag_size=3000, chunk_size=1000).open()
+    topic = writer.add_topic("/x", "std_msgs/msg/String", [QosProfile()])
+    shutil.rmtree(bag)
+    with pytest.raises(BagError):           # the split cannot create the next file
+        for i in range(100):
+            writer.write(topic, bytes(500), 10**9 + i, 10**9)
+    with pytest.raises(BagError, match="was deleted or moved while recording") as closed:
+        writer.close()
+    assert "reindex" not in str(closed.value) and not bag.exists()

@@ -239,6 +239,10 @@ class BagWriter:
         if self._closed or not self._opened:
             self._closed = True
             return self.metadata
+        try:
+            self.check_in_place()   # e.g. a split failed because the folder had been deleted
+        except BagError:
+            pass
         self._closed = True
         if self._gone:          # nothing to finish where the bag was: no metadata.yaml, no advice
             assert self.failure is not None
@@ -334,10 +338,10 @@ class BagWriter:
         (a full disk's advice, ``bag reindex``, would be wrong). The recorder calls it on its
         chunk timer. A moved folder's open file is still finished (summary) where it now is."""
         f = self._file
-        if self._gone or f is None:
+        if self._gone or not self._opened or self._closed:
             return
         try:
-            deleted = os.fstat(f.sink.fd).st_nlink == 0
+            deleted = f is not None and os.fstat(f.sink.fd).st_nlink == 0
         except OSError:
             deleted = True
         if not deleted and _file_id(self.folder) == self._folder_id:
