@@ -70,6 +70,7 @@ def test_recorder_stops_at_once_when_its_bag_folder_is_deleted(tmp_path: Path) -
     assert "Traceback" not in text
     (line,) = error_lines(text)
     assert f"bag folder '{bag}' was deleted while recording" in line and "reindex" not in line, line
+    print(f"said so {noticed:.2f} s and exited {exited:.2f} s after the deletion")
     assert noticed < 3.0, f"the recorder said so {noticed:.1f} s after the folder was deleted"
     assert rc == 1, f"exit status {rc} ({exited:.1f} s after the deletion)"
     assert not bag.exists(), "something was re-created where the bag was"
