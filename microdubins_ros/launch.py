@@ -2,18 +2,25 @@
 
 The launch configuration is one YAML file holding both the launcher settings (a ``launch:``
 block) and ordinary ROS 2 parameter blocks (every other top-level key, e.g. ``/**``,
-``simulator``, ``planner``), which are written unchanged to a temporary params file given to
-every node.  Children run in their own process groups; SIGINT/SIGTERM to the launcher are
-forwarded to them, and after ``stop_timeout`` seconds any survivor is SIGKILLed.  A node that
-dies is restarted if it has ``respawn: true``; otherwise the others are stopped and the launcher
-exits with status 1.  A node that exits with status 2 refused its configuration: it is never
-respawned, the others are stopped and the launcher exits with status 2.  ROS-free: only the
+``simulator``, ``planner``), which are written unchanged to a params file given to every node.
+Before anything starts, the file is refused (one line, exit 2) for a block that names no node, a
+parameter no node declares (with a "did you mean", read from the node modules' source:
+``core/node_source.py``) or a module that is not a node (no ``main``).  Children run in their own
+process groups; SIGINT/SIGTERM to the launcher are forwarded to them, and after ``stop_timeout``
+seconds any survivor is SIGKILLed.  A node that dies is restarted if it has ``respawn: true``, at
+most ``respawn_max`` times in a row, each wait twice the last (``respawn_delay`` doubling up to
+``respawn_delay_max``; a node that stayed up ``STABLE_AFTER`` seconds starts afresh); otherwise
+the others are stopped and the launcher exits with status 1.  A node that exits with status 2
+refused its configuration: it is never respawned, the others are stopped and the launcher exits
+with status 2.  The run folder (params file, the planner's goal record) holds the launcher's pid;
+one left by a launcher that died (SIGKILL) is removed by the next launcher.  ROS-free: only the
 children import rclpy.
 """
 from __future__ import annotations
 
 import importlib.util
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -28,11 +35,17 @@ from typing import Any, TextIO
 
 import yaml
 
+from .core.node_source import is_ros_parameter, read_node_source, suggest
 from .core.yaml_file import read_yaml
 
 DEFAULT_CONFIG = "default.yaml"
 #: Exit status of a node that refused its configuration (``nodes/runner.CONFIG_ERROR``).
 CONFIG_ERROR = 2
+#: Seconds a respawned node must stay up for its next death to count as the first again.
+STABLE_AFTER = 30.0
+#: Run folders are ``<tmp>/microdubins-launch-*``, each with the owner's pid in ``OWNER_FILE``.
+RUN_DIR_PREFIX = "microdubins-launch-"
+OWNER_FILE = "launcher.pid"
 
 
 class ConfigError(ValueError):
@@ -47,9 +60,14 @@ class NodeSpec:
     module: str
     enabled: bool = True
     respawn: bool = False
-    respawn_delay: float = 0.5
-    respawn_max: int = 0  # 0 = unlimited
+    respawn_delay: float = 0.5  # s before the first respawn; doubles with each one in a row
+    respawn_max: int = 5  # respawns in a row (0 = unlimited)
+    respawn_delay_max: float = 10.0  # s: the cap of the doubling
     args: tuple[str, ...] = ()
+
+    def backoff(self, streak: int) -> float:
+        """Seconds before respawn number ``streak + 1`` in a row."""
+        return min(self.respawn_delay * 2.0 ** min(streak, 60), max(self.respawn_delay, self.respawn_delay_max))
 
 
 @dataclass(frozen=True)
@@ -107,6 +125,8 @@ def parse_config(data: Any, source: str = "<config>") -> LaunchConfig:
     if not isinstance(nodes_raw, dict) or not nodes_raw:
         raise ConfigError(f"{source}: launch.nodes must map node names to settings")
     delay = _number("launch.respawn_delay", launch.pop("respawn_delay", 0.5))
+    delay_max = _number("launch.respawn_delay_max", launch.pop("respawn_delay_max", 10.0))
+    most = _count("launch.respawn_max", launch.pop("respawn_max", 5))
     stop_timeout = _number("launch.stop_timeout", launch.pop("stop_timeout", 5.0))
     nodes = []
     for name, spec in nodes_raw.items():
@@ -124,7 +144,8 @@ def parse_config(data: Any, source: str = "<config>") -> LaunchConfig:
         node = NodeSpec(name, module, _bool(f"{where}.enabled", spec.pop("enabled", True)),
                         _bool(f"{where}.respawn", spec.pop("respawn", False)),
                         _number(f"{where}.respawn_delay", spec.pop("respawn_delay", delay)),
-                        int(_number(f"{where}.respawn_max", spec.pop("respawn_max", 0))),
+                        _count(f"{where}.respawn_max", spec.pop("respawn_max", most)),
+                        _number(f"{where}.respawn_delay_max", spec.pop("respawn_delay_max", delay_max)),
                         tuple(str(a) for a in args))
         if spec:
             raise ConfigError(f"{where}: unknown settings {', '.join(map(str, spec))}")
@@ -137,7 +158,55 @@ def parse_config(data: Any, source: str = "<config>") -> LaunchConfig:
     for node in nodes:
         if node.enabled and not _module_exists(node.module):
             raise ConfigError(f"{source}: launch.nodes.{node.name}.module: no Python module named {node.module!r}")
+        if node.enabled and read_node_source(node.module).has_main is False:
+            raise ConfigError(f"{source}: launch.nodes.{node.name}.module: {node.module!r} is not a node module "
+                              "(it defines no main())")
+    check_parameter_blocks(params, nodes, source)
     return LaunchConfig(tuple(nodes), params, stop_timeout, launch, source)
+
+
+def _count(where: str, v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        raise ConfigError(f"{where} must be a whole number >= 0, got {v!r}")
+    return v
+
+
+def _names(block: dict[str, Any], prefix: str = "") -> list[str]:
+    """Parameter names of a ``ros__parameters`` mapping (nested mappings as ``a.b``, as ROS reads them)."""
+    out = []
+    for key, value in block.items():
+        name = f"{prefix}{key}"
+        out.extend(_names(value, name + ".") if isinstance(value, dict) else [name])
+    return out
+
+
+def check_parameter_blocks(params: dict[str, Any], nodes: list[NodeSpec], source: str) -> None:
+    """ConfigError for a block naming no node or a parameter its node(s) do not declare.
+
+    A wildcard block (``/**``) reaches every node, so its names are checked against all of them;
+    a node whose module's parameters cannot be read from its source is not checked.
+    """
+    declared = {n.name: read_node_source(n.module).parameters for n in nodes}
+    for key, block in params.items():
+        key = str(key)
+        if "*" in key:
+            if any(v is None for v in declared.values()):
+                continue
+            known: frozenset[str] = frozenset().union(*(v for v in declared.values() if v is not None))
+            whose = "no node of launch.nodes declares a parameter"
+        else:
+            name = key.removeprefix("/")
+            if name not in declared:
+                raise ConfigError(f"{source}: parameter block {key!r} names no node of launch.nodes"
+                                  f"{suggest(name, declared)}")
+            found = declared[name]
+            if found is None:
+                continue
+            known, whose = found, f"node {name} declares no parameter"
+        for param in _names((block or {}).get("ros__parameters") or {}):
+            if param not in known and not is_ros_parameter(param):
+                raise ConfigError(f"{source}: {key}.ros__parameters.{param}: {whose} {param!r}"
+                                  f"{suggest(param, known)}")
 
 
 def _module_exists(name: str) -> bool:
@@ -154,11 +223,77 @@ def load_config(path: str | os.PathLike[str] | None = None) -> LaunchConfig:
     return parse_config(read_yaml(p, "config", ConfigError), str(p))
 
 
+class _PlainDumper(yaml.SafeDumper):
+    """A dumper that writes a value used twice twice (rcl's params-file parser has no aliases)."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 def write_params(config: LaunchConfig, directory: str | os.PathLike[str]) -> Path:
     """Write the ROS parameter blocks as a params file in ``directory``; its path."""
     path = Path(directory) / "params.yaml"
-    path.write_text(yaml.safe_dump(config.params, sort_keys=False))
+    path.write_text(yaml.dump(config.params, Dumper=_PlainDumper, sort_keys=False))
     return path
+
+
+def _owner_alive(text: str) -> bool:
+    """True if the process ``text`` names ("PID START", START from /proc/PID/stat) still runs."""
+    pid, _, start = text.strip().partition(" ")
+    if not pid.isdigit():
+        return False
+    stat = _proc_stat(int(pid))
+    if stat is not None:
+        return stat[0] != "Z" and (not start or stat[19] == start)
+    if Path("/proc/self/stat").exists():
+        return False
+    try:  # no /proc: a live pid is all we can tell
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass
+    return True
+
+
+def _proc_stat(pid: int) -> list[str] | None:
+    """The fields of /proc/PID/stat after the command name (state first), or None."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
+def owner_line(pid: int | None = None) -> str:
+    """"PID START" of a process (this one by default): what a run folder's ``OWNER_FILE`` holds."""
+    pid = os.getpid() if pid is None else pid
+    stat = _proc_stat(pid)
+    return f"{pid} {stat[19] if stat else ''}".strip()
+
+
+def remove_stale_run_dirs(tmp: str | os.PathLike[str] | None = None, older_than: float = 60.0) -> list[Path]:
+    """Remove this user's run folders whose launcher is gone (SIGKILLed); the folders removed.
+
+    A folder without ``OWNER_FILE`` (from an older version, or one just being made) is removed
+    only once it is ``older_than`` seconds old.
+    """
+    removed = []
+    for folder in Path(tmp if tmp is not None else tempfile.gettempdir()).glob(RUN_DIR_PREFIX + "*"):
+        try:
+            info = folder.lstat()
+            if not folder.is_dir() or folder.is_symlink() or info.st_uid != os.getuid():
+                continue
+            owner = folder / OWNER_FILE
+            if owner.is_file():
+                if _owner_alive(owner.read_text()):
+                    continue
+            elif time.time() - info.st_mtime < older_than:
+                continue
+        except OSError:
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
 
 
 def launch_env(base: dict[str, str] | None = None) -> dict[str, str]:
@@ -179,6 +314,7 @@ class _Child:
                "--ros-args", "--params-file", str(params), "-r", f"__node:={spec.name}"]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        self.started = time.monotonic()
         self.thread = threading.Thread(target=self._pump, args=(sink,), daemon=True)
         self.thread.start()
 
@@ -204,11 +340,14 @@ class Launcher:
         self.env = launch_env(env)
         self._out = out if out is not None else sys.stdout
         self._out_lock = threading.Lock()
-        self._tmp = tempfile.TemporaryDirectory(prefix="microdubins-launch-")
+        remove_stale_run_dirs()
+        self._tmp = tempfile.TemporaryDirectory(prefix=RUN_DIR_PREFIX)
+        (Path(self._tmp.name) / OWNER_FILE).write_text(owner_line() + "\n")
         self.params_file = write_params(config, self._tmp.name)
         self.env["MICRODUBINS_RUN_DIR"] = self._tmp.name  # outlives respawns (nodes/runner.RUN_DIR_ENV)
         self.children: dict[str, _Child] = {}
-        self.respawns: dict[str, int] = {}
+        self.respawns: dict[str, int] = {}  # every respawn of each node
+        self._streak: dict[str, int] = {}  # respawns in a row (since the node last stayed up STABLE_AFTER)
         self._due: dict[str, float] = {}
         self._stop = threading.Event()
         self.exit_code: int | None = None
@@ -241,24 +380,37 @@ class Launcher:
             rc = child.proc.poll()
             if rc is None or name in self._due:
                 continue
-            spec = child.spec
-            used = self.respawns.get(name, 0)
             if rc == CONFIG_ERROR:
                 self._sink(f"[launch] {name} refused its configuration (exit status 2, see its line "
                            "above); stopping the others")
                 return CONFIG_ERROR
-            if spec.respawn and (spec.respawn_max == 0 or used < spec.respawn_max):
-                self._sink(f"[launch] {name} exited with status {rc}; respawning in {spec.respawn_delay:g} s")
-                self.respawns[name] = used + 1
-                self._due[name] = now + spec.respawn_delay
-            else:
-                self._sink(f"[launch] {name} exited with status {rc}; stopping the others")
+            delay = self._respawn_delay(child, now)
+            if delay is None:
                 return 1
+            self._sink(f"[launch] {name} exited with status {rc}; respawning in {delay:g} s")
+            self._due[name] = now + delay
         for name, due in list(self._due.items()):
             if now >= due:
                 del self._due[name]
                 self._spawn(self.children[name].spec, respawn=True)
         return None
+
+    def _respawn_delay(self, child: _Child, now: float) -> float | None:
+        """Seconds until ``child`` (dead) is respawned, or None (one line said why) if it is not."""
+        spec, rc = child.spec, child.proc.returncode
+        if now - child.started >= STABLE_AFTER:
+            self._streak[spec.name] = 0
+        streak = self._streak.get(spec.name, 0)
+        if not spec.respawn:
+            self._sink(f"[launch] {spec.name} exited with status {rc}; stopping the others")
+            return None
+        if spec.respawn_max and streak >= spec.respawn_max:
+            self._sink(f"[launch] {spec.name} exited with status {rc} after {streak} respawns in a row "
+                       f"(respawn_max {spec.respawn_max}); stopping the others")
+            return None
+        self._streak[spec.name] = streak + 1
+        self.respawns[spec.name] = self.respawns.get(spec.name, 0) + 1
+        return spec.backoff(streak)
 
     def run(self, period: float = 0.05) -> int:
         """Supervise until a stop request or an unrecoverable death; stop all; exit status."""
