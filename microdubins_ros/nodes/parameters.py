@@ -10,9 +10,15 @@ or read-only (the default: read once at start-up; ROS refuses a set, and the des
 ``additional_constraints`` says why).  :func:`watch_parameters` validates each set of live
 parameters (range by ROS, then the node's own check: a bad value is refused with the reason,
 the node keeps running) and hands the node the new dataclass once ROS has stored the values.
+
+Every value, at start-up and on each set, is also held to :func:`check_value`: a frame id or
+topic name (``frame_id``, ``*_frame_id``, ``*_topic``) is not empty, a string has at most
+``MAX_STRING`` characters and an array at most ``MAX_ARRAY`` entries; an empty list in a params
+file (``robot_x: []``, which ROS reads as "not set") is refused with one line.
 """
 from __future__ import annotations
 
+import array
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
@@ -33,6 +39,38 @@ class _Dataclass(Protocol):
 T = TypeVar("T", bound=_Dataclass)   # a node's parameter dataclass
 #: Declared type of a parameter whose default is None (unset unless given).
 ARRAY_TYPES = {"double[]": Parameter.Type.DOUBLE_ARRAY, "string[]": Parameter.Type.STRING_ARRAY}
+
+
+#: Longest string parameter [characters] (a path, a regex, a line format) and longest array [entries].
+MAX_STRING = 4096
+MAX_ARRAY = 10000
+
+
+def must_not_be_empty(name: str) -> bool:
+    """True for the parameters an empty string breaks: frame ids and topic names."""
+    return name == "frame_id" or name.endswith(("_frame_id", "_topic"))
+
+
+def check_value(name: str, value: Any) -> None:
+    """ValueError (one line naming the parameter) for an empty frame or topic, or a value too long."""
+    if isinstance(value, str):
+        if len(value) > MAX_STRING:
+            raise ValueError(f"parameter {name}: {len(value)} characters, at most {MAX_STRING}")
+        if must_not_be_empty(name) and not value.strip():
+            raise ValueError(f"parameter {name}: must not be empty")
+    elif isinstance(value, (list, tuple, array.array)):
+        if len(value) > MAX_ARRAY:
+            raise ValueError(f"parameter {name}: {len(value)} entries, at most {MAX_ARRAY}")
+        for item in value:
+            if isinstance(item, str) and len(item) > MAX_STRING:
+                raise ValueError(f"parameter {name}: an entry of {len(item)} characters, at most {MAX_STRING}")
+
+
+def _unset(f: dataclasses.Field) -> ValueError:
+    """The error for a parameter given as an empty list (ROS reads ``[]`` as no value at all)."""
+    hint = ' (for none, a list of one empty string: [""])' if default_of(f) == [""] else ""
+    return ValueError(f"parameter {f.name}: an empty list has no type in a ROS params file: give at least one "
+                      f"value{hint}")
 
 
 #: Why a read-only parameter is, unless its field says otherwise.
@@ -80,6 +118,9 @@ def declare_parameters(node: Node, cls: type[T]) -> T:
             value = node.declare_parameter(f.name, ARRAY_TYPES[f.metadata["unset_type"]], descriptor(f)).value
         else:
             value = node.declare_parameter(f.name, default, descriptor(f)).value
+            if value is None:
+                raise _unset(f)
+        check_value(f.name, value)
         values[f.name] = value
     return cls(**values)
 
@@ -110,6 +151,8 @@ def watch_parameters(node: Node, current: Callable[[], T], check: Callable[[T, s
             if p.name == "use_sim_time" and p.value != node.get_parameter("use_sim_time").value:
                 return SetParametersResult(successful=False, reason=SIM_TIME)
         try:
+            for p in params:
+                check_value(p.name, p.value)
             new, changed = new_values(params)
             if changed:
                 check(new, changed)
