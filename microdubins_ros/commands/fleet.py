@@ -10,11 +10,15 @@ The file:
   limits: {min_dwell: 0.0, max_segments: 200, workspace: [-10, -10, 10, 10], min_distance: 0.0}
 All limits are optional: min_dwell [s] per field-on segment, max_segments, workspace
 [x_min, y_min, x_max, y_max] [m] for every robot's whole path, min_distance [m] between robots.
+
+The file may hold at most MAX_ROBOTS robots and core.yaml_file.MAX_BYTES bytes (no YAML aliases);
+--time-limit covers reading it too: the planner gets what is left.
 """
 from __future__ import annotations
 
 import argparse
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -27,6 +31,8 @@ from .tool_args import positive_float
 
 ROBOT_KEYS = {"name", "x", "y", "alpha", "yaw", "radius", "charge_to_mass", "target"}
 LIMIT_KEYS = ("min_dwell", "max_segments", "workspace", "min_distance")
+#: Most robots in a problem: the planner's memory grows with the square of their number.
+MAX_ROBOTS = 1000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--plot", type=plot_file, metavar="FILE.png", help="draw every robot's path")
     parser.add_argument("--time-limit", type=positive_float, default=10.0, metavar="S",
-                        help="seconds for the schedule and its certificate (10)")
+                        help="seconds for reading the file, the schedule and its certificate (10)")
 
 
 def _number(where: str, value: Any, positive: bool = False) -> float:
@@ -44,11 +50,14 @@ def _number(where: str, value: Any, positive: bool = False) -> float:
     return float(value)
 
 
-def load_problem(path: str) -> tuple[Problem, list[str]]:
-    """(problem, robot names) from the file; ValueError naming the bad field."""
-    data = read_yaml(path, "problem file")
+def load_problem(path: str, deadline: float = math.inf) -> tuple[Problem, list[str]]:
+    """(problem, robot names) from the file, read by ``deadline`` (``time.monotonic()``);
+    ValueError naming the bad field."""
+    data = read_yaml(path, "problem file", deadline=deadline)
     if not isinstance(data, dict) or not isinstance(data.get("robots"), list) or not data["robots"]:
         raise ValueError(f"{path}: needs a non-empty 'robots:' list")
+    if len(data["robots"]) > MAX_ROBOTS:
+        raise ValueError(f"{path}: {len(data['robots'])} robots, at most {MAX_ROBOTS}")
     unknown = set(data) - {"field_magnitude", "robots", "limits"}
     if unknown:
         raise ValueError(f"{path}: unknown keys {', '.join(sorted(map(str, unknown)))}")
@@ -99,8 +108,9 @@ def load_limits(path: str, block: Any) -> Limits:
 
 def run(args: argparse.Namespace) -> int:
     """Plan, print (and draw); exit 0 when every robot reaches its target, 1 otherwise."""
-    problem, names = load_problem(args.problem)
-    res = solve(problem, time_limit=args.time_limit)
+    deadline = time.monotonic() + args.time_limit
+    problem, names = load_problem(args.problem, deadline)
+    res = solve(problem, time_limit=max(deadline - time.monotonic(), 1e-3))
     if args.plot and res.success:
         from ..plotting import plot_schedule
         plot_schedule(args.plot, problem.starts, problem.radius, problem.charge_to_mass, res.schedule,
