@@ -50,3 +50,87 @@ def test_unreadable_and_invalid_files(tmp_path):
     bad.write_text("launch: [unclosed\n")
     with pytest.raises(ConfigError, match="invalid YAML"):
         load_config(bad)
+
+
+def default_doc() -> dict:
+    return yaml.safe_load(bundled_config().read_text())
+
+
+@pytest.mark.parametrize("change, says", [
+    (lambda d: d.update(planer={"ros__parameters": {"p": 3}}),
+     "parameter block 'planer' names no node of launch.nodes (did you mean 'planner'?)"),
+    (lambda d: d["planner"]["ros__parameters"].update(pp=3),
+     "planner.ros__parameters.pp: node planner declares no parameter 'pp' (did you mean 'p'?)"),
+    (lambda d: d["planner"]["ros__parameters"].update(goal_tolerence=0.01),
+     "node planner declares no parameter 'goal_tolerence' (did you mean 'goal_tolerance'?)"),
+    (lambda d: d["simulator"]["ros__parameters"].update(goal_tolerance=0.01),  # the planner's, not the simulator's
+     "node simulator declares no parameter 'goal_tolerance'"),
+    (lambda d: d["/**"]["ros__parameters"].update(robot_nmes=["a"]),
+     "/**.ros__parameters.robot_nmes: no node of launch.nodes declares a parameter 'robot_nmes' "
+     "(did you mean 'robot_names'?)"),
+    (lambda d: d["planner"]["ros__parameters"].update(limits={"p": 1}),  # nested: limits.p
+     "declares no parameter 'limits.p'"),
+    (lambda d: d["launch"]["nodes"]["planner"].update(module="this", respawn=True),
+     "launch.nodes.planner.module: 'this' is not a node module (it defines no main())"),
+    (lambda d: d["launch"]["nodes"]["planner"].update(respawn_max=-1), "respawn_max must be a whole number"),
+    (lambda d: d["launch"].update(respawn_max=1.5), "launch.respawn_max must be a whole number"),
+])
+def test_unknown_blocks_parameters_and_modules_are_refused_naming_the_key(change, says):
+    doc = default_doc()
+    change(doc)
+    with pytest.raises(ConfigError) as err:
+        parse_config(doc, "x.yaml")
+    assert says in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
+def test_known_names_ros_parameters_and_other_blocks_are_accepted():
+    doc = default_doc()
+    doc["/**"]["ros__parameters"].update(use_sim_time=True, frame_id="map", fleet_time_limit=1.0)  # some node's
+    doc["planner"]["ros__parameters"]["qos_overrides./clock.subscription.depth"] = 5  # rclpy's own
+    doc["/planner"] = {"ros__parameters": {"p": 2}}
+    doc["recorder"] = {"ros__parameters": {"output": "x"}}  # a disabled node's block
+    cfg = parse_config(doc, "x.yaml")
+    assert cfg.node_params("planner")["p"] == 2
+    for path in sorted((bundled_config().parent).glob("*.yaml")):
+        if "launch" in yaml.safe_load(path.read_text()):
+            load_config(path)  # every shipped launch config passes
+
+
+def test_a_node_module_of_unknown_parameters_is_not_checked(tmp_path, monkeypatch):
+    (tmp_path / "my_node.py").write_text("def main():\n    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    doc = default_doc()
+    doc["launch"]["nodes"]["mine"] = {"module": "my_node"}
+    doc["mine"] = {"ros__parameters": {"anything": 1}}
+    doc["/**"]["ros__parameters"]["also_anything"] = 1  # a node of unknown parameters may read it
+    parse_config(doc, "x.yaml")
+
+
+def test_params_file_has_no_aliases_even_for_shared_values(tmp_path):
+    doc = default_doc()
+    same = [0.0]
+    doc["/**"]["ros__parameters"].update(robot_x=same, robot_y=same)  # one object twice
+    text = write_params(parse_config(doc, "x.yaml"), tmp_path).read_text()
+    assert "&" not in text and "*" not in text.replace("/**", ""), text
+    assert yaml.safe_load(text)["/**"]["ros__parameters"]["robot_y"] == [0.0]
+
+
+def test_aliases_in_a_launch_file_are_one_line(tmp_path):
+    """The old launcher read them, wrote them back as aliases, and rcl's parser failed in every node."""
+    path = tmp_path / "launch.yaml"
+    text = bundled_config().read_text()
+    path.write_text(text.replace("robot_x: [0.0]", "robot_x: &zero [0.0]").replace("robot_y: [0.0]", "robot_y: *zero"))
+    assert path.read_text() != text
+    with pytest.raises(ConfigError, match=r"YAML aliases \(\*name\) are not allowed \(line \d+, column \d+\)"):
+        load_config(path)
+
+
+def test_respawn_settings_and_the_back_off():
+    doc = default_doc()
+    doc["launch"]["nodes"]["planner"].update(respawn_delay=0.25, respawn_delay_max=1.0)
+    cfg = parse_config(doc, "x.yaml")
+    planner = next(n for n in cfg.nodes if n.name == "planner")
+    assert planner.respawn_max == 5  # bounded by default
+    assert [planner.backoff(k) for k in range(5)] == [0.25, 0.5, 1.0, 1.0, 1.0]
+    doc["launch"]["respawn_max"] = 0  # 0: unlimited, as before
+    assert all(n.respawn_max == 0 for n in parse_config(doc, "x.yaml").nodes)
