@@ -1,5 +1,5 @@
-"""Bad launch configurations (issue items 7-9): one line naming the problem, no traceback from any
-process, no respawn loop, a non-zero exit and nothing left running.
+"""Bad launch configurations (issue items 7-9, and issue 23 items 6-7): one line naming the problem,
+no traceback from any process, no respawn loop, a non-zero exit and nothing left running.
 
 All cases are launched at once, each on its own ROS domain (so they cannot see each other),
 and the tests read their outcomes.
@@ -21,6 +21,7 @@ pytestmark = pytest.mark.ros
 #: Simulator-side errors need no planner process (it costs a scipy import per case); the planner
 #: stays in the other cases, where the launcher stops it while it may still be importing.
 SIM_ONLY = {"nodes": {"planner": {"enabled": False}}}
+SAME = [0.0]  # one list for two parameters: yaml.safe_dump writes it as an anchor and an alias
 CASES = {
     # item 7: a planner configuration error, or an unknown module, with respawn: true
     "planner-unknown-robot": ({"planner": {"active_robot": "robotX"}}, "active_robot: unknown robot 'robotX'"),
@@ -41,6 +42,21 @@ CASES = {
     # item 9: per-robot lists with one entry for two robots
     "short-robot-x": ({"shared": {"robot_names": ["robot1", "robot2"], "robot_x": [0.0], "robot_y": [0.0, 1.0],
                                   "robot_yaw": [0.0, 0.0]}, **SIM_ONLY}, "robot_x has 1 entries for 2 robots"),
+    # issue 23 item 6: names no node declares, a module that is not a node, empty lists, aliases
+    "unknown-node-block": ({"blocks": {"planer": {"ros__parameters": {"p": 3}}}},
+                           "parameter block 'planer' names no node of launch.nodes (did you mean 'planner'?)"),
+    "unknown-parameter": ({"planner": {"pp": 3}}, "node planner declares no parameter 'pp' (did you mean 'p'?)"),
+    "misspelt-parameter": ({"planner": {"goal_tolerence": 0.01}},
+                           "declares no parameter 'goal_tolerence' (did you mean 'goal_tolerance'?)"),
+    "not-a-node-module": ({"nodes": {"planner": {"module": "this", "respawn": True}}},
+                          "'this' is not a node module (it defines no main())"),
+    "empty-robot-names": ({"shared": {"robot_names": []}, **SIM_ONLY}, "parameter robot_names: an empty list"),
+    "planner-empty-robot-x": ({"planner": {"robot_x": []}}, "parameter robot_x: an empty list"),
+    "yaml-aliases": ({"shared": {"robot_x": SAME, "robot_y": SAME}}, "YAML aliases (*name) are not allowed"),
+    # issue 23 item 7: an empty frame, a value too long
+    "planner-empty-frame": ({"planner": {"frame_id": ""}}, "parameter frame_id: must not be empty"),
+    "simulator-huge-frame": ({"simulator": {"frame_id": "m" * 5000}, **SIM_ONLY},
+                             "parameter frame_id: 5000 characters, at most 4096"),
 }
 
 
@@ -49,6 +65,7 @@ def config(case: dict) -> dict:
     cfg["launch"]["nodes"]["planner"].update({"respawn": True, "respawn_delay": 0.1})
     for name, settings in case.get("nodes", {}).items():
         cfg["launch"]["nodes"][name].update(settings)
+    cfg.update(case.get("blocks", {}))
     return cfg
 
 
