@@ -5,7 +5,8 @@ block) and ordinary ROS 2 parameter blocks (every other top-level key, e.g. ``/*
 ``simulator``, ``planner``), which are written unchanged to a params file given to every node.
 Before anything starts, the file is refused (one line, exit 2) for a block that names no node, a
 parameter no node declares (with a "did you mean", read from the node modules' source:
-``core/node_source.py``) or a module that is not a node (no ``main``).  Children run in their own
+``core/node_source.py``); a module that runs to its end without starting ROS is not a node and
+exits 2 (``launch_child``).  Children run in their own
 process groups; SIGINT/SIGTERM to the launcher are forwarded to them, and after ``stop_timeout``
 seconds any survivor is SIGKILLed.  A node that dies is restarted if it has ``respawn: true``, at
 most ``respawn_max`` times in a row, each wait twice the last (``respawn_delay`` doubling up to
@@ -158,9 +159,6 @@ def parse_config(data: Any, source: str = "<config>") -> LaunchConfig:
     for node in nodes:
         if node.enabled and not _module_exists(node.module):
             raise ConfigError(f"{source}: launch.nodes.{node.name}.module: no Python module named {node.module!r}")
-        if node.enabled and read_node_source(node.module).has_main is False:
-            raise ConfigError(f"{source}: launch.nodes.{node.name}.module: {node.module!r} is not a node module "
-                              "(it defines no main())")
     check_parameter_blocks(params, nodes, source)
     return LaunchConfig(tuple(nodes), params, stop_timeout, launch, source)
 

@@ -2,7 +2,8 @@
 
 Until the node's own handlers are installed (``nodes/runner.py``), SIGINT and SIGTERM end the
 process at once and quietly (the launcher may stop a node that is still loading scipy); then
-MODULE runs as ``__main__`` with ARGS.
+MODULE runs as ``__main__`` with ARGS.  A module that runs to its end without ever importing
+rclpy (``module: this``) is not a node: one line and exit status 2, so it is never respawned.
 """
 from __future__ import annotations
 
@@ -10,6 +11,9 @@ import os
 import runpy
 import signal
 import sys
+
+#: Exit status of a configuration error (``nodes/runner.CONFIG_ERROR``: never respawned).
+CONFIG_ERROR = 2
 
 
 def _quit(signum: int, frame: object) -> None:
@@ -36,6 +40,10 @@ def main() -> None:
         if exc.name and module.startswith(exc.name):
             sys.exit(f"[launch] cannot start {module}: {exc}")
         raise
+    if "rclpy" not in sys.modules:
+        print(f"[launch] {module} is not a node module: it ran to its end without starting ROS (rclpy)",
+              file=sys.stderr, flush=True)
+        sys.exit(CONFIG_ERROR)
 
 
 if __name__ == "__main__":

@@ -49,7 +49,7 @@ CASES = {
     "misspelt-parameter": ({"planner": {"goal_tolerence": 0.01}},
                            "declares no parameter 'goal_tolerence' (did you mean 'goal_tolerance'?)"),
     "not-a-node-module": ({"nodes": {"planner": {"module": "this", "respawn": True}}},
-                          "'this' is not a node module (it defines no main())"),
+                          "this is not a node module: it ran to its end without starting ROS"),
     "empty-robot-names": ({"shared": {"robot_names": []}, **SIM_ONLY}, "parameter robot_names: an empty list"),
     "planner-empty-robot-x": ({"planner": {"robot_x": []}}, "parameter robot_x: an empty list"),
     "yaml-aliases": ({"shared": {"robot_x": SAME, "robot_y": SAME}}, "YAML aliases (*name) are not allowed"),

@@ -70,8 +70,6 @@ def default_doc() -> dict:
      "(did you mean 'robot_names'?)"),
     (lambda d: d["planner"]["ros__parameters"].update(limits={"p": 1}),  # nested: limits.p
      "declares no parameter 'limits.p'"),
-    (lambda d: d["launch"]["nodes"]["planner"].update(module="this", respawn=True),
-     "launch.nodes.planner.module: 'this' is not a node module (it defines no main())"),
     (lambda d: d["launch"]["nodes"]["planner"].update(respawn_max=-1), "respawn_max must be a whole number"),
     (lambda d: d["launch"].update(respawn_max=1.5), "launch.respawn_max must be a whole number"),
 ])
@@ -97,7 +95,7 @@ def test_known_names_ros_parameters_and_other_blocks_are_accepted():
 
 
 def test_a_node_module_of_unknown_parameters_is_not_checked(tmp_path, monkeypatch):
-    (tmp_path / "my_node.py").write_text("def main():\n    pass\n")
+    (tmp_path / "my_node.py").write_text("import time\ntime.sleep(60)\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     doc = default_doc()
     doc["launch"]["nodes"]["mine"] = {"module": "my_node"}

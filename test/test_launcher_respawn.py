@@ -1,6 +1,7 @@
 """The launcher's supervision without ROS (issue 23, items 6 and 10): a node that keeps dying is
 respawned at most ``respawn_max`` times in a row with a doubling delay, then the launcher stops;
-a run folder left by a SIGKILLed launcher is removed by the next one.
+a module that is not a node exits 2 and is not respawned; a run folder left by a SIGKILLed
+launcher is removed by the next one.
 
 The "nodes" are tiny Python modules written into the test's folder (a ``main`` that exits or
 sleeps), so no ROS process starts.
@@ -133,12 +134,13 @@ def test_the_next_launcher_removes_the_folder_a_sigkilled_one_left(tmp_path):
         assert wait_until(lambda: not any(alive(p) for p in kids), 10)
 
 
-def test_a_module_that_is_not_a_node_is_refused_before_anything_starts(tmp_path):
+def test_a_module_that_is_not_a_node_exits_2_and_is_not_respawned(tmp_path):
+    """``module: this`` with ``respawn: true``: the old launcher respawned it 26 times in 15 s."""
     config = tmp_path / "launch.yaml"
     config.write_text(yaml.safe_dump({"launch": {"nodes": {"planner": {"module": "this", "respawn": True}}}}))
     out = subprocess.run([PYTHON, "-m", "microdubins_ros.cli", "launch", str(config)], cwd=ROOT, env=ros_env(),
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2, out
-    assert out.stderr.splitlines() == [f"microdubins launch: error: {config}: launch.nodes.planner.module: 'this' "
-                                       "is not a node module (it defines no main())"], out.stderr
-    assert "Beautiful is better" not in out.stdout + out.stderr and "started" not in out.stdout
+    says = [line for line in out.stdout.splitlines() if "is not a node module" in line]
+    assert says == ["[planner] [launch] this is not a node module: it ran to its end without starting ROS (rclpy)"]
+    assert "respawning" not in out.stdout and out.stdout.count("started planner") == 1, out.stdout

@@ -1,5 +1,5 @@
-"""What a node module declares, read from its source without importing it (the launcher is ROS-free
-and must refuse a bad config before it starts anything): its ``main`` and its parameter names.
+"""The parameter names a node module declares, read from its source without importing it (the
+launcher is ROS-free and must refuse a bad config before it starts anything).
 
 A node of this package declares its parameters as the fields of one dataclass passed to
 ``declare_parameters(self, SomeParameters)`` (``nodes/parameters.py``); the fields are read from
@@ -21,10 +21,9 @@ ROS_PREFIXES = ("qos_overrides.",)
 
 @dataclass(frozen=True)
 class NodeSource:
-    """One module's source: ``has_main`` and ``parameters`` (None when it cannot be told)."""
+    """One module's declared ``parameters`` (None when they cannot be told from its source)."""
 
     module: str
-    has_main: bool | None
     parameters: frozenset[str] | None
 
 
@@ -42,18 +41,6 @@ def _source(module: str) -> tuple[ast.Module, str] | None:
         return None
     package = module if spec.submodule_search_locations is not None else module.rpartition(".")[0]
     return tree, package
-
-
-def _binds_main(tree: ast.Module) -> bool:
-    """True if the module's top level defines, assigns or imports the name ``main``."""
-    for stmt in tree.body:
-        if isinstance(stmt, (ast.FunctionDef, ast.AsyncFunctionDef)) and stmt.name == "main":
-            return True
-        if isinstance(stmt, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "main" for t in stmt.targets):
-            return True
-        if isinstance(stmt, (ast.Import, ast.ImportFrom)) and any((a.asname or a.name) == "main" for a in stmt.names):
-            return True
-    return False
 
 
 def _dataclass_names(tree: ast.Module) -> list[str]:
@@ -99,17 +86,17 @@ def _fields(tree: ast.Module, package: str, name: str, depth: int = 0) -> set[st
 
 
 def read_node_source(module: str) -> NodeSource:
-    """What ``module``'s source says (``has_main`` None when there is no source to read)."""
+    """What ``module``'s source declares (unknown when there is no source to read)."""
     found = _source(module)
     if found is None:
-        return NodeSource(module, None, None)
+        return NodeSource(module, None)
     tree, package = found
     classes = _dataclass_names(tree)
     names: set[str] | None = set() if classes else None
     for cls in classes:
         fields = _fields(tree, package, cls)
         names = None if fields is None or names is None else names | fields
-    return NodeSource(module, _binds_main(tree), None if names is None else frozenset(names))
+    return NodeSource(module, None if names is None else frozenset(names))
 
 
 def is_ros_parameter(name: str) -> bool:
