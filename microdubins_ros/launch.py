@@ -21,11 +21,9 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -37,6 +35,7 @@ from typing import Any, TextIO
 import yaml
 
 from .core.node_source import is_ros_parameter, read_node_source, suggest
+from .core.run_dir import new_run_dir
 from .core.yaml_file import read_yaml
 
 DEFAULT_CONFIG = "default.yaml"
@@ -44,9 +43,6 @@ DEFAULT_CONFIG = "default.yaml"
 CONFIG_ERROR = 2
 #: Seconds a respawned node must stay up for its next death to count as the first again.
 STABLE_AFTER = 30.0
-#: Run folders are ``<tmp>/microdubins-launch-*``, each with the owner's pid in ``OWNER_FILE``.
-RUN_DIR_PREFIX = "microdubins-launch-"
-OWNER_FILE = "launcher.pid"
 
 
 class ConfigError(ValueError):
@@ -235,65 +231,6 @@ def write_params(config: LaunchConfig, directory: str | os.PathLike[str]) -> Pat
     return path
 
 
-def _owner_alive(text: str) -> bool:
-    """True if the process ``text`` names ("PID START", START from /proc/PID/stat) still runs."""
-    pid, _, start = text.strip().partition(" ")
-    if not pid.isdigit():
-        return False
-    stat = _proc_stat(int(pid))
-    if stat is not None:
-        return stat[0] != "Z" and (not start or stat[19] == start)
-    if Path("/proc/self/stat").exists():
-        return False
-    try:  # no /proc: a live pid is all we can tell
-        os.kill(int(pid), 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        pass
-    return True
-
-
-def _proc_stat(pid: int) -> list[str] | None:
-    """The fields of /proc/PID/stat after the command name (state first), or None."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except (OSError, IndexError):
-        return None
-
-
-def owner_line(pid: int | None = None) -> str:
-    """"PID START" of a process (this one by default): what a run folder's ``OWNER_FILE`` holds."""
-    pid = os.getpid() if pid is None else pid
-    stat = _proc_stat(pid)
-    return f"{pid} {stat[19] if stat else ''}".strip()
-
-
-def remove_stale_run_dirs(tmp: str | os.PathLike[str] | None = None, older_than: float = 60.0) -> list[Path]:
-    """Remove this user's run folders whose launcher is gone (SIGKILLed); the folders removed.
-
-    A folder without ``OWNER_FILE`` (from an older version, or one just being made) is removed
-    only once it is ``older_than`` seconds old.
-    """
-    removed = []
-    for folder in Path(tmp if tmp is not None else tempfile.gettempdir()).glob(RUN_DIR_PREFIX + "*"):
-        try:
-            info = folder.lstat()
-            if not folder.is_dir() or folder.is_symlink() or info.st_uid != os.getuid():
-                continue
-            owner = folder / OWNER_FILE
-            if owner.is_file():
-                if _owner_alive(owner.read_text()):
-                    continue
-            elif time.time() - info.st_mtime < older_than:
-                continue
-        except OSError:
-            continue
-        shutil.rmtree(folder, ignore_errors=True)
-        removed.append(folder)
-    return removed
-
-
 def launch_env(base: dict[str, str] | None = None) -> dict[str, str]:
     """Environment of the children: DDS on loopback unless the user chose otherwise."""
     env = dict(os.environ if base is None else base)
@@ -338,9 +275,7 @@ class Launcher:
         self.env = launch_env(env)
         self._out = out if out is not None else sys.stdout
         self._out_lock = threading.Lock()
-        remove_stale_run_dirs()
-        self._tmp = tempfile.TemporaryDirectory(prefix=RUN_DIR_PREFIX)
-        (Path(self._tmp.name) / OWNER_FILE).write_text(owner_line() + "\n")
+        self._tmp = new_run_dir()
         self.params_file = write_params(config, self._tmp.name)
         self.env["MICRODUBINS_RUN_DIR"] = self._tmp.name  # outlives respawns (nodes/runner.RUN_DIR_ENV)
         self.children: dict[str, _Child] = {}

@@ -20,14 +20,8 @@ from pathlib import Path
 import yaml
 
 from helpers import PYTHON, ROOT, alive, children_of, ros_env, wait_until
-from microdubins_ros.launch import (
-    OWNER_FILE,
-    RUN_DIR_PREFIX,
-    Launcher,
-    owner_line,
-    parse_config,
-    remove_stale_run_dirs,
-)
+from microdubins_ros.core.run_dir import OWNER_FILE, RUN_DIR_PREFIX, owner_line, remove_stale_run_dirs
+from microdubins_ros.launch import Launcher, parse_config
 
 CRASH = "import sys\n\n\ndef main():\n    sys.exit(1)\n\n\nif __name__ == '__main__':\n    main()\n"
 SLEEP = "import time\n\n\ndef main():\n    time.sleep(120)\n\n\nif __name__ == '__main__':\n    main()\n"
