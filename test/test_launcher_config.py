@@ -73,7 +73,7 @@ def default_doc() -> dict:
     (lambda d: d["launch"]["nodes"]["planner"].update(respawn_max=-1), "respawn_max must be a whole number"),
     (lambda d: d["launch"].update(respawn_max=1.5), "launch.respawn_max must be a whole number"),
 ])
-def test_unknown_blocks_parameters_and_modules_are_refused_naming_the_key(change, says):
+def test_unknown_blocks_and_parameters_are_refused_naming_the_key(change, says):
     doc = default_doc()
     change(doc)
     with pytest.raises(ConfigError) as err:

@@ -100,8 +100,8 @@ def test_a_thousand_robot_problem_fits_the_size_limit_with_room(tmp_path):
 
 
 def test_the_time_limit_covers_reading_the_file(tmp_path):
-    """A file just under MAX_BYTES that is all small scalars takes seconds to parse (about 3 s
-    here); with --time-limit 1 the run ends about 1 s after it started, with one line."""
+    """A file just under MAX_BYTES that is all small scalars takes seconds to parse (3.4 s at load 1.7,
+    4.9-8.6 s at load 10 here); with --time-limit 1 the run ends about 1 s after it started."""
     path = tmp_path / "slow.yaml"
     path.write_text("robots: [" + "0," * (MAX_BYTES // 2 - 8) + "0]\n")
     assert path.stat().st_size <= MAX_BYTES
