@@ -2,14 +2,16 @@
 planner took ``param set planner frame_id "''"`` and then failed every goal), a 3 MB string and
 an array of more than ``MAX_ARRAY`` entries.  Each set is refused with the reason, the value
 stays, the node keeps answering, and the next goal still arrives.  One stack for the module.
+Also a params file rcl cannot parse, given to a node started alone: one FATAL line, exit 2.
 """
 from __future__ import annotations
 
 import json
+import subprocess
 
 import pytest
 
-from helpers import microdubins, ready_stack, stack_config
+from helpers import PYTHON, ROOT, microdubins, ready_stack, ros_env, stack_config
 from microdubins_ros.commands.param import ParamClient
 from microdubins_ros.nodes.parameters import MAX_ARRAY, MAX_STRING
 
@@ -50,3 +52,16 @@ def test_a_3_mb_string_and_a_too_long_array_are_refused(stack):
     assert not ok and why == f"parameter fleet_robots: {MAX_ARRAY + 1} entries, at most {MAX_ARRAY}", why[:200]
     ok, why = params["planner"].set("frame_id", "map")  # an ordinary set still works
     assert ok, why
+
+
+def test_a_params_file_rcl_cannot_parse_is_one_fatal_line_and_exit_2(tmp_path):
+    """A node started without the launcher on a params file with aliases (rcl's parser has none):
+    the old node died in rclpy.init with an RCLError traceback (exit 1, so a launcher respawned it)."""
+    params = tmp_path / "params.yaml"
+    params.write_text("planner:\n  ros__parameters:\n    robot_x: &x [0.0]\n    robot_y: *x\n")
+    out = subprocess.run([PYTHON, "-m", "microdubins_ros.nodes.planner", "--ros-args", "--params-file", str(params)],
+                         cwd=ROOT, env=ros_env(), capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2, out
+    assert "Traceback" not in out.stderr + out.stdout, out.stderr
+    fatal = [line for line in out.stderr.splitlines() if "[FATAL]" in line]
+    assert len(fatal) == 1 and "Couldn't parse params file" in fatal[0] and "aliasing" in fatal[0], out.stderr

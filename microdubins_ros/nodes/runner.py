@@ -5,9 +5,10 @@
 loop checks between callbacks (rclpy's own handler shuts the context down from another thread,
 which can fail a ``take_message`` in progress).  A node started by the launcher also stops
 when the launcher dies (even by SIGKILL).  A configuration error raised while the node is
-constructed (a ``ValueError``, or rclpy's parameter type/range errors) is one FATAL log line
-and exit status 2, and so is another node of the same name found on the graph during the first
-seconds (two stacks on one ROS_DOMAIN_ID).
+constructed (a ``ValueError``, or rclpy's parameter type/range errors), or a params file rcl
+cannot parse (e.g. YAML aliases), is one FATAL log line and exit status 2, and so is another
+node of the same name found on the graph during the first seconds (two stacks on one
+ROS_DOMAIN_ID).
 """
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ import rclpy.executors
 import rclpy.logging
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -175,8 +177,15 @@ def run_node(factory: Callable[[], NodeT], args: Sequence[str] | None = None,
     one and returns the exit status; signals then stay as the caller set them (the CLI's Ctrl-C
     raises KeyboardInterrupt, passed on once the node is gone) and no duplicate-name check runs.
     """
-    rclpy.init(args=list(args) if args is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=list(args) if args is not None else sys.argv,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except _rclpy.RCLError as exc:  # a params file rcl cannot parse (aliases, bad YAML): one line
+        text = " ".join(str(exc).split()).split(", at /")[0].strip()
+        if "params file" not in text:
+            raise
+        rclpy.logging.get_logger(_node_name(factory)).fatal(text)
+        return CONFIG_ERROR
     stop = StopRequest() if foreground is None else None
     if stop is not None:
         watch_parent(stop)
