@@ -149,3 +149,17 @@ def test_a_symlink_inside_the_bag_is_still_read(tmp_path: Path) -> None:
     result = microdubins_here("bag", "info", str(bag))
     assert result.returncode == 0, result.stderr
     assert "Topic: /x | Type: std_msgs/msg/String | Count: 1" in result.stdout
+
+
+BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+    f"{c}: &{c} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n" for p, c in zip("abcdefgh", "bcdefghi"))
+
+
+def test_an_alias_bomb_in_metadata_is_refused_at_once(tmp_path: Path) -> None:
+    """A metadata.yaml that is a "billion laughs" (9^9 strings once walked): one line, no memory blow-up."""
+    bag = good_bag(tmp_path)
+    path = bag / "metadata.yaml"
+    text = path.read_text().replace("relative_file_paths:", "relative_file_paths: *i\n  old_paths:", 1)
+    path.write_text(BOMB + text)
+    line = one_line_refusal("bag", "info", str(bag))
+    assert "metadata" in line and "malformed" in line, line

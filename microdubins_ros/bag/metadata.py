@@ -14,6 +14,7 @@ import yaml
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.qos import QosProfile, parse_profiles
+from microdubins_ros.core.yaml_file import load_yaml_text
 
 VERSION = 9
 STORAGE_ID = "mcap"
@@ -183,7 +184,7 @@ def read_metadata_file(folder: Path) -> BagMetadata:
     it names a file outside the folder (:func:`file_in_bag`)."""
     path = Path(folder) / METADATA_FILE
     try:
-        node = yaml.safe_load(path.read_text(encoding="utf-8"))[ROOT_KEY]
+        node = load_yaml_text(path.read_text(encoding="utf-8"))[ROOT_KEY]  # (no aliases: a bag may be hostile)
         names = _named_files(node)
         meta = metadata_from_node(node)
     except FileNotFoundError:

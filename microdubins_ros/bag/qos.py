@@ -12,6 +12,7 @@ from typing import Any
 import yaml
 
 from microdubins_ros.core.units import NS_PER_S
+from microdubins_ros.core.yaml_file import load_yaml_text
 
 INFINITE_SEC = 9223372036
 INFINITE_NSEC = 854775807
@@ -109,7 +110,7 @@ def profile_from_dict(data: dict[str, Any]) -> QosProfile:
 def parse_profiles(value: Any) -> list[QosProfile]:
     """Profiles from a channel's YAML string or a metadata.yaml nested list ('' → [])."""
     if isinstance(value, str):
-        value = yaml.safe_load(value) if value.strip() else []
+        value = load_yaml_text(value) if value.strip() else []
     if not value:
         return []
     if not isinstance(value, list):

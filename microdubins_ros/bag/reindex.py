@@ -28,6 +28,7 @@ from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.metadata import BagMetadata, FileInfo, TopicInfo, file_in_bag, metadata_from_node
 from microdubins_ros.bag.reader import MAGIC, BagReader
 from microdubins_ros.bag.writer import CHUNK_SIZE, COMPRESSION, finish_writer, flush_writer, save_metadata
+from microdubins_ros.core.yaml_file import load_yaml_text
 
 
 @dataclass
@@ -189,7 +190,7 @@ def _custom_data(bag: BagReader) -> dict[str, str]:
         try:
             for record in reader.iter_metadata():
                 if record.name == "rosbag2" and record.metadata.get("serialized_metadata"):
-                    node = yaml.safe_load(record.metadata["serialized_metadata"])
+                    node = load_yaml_text(record.metadata["serialized_metadata"])
                     last = metadata_from_node(node).custom_data
         except (McapError, yaml.YAMLError, ValueError, KeyError, TypeError):
             continue
