@@ -13,7 +13,12 @@ touch α or k (a Schmidt "consider" update, so a wrong prior cannot corrupt them
 robot has turned ``acquire_turn`` radians (nominal) it is *acquired*: its stored detections are
 fitted in closed form (positions along an arc are the canonical path of α = 0 rotated by α_0 and
 shifted: a 2-D Procrustes problem for each k, k by a 1-D search), and the fit's state and
-covariance start the full filter.  ROS-free.
+covariance start the full filter.
+
+A track with no assigned detection for ``track_timeout`` seconds (or none yet) is *lost*: its
+state is no measurement.  A lost track re-acquires from the detections no track claimed, when
+the match is unambiguous (``core.reacquire``) for ``reacquire_frames`` frames in a row: its
+position is reset to the detection, its heading and q/m are unknown again.  ROS-free.
 """
 from __future__ import annotations
 
@@ -27,7 +32,8 @@ from scipy.optimize import linear_sum_assignment
 from .coil import LaggedField
 from .model import wrap_angle
 from .propagation import arc
-from .units import FloatArray, IntArray
+from .reacquire import Candidates, unambiguous_match
+from .units import NS_PER_S, BoolArray, FloatArray, IntArray
 
 K_MIN, K_MAX = 0.2, 5.0  # bounds of the q/m ratio estimate
 
@@ -47,6 +53,9 @@ class TrackerSettings:
     acquire_turn: float = 0.5             # nominal turn [rad] seen before the heading is fitted
     history: int = 200                    # detections kept per robot until it is acquired
     fits_per_frame: int = 4               # heading fits (~3 ms each) at most per frame; the rest wait
+    track_timeout: float = 0.5            # [s] without an assigned detection before a track is lost
+    reacquire_frames: int = 3             # frames in a row an unambiguous match must persist
+    reacquire_ratio: float = 2.0          # second-best match at least this many times the best [m/m]
 
 
 def arc_jacobian(state: FloatArray, radius: FloatArray, nominal: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -178,6 +187,15 @@ class Tracker:
         self.last_seen_ns = np.full(n, -1, dtype=np.int64)
         self.frames = 0
         self.associations = 0
+        self.candidates = Candidates(n)   # lost tracks' re-acquisition candidates
+        self.reacquired = np.zeros(n, dtype=np.int64)  # re-acquisitions per track
+
+    # -- loss ----------------------------------------------------------------------------------
+    def lost(self, t_ns: int) -> BoolArray:
+        """Tracks with no assigned detection within ``track_timeout`` before ``t_ns`` (or never)."""
+        timeout = int(round(self.settings.track_timeout * NS_PER_S))
+        out: BoolArray = (self.last_seen_ns < 0) | (int(t_ns) - self.last_seen_ns > timeout)
+        return out
 
     # -- prediction ----------------------------------------------------------------------------
     def _propagate(self, x: FloatArray, P: FloatArray, t0_ns: int, t1_ns: int) -> tuple[FloatArray, FloatArray]:
@@ -219,6 +237,7 @@ class Tracker:
         s = self.settings
         r2 = s.position_std ** 2
         S = self.P[:, :2, :2] + r2 * np.eye(2)
+        lost_before = self.lost(stamp_ns)
         assign = associate(self.x[:, :2], S, z, s.gate)
         idx = np.flatnonzero(assign >= 0)
         self.frames += 1
@@ -239,8 +258,48 @@ class Tracker:
                     self.history[i].append((int(stamp_ns), float(z[assign[i], 0]), float(z[assign[i], 1])))
                     if fits < s.fits_per_frame:
                         fits += self._try_acquire(int(i))
+        self._reacquire(int(stamp_ns), z, assign, lost_before & (assign < 0))
         self.x[:, 2] = wrap_angle(self.x[:, 2])
         return assign
+
+    def _reacquire(self, stamp_ns: int, z: FloatArray, assign: IntArray, lost: BoolArray) -> None:
+        """Match the lost tracks to the unclaimed detections; reset a track whose unambiguous
+        match persisted ``reacquire_frames`` frames (moving no more than the robot can)."""
+        s = self.settings
+        tracks = np.flatnonzero(lost)
+        free = np.setdiff1d(np.arange(z.shape[0]), assign[assign >= 0])
+        pairs = unambiguous_match(self.x[tracks, :2], z[free], s.reacquire_ratio) \
+            if tracks.size and free.size else None
+        matched = {} if pairs is None else {int(tracks[a]): z[free[b]] for a, b in pairs}
+        reach = {i: self._reach(i, self.candidates.stamp(i), stamp_ns) for i in matched}
+        self.candidates.observe(stamp_ns, matched, reach, [int(i) for i in tracks],
+                                ambiguous=pairs is None and tracks.size > 0 and free.size > 0,
+                                counts=(int(tracks.size), int(free.size)))
+        for i in self.candidates.ready(s.reacquire_frames):
+            self._reset(i, stamp_ns, matched[i])
+
+    def _reach(self, i: int, t0_ns: int | None, t1_ns: int) -> float:
+        """How far [m] robot ``i`` can have moved from ``t0_ns`` to ``t1_ns`` (an arc is no longer than
+        R × the turn, the turn at most ``K_MAX`` × nominal), plus the detections' noise."""
+        noise = 6.0 * self.settings.position_std
+        if t0_ns is None or t1_ns <= t0_ns:
+            return noise
+        turn = abs(self.charge_to_mass[i]) * sum(abs(p) for p in self.field.pieces(int(t0_ns), int(t1_ns)))
+        return float(self.radius[i] * K_MAX * turn + noise)
+
+    def _reset(self, i: int, stamp_ns: int, position: FloatArray) -> None:
+        """Track ``i`` restarts at the detection ``position``: heading and q/m unknown (the prior)."""
+        s = self.settings
+        self.x[i, :2] = position
+        self.x[i, 3] = 1.0
+        self.P[i] = np.diag([s.position_std ** 2, s.position_std ** 2, s.initial_heading_std ** 2,
+                             s.charge_to_mass_std ** 2])
+        self.acquired[i] = False
+        self.history[i].clear()
+        self.history[i].append((int(stamp_ns), float(position[0]), float(position[1])))
+        self.last_seen_ns[i] = stamp_ns
+        self.reacquired[i] += 1
+        self.candidates.clear(i)
 
     def _try_acquire(self, i: int) -> bool:
         """Fit robot ``i``'s heading and q/m from its detections once it has turned enough;

@@ -6,7 +6,10 @@ of each write, in simulation the simulator's), assigns detections to robots and 
 robot's (x, y, α) and q/m ratio with ``core.tracking`` (ROS-free).  Each frame it publishes the
 estimate predicted from the exposure to now (latency compensation) on ``/robots/poses`` (robot
 order, for the planner), ``/<name>/pose_estimate`` with the covariance, and each robot's
-estimated q/m on ``/robots/charge_to_mass_estimate``.  Interface: docs/ros-interface.md.
+estimated q/m on ``/robots/charge_to_mass_estimate``.  A robot with no assigned detection for
+``track_timeout`` (or none since start) is *lost*: NaN in ``/robots/poses``, an infinite
+covariance on its pose estimate, ``lost`` on ``/diagnostics`` until it re-acquires from the
+unclaimed detections.  Interface: docs/ros-interface.md.
 """
 from __future__ import annotations
 
@@ -14,7 +17,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import MagneticField
@@ -24,6 +29,7 @@ from ..core.cdr import decode_pose_array, encode_pose_array, quaternion_from_yaw
 from ..core.coil import LaggedField
 from ..core.model import yaw_from_alpha
 from ..core.tracking import Tracker, TrackerSettings
+from ..core.units import NS_PER_S
 from . import qos
 from .messages import stamp_ns, to_stamp
 from .parameters import FleetParameters, declare_parameters, param
@@ -62,6 +68,15 @@ class TrackerBridgeParameters(FleetParameters):
                                   why="the subscription is created at start-up")
     field_topic: str = param("/field/applied", "MagneticField topic of the applied field changes.",
                              why="the subscription is created at start-up")
+    track_timeout: float = param(0.5, "A robot with no assigned detection for this long [s] (or none since "
+                                      "start) is lost: NaN pose, infinite covariance, 'lost' on /diagnostics.",
+                                 lo=1e-3, hi=3600.0, why=_START)
+    reacquire_frames: int = param(3, "Frames in a row an unambiguous match of a lost robot to an unclaimed "
+                                     "detection must persist before it is re-acquired there.", lo=1, hi=1000,
+                                  why=_START)
+    reacquire_ratio: float = param(2.0, "A match is unambiguous when every other one is at least this many "
+                                        "times as far (root total squared distance).", lo=1.0, hi=1e6,
+                                   why=_START)
 
     def settings(self) -> TrackerSettings:
         """The estimator's settings from these parameters."""
@@ -72,7 +87,8 @@ class TrackerBridgeParameters(FleetParameters):
                                position_process_std=self.position_process_std,
                                heading_process_std=self.heading_process_std,
                                charge_to_mass_process_std=self.charge_to_mass_process_std,
-                               acquire_turn=self.acquire_turn)
+                               acquire_turn=self.acquire_turn, track_timeout=self.track_timeout,
+                               reacquire_frames=self.reacquire_frames, reacquire_ratio=self.reacquire_ratio)
 
 
 class TrackerBridge(Node):
@@ -87,14 +103,22 @@ class TrackerBridge(Node):
         self.field = LaggedField(p.coil_time_constant)
         self.tracker: Tracker | None = None  # built at the first frame, at its stamp
         self.reported = np.zeros(fleet.n, dtype=bool)
+        self.was_lost = np.ones(fleet.n, dtype=bool)  # as last reported (lost until a detection backs it)
+        self.reacquired = np.zeros(fleet.n, dtype=np.int64)
+        self.last_frame_ns: int | None = None  # node clock when the last frame was used
+        self.started_ns = self.get_clock().now().nanoseconds
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
         self.estimate_pubs = [self.create_publisher(PoseWithCovarianceStamped, f"/{n}/pose_estimate", qos.STATE)
                               for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
         self.qm_pub = self.create_publisher(Float64MultiArray, "/robots/charge_to_mass_estimate", qos.STATE)
         self.field_sub = self.create_subscription(MagneticField, p.field_topic, self._on_field, qos.EVENTS)
         # best effort: matches a reliable simulator and a best-effort camera driver alike
-        self.create_subscription(PoseArray, p.detections_topic, self._on_detections, qos_profile_sensor_data,
-                                 raw=True)
+        self.detections_sub = self.create_subscription(PoseArray, p.detections_topic, self._on_detections,
+                                                       qos_profile_sensor_data, raw=True)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.1, self._check_silence, clock=steady)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"tracking {fleet.n} robots from {p.detections_topic} and {p.field_topic}"
                                f" (coil lag {p.coil_time_constant:g} s); headings unknown until each robot "
                                f"has turned {p.acquire_turn:g} rad")
@@ -132,7 +156,86 @@ class TrackerBridge(Node):
         self._report_acquired(tracker)
         oldest = min([h[0][0] for h in tracker.history if h] + [tracker.t_ns])
         self.field.prune(oldest)
-        self._publish(tracker, max(self.get_clock().now().nanoseconds, stamp))
+        now = self.get_clock().now().nanoseconds
+        self.last_frame_ns = now
+        lost = tracker.lost(stamp)
+        self._report_lost(tracker, lost, stamp)
+        self._publish(tracker, max(now, stamp), lost)
+
+    def _check_silence(self) -> None:
+        """No frame for ``track_timeout`` of the node's clock (camera or pipeline silent, or none
+        since start): every robot is lost; say so (NaN poses stamped now, the diagnostics)."""
+        now = self.get_clock().now().nanoseconds
+        timeout = int(self.params.track_timeout * NS_PER_S)
+        last = self.started_ns if self.last_frame_ns is None else self.last_frame_ns
+        if now == 0 or now - last <= timeout:
+            return
+        self._drain_detections()  # frames already received but not yet taken by the executor
+        if self.last_frame_ns is not None and now - self.last_frame_ns <= timeout:
+            return
+        tracker = self.tracker
+        lost = np.ones(self.fleet.n, dtype=bool)
+        if tracker is not None:
+            self._report_lost(tracker, lost, now)
+            self._publish(tracker, max(now, tracker.t_ns), lost)
+        else:
+            self.poses_pub.publish(encode_pose_array(now, self.params.frame_id, np.full((self.fleet.n, 2), np.nan),
+                                                     np.full(self.fleet.n, np.nan)))
+
+    def _drain_detections(self) -> None:
+        """Use every detection frame already received (as ``_drain_field`` does for the field)."""
+        sub = self.detections_sub
+        while True:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+            if got is None:
+                return
+            self._on_detections(got[0])
+
+    def _report_lost(self, tracker: Tracker, lost: np.ndarray, t_ns: int) -> None:
+        """One line per change: a robot lost, or re-acquired / tracked again; diagnostics then."""
+        changed = lost != self.was_lost
+        again = tracker.reacquired != self.reacquired
+        for i in np.flatnonzero(changed | again):
+            name = self.fleet.names[i]
+            if lost[i]:
+                self.get_logger().warn(f"{name}: track lost ({_since(tracker, int(i), t_ns)}): its pose is "
+                                       "NaN on /robots/poses until a detection backs it again")
+            elif again[i]:
+                x = tracker.x[i]
+                self.get_logger().info(f"{name}: re-acquired at ({x[0]:.6g}, {x[1]:.6g}) m from an unclaimed "
+                                       f"detection; heading unknown until it has turned "
+                                       f"{self.params.acquire_turn:g} rad")
+                self.reported[i] = False
+            else:
+                self.get_logger().info(f"{name}: tracked")
+        self.reacquired[:] = tracker.reacquired
+        self.was_lost = lost.copy()
+        if changed.any() or again.any():
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        """One status per robot, ``microdubins/tracker_bridge/<name>``: tracking or lost, and why."""
+        tracker, now = self.tracker, self.get_clock().now()
+        msg = DiagnosticArray()
+        msg.header.stamp = now.to_msg()
+        frames = self.params.reacquire_frames
+        for i, name in enumerate(self.fleet.names):
+            lost = bool(self.was_lost[i])
+            st = DiagnosticStatus(name=f"microdubins/tracker_bridge/{name}", hardware_id="tracker_bridge",
+                                  level=DiagnosticStatus.WARN if lost else DiagnosticStatus.OK)
+            since = "never" if tracker is None or tracker.last_seen_ns[i] < 0 else \
+                f"{max(0, now.nanoseconds - int(tracker.last_seen_ns[i])) / NS_PER_S:.3f}"
+            note = "no frame received" if tracker is None else tracker.candidates.note(i, frames)
+            st.message = f"lost: {note}" if lost else "tracking"
+            values = {"robot": name, "state": "lost" if lost else "tracking", "seconds_since_detection": since,
+                      "heading": "acquired" if tracker is not None and tracker.acquired[i] else "unknown",
+                      "reacquired": str(int(self.reacquired[i]))}
+            if lost:
+                values["reason"] = note
+            st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+            msg.status.append(st)
+        self.diag_pub.publish(msg)
 
     def _report_acquired(self, tracker: Tracker) -> None:
         new = np.flatnonzero(tracker.acquired & ~self.reported)
@@ -142,13 +245,16 @@ class TrackerBridge(Node):
                                    f"rad (std {math.sqrt(P[2, 2]):.2g}), q/m x {x[3]:.4f} of the configured")
         self.reported[new] = True
 
-    def _publish(self, tracker: Tracker, t_ns: int) -> None:
-        """The estimate at ``t_ns``: predicted from the last frame under the known field."""
+    def _publish(self, tracker: Tracker, t_ns: int, lost: np.ndarray) -> None:
+        """The estimate at ``t_ns``: predicted from the last frame under the known field; NaN for
+        the ``lost`` robots (no detection backs them)."""
         x, P = tracker.predicted(t_ns)
+        x[lost, :3] = np.nan
+        P[lost] = lost_covariance()
         yaw = np.asarray(yaw_from_alpha(x[:, 2]))
         frame_id = self.params.frame_id
         self.poses_pub.publish(encode_pose_array(t_ns, frame_id, x[:, :2], yaw))
-        self.qm_pub.publish(self._charge_to_mass_message(tracker, x[:, 3]))
+        self.qm_pub.publish(self._charge_to_mass_message(tracker, np.where(lost, np.nan, x[:, 3])))
         if not self.estimate_pubs:
             return
         quats = quaternion_from_yaw(yaw)
@@ -171,6 +277,17 @@ class TrackerBridge(Node):
         qm = np.where(tracker.acquired, ratio * self.fleet.charge_to_mass, np.nan)
         msg.data = qm.tolist()
         return msg
+
+
+def _since(tracker: Tracker, i: int, t_ns: int) -> str:
+    """'no detection for 0.52 s' or 'no detection since start' for track ``i`` at ``t_ns``."""
+    seen = int(tracker.last_seen_ns[i])
+    return "no detection since start" if seen < 0 else f"no detection for {(t_ns - seen) / NS_PER_S:.3g} s"
+
+
+def lost_covariance() -> np.ndarray:
+    """The (4, 4) covariance of a lost track: x, y, α and k unknown (infinite variance)."""
+    return np.diag([math.inf] * 4)
 
 
 def pose_covariance(P: np.ndarray) -> np.ndarray:
