@@ -10,6 +10,7 @@ import threading
 import numpy as np
 import pytest
 
+from helpers import wait_until
 from microdubins_ros.core.camera import Camera, CameraModel
 from microdubins_ros.core.coil import LaggedField
 from microdubins_ros.core.model import wrap_angle
@@ -98,6 +99,42 @@ def test_a_restarted_tracker_reacquires_the_robot_far_from_its_configured_start(
     assert np.hypot(*(x[0, :2] - rig.core.state[0, :2])) < 0.02
 
 
+def test_a_tracker_restarted_under_an_unknown_field_stays_lost_until_the_robot_rests():
+    """Restarted while the field is on: the new tracker has not seen that change (the field in
+    effect is unknown, its model says "at rest"), so the moving robot is not re-acquired from
+    the model's view; once the field goes off (a change it sees) the robot rests and is."""
+    rig = Rig([[5.0, 3.0, 1.0]])
+    rig.command(1.1, 1.0)
+    rig.run(None, 1.5)
+    field = LaggedField(0.0)  # what the restarted tracker knows: nothing of the change at 1.1 s
+    tracker = Tracker(np.array([[0.0, 0.0, 0.0]]), 1.0, [1.0], field, rig.core.t_ns,
+                      TrackerSettings(position_std=0.005))
+    tracker.field_known_ns = None
+    frames = rig.run(tracker, 2.5)
+    assert all(f[2][0] for f in frames) and tracker.reacquired[0] == 0  # moving: lost, never re-acquired
+    assert "re-acquiring" in tracker.candidates.note(0, 3) or "no unclaimed" in tracker.candidates.note(0, 3)
+    rig.command(2.5, 0.0)
+    field.applied(int(2.5 * S), 0.0)
+    tracker.field_known_ns = int(2.5 * S)
+    rig.run(tracker, 3.5)
+    x, _ = tracker.predicted(rig.core.t_ns)
+    assert tracker.reacquired[0] == 1 and not tracker.lost(rig.core.t_ns)[0]
+    assert np.hypot(*(x[0, :2] - rig.core.state[0, :2])) < 0.03
+
+
+def test_a_tracker_restarted_while_the_robot_rests_reacquires_without_a_field_change():
+    """Idle restart: no field change ever comes, the robot rests far from its configured start;
+    it is re-acquired once it has been seen at rest for ``track_timeout``."""
+    rig = Rig([[5.0, 3.0, 1.0]])
+    rig.run(None, 1.2)
+    tracker = Tracker(np.array([[0.0, 0.0, 0.0]]), 1.0, [1.0], rig.field, rig.core.t_ns,
+                      TrackerSettings(position_std=0.005))
+    tracker.field_known_ns = None
+    frames = rig.run(tracker, 2.0)
+    back = [f[0] for f in frames if not f[2][0]]
+    assert tracker.reacquired[0] == 1 and back and (back[0] - frames[0][0]) / S >= 0.5
+
+
 def test_two_restarted_tracks_with_an_ambiguous_match_stay_lost():
     """Two robots equally far from both configured starts: no match is better, both stay lost."""
     rig = Rig([[2.0, 5.0, 0.0], [-2.0, 5.0, 0.0]])
@@ -139,3 +176,131 @@ def test_unambiguous_match_is_the_best_assignment_with_a_gap_to_the_second_best(
     assert unambiguous_match(tracks[:1], np.array([[1.0, 0.0], [1.5, 0.0]]), 2.0) is None
     assert unambiguous_match(tracks[:1], np.array([[1.0, 0.0], [3.0, 0.0]]), 2.0) == [(0, 0)]
     assert unambiguous_match(tracks, np.array([[1.0, 0.0]]), 2.0) == [(0, 0)]  # more tracks than detections
+
+
+# -- the rig stack: the tracker bridge SIGKILLed mid-plan and respawned ------------------------
+RTF = 2.0
+POSE_TIMEOUT = 20.0  # s (sim): long enough for the respawn (a few wall seconds) to re-acquire first
+
+
+def rig_with_simulator() -> dict:
+    """config/rig.yaml as shipped (planner, tracker bridge with ``respawn: true``, their rig
+    parameters), the field driver replaced by the simulator in camera mode (30 Hz, σ = the
+    bridge's detection_std, the coil lag of the rig), all on sim time at 2× real time."""
+    import yaml
+
+    from helpers import ROOT
+    cfg = yaml.safe_load((ROOT / "config" / "rig.yaml").read_text())
+    nodes = cfg["launch"]["nodes"]
+    assert nodes["tracker_bridge"]["respawn"] is True  # the issue's case
+    nodes["field_driver"]["enabled"] = False
+    cfg["launch"]["nodes"] = {"simulator": {"module": "microdubins_ros.nodes.simulator", "enabled": True,
+                                            "respawn": False}} | nodes
+    cfg["/**"]["ros__parameters"]["use_sim_time"] = True
+    tracker = cfg["tracker_bridge"]["ros__parameters"]
+    cfg["simulator"] = {"ros__parameters": {
+        "real_time_factor": RTF, "publish_rate": 100.0, "coil_time_constant": tracker["coil_time_constant"],
+        "camera_rate": 30.0, "camera_latency": 0.033, "camera_position_std": tracker["detection_std"],
+        "camera_dropout": 0.0, "camera_seed": 7}}
+    cfg["planner"]["ros__parameters"]["pose_timeout"] = POSE_TIMEOUT
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def rig_stack(tmp_path_factory):
+    """The rig stack, a client, and the simulator's ground truth (latest, under a lock)."""
+    from geometry_msgs.msg import PoseArray
+
+    from helpers import PrivateNode, ready_stack
+    from microdubins_ros.core.cdr import decode_pose_array
+    from microdubins_ros.nodes import qos
+    from microdubins_ros.nodes.client import spin_in_background
+    listener = PrivateNode("track_loss_listener")
+    truth: dict[str, np.ndarray] = {}
+    lock = threading.Lock()
+
+    def on_truth(data):
+        _, _, p = decode_pose_array(data)
+        with lock:
+            truth["xy"] = p[:, :2].copy()
+    listener.node.create_subscription(PoseArray, "/robots/ground_truth", on_truth, qos.STATE, raw=True)
+    thread = spin_in_background(listener.executor, listener.context)
+
+    def ground_truth() -> np.ndarray:
+        with lock:
+            return truth["xy"].copy()
+    try:
+        with ready_stack(rig_with_simulator(), tmp_path_factory.mktemp("track_loss"), "track_loss_client") \
+                as (stack, client):
+            assert wait_until(lambda: "xy" in truth, 30.0), stack.log()[-3000:]
+            yield stack, client, ground_truth
+    finally:
+        listener.close()
+        thread.join(5)
+
+
+def _wait_until_sim(client, t_ns: int, timeout: float) -> bool:
+    return bool(wait_until(lambda: client.node.get_clock().now().nanoseconds >= t_ns, timeout))
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_tracker_respawned_mid_plan_reacquires_and_no_false_arrival_is_reported(rig_stack):
+    """The issue's case: SIGKILL the bridge mid-plan; the respawned one starts from the configured
+    pose, 11 mm (two gates) from the robot. Before the fix it published that stale prior and the
+    planner reported `arrived` to 1e-9 m with the robot far away; now the track is lost (NaN) until
+    it re-acquires from the detection, and the verdict agrees with the ground truth."""
+    import signal
+
+    stack, client, ground_truth = rig_stack
+    goal = (0.008, 0.008)
+    tol = 1e-4  # rig.yaml's goal_tolerance
+    gid = client.send_goal(*goal, robot="robot1")
+    executing = client.verdict(gid, 60.0, ("executing", "failed"))
+    assert executing is not None and executing["state"] == "executing", (executing, stack.log()[-3000:])
+    t0, t1 = (int(float(executing[k]) * S) for k in ("t_start", "t_end"))
+    assert _wait_until_sim(client, t0 + int(0.4 * (t1 - t0)), 60.0)
+    old = stack.node_pid("tracker_bridge")
+    import os
+    os.kill(old, signal.SIGKILL)
+    respawned = wait_until(lambda: [p for p in stack.node_pids("microdubins_ros.nodes.tracker_bridge ")
+                                    if p != old], 60.0)
+    assert respawned, stack.log()[-3000:]
+    verdict = client.verdict(gid, 120.0)
+    assert verdict is not None, stack.log()[-4000:]
+    truth = ground_truth()[0]
+    miss = float(np.hypot(*(truth - goal)))
+    print(f"verdict {verdict['state']} ({verdict.get('final_error', verdict.get('reason'))}); ground truth "
+          f"{miss:.3g} m from the goal; replans {verdict.get('replans')}")
+    if verdict["state"] == "arrived":
+        assert miss < 3 * tol, (miss, verdict, stack.log()[-4000:])
+    else:
+        assert verdict["state"] == "failed" and "not backed by a detection (track lost)" in verdict["reason"], \
+            (verdict, stack.log()[-4000:])
+    log = stack.log()
+    assert "robot1: track lost (no detection since start)" in log and "robot1: re-acquired at" in log, log[-4000:]
+    assert "Traceback" not in log, log
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_frozen_tracker_fails_the_goal_naming_the_robot(rig_stack):
+    """SIGSTOP the bridge mid-plan: no pose comes after the plan's end; `pose_timeout` later the
+    goal fails with the reason (before the fix the planner waited forever)."""
+    import os
+    import signal
+
+    stack, client, _ = rig_stack
+    gid = client.send_goal(0.0, 0.008, robot="robot1")
+    executing = client.verdict(gid, 60.0, ("executing", "failed"))
+    assert executing is not None and executing["state"] == "executing", (executing, stack.log()[-3000:])
+    pid = stack.node_pid("tracker_bridge")
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        t1 = float(executing["t_end"])
+        verdict = client.verdict(gid, 60.0 + (t1 - float(executing["t_start"]) + POSE_TIMEOUT) / RTF)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    assert verdict is not None and verdict["state"] == "failed", (verdict, stack.log()[-3000:])
+    assert verdict["reason"].startswith("robot1's pose is not backed by a detection (track lost)"), verdict
+    assert "pose_timeout" in verdict["reason"], verdict

@@ -188,6 +188,9 @@ class Tracker:
         self.frames = 0
         self.associations = 0
         self.candidates = Candidates(n)   # lost tracks' re-acquisition candidates
+        # the field is known from this stamp on (None: not yet; a restarted bridge does not know
+        # the field in effect until the next change): before it, only a robot at rest re-acquires
+        self.field_known_ns: int | None = self.t_ns
         self.reacquired = np.zeros(n, dtype=np.int64)  # re-acquisitions per track
 
     # -- loss ----------------------------------------------------------------------------------
@@ -200,8 +203,10 @@ class Tracker:
     # -- prediction ----------------------------------------------------------------------------
     def _propagate(self, x: FloatArray, P: FloatArray, t0_ns: int, t1_ns: int) -> tuple[FloatArray, FloatArray]:
         s = self.settings
+        loose = ~self.acquired  # heading unknown: the robot may go any way along its path
         for integral in self.field.pieces(t0_ns, t1_ns):
             nominal = self.charge_to_mass * integral
+            path = self.radius * np.abs(x[:, 3] * nominal)
             x, F = arc_jacobian(x, self.radius, nominal)
             P = F @ P @ np.swapaxes(F, 1, 2)
             turn = np.abs(nominal)
@@ -209,6 +214,8 @@ class Tracker:
             P[:, 1, 1] += (s.position_process_std ** 2) * turn
             P[:, 2, 2] += (s.heading_process_std ** 2) * turn
             P[:, 3, 3] += (s.charge_to_mass_process_std ** 2) * turn
+            P[loose, 0, 0] += path[loose] ** 2  # (the linearised heading spread alone is one-sided)
+            P[loose, 1, 1] += path[loose] ** 2
         x = x.copy()
         x[:, 2] = wrap_angle(x[:, 2])
         x[:, 3] = np.clip(x[:, 3], K_MIN, K_MAX)
@@ -271,11 +278,13 @@ class Tracker:
         pairs = unambiguous_match(self.x[tracks, :2], z[free], s.reacquire_ratio) \
             if tracks.size and free.size else None
         matched = {} if pairs is None else {int(tracks[a]): z[free[b]] for a, b in pairs}
-        reach = {i: self._reach(i, self.candidates.stamp(i), stamp_ns) for i in matched}
-        self.candidates.observe(stamp_ns, matched, reach, [int(i) for i in tracks],
-                                ambiguous=pairs is None and tracks.size > 0 and free.size > 0,
-                                counts=(int(tracks.size), int(free.size)))
-        for i in self.candidates.ready(s.reacquire_frames):
+        c = self.candidates
+        reach = {i: (self._reach(i, c.stamp(i), stamp_ns), self._reach(i, c.anchor(i), stamp_ns)) for i in matched}
+        c.observe(stamp_ns, matched, reach, [int(i) for i in tracks],
+                  ambiguous=pairs is None and tracks.size > 0 and free.size > 0,
+                  counts=(int(tracks.size), int(free.size)))
+        settle = int(round(s.track_timeout * NS_PER_S))
+        for i in c.ready(s.reacquire_frames, self.field_known_ns, stamp_ns, settle):
             self._reset(i, stamp_ns, matched[i])
 
     def _reach(self, i: int, t0_ns: int | None, t1_ns: int) -> float:

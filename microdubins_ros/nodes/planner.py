@@ -30,6 +30,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
+from ..core.charge_to_mass_estimate import ChargeToMassEstimate
 from ..core.execution import (
     ActivePlan,
     LatestSlot,
@@ -48,6 +49,7 @@ from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
 from ..core.lag_compensation import lagged_predict
 from ..core.model import alpha_from_yaw
+from ..core.pose_watch import PoseWatch, wait_for_known
 from ..core.units import NS_PER_S
 from . import messages, qos
 from .parameters import FleetParameters, declare_parameters, param, watch_parameters
@@ -92,8 +94,18 @@ class PlannerParameters(FleetParameters):
                                            "(0 = off).", lo=0.0, hi=10.0, live=True)
     use_charge_to_mass_estimate: bool = param(True, "Plan and predict with the q/m on "
                                                     "/robots/charge_to_mass_estimate (the tracker bridge's) where "
-                                                    "it is finite and > 0, instead of robot_charge_to_mass.",
+                                                    "it is plausible and fresh, instead of robot_charge_to_mass.",
                                               live=True)
+    charge_to_mass_estimate_band: float = param(5.0, "A q/m estimate is used only within [configured / band, "
+                                                     "configured * band] (the tracker's own ratio bounds are "
+                                                     "0.2 to 5); others are refused with a warning.",
+                                                lo=1.0, hi=1e6, live=True)
+    charge_to_mass_estimate_timeout: float = param(10.0, "A q/m estimate older than this [s] has expired (its "
+                                                         "publisher stopped): the configured q/m again.",
+                                                   lo=0.0, hi=1e6, live=True)
+    pose_timeout: float = param(5.0, "How long [s] a goal waits for its robots' poses to be backed by a "
+                                     "detection again (NaN: track lost) past the plan's end, or before "
+                                     "planning, before it fails naming them.", lo=0.0, hi=3600.0, live=True)
 
     @property
     def switch_budget(self) -> int | str:
@@ -158,7 +170,8 @@ class Planner(Node):
         self.create_subscription(PoseStamped, p.goal_topic, self._on_goal_pose, qos.GOAL)
         self.create_subscription(PointStamped, "/clicked_point", self._on_point, qos.GOAL)
         self.create_subscription(PoseArray, "/robots/goals", self._on_fleet_goal, qos.GOAL)
-        self.qm_estimate: np.ndarray | None = None  # the latest /robots/charge_to_mass_estimate (N,) [C/kg]
+        self.qm_estimate = ChargeToMassEstimate(fleet.charge_to_mass)  # /robots/charge_to_mass_estimate
+        self.poses_known = PoseWatch(fleet.n)  # robots whose latest pose is finite (not a lost track)
         self.create_subscription(Float64MultiArray, "/robots/charge_to_mass_estimate", self._on_qm_estimate,
                                  qos.STATE)
         for k, name in enumerate(fleet.names[:p.max_plan_paths]):
@@ -167,6 +180,7 @@ class Planner(Node):
         self.create_service(Trigger, "/rendezvous", self._on_rendezvous)
         self.create_service(Trigger, "/cancel", self._on_cancel)
         self.create_timer(1.0, self._publish_status, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(0.1, self._check_pose_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self.worker.start()
         watch_parameters(self, lambda: self.params, self._check_parameters, self._apply_parameters)
@@ -195,7 +209,9 @@ class Planner(Node):
             return
         states = np.empty((poses.shape[0], 3))
         states[:, :2] = poses[:, :2]
-        states[:, 2] = np.asarray(alpha_from_yaw(yaw_from_quaternion(poses[:, 3:7])))
+        with np.errstate(invalid="ignore"):
+            states[:, 2] = np.asarray(alpha_from_yaw(yaw_from_quaternion(poses[:, 3:7])))
+        self.poses_known.seen(t, states)  # a robot with a non-finite value is unknown (all NaN), no other
         with self.state.lock:
             if self.state.measured is not None and t < self.state.measured[0]:
                 return
@@ -210,15 +226,20 @@ class Planner(Node):
     def _on_qm_estimate(self, msg: Float64MultiArray) -> None:
         data = np.asarray(msg.data, dtype=float)
         if data.shape == (self.fleet.n,):
-            self.qm_estimate = data
+            band = self.params.charge_to_mass_estimate_band
+            refused = self.qm_estimate.offer(data, self.get_clock().now().nanoseconds, band, self.fleet.names)
+            if refused:
+                self.get_logger().warn(f"/robots/charge_to_mass_estimate refused for {refused}: outside "
+                                       "charge_to_mass_estimate_band, the configured q/m is used",
+                                       throttle_duration_sec=5.0)
 
     def charge_to_mass(self, params: PlannerParameters) -> np.ndarray:
-        """The q/m [C/kg] to plan with: the estimate where it is usable (and wanted), else the configured."""
-        qm, est = self.fleet.charge_to_mass, self.qm_estimate
-        if not params.use_charge_to_mass_estimate or est is None:
-            return qm
-        with np.errstate(invalid="ignore"):
-            return np.where(np.isfinite(est) & (est > 0), est, qm)
+        """The q/m [C/kg] to plan with: the estimate where it is plausible and fresh (and wanted),
+        else the configured."""
+        if not params.use_charge_to_mass_estimate:
+            return self.fleet.charge_to_mass
+        return self.qm_estimate.current(self.get_clock().now().nanoseconds, params.charge_to_mass_estimate_band,
+                                        params.charge_to_mass_estimate_timeout)
 
     def _on_goal_pose(self, msg: PoseStamped) -> None:
         self._goal(msg.header, msg.pose.position.x, msg.pose.position.y, self.active)
@@ -275,6 +296,8 @@ class Planner(Node):
     def _check_execution(self, plan: ActivePlan, t: int, states: np.ndarray) -> None:
         """Arrival at the plan's end; deviation-triggered replans while it runs."""
         fleet = self.fleet
+        if self.poses_known.unknown(plan.request.robots):
+            return  # no verdict and no replan from a pose no detection backs (_check_pose_timeout waits)
         if t >= plan.t_end_ns:
             err = final_error(plan, states[:, :2])
             fields = self._plan_fields(plan) | {"final_error": f"{err:.9g}",
@@ -312,6 +335,24 @@ class Planner(Node):
         if dev > self.params.replan_threshold and plan.request.replans < self.params.max_replans:
             self._replan(plan, self._plan_fields(plan), f"deviation {dev:.3g} m")
 
+    def _check_pose_timeout(self) -> None:
+        """A plan whose robots had no known pose for ``pose_timeout`` past its end fails, naming them
+        (a lost track, or a silent tracker: no pose set can show an arrival)."""
+        with self.state.lock:
+            plan = self.state.plan
+        if plan is None or plan.replan_requested:
+            return
+        params, now = self.params, self.get_clock().now().nanoseconds
+        reason = self.poses_known.overdue(plan.request.robots, plan.t_end_ns, now, params.pose_timeout,
+                                          self.fleet.names)
+        if reason is None:
+            return
+        with self.state.lock:
+            if self.state.plan is not plan:
+                return
+            self.state.plan = None
+        self._report("failed", self._plan_fields(plan), reason=reason)
+
     def _replan(self, plan: ActivePlan, fields: dict, why: str) -> None:
         r = plan.request
         if self.slot.put(replace(r, replans=r.replans + 1), only_if_empty=True):
@@ -344,6 +385,8 @@ class Planner(Node):
         def now() -> int:
             return self.get_clock().now().nanoseconds
         wait_for_state(self.state, now, self.slot.pending)
+        wait_for_known(self.state, self.poses_known, range(self.fleet.n) if req.kind == "fleet" else req.robots,
+                       self.fleet.names, now, params.pose_timeout, self.slot.pending)
         generation = req.generation  # not the state's now: a /cancel after the goal came must drop it
         qm = self.charge_to_mass(params)  # one q/m for the whole plan: prediction, planning, checks
         plan = plan_on_clock(req, self.state, params, self.fleet.radius, qm, now, self.slot.pending, generation,

@@ -106,6 +106,7 @@ class TrackerBridge(Node):
         self.was_lost = np.ones(fleet.n, dtype=bool)  # as last reported (lost until a detection backs it)
         self.reacquired = np.zeros(fleet.n, dtype=np.int64)
         self.last_frame_ns: int | None = None  # node clock when the last frame was used
+        self.field_known_ns: int | None = None  # stamp of the first field change seen (before: unknown)
         self.started_ns = self.get_clock().now().nanoseconds
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
@@ -130,6 +131,10 @@ class TrackerBridge(Node):
                                    "last frame arrived after it: the next detections correct the estimate",
                                    throttle_duration_sec=5.0)
         self.field.applied(stamp, float(msg.magnetic_field.z))
+        if self.field_known_ns is None:  # from here on the field is known (a restart may begin mid-plan)
+            self.field_known_ns = stamp
+            if self.tracker is not None:
+                self.tracker.field_known_ns = stamp
 
     def _drain_field(self) -> None:
         """Take every field change already received before a frame is used: the executor takes
@@ -148,6 +153,7 @@ class TrackerBridge(Node):
         if self.tracker is None:
             self.tracker = Tracker(self.fleet.initial, self.fleet.radius, self.fleet.charge_to_mass, self.field,
                                    stamp, self.params.settings())
+            self.tracker.field_known_ns = self.field_known_ns
         tracker = self.tracker
         if tracker.update(stamp, poses[:, :2]) is None:
             self.get_logger().warn(f"detections stamped {(tracker.t_ns - stamp) * 1e-6:.3f} ms before the "
