@@ -14,7 +14,6 @@ from helpers import wait_until
 from microdubins_ros.core.camera import Camera, CameraModel
 from microdubins_ros.core.coil import LaggedField
 from microdubins_ros.core.model import wrap_angle
-from microdubins_ros.core.reacquire import unambiguous_match
 from microdubins_ros.core.sim_core import SimCore
 from microdubins_ros.core.tracking import Tracker, TrackerSettings
 from microdubins_ros.core.units import NS_PER_S
@@ -169,6 +168,7 @@ def test_a_spurious_detection_that_does_not_persist_is_not_reacquired():
 
 
 def test_unambiguous_match_is_the_best_assignment_with_a_gap_to_the_second_best():
+    from microdubins_ros.core.reacquire import unambiguous_match
     tracks = np.array([[0.0, 0.0], [10.0, 0.0]])
     assert unambiguous_match(tracks, np.array([[1.0, 0.0], [9.0, 0.0]]), 2.0) == [(0, 0), (1, 1)]
     assert unambiguous_match(tracks, np.array([[5.0, 1.0], [5.0, -1.0]]), 2.0) is None  # a tie

@@ -103,7 +103,7 @@ class TrackerBridge(Node):
         self.field = LaggedField(p.coil_time_constant)
         self.tracker: Tracker | None = None  # built at the first frame, at its stamp
         self.reported = np.zeros(fleet.n, dtype=bool)
-        self.was_lost = np.ones(fleet.n, dtype=bool)  # as last reported (lost until a detection backs it)
+        self.was_lost = np.zeros(fleet.n, dtype=bool)  # as last logged (a robot not found at start: logged lost)
         self.reacquired = np.zeros(fleet.n, dtype=np.int64)
         self.last_frame_ns: int | None = None  # node clock when the last frame was used
         self.field_known_ns: int | None = None  # stamp of the first field change seen (before: unknown)
@@ -214,7 +214,7 @@ class TrackerBridge(Node):
                                        f"{self.params.acquire_turn:g} rad")
                 self.reported[i] = False
             else:
-                self.get_logger().info(f"{name}: tracked")
+                self.get_logger().info(f"{name}: tracked again (a detection within its gate)")
         self.reacquired[:] = tracker.reacquired
         self.was_lost = lost.copy()
         if changed.any() or again.any():
@@ -227,7 +227,7 @@ class TrackerBridge(Node):
         msg.header.stamp = now.to_msg()
         frames = self.params.reacquire_frames
         for i, name in enumerate(self.fleet.names):
-            lost = bool(self.was_lost[i])
+            lost = tracker is None or bool(self.was_lost[i])
             st = DiagnosticStatus(name=f"microdubins/tracker_bridge/{name}", hardware_id="tracker_bridge",
                                   level=DiagnosticStatus.WARN if lost else DiagnosticStatus.OK)
             since = "never" if tracker is None or tracker.last_seen_ns[i] < 0 else \
