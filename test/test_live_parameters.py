@@ -366,27 +366,112 @@ def _coil_time_constant(lv: Live) -> None:
     assert float(got["t_end"]) > float(got["t_field_off"]), got
 
 
-@check("planner", "use_charge_to_mass_estimate")
-def _qm_estimate(lv: Live) -> None:
+@contextlib.contextmanager
+def _estimates(lv: Live, values: list[float]):
+    """/robots/charge_to_mass_estimate = ``values`` every 20 ms (wall) on a thread, as the tracker
+    bridge keeps it fresh; on exit NaN ("none") a few times, so that no later check sees it."""
     from std_msgs.msg import Float64MultiArray
     pub = lv.client.node.create_publisher(Float64MultiArray, "/robots/charge_to_mass_estimate", qos.STATE)
-    try:
-        t1 = float(lv.plan()["T"])
-        for _ in range(20):  # best effort: a few copies until the planner has one (its next plan shows it)
-            pub.publish(Float64MultiArray(data=[1.4, 2.0, 2.8]))  # twice the configured q/m
+    stop = threading.Event()
+
+    def run() -> None:
+        while not stop.is_set():
+            pub.publish(Float64MultiArray(data=values))
             time.sleep(0.02)
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    time.sleep(0.3)  # best effort: a few copies out before the next plan
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(5)
+        for _ in range(20):
+            pub.publish(Float64MultiArray(data=[math.nan] * len(values)))
+            time.sleep(0.02)
+        lv.client.node.destroy_publisher(pub)
+
+
+@check("planner", "use_charge_to_mass_estimate")
+def _qm_estimate(lv: Live) -> None:
+    t1 = float(lv.plan()["T"])
+    with _estimates(lv, [1.4, 2.0, 2.8]):  # twice the configured q/m
         got = lv.plan()
         assert got["charge_to_mass"] == "1.4" and float(got["T"]) == pytest.approx(t1 / 2, rel=1e-3), (t1, got)
         with lv.setting("planner", use_charge_to_mass_estimate=False):
             got = lv.plan()
         assert "charge_to_mass" not in got and float(got["T"]) == pytest.approx(t1, rel=1e-6), (t1, got)
-    finally:
-        for _ in range(20):  # NaN: no estimate, the configured q/m again
-            pub.publish(Float64MultiArray(data=[math.nan] * 3))
+    got = lv.plan()  # NaN: no estimate, the configured q/m again
+    assert "charge_to_mass" not in got and float(got["T"]) == pytest.approx(t1, rel=1e-6), (t1, got)
+
+
+@check("planner", "charge_to_mass_estimate_band")
+def _qm_band(lv: Live) -> None:
+    with _estimates(lv, [1.4, 2.0, 2.8]):  # twice the configured: inside the default band of 5
+        assert lv.plan()["charge_to_mass"] == "1.4"
+        with lv.setting("planner", charge_to_mass_estimate_band=1.5):
+            got = lv.plan()
+            assert lv.wait(lambda: "refused for robot1 1.4 C/kg" in lv.stack.log(), what="the refusal")
+        assert "charge_to_mass" not in got, got
+
+
+@check("planner", "charge_to_mass_estimate_timeout")
+def _qm_timeout(lv: Live) -> None:
+    def stale_for(seconds: float) -> None:  # sim seconds since the last estimate
+        t = lv.client.node.get_clock().now().nanoseconds
+        lv.wait(lambda: lv.client.node.get_clock().now().nanoseconds > t + int(seconds * 1e9), what="sim time")
+    from std_msgs.msg import Float64MultiArray
+    with lv.setting("planner", charge_to_mass_estimate_timeout=1e6):
+        pub = lv.client.node.create_publisher(Float64MultiArray, "/robots/charge_to_mass_estimate", qos.STATE)
+        lv.wait(lambda: pub.get_subscription_count() > 0, what="the planner subscribed")
+        for _ in range(10):  # then no more: the estimate goes stale
+            pub.publish(Float64MultiArray(data=[1.4, 2.0, 2.8]))
             time.sleep(0.02)
         lv.client.node.destroy_publisher(pub)
-    got = lv.plan()
-    assert "charge_to_mass" not in got and float(got["T"]) == pytest.approx(t1, rel=1e-6), (t1, got)
+        stale_for(15.0)  # past the default 10 s
+        assert lv.plan()["charge_to_mass"] == "1.4"  # a 1e6 s timeout: still used
+    try:
+        got = lv.plan()  # the default: expired
+        assert "charge_to_mass" not in got, got
+    finally:
+        with _estimates(lv, [math.nan] * 3):
+            pass  # no estimate left for the later checks, whatever their timeout
+
+
+@check("planner", "pose_timeout")
+def _pose_timeout(lv: Live) -> None:
+    """robot1 unknown (NaN, as a tracker bridge publishes a lost track) for 10 s of sim time: a
+    goal for it fails after pose_timeout = 0.5 s naming it; with 60 s it waits and is planned."""
+    from geometry_msgs.msg import PoseArray
+
+    from microdubins_ros.core.cdr import encode_pose_array
+    pub = lv.client.node.create_publisher(PoseArray, "/robots/poses", qos.STATE)
+    assert lv.wait(lambda: pub.get_subscription_count() > 1, what="the planner subscribed")
+
+    def lose_robot1() -> int:
+        with lv.cv:
+            _, t, _, poses = lv.poses[-1]
+        xy, yaw = poses[:, :2].copy(), yaw_from_quaternion(poses[:, 3:7])
+        xy[0], yaw[0] = np.nan, np.nan
+        stamp = t + 10 * 1_000_000_000  # ahead of the simulator's poses for 10 s (sim)
+        pub.publish(encode_pose_array(stamp, "map", xy, yaw))
+        return stamp
+
+    def known_again(stamp: int) -> None:
+        lv.wait(lambda: lv.poses[-1][1] > stamp and np.isfinite(lv.poses[-1][3]).all(), what="known poses")
+    try:
+        with lv.setting("planner", pose_timeout=0.5):
+            stamp = lose_robot1()
+            got = lv.verdict(lv.client.send_goal(4.0, 4.0, robot="robot1"), ("executing", "failed"))
+            known_again(stamp)
+        assert got["state"] == "failed" and got["reason"].startswith(
+            "robot1's pose is not backed by a detection (track lost)"), got
+        with lv.setting("planner", pose_timeout=60.0):
+            stamp = lose_robot1()
+            assert lv.plan()["state"] == "executing"
+            known_again(stamp)
+    finally:
+        lv.client.node.destroy_publisher(pub)
 
 
 def replans(lv: Live, **planner: Any) -> int:
