@@ -209,6 +209,7 @@ def rig_with_simulator() -> dict:
 @pytest.fixture(scope="module")
 def rig_stack(tmp_path_factory):
     """The rig stack, a client, and the simulator's ground truth (latest, under a lock)."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseArray
 
     from helpers import PrivateNode, ready_stack
@@ -224,16 +225,27 @@ def rig_stack(tmp_path_factory):
         with lock:
             truth["xy"] = p[:, :2].copy()
     listener.node.create_subscription(PoseArray, "/robots/ground_truth", on_truth, qos.STATE, raw=True)
+    statuses: list[dict[str, str]] = []
+
+    def on_diagnostics(msg):
+        with lock:
+            statuses.extend({"message": st.message} | {kv.key: kv.value for kv in st.values} for st in msg.status
+                            if st.name == "microdubins/tracker_bridge/robot1")
+    listener.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, qos.DIAGNOSTICS)
     thread = spin_in_background(listener.executor, listener.context)
 
     def ground_truth() -> np.ndarray:
         with lock:
             return truth["xy"].copy()
+
+    def tracker_statuses() -> list[dict[str, str]]:
+        with lock:
+            return list(statuses)
     try:
         with ready_stack(rig_with_simulator(), tmp_path_factory.mktemp("track_loss"), "track_loss_client") \
                 as (stack, client):
             assert wait_until(lambda: "xy" in truth, 30.0), stack.log()[-3000:]
-            yield stack, client, ground_truth
+            yield stack, client, ground_truth, tracker_statuses
     finally:
         listener.close()
         thread.join(5)
@@ -252,7 +264,7 @@ def test_a_tracker_respawned_mid_plan_reacquires_and_no_false_arrival_is_reporte
     it re-acquires from the detection, and the verdict agrees with the ground truth."""
     import signal
 
-    stack, client, ground_truth = rig_stack
+    stack, client, ground_truth, tracker_statuses = rig_stack
     goal = (0.008, 0.008)
     tol = 1e-4  # rig.yaml's goal_tolerance
     gid = client.send_goal(*goal, robot="robot1")
@@ -263,6 +275,7 @@ def test_a_tracker_respawned_mid_plan_reacquires_and_no_false_arrival_is_reporte
     old = stack.node_pid("tracker_bridge")
     import os
     os.kill(old, signal.SIGKILL)
+    seen = len(tracker_statuses())
     respawned = wait_until(lambda: [p for p in stack.node_pids("microdubins_ros.nodes.tracker_bridge ")
                                     if p != old], 60.0)
     assert respawned, stack.log()[-3000:]
@@ -279,6 +292,11 @@ def test_a_tracker_respawned_mid_plan_reacquires_and_no_false_arrival_is_reporte
             (verdict, stack.log()[-4000:])
     log = stack.log()
     assert "robot1: track lost (no detection since start)" in log and "robot1: re-acquired at" in log, log[-4000:]
+    # /diagnostics said so: lost (never detected by the new bridge), then tracking again
+    after = tracker_statuses()[seen:]
+    lost = [d for d in after if d["state"] == "lost"]
+    assert lost and lost[0]["seconds_since_detection"] == "never" and lost[0]["message"].startswith("lost: "), after
+    assert wait_until(lambda: tracker_statuses()[-1]["state"] == "tracking", 10.0), tracker_statuses()[-3:]
     assert "Traceback" not in log, log
 
 
@@ -290,7 +308,7 @@ def test_a_frozen_tracker_fails_the_goal_naming_the_robot(rig_stack):
     import os
     import signal
 
-    stack, client, _ = rig_stack
+    stack, client, _, _ = rig_stack
     gid = client.send_goal(0.0, 0.008, robot="robot1")
     executing = client.verdict(gid, 60.0, ("executing", "failed"))
     assert executing is not None and executing["state"] == "executing", (executing, stack.log()[-3000:])

@@ -221,12 +221,23 @@ class TrackerBridge(Node):
             self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
-        """One status per robot, ``microdubins/tracker_bridge/<name>``: tracking or lost, and why."""
+        """A summary status ``microdubins/tracker_bridge`` (how many robots are lost, the first
+        names), and one per robot ``microdubins/tracker_bridge/<name>`` (the first
+        ``per_robot_pose_max``): tracking or lost, and why."""
         tracker, now = self.tracker, self.get_clock().now()
         msg = DiagnosticArray()
         msg.header.stamp = now.to_msg()
         frames = self.params.reacquire_frames
-        for i, name in enumerate(self.fleet.names):
+        lost_names = [n for i, n in enumerate(self.fleet.names) if tracker is None or self.was_lost[i]]
+        summary = DiagnosticStatus(name="microdubins/tracker_bridge", hardware_id="tracker_bridge",
+                                   level=DiagnosticStatus.WARN if lost_names else DiagnosticStatus.OK,
+                                   message=f"{len(lost_names)} of {self.fleet.n} robots lost" if lost_names
+                                   else f"tracking {self.fleet.n} robots")
+        summary.values = [KeyValue(key="tracking", value=str(self.fleet.n - len(lost_names))),
+                          KeyValue(key="lost", value=str(len(lost_names))),
+                          KeyValue(key="lost_robots", value=",".join(lost_names[:20]))]
+        msg.status.append(summary)
+        for i, name in enumerate(self.fleet.names[:self.params.per_robot_pose_max]):
             lost = tracker is None or bool(self.was_lost[i])
             st = DiagnosticStatus(name=f"microdubins/tracker_bridge/{name}", hardware_id="tracker_bridge",
                                   level=DiagnosticStatus.WARN if lost else DiagnosticStatus.OK)
