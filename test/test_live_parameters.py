@@ -440,7 +440,7 @@ def _qm_timeout(lv: Live) -> None:
 
 @check("planner", "pose_timeout")
 def _pose_timeout(lv: Live) -> None:
-    """robot1 unknown (NaN, as a tracker bridge publishes a lost track) for 10 s of sim time: a
+    """robot1 unknown (NaN, as a tracker bridge publishes a lost track) for 8 s of sim time: a
     goal for it fails after pose_timeout = 0.5 s naming it; with 60 s it waits and is planned."""
     from geometry_msgs.msg import PoseArray
 
@@ -453,7 +453,7 @@ def _pose_timeout(lv: Live) -> None:
             _, t, _, poses = lv.poses[-1]
         xy, yaw = poses[:, :2].copy(), yaw_from_quaternion(poses[:, 3:7])
         xy[0], yaw[0] = np.nan, np.nan
-        stamp = t + 10 * 1_000_000_000  # ahead of the simulator's poses for 10 s (sim)
+        stamp = t + 8 * 1_000_000_000  # ahead of the simulator's poses for 8 s (sim; within a 10 s stamp skew)
         pub.publish(encode_pose_array(stamp, "map", xy, yaw))
         return stamp
 
