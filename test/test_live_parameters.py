@@ -441,7 +441,8 @@ def _qm_timeout(lv: Live) -> None:
 @check("planner", "pose_timeout")
 def _pose_timeout(lv: Live) -> None:
     """robot1 unknown (NaN, as a tracker bridge publishes a lost track) for 8 s of sim time: a
-    goal for it fails after pose_timeout = 0.5 s naming it; with 60 s it waits and is planned."""
+    goal for it fails after pose_timeout = 0.5 s naming it (one for robot2 is planned meanwhile);
+    with 60 s it waits and is planned."""
     from geometry_msgs.msg import PoseArray
 
     from microdubins_ros.core.cdr import encode_pose_array
@@ -461,6 +462,9 @@ def _pose_timeout(lv: Live) -> None:
         lv.wait(lambda: lv.poses[-1][1] > stamp and np.isfinite(lv.poses[-1][3]).all(), what="known poses")
     try:
         with lv.setting("planner", pose_timeout=0.5):
+            stamp = lose_robot1()
+            assert lv.plan(robot="robot2")["state"] == "executing"  # the other robots are still known
+            known_again(stamp)
             stamp = lose_robot1()
             got = lv.verdict(lv.client.send_goal(4.0, 4.0, robot="robot1"), ("executing", "failed"))
             known_again(stamp)
