@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -178,6 +179,94 @@ def test_unambiguous_match_is_the_best_assignment_with_a_gap_to_the_second_best(
     assert unambiguous_match(tracks, np.array([[1.0, 0.0]]), 2.0) == [(0, 0)]  # more tracks than detections
 
 
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_bridge_reports_lost_robots_on_every_output():
+    """The bridge alone (system time) and a test camera (before the rig stack of this module
+    starts, whose bridge would answer too): before any frame every robot is lost
+    (diagnostics, NaN poses); frames of robot1 only: robot1 tracking, robot2 still lost (never
+    detected, NaN); frames stop: robot1 lost after track_timeout, its covariance infinite."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Pose, PoseArray, PoseWithCovarianceStamped
+    from rclpy.qos import qos_profile_sensor_data
+
+    from helpers import PYTHON, PrivateNode, Processes, stop
+    from microdubins_ros.core.cdr import decode_pose_array
+    from microdubins_ros.nodes import qos
+    from microdubins_ros.nodes.client import spin_in_background
+    lock = threading.Lock()
+    status: dict[str, dict[str, str]] = {}
+    poses: list[np.ndarray] = []
+    cov: list[np.ndarray] = []
+
+    def on_diag(msg):
+        with lock:
+            for st in msg.status:
+                if st.name.startswith("microdubins/tracker_bridge/"):
+                    status[st.name.rsplit("/", 1)[1]] = {"message": st.message} | {kv.key: kv.value for kv in st.values}
+
+    def on_poses(data):
+        with lock:
+            poses.append(decode_pose_array(data)[2][:, :2].copy())
+
+    def on_cov(msg):
+        with lock:
+            cov.append(np.array(msg.pose.covariance).reshape(6, 6))
+    listener = PrivateNode("lost_listener")
+    node = listener.node
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, qos.DIAGNOSTICS)
+    node.create_subscription(PoseArray, "/robots/poses", on_poses, qos.STATE, raw=True)
+    node.create_subscription(PoseWithCovarianceStamped, "/robot1/pose_estimate", on_cov, qos.STATE)
+    camera = node.create_publisher(PoseArray, "/camera/detections", qos_profile_sensor_data)
+    thread = spin_in_background(listener.executor, listener.context)
+    frames = threading.Event()
+
+    def publish_frames():
+        while frames.is_set():
+            msg = PoseArray()
+            msg.header.stamp = node.get_clock().now().to_msg()
+            msg.header.frame_id = "map"
+            msg.poses = [Pose()]  # robot1 at its configured (0, 0); robot2 never seen
+            camera.publish(msg)
+            time.sleep(1 / 30)
+
+    def seen(robot, state, since=None):
+        with lock:
+            d = status.get(robot)
+        return d is not None and d["state"] == state and (since is None or since(d["seconds_since_detection"]))
+    try:
+        with Processes() as procs:
+            bridge = procs.start([PYTHON, "-m", "microdubins_ros.nodes.tracker_bridge", "--ros-args",
+                                  "-p", "robot_names:=[robot1, robot2]", "-p", "robot_x:=[0.0, 1.0]",
+                                  "-p", "robot_y:=[0.0, 0.0]", "-p", "robot_yaw:=[0.0, 0.0]"])
+            try:
+                assert wait_until(lambda: seen("robot1", "lost", lambda s: s == "never"), 30.0), status
+                assert wait_until(lambda: poses and np.isnan(poses[-1]).all(), 10.0), poses[-1:]
+                frames.set()
+                pub = threading.Thread(target=publish_frames, daemon=True)
+                pub.start()
+                assert wait_until(lambda: seen("robot1", "tracking") and seen("robot2", "lost", lambda s: s == "never"),
+                                  20.0), status
+                assert status["robot2"]["message"].startswith("lost: "), status
+                with lock:
+                    last = poses[-1]
+                assert np.abs(last[0]).max() < 0.05 and np.isnan(last[1]).all(), last
+                assert wait_until(lambda: cov and np.isfinite(cov[-1][0, 0]), 10.0)
+                frames.clear()
+                pub.join(5)
+                assert wait_until(lambda: seen("robot1", "lost", lambda s: s != "never" and float(s) >= 0.5), 20.0), \
+                    status
+                assert wait_until(lambda: np.isnan(poses[-1]).all() and math.isinf(cov[-1][0, 0])
+                                  and math.isinf(cov[-1][5, 5]), 10.0), (poses[-1:], cov[-1:])
+            finally:
+                frames.clear()
+                _, out, err = stop(bridge)
+        assert "Traceback" not in out + err and "robot1: track lost" in out + err, (out, err)
+    finally:
+        listener.close()
+        thread.join(5)
+
+
 # -- the rig stack: the tracker bridge SIGKILLed mid-plan and respawned ------------------------
 RTF = 2.0
 POSE_TIMEOUT = 20.0  # s (sim): long enough for the respawn (a few wall seconds) to re-acquire first
@@ -292,11 +381,13 @@ def test_a_tracker_respawned_mid_plan_reacquires_and_no_false_arrival_is_reporte
             (verdict, stack.log()[-4000:])
     log = stack.log()
     assert "robot1: track lost (no detection since start)" in log and "robot1: re-acquired at" in log, log[-4000:]
-    # /diagnostics said so: lost (never detected by the new bridge), then tracking again
-    after = tracker_statuses()[seen:]
-    lost = [d for d in after if d["state"] == "lost"]
-    assert lost and lost[0]["seconds_since_detection"] == "never" and lost[0]["message"].startswith("lost: "), after
-    assert wait_until(lambda: tracker_statuses()[-1]["state"] == "tracking", 10.0), tracker_statuses()[-3:]
+    # /diagnostics says so: tracking again, re-acquired once (the lost interval is short, and the
+    # new bridge's first statuses may go out before the listener has discovered it: if heard, lost
+    # with no detection since its start)
+    assert wait_until(lambda: any(d["state"] == "tracking" and d["reacquired"] == "1"
+                                  for d in tracker_statuses()[seen:]), 20.0), tracker_statuses()[-3:]
+    lost = [d for d in tracker_statuses()[seen:] if d["state"] == "lost"]
+    assert not lost or lost[0]["seconds_since_detection"] == "never", lost
     assert "Traceback" not in log, log
 
 
@@ -322,3 +413,4 @@ def test_a_frozen_tracker_fails_the_goal_naming_the_robot(rig_stack):
     assert verdict is not None and verdict["state"] == "failed", (verdict, stack.log()[-3000:])
     assert verdict["reason"].startswith("robot1's pose is not backed by a detection (track lost)"), verdict
     assert "pose_timeout" in verdict["reason"], verdict
+
