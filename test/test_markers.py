@@ -53,6 +53,22 @@ def test_trail_is_a_ring_buffer_of_the_last_trail_seconds_ending_at_the_current_
     assert fade[-1] == 1.0 and np.all(np.diff(fade) > 0) and fade[0] < 0.2
 
 
+def test_a_lost_track_stays_where_it_was_last_seen_and_is_marked_lost():
+    """NaN rows (the tracker bridge's lost tracks) never reach a marker: the robot is drawn at its
+    last known pose, faded and named "(lost)"; the other robots move on."""
+    scene = _moving_scene(n=2, steps=5)
+    before = scene.xy.copy()
+    scene.update_poses(10 * 50_000_000, np.array([[np.nan, np.nan], [9.0, 9.0]]), np.array([np.nan, 0.5]))
+    assert scene.lost.tolist() == [True, False]
+    assert np.array_equal(scene.xy[0], before[0]) and np.array_equal(scene.xy[1], [9.0, 9.0])
+    markers = mk.robot_markers(scene, mk.DEFAULT_STYLE)
+    assert all(np.isfinite(m.pose).all() and (m.points is None or np.isfinite(m.points).all()) for m in markers)
+    names = [m.text for m in markers if m.ns == "robots/name"]
+    assert names == ["r0 (lost)", "r1"]
+    scene.update_poses(11 * 50_000_000, np.array([[1.0, 1.0], [9.0, 9.0]]), np.array([0.0, 0.5]))
+    assert not scene.lost.any() and np.array_equal(scene.xy[0], [1.0, 1.0])
+
+
 def test_trail_restarts_when_time_goes_back_and_the_robot_set_changes_generation():
     scene = _moving_scene()
     gen = scene.generation

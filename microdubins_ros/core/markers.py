@@ -124,12 +124,14 @@ def robot_markers(scene: Scene, style: MarkerStyle) -> list[Marker]:
     for i, name in enumerate(scene.names):
         x, y, yaw, r = float(scene.xy[i, 0]), float(scene.xy[i, 1]), float(scene.yaw[i]), float(scene.radius[i])
         rgb = PALETTE[i % len(PALETTE)]
+        lost = bool(scene.lost[i]) if i < len(scene.lost) else False
         out.append(Marker("robots/disc", i, CYLINDER, pose=_pose(x, y, -0.005 * r), scale=(2 * r, 2 * r, 0.01 * r),
-                          color=_rgba(rgb, style.disc_alpha)))
+                          color=_rgba(rgb, style.disc_alpha * (0.3 if lost else 1.0))))
         out.append(Marker("robots/heading", i, ARROW, pose=_pose(x, y, 0.01 * r, yaw),
                           scale=(style.arrow_length * r, 0.1 * r, 0.1 * r), color=_rgba(rgb, 1.0)))
         out.append(Marker("robots/name", i, TEXT_VIEW_FACING, pose=_pose(x, y + 1.25 * r, 0.2 * r),
-                          scale=(0.0, 0.0, style.text_height * r), color=(1.0, 1.0, 1.0, 1.0), text=name))
+                          scale=(0.0, 0.0, style.text_height * r), color=(1.0, 1.0, 1.0, 1.0),
+                          text=f"{name} (lost)" if lost else name))
         if len(t) >= 2:
             colors = np.empty((len(t), 4), dtype=np.float32)
             colors[:, :3], colors[:, 3] = rgb, fade

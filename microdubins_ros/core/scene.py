@@ -18,7 +18,7 @@ import numpy as np
 
 from .cdr import decode_pose_array, yaw_from_quaternion
 from .model import alpha_from_yaw
-from .units import NS_PER_S, FloatArray, IntArray
+from .units import NS_PER_S, BoolArray, FloatArray, IntArray
 
 #: Goal kinds: a single goal (/goal_pose, /clicked_point, /<name>/goal), a fleet target
 #: (/robots/goals) and a rendezvous meeting point (the planner's target of a rendezvous).
@@ -73,6 +73,8 @@ class Scene:
     default_radius: float = 1.0
     xy: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
     yaw: FloatArray = field(default_factory=lambda: np.zeros(0))
+    #: Robots whose last pose was not finite (a lost track): xy and yaw hold their last known pose.
+    lost: BoolArray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     stamp_ns: int = 0
     has_poses: bool = False
     generation: int = 0
@@ -115,6 +117,7 @@ class Scene:
     def _new_generation(self, n: int) -> None:
         self.generation += 1
         self.xy, self.yaw = np.zeros((n, 2)), np.zeros(n)
+        self.lost = np.zeros(n, dtype=bool)
         self.has_poses = False
         self._trail_t = np.zeros(self.trail_samples, dtype=np.int64)
         self._trail_xy = np.zeros((self.trail_samples, n, 2))
@@ -139,7 +142,10 @@ class Scene:
         stamp_ns = int(stamp_ns)
         if self.has_poses and stamp_ns < self.stamp_ns:
             self.clear_trail()
-        self.xy, self.yaw = xy.copy(), yaw.copy()
+        # a lost track (NaN from the tracker bridge) stays drawn where it was last seen, marked lost
+        self.lost = ~(np.isfinite(xy).all(axis=1) & np.isfinite(yaw))
+        self.xy = np.where(self.lost[:, None], self.xy, xy)
+        self.yaw = np.where(self.lost, self.yaw, yaw)
         newest = self._trail_t[(self._trail_head - 1) % self.trail_samples] if self._trail_len else None
         if newest is None or stamp_ns - newest >= self.trail_spacing_ns or stamp_ns < newest:
             self._trail_t[self._trail_head] = stamp_ns
