@@ -22,7 +22,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.rviz")),
     ],
-    package_data={PACKAGE: ["config/*.yaml"]},
+    package_data={PACKAGE: ["config/*.yaml", "config/*.xml"]},  # *.xml: the Fast DDS loopback profile
     include_package_data=True,
     python_requires=">=3.10",
     install_requires=[

@@ -28,6 +28,7 @@ from typing import Any, TextIO
 
 import yaml
 
+from .core import transport
 from .core.yaml_file import read_yaml
 
 DEFAULT_CONFIG = "default.yaml"
@@ -162,9 +163,11 @@ def write_params(config: LaunchConfig, directory: str | os.PathLike[str]) -> Pat
 
 
 def launch_env(base: dict[str, str] | None = None) -> dict[str, str]:
-    """Environment of the children: DDS on loopback unless the user chose otherwise."""
+    """Environment of the children: DDS on loopback unless the user chose otherwise (discovery
+    and, through the bundled Fast DDS profile, every socket: ``core.transport``)."""
     env = dict(os.environ if base is None else base)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.update(transport.loopback_env(env))
     env["PYTHONUNBUFFERED"] = "1"
     env["MICRODUBINS_PARENT_PID"] = str(os.getpid())  # nodes stop themselves if we die
     return env

@@ -49,7 +49,7 @@ done
 for f in "$REPO"/config/*.yaml; do
   cmp -s "$f" "$I/share/$PKG/config/$(basename "$f")" || fail "share/$PKG/config/$(basename "$f") missing or different"
 done
-for f in "$REPO/$PKG"/config/*.yaml; do
+for f in "$REPO/$PKG"/config/*.yaml "$REPO/$PKG"/config/*.xml; do
   cmp -s "$f" "$SITE/$PKG/config/$(basename "$f")" || fail "package data $PKG/config/$(basename "$f") missing or different"
 done
 # the installed copy is the one that runs (scripts/check_colcon_install.py): every entry point

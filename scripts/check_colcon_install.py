@@ -6,7 +6,8 @@ Run with the stack's own environment (.venv: rclpy and the rest) and the install
 site-packages ``SITE`` on PYTHONPATH.  .venv has the work tree installed in editable mode: its
 import hook is taken out first, so that nothing can come from the work tree.  Then every
 console-script entry point must load from ``SITE``, and the installed ``microdubins`` script
-``SCRIPT`` must print its usage for ``--help``.
+``SCRIPT`` must print its usage for ``--help``, and the Fast DDS loopback profile must be
+package data of ``SITE``.
 """
 import contextlib
 import importlib.metadata as md
@@ -37,4 +38,8 @@ try:
 except SystemExit as stop:
     assert stop.code in (0, None), f"{script} --help exited with {stop.code}"
 assert "usage" in out.getvalue().lower(), out.getvalue()[:500]
-print(f"entry points load from {site}; {script} --help prints its usage")
+from microdubins_ros.core import transport  # noqa: E402
+
+profile = transport.loopback_profile()   # package data the launcher points Fast DDS at
+assert profile is not None and str(profile).startswith(site), f"loopback profile: {profile}"
+print(f"entry points load from {site}; {script} --help prints its usage; {profile.name} installed")

@@ -24,7 +24,7 @@ from microdubins_ros.bag.selection import TopicSelection
 from microdubins_ros.bag.writer import CHUNK_SIZE, check_new_bag_folder
 from microdubins_ros.core.yaml_file import read_yaml
 
-from .tool_args import add_selection_arguments
+from .tool_args import add_selection_arguments, ros_env
 
 #: rosbag2_storage_mcap's presets: (chunk compression, chunk size). ``fastwrite`` (libmcap:
 #: no chunks) keeps chunks here (crash recovery needs them), uncompressed.
@@ -211,6 +211,7 @@ def run(args: argparse.Namespace) -> int:
     compression, chunk_size = _check(args)
     if args.output:
         check_new_bag_folder(args.output)
+    ros_env()
     from microdubins_ros.nodes.recorder import Recorder
     from microdubins_ros.nodes.runner import run_node
 

@@ -44,7 +44,7 @@ from microdubins_ros.bag.selection import TopicSelection, absolute, normalize
 from microdubins_ros.core.units import NS_PER_S
 
 from .keys import terminal_keys
-from .tool_args import MAX_SECONDS, add_selection_arguments, count, positive_float, seconds
+from .tool_args import MAX_SECONDS, add_selection_arguments, count, positive_float, ros_env, seconds
 
 if TYPE_CHECKING:
     from microdubins_ros.nodes.player import Player
@@ -187,6 +187,7 @@ def _say(text: str) -> None:
 
 def _play(bag: BagReader, args: argparse.Namespace) -> int:
     """Run the player node (``nodes/player.py``) with the playback in the foreground."""
+    ros_env()
     from rclpy.parameter import Parameter
 
     from microdubins_ros.nodes.player import Playback, Player

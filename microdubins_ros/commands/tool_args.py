@@ -5,6 +5,8 @@ import argparse
 import math
 import os
 
+from ..core import transport
+
 
 class UsageError(ValueError, argparse.ArgumentTypeError):
     """A user error: one line, exit status 2. Raised by a command's ``run`` (``cli`` prints it)
@@ -16,8 +18,10 @@ MAX_SECONDS = 1e9
 
 
 def ros_env() -> None:
-    """Keep DDS on loopback unless the user chose a discovery range."""
+    """Keep DDS on loopback unless the user chose a discovery range (discovery and, through
+    the bundled Fast DDS profile, every socket: ``core.transport``); before any rclpy.init."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.update(transport.loopback_env(os.environ))
 
 
 def finite_float(text: str) -> float:

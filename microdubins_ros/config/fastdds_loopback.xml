@@ -1,0 +1,49 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!--
+  microdubins_ros: DDS transports on loopback only (Fast DDS 2.14, ROS 2 Jazzy's rmw_fastrtps).
+
+  The launcher and the CLI tools point FASTRTPS_DEFAULT_PROFILES_FILE at this file when
+  ROS_AUTOMATIC_DISCOVERY_RANGE is LOCALHOST and no profile, static peer or builtin-transport
+  choice of your own is set (microdubins_ros/core/transport.py).  The discovery range alone
+  keeps discovery local, but Fast DDS still binds its UDP sockets on 0.0.0.0 and on every
+  interface's address; here the builtin transports are replaced by shared memory (local by
+  nature) and a UDPv4 transport allowed on 127.0.0.1 only, so every socket binds 127.0.0.1.
+-->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>microdubins_shm</transport_id>
+      <type>SHM</type>
+    </transport_descriptor>
+    <transport_descriptor>
+      <transport_id>microdubins_udp_loopback</transport_id>
+      <type>UDPv4</type>
+      <maxInitialPeersRange>32</maxInitialPeersRange>
+      <interfaces>
+        <allowlist>
+          <interface name="127.0.0.1" netmask_filter="AUTO"/>
+        </allowlist>
+      </interfaces>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="microdubins_loopback" is_default_profile="true">
+    <rtps>
+      <userTransports>
+        <transport_id>microdubins_shm</transport_id>
+        <transport_id>microdubins_udp_loopback</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <defaultUnicastLocatorList>
+        <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+      </defaultUnicastLocatorList>
+      <builtin>
+        <metatrafficUnicastLocatorList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </metatrafficUnicastLocatorList>
+        <initialPeersList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </initialPeersList>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>

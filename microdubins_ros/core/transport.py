@@ -1,0 +1,43 @@
+"""DDS transports on loopback when discovery is local (ROS-free: environment variables only).
+
+With ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, Jazzy's rmw_fastrtps (8.4) keeps discovery on
+this host but adds a UDPv4 transport of its own that binds 0.0.0.0 and every interface's
+address, whatever profile is loaded.  ``loopback_env`` therefore swaps the range for
+``SYSTEM_DEFAULT`` (rmw then leaves the transports alone) and points Fast DDS at the bundled
+profile ``config/fastdds_loopback.xml``, which does what LOCALHOST does for discovery (127.0.0.1
+as the initial peer, no multicast) with shared memory and a UDPv4 transport allowed on
+127.0.0.1 only.  Nodes on either setting discover each other.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from importlib import resources
+from pathlib import Path
+
+RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+PROFILE_FILE = "FASTRTPS_DEFAULT_PROFILES_FILE"     # the name Fast DDS 2.x reads
+#: A setting of the user's own that the profile would override: then it is not applied.
+OWN_CHOICES = (PROFILE_FILE, "FASTDDS_DEFAULT_PROFILES_FILE", "ROS_STATIC_PEERS",
+               "FASTDDS_BUILTIN_TRANSPORTS", "ROS_LOCALHOST_ONLY")
+FAST_DDS_RMWS = ("", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
+PROFILE_NAME = "fastdds_loopback.xml"
+
+
+def loopback_profile() -> Path | None:
+    """The bundled Fast DDS profile (package data), or None if this copy lacks it."""
+    path = Path(str(resources.files("microdubins_ros") / "config" / PROFILE_NAME))
+    return path if path.is_file() else None
+
+
+def loopback_env(env: Mapping[str, str]) -> dict[str, str]:
+    """The variables to change in ``env`` so that Fast DDS binds 127.0.0.1 only; empty unless
+    the range is LOCALHOST, the RMW is Fast DDS and the user chose no profile, static peer,
+    transport or ROS_LOCALHOST_ONLY of their own."""
+    if env.get(RANGE) != "LOCALHOST" or env.get("RMW_IMPLEMENTATION", "") not in FAST_DDS_RMWS:
+        return {}
+    if any(env.get(name) for name in OWN_CHOICES):
+        return {}
+    profile = loopback_profile()
+    if profile is None:
+        return {}
+    return {PROFILE_FILE: str(profile), RANGE: "SYSTEM_DEFAULT"}
