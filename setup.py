@@ -42,7 +42,7 @@ setup(
         "ros": ROS_WHEELS,
         "test": ["pytest>=7", "pytest-xdist>=3", "rosbags>=0.10", "websockets>=12", "protobuf>=4"],
         # `microdubins view`: the Foxglove WebSocket server (Foxglove and Lichtblick connect to it).
-        "foxglove": ["foxglove-sdk>=0.30"],
+        "foxglove": ["foxglove-sdk>=0.30", "websockets>=13"],  # websockets: view/gate.py, the client cap
         "bench": ["casadi>=3.6"],
         # scripts/lint.sh; the checkers pinned so that a new release cannot fail CI by itself.
         "lint": ["ruff==0.17.8", "mypy==2.5.0", "types-PyYAML", "scipy-stubs"],

@@ -16,7 +16,6 @@ from pathlib import Path
 import pytest
 
 from helpers import Stack, stack_config, wait_ready, wait_until
-
 from microdubins_ros.core import transport
 from microdubins_ros.launch import launch_env
 

@@ -7,6 +7,7 @@ The stack (two robots of R = 1 m and 0.5 m) and the view server start once for t
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import math
 import os
@@ -264,3 +265,151 @@ def test_only_a_loopback_bind_is_quiet() -> None:
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.2")
     assert url("127.0.0.1", 8765) == "ws://localhost:8765"
     assert url("10.0.0.5", 9000) == "ws://10.0.0.5:9000"
+
+
+# ---- slow and stalled clients, the client cap (issue 23 item 10) -------------------------------
+
+BUSY_TOPIC = "/busy"
+BUSY_POSES = 4000            # a 224 kB PoseArray: a big fleet's poses
+BUSY_RATE = 50.0             # Hz: about 11 MB/s to every subscribed client
+LIMITS = {"--max-clients": "4", "--client-queue": "1", "--stall-timeout": "5"}
+
+
+def _busy_publisher(stop_event: threading.Event) -> tuple[Any, threading.Thread]:
+    """A node publishing a big PoseArray on /busy at ``BUSY_RATE`` until ``stop_event``."""
+    from geometry_msgs.msg import Pose, PoseArray
+    from rclpy.serialization import serialize_message
+
+    from helpers import PrivateNode
+    node = PrivateNode("busy_publisher")
+    pub = node.node.create_publisher(PoseArray, BUSY_TOPIC, 10)
+    msg = PoseArray()
+    msg.header.frame_id = "map"
+    msg.poses = [Pose() for _ in range(BUSY_POSES)]
+    data = serialize_message(msg)
+
+    def run() -> None:
+        while not stop_event.wait(1.0 / BUSY_RATE):
+            pub.publish(data)
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return node, thread
+
+
+def _stalling_client(url: str, contexts: contextlib.ExitStack) -> tuple[Client, int]:
+    """A client that subscribes to /busy and then never reads again: a 4 KiB receive buffer
+    and a one-frame receive queue, so its socket stops being read at once.  (client, local port)"""
+    import socket as socket_module
+
+    from websockets.sync.client import connect
+    host, port = url.removeprefix("ws://").split(":")
+    sock = socket_module.socket(socket_module.AF_INET, socket_module.SOCK_STREAM)
+    sock.setsockopt(socket_module.SOL_SOCKET, socket_module.SO_RCVBUF, 4096)
+    sock.settimeout(10)
+    sock.connect((host, int(port)))
+    conn = contexts.enter_context(connect(url, sock=sock, subprotocols=SUBPROTOCOLS, open_timeout=10,
+                                          max_size=None, max_queue=1))
+    client = Client(conn)
+    assert client.pump(lambda: BUSY_TOPIC in client.channels, 30), "no /busy channel"
+    client.subscribe({client.channels[BUSY_TOPIC]["id"]: 1})
+    return client, sock.getsockname()[1]
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_stalled_clients_are_bounded_counted_and_dropped_and_the_cap_refuses(view: Any) -> None:
+    """Three clients subscribe to an 11 MB/s topic and stop reading, beside one that reads.
+    The view's RSS stays within 150 MB of what it was (foxglove-sdk alone keeps 1,024 messages
+    per client: 690 MB for these three); each stalled client gets one line when its oldest
+    messages start to be dropped and one with its count when, after --stall-timeout, it is
+    disconnected; /diagnostics says so; the fifth client over --max-clients 4 gets HTTP 503; the
+    reading client keeps its connection and its data; once the stalled ones are gone a new
+    client connects."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    from helpers import rss_kib
+    from microdubins_ros.nodes import qos
+    stop_event = threading.Event()
+    publisher, thread = _busy_publisher(stop_event)
+    view_statuses: list[Any] = []
+    publisher.node.create_subscription(
+        DiagnosticArray, "/diagnostics", lambda m: view_statuses.extend(
+            st for st in m.status if st.name == "microdubins/view"), qos.DIAGNOSTICS)
+    spinner = threading.Thread(target=lambda: publisher.spin_until(stop_event.is_set, 600), daemon=True)
+    spinner.start()
+    with Processes() as procs:
+        args = [a for kv in LIMITS.items() for a in kv]
+        proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "view", "--port", "0", *args])
+        err = _err_lines(proc)
+        out: list[str] = []
+        threading.Thread(target=lambda: out.extend(proc.stdout), daemon=True).start()
+        found = wait_until(lambda: next((m for line in out
+                                         if (m := re.search(r"ws://localhost:(\d+)", line))), None), 30)
+        assert found, f"no URL: {out} {''.join(err)}"
+        url = f"ws://127.0.0.1:{found.group(1)}"
+        clients: list[Any] = []
+        contexts = contextlib.ExitStack()
+        try:
+            with connect(url, subprotocols=SUBPROTOCOLS, open_timeout=10, max_size=None) as conn:
+                reader = Client(conn)
+                assert reader.pump(lambda: BUSY_TOPIC in reader.channels, 30), reader.channels.keys()
+                reader.subscribe({reader.channels[BUSY_TOPIC]["id"]: 9})
+                assert reader.pump(lambda: len(reader.messages.get(9, [])) >= 20, 30), "the reader got no /busy data"
+                baseline = rss_kib(proc.pid)
+                stalled = [_stalling_client(url, contexts) for _ in range(3)]
+                clients = [c for c, _ in stalled]
+                with pytest.raises(InvalidStatus) as refused:
+                    connect(url, subprotocols=SUBPROTOCOLS, open_timeout=10)
+                assert refused.value.response.status_code == 503
+                assert b"4 clients connected" in refused.value.response.body
+
+                peak = [baseline]
+                ports = [port for _, port in stalled]
+
+                def all_dropped_and_gone() -> bool:
+                    peak[0] = max(peak[0], rss_kib(proc.pid))
+                    assert peak[0] - baseline < 150 * 1024, f"RSS grew {(peak[0] - baseline) / 1024:.0f} MB"
+                    reader.pump(lambda: False, 0.2)            # the reader keeps reading
+                    text = "".join(err)
+                    return all(re.search(rf"\(127\.0\.0\.1:{p}\) is not keeping up: dropping its oldest", text)
+                               and re.search(rf"\(127\.0\.0\.1:{p}\) disconnected \(stalled: took nothing for 5 s\): "
+                                             r"[1-9]\d* messages", text) for p in ports)
+                assert wait_until(all_dropped_and_gone, 90, interval=0.0), "".join(err)[-3000:]
+                got_before = len(reader.messages.get(9, []))
+                assert reader.pump(lambda: len(reader.messages.get(9, [])) >= got_before + 20, 30), \
+                    "the reading client lost its data"
+                assert f"127.0.0.1:{conn.socket.getsockname()[1]}) disconnected" not in "".join(err)
+                behind = [st for st in view_statuses if st.level == DiagnosticStatus.WARN
+                          and any(kv.key.endswith(" dropped") for kv in st.values)]
+                assert behind, [st.message for st in view_statuses[-5:]]
+                with connect(url, subprotocols=SUBPROTOCOLS, open_timeout=10) as again:   # room again
+                    assert Client(again).pump(lambda: True, 1)
+            print(f"view RSS: {baseline / 1024:.0f} MB before the stalled clients, peak {peak[0] / 1024:.0f} MB")
+        finally:
+            for c in clients:
+                c.ws.socket.close()
+            contexts.close()
+            stop_event.set()
+            thread.join(timeout=5)
+            spinner.join(timeout=5)
+            publisher.close()
+            status, _, _ = stop(proc, timeout=15)
+        assert status == 0, "".join(err)[-2000:]
+
+
+def _err_lines(proc: subprocess.Popen[str]) -> list[str]:
+    """The child's stderr lines as they come (a thread drains the pipe)."""
+    from helpers import _reader
+    return _reader(proc)
+
+
+@pytest.mark.ros
+def test_a_client_offering_only_the_old_subprotocol_still_gets_400(view) -> None:
+    """Through the gate, the SDK's own handshake answer is passed on (docs/visualization.md)."""
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+    with pytest.raises(InvalidStatus) as refused:
+        connect(view[1], subprotocols=["foxglove.websocket.v1"], open_timeout=10)
+    assert refused.value.response.status_code == 400

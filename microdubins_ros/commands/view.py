@@ -5,7 +5,10 @@ forwarded as raw CDR with its ros2msg schema (new topics are advertised as they 
 scene is drawn on /scene (foxglove.SceneUpdate: robots, turning circles, trails, goals, planned
 paths, the field), and goals published from the app's 3D panel on /goal_pose (or Foxglove's
 default /move_base_simple/goal) and /clicked_point go to the planner.  Binds 127.0.0.1 unless
---host says otherwise.  Needs the foxglove extra: pip install microdubins_ros[foxglove].
+--host says otherwise.  At most --max-clients apps at once (one more gets HTTP 503); each app's
+queue holds --client-queue MiB (the oldest messages are dropped past it, counted and said), and
+an app that takes nothing for --stall-timeout s is disconnected.  Needs the foxglove extra:
+pip install microdubins_ros[foxglove].
 """
 from __future__ import annotations
 
@@ -15,10 +18,14 @@ import sys
 import threading
 from typing import Any
 
-from .tool_args import UsageError, ros_env
+from .tool_args import UsageError, positive_float, ros_env
 
 DEFAULT_PORT = 8765
 DEFAULT_HOST = "127.0.0.1"
+#: As ``view.server``'s defaults (not imported from there: that module needs foxglove).
+MAX_CLIENTS = 8
+CLIENT_QUEUE_MIB = 8.0
+STALL_TIMEOUT = 10.0
 MISSING_EXTRA = "install the foxglove extra: pip install microdubins_ros[foxglove]"
 
 
@@ -30,6 +37,17 @@ def port_number(text: str) -> int:
         raise UsageError(f"not a port number: {text!r}") from None
     if not 0 <= value <= 65535:
         raise UsageError(f"must be from 0 to 65535: {text!r}")
+    return value
+
+
+def client_count(text: str) -> int:
+    """argparse type of --max-clients: a whole number from 1 to 1000."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise UsageError(f"not a whole number: {text!r}") from None
+    if not 1 <= value <= 1000:
+        raise UsageError(f"must be from 1 to 1000: {text!r}")
     return value
 
 
@@ -49,6 +67,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", type=host_address, default=DEFAULT_HOST,
                         help=f"address to bind (default {DEFAULT_HOST}: this machine only); another "
                              "address lets other machines connect (a warning is printed)")
+    parser.add_argument("--max-clients", type=client_count, default=MAX_CLIENTS,
+                        help=f"apps connected at once (default {MAX_CLIENTS}); one more gets HTTP 503")
+    parser.add_argument("--client-queue", type=positive_float, default=CLIENT_QUEUE_MIB, metavar="MIB",
+                        help=f"messages waiting for one app [MiB] (default {CLIENT_QUEUE_MIB:g}); past it "
+                             "the oldest are dropped, counted and said")
+    parser.add_argument("--stall-timeout", type=positive_float, default=STALL_TIMEOUT, metavar="S",
+                        help=f"disconnect an app that took nothing for S seconds while messages waited "
+                             f"(default {STALL_TIMEOUT:g})")
 
 
 def is_loopback(host: str) -> bool:
@@ -62,9 +88,10 @@ def url(host: str, port: int) -> str:
     return f"ws://{shown}:{port}"
 
 
-def start(host: str, port: int, out: Any = None) -> Any:
-    """A started ``view.server.ViewServer``; ValueError (exit 2) without the foxglove extra,
-    RuntimeError when the port cannot be bound.  A non-loopback ``host`` prints a warning."""
+def start(host: str, port: int, out: Any = None, **limits: Any) -> Any:
+    """A started ``view.server.ViewServer`` (``limits``: its max_clients, client_queue_mib,
+    stall_timeout); ValueError (exit 2) without the foxglove extra, RuntimeError when the port
+    cannot be bound.  A non-loopback ``host`` prints a warning."""
     try:
         import foxglove  # noqa: F401
     except ImportError:
@@ -75,7 +102,7 @@ def start(host: str, port: int, out: Any = None) -> Any:
         print(f"microdubins view: warning: listening on {host}: anyone who reaches this machine can "
               "watch the stack and send goals", file=sys.stderr)
     try:
-        return ViewServer(host, port, out)
+        return ViewServer(host, port, out, **limits)
     except (OSError, RuntimeError) as exc:
         raise RuntimeError(f"cannot listen on {host}:{port}: {exc}") from None
     except Exception as exc:   # foxglove-sdk reports a busy port as its own error type
@@ -96,7 +123,8 @@ def wait_for_interrupt(stop: threading.Event | None = None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        view = start(args.host, args.port)
+        view = start(args.host, args.port, max_clients=args.max_clients,
+                     client_queue_mib=args.client_queue, stall_timeout=args.stall_timeout)
     except RuntimeError as exc:
         print(f"microdubins view: {exc}", file=sys.stderr)
         return 1

@@ -9,7 +9,9 @@ is drawn from ``core.scene`` at ``SCENE_RATE`` Hz of wall time while a client su
 Goals the app publishes (client publish capability) go to the planner's goal topics
 (``view.goals``).  The WebSocket server (foxglove-sdk) speaks the ws-protocol messages; it
 accepts clients offering the ``foxglove.sdk.v1`` subprotocol, as current Foxglove and
-Lichtblick do beside ``foxglove.websocket.v1``.
+Lichtblick do beside ``foxglove.websocket.v1``.  It listens on a private loopback port behind
+``view.gate``, which caps the clients and bounds each one's queue; the gate's counts go to
+``/diagnostics`` (status ``microdubins/view``) every ``STATUS_PERIOD`` s.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from typing import Any, TextIO
 import foxglove
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from foxglove.channels import SceneUpdateChannel
 from foxglove.websocket import Capability, ServerListener
 from geometry_msgs.msg import PointStamped, PoseStamped
@@ -41,13 +43,19 @@ from ..core.scene import Scene
 from ..core.units import NS_PER_S
 from ..nodes import qos as stack_qos
 from ..nodes.messages import message_class
-from . import goals
+from . import gate, goals
 from .scene_update import scene_update
 
 SCENE_TOPIC = "/scene"
 SCENE_RATE = 10.0
 DISCOVERY_PERIOD = 0.5
 PLANNER_STATUS = "microdubins/planner"
+VIEW_STATUS = "microdubins/view"
+STATUS_PERIOD = 1.0
+#: Defaults of ``microdubins view --max-clients``, ``--client-queue`` [MiB], ``--stall-timeout`` [s].
+MAX_CLIENTS = 8
+CLIENT_QUEUE_MIB = 8.0
+STALL_TIMEOUT = 10.0
 #: Nodes that hold the shared robot parameters, asked in this order (a rig runs no simulator).
 ROBOT_PARAMETERS = ("/simulator/get_parameters", "/planner/get_parameters", "/tracker_bridge/get_parameters")
 #: Foxglove apps publish in the first of these they support: json first (see ``view.goals``).
@@ -150,7 +158,9 @@ class _Listener(ServerListener):
 class ViewServer:
     """The WebSocket server and its ROS node (own context, spun on a background thread)."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 8765, out: TextIO | None = None) -> None:
+    def __init__(self, host: str = "127.0.0.1", port: int = 8765, out: TextIO | None = None, *,
+                 max_clients: int = MAX_CLIENTS, client_queue_mib: float = CLIENT_QUEUE_MIB,
+                 stall_timeout: float = STALL_TIMEOUT) -> None:
         self.out = out if out is not None else sys.stderr
         self.scene = Scene()
         self.feed = SceneFeed(self.scene)
@@ -160,9 +170,15 @@ class ViewServer:
         self._robots_known = False
         self._param_future: Any = None
         self.fox = foxglove.Context()
-        self.server = foxglove.start_server(
-            name="microdubins", host=host, port=port, capabilities=[Capability.ClientPublish],
+        self.server = foxglove.start_server(     # reached through the gate only
+            name="microdubins", host="127.0.0.1", port=0, capabilities=[Capability.ClientPublish],
             supported_encodings=SUPPORTED_ENCODINGS, server_listener=_Listener(self), context=self.fox)
+        try:
+            self.gate = gate.Gate(host, port, self.server.port, max_clients, int(client_queue_mib * gate.MIB),
+                                  stall_timeout, self.say)
+        except BaseException:
+            self.server.stop()
+            raise
         try:
             self.scene_channel = SceneUpdateChannel(SCENE_TOPIC, context=self.fox)
             self.context = Context()
@@ -174,18 +190,21 @@ class ViewServer:
             self.node.create_timer(DISCOVERY_PERIOD, self._discover)
             self.node.create_timer(1.0 / SCENE_RATE, self._draw)
             self.node.create_timer(0.25, self._ask_robots)
+            self.status_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", stack_qos.DIAGNOSTICS)
+            self.node.create_timer(STATUS_PERIOD, self._publish_status)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
             self._thread = threading.Thread(target=self._spin, name="view-ros", daemon=True)
             self._thread.start()
         except BaseException:
+            self.gate.close()
             self.server.stop()
             raise
 
     @property
     def port(self) -> int:
-        """The port the server listens on (the one asked for, or the free one picked for 0)."""
-        return self.server.port
+        """The port the view listens on (the one asked for, or the free one picked for 0)."""
+        return self.gate.port
 
     def _spin(self) -> None:
         try:
@@ -194,9 +213,13 @@ class ViewServer:
         except Exception:  # the context was shut down under the spin
             pass
 
+    def say(self, text: str) -> None:
+        """One line on ``out`` (any thread)."""
+        print(f"microdubins view: {text}", file=self.out, flush=True)
+
     def warn(self, text: str) -> None:
         """One line on ``out`` and a warning status to the connected apps."""
-        print(f"microdubins view: {text}", file=self.out, flush=True)
+        self.say(text)
         try:
             self.server.publish_status(text, foxglove.StatusLevel.Warning)
         except Exception:
@@ -265,6 +288,23 @@ class ViewServer:
         except Exception:
             pass
 
+    def _publish_status(self) -> None:
+        """The gate's counts on /diagnostics: WARN while a connected client has had messages dropped."""
+        clients = dict(self.gate.clients)
+        behind = {n: c for n, c in clients.items() if c["dropped"]}
+        values = [KeyValue(key="clients", value=str(len(clients))),
+                  KeyValue(key="max_clients", value=str(self.gate.max_clients)),
+                  KeyValue(key="refused", value=str(self.gate.refused))]
+        values += [KeyValue(key=f"client #{n} dropped", value=f"{c['dropped']} messages ({c['dropped_bytes']} bytes), "
+                                                              f"{c['peer']}") for n, c in behind.items()]
+        message = (f"{len(behind)} of {len(clients)} clients are not keeping up: oldest messages dropped"
+                   if behind else f"{len(clients)} clients")
+        status = DiagnosticStatus(name=VIEW_STATUS, hardware_id="microdubins_view", message=message,
+                                  level=DiagnosticStatus.WARN if behind else DiagnosticStatus.OK, values=values)
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.status_pub.publish(msg)
+
     def _draw(self) -> None:
         if not self.scene_channel.has_sinks():
             return
@@ -273,8 +313,9 @@ class ViewServer:
         self.scene_channel.log(scene_update(self.scene, clear=clear))
 
     def close(self) -> None:
-        """Stop the server, then the node (whatever was started)."""
+        """Stop the gate and the server, then the node (whatever was started)."""
         try:
+            self.gate.close()
             self.server.stop()
         finally:
             self.executor.shutdown(timeout_sec=1.0)
