@@ -164,10 +164,14 @@ def write_params(config: LaunchConfig, directory: str | os.PathLike[str]) -> Pat
 
 def launch_env(base: dict[str, str] | None = None) -> dict[str, str]:
     """Environment of the children: DDS on loopback unless the user chose otherwise (discovery
-    and, through the bundled Fast DDS profile, every socket: ``core.transport``)."""
+    and, through the bundled Fast DDS profile, every socket: ``core.transport``).  ConfigError if
+    it asks for DDS security this Fast DDS lacks."""
     env = dict(os.environ if base is None else base)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.update(transport.loopback_env(env))
+    refusal = transport.security_refusal(env)
+    if refusal:
+        raise ConfigError(refusal)
     env["PYTHONUNBUFFERED"] = "1"
     env["MICRODUBINS_PARENT_PID"] = str(os.getpid())  # nodes stop themselves if we die
     return env

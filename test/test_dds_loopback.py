@@ -1,4 +1,5 @@
-"""DDS binds loopback only when discovery is local (``core.transport``, issue 23 item 10).
+"""DDS binds loopback only when discovery is local, and DDS security is refused in one line
+where Fast DDS lacks it (``core.transport``, issue 23 item 10).
 
 With ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` alone, rmw_fastrtps binds UDP sockets on
 0.0.0.0 and on the external interface's address; the launcher and the CLI tools switch to the
@@ -15,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from helpers import Stack, stack_config, wait_ready, wait_until
+from helpers import Stack, microdubins, stack_config, wait_ready, wait_until
 from microdubins_ros.core import transport
 from microdubins_ros.launch import launch_env
 
@@ -108,6 +109,42 @@ def test_the_socket_reader_sees_a_socket_of_this_process() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         assert ("127.0.0.1", s.getsockname()[1]) in udp_bound(os.getpid())
+
+
+# ---- DDS security (SROS2) ----------------------------------------------------------------------
+
+def test_the_wheels_fast_dds_has_no_security_and_says_so_in_one_line(tmp_path) -> None:
+    """This venv's Fast DDS (the ros-fastrtps wheel) lacks the security plugins: the refusal
+    names it.  A library with the PKI-DH plugin passes; security off, or another RMW, is not
+    looked at."""
+    import sys
+    on = {"ROS_SECURITY_ENABLE": "true"}
+    wheel = transport.fast_dds_library([sys.prefix])
+    assert wheel is not None and not transport.has_security(wheel)
+    line = transport.security_refusal(on)
+    assert line is not None and str(wheel) in line and "\n" not in line
+    secure = tmp_path / "lib" / "libfastrtps.so.2.14.5"
+    secure.parent.mkdir()
+    secure.write_bytes(b"\0" * 1000 + b"builtin.PKI-DH" + b"\0" * 10)
+    assert transport.security_refusal(on, [str(tmp_path)]) is None
+    assert transport.security_refusal(on, [str(tmp_path / "none")]) is None   # nothing found: rmw says
+    assert transport.security_refusal({}) is None
+    assert transport.security_refusal(on | {"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("argv", [("launch",), ("topics",)])
+def test_security_on_is_refused_before_any_node_starts(argv: tuple[str, ...]) -> None:
+    """ROS_SECURITY_ENABLE=true with the wheels: exit 2 and one line (it was a traceback from
+    every node, each ending "This Fast DDS version doesn't have the security libraries")."""
+    os.environ["ROS_SECURITY_ENABLE"] = "true"
+    try:
+        r = microdubins(*argv, timeout=60)
+    finally:
+        del os.environ["ROS_SECURITY_ENABLE"]
+    assert r.returncode == 2, (r.stdout[-2000:], r.stderr[-2000:])
+    assert r.stderr.count("\n") == 1 and "built without DDS security" in r.stderr, r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
 
 
 # ---- a running stack --------------------------------------------------------------------------

@@ -19,9 +19,13 @@ MAX_SECONDS = 1e9
 
 def ros_env() -> None:
     """Keep DDS on loopback unless the user chose a discovery range (discovery and, through
-    the bundled Fast DDS profile, every socket: ``core.transport``); before any rclpy.init."""
+    the bundled Fast DDS profile, every socket: ``core.transport``); before any rclpy.init.
+    UsageError if it asks for DDS security this Fast DDS lacks."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.update(transport.loopback_env(os.environ))
+    refusal = transport.security_refusal(os.environ)
+    if refusal:
+        raise UsageError(refusal)
 
 
 def finite_float(text: str) -> float:

@@ -7,10 +7,16 @@ address, whatever profile is loaded.  ``loopback_env`` therefore swaps the range
 profile ``config/fastdds_loopback.xml``, which does what LOCALHOST does for discovery (127.0.0.1
 as the initial peer, no multicast) with shared memory and a UDPv4 transport allowed on
 127.0.0.1 only.  Nodes on either setting discover each other.
+
+``security_refusal`` turns ``ROS_SECURITY_ENABLE=true`` on a Fast DDS built without DDS security
+(the PyPI wheels) into one line before any node starts, instead of a traceback from each.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+import mmap
+import os
+import sys
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 
@@ -41,3 +47,37 @@ def loopback_env(env: Mapping[str, str]) -> dict[str, str]:
     if profile is None:
         return {}
     return {PROFILE_FILE: str(profile), RANGE: "SYSTEM_DEFAULT"}
+
+
+#: The authentication plugin's name: in a Fast DDS built with security (-DSECURITY=ON) only.
+SECURITY_MARK = b"builtin.PKI-DH"
+
+
+def fast_dds_library(prefixes: Sequence[str]) -> Path | None:
+    """The ``libfastrtps.so.X.Y.Z`` under the first of ``prefixes`` that has one, or None."""
+    for prefix in prefixes:
+        libs = [p for p in Path(prefix, "lib").glob("libfastrtps.so.*.*.*") if p.is_file()] if prefix else []
+        if libs:
+            return max(libs)
+    return None
+
+
+def has_security(library: Path) -> bool:
+    """True if the Fast DDS ``library`` was built with the DDS security plugins."""
+    with open(library, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
+        return data.find(SECURITY_MARK) >= 0
+
+
+def security_refusal(env: Mapping[str, str], prefixes: Sequence[str] | None = None) -> str | None:
+    """One line if ``env`` turns DDS security on (``ROS_SECURITY_ENABLE=true``) for a Fast DDS
+    that lacks it, else None.  The library looked at is the wheels' (``sys.prefix/lib``), else
+    a sourced ROS's (``AMENT_PREFIX_PATH``); when none is found rmw is left to say."""
+    if env.get("ROS_SECURITY_ENABLE") != "true" or env.get("RMW_IMPLEMENTATION", "") not in FAST_DDS_RMWS:
+        return None
+    if prefixes is None:
+        prefixes = [sys.prefix, *env.get("AMENT_PREFIX_PATH", "").split(os.pathsep)]
+    library = fast_dds_library(prefixes)
+    if library is None or has_security(library):
+        return None
+    return (f"ROS_SECURITY_ENABLE=true, but this Fast DDS ({library}) was built without DDS security, "
+            "as the PyPI wheels are: unset it, or see docs/dds-security.md")
