@@ -237,6 +237,9 @@ def test_refused_publications(ws, view):
     (("--port", "65536"), "argument --port: must be from 0 to 65535"),
     (("--port", "http"), "argument --port: not a port number"),
     (("--host", "example.org"), "argument --host: not an IP address"),
+    (("--max-clients", "0"), "argument --max-clients: must be from 1 to 1000"),
+    (("--client-queue", "-1"), "argument --client-queue: must be > 0"),
+    (("--stall-timeout", "soon"), "argument --stall-timeout: not a number"),
 ])
 def test_bad_arguments_are_one_line(argv: tuple[str, ...], words: str) -> None:
     r = microdubins_here("view", *argv)
@@ -413,3 +416,21 @@ def test_a_client_offering_only_the_old_subprotocol_still_gets_400(view) -> None
     with pytest.raises(InvalidStatus) as refused:
         connect(view[1], subprotocols=["foxglove.websocket.v1"], open_timeout=10)
     assert refused.value.response.status_code == 400
+
+
+def test_a_full_client_queue_drops_its_oldest_message_data_and_never_control() -> None:
+    """``view.gate.ClientQueue``: past its byte limit the oldest droppable message (binary
+    message data or time) goes first; JSON control messages and other binary replies stay; the
+    newest message is kept even when it alone is over the limit."""
+    pytest.importorskip("websockets")
+    from microdubins_ros.view.gate import ClientQueue
+    q = ClientQueue(limit=300)
+    advertise, reply = '{"op": "advertise"}', b"\x03" + b"r" * 99   # control: JSON, a service reply
+    data = [bytes([1]) + bytes([k]) * 99 for k in range(3)]           # message data, 100 bytes each
+    assert [q.put(m) for m in (advertise, data[0], data[1])] == [0, 0, 0] and q.size == 219
+    assert q.put(reply) == 1 and q.put(data[2]) == 1                 # data[0], then data[1] dropped
+    assert [m for m, _ in q.items] == [advertise, reply, data[2]]
+    big = bytes([1]) * 1000                                           # over the limit alone: kept
+    assert q.put(big) == 1 and [m for m, _ in q.items] == [advertise, reply, big]
+    assert (q.dropped, q.dropped_bytes, q.size) == (3, 300, len(advertise) + 100 + 1000)
+    assert q.get() == advertise and q.size == 1100
