@@ -6,7 +6,7 @@
 # Usage: bash scripts/check-loopback-only.sh [IFACE [PYTEST ARGS...]]
 #   IFACE: default the interface of the default route ("" for it); PYTEST ARGS go to run-tests.sh
 # Prints the number of RTPS packets and of all UDP packets seen there, and the stack sockets
-# bound beyond loopback; exits 1 if any RTPS packet or any such socket.
+# bound beyond loopback; exits 1 if any RTPS packet or any such socket (or if a test failed).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 IFACE=${1:-$(ip route show default 2>/dev/null | awk '{print $5; exit}')}
@@ -21,7 +21,8 @@ TD=$!
 # every 2 s: "address:port pid" of each UDP socket held by a node or a microdubins tool of
 # this run (its processes inherit MICRODUBINS_LOOPBACK_CHECK)
 export MICRODUBINS_LOOPBACK_CHECK=$$
-( while sleep 2; do
+( set +e +o pipefail    # a process gone between ss and /proc is no error
+  while sleep 2; do
     ss -uanpH 2>/dev/null | while read -r _ _ _ local _ users; do
       for pid in $(grep -o 'pid=[0-9]*' <<<"$users" | cut -d= -f2); do
         grep -qaE 'microdubins_ros\.(launch_child|cli)' "/proc/$pid/cmdline" 2>/dev/null \
@@ -33,7 +34,10 @@ export MICRODUBINS_LOOPBACK_CHECK=$$
 SAMPLER=$!
 trap 'kill $TD $SAMPLER 2>/dev/null || true; rm -f "$PCAP" "$SOCKS"' EXIT
 sleep 1
+set +e
 bash scripts/run-tests.sh "$@" | tail -n 1
+SUITE=${PIPESTATUS[0]}
+set -e
 sleep 1
 kill $SAMPLER 2>/dev/null || true
 kill -INT $TD; wait $TD 2>/dev/null || true
@@ -44,4 +48,5 @@ OUTSIDE=$(sort -u "$SOCKS" | grep -vcE '^127\.' || true)
 echo "interface $IFACE: $RTPS RTPS (DDS) packets, $UDP UDP packets in all"
 echo "stack processes' UDP sockets: $SAMPLED seen, $OUTSIDE bound beyond 127.0.0.0/8"
 sort -u "$SOCKS" | grep -vE '^127\.' | head -n 20 || true
-[ "$RTPS" -eq 0 ] && [ "$OUTSIDE" -eq 0 ]
+[ "$SUITE" -eq 0 ] || echo "the test run itself exited with status $SUITE"
+[ "$RTPS" -eq 0 ] && [ "$OUTSIDE" -eq 0 ] && [ "$SUITE" -eq 0 ]
