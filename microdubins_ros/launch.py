@@ -36,6 +36,7 @@ from typing import Any, TextIO
 
 import yaml
 
+from .core import transport
 from .core.amplifier import DeviceFault, LineSettings, write_zero
 from .core.node_source import is_ros_parameter, read_node_source, suggest
 from .core.run_dir import new_run_dir
@@ -238,9 +239,15 @@ def write_params(config: LaunchConfig, directory: str | os.PathLike[str]) -> Pat
 
 
 def launch_env(base: dict[str, str] | None = None) -> dict[str, str]:
-    """Environment of the children: DDS on loopback unless the user chose otherwise."""
+    """Environment of the children: DDS on loopback unless the user chose otherwise (discovery
+    and, through the bundled Fast DDS profile, every socket: ``core.transport``).  ConfigError if
+    it asks for DDS security this Fast DDS lacks."""
     env = dict(os.environ if base is None else base)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.update(transport.loopback_env(env))
+    refusal = transport.security_refusal(env)
+    if refusal:
+        raise ConfigError(refusal)
     env["PYTHONUNBUFFERED"] = "1"
     env["MICRODUBINS_PARENT_PID"] = str(os.getpid())  # nodes stop themselves if we die
     return env
