@@ -144,10 +144,9 @@ def test_with_coil_lag_the_plan_starts_where_the_lagged_field_leaves_the_robots(
 
 def test_waiting_for_a_state_gives_up_when_superseded_or_out_of_time():
     empty = PlannerState()
-    with pytest.raises(PlanningError, match="no robot state"):
-        wait_for_state(empty, clock(1.0), lambda: True)
+    assert wait_for_state(empty, clock(1.0), lambda: True) is False  # superseded: the newer goal gets the verdict
     with pytest.raises(PlanningError, match="no robot state"):
         wait_for_state(measured(0.5), clock(0.0), never, timeout=0.05)  # the clock never starts
-    wait_for_state(measured(0.5), clock(1.0), never)  # returns at once
+    assert wait_for_state(measured(0.5), clock(1.0), never)  # returns at once
     threading.Timer(0.05, lambda: setattr(empty, "measured", (S, np.zeros((1, 3))))).start()
     wait_for_state(empty, clock(1.0), never, timeout=5.0)  # returns once a state comes

@@ -1,4 +1,5 @@
-"""Send a goal to the planner; with --wait, exit 0 on arrival and 1 on failure or timeout.
+"""Send a goal to the planner; with --wait, exit 0 on arrival, 3 if a newer goal preempted it,
+and 1 on failure or timeout.
 
 Without --robot the goal goes to /goal_pose (the planner's active robot), with --robot NAME to
 /NAME/goal.  --fleet X1 Y1 X2 Y2 ... sends a fleet goal instead: one target per robot (in the

@@ -11,21 +11,34 @@ from typing import Any
 
 from .tool_args import positive_float, ros_env
 
+#: ``--wait``'s exit status when a newer goal replaced this one (0: arrived, 1: failed, cancelled,
+#: aborted or no verdict in time, 2: bad input).
+EXIT_PREEMPTED = 3
+
 
 def add_wait_arguments(parser: argparse.ArgumentParser) -> None:
     """--wait and --timeout."""
-    parser.add_argument("--wait", action="store_true", help="wait for the planner's verdict")
+    parser.add_argument("--wait", action="store_true",
+                        help="wait for the planner's verdict and print it (JSON); exit 0 on arrived, "
+                             f"{EXIT_PREEMPTED} if a newer goal preempted this one, 1 otherwise "
+                             "(failed, cancelled, aborted, no verdict in time)")
     parser.add_argument("--timeout", type=positive_float, default=60.0, help="wall seconds (default 60)")
 
 
 def report_verdict(client: Any, goal_id: str | None, timeout: float, prog: str) -> int:
-    """Wait for ``goal_id``'s verdict, print it as JSON; 0 on arrival, 1 on failure or timeout."""
+    """Wait for ``goal_id``'s verdict, print it as JSON; 0 on arrival, ``EXIT_PREEMPTED`` when a
+    newer goal replaced it, 1 on failure or timeout."""
     verdict = client.verdict(goal_id, timeout) if goal_id else None
     if verdict is None:
         print(f"{prog}: no verdict within {timeout:g} s", file=sys.stderr)
         return 1
     print(json.dumps(verdict))
-    return 0 if verdict.get("state") == "arrived" else 1
+    state = verdict.get("state")
+    if state == "preempted":
+        print(f"{prog}: goal {goal_id} was preempted by goal {verdict.get('preempted_by') or '(unknown)'}",
+              file=sys.stderr)
+        return EXIT_PREEMPTED
+    return 0 if state == "arrived" else 1
 
 
 @contextmanager

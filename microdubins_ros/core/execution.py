@@ -27,6 +27,7 @@ from .planning import Limits, PlanResult, Problem, solve
 from .planning.result import finished
 from .propagation import sample, schedule_field
 from .schedule import Schedule
+from .stamps import MAX_STAMP_NS
 from .units import NS_PER_S, FloatArray, IntArray, to_ns
 
 
@@ -42,6 +43,12 @@ class Request:
     replans: int = 0
     targets: tuple[tuple[float, float], ...] | None = None  # fleet: one (x, y) [m] per robot of ``robots``
     generation: int = 0  # PlannerState.generation when the goal came: a /cancel since then drops it
+    seq: int = 0  # the node's number for the goal (unique, kept by its replans): goal ids may repeat
+
+
+def same_goal(a: Request, b: Request) -> bool:
+    """True if ``a`` and ``b`` are one goal (the goal and its replans)."""
+    return a.seq == b.seq and a.goal_id == b.goal_id
 
 
 @dataclass
@@ -304,12 +311,20 @@ T = TypeVar("T")
 
 
 class LatestSlot(Generic[T]):
-    """A one-element mailbox: ``put`` replaces what is there (floods coalesce, latest wins)."""
+    """A one-element mailbox: ``put`` replaces what is there (floods coalesce, latest wins);
+    ``replace`` hands back what it replaced, so that its sender can be told."""
 
     def __init__(self) -> None:
         self._cv = threading.Condition()
         self._item: T | None = None
         self._closed = False
+
+    def replace(self, item: T) -> T | None:
+        """Store ``item``; the unconsumed item it displaced (None if the slot was empty)."""
+        with self._cv:
+            old, self._item = self._item, item
+            self._cv.notify()
+            return old
 
     def put(self, item: T, only_if_empty: bool = False) -> bool:
         """Store ``item`` (dropping an unconsumed one unless ``only_if_empty``); True if stored."""
@@ -332,14 +347,53 @@ class LatestSlot(Generic[T]):
         with self._cv:
             return self._item is not None
 
-    def clear(self) -> None:
+    def peek(self) -> T | None:
+        """The waiting item, left in place (None if empty)."""
         with self._cv:
-            self._item = None
+            return self._item
+
+    def clear(self) -> T | None:
+        """Empty the slot; the item it held (None if none)."""
+        with self._cv:
+            item, self._item = self._item, None
+            return item
 
     def close(self) -> None:
         with self._cv:
             self._closed = True
             self._cv.notify_all()
+
+
+class RequestSlot(LatestSlot[Request]):
+    """The planner's mailbox of requests: a new goal displaces what waits (its sender reports the
+    displaced goal ``preempted``); a replan is queued only while nothing else waits and the worker
+    works on nothing but that goal (a replan never supersedes a newer goal)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.current: Request | None = None  # what the worker is planning (set by ``take``)
+
+    def take(self, timeout: float | None = None) -> Request | None:
+        """As ``LatestSlot.take``; the request becomes ``current`` until ``done``."""
+        with self._cv:
+            item = super().take(timeout)
+            self.current = item
+            return item
+
+    def done(self) -> None:
+        """The worker finished its current request."""
+        with self._cv:
+            self.current = None
+
+    def put_replan(self, request: Request) -> bool:
+        """Queue a replan of ``request.goal_id`` if nothing waits and the worker plans no other goal."""
+        with self._cv:
+            cur = self.current
+            if self._item is not None or (cur is not None and not same_goal(cur, request)):
+                return False
+            self._item = request
+            self._cv.notify()
+            return True
 
 
 @dataclass
@@ -355,6 +409,29 @@ class PlannerState:
     generation: int = 0  # bumped by /cancel: in-flight planning results are then dropped
     sent_stop: bool = False  # the start-up field-off command went out
     status: dict[str, str] = field(default_factory=lambda: {"state": "idle"})  # last reported
+    stop_verdict: tuple[str, str] = ("cancelled", "cancelled by /cancel")  # (state, reason) of the last bump
+
+    def stop(self, verdict: str, reason: str, forget_motion: bool = False) -> ActivePlan | None:
+        """Under the lock: end everything in flight (planning results of older generations are
+        dropped, with ``verdict`` and ``reason``); the executing plan, taken (None if none).
+        ``forget_motion``: the field was reset behind the planner's back (a /reset, a clock that
+        went back): the commanded timeline, the lag model and the measured state start afresh."""
+        with self.lock:
+            self.generation += 1
+            self.stop_verdict = (verdict, reason)
+            plan, self.plan = self.plan, None
+            if forget_motion:
+                self.timeline, self.applied, self.measured = FieldTimeline(), AppliedField(), None
+            return plan
+
+    def end_plan(self, plan: ActivePlan) -> bool:
+        """Under the lock: stop executing ``plan`` if it still is the executing one; True if it was
+        (the caller then owns its verdict: a goal gets exactly one)."""
+        with self.lock:
+            if self.plan is not plan:
+                return False
+            self.plan = None
+            return True
 
 
 class PlanSettings(Protocol):
@@ -392,14 +469,17 @@ class Placement:
 
 
 def wait_for_state(state: PlannerState, now: Callable[[], int], superseded: Callable[[], bool],
-                   timeout: float = 5.0) -> None:
-    """Wait until a robot state was measured and the clock runs (``now()`` [ns] > 0); PlanningError
-    after ``timeout`` [s wall] or once ``superseded()``."""
+                   timeout: float = 5.0) -> bool:
+    """Wait until a robot state was measured and the clock runs (``now()`` [ns] > 0): True; False
+    once ``superseded()`` (the newer request gets the verdict); PlanningError after ``timeout`` [s wall]."""
     deadline = time.monotonic() + timeout
-    while state.measured is None or now() == 0:
-        if time.monotonic() > deadline or superseded():
+    while state.measured is None or now() <= 0:
+        if superseded():
+            return False
+        if time.monotonic() > deadline:
             raise PlanningError("no robot state or clock received yet")
         time.sleep(0.01)
+    return True
 
 
 def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius: FloatArray, qm: FloatArray,
@@ -478,23 +558,28 @@ def _plan_from_start(req: Request, lag: tuple[FloatArray, float] | None, starts:
 
 def start_plan(state: PlannerState, req: Request, placed: Placement, settings: PlanSettings, radius: FloatArray,
                qm: FloatArray, generation: int, wall0: float, max_commands: int,
-               publish: Callable[[list[tuple[int, float]]], None]) -> ActivePlan | None:
+               publish: Callable[[list[tuple[int, float]]], None],
+               on_replaced: Callable[[ActivePlan], None] | None = None) -> ActivePlan | None:
     """Under ``state.lock``: the placed plan's commands (lag-compensated with τ > 0, and its settling
     time) made the executing plan, recorded in the timeline and ``publish``ed (under the lock:
     a /cancel comes after them).  None if cancelled since ``generation``; PlanningError if there
-    are more commands than ``max_commands`` (the /field queue's depth).  ``wall0``: when
-    planning began (``time.perf_counter``), for ``planning_ms``."""
+    are more commands than ``max_commands`` (the /field queue's depth) or a stamp beyond what a ROS
+    stamp holds.  ``wall0``: when planning began (``time.perf_counter``), for ``planning_ms``.
+    ``on_replaced`` gets the executing plan of another goal that this one replaced (after the lock)."""
     tau = settings.coil_time_constant
     lag = placed.lag
     with state.lock:
         if generation != state.generation:
             return None  # cancelled while planning
-        state.plan_count += 1
         b_start = 0.0 if lag is None else lag[1]
         commands = plan_commands(placed.result.schedule, placed.t_start_ns, settings.field_magnitude, tau, b_start)
         if len(commands) > max_commands:
             raise PlanningError(f"the plan has {len(commands)} field commands, more than the /field queue "
                                 f"holds ({max_commands}): limit its segments (max_segments)")
+        if commands[-1][0] > MAX_STAMP_NS:
+            raise PlanningError(f"the plan ends at {commands[-1][0] / NS_PER_S:.9f} s, beyond the last instant a "
+                                f"ROS stamp holds ({MAX_STAMP_NS / NS_PER_S:.9f} s)")
+        state.plan_count += 1
         plan = ActivePlan(state.plan_count, req, placed.t_start_ns, placed.result.schedule, placed.starts,
                           commands, placed.result, (time.perf_counter() - wall0) * 1e3)
         plan.qm = qm
@@ -505,21 +590,25 @@ def start_plan(state: PlannerState, req: Request, placed: Placement, settings: P
             plan.settle_ns = int(round(settle_time(tau, b_off, speed, max(1e-3 * settings.goal_tolerance, 1e-12))
                                        * NS_PER_S))
             plan.coil_time_constant, plan.lag_states, plan.lag_field = tau, lag[0], b_start
-        state.plan = plan
+        previous, state.plan = state.plan, plan
         state.applied.advance(state.timeline, placed.t_meas_ns, tau)
         for stamp, bz in plan.commands:
             state.timeline.command(stamp, bz)
         state.timeline.prune(placed.t_meas_ns)
         publish(plan.commands)
+    if on_replaced is not None and previous is not None and not same_goal(previous.request, req):
+        on_replaced(previous)
     return plan
 
 
 def plan_on_clock(req: Request, state: PlannerState, settings: PlanSettings, radius: FloatArray, qm: FloatArray,
                   now: Callable[[], int], superseded: Callable[[], bool], generation: int, wall0: float,
                   max_commands: int, publish: Callable[[list[tuple[int, float]]], None],
-                  fleet_solver: Solver = plan_request) -> ActivePlan | None:
+                  fleet_solver: Solver = plan_request,
+                  on_replaced: Callable[[ActivePlan], None] | None = None) -> ActivePlan | None:
     """``place_plan`` then ``start_plan``: the executing plan, or None if superseded or cancelled."""
     placed = place_plan(req, state, settings, radius, qm, now, superseded, fleet_solver)
     if placed is None:
         return None
-    return start_plan(state, req, placed, settings, radius, qm, generation, wall0, max_commands, publish)
+    return start_plan(state, req, placed, settings, radius, qm, generation, wall0, max_commands, publish,
+                      on_replaced)

@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 
 #: Verdicts: the states after which a goal is over.
-TERMINAL_STATES = ("arrived", "failed", "cancelled", "aborted")
+TERMINAL_STATES = ("arrived", "failed", "cancelled", "aborted", "preempted")
 
 
 class GoalRecord:

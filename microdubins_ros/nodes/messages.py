@@ -3,6 +3,7 @@ planner's paths, commands, diagnostics."""
 from __future__ import annotations
 
 import importlib
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -13,12 +14,13 @@ from sensor_msgs.msg import MagneticField
 
 from ..core.cdr import quaternion_from_yaw
 from ..core.model import yaw_from_alpha
+from ..core.stamps import stamp_parts
 from ..core.units import NS_PER_S
 
 STATUS_NAME = "microdubins/planner"
 LEVELS = {"idle": DiagnosticStatus.OK, "planning": DiagnosticStatus.OK, "executing": DiagnosticStatus.OK,
           "arrived": DiagnosticStatus.OK, "cancelled": DiagnosticStatus.OK, "failed": DiagnosticStatus.ERROR,
-          "aborted": DiagnosticStatus.ERROR}
+          "aborted": DiagnosticStatus.ERROR, "preempted": DiagnosticStatus.OK}
 
 #: Interface kinds a topic type may name (``pkg/<kind>/Name``): only these modules are imported.
 TYPE_KINDS = ("msg", "srv", "action")
@@ -77,8 +79,9 @@ def stamp_ns(stamp: Any) -> int:
 
 
 def to_stamp(t_ns: int, msg_stamp: Any) -> Any:
-    """Fill a builtin_interfaces/Time from integer nanoseconds (returns it)."""
-    msg_stamp.sec, msg_stamp.nanosec = divmod(int(t_ns), NS_PER_S)
+    """Fill a builtin_interfaces/Time from integer nanoseconds (returns it); ValueError for a
+    time beyond int32 seconds (rclpy would wrap it to a negative stamp)."""
+    msg_stamp.sec, msg_stamp.nanosec = stamp_parts(t_ns)
     return msg_stamp
 
 
@@ -111,12 +114,18 @@ def paths(t_start_ns: int, times_ns: np.ndarray, states: np.ndarray, frame_id: s
     return out
 
 
-def diagnostics(status: dict[str, str], stamp) -> DiagnosticArray:
-    """The planner's DiagnosticArray: one status, message = state, values = ``status``."""
+def diagnostics(status: dict[str, str], stamp, verdicts: Sequence[dict[str, str]] = ()) -> DiagnosticArray:
+    """The planner's DiagnosticArray: the final ``verdicts`` of goals that are no longer current
+    (preempted, cancelled while queued), then the current status, last; each a status named
+    ``STATUS_NAME``, message = state, values = its key/values."""
     msg = DiagnosticArray()
     msg.header.stamp = stamp
-    st = DiagnosticStatus(name=STATUS_NAME, hardware_id="planner",
-                          level=LEVELS.get(status["state"], DiagnosticStatus.OK), message=status["state"])
-    st.values = [KeyValue(key=k, value=str(v)) for k, v in status.items()]
-    msg.status = [st]
+    msg.status = [_status(values) for values in [*verdicts, status]]
     return msg
+
+
+def _status(values: dict[str, str]) -> DiagnosticStatus:
+    st = DiagnosticStatus(name=STATUS_NAME, hardware_id="planner",
+                          level=LEVELS.get(values["state"], DiagnosticStatus.OK), message=values["state"])
+    st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    return st

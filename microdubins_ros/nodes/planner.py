@@ -6,15 +6,19 @@ the configured robots meet; /cancel turns the field off.  Each plan starts at no
 ``command_lead_time`` from the state predicted at that instant under the field already
 commanded; all its commands are published at once with their future stamps.
 Planning runs on a worker thread fed by a latest-wins slot, so callbacks never block and goal
-floods coalesce; fleet plans (seconds of Python) run in a child process, so they do not hold the
-node's GIL either.  Interface reference: docs/ros-interface.md.
+floods coalesce (every goal still gets one final verdict: a superseded one ``preempted``); fleet
+plans (seconds of Python) run in a child process, so they do not hold the node's GIL either.
+Measured poses stamped far from the node's clock are refused, and a clock that went back is
+followed.  Interface reference: docs/ros-interface.md.
 """
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import partial
@@ -32,15 +36,16 @@ from std_srvs.srv import Trigger
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from ..core.execution import (
     ActivePlan,
-    LatestSlot,
     PlannerState,
     PlanningError,
     PlanningProcess,
     Request,
+    RequestSlot,
     final_error,
     fleet_goal_error,
     plan_on_clock,
     predicted_paths,
+    same_goal,
     target_errors,
     wait_for_state,
 )
@@ -48,7 +53,8 @@ from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
 from ..core.lag_compensation import lagged_predict
 from ..core.model import alpha_from_yaw
-from ..core.units import NS_PER_S
+from ..core.stamps import StampGuard, Throttle
+from ..core.units import NS_PER_S, to_ns
 from . import messages, qos
 from .parameters import FleetParameters, declare_parameters, param, watch_parameters
 from .runner import RUN_DIR_ENV, run_node
@@ -90,6 +96,8 @@ class PlannerParameters(FleetParameters):
                                   "segment in effect shorter.", lo=0.0, hi=3600.0, live=True)
     coil_time_constant: float = param(0.0, "First-order coil lag tau compensated in the command timing [s] "
                                            "(0 = off).", lo=0.0, hi=10.0, live=True)
+    max_stamp_skew: float = param(10.0, "Measured poses stamped further than this from the node's clock (ahead "
+                                        "or behind) are refused with a warning [s sim].", lo=1e-3, hi=1e9, live=True)
     use_charge_to_mass_estimate: bool = param(True, "Plan and predict with the q/m on "
                                                     "/robots/charge_to_mass_estimate (the tracker bridge's) where "
                                                     "it is finite and > 0, instead of robot_charge_to_mass.",
@@ -143,7 +151,14 @@ class Planner(Node):
         self.active, self.rendezvous = p.active_index(fleet), p.rendezvous_indices(fleet)
         self.fleet_goal_robots = p.fleet_indices(fleet)
         self.state = PlannerState(sent_stop=not p.stop_field_on_start)
-        self.slot: LatestSlot[Request] = LatestSlot()
+        self.slot = RequestSlot()
+        self.goal_seq = itertools.count(1)  # one number per accepted request, kept through its replans
+        self.stamp_guard = StampGuard(to_ns(p.max_stamp_skew))
+        self.stamp_warning = Throttle(5.0)
+        self.status_lock = threading.Lock()  # one status message at a time, in order
+        self.verdicts: list[dict[str, str]] = []  # final verdicts of goals no longer current, not yet published
+        self.finished: OrderedDict[int, None] = OrderedDict()  # seqs of the latest requests with a final verdict
+        self.recorded_seq = 0  # the request the goal record holds
         self.fleet_planning = PlanningProcess()  # started on the first fleet goal
         self.record = GoalRecord(record_path(self.get_fully_qualified_name(), os.environ.get("ROS_DOMAIN_ID", "0"),
                                              os.environ.get(RUN_DIR_ENV), os.environ.get("ROS_HOME")))
@@ -155,17 +170,18 @@ class Planner(Node):
         self.path_pubs = [self.create_publisher(Path, f"/{n}/plan", qos.PLAN) for n in fleet.names[:n_paths]]
         self.create_subscription(PoseArray, "/robots/poses", self._on_poses, qos.STATE, raw=True)
         self.create_subscription(PoseArray, "/robots/poses_at_events", self._on_poses, qos.EVENTS, raw=True)
-        self.create_subscription(PoseStamped, p.goal_topic, self._on_goal_pose, qos.GOAL)
-        self.create_subscription(PointStamped, "/clicked_point", self._on_point, qos.GOAL)
-        self.create_subscription(PoseArray, "/robots/goals", self._on_fleet_goal, qos.GOAL)
+        self.create_subscription(PoseStamped, p.goal_topic, self._on_goal_pose, qos.GOAL_INTAKE)
+        self.create_subscription(PointStamped, "/clicked_point", self._on_point, qos.GOAL_INTAKE)
+        self.create_subscription(PoseArray, "/robots/goals", self._on_fleet_goal, qos.GOAL_INTAKE)
         self.qm_estimate: np.ndarray | None = None  # the latest /robots/charge_to_mass_estimate (N,) [C/kg]
         self.create_subscription(Float64MultiArray, "/robots/charge_to_mass_estimate", self._on_qm_estimate,
                                  qos.STATE)
         for k, name in enumerate(fleet.names[:p.max_plan_paths]):
             self.create_subscription(PointStamped, f"/{name}/goal",
-                                     partial(self._on_point, robot=k), qos.GOAL)
+                                     partial(self._on_point, robot=k), qos.GOAL_INTAKE)
         self.create_service(Trigger, "/rendezvous", self._on_rendezvous)
         self.create_service(Trigger, "/cancel", self._on_cancel)
+        self.create_subscription(Trigger.Event, "/reset/_service_event", self._on_reset_event, qos.EVENTS)
         self.create_timer(1.0, self._publish_status, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self.worker.start()
@@ -191,6 +207,8 @@ class Planner(Node):
     # -- inputs (executor thread; never block) -----------------------------------------------
     def _on_poses(self, data: bytes) -> None:
         t, frame, poses = decode_pose_array(data)
+        if not self._stamp_ok(t):
+            return
         if poses.shape[0] != self.fleet.n:
             return
         states = np.empty((poses.shape[0], 3))
@@ -235,7 +253,8 @@ class Planner(Node):
         elif header.frame_id not in self.params.frames:
             self._report("failed", base, reason=f"goal frame {header.frame_id!r} is not the fixed frame")
         else:
-            self.slot.put(Request("goal", (robot,), (float(x), float(y)), gid, generation=self.state.generation))
+            self._enqueue(Request("goal", (robot,), (float(x), float(y)), gid, generation=self.state.generation,
+                                  seq=next(self.goal_seq)))
 
     def _on_fleet_goal(self, msg: PoseArray) -> None:
         gid = f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
@@ -246,8 +265,8 @@ class Planner(Node):
         if (reason := fleet_goal_error(targets, names)) is None and msg.header.frame_id not in self.params.frames:
             reason = f"goal frame {msg.header.frame_id!r} is not the fixed frame"
         if reason is None:
-            self.slot.put(Request("fleet", robots, None, gid, targets=tuple(map(tuple, targets.tolist())),
-                                  generation=self.state.generation))
+            self._enqueue(Request("fleet", robots, None, gid, targets=tuple(map(tuple, targets.tolist())),
+                                  generation=self.state.generation, seq=next(self.goal_seq)))
         else:
             self._report("failed", base | _coordinates("goal", targets), reason=reason)
 
@@ -256,20 +275,69 @@ class Planner(Node):
             response.success, response.message = False, "rendezvous needs at least two robots"
             return response
         gid = f"rendezvous-{self.get_clock().now().nanoseconds}"
-        self.slot.put(Request("rendezvous", self.rendezvous, None, gid, generation=self.state.generation))
+        self._enqueue(Request("rendezvous", self.rendezvous, None, gid, generation=self.state.generation,
+                              seq=next(self.goal_seq)))
         names = ", ".join(self.fleet.names[j] for j in self.rendezvous)
         response.success, response.message = True, f"planning a rendezvous of {names} (goal_id {gid})"
         return response
 
+    def _enqueue(self, req: Request) -> None:
+        """Latest wins: ``req`` displaces the request waiting for the worker, which is ``preempted``
+        (a waiting replan instead leaves its plan running until ``req``'s plan replaces it)."""
+        old = self.slot.replace(req)
+        if old is None or same_goal(old, req):
+            return
+        if old.replans > 0:
+            self._replan_dropped(old)
+        else:
+            self._preempted(self._request_fields(old), old, req)
+
     def _on_cancel(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.slot.clear()
-        with self.state.lock:
-            self.state.generation += 1
-            plan, self.state.plan = self.state.plan, None
-        self._command([(0, 0.0)])
-        self._report("cancelled", self._plan_fields(plan) if plan else {}, reason="cancelled by /cancel")
+        self._stop_all("cancelled", "cancelled by /cancel")
         response.success, response.message = True, "field off"
         return response
+
+    def _on_reset_event(self, msg: Trigger.Event) -> None:
+        """The simulator's /reset (its service events): robots teleported, field off, its pending
+        commands dropped; whatever the planner was doing no longer applies."""
+        if msg.info.event_type == type(msg.info).RESPONSE_SENT:  # (service_msgs/ServiceEventInfo)
+            self._stop_all("cancelled", "the simulator was reset (/reset): robots back at their initial states",
+                           forget_motion=True)
+
+    def _stop_all(self, verdict: str, reason: str, forget_motion: bool = False, report_idle: bool = True) -> None:
+        """Field off now; the waiting request, the one being planned (once the worker sees it) and
+        the executing plan each end with ``verdict``; the planner is idle and serves the next goal."""
+        queued = self.slot.clear()
+        plan = self.state.stop(verdict, reason, forget_motion)
+        self._command([(0, 0.0)])
+        if queued is not None and queued.replans == 0:
+            self._final(verdict, self._request_fields(queued), queued, reason)
+        if plan is not None or report_idle:
+            self._report(verdict, self._plan_fields(plan) if plan else {}, reason=reason,
+                         req=plan.request if plan else None)
+
+    def _stamp_ok(self, t: int) -> bool:
+        """The check of every measured pose's stamp ``t`` [ns] against the node's clock: refused
+        (a throttled warning naming both) when further than ``max_stamp_skew`` from it, or before
+        the clock runs; a clock that went back (a restarted simulator) ends every plan and is followed."""
+        now = self.get_clock().now().nanoseconds
+        back = self.stamp_guard.clock_went_back(now)
+        if back > 0:
+            why = (f"the clock went back {back / NS_PER_S:.3f} s, to {now / NS_PER_S:.9f} s (a restarted "
+                   "simulator, or another /clock publisher): the plan was dropped")
+            self.get_logger().warn(why)
+            self._stop_all("aborted", why, forget_motion=True, report_idle=False)
+        if now <= 0:
+            return False
+        self.stamp_guard.max_skew_ns = to_ns(self.params.max_stamp_skew)
+        reason = self.stamp_guard.refusal(t, now)
+        if reason is None:
+            return True
+        more = self.stamp_warning.ready()
+        if more is not None:
+            self.get_logger().warn(f"measured poses refused: {reason}"
+                                   + (f" ({more} more refused since the last warning)" if more else ""))
+        return False
 
     # -- execution monitoring ----------------------------------------------------------------
     def _check_execution(self, plan: ActivePlan, t: int, states: np.ndarray) -> None:
@@ -282,15 +350,12 @@ class Planner(Node):
             if plan.request.kind == "fleet":
                 fields["final_errors"] = ",".join(f"{e:.9g}" for e in target_errors(plan.request, states[:, :2]))
             if err <= self.params.goal_tolerance:
-                with self.state.lock:
-                    self.state.plan = None
-                self._report("arrived", fields)
+                if self.state.end_plan(plan):  # (not if a newer plan replaced it meanwhile)
+                    self._report("arrived", fields, req=plan.request)
             elif self.params.closed_loop and plan.request.replans < self.params.max_replans:
                 self._replan(plan, fields, f"final error {err:.3g} m > tolerance")
-            else:
-                with self.state.lock:
-                    self.state.plan = None
-                self._report("failed", fields,
+            elif self.state.end_plan(plan):
+                self._report("failed", fields, req=plan.request,
                              reason=f"final error {err:.3g} m > tolerance {self.params.goal_tolerance:g} m")
             return
         if not self.params.closed_loop or t < plan.t_start_ns:
@@ -314,7 +379,7 @@ class Planner(Node):
 
     def _replan(self, plan: ActivePlan, fields: dict, why: str) -> None:
         r = plan.request
-        if self.slot.put(replace(r, replans=r.replans + 1), only_if_empty=True):
+        if self.slot.put_replan(replace(r, replans=r.replans + 1)):
             plan.replan_requested = True
             self.get_logger().info(f"replanning goal {r.goal_id}: {why}")
 
@@ -327,32 +392,76 @@ class Planner(Node):
             try:
                 self._plan(req)
             except PlanningError as exc:
-                with self.state.lock:
-                    self.state.plan = None
-                self._report("failed", self._request_fields(req), reason=str(exc))
+                self._failed(req, str(exc))
             except Exception as exc:  # keep serving whatever happens
                 self.get_logger().error(f"planning crashed: {exc!r}")
-                self._report("failed", self._request_fields(req), reason=f"internal error: {exc!r}")
+                self._failed(req, f"internal error: {exc!r}")
+            finally:
+                self.slot.done()
+                if self.verdicts:
+                    self._publish_status()
 
     def _plan(self, req: Request) -> None:
         """Plan ``req`` on the sim clock and send its commands (``core.execution.plan_on_clock``)."""
         wall0 = time.perf_counter()
         params = self.params  # one set of values for the whole plan, however they change meanwhile
         if req.replans == 0:
-            self._report("planning", self._request_fields(req))
+            self._report("planning", self._request_fields(req), req=req)
 
         def now() -> int:
             return self.get_clock().now().nanoseconds
-        wait_for_state(self.state, now, self.slot.pending)
         generation = req.generation  # not the state's now: a /cancel after the goal came must drop it
-        qm = self.charge_to_mass(params)  # one q/m for the whole plan: prediction, planning, checks
-        plan = plan_on_clock(req, self.state, params, self.fleet.radius, qm, now, self.slot.pending, generation,
-                             wall0, qos.FIELD_DEPTH, lambda commands: self._command(commands, record=False),
-                             self.fleet_planning.plan_request)
+
+        def superseded() -> bool:  # a newer goal waits (a replan never does: ``put_replan``), or a /cancel came
+            return self.slot.pending() or self.state.generation != generation
+        plan = None
+        if wait_for_state(self.state, now, superseded):
+            qm = self.charge_to_mass(params)  # one q/m for the whole plan: prediction, planning, checks
+            plan = plan_on_clock(req, self.state, params, self.fleet.radius, qm, now, superseded, generation,
+                                 wall0, qos.FIELD_DEPTH, lambda commands: self._command(commands, record=False),
+                                 self.fleet_planning.plan_request,
+                                 on_replaced=lambda old: self._preempted(self._plan_fields(old), old.request, req))
         if plan is None:
-            return  # superseded or cancelled while planning
-        self._report("executing", self._plan_fields(plan))
+            self._dropped(req)
+            return
+        self._report("executing", self._plan_fields(plan), req=req)
         self._publish_paths(plan, params.field_magnitude)
+
+    def _dropped(self, req: Request) -> None:
+        """``req`` was abandoned before it ran: cancelled (a /cancel, /reset or clock jump since it
+        came) or preempted by the newer request waiting; a replan's plan runs on meanwhile."""
+        if self.state.generation != req.generation:
+            verdict, reason = self.state.stop_verdict
+            if req.replans == 0:  # (a replan's plan got its verdict when it was stopped)
+                self._final(verdict, self._request_fields(req), req, reason)
+        elif req.replans > 0:
+            self._replan_dropped(req)
+        else:
+            newer = self.slot.peek()
+            self._preempted(self._request_fields(req), req, newer)
+
+    def _failed(self, req: Request, reason: str) -> None:
+        """``req`` could not be planned: ``failed``.  A replan's plan stops executing; a new goal
+        that fails preempts nothing (the executing plan of another goal runs on)."""
+        with self.state.lock:
+            plan = self.state.plan
+            own = plan is not None and same_goal(plan.request, req)
+            if own:
+                self.state.plan = None
+        self._report("failed", self._request_fields(req), reason=reason, req=req)
+
+    def _replan_dropped(self, req: Request) -> None:
+        """A replan of ``req``'s goal was displaced or abandoned: its plan may ask again."""
+        with self.state.lock:
+            plan = self.state.plan
+            if plan is not None and same_goal(plan.request, req):
+                plan.replan_requested = False
+
+    def _preempted(self, fields: dict[str, str], req: Request, by: Request | None) -> None:
+        """``req``'s goal was replaced by the newer ``by``: its final verdict ``preempted``."""
+        by_id = by.goal_id if by is not None else ""
+        self._final("preempted", fields | {"preempted_by": by_id}, req,
+                    f"preempted by goal {by_id}" if by_id else "preempted by a newer goal")
 
     # -- outputs -----------------------------------------------------------------------------
     def _command(self, commands: list[tuple[int, float]], record: bool = True) -> None:
@@ -409,12 +518,43 @@ class Planner(Node):
                          reason="the planner process stopped while executing this goal; the field was "
                                 "turned off by whoever applies it (the /field publisher went away)")
 
-    def _report(self, state: str, fields: dict[str, str], reason: str = "") -> None:
+    def _first_verdict(self, req: Request | None) -> bool:
+        """True the first time a final verdict is given for ``req`` (a goal gets exactly one)."""
+        if req is None:
+            return True
+        with self.status_lock:
+            if req.seq in self.finished:
+                return False
+            self.finished[req.seq] = None
+            while len(self.finished) > 100_000:
+                self.finished.popitem(last=False)
+            return True
+
+    def _final(self, state: str, fields: dict[str, str], req: Request, reason: str) -> None:
+        """The final verdict of a goal that is no longer the current one (preempted, cancelled while
+        waiting): published with the next status message, before the current status."""
+        if not self._first_verdict(req):
+            return
+        if req.seq == self.recorded_seq:
+            self.record.clear()
+        with self.status_lock:
+            self.verdicts.append({"state": state} | fields | {"reason": reason})
+        self.get_logger().debug(f"{state}: goal_id={req.goal_id}: {reason}")
+
+    def _report(self, state: str, fields: dict[str, str], reason: str = "", req: Request | None = None) -> None:
+        """The current status (``req``: the request it is about), published with the verdicts pending."""
+        if state in TERMINAL_STATES:
+            if not self._first_verdict(req):
+                return
+        elif req is not None and req.seq in self.finished:
+            return  # it ended (a /cancel) between its plan starting and this report
         if state == "executing":
             self.record.save(fields)
-        elif state in TERMINAL_STATES:
+            self.recorded_seq = req.seq if req is not None else 0
+        elif state in TERMINAL_STATES and (req is None or req.seq == self.recorded_seq):
             self.record.clear()
-        self.state.status = {"state": state} | fields | ({"reason": reason} if reason else {})
+        with self.status_lock:
+            self.state.status = {"state": state} | fields | ({"reason": reason} if reason else {})
         text = f"{state}: " + ", ".join(f"{k}={v}" for k, v in fields.items()
                                         if k in ("goal_id", "T", "final_error")) + (f": {reason}" if reason else "")
         if state in ("failed", "aborted"):
@@ -426,7 +566,17 @@ class Planner(Node):
         self._publish_status()
 
     def _publish_status(self) -> None:
-        self.diag_pub.publish(messages.diagnostics(dict(self.state.status), self.get_clock().now().to_msg()))
+        """One /diagnostics message: the verdicts given since the last (one status each), then the
+        current status; one summary log line for preempted goals."""
+        with self.status_lock:
+            verdicts, self.verdicts = self.verdicts, []
+            self.diag_pub.publish(messages.diagnostics(dict(self.state.status), self.get_clock().now().to_msg(),
+                                                       verdicts))
+        preempted = [v for v in verdicts if v["state"] == "preempted"]
+        if preempted:
+            ids = preempted[0]["goal_id"] + (f" ... {preempted[-1]['goal_id']}" if len(preempted) > 1 else "")
+            self.get_logger().info(f"preempted {len(preempted)} goal(s) ({ids}) by newer ones, the last by "
+                                   f"{preempted[-1]['preempted_by']}")
 
     def close(self) -> None:
         """Stop the worker thread and the planning process."""

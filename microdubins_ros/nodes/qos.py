@@ -57,6 +57,10 @@ FIELD_DRIVER = QoSProfile(depth=FIELD_DEPTH, reliability=ReliabilityPolicy.RELIA
 #: Goals: as the RViz goal tools publish them (reliable, depth 5).
 GOAL = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                   durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+#: The planner's goal subscriptions: the same policies (so they match every goal tool), a deeper
+#: queue: a burst of goals is not dropped before the planner has seen (and answered) each one.
+GOAL_INTAKE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 #: /diagnostics: reliable so that a waiting client sees every verdict.
 DIAGNOSTICS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)

@@ -19,6 +19,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.publisher import Publisher
+from rclpy.service_introspection import ServiceIntrospectionState
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
@@ -27,6 +28,7 @@ from ..core.camera import Camera, CameraModel
 from ..core.cdr import encode_pose_array, encode_pose_stamped_many
 from ..core.model import yaw_from_alpha
 from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore
+from ..core.stamps import MAX_STAMP_NS
 from ..core.units import NS_PER_S, to_ns
 from . import qos
 from .messages import stamp_ns, to_stamp
@@ -131,7 +133,10 @@ class Simulator(Node):
                                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(MagneticField, "/field", self._on_field, qos.FIELD_APPLIER,
                                  event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_field_liveliness))
-        self.create_service(Trigger, "/reset", self._on_reset)
+        # its service events (/reset/_service_event) tell the planner, and a recorder, of each reset
+        self.create_service(Trigger, "/reset", self._on_reset).configure_introspection(
+            self.get_clock(), qos.EVENTS, ServiceIntrospectionState.METADATA)
+        self.at_end_of_time = False
         self.create_service(SetBool, "/pause", self._on_pause)
         self.tick_timer = self.create_timer(1.0 / p.publish_rate, self._tick,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -172,6 +177,12 @@ class Simulator(Node):
         """Integrate to the current sim time, publishing the exact states of due field changes
         (and taking each camera exposure due on the way, at its exact instant)."""
         t = self.clock.now_ns(self.core.t_ns)
+        if t > MAX_STAMP_NS:  # a ROS stamp holds no later instant: time stops there, it never wraps
+            t = MAX_STAMP_NS
+            if not self.at_end_of_time:
+                self.at_end_of_time = True
+                self.get_logger().error(f"sim time reached {MAX_STAMP_NS / NS_PER_S:.9f} s, the last instant a ROS "
+                                        "stamp (int32 seconds) holds: the clock stops there")
         if self.camera is not None:
             for exposure in self.camera.exposures_until(t):
                 for event in self.core.advance(exposure):

@@ -1,0 +1,152 @@
+"""Issue 23, items 3 and 5 against one running stack: a measured pose stamped far from the clock
+never wedges the planner (/cancel and /reset return it to idle, the next goal arrives), and every
+goal gets exactly one final verdict (a flood of goals; ``goal --wait`` preempted by a newer goal).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import pytest
+from geometry_msgs.msg import Pose, PointStamped, PoseArray
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from helpers import PYTHON, ROOT, Stack, ros_env, stack_config, wait_ready, wait_until
+from microdubins_ros.commands.verdict import EXIT_PREEMPTED
+from microdubins_ros.core.goal_record import TERMINAL_STATES
+from microdubins_ros.core.units import NS_PER_S
+from microdubins_ros.nodes import qos
+from microdubins_ros.nodes.client import StackClient
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    """One stack, sim time 5× wall time (a plan of a few metres runs for a second or two of wall time)."""
+    cfg = stack_config(simulator={"real_time_factor": 5.0})
+    with Stack(cfg, tmp_path_factory.mktemp("verdicts")) as st:
+        wait_ready(st)
+        yield st
+
+
+@contextmanager
+def client(stack: Stack, name: str) -> Iterator[StackClient]:
+    """A client of its own per test: one that heard a hostile pose keeps it as its latest."""
+    with StackClient(name) as c:
+        assert c.wait_ready(30), stack.log()[-3000:]
+        yield c
+
+
+def arrives(c: StackClient, stack: Stack, dx: float = 1.5, dy: float = 1.0, timeout: float = 60.0) -> dict:
+    x, y = c.poses.xy[0]
+    verdict = c.verdict(c.send_goal(float(x) + dx, float(y) + dy), timeout)
+    assert verdict is not None and verdict["state"] == "arrived", (verdict, stack.log()[-3000:])
+    assert float(verdict["final_error"]) < 1e-6, verdict
+    return verdict
+
+
+def hostile_poses(c: StackClient, stamp_ns: int) -> None:
+    """One PoseArray on /robots/poses (one robot, as the stack has) stamped ``stamp_ns``."""
+    pub = c.node.create_publisher(PoseArray, "/robots/poses", qos.STATE)
+    assert wait_until(lambda: pub.get_subscription_count() >= 2, 10)  # the planner (and this client)
+    msg = PoseArray()
+    msg.header.frame_id = "map"
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, NS_PER_S)
+    pose = Pose()
+    pose.position.x, pose.orientation.w = 3.0, 1.0
+    msg.poses.append(pose)
+    pub.publish(msg)
+    assert c.wait_delivered(pub, 5.0)
+
+
+@pytest.mark.parametrize("stamp, service", [("int32 max", "/cancel"), ("1000 s ahead", "/reset"),
+                                            ("5 s before 0", "/cancel")])
+def test_item3_a_pose_stamped_far_from_the_clock_is_refused_and_goals_still_arrive(stack, stamp, service):
+    with client(stack, "hostile") as c:
+        now = c.node.get_clock().now().nanoseconds
+        t = {"int32 max": (2**31 - 1) * NS_PER_S, "1000 s ahead": now + 1000 * NS_PER_S,
+             "5 s before 0": -5 * NS_PER_S}[stamp]
+        hostile_poses(c, t)
+        assert c.call(service).success
+    with client(stack, "after_hostile") as c:  # a client that never heard the hostile pose
+        arrives(c, stack)  # before the fix: `executing` for ever (its plan is placed after the stamp)
+    assert f"measured poses refused: stamp {t / NS_PER_S:.9f} s" in stack.log(), stack.log()[-3000:]
+    assert "negative stamp" not in stack.log() and "Traceback" not in stack.log()
+
+
+def test_item3_reset_ends_the_executing_goal_and_the_next_goal_arrives(stack):
+    with client(stack, "resetter") as c:
+        x, y = c.poses.xy[0]
+        gid = c.send_goal(float(x) + 4.0, float(y) + 4.0)  # T ~ 8 s sim: still executing when reset
+        assert c.verdict(gid, 30, states=("executing",)), stack.log()[-3000:]
+        assert c.call("/reset").success
+        verdict = c.verdict(gid, 20)
+        assert verdict is not None and verdict["state"] == "cancelled" and "reset" in verdict["reason"], verdict
+        assert c.wait_for(lambda: c.poses is not None and abs(c.poses.xy[0]).max() < 1e-12, 10)  # at the start
+        arrives(c, stack)
+
+
+def test_item5_a_flood_of_goals_gives_every_goal_one_final_verdict(stack):
+    n = 200
+    with client(stack, "flooder") as c:
+        pub = c.node.create_publisher(PointStamped, "/robot1/goal", QoSProfile(
+            depth=n, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+            history=HistoryPolicy.KEEP_LAST))  # a writer that keeps them all: nothing lost before the planner
+        assert wait_until(lambda: pub.get_subscription_count() > 0, 10)
+        x, y = c.poses.xy[0]
+        first = len(c.diagnostics)
+        ids = []
+        for k in range(n):  # as fast as one publisher goes (well under 1 s)
+            msg = PointStamped()
+            msg.header.frame_id = "map"
+            stamp = c._stamp()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, NS_PER_S)
+            msg.point.x, msg.point.y = float(x) + 1.5 + 0.002 * k, float(y) + 1.0
+            pub.publish(msg)
+            ids.append(f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}")
+        assert c.wait_delivered(pub, 10.0)
+        last = c.verdict(ids[-1], 60)
+        assert last is not None and last["state"] == "arrived", (last, stack.log()[-3000:])
+
+        def finals() -> dict[str, list[dict]]:
+            got: dict[str, list[dict]] = {gid: [] for gid in ids}
+            for d in c.diagnostics[first:]:
+                if d.get("goal_id") in got and d.get("state") in TERMINAL_STATES:
+                    got[d["goal_id"]].append(d)
+            return got
+        assert c.wait_for(lambda: all(finals().values()), 10), \
+            [gid for gid, v in finals().items() if not v][:5]
+        got = finals()
+        assert all(len(v) == 1 for v in got.values()), [v for v in got.values() if len(v) != 1][:3]
+        for gid in ids[:-1]:
+            v = got[gid][0]
+            assert v["state"] == "preempted" and v["preempted_by"] in ids and v["preempted_by"] > gid, v
+
+
+def test_item5_goal_wait_preempted_by_a_newer_goal_exits_with_its_own_status(stack):
+    with client(stack, "preempter") as c:
+        x, y = c.poses.xy[0]
+        gx, gy = float(x) + 4.0, float(y) + 4.0
+        first = len(c.diagnostics)
+        proc = subprocess.Popen([PYTHON, "-m", "microdubins_ros.cli", "goal", repr(gx), repr(gy), "--wait",
+                                 "--timeout", "30"], env=ros_env(), cwd=str(ROOT), text=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            mine = c.wait_for(lambda: next((d["goal_id"] for d in c.diagnostics[first:]
+                                            if d.get("goal_x") == f"{gx:.9g}"), None), 30)
+            assert mine, stack.log()[-3000:]
+            newer = c.send_goal(float(x) + 1.0, float(y) + 1.5)
+            out, err = proc.communicate(timeout=40)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+        assert proc.returncode == EXIT_PREEMPTED, (proc.returncode, out, err)
+        verdict = json.loads(out)
+        assert verdict["state"] == "preempted" and verdict["goal_id"] == mine and verdict["preempted_by"] == newer
+        assert f"was preempted by goal {newer}" in err and "Traceback" not in err
+        final = c.verdict(newer, 60)
+        assert final is not None and final["state"] == "arrived", final
