@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_plan_placement import ONE, Settings, clock, measured, never
 
 from microdubins_ros.core.execution import (
     PlannerState,
@@ -17,7 +18,6 @@ from microdubins_ros.core.execution import (
 from microdubins_ros.core.stamps import MAX_STAMP_NS, MIN_STAMP_NS, StampGuard, Throttle, clamp_stamp, stamp_parts
 from microdubins_ros.core.units import NS_PER_S as S
 from microdubins_ros.core.units import to_ns
-from test_plan_placement import ONE, Settings, clock, measured, never
 
 
 def goal(seq: int, gid: str | None = None, replans: int = 0) -> Request:

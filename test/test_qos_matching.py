@@ -45,8 +45,8 @@ def published() -> dict[str, tuple[str, str]]:
         for row in tables.get((node, "Topic"), []):
             cell = previous if row["QoS"].strip() == "same" else row["QoS"]
             previous = cell
-            if row["Dir"] != "pub":
-                continue
+            if row["Dir"] != "pub" or row["Topic"].strip("`").endswith("/_service_event"):
+                continue  # (a service's events come only when it is called: test_stack_planner_verdicts)
             (type_,) = ticked(row["Type"])
             for name in (n for n in ticked(row["Topic"]) if n.startswith("/")):
                 for topic in ([name.replace("<name>", r) for r in ROBOTS] if "<name>" in name else [name]):

@@ -5,12 +5,14 @@ goal gets exactly one final verdict (a flood of goals; ``goal --wait`` preempted
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
-from geometry_msgs.msg import Pose, PointStamped, PoseArray
+from geometry_msgs.msg import PointStamped, Pose, PoseArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from helpers import PYTHON, ROOT, Stack, ros_env, stack_config, wait_ready, wait_until
@@ -89,6 +91,29 @@ def test_item3_reset_ends_the_executing_goal_and_the_next_goal_arrives(stack):
         arrives(c, stack)
 
 
+def test_item3_the_clock_of_a_restarted_simulator_is_followed(tmp_path):
+    """SIGKILL of the simulator (respawned: its clock starts again at 1 s): the goal that was executing
+    is ``aborted`` naming the clock, and the next goal arrives.  Before the fix every pose of the new
+    simulator was older than the last measured one: the planner measured nothing until the new clock
+    had passed the old one (here ~5 s of wall time; after an hour's run, an hour), then replanned the
+    void goal."""
+    cfg = stack_config(simulator={"real_time_factor": 5.0}, nodes={"simulator": {"respawn": True,
+                                                                                 "respawn_delay": 0.2}})
+    with Stack(cfg, tmp_path) as st:
+        wait_ready(st)
+        with client(st, "before_restart") as c:
+            assert c.wait_for(lambda: c.poses.stamp_ns > 15 * NS_PER_S, 30)  # far ahead of a new clock's 1 s
+            x, y = c.poses.xy[0]
+            gid = c.send_goal(float(x) + 4.0, float(y) + 4.0)
+            assert c.verdict(gid, 30, states=("executing",)), st.log()[-3000:]
+            os.kill(st.node_pid("simulator"), signal.SIGKILL)
+            verdict = c.verdict(gid, 40)
+            assert verdict is not None and verdict["state"] == "aborted", (verdict, st.log()[-3000:])
+            assert "the clock went back" in verdict["reason"], verdict
+        with client(st, "after_restart") as c:  # (the first client keeps the old, later stamps as its latest)
+            arrives(c, st)
+
+
 def test_item5_a_flood_of_goals_gives_every_goal_one_final_verdict(stack):
     n = 200
     with client(stack, "flooder") as c:
@@ -112,11 +137,12 @@ def test_item5_a_flood_of_goals_gives_every_goal_one_final_verdict(stack):
         assert last is not None and last["state"] == "arrived", (last, stack.log()[-3000:])
 
         def finals() -> dict[str, list[dict]]:
-            got: dict[str, list[dict]] = {gid: [] for gid in ids}
+            """Each goal's distinct final statuses (the 1 Hz status repeats the current one unchanged)."""
+            got: dict[str, dict[str, dict]] = {gid: {} for gid in ids}
             for d in c.diagnostics[first:]:
                 if d.get("goal_id") in got and d.get("state") in TERMINAL_STATES:
-                    got[d["goal_id"]].append(d)
-            return got
+                    got[d["goal_id"]][json.dumps(d, sort_keys=True)] = d
+            return {gid: list(v.values()) for gid, v in got.items()}
         assert c.wait_for(lambda: all(finals().values()), 10), \
             [gid for gid, v in finals().items() if not v][:5]
         got = finals()
