@@ -83,6 +83,21 @@ def test_stop_takes_the_plan_and_drops_what_is_in_flight():
     assert state.measured is None and state.timeline.stamps == [0] and state.timeline.values == [0.0]
 
 
+def test_a_reset_voids_the_plan_made_before_it_and_the_field_it_commanded():
+    state = measured(0.9)
+    plan = plan_on_clock(goal(1), state, Settings(), ONE, ONE, clock(1.0), never, 0, 0.0, 100, lambda c: None)
+    t_reset = plan.t_start_ns + S // 10  # the field is on then
+    assert state.timeline.bz_at(t_reset) != 0.0
+    assert state.interrupted(t_reset) is plan and state.plan is None and state.measured is None
+    assert state.timeline.bz_at(t_reset) == 0.0 and state.timeline.off_after(t_reset)
+    # a plan made from a pose after the reset (its event came late) goes on, with its commands
+    state.measured = (t_reset + S // 10, np.zeros((1, 3)))
+    later = plan_on_clock(goal(2), state, Settings(), ONE, ONE, clock(1.5), never, 0, 0.0, 100, lambda c: None)
+    assert state.interrupted(t_reset) is None and state.plan is later
+    assert [state.timeline.bz_at(t) for t, _ in later.commands] == [bz for _, bz in later.commands]
+    assert state.timeline.bz_at(t_reset) == 0.0 and state.measured is not None
+
+
 def test_only_the_caller_that_ends_the_executing_plan_reports_it():
     state = measured(0.9)
     old = plan_on_clock(goal(1), state, Settings(), ONE, ONE, clock(1.0), never, 0, 0.0, 100, lambda c: None)

@@ -27,8 +27,10 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    """One stack, sim time 5× wall time (a plan of a few metres runs for a second or two of wall time)."""
-    cfg = stack_config(simulator={"real_time_factor": 5.0})
+    """One stack, sim time 5× wall time (a plan of a few metres runs for a second or two of wall
+    time); the simulator respawns (a restart is one of the cases)."""
+    cfg = stack_config(simulator={"real_time_factor": 5.0},
+                       nodes={"simulator": {"respawn": True, "respawn_delay": 0.2}})
     with Stack(cfg, tmp_path_factory.mktemp("verdicts")) as st:
         wait_ready(st)
         yield st
@@ -50,8 +52,9 @@ def arrives(c: StackClient, stack: Stack, dx: float = 1.5, dy: float = 1.0, time
     return verdict
 
 
-def hostile_poses(c: StackClient, stamp_ns: int) -> None:
-    """One PoseArray on /robots/poses (one robot, as the stack has) stamped ``stamp_ns``."""
+def hostile_poses(c: StackClient, stack: Stack, stamp_ns: int) -> None:
+    """PoseArrays on /robots/poses (one robot, as the stack has) stamped ``stamp_ns``, a few a second
+    (as a replayed bag would) until the planner's warning names the stamp (at most one per 5 s)."""
     pub = c.node.create_publisher(PoseArray, "/robots/poses", qos.STATE)
     assert wait_until(lambda: pub.get_subscription_count() >= 2, 10)  # the planner (and this client)
     msg = PoseArray()
@@ -60,8 +63,14 @@ def hostile_poses(c: StackClient, stamp_ns: int) -> None:
     pose = Pose()
     pose.position.x, pose.orientation.w = 3.0, 1.0
     msg.poses.append(pose)
-    pub.publish(msg)
+    warning = f"measured poses refused: stamp {stamp_ns / NS_PER_S:.9f} s"
+
+    def published_until_refused() -> bool:
+        pub.publish(msg)
+        return warning in stack.log()
+    wait_until(published_until_refused, 15, interval=0.2)  # (the old planner says nothing)
     assert c.wait_delivered(pub, 5.0)
+    c.node.destroy_publisher(pub)
 
 
 @pytest.mark.parametrize("stamp, service", [("int32 max", "/cancel"), ("1000 s ahead", "/reset"),
@@ -71,9 +80,9 @@ def test_item3_a_pose_stamped_far_from_the_clock_is_refused_and_goals_still_arri
         now = c.node.get_clock().now().nanoseconds
         t = {"int32 max": (2**31 - 1) * NS_PER_S, "1000 s ahead": now + 1000 * NS_PER_S,
              "5 s before 0": -5 * NS_PER_S}[stamp]
-        hostile_poses(c, t)
+        hostile_poses(c, stack, t)
         assert c.call(service).success
-    with client(stack, "after_hostile") as c:  # a client that never heard the hostile pose
+    with client(stack, "after_hostile") as c:  # a client that never heard the hostile poses
         arrives(c, stack)  # before the fix: `executing` for ever (its plan is placed after the stamp)
     assert f"measured poses refused: stamp {t / NS_PER_S:.9f} s" in stack.log(), stack.log()[-3000:]
     assert "negative stamp" not in stack.log() and "Traceback" not in stack.log()
@@ -91,27 +100,23 @@ def test_item3_reset_ends_the_executing_goal_and_the_next_goal_arrives(stack):
         arrives(c, stack)
 
 
-def test_item3_the_clock_of_a_restarted_simulator_is_followed(tmp_path):
+def test_item3_the_clock_of_a_restarted_simulator_is_followed(stack):
     """SIGKILL of the simulator (respawned: its clock starts again at 1 s): the goal that was executing
     is ``aborted`` naming the clock, and the next goal arrives.  Before the fix every pose of the new
     simulator was older than the last measured one: the planner measured nothing until the new clock
     had passed the old one (here ~5 s of wall time; after an hour's run, an hour), then replanned the
     void goal."""
-    cfg = stack_config(simulator={"real_time_factor": 5.0}, nodes={"simulator": {"respawn": True,
-                                                                                 "respawn_delay": 0.2}})
-    with Stack(cfg, tmp_path) as st:
-        wait_ready(st)
-        with client(st, "before_restart") as c:
-            assert c.wait_for(lambda: c.poses.stamp_ns > 15 * NS_PER_S, 30)  # far ahead of a new clock's 1 s
-            x, y = c.poses.xy[0]
-            gid = c.send_goal(float(x) + 4.0, float(y) + 4.0)
-            assert c.verdict(gid, 30, states=("executing",)), st.log()[-3000:]
-            os.kill(st.node_pid("simulator"), signal.SIGKILL)
-            verdict = c.verdict(gid, 40)
-            assert verdict is not None and verdict["state"] == "aborted", (verdict, st.log()[-3000:])
-            assert "the clock went back" in verdict["reason"], verdict
-        with client(st, "after_restart") as c:  # (the first client keeps the old, later stamps as its latest)
-            arrives(c, st)
+    with client(stack, "before_restart") as c:
+        assert c.wait_for(lambda: c.poses.stamp_ns > 15 * NS_PER_S, 30)  # far ahead of a new clock's 1 s
+        x, y = c.poses.xy[0]
+        gid = c.send_goal(float(x) + 4.0, float(y) + 4.0)
+        assert c.verdict(gid, 30, states=("executing",)), stack.log()[-3000:]
+        os.kill(stack.node_pid("simulator"), signal.SIGKILL)
+        verdict = c.verdict(gid, 40)
+        assert verdict is not None and verdict["state"] == "aborted", (verdict, stack.log()[-3000:])
+        assert "the clock went back" in verdict["reason"], verdict
+    with client(stack, "after_restart") as c:  # (the first client keeps the old, later stamps as its latest)
+        arrives(c, stack)
 
 
 def test_item5_a_flood_of_goals_gives_every_goal_one_final_verdict(stack):
@@ -164,6 +169,8 @@ def test_item5_goal_wait_preempted_by_a_newer_goal_exits_with_its_own_status(sta
             mine = c.wait_for(lambda: next((d["goal_id"] for d in c.diagnostics[first:]
                                             if d.get("goal_x") == f"{gx:.9g}"), None), 30)
             assert mine, stack.log()[-3000:]
+            sec, nsec = map(int, mine.split("."))  # goal ids are stamps: two clients in one clock tick share one
+            assert c.wait_for(lambda: c.node.get_clock().now().nanoseconds > sec * NS_PER_S + nsec, 10)
             newer = c.send_goal(float(x) + 1.0, float(y) + 1.5)
             out, err = proc.communicate(timeout=40)
         finally:
@@ -175,4 +182,4 @@ def test_item5_goal_wait_preempted_by_a_newer_goal_exits_with_its_own_status(sta
         assert verdict["state"] == "preempted" and verdict["goal_id"] == mine and verdict["preempted_by"] == newer
         assert f"was preempted by goal {newer}" in err and "Traceback" not in err
         final = c.verdict(newer, 60)
-        assert final is not None and final["state"] == "arrived", final
+        assert final is not None and final["state"] == "arrived", (json.dumps(final), stack.log()[-3000:])

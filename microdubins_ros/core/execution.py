@@ -69,6 +69,7 @@ class ActivePlan:
     lag_states: FloatArray | None = None  # (N, 3) predicted at t_start with the lagged field (τ > 0)
     lag_field: float = 0.0  # the applied (lagged) field at t_start [T]
     qm: FloatArray | None = None  # (N,) the q/m [C/kg] the plan was made and is checked with
+    t_meas_ns: int = 0  # the stamp of the measured states it was predicted from
 
     @property
     def t_end_ns(self) -> int:
@@ -424,6 +425,24 @@ class PlannerState:
                 self.timeline, self.applied, self.measured = FieldTimeline(), AppliedField(), None
             return plan
 
+    def interrupted(self, t_ns: int) -> ActivePlan | None:
+        """Under the lock: the field went off at ``t_ns`` behind the planner's back and the robots
+        were moved (the simulator's /reset).  The executing plan, if it was planned from states
+        measured before then, is taken (returned: it is void); the commanded field is off from
+        ``t_ns`` on (but for a plan made after it), the lag model restarts there, and a measured
+        state older than it is forgotten."""
+        with self.lock:
+            plan = self.plan
+            void = plan is not None and plan.t_meas_ns < t_ns
+            self.timeline.interrupt(t_ns, None if plan is None or void else plan.t_start_ns)
+            self.applied = AppliedField(t_ns, 0.0)
+            if self.measured is not None and self.measured[0] < t_ns:
+                self.measured = None
+            if void:
+                self.plan = None
+                return plan
+            return None
+
     def end_plan(self, plan: ActivePlan) -> bool:
         """Under the lock: stop executing ``plan`` if it still is the executing one; True if it was
         (the caller then owns its verdict: a goal gets exactly one)."""
@@ -496,17 +515,23 @@ def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius
     for _attempt in range(5):
         t_now = now()
         with state.lock:
-            assert state.measured is not None  # (``wait_for_state``)
-            t_meas, states = state.measured
-            timeline = state.timeline
-            # a new first command ends the field-on segment in effect: never before min_dwell
-            t_start = dwell_start(timeline, max(t_now, t_meas) + int(lead * NS_PER_S), settings.min_dwell)
-            static = timeline.off_after(t_meas)
-            if tau > 0.0:
-                b_meas = state.applied.at(timeline, t_meas, tau)
-                segs = timeline.segments(t_meas, t_start)
-            else:
-                starts = timeline.predict(states, radius, qm, t_meas, t_start)
+            measured = state.measured
+            if measured is not None:
+                t_meas, states = measured
+                timeline = state.timeline
+                # a new first command ends the field-on segment in effect: never before min_dwell
+                t_start = dwell_start(timeline, max(t_now, t_meas) + int(lead * NS_PER_S), settings.min_dwell)
+                static = timeline.off_after(t_meas)
+                if tau > 0.0:
+                    b_meas = state.applied.at(timeline, t_meas, tau)
+                    segs = timeline.segments(t_meas, t_start)
+                else:
+                    starts = timeline.predict(states, radius, qm, t_meas, t_start)
+        if measured is None:  # forgotten meanwhile (a clock that went back, a /reset)
+            if superseded():
+                return None
+            raise PlanningError("the measured state was forgotten while planning (the clock went back or the "
+                                "simulator was reset): send the goal again")
         lag = None
         if tau > 0.0:  # the coil still acts at t_start: plan from where the lagged field leaves the robots
             at_start, b_start = lagged_predict(states, radius, qm, segs, b_meas, tau)
@@ -582,7 +607,7 @@ def start_plan(state: PlannerState, req: Request, placed: Placement, settings: P
         state.plan_count += 1
         plan = ActivePlan(state.plan_count, req, placed.t_start_ns, placed.result.schedule, placed.starts,
                           commands, placed.result, (time.perf_counter() - wall0) * 1e3)
-        plan.qm = qm
+        plan.qm, plan.t_meas_ns = qm, placed.t_meas_ns
         if lag is not None:
             on = [((b - a) / NS_PER_S, bz) for (a, bz), (b, _) in zip(commands[:-1], commands[1:], strict=True)]
             b_off = applied_after(b_start, on, tau)

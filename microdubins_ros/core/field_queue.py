@@ -104,6 +104,23 @@ class FieldTimeline:
                 s = arc(s, radius, np.asarray(charge_to_mass) * bz * dt)
         return s
 
+    def interrupt(self, t_ns: int, keep_from_ns: int | None = None) -> None:
+        """The field went off at ``t_ns`` and every command pending then was dropped (the simulator's
+        /reset): the commands stamped at or after it are forgotten, but for those from
+        ``keep_from_ns`` on (sent after the interruption)."""
+        k = bisect.bisect_left(self.stamps, t_ns)
+        kept = [(s, v) for s, v in zip(self.stamps[k:], self.values[k:], strict=True)
+                if keep_from_ns is not None and s >= keep_from_ns]
+        del self.stamps[k:], self.values[k:]
+        self.stamps.append(int(t_ns))
+        self.values.append(0.0)
+        for s, v in kept:
+            if s == t_ns:
+                self.values[-1] = v
+            else:
+                self.stamps.append(s)
+                self.values.append(v)
+
     def prune(self, before_ns: int) -> None:
         """Forget commands superseded before ``before_ns`` (keeps the one in effect then)."""
         k = bisect.bisect_right(self.stamps, before_ns) - 1

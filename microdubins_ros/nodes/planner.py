@@ -97,7 +97,8 @@ class PlannerParameters(FleetParameters):
     coil_time_constant: float = param(0.0, "First-order coil lag tau compensated in the command timing [s] "
                                            "(0 = off).", lo=0.0, hi=10.0, live=True)
     max_stamp_skew: float = param(10.0, "Measured poses stamped further than this from the node's clock (ahead "
-                                        "or behind) are refused with a warning [s sim].", lo=1e-3, hi=1e9, live=True)
+                                        "or behind) are refused with a warning [s sim].", lo=1e-3, hi=1e9,
+                                  why="the stamp check is set up at start-up")
     use_charge_to_mass_estimate: bool = param(True, "Plan and predict with the q/m on "
                                                     "/robots/charge_to_mass_estimate (the tracker bridge's) where "
                                                     "it is finite and > 0, instead of robot_charge_to_mass.",
@@ -159,6 +160,8 @@ class Planner(Node):
         self.verdicts: list[dict[str, str]] = []  # final verdicts of goals no longer current, not yet published
         self.finished: OrderedDict[int, None] = OrderedDict()  # seqs of the latest requests with a final verdict
         self.recorded_seq = 0  # the request the goal record holds
+        self.status_seq = 0  # the request the current status is about (0: none)
+        self.pose_floor = 0  # measured poses stamped before this are stale (the last /reset) [ns]
         self.fleet_planning = PlanningProcess()  # started on the first fleet goal
         self.record = GoalRecord(record_path(self.get_fully_qualified_name(), os.environ.get("ROS_DOMAIN_ID", "0"),
                                              os.environ.get(RUN_DIR_ENV), os.environ.get("ROS_HOME")))
@@ -298,11 +301,22 @@ class Planner(Node):
         return response
 
     def _on_reset_event(self, msg: Trigger.Event) -> None:
-        """The simulator's /reset (its service events): robots teleported, field off, its pending
-        commands dropped; whatever the planner was doing no longer applies."""
-        if msg.info.event_type == type(msg.info).RESPONSE_SENT:  # (service_msgs/ServiceEventInfo)
-            self._stop_all("cancelled", "the simulator was reset (/reset): robots back at their initial states",
-                           forget_motion=True)
+        """The simulator's /reset (its service events, stamped with the sim time of the reset):
+        robots teleported, field off, its pending commands dropped.  The plan made from states
+        before it is void: ``cancelled``; goals that come after it are served (this event may reach
+        the planner after the next goal: a plan made from a later state goes on)."""
+        if msg.info.event_type != type(msg.info).RESPONSE_SENT:  # (service_msgs/ServiceEventInfo)
+            return
+        t_reset = messages.stamp_ns(msg.info.stamp)
+        self.pose_floor = max(self.pose_floor, t_reset)  # a pose from before it, arriving late, is stale
+        plan = self.state.interrupted(t_reset)
+        reason = (f"the simulator was reset (/reset at {t_reset / NS_PER_S:.9f} s): robots back at their "
+                  "initial states, field off")
+        if plan is not None:
+            self._command([(0, 0.0)])  # (the simulator's field is off already; a field driver's too)
+            self._report("cancelled", self._plan_fields(plan), reason=reason, req=plan.request)
+        else:
+            self.get_logger().info(reason)
 
     def _stop_all(self, verdict: str, reason: str, forget_motion: bool = False, report_idle: bool = True) -> None:
         """Field off now; the waiting request, the one being planned (once the worker sees it) and
@@ -327,12 +341,12 @@ class Planner(Node):
                    "simulator, or another /clock publisher): the plan was dropped")
             self.get_logger().warn(why)
             self._stop_all("aborted", why, forget_motion=True, report_idle=False)
+            self.pose_floor = 0
         if now <= 0:
             return False
-        self.stamp_guard.max_skew_ns = to_ns(self.params.max_stamp_skew)
         reason = self.stamp_guard.refusal(t, now)
         if reason is None:
-            return True
+            return t >= self.pose_floor  # (a pose from before the last /reset, arriving late: stale)
         more = self.stamp_warning.ready()
         if more is not None:
             self.get_logger().warn(f"measured poses refused: {reason}"
@@ -398,7 +412,7 @@ class Planner(Node):
                 self._failed(req, f"internal error: {exc!r}")
             finally:
                 self.slot.done()
-                if self.verdicts:
+                if self.verdicts and not self.slot.pending():  # (else the next request's status carries them)
                     self._publish_status()
 
     def _plan(self, req: Request) -> None:
@@ -532,7 +546,11 @@ class Planner(Node):
 
     def _final(self, state: str, fields: dict[str, str], req: Request, reason: str) -> None:
         """The final verdict of a goal that is no longer the current one (preempted, cancelled while
-        waiting): published with the next status message, before the current status."""
+        waiting): published with the next status message, before the current status (if the current
+        status is about it, the verdict replaces it instead)."""
+        if req.seq == self.status_seq:
+            self._report(state, fields, reason, req)
+            return
         if not self._first_verdict(req):
             return
         if req.seq == self.recorded_seq:
@@ -555,6 +573,7 @@ class Planner(Node):
             self.record.clear()
         with self.status_lock:
             self.state.status = {"state": state} | fields | ({"reason": reason} if reason else {})
+            self.status_seq = req.seq if req is not None else 0
         text = f"{state}: " + ", ".join(f"{k}={v}" for k, v in fields.items()
                                         if k in ("goal_id", "T", "final_error")) + (f": {reason}" if reason else "")
         if state in ("failed", "aborted"):

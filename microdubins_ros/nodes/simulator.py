@@ -15,11 +15,12 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseArray, PoseStamped
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, ROSClock
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.service_introspection import ServiceIntrospectionState
+from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import MagneticField
 from std_srvs.srv import SetBool, Trigger
@@ -133,9 +134,12 @@ class Simulator(Node):
                                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(MagneticField, "/field", self._on_field, qos.FIELD_APPLIER,
                                  event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_field_liveliness))
-        # its service events (/reset/_service_event) tell the planner, and a recorder, of each reset
+        # its service events (/reset/_service_event), stamped with the sim time of the reset, tell the
+        # planner (and a recorder) of each reset
+        self.event_clock = ROSClock()
+        self.event_clock._set_ros_time_is_active(True)  # (as a TimeSource drives a node's clock)
         self.create_service(Trigger, "/reset", self._on_reset).configure_introspection(
-            self.get_clock(), qos.EVENTS, ServiceIntrospectionState.METADATA)
+            self.event_clock, qos.EVENTS, ServiceIntrospectionState.METADATA)
         self.at_end_of_time = False
         self.create_service(SetBool, "/pause", self._on_pause)
         self.tick_timer = self.create_timer(1.0 / p.publish_rate, self._tick,
@@ -230,6 +234,7 @@ class Simulator(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.core.reset()
+        self.event_clock.set_ros_time_override(Time(nanoseconds=self.core.t_ns))  # the response's event stamp
         if self.camera is not None:
             self.camera.clear()  # frames exposed before the reset show robots that are no longer there
         self._publish_event(FieldEvent(self.core.t_ns, 0.0, self.core.state.copy()))
