@@ -527,11 +527,10 @@ def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius
                     segs = timeline.segments(t_meas, t_start)
                 else:
                     starts = timeline.predict(states, radius, qm, t_meas, t_start)
-        if measured is None:  # forgotten meanwhile (a clock that went back, a /reset)
-            if superseded():
+        if measured is None:  # forgotten meanwhile (a /reset, a clock that went back): wait for the next
+            if not wait_for_state(state, now, superseded):
                 return None
-            raise PlanningError("the measured state was forgotten while planning (the clock went back or the "
-                                "simulator was reset): send the goal again")
+            continue
         lag = None
         if tau > 0.0:  # the coil still acts at t_start: plan from where the lagged field leaves the robots
             at_start, b_start = lagged_predict(states, radius, qm, segs, b_meas, tau)

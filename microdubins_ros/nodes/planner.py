@@ -308,6 +308,9 @@ class Planner(Node):
         if msg.info.event_type != type(msg.info).RESPONSE_SENT:  # (service_msgs/ServiceEventInfo)
             return
         t_reset = messages.stamp_ns(msg.info.stamp)
+        if (refused := self.stamp_guard.refusal(t_reset, self.get_clock().now().nanoseconds)) is not None:
+            self.get_logger().warn(f"/reset event ignored: {refused}")  # (replayed, or not the simulator's)
+            return
         self.pose_floor = max(self.pose_floor, t_reset)  # a pose from before it, arriving late, is stale
         plan = self.state.interrupted(t_reset)
         reason = (f"the simulator was reset (/reset at {t_reset / NS_PER_S:.9f} s): robots back at their "
