@@ -70,10 +70,11 @@ class PoseWatch:
 
 def wait_for_known(state: PlannerState, watch: PoseWatch, robots: Sequence[int], names: Sequence[str],
                    now: Callable[[], int], timeout: float, superseded: Callable[[], bool],
-                   wall_cap: float = 60.0) -> None:
-    """Wait until the latest measured pose of every one of ``robots`` is known; PlanningError
-    naming the unknown ones after ``timeout`` [s of ``now``] (at most ``wall_cap`` [s wall]),
-    or at once when ``superseded()`` (the newer request decides)."""
+                   wall_cap: float = 60.0) -> bool:
+    """Wait until the latest measured pose of every one of ``robots`` is known (True); False at
+    once when ``superseded()`` (the newer request decides: a preemption, not a failure);
+    PlanningError naming the unknown ones after ``timeout`` [s of ``now``] (at most ``wall_cap``
+    [s wall])."""
     t0, wall0 = now(), time.monotonic()
     while True:
         with state.lock:
@@ -81,11 +82,13 @@ def wait_for_known(state: PlannerState, watch: PoseWatch, robots: Sequence[int],
         if measured is not None:
             missing = [int(r) for r in robots if not np.all(np.isfinite(measured[1][r]))]
             if not missing:
-                return
+                return True
         else:
             missing = list(robots)
         waited = (now() - t0) / NS_PER_S
-        if superseded() or waited > timeout or time.monotonic() - wall0 > wall_cap:
+        if superseded():
+            return False
+        if waited > timeout or time.monotonic() - wall0 > wall_cap:
             ages = ", ".join(watch.age(r, now()) for r in missing)
             raise PlanningError(f"{not_backed([names[r] for r in missing])}: {ages}; no plan from an "
                                 f"unknown pose (waited {max(waited, 0.0):.3g} s, pose_timeout {timeout:g} s)")
