@@ -33,6 +33,9 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- pyserial: the field driver writes to the coil amplifier's serial port -->
   <exec_depend>python3-serial</exec_depend>
+  <!-- OpenCV (cv2): the camera's rendering, blob detection and calibration; pip users get it
+       with setup.py's vision extra (opencv-python-headless) -->
+  <exec_depend>python3-opencv</exec_depend>
   <!-- mcap-ros2-support is a pip key; pip brings its dependency mcap, and mcap's lz4 and zstandard. -->
   <exec_depend>mcap-ros2-support</exec_depend>
   <!-- No rosdep key exists for these runtime imports (no-key: mcap lz4 zstandard highspy foxglove):

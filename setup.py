@@ -43,6 +43,10 @@ setup(
         "test": ["pytest>=7", "pytest-xdist>=3", "rosbags>=0.10", "websockets>=12", "protobuf>=4"],
         # `microdubins view`: the Foxglove WebSocket server (Foxglove and Lichtblick connect to it).
         "foxglove": ["foxglove-sdk>=0.30"],
+        # the camera: rendering, blob detection and calibration (core/render.py, blob_detector.py,
+        # calibration.py). An extra, not a requirement: a ROS install has apt's python3-opencv
+        # (rosdep key in package.xml), and a pip wheel on top of it would shadow that cv2.
+        "vision": ["opencv-python-headless>=4.7"],
         "bench": ["casadi>=3.6"],
         # scripts/lint.sh; the checkers pinned so that a new release cannot fail CI by itself.
         "lint": ["ruff==0.17.8", "mypy==2.5.0", "types-PyYAML", "scipy-stubs"],

@@ -27,7 +27,8 @@ MODULE_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "pyth
                "pytest": "python3-pytest", "rosbags": "python3-rosbags-pip",
                "serial": "python3-serial", "pyserial": "python3-serial",
                "websockets": "python3-websockets", "protobuf": "python3-protobuf",
-               "pytest-xdist": "python3-pytest-xdist"}
+               "pytest-xdist": "python3-pytest-xdist",
+               "cv2": "python3-opencv", "opencv-python-headless": "python3-opencv"}
 
 
 def keys() -> dict[str, tuple[str, str]]:
