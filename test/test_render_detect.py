@@ -71,6 +71,10 @@ def test_blur_and_a_tilted_camera_keep_subpixel_centroids():
     err, missed, false = run(RenderSettings(pixel_noise=5.0, blur=1.0, seed=2), frames=10,
                              detector=settings_for(CAM, BODY, margin=3))
     assert missed == 0 and false == 0 and np.median(err) <= 0.1
+    # blurred by σ = 1.5 px, a robot's blob is 1.6 robots' area: one robot still (no waist)
+    err, missed, false = run(RenderSettings(pixel_noise=5.0, blur=1.5, seed=2), frames=10,
+                             detector=settings_for(CAM, BODY, margin=5))
+    assert missed == 0 and false == 0 and np.median(err) <= 0.2
     h = homography_from_view(640, 480, 40.0, [0.0, 0.0], 0.3)
     h[2, 0], h[2, 1] = 0.01, -0.015  # a disc is an ellipse, its area changes across the image
     tilt = PlaneCamera(640, 480, h)
@@ -108,10 +112,11 @@ def test_specks_give_no_false_detection_in_200_frames():
 
 
 def test_a_smeared_robot_is_found_at_mid_exposure():
-    """The stamp is mid-exposure: a robot smeared over 4 px along its arc is detected at the
-    centre of the exposure's arc, not where it was when the exposure began."""
+    """The stamp is mid-exposure: a robot smeared over 4-8 px along its arc is detected at the
+    centre of the exposure's arc, not where it was when the exposure began; a blob of 1.7
+    robots' area without a waist is one smeared robot, not two touching ones."""
     states = np.array([[-2.0, 1.0, 0.3], [3.0, -2.0, 2.5], [0.0, 4.0, -1.0]])
-    radius, rate, exposure = 1.0, np.array([5.0, -5.0, 4.0]), 0.02  # 1 m arcs at 5 m/s for 20 ms
+    radius, rate, exposure = 1.0, np.array([5.0, -5.0, 10.0]), 0.02  # 1 m arcs at 5-10 m/s for 20 ms
     k = smear_substeps(CAM, states, radius, rate, exposure)
     assert k >= 16
     path = exposure_positions(states, radius, rate, exposure, k)
@@ -122,7 +127,8 @@ def test_a_smeared_robot_is_found_at_mid_exposure():
     assert missed == 0 and false == 0 and np.all(blobs.robots == 1)
     assert np.max(err) <= 0.15, err  # the arc's centroid lies R θ²/24 = 0.07 px inside it
     start, _, _ = errors(blobs, CAM.to_pixel(path[0]), match_px=10.0)
-    assert np.min(start) > 1.2  # where the exposure began is 1.6-2 px away
+    assert np.min(start) > 1.5  # where the exposure began is 2-4 px away
+    assert blobs.areas.max() > 1.6 * settings_for(CAM, BODY).expected_area
 
 
 def test_touching_robots_are_split_or_reported_once():

@@ -6,9 +6,10 @@ removes single-pixel noise; connected components are gated on area (a dust dot i
 and circularity 4πA/P² (a hair or a scratch is too thin).  The centroid of each blob is the
 intensity-weighted mean over the blob and a margin around it, with the floor's brightness
 fitted as a plane on a ring around the blob and divided out, so that uneven light does not pull
-it: sub-pixel, and unbiased by anti-aliased edges.  A blob of about k robots' area (k ≥ 2) with
-a waist (area / convex hull ≤ ``max_solidity``: touching robots) is split into k by k-means, or
-reported once (``split_touching: false``); a convex one is one robot smeared by its motion.
+it: sub-pixel, and unbiased by anti-aliased edges.  A blob of about k robots' area (k ≥ 2) is
+split into k by k-means if it narrows between the parts (touching robots), or reported once
+(``split_touching: false``); one that does not narrow is one robot smeared by its motion or
+blurred.
 ROS-free.
 """
 from __future__ import annotations
@@ -45,7 +46,7 @@ class DetectorSettings:
     max_area: float = 1.6              # × expected_area: larger is several touching robots (or px²)
     min_circularity: float = 0.6
     split_touching: bool = True
-    max_solidity: float = 0.95         # a larger blob more convex than this (area / hull) is one smeared robot
+    max_waist: float = 0.75            # touching robots: the blob between them narrower than this × at them
     max_robots_per_blob: int = 3
     margin: int = 2                    # px around a blob in its centroid (anti-aliased edges, blur)
     max_blobs: int = 10_000            # components above this: the frame is noise, nothing reported
@@ -162,9 +163,6 @@ def detect_blobs(gray: np.ndarray, settings: DetectorSettings) -> Blobs:
             if k == 0 or k > s.max_robots_per_blob:
                 rejected["large"] += 1
                 continue
-            hull = cv2.contourArea(cv2.convexHull(contour))
-            if hull > 0 and poly / hull > s.max_solidity:
-                k = 1  # convex, no waist between robots: one robot smeared by its motion
         c = float(min(1.0, 4.0 * math.pi * poly / (perimeter * perimeter))) if perimeter > 0 else 0.0
         if c < s.min_circularity / k:
             rejected["elongated"] += 1
@@ -187,6 +185,15 @@ def detect_blobs(gray: np.ndarray, settings: DetectorSettings) -> Blobs:
             robots.append(k)
             continue
         parts = _split(comp, k, uu, vv, weights)
+        if parts is not None and not _waisted(comp, np.array([(pu, pv) for pu, pv, _ in parts]), s.max_waist):
+            parts = None  # no waist: one robot, smeared by its motion or blurred, not several
+            wsum = weights[vv, uu].sum()
+            if wsum > 0:
+                pixels.append([u0 + (weights[vv, uu] * uu).sum() / wsum, v0 + (weights[vv, uu] * vv).sum() / wsum])
+                areas.append(area)
+                circ.append(c)
+                robots.append(1)
+            continue
         if parts is None or any(not 0.5 * e <= a <= s.max_area * e for _, _, a in parts):
             rejected["split_failed"] += 1
             continue
@@ -216,6 +223,33 @@ def _weights(roi: FloatArray, inner: np.ndarray, ring: np.ndarray, polarity: str
     else:
         out = roi - floor
     return np.where(inner, out, 0.0)
+
+
+def _waisted(comp: np.ndarray, centres: FloatArray, max_waist: float) -> bool:
+    """Whether the blob narrows between each two neighbouring ``centres`` (ROI px) to at most
+    ``max_waist`` of its width at them: touching discs do, one smeared or blurred disc does not."""
+    v, u = np.nonzero(comp)
+    pts = np.column_stack([u, v]).astype(float)
+    axis = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)[2][0]
+    order = centres[np.argsort(centres @ axis)]
+    for p, q in zip(order[:-1], order[1:], strict=True):
+        length = float(np.linalg.norm(q - p))
+        if length < 2.0:
+            return False
+        d = (q - p) / length
+        along, across = (pts - p) @ d, (pts - p) @ np.array([-d[1], d[0]])
+        # the blob's extent across the line, in 1 px slices along it (pixel counts per slice
+        # alternate along a diagonal; the extent does not)
+        slices = np.floor(along + 0.5).astype(int)
+        width = np.zeros(int(math.floor(length + 0.5)) + 1)
+        for j in range(width.size):
+            sel = across[slices == j]
+            width[j] = sel.max() - sel.min() + 1.0 if sel.size else 0.0
+        mid = width[int(round(0.3 * length)):int(round(0.7 * length)) + 1]
+        ends = min(width[0], width[-1])
+        if mid.size == 0 or ends <= 0 or mid.min() > max_waist * ends:
+            return False
+    return True
 
 
 def _split(comp: np.ndarray, k: int, uu: IntArray, vv: IntArray,

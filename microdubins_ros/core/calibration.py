@@ -157,8 +157,8 @@ def detect_markers(gray: np.ndarray, dictionary: str = ARUCO_DICTIONARY) -> dict
 def _edge_line(image: np.ndarray, a: FloatArray, b: FloatArray, centre: FloatArray,
                module_px: float) -> tuple[FloatArray, FloatArray] | None:
     """(a point, the unit direction) of the line through the marker's outer edge from ``a`` to
-    ``b``: where the grey level crosses half-way from the black border to the white quiet zone,
-    sub-pixel, along normals to the rough edge, fitted by total least squares."""
+    ``b``, between the black border and the white quiet zone: sub-pixel edge points along
+    normals to the rough edge, fitted by total least squares."""
     length = float(np.linalg.norm(b - a))
     if length < 4.0:
         return None
@@ -174,20 +174,16 @@ def _edge_line(image: np.ndarray, a: FloatArray, b: FloatArray, centre: FloatArr
     prof = cv2.remap(image, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE).astype(float)
     dark, light = prof[:, :3].mean(axis=1), prof[:, -3:].mean(axis=1)
-    level = 0.5 * (dark + light)
-    edge = []
-    for k in range(prof.shape[0]):
-        if light[k] - dark[k] < 10.0:
-            continue
-        above = np.flatnonzero(prof[k] >= level[k])
-        if above.size == 0 or above[0] == 0:
-            continue
-        j = above[0]
-        f = (level[k] - prof[k, j - 1]) / max(1e-9, prof[k, j] - prof[k, j - 1])
-        edge.append(base[k] + (offsets[j - 1] + f * (offsets[j] - offsets[j - 1])) * n)
-    if len(edge) < 4:
+    ok = light - dark >= 10.0
+    if np.count_nonzero(ok) < 4:
         return None
-    e = np.array(edge)
+    # the edge is where the black would end if it were a sharp step: the integral of the share of
+    # black across the window (unbiased for area-sampled or blurred edges, unlike a half-level
+    # crossing of interpolated samples, which is off by up to 0.1 px where edges follow pixel rows)
+    black = np.clip((light[ok, None] - prof[ok]) / (light[ok] - dark[ok])[:, None], -0.5, 1.5)
+    step = offsets[1] - offsets[0]
+    depth = offsets[0] - 0.5 * step + black.sum(axis=1) * step
+    e = base[ok] + depth[:, None] * n[None, :]
     c = e.mean(axis=0)
     _, _, vt = np.linalg.svd(e - c)
     return c, vt[0]

@@ -19,7 +19,7 @@ from types import ModuleType
 import numpy as np
 
 from .camera_model import Marker, PlaneCamera
-from .units import BoolArray, FloatArray
+from .units import BoolArray, FloatArray, IntArray
 
 #: The ArUco dictionary markers are drawn from (and the calibration detects) by default.
 ARUCO_DICTIONARY = "DICT_4X4_50"
@@ -229,28 +229,45 @@ class Renderer:
         refl[v0:v1, u0:u1] = refl[v0:v1, u0:u1] * (1.0 - cover) + (st.robot / 255.0) * cover
 
     def _draw_marker(self, m: Marker, dictionary: str) -> None:
-        """The marker's modules inside a white quiet zone one module wide, area-sampled."""
+        """The marker's modules inside a white quiet zone one module wide, drawn with each
+        sub-sample's square footprint box-filtered over the module grid (edges exact to a few
+        hundredths of a pixel: the calibration's corners are fitted to them)."""
         bits = marker_bits(m.id, dictionary)
         n = bits.shape[0]
-        quiet = np.ones((n + 2, n + 2))
-        quiet[1:-1, 1:-1] = bits
-        side = m.size * (n + 2) / n  # the quiet zone's side [m]
-        big = Marker(m.id, m.x, m.y, side, m.yaw)
-        uv = self.camera.to_pixel(big.corners())
+        # modules: an outer ring of floor, the quiet zone, then the marker (row 0 at its top, +y)
+        grid = np.full((n + 4, n + 4), self.settings.floor / 255.0)
+        grid[1:-1, 1:-1] = 1.0
+        grid[2:-2, 2:-2] = bits
+        module = m.size / n  # [m]
+        side = module * (n + 4)
+        uv = self.camera.to_pixel(Marker(m.id, m.x, m.y, side, m.yaw).corners())
         if not np.all(np.isfinite(uv)):
             return
-        roi = self._roi(uv.min(axis=0) - 1, uv.max(axis=0) + 1)
+        roi = self._roi(uv.min(axis=0), uv.max(axis=0))
         if roi is None:
             return
-        xy = self.camera.to_map(self._samples(roi, self.settings.supersample)) - np.array([m.x, m.y])
+        ss = self.settings.supersample
+        xy = self.camera.to_map(self._samples(roi, ss)) - np.array([m.x, m.y])
         c, s = math.cos(m.yaw), math.sin(m.yaw)
-        lx, ly = xy[..., 0] * c + xy[..., 1] * s, -xy[..., 0] * s + xy[..., 1] * c  # marker frame
-        col = np.floor((lx / side + 0.5) * (n + 2)).astype(int)
-        row = np.floor((0.5 - ly / side) * (n + 2)).astype(int)  # row 0 at the marker's top (+y)
-        inside = (col >= 0) & (col < n + 2) & (row >= 0) & (row < n + 2)
-        value = np.where(inside, quiet[np.clip(row, 0, n + 1), np.clip(col, 0, n + 1)], np.nan)
+        # sample positions in module units from the grid's top-left corner
+        gx = (xy[..., 0] * c + xy[..., 1] * s) / module + 0.5 * (n + 4)
+        gy = 0.5 * (n + 4) - (-xy[..., 0] * s + xy[..., 1] * c) / module
+        centre = self.camera.to_map(np.array([(roi[0] + roi[2]) / 2.0, (roi[1] + roi[3]) / 2.0]))
+        delta = 1.0 / (ss * float(self.camera.pixels_per_metre_at(centre)) * module)  # footprint [modules]
+        inside = (gx >= 0) & (gx < n + 4) & (gy >= 0) & (gy < n + 4)
+
+        def split(g: FloatArray) -> tuple[IntArray, FloatArray]:
+            """The cell left of the footprint's right half, and the footprint's share beyond it."""
+            j1 = np.floor(g + 0.5 * delta).astype(int)
+            return j1 - 1, np.clip((g + 0.5 * delta - j1) / delta, 0.0, 1.0)
+
+        (j0, wx), (i0, wy) = split(gx), split(gy)
+        value = np.zeros(gx.shape)
+        for di, fy in ((0, 1.0 - wy), (1, wy)):
+            for dj, fx in ((0, 1.0 - wx), (1, wx)):
+                value += fy * fx * grid[np.clip(i0 + di, 0, n + 3), np.clip(j0 + dj, 0, n + 3)]
         frac = np.mean(inside, axis=-1)
-        mean_in = np.nansum(value, axis=-1) / np.maximum(1, inside.sum(axis=-1))
+        mean_in = np.where(inside, value, 0.0).sum(axis=-1) / np.maximum(1, inside.sum(axis=-1))
         u0, v0, u1, v1 = roi
         floor = self.floor
         floor[v0:v1, u0:u1] = floor[v0:v1, u0:u1] * (1.0 - frac) + mean_in * frac
