@@ -63,6 +63,16 @@ def test_a_rendered_marker_image_calibrates_to_a_fifth_of_a_pixel_and_2_mm():
     assert cal.rms_px <= 0.2 and np.linalg.norm(cal.to_map(inside) - cam.to_map(inside), axis=1).max() <= 0.002
 
 
+def test_corners_are_unbiased_where_the_edges_follow_pixel_rows():
+    """Edges along pixel rows and columns at fractional offsets (an odd scale, a camera square
+    to the markers) are where interpolated half-level crossings are biased by up to 0.1 px."""
+    cam = PlaneCamera.from_parameters(640, 480, 37.3, [0.013, 0.021], 0.0)
+    frame = Renderer(cam, 0.1, RenderSettings(), markers=MARKERS).render(np.zeros((0, 2)))
+    cal = fit_from_markers(frame, MARKERS)
+    assert cal.rms_px <= 0.02, cal.rms_px
+    assert np.linalg.norm(cal.to_map(grid()) - cam.to_map(grid()), axis=1).max() <= 0.0005
+
+
 def test_markers_not_seen_are_named_and_unknown_ones_ignored():
     shown = MARKERS[:4]
     frame = Renderer(CAM, 0.1, RenderSettings(), markers=shown).render(np.zeros((0, 2)))

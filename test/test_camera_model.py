@@ -7,7 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from microdubins_ros.core.camera_model import Marker, PlaneCamera, homography_from_view, markers_from_yaml
+from microdubins_ros.core.camera_model import (
+    Marker,
+    PlaneCamera,
+    homography_from_view,
+    markers_from_flat,
+    markers_from_yaml,
+)
 
 
 def tilted(width: int = 640, height: int = 480) -> PlaneCamera:
@@ -87,4 +93,15 @@ def test_marker_corners_are_in_aruco_order_and_yaml_is_checked():
                          ([{"id": "a", "x": 0, "y": 0, "size": 1}], "entry 0")):
         with pytest.raises(ValueError, match=message) as err:
             markers_from_yaml(doc)
+        assert "\n" not in str(err.value)
+
+
+def test_markers_from_a_flat_parameter():
+    ms = markers_from_flat([0, 1.0, 2.0, 0.5, 0.0, 7, -1.0, 0.0, 0.4, 0.3])
+    assert ms == [Marker(0, 1.0, 2.0, 0.5, 0.0), Marker(7, -1.0, 0.0, 0.4, 0.3)]
+    assert markers_from_flat([]) == []
+    for values, message in (([0, 1, 2, 3], "5 numbers a marker"), ([0.5, 0, 0, 1, 0], "must be an integer"),
+                            ([1, 0, 0, 0, 0], "size must be > 0")):
+        with pytest.raises(ValueError, match=message) as err:
+            markers_from_flat(values)
         assert "\n" not in str(err.value)

@@ -207,3 +207,20 @@ def markers_from_yaml(doc: Any, what: str = "markers") -> list[Marker]:
     if len(set(ids)) != len(ids):
         raise ValueError(f"{what}: marker ids must be unique, got {ids}")
     return out
+
+
+def markers_from_flat(values: Sequence[float], what: str = "camera_markers") -> list[Marker]:
+    """Markers from a flat list of numbers, 5 a marker: id, x, y, size, yaw (a ROS parameter
+    cannot hold a list of dicts).
+
+    Raises:
+        ValueError: one line: a length that is not a multiple of 5, or a bad marker.
+    """
+    if len(values) % 5:
+        raise ValueError(f"{what} must hold 5 numbers a marker (id, x, y, size, yaw), got {len(values)}")
+    items = [dict(zip(("id", "x", "y", "size", "yaw"), values[k:k + 5], strict=True))
+             for k in range(0, len(values), 5)]
+    for item in items:
+        if float(item["id"]) != int(item["id"]):
+            raise ValueError(f"{what}: marker id must be an integer, got {item['id']}")
+    return markers_from_yaml(items, what) if items else []
