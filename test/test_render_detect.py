@@ -167,13 +167,14 @@ def test_mono16_and_colour_frames_give_the_same_centroids():
     raw16 = image_array("mono16", 640, 480, 1280, wide.astype(">u2").tobytes(), is_bigendian=True)
     assert np.array_equal(raw16, wide)
     assert np.allclose(detect_blobs(raw16, det).pixels, ref, atol=1e-3)
-    bgr = np.dstack([mono, mono, mono])
-    for enc in ("bgr8", "rgb8"):
-        arr = image_array(enc, 640, 480, 1920, bgr.tobytes())
+    for enc, channels in (("bgr8", 3), ("rgb8", 3), ("bgra8", 4), ("rgba8", 4), ("8UC3", 3)):
+        colour = np.dstack([mono] * channels)
+        arr = image_array(enc, 640, 480, 640 * channels, colour.tobytes())
         assert np.allclose(detect_blobs(to_gray(arr, enc), det).pixels, ref, atol=1e-3)
     padded = np.zeros((480, 644), np.uint8)
-    padded[:, :640] = mono  # a step with row padding
-    assert np.array_equal(image_array("mono8", 640, 480, 644, padded.tobytes()), mono)
+    padded[:, :640] = mono  # a step with row padding: a strided view, which OpenCV reads as it is
+    view = image_array("mono8", 640, 480, 644, padded.tobytes())
+    assert np.array_equal(view, mono) and np.allclose(detect_blobs(view, det).pixels, ref)
     ok, png = cv2.imencode(".png", mono)
     assert ok and np.array_equal(decode_compressed("mono8; png compressed", png.tobytes()), mono)
 

@@ -11,9 +11,12 @@ from typing import Any
 
 import numpy as np
 
-#: encoding → (channels, bytes per channel) of the encodings the detector reads.
+#: encoding → (channels, bytes per channel) of the encodings the detector reads; the generic
+#: OpenCV-style names some drivers publish (8UC1, 16UC1, 8UC3, 8UC4) are read as mono8, mono16,
+#: bgr8 and bgra8.
 ENCODINGS: dict[str, tuple[int, int]] = {"mono8": (1, 1), "mono16": (1, 2), "bgr8": (3, 1), "rgb8": (3, 1),
-                                         "bgra8": (4, 1), "rgba8": (4, 1)}
+                                         "bgra8": (4, 1), "rgba8": (4, 1),
+                                         "8UC1": (1, 1), "16UC1": (1, 2), "8UC3": (3, 1), "8UC4": (4, 1)}
 #: A frame of more pixels than this (8192 × 8192) is refused.
 MAX_PIXELS = 8192 * 8192
 
@@ -31,7 +34,7 @@ def image_array(encoding: str, width: int, height: int, step: int, data: Any, is
         ImageError: an unknown encoding, a zero or absurd size, or step/size/buffer disagreeing.
     """
     if encoding not in ENCODINGS:
-        raise ImageError(f"unsupported image encoding '{encoding}' (supported: {', '.join(ENCODINGS)})")
+        raise ImageError(f"unsupported image encoding '{encoding}' (supported: {', '.join(list(ENCODINGS)[:6])})")
     channels, depth = ENCODINGS[encoding]
     width, height, step = int(width), int(height), int(step)
     if width <= 0 or height <= 0:
