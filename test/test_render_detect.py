@@ -131,6 +131,17 @@ def test_a_smeared_robot_is_found_at_mid_exposure():
     assert blobs.areas.max() > 1.6 * settings_for(CAM, BODY).expected_area
 
 
+def test_a_smeared_robot_reported_once_is_one_robot_and_a_robot_cut_by_the_edge_is_rejected():
+    states = np.array([[0.0, 0.0, 0.3]])
+    path = exposure_positions(states, 1.0, 10.0, 0.02, 32)  # 8 px of smear: 1.7 robots' area
+    frame = Renderer(CAM, BODY, RenderSettings(pixel_noise=2.0)).render(path)
+    once = detect_blobs(frame, settings_for(CAM, BODY, split_touching=False))
+    assert len(once) == 1 and once.robots.tolist() == [1]
+    edge = CAM.to_map(np.array([[1.0, 100.0]]))  # centre 1 px inside the left edge
+    blobs = detect_blobs(Renderer(CAM, BODY, RenderSettings()).render(edge), settings_for(CAM, BODY))
+    assert len(blobs) == 0 and blobs.rejected["border"] == 1
+
+
 def test_touching_robots_are_split_or_reported_once():
     renderer = Renderer(CAM, BODY, RenderSettings(pixel_noise=2.0, seed=5))
     det = settings_for(CAM, BODY)

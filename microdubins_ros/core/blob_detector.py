@@ -49,6 +49,7 @@ class DetectorSettings:
     max_waist: float = 0.75            # touching robots: the blob between them narrower than this × at them
     max_robots_per_blob: int = 3
     margin: int = 2                    # px around a blob in its centroid (anti-aliased edges, blur)
+    reject_border: bool = True         # a blob touching the image's edge is a robot partly out of view
     max_blobs: int = 10_000            # components above this: the frame is noise, nothing reported
 
     def __post_init__(self) -> None:
@@ -132,7 +133,7 @@ def detect_blobs(gray: np.ndarray, settings: DetectorSettings) -> Blobs:
     level = gray.astype(np.float32) * (255.0 / 65535.0) if gray.dtype == np.uint16 else gray
     binary = _binary(gray8, s)
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    rejected = {"small": 0, "large": 0, "elongated": 0, "split_failed": 0}
+    rejected = {"small": 0, "large": 0, "elongated": 0, "border": 0, "split_failed": 0}
     empty = Blobs(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64), rejected)
     if len(contours) > s.max_blobs:
         rejected["noise_frame"] = len(contours)
@@ -149,6 +150,9 @@ def detect_blobs(gray: np.ndarray, settings: DetectorSettings) -> Blobs:
             rejected["small"] += 1
             continue
         x0, y0, bw, bh = cv2.boundingRect(contour)
+        if s.reject_border and (x0 == 0 or y0 == 0 or x0 + bw == w or y0 + bh == h):
+            rejected["border"] += 1  # cut by the image's edge: its centroid would be pulled inwards
+            continue
         u0, v0 = max(0, x0 - reach), max(0, y0 - reach)
         u1, v1 = min(w, x0 + bw + reach), min(h, y0 + bh + reach)
         comp = np.zeros((v1 - v0, u1 - u0), np.uint8)
@@ -174,6 +178,9 @@ def detect_blobs(gray: np.ndarray, settings: DetectorSettings) -> Blobs:
         roi = level[v0:v1, u0:u1].astype(np.float64)
         weights = _weights(roi, inner > 0, ring, s.polarity)
         vv, uu = np.nonzero(inner)
+        parts = _split(comp, k, uu, vv, weights) if k > 1 else None
+        if parts is not None and not _waisted(comp, np.array([(pu, pv) for pu, pv, _ in parts]), s.max_waist):
+            k, parts = 1, None  # no waist: one robot, smeared by its motion or blurred, not several
         if k == 1 or not s.split_touching:
             wsum = weights[vv, uu].sum()
             if wsum <= 0:
@@ -183,16 +190,6 @@ def detect_blobs(gray: np.ndarray, settings: DetectorSettings) -> Blobs:
             areas.append(area)
             circ.append(c)
             robots.append(k)
-            continue
-        parts = _split(comp, k, uu, vv, weights)
-        if parts is not None and not _waisted(comp, np.array([(pu, pv) for pu, pv, _ in parts]), s.max_waist):
-            parts = None  # no waist: one robot, smeared by its motion or blurred, not several
-            wsum = weights[vv, uu].sum()
-            if wsum > 0:
-                pixels.append([u0 + (weights[vv, uu] * uu).sum() / wsum, v0 + (weights[vv, uu] * vv).sum() / wsum])
-                areas.append(area)
-                circ.append(c)
-                robots.append(1)
             continue
         if parts is None or any(not 0.5 * e <= a <= s.max_area * e for _, _, a in parts):
             rejected["split_failed"] += 1
