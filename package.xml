@@ -36,6 +36,8 @@
   <!-- OpenCV (cv2): the camera's rendering, blob detection and calibration; pip users get it
        with setup.py's vision extra (opencv-python-headless) -->
   <exec_depend>python3-opencv</exec_depend>
+  <!-- websockets: `microdubins view`'s gate in front of the Foxglove server (client cap, queues) -->
+  <exec_depend>python3-websockets</exec_depend>
   <!-- mcap-ros2-support is a pip key; pip brings its dependency mcap, and mcap's lz4 and zstandard. -->
   <exec_depend>mcap-ros2-support</exec_depend>
   <!-- No rosdep key exists for these runtime imports (no-key: mcap lz4 zstandard highspy foxglove):

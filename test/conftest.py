@@ -69,6 +69,33 @@ def _ros_only_when_marked(request, monkeypatch):
     yield
 
 
+#: The DDS variables a command run in-process sets for its rclpy (``tool_args.ros_env``: the
+#: loopback profile, the range read as SYSTEM_DEFAULT), and their values for this run.
+DDS_VARIABLES = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+DDS_BASELINE = {name: os.environ.get(name) for name in DDS_VARIABLES}
+
+
+def _dds_baseline() -> None:
+    for name, value in DDS_BASELINE.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
+
+
+@pytest.fixture(autouse=True)
+def _environment_restored():
+    """Each test starts with this run's DDS variables and ends with the environment it began
+    with: a command run in-process (``cli.main``, a module fixture's ``demo.run``) sets them
+    for its own rclpy, and they must not leak into another test's nodes or children."""
+    _dds_baseline()
+    saved = dict(os.environ)
+    yield
+    if os.environ != saved:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
 _unmarked_slow: list[tuple[str, float]] = []
 
 
