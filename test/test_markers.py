@@ -316,12 +316,14 @@ def test_markers_match_the_poses_of_their_instant_at_rest(live):
 def test_at_most_10_frames_per_wall_second_under_sim_time_at_20x(live):
     stack, client, watch = live
     start, t0 = watch.count("/robots/markers"), time.monotonic()
-    helpers.wait_until(lambda: time.monotonic() - t0 > 2.0 and watch.count("/robots/markers") - start >= 15, 10.0)
+    helpers.wait_until(lambda: time.monotonic() - t0 > 4.0 and watch.count("/robots/markers") - start >= 30, 20.0)
     with watch.lock:
         times = [t for t, _ in watch.frames["/robots/markers"] if t >= t0]
     assert len(times) >= 10, len(times)  # it does publish
-    rate = (len(times) - 1) / (times[-1] - times[0])
-    assert rate <= 10.5, rate
+    # counted over >= 4 s on arrival, with two frames of slack: a loaded machine delivers a late
+    # frame together with the next one (a 20 Hz visualizer would show some 80 frames here)
+    span = times[-1] - times[0]
+    assert len(times) - 1 <= 10.0 * span + 2, (len(times), span)
 
 
 @pytest.mark.ros

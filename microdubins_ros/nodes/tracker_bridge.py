@@ -14,7 +14,9 @@ unclaimed detections.  Interface: docs/ros-interface.md.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -22,6 +24,7 @@ from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import MagneticField
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -139,13 +142,7 @@ class TrackerBridge(Node):
     def _drain_field(self) -> None:
         """Take every field change already received before a frame is used: the executor takes
         one message per subscription per round, so a burst of changes could straddle a frame."""
-        sub = self.field_sub
-        while True:
-            with sub.handle:
-                got = sub.handle.take_message(sub.msg_type, sub.raw)
-            if got is None:
-                return
-            self._on_field(got[0])
+        _drain(self.field_sub, self._on_field)
 
     def _on_detections(self, data: bytes) -> None:
         self._drain_field()
@@ -190,13 +187,7 @@ class TrackerBridge(Node):
 
     def _drain_detections(self) -> None:
         """Use every detection frame already received (as ``_drain_field`` does for the field)."""
-        sub = self.detections_sub
-        while True:
-            with sub.handle:
-                got = sub.handle.take_message(sub.msg_type, sub.raw)
-            if got is None:
-                return
-            self._on_detections(got[0])
+        _drain(self.detections_sub, self._on_detections)
 
     def _report_lost(self, tracker: Tracker, lost: np.ndarray, t_ns: int) -> None:
         """One line per change: a robot lost, or re-acquired / tracked again; diagnostics then."""
@@ -319,6 +310,17 @@ def pose_covariance(P: np.ndarray) -> np.ndarray:
 def tracker_bridge() -> TrackerBridge:
     """The node (a factory named as the node, for the FATAL line of a bad configuration)."""
     return TrackerBridge()
+
+
+
+def _drain(sub: Subscription, callback: Callable[[Any], None]) -> None:
+    """Hand every message already waiting on ``sub`` to ``callback`` now, in order."""
+    while True:
+        with sub.handle:
+            got = sub.handle.take_message(sub.msg_type, sub.raw)
+        if got is None:
+            return
+        callback(got[0])
 
 
 def main(args: list[str] | None = None) -> int:
