@@ -24,11 +24,14 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, Protocol, TypeVar
 
+import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..core.camera_model import PlaneCamera
 from ..core.fleet import Fleet
+from ..core.units import FloatArray
 
 
 class _Dataclass(Protocol):
@@ -200,3 +203,46 @@ class FleetParameters:
         """The validated fleet (ValueError naming the bad parameter)."""
         return Fleet.from_columns(self.robot_names, self.robot_x, self.robot_y, self.robot_yaw,
                                   self.robot_radius, self.robot_charge_to_mass, self.robot_alpha)
+
+
+_CAMERA = "the camera model is built once at start-up; restart the node to change it"
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraViewParameters:
+    """The camera looking at the robots' plane, shared under ``/**`` so that the simulator that
+    renders it and the detector that reads it agree by default (``core.camera_model``)."""
+
+    camera_image_width: int = param(640, "Image width [px].", lo=1, hi=16384, why=_CAMERA)
+    camera_image_height: int = param(480, "Image height [px].", lo=1, hi=16384, why=_CAMERA)
+    camera_pixels_per_metre: float = param(40.0, "Image scale of a camera looking straight down [px/m].",
+                                           lo=1e-6, hi=1e9, why=_CAMERA)
+    camera_view_center: list[float] = param([0.0, 0.0], "Map point [x, y] at the image centre [m].", why=_CAMERA)
+    camera_rotation: float = param(0.0, "Direction of the image's u axis in the map, counter-clockwise from "
+                                        "map x [rad].", lo=-1e3, hi=1e3, why=_CAMERA)
+    camera_homography: list[float] | None = param(None, "Optional: a general map -> pixel homography, 9 numbers "
+                                                        "row-major (a tilted camera); replaces the four above.",
+                                                  unset_type="double[]", why=_CAMERA)
+    robot_body_radius: list[float] | None = param(None, "Optional: radius of each robot's body as the camera sees "
+                                                        "it [m] (one value = all); unset: 0.1 R.",
+                                                  unset_type="double[]", why=_CAMERA)
+
+    def plane_camera(self) -> PlaneCamera:
+        """The configured camera (ValueError naming the bad parameter)."""
+        return PlaneCamera.from_parameters(self.camera_image_width, self.camera_image_height,
+                                           self.camera_pixels_per_metre, self.camera_view_center,
+                                           self.camera_rotation, self.camera_homography or ())
+
+    def body_radius(self, fleet: Fleet) -> FloatArray:
+        """Each robot's body radius [m]: ``robot_body_radius`` (one value or one per robot), else 0.1 R."""
+        if not self.robot_body_radius:
+            return 0.1 * np.asarray(fleet.radius, dtype=float)
+        values = np.asarray(self.robot_body_radius, dtype=float)
+        if values.size == 1:
+            values = np.full(fleet.n, float(values[0]))
+        if values.size != fleet.n:
+            raise ValueError(f"parameter robot_body_radius has {values.size} entries for {fleet.n} robots: "
+                             "give one, or one per robot")
+        if not (np.all(np.isfinite(values)) and np.all(values > 0)):
+            raise ValueError(f"parameter robot_body_radius must be > 0, got {values.tolist()}")
+        return values
