@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "replay": "microdubins_ros.commands.replay",
     "bag": "microdubins_ros.commands.bag",
     "plot": "microdubins_ros.commands.plot",
+    "calibrate": "microdubins_ros.commands.calibrate",
     "param": "microdubins_ros.commands.param",
     "view": "microdubins_ros.commands.view",
 }
