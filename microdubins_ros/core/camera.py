@@ -4,7 +4,10 @@ Exposures are on a fixed grid of sim time (multiples of 1/rate).  A frame holds 
 position plus N(0, σ²) per axis, each robot missing with probability ``dropout``, in a random
 order (a camera does not know which blob is which robot), and **no heading**.  It is stamped
 with its exposure instant and released ``latency`` later.  One seeded generator draws
-everything, so a run is reproducible for a given sequence of exposures.  ROS-free.
+everything, so a run is reproducible for a given sequence of exposures.  The same schedule
+serves a rendered camera: ``capture`` queues the exact scene of an exposure (states, turn rates,
+which robots are occluded) and ``render_scene`` draws it (``core.render``) when it is released.
+ROS-free.
 """
 from __future__ import annotations
 
@@ -13,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .units import NS_PER_S, FloatArray
+from .render import Renderer, exposure_positions, smear_substeps
+from .units import NS_PER_S, BoolArray, FloatArray
 
 
 @dataclass(frozen=True)
@@ -40,13 +44,26 @@ class CameraModel:
         return int(round(self.latency * NS_PER_S))
 
 
+@dataclass(frozen=True)
+class Scene:
+    """What a rendered frame shows: the exact states (N, 3) at its exposure, each robot's turn
+    rate [rad/s] under the field in effect then, and which robots are seen (not occluded)."""
+
+    states: FloatArray
+    turn_rate: FloatArray
+    visible: BoolArray
+
+
 @dataclass
 class Frame:
-    """One exposure: its stamp, when it is released, and the detected positions (M, 2)."""
+    """One exposure: its stamp, when it is released, the detected positions (M, 2) and, for a
+    rendered camera, the scene to draw and, once drawn, its pixels."""
 
     stamp_ns: int
     release_ns: int
     positions: FloatArray
+    scene: Scene | None = None
+    pixels: np.ndarray | None = None
 
 
 class Camera:
@@ -76,14 +93,29 @@ class Camera:
         """Take the exposure at ``stamp_ns`` of the exact ``positions`` (N, 2); queued for release."""
         m = self.model
         xy = np.asarray(positions, dtype=float)[:, :2]
-        seen = self.rng.random(xy.shape[0]) >= m.dropout if m.dropout > 0.0 else np.ones(xy.shape[0], bool)
-        det = xy[seen]
+        det = xy[self._seen(xy.shape[0])]
         if m.position_std > 0.0:
             det = det + self.rng.normal(0.0, m.position_std, det.shape)
         det = det[self.rng.permutation(det.shape[0])]
-        frame = Frame(int(stamp_ns), int(stamp_ns) + m.latency_ns, det)
+        return self._queue(Frame(int(stamp_ns), int(stamp_ns) + m.latency_ns, det))
+
+    def capture(self, stamp_ns: int, states: FloatArray, turn_rate: FloatArray) -> Frame:
+        """Take the exposure at ``stamp_ns`` for rendering: the exact ``states`` (N, 3) and turn
+        rates (N,), each robot occluded with probability ``dropout`` (no position noise and no
+        shuffling: the image is the measurement); queued for release."""
+        s = np.array(states, dtype=float).reshape(-1, 3)
+        seen = self._seen(s.shape[0])
+        scene = Scene(s, np.broadcast_to(np.asarray(turn_rate, dtype=float), (s.shape[0],)).copy(), seen)
+        return self._queue(Frame(int(stamp_ns), int(stamp_ns) + self.model.latency_ns, s[seen, :2], scene))
+
+    def _seen(self, n: int) -> BoolArray:
+        d = self.model.dropout
+        seen: BoolArray = self.rng.random(n) >= d if d > 0.0 else np.ones(n, bool)
+        return seen
+
+    def _queue(self, frame: Frame) -> Frame:
         self.pending.append(frame)
-        self.next_exposure_ns = max(self.next_exposure_ns, int(stamp_ns) + m.period_ns)
+        self.next_exposure_ns = max(self.next_exposure_ns, frame.stamp_ns + self.model.period_ns)
         return frame
 
     def release(self, t_ns: int) -> list[Frame]:
@@ -102,3 +134,12 @@ class Camera:
     def clear(self) -> None:
         """Drop the frames not yet released (e.g. on reset)."""
         self.pending.clear()
+
+
+def render_scene(renderer: Renderer, scene: Scene, radius: FloatArray, exposure: float) -> np.ndarray:
+    """The mono8 frame of ``scene``: each robot smeared along its arc of turning ``radius`` [m]
+    over the ``exposure`` [s] centred on the stamp (the field taken as constant during it), fine
+    enough that no robot moves more than the renderer's ``max_substep_px`` between sub-steps."""
+    k = smear_substeps(renderer.camera, scene.states, radius, scene.turn_rate, exposure,
+                       renderer.settings.max_substep_px)
+    return renderer.render(exposure_positions(scene.states, radius, scene.turn_rate, exposure, k), scene.visible)

@@ -81,6 +81,16 @@ class SimCore:
     def n(self) -> int:
         return int(self.state.shape[0])
 
+    @property
+    def acting_field(self) -> float:
+        """Bz acting on the robots now [T]: the lagged coil's field, or the applied one without a lag."""
+        return self.bz_coil if self.coil_time_constant > 0.0 else self.bz
+
+    def turn_rates(self) -> FloatArray:
+        """Each robot's turn rate now, α̇ = (q/m) Bz [rad/s] (+ is counter-clockwise; no disturbance)."""
+        rates: FloatArray = self.charge_to_mass * self.acting_field
+        return rates
+
     def command(self, stamp_ns: int, bz: float) -> FieldEvent | None:
         """Receive a field command; returns the event if it took effect immediately.
 

@@ -5,11 +5,14 @@ Topics, services and parameters: docs/ros-interface.md.  The clock advances by
 on /field take effect exactly at their stamps (see ``field_queue`` for the supersede rule).
 Realism, all off by default: a first-order coil lag (``core.coil``), per-robot q/m errors the
 planner does not know, and a camera (``core.camera``) that replaces /robots/poses by late,
-noisy, unordered position detections on /camera/detections; /robots/ground_truth always has the
-exact states.
+noisy, unordered position detections on /camera/detections (``camera_rate``) or by late rendered
+mono8 images on /camera/image_raw (``camera_image_rate``, ``core.render``); /robots/ground_truth
+always has the exact states.
 """
 from __future__ import annotations
 
+import array
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,25 +25,31 @@ from rclpy.publisher import Publisher
 from rclpy.service_introspection import ServiceIntrospectionState
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import MagneticField
+from sensor_msgs.msg import Image, MagneticField
 from std_srvs.srv import SetBool, Trigger
 
-from ..core.camera import Camera, CameraModel
+from ..core.camera import Camera, CameraModel, Frame, Scene, render_scene
+from ..core.camera_model import markers_from_flat
 from ..core.cdr import encode_pose_array, encode_pose_stamped_many
 from ..core.model import yaw_from_alpha
+from ..core.render import Renderer, RenderSettings
 from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore
 from ..core.stamps import MAX_STAMP_NS
 from ..core.units import NS_PER_S, to_ns
 from . import qos
 from .messages import stamp_ns, to_stamp
-from .parameters import FleetParameters, declare_parameters, param, watch_parameters
+from .parameters import CameraViewParameters, FleetParameters, declare_parameters, param, watch_parameters
 from .runner import run_node
+
+#: Wall time [s] one camera wake-up may spend rendering frames due together; the timer then waits
+#: at least as long again, so rendering takes at most about half the executor's time.
+RENDER_BUDGET_S = 0.05
 
 _REALISM = "the simulated rig (coil, robots, camera) is built once at start-up; restart the simulator to change it"
 
 
 @dataclass(frozen=True)
-class SimulatorParameters(FleetParameters):
+class SimulatorParameters(FleetParameters, CameraViewParameters):
     """The simulator's parameters: the live ones take effect at the next tick, the rest are read
     at start-up (read-only)."""
 
@@ -82,11 +91,48 @@ class SimulatorParameters(FleetParameters):
                                   why=_REALISM)
     camera_seed: int = param(0, "Seed of the camera's noise, dropouts and order.", lo=0, hi=2**31 - 1,
                              why=_REALISM)
+    camera_image_rate: float = param(0.0, "Rendered frames per second of sim time [Hz]; > 0: /camera/image_raw "
+                                          "(mono8) replaces /robots/poses (not with camera_rate).",
+                                     lo=0.0, hi=1000.0, why=_REALISM)
+    camera_exposure: float = param(0.0, "Exposure of a rendered frame [s] (sim): a moving robot is smeared along "
+                                        "its arc; the stamp is mid-exposure.", lo=0.0, hi=1.0, why=_REALISM)
+    camera_pixel_noise: float = param(0.0, "Std of a rendered frame's grey-level noise.", lo=0.0, hi=255.0,
+                                      why=_REALISM)
+    camera_specks: int = param(0, "Dust specks (dots and fibres) drawn anew in each rendered frame.", lo=0,
+                               hi=10000, why=_REALISM)
+    camera_illumination: float = param(RenderSettings.illumination, "Unevenness of the rendered light: it falls "
+                                       "to 1 - this at the far corner; 0 = even.", lo=0.0, hi=0.99, why=_REALISM)
+    camera_markers: list[float] | None = param(None, "Optional: ArUco fiducials rendered on the floor, 5 numbers a "
+                                                     "marker: id, x, y, size [m], yaw [rad].",
+                                               unset_type="double[]", why=_REALISM)
+    camera_frame_id: str = param("camera", "Frame of /camera/image_raw.", why=_REALISM)
+
+    @property
+    def renders(self) -> bool:
+        """Whether the camera renders images (``camera_image_rate`` > 0) rather than detections."""
+        return self.camera_image_rate > 0.0
 
     def camera(self) -> CameraModel:
-        """The configured camera (rate 0: none)."""
+        """The configured camera (rate 0: none); a rendered camera has no position noise (its
+        pixels have) and is not allowed together with the detections camera."""
+        if self.renders and self.camera_rate > 0.0:
+            raise ValueError("camera_rate and camera_image_rate are both > 0: the simulator's camera publishes "
+                             "either detections or images (set one of them to 0)")
+        if self.renders:
+            return CameraModel(self.camera_image_rate, self.camera_latency, 0.0, self.camera_dropout,
+                               self.camera_seed)
         return CameraModel(self.camera_rate, self.camera_latency, self.camera_position_std,
                            self.camera_dropout, self.camera_seed)
+
+    def renderer(self, body_radius: np.ndarray) -> Renderer:
+        """The renderer of the configured camera view (ValueError naming the bad parameter)."""
+        settings = RenderSettings(illumination=self.camera_illumination, pixel_noise=self.camera_pixel_noise,
+                                  specks=self.camera_specks, seed=self.camera_seed)
+        markers = markers_from_flat(self.camera_markers or [])
+        try:
+            return Renderer(self.plane_camera(), body_radius, settings, markers)
+        except ImportError as exc:  # markers need OpenCV
+            raise ValueError(f"camera_markers: {exc}") from None
 
     def true_charge_to_mass(self, configured: np.ndarray) -> np.ndarray:
         """Each robot's true q/m: configured × (1 + ε), ε ~ N(0, charge_to_mass_error²) drawn once
@@ -111,6 +157,16 @@ class Simulator(Node):
         self.params = p = declare_parameters(self, SimulatorParameters)
         self.fleet = fleet = p.fleet()
         self.true_charge_to_mass = p.true_charge_to_mass(fleet.charge_to_mass)
+        # the renderer first (OpenCV's import, markers, a first frame to warm it up): the clock
+        # starts once that is done
+        self.renderer = p.renderer(p.body_radius(fleet)) if p.renders else None
+        if self.renderer is not None:
+            render_scene(self.renderer, Scene(fleet.initial, np.zeros(fleet.n), np.ones(fleet.n, bool)),
+                         fleet.radius, p.camera_exposure)
+        self.frames_skipped = 0     # rendered frames dropped because rendering fell behind
+        self.images = 0             # rendered frames published
+        self.render_wall_s = 0.0    # wall time of the last frame's render [s]
+        self.render_tick_s = 0.0    # wall time the last camera wake-up spent rendering [s]
         self.core = SimCore(fleet.initial, fleet.radius, self.true_charge_to_mass, p.disturbance(),
                             t_ns=to_ns(p.start_time), max_field=p.max_field,
                             coil_time_constant=p.coil_time_constant)
@@ -126,8 +182,11 @@ class Simulator(Node):
             self.event_pub: Publisher | None = self.create_publisher(PoseArray, "/robots/poses_at_events", qos.EVENTS)
             self.robot_pubs = [self.create_publisher(PoseStamped, f"/{n}/pose", qos.STATE)
                                for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
-        else:  # a camera: the planner sees only what a tracker makes of the detections
-            self.detections_pub = self.create_publisher(PoseArray, "/camera/detections", qos.STATE)
+        else:  # a camera: the planner sees only what a tracker makes of the detections (or images)
+            if self.renderer is None:
+                self.detections_pub = self.create_publisher(PoseArray, "/camera/detections", qos.STATE)
+            else:
+                self.image_pub = self.create_publisher(Image, "/camera/image_raw", qos.STATE)
             self.poses_pub = self.event_pub = None
             self.robot_pubs = []
             self.camera_timer = self.create_timer(model.period_ns / 1e9 / p.real_time_factor, self._camera_tick,
@@ -191,7 +250,10 @@ class Simulator(Node):
             for exposure in self.camera.exposures_until(t):
                 for event in self.core.advance(exposure):
                     self._publish_event(event)
-                self.camera.expose(exposure, self.core.state)
+                if self.renderer is None:
+                    self.camera.expose(exposure, self.core.state)
+                else:
+                    self.camera.capture(exposure, self.core.state, self.core.turn_rates())
         for event in self.core.advance(t):
             self._publish_event(event)
         return t
@@ -202,13 +264,67 @@ class Simulator(Node):
         assert camera is not None  # the camera timer exists only with a camera
         t = self._advance()
         frame_id = self.params.frame_id
-        for frame in camera.release(t):
-            n = frame.positions.shape[0]
-            self.detections_pub.publish(encode_pose_array(frame.stamp_ns, frame_id, frame.positions, np.zeros(n)))
-        wait = (camera.next_release_ns() - t) / NS_PER_S
+        frames = camera.release(t)
+        wake = camera.next_release_ns()
+        if self.renderer is not None:
+            self.render_tick_s = 0.0
+            self._publish_images(frames)
+            self._render_ahead()
+            wake = min(wake, camera.next_exposure_ns)  # to draw each frame while it waits for its release
+        else:
+            for frame in frames:
+                n = frame.positions.shape[0]
+                self.detections_pub.publish(encode_pose_array(frame.stamp_ns, frame_id, frame.positions, np.zeros(n)))
+        wait = (wake - t) / NS_PER_S
         period = 0.05 if self.clock.paused else min(0.05, max(1e-4, wait / self.clock.rtf))
+        if self.renderer is not None:  # rendering takes at most about half the executor's time
+            period = max(period, self.render_tick_s)
         self.camera_timer.timer_period_ns = int(period * 1e9)
         self.camera_timer.reset()
+
+    def _publish_images(self, frames: list[Frame]) -> None:
+        """Publish the frames released now, in order, drawing those not drawn ahead; when more
+        are still to draw than ``RENDER_BUDGET_S`` of rendering allows (rendering fell behind,
+        e.g. at a high real-time factor), the oldest of them are skipped with a warning."""
+        undrawn = [f for f in frames if f.pixels is None]
+        keep = max(1, int(RENDER_BUDGET_S / max(self.render_wall_s, 1e-4)))
+        if len(undrawn) > keep:
+            skipped = {id(f) for f in undrawn[:-keep]}
+            frames = [f for f in frames if id(f) not in skipped]
+            if self.images:  # (the first release may hold the frames of the start-up)
+                self.frames_skipped += len(skipped)
+                self.get_logger().warn(f"rendering cannot keep up with camera_image_rate at this real_time_factor "
+                                       f"(a frame takes {self.render_wall_s * 1e3:.0f} ms): {self.frames_skipped} "
+                                       "frames skipped so far", throttle_duration_sec=5.0)
+        for frame in frames:
+            pixels = self._draw(frame)
+            msg = Image()
+            to_stamp(frame.stamp_ns, msg.header.stamp)
+            msg.header.frame_id = self.params.camera_frame_id
+            msg.height, msg.width = pixels.shape
+            msg.encoding, msg.is_bigendian, msg.step = "mono8", 0, pixels.shape[1]
+            msg.data = array.array("B", pixels.tobytes())
+            self.image_pub.publish(msg)
+            self.images += 1
+
+    def _render_ahead(self) -> None:
+        """Draw the frames exposed but not yet due (within the budget), so that each is published
+        at its release rather than a render later."""
+        assert self.camera is not None  # image mode has a camera
+        for frame in self.camera.pending:
+            if self.render_tick_s >= RENDER_BUDGET_S:
+                return
+            self._draw(frame)
+
+    def _draw(self, frame: Frame) -> np.ndarray:
+        """The frame's pixels, rendered now if not yet (the time it takes is counted)."""
+        if frame.pixels is None:
+            assert self.renderer is not None and frame.scene is not None  # rendered frames carry their scene
+            start = time.monotonic()
+            frame.pixels = render_scene(self.renderer, frame.scene, self.core.radius, self.params.camera_exposure)
+            self.render_wall_s = time.monotonic() - start
+            self.render_tick_s += self.render_wall_s
+        return frame.pixels
 
     def _realism_summary(self) -> str:
         p = self.params
@@ -219,7 +335,13 @@ class Simulator(Node):
             factor = self.true_charge_to_mass / self.fleet.charge_to_mass
             parts.append(f"q/m error (true/configured) {', '.join(f'{f:.4f}' for f in factor[:10])}"
                          + (" ..." if factor.size > 10 else ""))
-        if self.camera is not None:
+        if self.renderer is not None:
+            cam = self.renderer.camera
+            parts.append(f"camera images {p.camera_image_rate:g} Hz, {cam.width}x{cam.height}, latency "
+                         f"{p.camera_latency:g} s, exposure {p.camera_exposure:g} s, noise {p.camera_pixel_noise:g}, "
+                         f"specks {p.camera_specks}, dropout {p.camera_dropout:g} (on /camera/image_raw instead "
+                         "of /robots/poses)")
+        elif self.camera is not None:
             m = self.camera.model
             parts.append(f"camera {m.rate:g} Hz, latency {m.latency:g} s, std {m.position_std:g} m, "
                          f"dropout {m.dropout:g} (on /camera/detections instead of /robots/poses)")
