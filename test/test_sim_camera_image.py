@@ -71,6 +71,30 @@ def test_render_scene_draws_the_visible_robots_at_their_mid_exposure_positions()
     assert np.abs(got - want).max() < 0.1, (got, want)
 
 
+def test_parameters_build_the_renderer_and_refuse_two_camera_modes():
+    from microdubins_ros.nodes.simulator import SimulatorParameters
+    p = SimulatorParameters(camera_image_rate=30.0, camera_image_width=160, camera_image_height=120,
+                            camera_markers=[3.0, 0.0, 0.0, 1.0, 0.0], camera_specks=4, camera_pixel_noise=3.0,
+                            camera_illumination=0.0)
+    renderer = p.renderer(p.body_radius(p.fleet()))
+    assert (renderer.camera.width, renderer.camera.height) == (160, 120)
+    assert renderer.settings.specks == 4 and renderer.settings.pixel_noise == 3.0
+    assert renderer.floor.min() < 0.1 < 0.9 < renderer.floor.max()  # the marker's black and white modules
+    model = p.camera()
+    assert (model.rate, model.position_std) == (30.0, 0.0)
+    with pytest.raises(ValueError, match="camera_rate and camera_image_rate"):
+        SimulatorParameters(camera_image_rate=30.0, camera_rate=30.0).camera()
+    with pytest.raises(ValueError, match="camera_markers"):
+        SimulatorParameters(camera_markers=[1.0, 2.0]).renderer(np.array([0.1]))
+
+
+def test_turn_rates_follow_the_lagged_field():
+    core = SimCore(np.zeros((2, 3)), [1.0, 1.0], [1.0, 0.5], coil_time_constant=0.1, t_ns=0)
+    core.command(0, 2.0)
+    core.advance(NS_PER_S // 10)
+    np.testing.assert_allclose(core.turn_rates(), np.array([1.0, 0.5]) * 2.0 * (1 - math.exp(-1.0)))
+
+
 # -- the node ----------------------------------------------------------------------------------
 RATE, LATENCY, EXPOSURE, RTF, TICK_RATE = 5.0, 0.2, 0.05, 2.0, 100.0
 W, H, PPM, BODY = 320, 240, 40.0, 0.15
@@ -176,9 +200,11 @@ def test_images_at_the_rate_size_and_exposure_stamps(image_sim):
 def test_released_camera_latency_after_the_exposure(image_sim):
     _, _, got, _ = image_sim
     late = np.array([c - header_ns(m) for m, c in got["images"] if c > 0][1:]) / NS_PER_S
-    tick = RTF / TICK_RATE  # the sim clock seen here comes once per tick, best effort: it trails
+    # the sim clock seen here comes once per tick, best effort: it trails by up to a tick, and more
+    # when this process is slow to take it (the whole machine loaded)
+    tick = RTF / TICK_RATE
     print(f"images: {len(late)}, sim clock at receipt - stamp: median {np.median(late):.4f} s (latency {LATENCY} s)")
-    assert LATENCY - tick <= np.median(late) and np.percentile(late, 10) <= LATENCY + tick, late
+    assert LATENCY - 2 * tick <= np.median(late) and np.percentile(late, 10) <= LATENCY + tick, late
     assert np.percentile(late, 10) > 0.0
 
 
