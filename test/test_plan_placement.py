@@ -18,6 +18,7 @@ from microdubins_ros.core.execution import (
     start_plan,
     wait_for_state,
 )
+from microdubins_ros.core.planning import Limits
 from microdubins_ros.core.units import NS_PER_S as S
 from microdubins_ros.core.units import to_ns
 
@@ -36,6 +37,10 @@ class Settings:
     goal_tolerance: float = 1e-3
     fleet_time_limit: float = 2.0
     switch_budget: int | str = 3
+
+    @property
+    def limits(self) -> Limits:
+        return Limits(self.min_dwell)
 
 
 def clock(*seconds: float):

@@ -16,6 +16,7 @@ import pytest
 from helpers import stack_config
 from microdubins_ros.core.execution import Request, dwell_start, plan_request
 from microdubins_ros.core.field_queue import FieldTimeline
+from microdubins_ros.core.planning import Limits
 from microdubins_ros.core.units import NS_PER_S, to_ns
 
 TAU = 0.02
@@ -46,7 +47,7 @@ def test_a_replan_near_the_goal_keeps_min_dwell():
     free = plan_request(req, start, np.ones(1), np.ones(1), "auto", 1.0)
     c = free.schedule.compressed()
     assert c.durations[c.signs != 0].min() < 0.1
-    held = plan_request(req, start, np.ones(1), np.ones(1), "auto", 1.0, min_dwell=0.1)
+    held = plan_request(req, start, np.ones(1), np.ones(1), "auto", 1.0, limits=Limits(min_dwell=0.1))
     c = held.schedule.compressed()
     assert c.durations[c.signs != 0].min() >= 0.1 * (1 - 1e-9), c.durations
     assert held.residual < 1e-9 and held.T >= free.T

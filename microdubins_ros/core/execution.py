@@ -24,6 +24,7 @@ import numpy as np
 from .field_queue import FieldTimeline
 from .lag_compensation import applied_after, compensate, first_sign, lagged_predict, plan_start, settle_time
 from .planning import Limits, PlanResult, Problem, solve
+from .planning.limits import goal_outside
 from .planning.result import finished
 from .propagation import sample, schedule_field
 from .schedule import Schedule
@@ -116,11 +117,9 @@ def fleet_goal_error(targets: FloatArray, names: Sequence[str]) -> str | None:
 
 
 def problem_for(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
-                field_magnitude: float, min_dwell: float = 0.0) -> Problem:
+                field_magnitude: float, limits: Limits = Limits()) -> Problem:  # noqa: B008 (frozen)
     """The core planner's ``Problem`` for ``request``: its robots' rows of the fleet arrays (a
-    fleet goal: every robot, a row of NaN for each free one), every field-on segment at least
-    ``min_dwell`` [s] long."""
-    limits = Limits(min_dwell=min_dwell)
+    fleet goal: every robot, a row of NaN for each free one), under ``limits``."""
     if request.kind == "fleet":
         goals = np.full((starts.shape[0], 2), np.nan)
         goals[list(request.robots)] = np.asarray(request.targets, dtype=float).reshape(-1, 2)
@@ -130,20 +129,51 @@ def problem_for(request: Request, starts: FloatArray, radius: FloatArray, charge
     return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goal, limits)
 
 
+def goal_limit_error(problem: Problem) -> str | None:
+    """Why ``problem``'s goal (or a fleet target) can never be reached under its limits, or None:
+    outside the workspace (``limits.goal_outside``)."""
+    w = problem.limits.workspace
+    v = None if w is None or problem.goals is None else goal_outside(problem.goals, w)
+    return None if v is None else v.reason
+
+
+def others_violation(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
+                     field_magnitude: float, limits: Limits, schedule: Schedule) -> str | None:
+    """The workspace or min_distance limit ``schedule`` breaks for the whole fleet (a goal or
+    rendezvous is planned for its robots only, but the one field moves every robot), or None.
+    Robots are numbered in the fleet's order."""
+    if request.kind == "fleet" or len(request.robots) == starts.shape[0] or \
+            (limits.workspace is None and limits.min_distance <= 0):
+        return None
+    path = Limits(workspace=limits.workspace, min_distance=limits.min_distance if request.kind == "goal" else 0.0)
+    whole = Problem("fleet", starts, radius, charge_to_mass, field_magnitude, None, path)
+    v = path.first_violation(whole, schedule)
+    return None if v is None else f"limit violated by the fleet (robots in robot_names order), {v.reason}"
+
+
 def plan_request(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
-                 p: int | str, field_magnitude: float, time_limit: float = 2.0, min_dwell: float = 0.0) -> PlanResult:
+                 p: int | str, field_magnitude: float, time_limit: float = 2.0,
+                 limits: Limits = Limits()) -> PlanResult:  # noqa: B008 (frozen)
     """Plan ``request`` from ``starts`` (N, 3) through the planner registry (``time_limit`` [s wall]
-    bounds a fleet plan and its certificate; ``min_dwell`` [s] the shortest field-on segment);
-    PlanningError if unusable."""
+    bounds a fleet plan and its certificate) under ``limits`` (min_dwell, max_segments, workspace,
+    min_distance; a goal outside the workspace fails before any planning, and a goal's or
+    rendezvous's schedule must keep the other robots within the workspace too); PlanningError if
+    unusable."""
     try:
-        res = solve(problem_for(request, starts, radius, charge_to_mass, field_magnitude, min_dwell), p=p,
-                           time_limit=time_limit)
+        problem = problem_for(request, starts, radius, charge_to_mass, field_magnitude, limits)
+        why = goal_limit_error(problem)
+        if why:
+            raise PlanningError(why)
+        res = solve(problem, p=p, time_limit=time_limit)
     except ValueError as exc:
         raise PlanningError(str(exc)) from None
     if not res.success:
         raise PlanningError(f"solver failed: {res.message}")
     if not np.all(np.isfinite(res.durations)) or not math.isfinite(res.T) or res.schedule.total_time <= 0.0:
         raise PlanningError("solver returned a non-finite or empty schedule")
+    why = others_violation(request, starts, radius, charge_to_mass, field_magnitude, limits, res.schedule)
+    if why:
+        raise PlanningError(why)
     return res
 
 
@@ -168,10 +198,10 @@ class PlanningProcess:
         self._conn: Any = None
 
     def plan_request(self, request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
-                     p: int | str, field_magnitude: float, time_limit: float = 2.0, min_dwell: float = 0.0
-                     ) -> PlanResult:
+                     p: int | str, field_magnitude: float, time_limit: float = 2.0,
+                     limits: Limits = Limits()) -> PlanResult:  # noqa: B008 (frozen)
         """:func:`plan_request` in the child process; PlanningError as there, or if the child fails."""
-        args = (request, starts, radius, charge_to_mass, p, field_magnitude, time_limit, min_dwell)
+        args = (request, starts, radius, charge_to_mass, p, field_magnitude, time_limit, limits)
         with self._lock:
             try:
                 if self._proc is None or not self._proc.is_alive():
@@ -463,6 +493,8 @@ class PlanSettings(Protocol):
     @property
     def min_dwell(self) -> float: ...  # [s] the shortest field-on segment
     @property
+    def limits(self) -> Limits: ...  # every plan's limits (min_dwell among them)
+    @property
     def field_magnitude(self) -> float: ...  # |B| [T]
     @property
     def goal_tolerance(self) -> float: ...  # [m]
@@ -472,8 +504,8 @@ class PlanSettings(Protocol):
     def switch_budget(self) -> int | str: ...  # p, or "auto"
 
 
-#: ``plan_request``'s signature: (request, starts, radius, q/m, p, |B|, time limit, min dwell) → result.
-Solver = Callable[[Request, FloatArray, FloatArray, FloatArray, int | str, float, float, float], PlanResult]
+#: ``plan_request``'s signature: (request, starts, radius, q/m, p, |B|, time limit, limits) → result.
+Solver = Callable[[Request, FloatArray, FloatArray, FloatArray, int | str, float, float, Limits], PlanResult]
 
 
 @dataclass
@@ -569,7 +601,7 @@ def _plan_from_start(req: Request, lag: tuple[FloatArray, float] | None, starts:
         assert begin is not None
         return begin, already_there(req, begin, radius, qm, settings.field_magnitude, settings.goal_tolerance) \
             or solver(req, begin, radius, qm, settings.switch_budget, settings.field_magnitude,
-                      settings.fleet_time_limit, settings.min_dwell)
+                      settings.fleet_time_limit, settings.limits)
     guess = 0 if lag is None or lag[1] == 0.0 else int(math.copysign(1.0, lag[1]))
     begin, result = plan_from(guess)
     sign = first_sign(result.schedule)

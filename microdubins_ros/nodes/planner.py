@@ -54,12 +54,16 @@ from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
 from ..core.lag_compensation import lagged_predict
 from ..core.model import alpha_from_yaw
+from ..core.planning import Limits
 from ..core.pose_watch import PoseWatch, wait_for_known
 from ..core.stamps import StampGuard, Throttle
 from ..core.units import NS_PER_S, to_ns
 from . import messages, qos
 from .parameters import FleetParameters, declare_parameters, param, watch_parameters
 from .runner import RUN_DIR_ENV, run_node
+
+#: Why the plan limits are read-only.
+LIMITS = "the limits (the camera's view) are fixed for the planner's life; restart it to change them"
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,14 @@ class PlannerParameters(FleetParameters):
     min_dwell: float = param(0.0, "Shortest field-on segment ever commanded [s] (what the amplifier can "
                                   "switch; 0 = no limit): every plan's limit, and a replan never cuts the "
                                   "segment in effect shorter.", lo=0.0, hi=3600.0, live=True)
+    workspace: list[float] | None = param(None, "Optional: [x_min, y_min, x_max, y_max] every robot's whole path "
+                                                "stays inside [m] (a camera's view; unset = none): a goal outside "
+                                                "fails at once, a plan leaving it fails with the reason.",
+                                          unset_type="double[]", why=LIMITS)
+    min_distance: float = param(0.0, "No two robots closer than this at any time of a plan [m] (0 = no limit).",
+                                lo=0.0, hi=1e6, why=LIMITS)
+    max_segments: int = param(0, "At most this many field-on segments per plan (0 = no limit).", lo=0,
+                              hi=1_000_000, why=LIMITS)
     coil_time_constant: float = param(0.0, "First-order coil lag tau compensated in the command timing [s] "
                                            "(0 = off).", lo=0.0, hi=10.0, live=True)
     max_stamp_skew: float = param(10.0, "Measured poses stamped further than this from the node's clock (ahead "
@@ -115,6 +127,18 @@ class PlannerParameters(FleetParameters):
     pose_timeout: float = param(5.0, "How long [s] a goal waits for its robots' poses to be backed by a "
                                      "detection again (NaN: track lost) past the plan's end, or before "
                                      "planning, before it fails naming them.", lo=0.0, hi=3600.0, live=True)
+
+    @property
+    def limits(self) -> Limits:
+        """Every plan's limits: min_dwell, max_segments, workspace, min_distance (ValueError if bad)."""
+        w = self.workspace
+        if w is not None and len(w) != 4:  # (an unset double[] comes as None; [] cannot be given)
+            raise ValueError(f"parameter workspace must be [x_min, y_min, x_max, y_max], got {list(w)}")
+        try:
+            return Limits(self.min_dwell, self.max_segments or None, None if w is None else (w[0], w[1], w[2], w[3]),
+                          self.min_distance)
+        except ValueError as exc:
+            raise ValueError(f"parameter {exc}".replace("limits.", "", 1)) from None
 
     @property
     def switch_budget(self) -> int | str:
@@ -161,6 +185,7 @@ class Planner(Node):
             self.get_logger().warn("use_sim_time is false: the simulator's /clock will not be used")
         self.params = p = declare_parameters(self, PlannerParameters)
         self.fleet = fleet = p.fleet()
+        _ = p.limits  # a bad workspace or limit: one FATAL line at start-up
         self.active, self.rendezvous = p.active_index(fleet), p.rendezvous_indices(fleet)
         self.fleet_goal_robots = p.fleet_indices(fleet)
         self.state = PlannerState(sent_stop=not p.stop_field_on_start)

@@ -232,6 +232,22 @@ def start_outside(starts: FloatArray, workspace: Sequence[float]) -> Violation |
                                   f"({xy[i, 0]:.6g}, {xy[i, 1]:.6g}) m (t = 0)", 0.0, (i,))
 
 
+def goal_outside(goals: FloatArray, workspace: Sequence[float]) -> Violation | None:
+    """The first target (a row of ``goals`` (N, 2) [m]; NaN rows are free robots) outside
+    ``workspace`` (x_min, y_min, x_max, y_max) [m], or None: no schedule could end there."""
+    xy = np.asarray(goals, dtype=float).reshape(-1, 2)
+    w = np.asarray(workspace, dtype=float)
+    tol = GEOM_RTOL * max(1.0, float(np.max(np.abs(w))), float(np.nanmax(np.abs(xy), initial=0.0)))
+    with np.errstate(invalid="ignore"):
+        out = np.flatnonzero(np.any(xy < w[:2] - tol, axis=1) | np.any(xy > w[2:] + tol, axis=1))
+    if out.size == 0:
+        return None
+    i = int(out[0])
+    whose = "the goal" if xy.shape[0] == 1 else f"the target of robot {i + 1}"
+    return Violation("workspace", f"workspace: {whose} ({xy[i, 0]:.6g}, {xy[i, 1]:.6g}) m is outside the "
+                                  f"workspace {_box(w)}", 0.0, (i,))
+
+
 def arc_boxes(motion: Motion) -> tuple[FloatArray, FloatArray]:
     """(lo, hi), each (M, N, 2): the exact bounding box of every robot's arc in every segment.
 
