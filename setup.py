@@ -65,6 +65,7 @@ setup(
             "field_driver_node = microdubins_ros.nodes.field_driver:main",
             "visualizer_node = microdubins_ros.nodes.visualizer:main",
             "tracker_bridge_node = microdubins_ros.nodes.tracker_bridge:main",
+            "camera_detector_node = microdubins_ros.nodes.camera_detector:main",
         ],
     },
 )

@@ -31,6 +31,14 @@ launch:
       module: microdubins_ros.nodes.tracker_bridge
       enabled: false         # true with the simulator's camera_rate > 0, and a tracker_bridge block
       respawn: false         #   {ros__parameters: {use_sim_time: true, coil_time_constant: ...}}
+    camera_detector:         # camera images -> /camera/detections for the tracker bridge (docs/ros-interface.md)
+      module: microdubins_ros.nodes.camera_detector
+      enabled: false         # true with a camera on /camera/image_raw (camera_* parameters or calibration_file)
+      respawn: true
+    camera_detector:         # camera images -> /camera/detections for the tracker bridge (docs/ros-interface.md)
+      module: microdubins_ros.nodes.camera_detector
+      enabled: false         # true with a camera on /camera/image_raw (camera_* parameters or calibration_file)
+      respawn: true
   demo:
     goal: [4.0, 4.0]         # m, map frame
     robot: robot1

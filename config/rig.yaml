@@ -3,12 +3,17 @@
 # comments point at.  `microdubins launch config/rig.yaml` starts
 #
 #   planner         goals -> stamped /field commands (lag-compensated, min_dwell respected)
+#   camera_detector /camera/image_raw (your camera driver) -> /camera/detections (robot positions)
+#   camera_detector /camera/image_raw (your camera driver) -> /camera/detections (robot positions)
 #   tracker_bridge  /camera/detections (positions only) + /field/applied -> /robots/poses
 #   field_driver    /field -> text lines on the amplifier's serial port, field 0 on every stop
 #
 # and no simulator: nothing publishes /clock, so every node runs on system time
-# (use_sim_time: false).  Your camera pipeline publishes geometry_msgs/PoseArray detections
-# (positions in metres in the map frame, any order, header.stamp = exposure time).  On two
+# (use_sim_time: false).  Your camera driver publishes sensor_msgs/Image on /camera/image_raw
+# (header.stamp = exposure time); the camera detector turns them into geometry_msgs/PoseArray
+# detections (positions in metres in the map frame) through your calibration file
+# (`microdubins calibrate`).  A pipeline of your own that publishes such detections replaces it
+# (camera_detector: enabled: false).  On two
 # machines (camera/driver PC and planning PC) see README "A real rig: layout" for the DDS
 # settings; the nodes can also be split across two copies of this file (enabled: false).
 #
@@ -21,6 +26,14 @@ launch:
       module: microdubins_ros.nodes.planner
       enabled: true
       respawn: true          # a respawned planner reports the goal it died on as aborted
+    camera_detector:         # your camera's images -> /camera/detections (the tracker bridge's input)
+      module: microdubins_ros.nodes.camera_detector
+      enabled: true          # false if your camera pipeline publishes PoseArray detections itself
+      respawn: true
+    camera_detector:         # your camera's images -> /camera/detections (the tracker bridge's input)
+      module: microdubins_ros.nodes.camera_detector
+      enabled: true          # false if your camera pipeline publishes PoseArray detections itself
+      respawn: true
     tracker_bridge:
       module: microdubins_ros.nodes.tracker_bridge
       enabled: true
@@ -70,6 +83,36 @@ tracker_bridge:
     detection_std: 0.00002   # m: your camera's position noise per axis (0.01 R)
     initial_position_std: 0.001            # m: how well robot_x/robot_y are known
     position_process_std: 0.00002          # m per sqrt(rad) turned
+    frame_id: map
+
+camera_detector:
+  ros__parameters:
+    image_topic: /camera/image_raw         # your camera driver's sensor_msgs/Image topic
+    detections_topic: /camera/detections   # what the tracker bridge reads (its detections_topic)
+    compressed: false        # true: <image_topic>/compressed (jpeg/png)
+    calibration_file: ""     # your calibration.yaml from `microdubins calibrate` (pixel -> map; a missing or
+                             # singular file: exit 2); "" = the camera model of the camera_* parameters:
+    camera_image_width: 640  # px
+    camera_image_height: 480
+    camera_pixels_per_metre: 20000.0       # px/m of a camera looking straight down: 32 mm x 24 mm in view
+    camera_view_center: [0.0, 0.0]         # m: the map point at the image centre
+    polarity: dark           # dark robots on a light floor; light: the other way round
+    # robot_body_radius: [0.0002]          # m: the body as the camera sees it (unset: 0.1 R)
+    frame_id: map
+
+camera_detector:
+  ros__parameters:
+    image_topic: /camera/image_raw         # your camera driver's sensor_msgs/Image topic
+    detections_topic: /camera/detections   # what the tracker bridge reads (its detections_topic)
+    compressed: false        # true: <image_topic>/compressed (jpeg/png)
+    calibration_file: ""     # your calibration.yaml from `microdubins calibrate` (pixel -> map; a missing or
+                             # singular file: exit 2); "" = the camera model of the camera_* parameters:
+    camera_image_width: 640  # px
+    camera_image_height: 480
+    camera_pixels_per_metre: 20000.0       # px/m of a camera looking straight down: 32 mm x 24 mm in view
+    camera_view_center: [0.0, 0.0]         # m: the map point at the image centre
+    polarity: dark           # dark robots on a light floor; light: the other way round
+    # robot_body_radius: [0.0002]          # m: the body as the camera sees it (unset: 0.1 R)
     frame_id: map
 
 field_driver:

@@ -1,5 +1,6 @@
-"""config/rig.yaml, the starting point for a real rig: planner + tracker bridge + field driver, no
-simulator, system time; its parameters are ones the nodes declare, and it runs (the driver on a pty)."""
+"""config/rig.yaml, the starting point for a real rig: planner + camera detector + tracker bridge +
+field driver, no simulator, system time; its parameters are ones the nodes declare, and it runs
+(the driver on a pty)."""
 from __future__ import annotations
 
 import dataclasses
@@ -11,6 +12,7 @@ from test_field_driver import FakeDevice
 
 from helpers import ROOT, Stack, wait_until
 from microdubins_ros.launch import bundled_config, load_config
+from microdubins_ros.nodes.camera_detector import CameraDetectorParameters
 from microdubins_ros.nodes.field_driver import FieldDriverParameters
 from microdubins_ros.nodes.planner import PlannerParameters
 from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters
@@ -18,14 +20,14 @@ from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters
 pytestmark = pytest.mark.ros
 
 RIG = ROOT / "config" / "rig.yaml"
-DECLARED = {"planner": PlannerParameters, "tracker_bridge": TrackerBridgeParameters,
-            "field_driver": FieldDriverParameters}
+DECLARED = {"planner": PlannerParameters, "camera_detector": CameraDetectorParameters,
+            "tracker_bridge": TrackerBridgeParameters, "field_driver": FieldDriverParameters}
 ROS_OWN = {"use_sim_time"}
 
 
 def test_rig_config_parses_and_starts_the_rig_nodes_only():
     cfg = load_config(RIG)
-    assert [n.name for n in cfg.enabled] == ["planner", "tracker_bridge", "field_driver"]
+    assert [n.name for n in cfg.enabled] == ["planner", "camera_detector", "tracker_bridge", "field_driver"]
     assert all(n.module == f"microdubins_ros.nodes.{n.name}" for n in cfg.enabled)
     assert "simulator" not in {n.name for n in cfg.nodes}
     for name, cls in DECLARED.items():
@@ -34,7 +36,8 @@ def test_rig_config_parses_and_starts_the_rig_nodes_only():
         own = set((cfg.params.get(name) or {}).get("ros__parameters", {}))
         fields = {f.name for f in dataclasses.fields(cls)}
         assert own - ROS_OWN <= fields, (name, own - ROS_OWN - fields)  # no typo goes unnoticed
-    planner, tracker, driver = (cfg.node_params(n) for n in DECLARED)
+    planner, tracker, driver = (cfg.node_params(n) for n in ("planner", "tracker_bridge", "field_driver"))
+    assert cfg.node_params("camera_detector")["detections_topic"] == tracker["detections_topic"]
     assert planner["min_dwell"] > 0 and planner["coil_time_constant"] > 0
     assert tracker["coil_time_constant"] == planner["coil_time_constant"]
     assert planner["field_magnitude"] < driver["max_field"]
