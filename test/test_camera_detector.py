@@ -22,8 +22,8 @@ from microdubins_ros.core.render import Renderer
 from microdubins_ros.core.units import NS_PER_S
 
 MODULE = "microdubins_ros.nodes.camera_detector"
-RAW, PNG = "camera_detector", "camera_detector_png"
-PNG_DETECTIONS = "/camera/detections_png"
+RAW, PNG, CAL = "camera_detector", "camera_detector_png", "camera_detector_cal"
+PNG_DETECTIONS, CAL_DETECTIONS, TILTED = "/camera/detections_png", "/camera/detections_cal", "/tilted/image_raw"
 TRUE = np.array([[0.0, 0.0], [2.3, 1.1], [-3.2, -2.7]])  # m, in the default camera's view (±8 × ±6 m)
 TIMEOUT = 30.0
 
@@ -36,6 +36,15 @@ def _frame() -> np.ndarray:
 
 
 FRAME = _frame()
+
+
+def tilted_camera() -> PlaneCamera:
+    """A camera looking at the plane at a tilt (a perspective homography), rotated and off-centre."""
+    from microdubins_ros.core.camera_model import homography_from_view
+    h = homography_from_view(640, 480, 45.0, (0.3, -0.2), 0.4)
+    c = np.array([[1.0, 0.0, -319.5], [0.0, 1.0, -239.5], [0.0, 0.0, 1.0]])
+    tilt = np.linalg.inv(c) @ np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [4e-4, -3e-4, 1.0]]) @ c
+    return PlaneCamera(640, 480, tilt @ h)
 
 
 def png_frame() -> bytes:
@@ -61,11 +70,12 @@ class Bench:
         # reliable (a tutorial-default publisher) for the raw topic, best effort for the compressed one
         self.raw_pub = node.create_publisher(Image, "/camera/image_raw", 10)
         self.png_pub = node.create_publisher(CompressedImage, "/camera/image_raw/compressed", qos_profile_sensor_data)
+        self.tilted_pub = node.create_publisher(Image, TILTED, 10)
         self.got: dict[str, list[tuple[float, object]]] = {"/camera/detections": [], PNG_DETECTIONS: [],
-                                                           "/camera/detections_image": []}
+                                                           CAL_DETECTIONS: [], "/camera/detections_image": []}
         self.status: dict[str, dict[str, str]] = {}
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        for topic in ("/camera/detections", PNG_DETECTIONS):
+        for topic in ("/camera/detections", PNG_DETECTIONS, CAL_DETECTIONS):
             node.create_subscription(PoseArray, topic, lambda m, t=topic: self.got[t].append((time.monotonic(), m)),
                                      reliable)
         node.create_subscription(Image, "/camera/detections_image",
@@ -128,20 +138,26 @@ class Bench:
 
 
 @pytest.fixture(scope="module")
-def rig():
-    """The two detectors and the bench; the detectors' stderr is read by ``wait_for_line``."""
+def rig(tmp_path_factory):
+    """The three detectors (raw, png, calibrated) and the bench; their stderr is read by ``wait_for_line``."""
+    from microdubins_ros.core.calibration import Calibration, write_calibration
+    calibration = tmp_path_factory.mktemp("camera_detector") / "calibration.yaml"
+    write_calibration(calibration, Calibration(tilted_camera().pixel_to_map, 0.0, 0.0, 4, 4, (640, 480), "test"))
     with Processes() as procs:
         raw = procs.start([PYTHON, "-m", MODULE, "--ros-args", "-p", "publish_overlay:=true"])
         png = procs.start([PYTHON, "-m", MODULE, "--ros-args", "-r", f"__node:={PNG}", "-p", "compressed:=true",
                            "-p", f"detections_topic:={PNG_DETECTIONS}"])
+        cal = procs.start([PYTHON, "-m", MODULE, "--ros-args", "-r", f"__node:={CAL}", "-p",
+                           f"calibration_file:={calibration}", "-p", f"image_topic:={TILTED}",
+                           "-p", f"detections_topic:={CAL_DETECTIONS}"])
         bench = Bench()
         try:
-            for proc in (raw, png):
+            for proc in (raw, png, cal):
                 wait_for_line(proc, "detecting robots in", TIMEOUT)
             yield bench, raw, png
         finally:
             bench.close()
-            for proc in (raw, png):
+            for proc in (raw, png, cal):
                 code, _, err = stop(proc)
                 assert code == 0 and "Traceback" not in err, err[-3000:]
 
@@ -168,6 +184,14 @@ def test_rendered_frames_give_the_true_positions(rig, encoding):
     check_positions(msg, stamp)
     overlay = wait_until(lambda: bench.answer("/camera/detections_image", stamp), 10.0)
     assert overlay is not None and overlay.encoding == "bgr8" and (overlay.width, overlay.height) == (640, 480)
+
+
+@pytest.mark.ros
+def test_a_calibration_file_maps_a_tilted_camera(rig):
+    bench, _, _ = rig
+    frame = Renderer(tilted_camera(), 0.1).render(TRUE)
+    stamp, msg = bench.roundtrip(CAL_DETECTIONS, lambda s: bench.tilted_pub.publish(bench.image(frame, "mono8", s)))
+    check_positions(msg, stamp)
 
 
 @pytest.mark.ros
