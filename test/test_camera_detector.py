@@ -1,4 +1,4 @@
-"""The camera detector node: rendered frames of three robots (mono8, bgr8 Image; png
+"""The camera detector node: rendered frames of three robots (mono8, bgr8, mono16, rgba8 Image; png
 CompressedImage) give their true positions, stamped with the image's stamp; bad frames are one
 warning each and skipped, the node answers a good frame after; a slow detector skips to the
 newest frame rather than queueing; the live detector parameters; a missing or singular
@@ -94,11 +94,13 @@ class Bench:
         return self.stamp
 
     def image(self, frame: np.ndarray, kind: str, stamp: int, **fields):
-        """An Image of ``frame`` (``kind`` mono8, or the grey frame as bgr8), ``fields`` overriding."""
+        """An Image of the grey ``frame`` as ``kind`` (mono8, mono16, bgr8, rgba8), ``fields`` overriding."""
         from sensor_msgs.msg import Image
-        data = frame if kind == "mono8" else np.repeat(frame[:, :, None], 3, axis=2)
+        data = {"mono8": frame, "mono16": frame.astype("<u2") * 257,
+                "bgr8": np.repeat(frame[:, :, None], 3, axis=2),
+                "rgba8": np.dstack([frame, frame, frame, np.full_like(frame, 255)])}[kind]
         msg = Image(height=frame.shape[0], width=frame.shape[1], encoding=kind, is_bigendian=0,
-                    step=frame.shape[1] * (1 if kind == "mono8" else 3))
+                    step=data.nbytes // frame.shape[0])
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, NS_PER_S)
         msg.header.frame_id = "camera"
         msg.data = np.ascontiguousarray(data).tobytes()
@@ -176,7 +178,7 @@ def check_positions(msg, stamp: int) -> None:
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("encoding", ["mono8", "bgr8"])
+@pytest.mark.parametrize("encoding", ["mono8", "bgr8", "mono16", "rgba8"])
 def test_rendered_frames_give_the_true_positions(rig, encoding):
     bench, _, _ = rig
     stamp, msg = bench.roundtrip("/camera/detections",
