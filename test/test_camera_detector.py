@@ -24,14 +24,18 @@ from microdubins_ros.core.units import NS_PER_S
 MODULE = "microdubins_ros.nodes.camera_detector"
 RAW, PNG, CAL = "camera_detector", "camera_detector_png", "camera_detector_cal"
 PNG_DETECTIONS, CAL_DETECTIONS, TILTED = "/camera/detections_png", "/camera/detections_cal", "/tilted/image_raw"
-TRUE = np.array([[0.0, 0.0], [2.3, 1.1], [-3.2, -2.7]])  # m, in the default camera's view (±8 × ±6 m)
-TIMEOUT = 30.0
+#: A small camera (77 kB mono8 frames): large frames over best effort are often lost by DDS on a
+#: busy host (a fragment dropped by a full socket buffer loses the frame), and each loss costs a retry.
+WIDTH, HEIGHT = 320, 240
+CAMERA_ARGS = ("-p", f"camera_image_width:={WIDTH}", "-p", f"camera_image_height:={HEIGHT}")
+TRUE = np.array([[0.0, 0.0], [2.3, 1.1], [-2.6, -1.7]])  # m, in the camera's view (±4 × ±3 m at 40 px/m)
+TIMEOUT = 60.0
 
 
 def _frame() -> np.ndarray:
-    """A mono8 frame of the robots at TRUE, through the default camera model (640 × 480, 40 px/m;
-    body radius 0.1 R = 0.1 m)."""
-    camera = PlaneCamera.from_parameters(640, 480, 40.0)
+    """A mono8 frame of the robots at TRUE, through the camera model of the detectors (WIDTH ×
+    HEIGHT, the default 40 px/m; body radius 0.1 R = 0.1 m)."""
+    camera = PlaneCamera.from_parameters(WIDTH, HEIGHT, 40.0)
     return Renderer(camera, 0.1).render(TRUE)
 
 
@@ -41,10 +45,10 @@ FRAME = _frame()
 def tilted_camera() -> PlaneCamera:
     """A camera looking at the plane at a tilt (a perspective homography), rotated and off-centre."""
     from microdubins_ros.core.camera_model import homography_from_view
-    h = homography_from_view(640, 480, 45.0, (0.3, -0.2), 0.4)
-    c = np.array([[1.0, 0.0, -319.5], [0.0, 1.0, -239.5], [0.0, 0.0, 1.0]])
-    tilt = np.linalg.inv(c) @ np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [4e-4, -3e-4, 1.0]]) @ c
-    return PlaneCamera(640, 480, tilt @ h)
+    h = homography_from_view(WIDTH, HEIGHT, 35.0, (0.1, -0.2), 0.4)
+    c = np.array([[1.0, 0.0, -(WIDTH - 1) / 2], [0.0, 1.0, -(HEIGHT - 1) / 2], [0.0, 0.0, 1.0]])
+    tilt = np.linalg.inv(c) @ np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [8e-4, -6e-4, 1.0]]) @ c
+    return PlaneCamera(WIDTH, HEIGHT, tilt @ h)
 
 
 def png_frame() -> bytes:
@@ -126,13 +130,17 @@ class Bench:
         """Publish a frame (``publish(stamp)``) until its answer comes on ``topic`` (best effort:
         the first frames may go before the subscription matched); (stamp, answer)."""
         deadline = time.monotonic() + timeout
+        tries = 0
         while time.monotonic() < deadline:
             stamp = self.next_stamp()
             publish(stamp)
+            tries += 1
             got = wait_until(lambda s=stamp: self.answer(topic, s), 1.0)
             if got is not None:
+                if tries > 1:
+                    print(f"{topic}: answered at the {tries}th frame")
                 return stamp, got
-        raise AssertionError(f"no answer on {topic} within {timeout} s")
+        raise AssertionError(f"no answer on {topic} within {timeout} s ({tries} frames)")
 
     def close(self) -> None:
         self.private.close()
@@ -144,10 +152,11 @@ def rig(tmp_path_factory):
     """The three detectors (raw, png, calibrated) and the bench; their stderr is read by ``wait_for_line``."""
     from microdubins_ros.core.calibration import Calibration, write_calibration
     calibration = tmp_path_factory.mktemp("camera_detector") / "calibration.yaml"
-    write_calibration(calibration, Calibration(tilted_camera().pixel_to_map, 0.0, 0.0, 4, 4, (640, 480), "test"))
+    write_calibration(calibration, Calibration(tilted_camera().pixel_to_map, 0.0, 0.0, 4, 4, (WIDTH, HEIGHT), "test"))
     with Processes() as procs:
-        raw = procs.start([PYTHON, "-m", MODULE, "--ros-args", "-p", "publish_overlay:=true"])
-        png = procs.start([PYTHON, "-m", MODULE, "--ros-args", "-r", f"__node:={PNG}", "-p", "compressed:=true",
+        raw = procs.start([PYTHON, "-m", MODULE, "--ros-args", *CAMERA_ARGS, "-p", "publish_overlay:=true"])
+        png = procs.start([PYTHON, "-m", MODULE, "--ros-args", *CAMERA_ARGS, "-r", f"__node:={PNG}",
+                           "-p", "compressed:=true",
                            "-p", f"detections_topic:={PNG_DETECTIONS}"])
         cal = procs.start([PYTHON, "-m", MODULE, "--ros-args", "-r", f"__node:={CAL}", "-p",
                            f"calibration_file:={calibration}", "-p", f"image_topic:={TILTED}",
@@ -185,7 +194,7 @@ def test_rendered_frames_give_the_true_positions(rig, encoding):
                                  lambda s: bench.raw_pub.publish(bench.image(FRAME, encoding, s)))
     check_positions(msg, stamp)
     overlay = wait_until(lambda: bench.answer("/camera/detections_image", stamp), 10.0)
-    assert overlay is not None and overlay.encoding == "bgr8" and (overlay.width, overlay.height) == (640, 480)
+    assert overlay is not None and overlay.encoding == "bgr8" and (overlay.width, overlay.height) == (WIDTH, HEIGHT)
 
 
 @pytest.mark.ros
@@ -251,7 +260,7 @@ def test_bad_frames_are_one_warning_each_and_skipped(rig):
 
 @pytest.mark.ros
 def test_a_slow_detector_skips_to_the_newest_frame_instead_of_queueing(rig):
-    """A 50 Hz camera and a detector made slow (a 101 px opening: about 0.1 s per frame): the
+    """A 200 Hz camera and a detector made slow (a 101 px opening: about 25 ms per frame): the
     frames that arrive while one is processed displace each other (frames_skipped grows), the
     answers come in stamp order, and the last answer of the burst comes within a frame's
     processing of its end, not after a queue of them."""
@@ -265,10 +274,10 @@ def test_a_slow_detector_skips_to_the_newest_frame_instead_of_queueing(rig):
         assert params.set("opening", 50) == (True, "")
         before = int(bench.status[name]["frames_skipped"])
         first = len(bench.got["/camera/detections"])
-        msgs = [bench.image(FRAME, "mono8", bench.next_stamp()) for _ in range(30)]
+        msgs = [bench.image(FRAME, "mono8", bench.next_stamp()) for _ in range(40)]
         for m in msgs:  # at a camera's pace: DDS drops frames of a burst sent all at once
             bench.raw_pub.publish(m)
-            time.sleep(0.02)
+            time.sleep(0.005)
         sent = time.monotonic()
         # the newest frame is answered (unless DDS lost it), within about one frame's processing
         wait_until(lambda: bench.answer("/camera/detections", bench.stamp), 3.0)
@@ -280,7 +289,7 @@ def test_a_slow_detector_skips_to_the_newest_frame_instead_of_queueing(rig):
         assert skipped and 0 < len(answered) < len(msgs), bench.status[name]
         stamps = [s for _, s in answered]
         assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
-        assert answered[-1][0] - sent < 1.0  # a queue of the frames would take 20 × 0.1 s more
+        assert answered[-1][0] - sent < 0.5  # a queue of the frames would take 40 × 25 ms more
     finally:
         assert params.set("opening", 1) == (True, "")
         params.close()
