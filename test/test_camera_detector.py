@@ -138,7 +138,7 @@ class Bench:
             got = wait_until(lambda s=stamp: self.answer(topic, s), 1.0)
             if got is not None:
                 if tries > 1:
-                    print(f"{topic}: answered at the {tries}th frame")
+                    print(f"{topic}: answered after {tries} frames")
                 return stamp, got
         raise AssertionError(f"no answer on {topic} within {timeout} s ({tries} frames)")
 
