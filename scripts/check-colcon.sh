@@ -38,11 +38,12 @@ built=$SECONDS
 # what it installed
 I="$T/ws/install/$PKG"
 SITE=$(echo "$I"/lib/python3*/site-packages)
-for exe in simulator_node planner_node recorder_node field_driver_node visualizer_node tracker_bridge_node microdubins; do
+for exe in simulator_node planner_node recorder_node field_driver_node visualizer_node tracker_bridge_node \
+    camera_detector_node microdubins; do
   [ -x "$I/lib/$PKG/$exe" ] || fail "missing executable lib/$PKG/$exe"
 done
 nodes=$(cd "$I/lib/$PKG" && ls -- *_node | sort | paste -sd' ')
-[ "$nodes" = "field_driver_node planner_node recorder_node simulator_node tracker_bridge_node visualizer_node" ] || fail "lib/$PKG/*_node is '$nodes'"
+[ "$nodes" = "camera_detector_node field_driver_node planner_node recorder_node simulator_node tracker_bridge_node visualizer_node" ] || fail "lib/$PKG/*_node is '$nodes'"
 for f in "share/$PKG/package.xml" "share/ament_index/resource_index/packages/$PKG" "share/$PKG/package.dsv"; do
   [ -f "$I/$f" ] || fail "missing $f"
 done

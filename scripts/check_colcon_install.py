@@ -24,8 +24,9 @@ import microdubins_ros  # noqa: E402
 
 assert microdubins_ros.__file__.startswith(site), f"microdubins_ros imported from {microdubins_ros.__file__}"
 eps = [e for e in md.distribution("microdubins_ros").entry_points if e.group == "console_scripts"]
-assert sorted(e.name for e in eps) == ["field_driver_node", "microdubins", "planner_node", "recorder_node",
-                                       "simulator_node", "tracker_bridge_node", "visualizer_node"], eps
+assert sorted(e.name for e in eps) == ["camera_detector_node", "field_driver_node", "microdubins", "planner_node",
+                                       "recorder_node", "simulator_node", "tracker_bridge_node",
+                                       "visualizer_node"], eps
 for e in eps:
     fn = e.load()
     where = sys.modules[fn.__module__].__file__
