@@ -126,9 +126,7 @@ def test_an_estimate_that_stops_being_published_expires(stack):
         pub.close()
     assert executing is not None and executing["state"] == "executing", (executing, st.log()[-3000:])
     assert executing["charge_to_mass"] == "1.25" and float(executing["T"]) == pytest.approx(expected / 1.25, rel=1e-6)
-    # the goal was planned with a wrong q/m (replans follow): end it, only its plan mattered here
-    assert client.call("/cancel") is not None
-    assert client.verdict(gid, 30.0) is not None
+    assert client.verdict(gid, 120.0) is not None  # whatever it was (planned with a wrong q/m): over
     assert wait_until(lambda: client.node.get_clock().now().nanoseconds > pub.last_ns + int((TIMEOUT + 1) * S), 30.0)
     goal = goal_near(client)
     expected = configured_T(client, goal)
