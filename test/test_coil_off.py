@@ -20,10 +20,10 @@ import time
 
 import pytest
 import yaml
-from test_field_driver import SHARED_PARAMS, Commander, FakeDevice, driver_args, line, wait_until
+from test_field_driver import SHARED_PARAMS, Commander, FakeDevice, line, running_driver, wait_until
 
 import helpers
-from helpers import ROOT, Processes, Stack, stop, wait_for_line
+from helpers import ROOT, Stack
 from microdubins_ros.core.amplifier import KEEPALIVE_RATE, DeviceFault, LineSettings, write_zero
 from microdubins_ros.launch import NodeSpec, parse_config, zero_coil
 
@@ -90,19 +90,9 @@ def test_the_line_defaults_are_the_drivers_parameter_defaults():
 @pytest.fixture(scope="module")
 def kept():
     """(device, driver process, commander): acknowledgements, keep-alive at RATE."""
-    device = FakeDevice()
     params = {**SHARED_PARAMS, "keepalive_rate": RATE}
-    with Processes() as procs:
-        proc = procs.start([*driver_args(device.path, **params), "-r", "__node:=field_driver_kept"])
-        cmd = Commander("test_coil_off")
-        try:
-            wait_for_line(proc, "active: applying", 30)
-            assert wait_until(lambda: cmd.field.get_subscription_count() > 0, 20)
-            yield device, proc, cmd
-        finally:
-            cmd.close()
-            stop(proc)
-            device.close()
+    with running_driver(params, ("-r", "__node:=field_driver_kept"), "test_coil_off") as running:
+        yield running
 
 
 def gaps_ms(times_ns: list[int]) -> list[float]:

@@ -17,7 +17,8 @@ import subprocess
 import threading
 import time
 import tty
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import pytest
@@ -197,13 +198,15 @@ def driver_args(port: str, **params: Any) -> list[str]:
     return args
 
 
-@pytest.fixture(scope="module")
-def rig():
-    """(device, driver process, commander) of the shared driver, active and matched."""
+@contextmanager
+def running_driver(params: dict[str, Any], extra: tuple[str, ...] = (),
+                   commander: str = "test_field_driver") -> Iterator[tuple[FakeDevice, Any, Commander]]:
+    """(device, driver process, commander): a driver with ``params`` on a fake amplifier, active
+    and matched to the commander; all three stopped on exit."""
     device = FakeDevice()
     with Processes() as procs:
-        proc = procs.start(driver_args(device.path, **SHARED_PARAMS))
-        cmd = Commander()
+        proc = procs.start([*driver_args(device.path, **params), *extra])
+        cmd = Commander(commander)
         try:
             wait_for_line(proc, "active: applying", 30)
             assert wait_until(lambda: cmd.field.get_subscription_count() > 0, 20)
@@ -212,6 +215,13 @@ def rig():
             cmd.close()
             stop(proc)
             device.close()
+
+
+@pytest.fixture(scope="module")
+def rig():
+    """(device, driver process, commander) of the shared driver, active and matched."""
+    with running_driver(SHARED_PARAMS) as running:
+        yield running
 
 
 @pytest.mark.ros
