@@ -33,6 +33,9 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- pyserial: the field driver writes to the coil amplifier's serial port -->
   <exec_depend>python3-serial</exec_depend>
+  <!-- the arena: shapely checks and rasterises polygons, Pillow reads map_server images -->
+  <exec_depend>python3-shapely</exec_depend>
+  <exec_depend>python3-pil</exec_depend>
   <!-- OpenCV (cv2): the camera's rendering, blob detection and calibration; pip users get it
        with setup.py's vision extra (opencv-python-headless) -->
   <exec_depend>python3-opencv</exec_depend>

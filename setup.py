@@ -36,6 +36,8 @@ setup(
         "zstandard>=0.21",
         "lz4>=4",
         "pyserial>=3.4",  # the field driver's serial port (nodes/field_driver.py)
+        "shapely>=2",  # the arena's polygon validity and rasterising (core/arena.py, arena_raster.py)
+        "pillow>=9",  # the arena's map images, PGM/PNG (core/arena.py; matplotlib needs it too)
     ],
     extras_require={
         # ROS 2 Jazzy from PyPI wheels; a sourced ROS 2 install provides these instead.

@@ -28,7 +28,8 @@ MODULE_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "pyth
                "serial": "python3-serial", "pyserial": "python3-serial",
                "websockets": "python3-websockets", "protobuf": "python3-protobuf",
                "pytest-xdist": "python3-pytest-xdist",
-               "cv2": "python3-opencv", "opencv-python-headless": "python3-opencv"}
+               "cv2": "python3-opencv", "opencv-python-headless": "python3-opencv",
+               "shapely": "python3-shapely", "PIL": "python3-pil", "pillow": "python3-pil"}
 
 
 def keys() -> dict[str, tuple[str, str]]:

@@ -8,8 +8,14 @@ The file:
     - {name: r2, x: 3.0, y: 1.0, yaw: 0.5, radius: 0.5, charge_to_mass: 1.3, target: [4.0, 0.0]}
     - {name: r3, x: 6.0, y: 0.0, alpha: 1.0, radius: 1.0, charge_to_mass: 0.7}   # no target: free
   limits: {min_dwell: 0.0, max_segments: 200, workspace: [-10, -10, 10, 10], min_distance: 0.0}
+  obstacles:                            # optional: the arena (docs/planners.md#arenas)
+    - polygon: [[1.0, -2.0], [1.5, -2.0], [1.5, 0.5], [1.0, 0.5]]
+    - circle: {center: [5.0, 3.0], radius: 0.5}
+  map: maze.yaml                        # optional: a Nav2 map_server YAML, relative to this file
 All limits are optional: min_dwell [s] per field-on segment, max_segments, workspace
 [x_min, y_min, x_max, y_max] [m] for every robot's whole path, min_distance [m] between robots.
+A robot's body_radius [m] (default 0: a point) is the disc that keeps clear of the obstacles
+and inside the workspace.
 
 The file may hold at most MAX_ROBOTS robots and core.yaml_file.MAX_BYTES bytes (no YAML aliases);
 --time-limit covers reading it too: the planner gets what is left.
@@ -17,19 +23,24 @@ The file may hold at most MAX_ROBOTS robots and core.yaml_file.MAX_BYTES bytes (
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..core.arena import ARENA_KEYS, ArenaError, load_arena
 from ..core.model import alpha_from_yaw
+from ..core.node_source import suggest
 from ..core.planning import Limits, Problem, solve
 from ..core.yaml_file import read_yaml
 from .common import dump_json, plot_file
 from .tool_args import positive_float
 
-ROBOT_KEYS = {"name", "x", "y", "alpha", "yaw", "radius", "charge_to_mass", "target"}
+ROBOT_KEYS = {"name", "x", "y", "alpha", "yaw", "radius", "charge_to_mass", "target", "body_radius"}
+TOP_KEYS = ("field_magnitude", "robots", "limits", *ARENA_KEYS)
 LIMIT_KEYS = ("min_dwell", "max_segments", "workspace", "min_distance")
 #: Most robots in a problem: the planner's memory grows with the square of their number.
 MAX_ROBOTS = 1000
@@ -43,10 +54,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds for reading the file, the schedule and its certificate (10)")
 
 
-def _number(where: str, value: Any, positive: bool = False) -> float:
+def _number(where: str, value: Any, positive: bool = False, nonnegative: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
             or (positive and value <= 0):
         raise ValueError(f"{where} must be a {'positive ' if positive else ''}finite number, got {value!r}")
+    if nonnegative and value < 0:
+        raise ValueError(f"{where} must be a finite number >= 0, got {value!r}")
     return float(value)
 
 
@@ -58,12 +71,18 @@ def load_problem(path: str, deadline: float = math.inf) -> tuple[Problem, list[s
         raise ValueError(f"{path}: needs a non-empty 'robots:' list")
     if len(data["robots"]) > MAX_ROBOTS:
         raise ValueError(f"{path}: {len(data['robots'])} robots, at most {MAX_ROBOTS}")
-    unknown = set(data) - {"field_magnitude", "robots", "limits"}
+    unknown = sorted(map(str, set(data) - set(TOP_KEYS)))
     if unknown:
-        raise ValueError(f"{path}: unknown keys {', '.join(sorted(map(str, unknown)))}")
+        raise ValueError(f"{path}: unknown keys {', '.join(unknown)}{suggest(unknown[0], TOP_KEYS)}")
     limits = load_limits(path, data.get("limits"))
+    try:
+        arena = load_arena(data, Path(path).parent, deadline=deadline)
+    except ArenaError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    if not arena.is_empty:
+        limits = dataclasses.replace(limits, arena=arena)
     field = _number("field_magnitude", data.get("field_magnitude", 1.0), positive=True)
-    rows, names = [], []
+    rows, names, bodies = [], [], []
     for k, robot in enumerate(data["robots"]):
         where = f"robots[{k}]"
         if not isinstance(robot, dict):
@@ -85,10 +104,11 @@ def load_problem(path: str, deadline: float = math.inf) -> tuple[Problem, list[s
                      *(target if robot.get("target") is None else
                        [_number(f"{where}.target[0]", target[0]), _number(f"{where}.target[1]", target[1])])])
         names.append(str(robot.get("name", f"robot{k + 1}")))
+        bodies.append(_number(f"{where}.body_radius", robot.get("body_radius", 0.0), nonnegative=True))
     a = np.array(rows)
     if np.all(np.isnan(a[:, 5])):
         raise ValueError(f"{path}: no robot has a target")
-    return Problem("fleet", a[:, :3], a[:, 3], a[:, 4], field, a[:, 5:7], limits), names
+    return Problem("fleet", a[:, :3], a[:, 3], a[:, 4], field, a[:, 5:7], limits, np.array(bodies)), names
 
 
 def load_limits(path: str, block: Any) -> Limits:

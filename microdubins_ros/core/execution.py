@@ -24,7 +24,6 @@ import numpy as np
 from .field_queue import FieldTimeline
 from .lag_compensation import applied_after, compensate, first_sign, lagged_predict, plan_start, settle_time
 from .planning import Limits, PlanResult, Problem, solve
-from .planning.limits import goal_outside
 from .planning.result import finished
 from .propagation import sample, schedule_field
 from .schedule import Schedule
@@ -131,22 +130,24 @@ def problem_for(request: Request, starts: FloatArray, radius: FloatArray, charge
 
 def goal_limit_error(problem: Problem) -> str | None:
     """Why ``problem``'s goal (or a fleet target) can never be reached under its limits, or None:
-    outside the workspace (``limits.goal_outside``)."""
-    w = problem.limits.workspace
-    v = None if w is None or problem.goals is None else goal_outside(problem.goals, w)
+    outside the workspace (``limits.goal_outside``), or the robot's disc overlapping an obstacle
+    (``limits.goal_blocked``)."""
+    v = problem.limits.goal_violation(problem)
     return None if v is None else v.reason
 
 
 def others_violation(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
-                     field_magnitude: float, limits: Limits, schedule: Schedule) -> str | None:
-    """The workspace or min_distance limit ``schedule`` breaks for the whole fleet (a goal or
-    rendezvous is planned for its robots only, but the one field moves every robot), or None.
-    Robots are numbered in the fleet's order."""
+                     field_magnitude: float, limits: Limits, schedule: Schedule,
+                     body_radius: FloatArray | float = 0.0) -> str | None:
+    """The workspace, min_distance or arena limit ``schedule`` breaks for the whole fleet (a goal
+    or rendezvous is planned for its robots only, but the one field moves every robot), or None.
+    Robots are numbered in the fleet's order; ``body_radius`` [m] is each robot's disc."""
     if request.kind == "fleet" or len(request.robots) == starts.shape[0] or \
-            (limits.workspace is None and limits.min_distance <= 0):
+            (limits.workspace is None and limits.min_distance <= 0 and not limits.has_arena):
         return None
-    path = Limits(workspace=limits.workspace, min_distance=limits.min_distance if request.kind == "goal" else 0.0)
-    whole = Problem("fleet", starts, radius, charge_to_mass, field_magnitude, None, path)
+    path = Limits(workspace=limits.workspace, min_distance=limits.min_distance if request.kind == "goal" else 0.0,
+                  arena=limits.arena)
+    whole = Problem("fleet", starts, radius, charge_to_mass, field_magnitude, None, path, body_radius)
     v = path.first_violation(whole, schedule)
     return None if v is None else f"limit violated by the fleet (robots in robot_names order), {v.reason}"
 

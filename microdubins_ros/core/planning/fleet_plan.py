@@ -275,6 +275,9 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     start = problem.limits.start_violation(problem)
     if start is not None:
         return failed(problem, METHOD, 0, f"the start breaks a limit: {start.reason}", math.nan, t0, bound_kind="lp")
+    goal = problem.limits.goal_violation(problem)
+    if goal is not None:
+        return failed(problem, METHOD, 0, f"a target breaks a limit: {goal.reason}", math.nan, t0, bound_kind="lp")
     robots = targeted_robots(problem)
     if np.max(np.hypot(*robots.need.T)) <= 1e-12 * max(1.0, float(robots.radius.max())):
         return finished(problem, METHOD, Schedule(np.zeros(0), np.zeros(0)), np.zeros(0), 1, 0,

@@ -14,7 +14,12 @@ dα/dt = s (q/m)_i |B| on the circle of centre (x, y) + s R_i (cos α, sin α) (
   the distance is Lipschitz with L = R_i ω_i + R_j ω_j, the relative position has acceleration
   at most A = R_i ω_i² + R_j ω_j² (so it stays within A h²/8 of its chord), and two points on
   two circles are at least |C_i − C_j| − R_i − R_j apart; intervals are halved until every
-  lower bound reaches ``min_distance`` (proved) or a sampled distance falls below it (found).
+  lower bound reaches ``min_distance`` (proved) or a sampled distance falls below it (found);
+* ``arena_violation`` finds the first time a robot's disc (``Problem.body_radius``) overlaps an
+  obstacle or occupied map cell, in closed form on the arcs (``core/arena_clearance.py``).
+
+With a body radius b the workspace check keeps the robot's disc inside: its centre in the box
+shrunk by b.
 """
 from __future__ import annotations
 
@@ -25,6 +30,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..arena import Arena
+from ..arena_clearance import Arcs, first_contact_of, nearest_owner, owner_label, scene_tol
 from ..propagation import arc, boundary_states
 from ..schedule import Schedule
 from ..units import TWO_PI, BoolArray, FloatArray, IntArray
@@ -75,12 +82,14 @@ class Limits:
     """``min_dwell`` [s]: every field-on segment lasts at least this long (0: no limit);
     ``max_segments``: at most this many field-on segments (None: no limit);
     ``workspace`` [m]: (x_min, y_min, x_max, y_max) every robot's whole path stays inside;
-    ``min_distance`` [m]: no two robots closer than this at any time (0: no limit)."""
+    ``min_distance`` [m]: no two robots closer than this at any time (0: no limit);
+    ``arena``: obstacles and an occupancy map every robot's disc keeps clear of (None: none)."""
 
     min_dwell: float = 0.0
     max_segments: int | None = None
     workspace: tuple[float, float, float, float] | None = None
     min_distance: float = 0.0
+    arena: Arena | None = None
 
     def __post_init__(self) -> None:
         for name in ("min_dwell", "min_distance"):
@@ -99,18 +108,40 @@ class Limits:
             if not (w[0] < w[2] and w[1] < w[3]):
                 raise ValueError(f"limits.workspace needs x_min < x_max and y_min < y_max, got {list(w)}")
             object.__setattr__(self, "workspace", tuple(float(v) for v in w))
+        if self.arena is not None and not isinstance(self.arena, Arena):
+            raise ValueError(f"limits.arena must be an Arena, got {type(self.arena).__name__}")
 
     @property
     def active(self) -> bool:
         """Whether any limit constrains the schedule."""
         return bool(self.min_dwell > 0 or self.max_segments is not None or self.workspace is not None
-                    or self.min_distance > 0)
+                    or self.min_distance > 0 or self.has_arena)
+
+    @property
+    def has_arena(self) -> bool:
+        """Whether an arena with something in it is set."""
+        return self.arena is not None and not self.arena.is_empty
 
     def start_violation(self, problem: Problem) -> Violation | None:
-        """A limit the start states themselves break (outside the workspace, robots too close), or None."""
-        if self.workspace is not None and (v := start_outside(problem.starts, self.workspace)):
+        """A limit the start states themselves break (outside the workspace, robots too close, a
+        disc overlapping an obstacle), or None."""
+        body = problem.body_radius
+        if self.workspace is not None and (v := start_outside(problem.starts, self.workspace, body)):
             return v
         if self.min_distance > 0 and (v := start_too_close(problem.starts, self.min_distance)):
+            return v
+        if self.arena is not None and self.has_arena and (v := start_blocked(problem.starts, body, self.arena)):
+            return v
+        return None
+
+    def goal_violation(self, problem: Problem) -> Violation | None:
+        """A target no schedule could end at (outside the workspace, a disc overlapping an obstacle), or None."""
+        if problem.goals is None:
+            return None
+        if self.workspace is not None and (v := goal_outside(problem.goals, self.workspace, problem.body_radius)):
+            return v
+        if self.arena is not None and self.has_arena and (v := goal_blocked(problem.goals, problem.body_radius,
+                                                                            self.arena)):
             return v
         return None
 
@@ -123,9 +154,13 @@ class Limits:
             return v
         if self.max_segments is not None and (v := segment_violation(schedule, self.max_segments)):
             return v
-        if self.workspace is not None and (v := workspace_violation(*args, schedule, self.workspace)):
+        if self.workspace is not None and (v := workspace_violation(*args, schedule, self.workspace,
+                                                                      problem.body_radius)):
             return v
         if self.min_distance > 0 and (v := distance_violation(*args, schedule, self.min_distance)):
+            return v
+        if self.arena is not None and self.has_arena and \
+                (v := arena_violation(*args, schedule, problem.body_radius, self.arena)):
             return v
         return None
 
@@ -219,33 +254,56 @@ class Motion:
 
 # ---- workspace ----------------------------------------------------------------------------
 
-def start_outside(starts: FloatArray, workspace: Sequence[float]) -> Violation | None:
-    """A robot whose start position is outside ``workspace`` (x_min, y_min, x_max, y_max) [m], or None."""
+def shrunk(workspace: Sequence[float] | FloatArray, body_radius: FloatArray | float | None, n: int) -> FloatArray:
+    """(n, 4) each robot's box for its centre: ``workspace`` shrunk by its body radius [m]."""
+    w = np.asarray(workspace, dtype=float)
+    b = np.zeros(n) if body_radius is None else np.broadcast_to(np.asarray(body_radius, dtype=float), (n,))
+    out: FloatArray = w[None, :] + b[:, None] * np.array([1.0, 1.0, -1.0, -1.0])
+    return out
+
+
+def _disc(body: FloatArray | float | None, i: int) -> str:
+    """" (body radius b m)" for a robot with a disc, else ''."""
+    if body is None:
+        return ""
+    arr = np.asarray(body, dtype=float)
+    b = float(arr) if arr.ndim == 0 else float(arr[i])
+    return f" (body radius {b:g} m)" if b > 0 else ""
+
+
+def start_outside(starts: FloatArray, workspace: Sequence[float],
+                  body_radius: FloatArray | float | None = None) -> Violation | None:
+    """A robot whose start position (its disc of ``body_radius`` [m]) is outside ``workspace``
+    (x_min, y_min, x_max, y_max) [m], or None."""
     xy = np.asarray(starts, dtype=float).reshape(-1, 3)[:, :2]
     w = np.asarray(workspace, dtype=float)
+    ws = shrunk(w, body_radius, xy.shape[0])
     tol = GEOM_RTOL * max(1.0, float(np.max(np.abs(w))), float(np.max(np.abs(xy), initial=0.0)))
-    out = np.flatnonzero(np.any(xy < w[:2] - tol, axis=1) | np.any(xy > w[2:] + tol, axis=1))
+    out = np.flatnonzero(np.any(xy < ws[:, :2] - tol, axis=1) | np.any(xy > ws[:, 2:] + tol, axis=1))
     if out.size == 0:
         return None
     i = int(out[0])
-    return Violation("workspace", f"workspace: robot {i + 1} starts outside {_box(w)} at "
+    return Violation("workspace", f"workspace: robot {i + 1}{_disc(body_radius, i)} starts outside {_box(w)} at "
                                   f"({xy[i, 0]:.6g}, {xy[i, 1]:.6g}) m (t = 0)", 0.0, (i,))
 
 
-def goal_outside(goals: FloatArray, workspace: Sequence[float]) -> Violation | None:
+def goal_outside(goals: FloatArray, workspace: Sequence[float],
+                 body_radius: FloatArray | float | None = None) -> Violation | None:
     """The first target (a row of ``goals`` (N, 2) [m]; NaN rows are free robots) outside
-    ``workspace`` (x_min, y_min, x_max, y_max) [m], or None: no schedule could end there."""
+    ``workspace`` (x_min, y_min, x_max, y_max) [m] (the robot's disc of ``body_radius`` [m]
+    must fit), or None: no schedule could end there."""
     xy = np.asarray(goals, dtype=float).reshape(-1, 2)
     w = np.asarray(workspace, dtype=float)
+    ws = shrunk(w, body_radius, xy.shape[0])
     tol = GEOM_RTOL * max(1.0, float(np.max(np.abs(w))), float(np.nanmax(np.abs(xy), initial=0.0)))
     with np.errstate(invalid="ignore"):
-        out = np.flatnonzero(np.any(xy < w[:2] - tol, axis=1) | np.any(xy > w[2:] + tol, axis=1))
+        out = np.flatnonzero(np.any(xy < ws[:, :2] - tol, axis=1) | np.any(xy > ws[:, 2:] + tol, axis=1))
     if out.size == 0:
         return None
     i = int(out[0])
     whose = "the goal" if xy.shape[0] == 1 else f"the target of robot {i + 1}"
     return Violation("workspace", f"workspace: {whose} ({xy[i, 0]:.6g}, {xy[i, 1]:.6g}) m is outside the "
-                                  f"workspace {_box(w)}", 0.0, (i,))
+                                  f"workspace {_box(w)}{_disc(body_radius, i)}", 0.0, (i,))
 
 
 def arc_boxes(motion: Motion) -> tuple[FloatArray, FloatArray]:
@@ -271,27 +329,31 @@ def arc_boxes(motion: Motion) -> tuple[FloatArray, FloatArray]:
 
 
 def workspace_violation(starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
-                        field_magnitude: float, schedule: Schedule,
-                        workspace: Sequence[float]) -> Violation | None:
-    """The first robot to leave ``workspace`` (x_min, y_min, x_max, y_max) [m], with the exact exit time, or None."""
-    if v := start_outside(starts, workspace):
+                        field_magnitude: float, schedule: Schedule, workspace: Sequence[float],
+                        body_radius: FloatArray | float | None = None) -> Violation | None:
+    """The first robot (its disc of ``body_radius`` [m]) to leave ``workspace`` (x_min, y_min,
+    x_max, y_max) [m], with the exact exit time, or None."""
+    if v := start_outside(starts, workspace, body_radius):
         return v
     m = Motion.of(starts, radius, charge_to_mass, field_magnitude, schedule)
     if m.rate.size == 0:
         return None
     w = np.asarray(workspace, dtype=float)
+    ws = shrunk(w, body_radius, m.radius.size)[None, :, :]
     lo, hi = arc_boxes(m)
-    excess = np.stack([w[0] - lo[..., 0], w[1] - lo[..., 1], hi[..., 0] - w[2], hi[..., 1] - w[3]], axis=-1)
+    excess = np.stack([ws[..., 0] - lo[..., 0], ws[..., 1] - lo[..., 1], hi[..., 0] - ws[..., 2],
+                       hi[..., 1] - ws[..., 3]], axis=-1)
     bad = excess > GEOM_RTOL * max(m.scale(), float(np.max(np.abs(w))))
     if not bad.any():
         return None
     k = int(np.flatnonzero(bad.any(axis=(1, 2)))[0])
-    t, i, wall = min((exit_time(m, k, int(i), w, int(wall)), int(i), wall)
+    t, i, wall = min((exit_time(m, k, int(i), ws[0, int(i)], int(wall)), int(i), wall)
                      for i in np.flatnonzero(bad[k].any(axis=1)) for wall in np.flatnonzero(bad[k, i]))
     name, axis, side = WALLS[wall]
     reach = hi[k, i, axis] if side > 0 else lo[k, i, axis]
-    return Violation("workspace", f"workspace: robot {i + 1} leaves {_box(w)} through {name} = {w[wall]:g} m "
-                                  f"at t = {t:.6g} s (reaching {'xy'[axis]} = {reach:.10g} m)", t, (i,))
+    return Violation("workspace", f"workspace: robot {i + 1}{_disc(body_radius, i)} leaves {_box(w)} through "
+                                  f"{name} = {w[wall]:g} m at t = {t:.6g} s (reaching {'xy'[axis]} = {reach:.10g} m)",
+                     t, (i,))
 
 
 def exit_time(m: Motion, k: int, i: int, w: FloatArray, wall: int) -> float:
@@ -453,3 +515,75 @@ def distance_violation(starts: FloatArray, radius: FloatArray, charge_to_mass: F
                                          f"come {found.distance:.6g} m apart at t = {found.time:.6g} s; bound "
                                          f"{found.lower:.6g} m)", found.time, found.pair)
     return None
+
+
+# ---- arena --------------------------------------------------------------------------------
+
+def _bodies(body_radius: FloatArray | float | None, n: int) -> FloatArray:
+    b: FloatArray = np.zeros(n) if body_radius is None else \
+        np.broadcast_to(np.asarray(body_radius, dtype=float), (n,)).astype(float)
+    return b
+
+
+def _blocked(xy: FloatArray, body: FloatArray, arena: Arena) -> tuple[int, float, int] | None:
+    """(row, signed distance [m], owner) of the first point whose disc overlaps an obstacle, or None."""
+    ok = ~np.isnan(xy[:, 0])
+    sd, owner = nearest_owner(np.where(ok[:, None], xy, 0.0), arena)
+    big = max(1.0, float(np.nanmax(np.abs(xy), initial=0.0)), max(map(abs, arena.bounds() or (0.0,))))
+    bad = np.flatnonzero(ok & (sd - body < -GEOM_RTOL * big))
+    return None if bad.size == 0 else (int(bad[0]), float(sd[bad[0]]), int(owner[bad[0]]))
+
+
+def _overlap(sd: float, body: float) -> str:
+    return "inside" if sd < 0 and body == 0 else f"{body - sd:.6g} m into (body radius {body:g} m)"
+
+
+def start_blocked(starts: FloatArray, body_radius: FloatArray | float | None, arena: Arena) -> Violation | None:
+    """A robot whose disc (``body_radius`` [m]) overlaps an obstacle at its start, or None."""
+    xy = np.asarray(starts, dtype=float).reshape(-1, 3)[:, :2]
+    body = _bodies(body_radius, xy.shape[0])
+    hit = _blocked(xy, body, arena)
+    if hit is None:
+        return None
+    i, sd, owner = hit
+    return Violation("arena", f"arena: robot {i + 1} starts {_overlap(sd, float(body[i]))} "
+                              f"{owner_label(arena, owner, xy[i])} at ({xy[i, 0]:.6g}, {xy[i, 1]:.6g}) m (t = 0)",
+                     0.0, (i,))
+
+
+def goal_blocked(goals: FloatArray, body_radius: FloatArray | float | None, arena: Arena) -> Violation | None:
+    """The first target (a row of ``goals`` (N, 2) [m]; NaN rows are free robots) where the robot's
+    disc (``body_radius`` [m]) would overlap an obstacle, or None: no schedule could end there."""
+    xy = np.asarray(goals, dtype=float).reshape(-1, 2)
+    body = _bodies(body_radius, xy.shape[0])
+    hit = _blocked(xy, body, arena)
+    if hit is None:
+        return None
+    i, sd, owner = hit
+    whose = "the goal" if xy.shape[0] == 1 else f"the target of robot {i + 1}"
+    return Violation("arena", f"arena: {whose} ({xy[i, 0]:.6g}, {xy[i, 1]:.6g}) m is "
+                              f"{_overlap(sd, float(body[i]))} {owner_label(arena, owner, xy[i])}", 0.0, (i,))
+
+
+def arena_violation(starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray, field_magnitude: float,
+                    schedule: Schedule, body_radius: FloatArray | float | None, arena: Arena) -> Violation | None:
+    """The first robot whose disc (``body_radius`` [m]) touches an obstacle of ``arena``, the
+    obstacle and the exact time (``core/arena_clearance.py``), or None."""
+    s = np.asarray(starts, dtype=float).reshape(-1, 3)
+    body = _bodies(body_radius, s.shape[0])
+    if v := start_blocked(s, body, arena):
+        return v
+    m = Motion.of(s, radius, charge_to_mass, field_magnitude, schedule)
+    moving = np.nonzero(m.rate != 0)
+    if moving[0].size == 0:
+        return None
+    k, i = moving
+    arcs = Arcs.of_states(m.states[k, i], m.radius[i], m.turn[k, i])
+    tol = max(scene_tol(arcs, arena), GEOM_RTOL * m.scale())
+    c = first_contact_of(arcs, body[i], arena, m.times[k], m.rate[k, i], tol)
+    if c is None:
+        return None
+    r = int(i[c.arc])
+    return Violation("arena", f"arena: robot {r + 1}{_disc(body, r)} touches {c.label} at t = {c.time:.6g} s "
+                              f"at ({c.point[0]:.6g}, {c.point[1]:.6g}) m (its arc comes within {c.clearance:.6g} m)",
+                     c.time, (r,))

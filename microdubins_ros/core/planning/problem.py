@@ -3,7 +3,8 @@
 A ``Problem`` is the same for every planner: ``starts`` (N, 3) in the paper's (x, y, α),
 per-robot radius R and q/m, the field magnitude |B|, and ``goals`` (N, 2) when each robot has a
 target point (None for a rendezvous; in a fleet problem a row of NaN marks a free robot, one
-without a target), and the ``Limits`` every schedule must respect.  ``Options`` holds the
+without a target), the ``Limits`` every schedule must respect, and each robot's ``body_radius``
+[m] (its disc must keep clear of the arena and inside the workspace; 0: a point).  ``Options`` holds the
 switch budget and solver settings.
 """
 from __future__ import annotations
@@ -71,6 +72,7 @@ class Problem:
     field_magnitude: float = 1.0
     goals: FloatArray | None = None
     limits: Limits = field(default_factory=Limits)
+    body_radius: FloatArray | float = 0.0  # per robot [m]: its disc keeps clear of the arena (0: a point)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -103,6 +105,14 @@ class Problem:
             if np.all(free):
                 raise ValueError("at least one robot needs a target")
             object.__setattr__(self, "goals", g)
+        try:
+            body = np.broadcast_to(np.asarray(self.body_radius, dtype=float), (n,)).copy()
+        except (TypeError, ValueError):
+            raise ValueError(f"body_radius must be one number or one per robot ({n}), "
+                             f"got {self.body_radius!r}") from None
+        if not (np.all(np.isfinite(body)) and np.all(body >= 0)):
+            raise ValueError("body_radius must be finite and >= 0")
+        object.__setattr__(self, "body_radius", body)
         if not isinstance(self.limits, Limits):
             raise ValueError(f"limits must be a Limits, got {type(self.limits).__name__}")
 
@@ -131,8 +141,8 @@ class Problem:
     @classmethod
     def of_robots(cls, kind: str, starts: Sequence[RobotState], robots: Sequence[RobotParams],
                   field_magnitude: float = 1.0, goals: FloatArray | None = None,
-                  limits: Limits | None = None) -> Problem:
+                  limits: Limits | None = None, body_radius: FloatArray | float = 0.0) -> Problem:
         """From model objects (one RobotParams per start)."""
         return cls(kind, np.array([[s.x, s.y, s.alpha] for s in starts]),
                    np.array([r.radius for r in robots]), np.array([r.charge_to_mass for r in robots]),
-                   field_magnitude, goals, limits or Limits())
+                   field_magnitude, goals, limits or Limits(), body_radius)
