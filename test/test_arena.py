@@ -130,6 +130,41 @@ def test_first_contact_is_the_exact_crossing(body):
     assert first_contact(state, 1.0, 1.0, hit[0] * 0.999, body, arena) is None
 
 
+@pytest.mark.parametrize("body", [0.0, 0.1])
+def test_first_contact_against_dense_sampling_of_random_arenas(body):
+    """Before the contact every sample keeps the disc clear; at it the disc just touches (the
+    signed distance of its centre is the body radius to 1e-9 m); without one, no sample overlaps."""
+    from microdubins_ros.core.arena_clearance import nearest_owner
+    rng = np.random.default_rng(7)
+    hits = 0
+    for _ in range(30):
+        tri = [Polygon(p + rng.uniform(-0.6, 0.6, (3, 2)), f"obstacle {i + 1} (polygon)")
+               for i, p in enumerate(rng.uniform(-3, 3, (3, 2)))]
+        g = rng.random((12, 12)) < 0.05
+        arena = Arena(tuple(tri), (Circle(tuple(rng.uniform(-3, 3, 2)), rng.uniform(0.1, 0.6), "c"),),
+                      OccupancyMap(g, 0.5, (-3.0, -3.0, 0.0)))
+        state = np.array([*rng.uniform(-4, 4, 2), rng.uniform(-3, 3)])
+        radius, omega, duration = rng.uniform(0.3, 2.0), rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 2), 5.0
+        arcs = Arcs.of_states(state[None], np.array([radius]), np.array([omega * duration]))
+        delta = np.linspace(0.0, abs(omega) * duration, 4001)
+        beta = arcs.start[0] + np.sign(omega) * delta
+        pts = arcs.center[0] + radius * np.stack([np.cos(beta), np.sin(beta)], axis=1)
+        phi = nearest_owner(pts, arena)[0] - body
+        hit = first_contact(state, radius, omega, duration, body, arena)
+        if hit is None:
+            assert phi.min() > -1e-9, phi.min()
+            continue
+        hits += 1
+        d_hit = hit[0] * abs(omega)
+        before = delta < d_hit - 1e-9
+        assert np.all(phi[before] > -1e-9)
+        p = arcs.center[0] + radius * np.array([math.cos(arcs.start[0] + np.sign(omega) * d_hit),
+                                                 math.sin(arcs.start[0] + np.sign(omega) * d_hit)])
+        at = nearest_owner(p[None], arena)[0][0] - body
+        assert abs(at) < 1e-9 or (d_hit == 0 and at < 0), (at, d_hit)
+    assert hits >= 8, hits
+
+
 def test_map_cells_are_named_and_the_robot_at_rest_is_checked():
     g = np.zeros((20, 30), bool)
     g[5:8, 10:20] = True

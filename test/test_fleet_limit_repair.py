@@ -4,6 +4,7 @@ path_constraints) — their closed-form points and Jacobians against exact propa
 finite differences, and a mended breach checked by the exact limit code."""
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
@@ -79,19 +80,31 @@ def test_a_dwell_limit_lengthens_the_walks_short_segments():
     assert cand.T <= 1.15 * found.value  # the limit costs little here; the bound ignores it
 
 
-def test_limit_polish_mends_a_small_workspace_breach_exactly():
-    """A few-arc schedule's exact path box, shrunk by 0.05 m on one wall: the schedule breaks
-    the new workspace; the mended one respects it (exact check) and still reaches every target."""
+@functools.cache
+def _few_arcs_candidate() -> tuple[Problem, fleet_candidate.Candidate]:
+    """A few-arc schedule of the three robots (computed once for the module)."""
     import time
     base = Problem("fleet", STARTS, 1.0, RATES, 1.0, GOALS)
     # (its seeds end the search in about 1 s here; the deadline is far enough that a loaded
     # machine gets the same candidate)
     cand, _ = fleet_few_arcs.few_arcs(base, time.perf_counter() + 30.0, np.random.default_rng(0), seeds=2)
     assert cand is not None
+    return base, cand
+
+
+@pytest.mark.parametrize("body", [0.0, 0.05])
+def test_limit_polish_mends_a_small_workspace_breach_exactly(body):
+    """A few-arc schedule's exact path box, shrunk by 0.05 m on one wall: the schedule breaks
+    the new workspace; the mended one respects it (exact check) and still reaches every target.
+    With a body radius of 0.05 m the box is grown by it on the other three walls instead (the
+    robots' discs must stay inside: the same breach)."""
+    base, cand = _few_arcs_candidate()
     lo, hi = arc_boxes(Motion.of(base.starts, base.radius, base.charge_to_mass, 1.0, cand.schedule))
     box = np.r_[lo.reshape(-1, 2).min(0), hi.reshape(-1, 2).max(0)]
-    box[2] -= 0.05
-    p = replace(base, limits=Limits(workspace=tuple(box)))
+    box[2] -= 0.05 - body
+    box[[0, 1]] -= body
+    box[3] += body
+    p = replace(base, limits=Limits(workspace=tuple(box)), body_radius=body)
     assert p.limits.violation(p, cand.schedule) is not None
     c = fleet_candidate.TerminalConstraint(p, cand.theta.size, cand.first)
     x = limit_polish(p, c, cand.theta, cand.first)

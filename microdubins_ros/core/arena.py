@@ -308,7 +308,8 @@ class ArenaGeometry:
         boxes = arena.boxes()
         ob = np.concatenate([np.array([p.bounds() for p in arena.polygons]).reshape(-1, 4),
                              np.array([c.bounds() for c in arena.circles]).reshape(-1, 4), boxes])
-        labels = tuple(p.label for p in arena.polygons) + tuple(c.label for c in arena.circles)
+        labels = tuple(p.label if p.label != "polygon" else f"polygon {i + 1}" for i, p in enumerate(arena.polygons)) \
+            + tuple(c.label if c.label != "circle" else f"circle {i + 1}" for i, c in enumerate(arena.circles))
         return cls(e, owner, np.cumsum(counts), discs, boxes, ob, labels)
 
 

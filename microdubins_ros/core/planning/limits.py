@@ -584,6 +584,6 @@ def arena_violation(starts: FloatArray, radius: FloatArray, charge_to_mass: Floa
     if c is None:
         return None
     r = int(i[c.arc])
+    within = f" (its centre comes within {c.clearance:.6g} m of it)" if c.clearance > 0 else ""
     return Violation("arena", f"arena: robot {r + 1}{_disc(body, r)} touches {c.label} at t = {c.time:.6g} s "
-                              f"at ({c.point[0]:.6g}, {c.point[1]:.6g}) m (its arc comes within {c.clearance:.6g} m)",
-                     c.time, (r,))
+                              f"at ({c.point[0]:.6g}, {c.point[1]:.6g}) m{within}", c.time, (r,))

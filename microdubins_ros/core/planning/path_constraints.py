@@ -113,6 +113,7 @@ class PathConstraint:
     def __init__(self, problem: Problem, n: int, first: int, samples: int, margin: float = 0.0) -> None:
         self.signs = first * (1.0 - 2.0 * (np.arange(n) % 2))
         self.starts, self.radius, self.omega = problem.starts, problem.radius, problem.omega
+        self.body = problem.body_radius  # the robots' discs stay inside the workspace
         self.fractions = np.arange(1, samples + 1) / samples
         self.limits = problem.limits
         self.scale = float(problem.radius.max())
@@ -129,7 +130,7 @@ class PathConstraint:
         vals, jacs = [], []
         w = self.limits.workspace
         if w is not None:
-            m = self.margin
+            m = self.margin + self.body
             vals += [pts[..., 0] - w[0] - m, pts[..., 1] - w[1] - m, w[2] - m - pts[..., 0], w[3] - m - pts[..., 1]]
             jacs += [jac[..., 0, :], jac[..., 1, :], -jac[..., 0, :], -jac[..., 1, :]]
             ev, ej = self._extremes(x, w)
@@ -151,7 +152,7 @@ class PathConstraint:
         dal, a_start, centre, cj = centres_and_jacobian(x, self.signs, self.starts, self.radius, self.omega)
         if self.cover is None:
             self.cover = swept(dal, a_start, COVER_SLACK)
-        return extreme_rows(centre, cj, self.radius, workspace, self.margin, self.cover)
+        return extreme_rows(centre, cj, self.radius + self.body, workspace, self.margin, self.cover)
 
     def select(self, x: FloatArray, near: float = 2.0) -> int:
         """Keep the rows within ``near`` (dimensionless) of their limit at ``x``: the others
@@ -178,6 +179,7 @@ class PathPenalty:
     def __init__(self, problem: Problem, n: int, first: int, samples: int = PENALTY_SAMPLES) -> None:
         self.signs = first * (1.0 - 2.0 * (np.arange(n) % 2))
         self.starts, self.radius, self.omega = problem.starts, problem.radius, problem.omega
+        self.body = problem.body_radius  # the robots' discs stay inside the workspace
         samples = samples if problem.limits.min_distance > 0 else 1
         self.fractions = np.arange(1, samples + 1) / samples
         self.limits = problem.limits
@@ -197,12 +199,14 @@ class PathPenalty:
         vals, jacs = [], []
         w = self.limits.workspace
         if w is not None:
-            vals += [pts[..., 0] - w[0], pts[..., 1] - w[1], w[2] - pts[..., 0], w[3] - pts[..., 1]]
+            b = self.body
+            vals += [pts[..., 0] - w[0] - b, pts[..., 1] - w[1] - b, w[2] - b - pts[..., 0], w[3] - b - pts[..., 1]]
             jacs += [jac[..., 0, :], jac[..., 1, :], -jac[..., 0, :], -jac[..., 1, :]]
             dal, a_start, centre, cj = centres_and_jacobian(x, self.signs, self.starts, self.radius, self.omega)
             cover = swept(dal, a_start)
             every = [np.ones_like(on) for on in cover]  # every row (a fixed residual count), 0 unless swept
-            for v, jv, on in zip(*extreme_rows(centre, cj, self.radius, w, 0.0, every), cover, strict=True):
+            for v, jv, on in zip(*extreme_rows(centre, cj, self.radius + self.body, w, 0.0, every), cover,
+                                 strict=True):
                 vals.append(np.where(on.reshape(-1), v, 0.0))
                 jacs.append(jv)
         d = self.limits.min_distance
