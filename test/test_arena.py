@@ -190,7 +190,7 @@ def test_a_hundred_segments_twenty_robots_and_hundreds_of_boxes_check_fast():
     problem.limits.violation(problem, sched)
     spent = time.perf_counter() - t0
     assert arena.boxes().shape[0] >= 250
-    assert spent < 1.5, spent  # about 0.1 s on the project's machine
+    assert spent < 1.5, spent  # 0.04-0.1 s on the project's machine (2 cores, load 8)
 
 
 # ---- the format ------------------------------------------------------------------------------
