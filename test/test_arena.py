@@ -432,3 +432,39 @@ def test_fleet_problem_files_read_the_arena_and_bad_items_exit_2(tmp_path, capsy
     problem.write_text("robots:\n  - {x: 0, y: 0, alpha: 0, target: [2, 1], body_radius: -1}\n")
     assert main(["fleet", str(problem)]) == 2
     assert "robots[0].body_radius must be a finite number >= 0, got -1" in capsys.readouterr().err
+
+
+def test_the_fleet_planner_refuses_a_blocked_target_and_the_planner_logic_checks_the_fleet():
+    from microdubins_ros.core.execution import Request, goal_limit_error, others_violation, problem_for
+    arena = Arena(circles=(Circle((2.0, 1.0), 0.3, "obstacle 1 (circle)"),))
+    starts = np.array([[0.0, 0.0, 0.0], [3.0, -3.0, 0.0]])
+    p = Problem("fleet", starts, 1.0, 1.0, goals=np.array([[2.1, 1.0], [np.nan, np.nan]]),
+                limits=Limits(arena=arena))
+    res = solve(p, time_limit=1.0)
+    assert not res.success and res.message.startswith("a target breaks a limit: arena: the target of robot 1 (2.1, 1) m "
+                                                      "is inside obstacle 1 (circle)"), res.message
+    goal = Request("goal", (0,), (2.1, 1.0), "g")
+    assert goal_limit_error(problem_for(goal, starts, np.ones(2), np.ones(2), 1.0, Limits(arena=arena))) == \
+        "arena: the goal (2.1, 1) m is inside obstacle 1 (circle)"
+    # robot 1's goal at (2, 0): a half turn CCW about (1, 0) moves robot 2 (same rate) below (4, -3)
+    wall = Arena(circles=(Circle((4.0, -4.0), 0.2, "obstacle 1 (circle)"),))  # robot 2 passes (4, -4)
+    sched = Schedule(np.array([math.pi]), np.array([1]))
+    why = others_violation(Request("goal", (0,), (2.0, 0.0), "g"), starts, np.ones(2), np.ones(2), 1.0,
+                           Limits(arena=wall), sched)
+    assert why is not None and "robot 2 touches obstacle 1 (circle)" in why, why
+    assert others_violation(Request("goal", (0,), (2.0, 0.0), "g"), starts, np.ones(2), np.ones(2), 1.0,
+                            Limits(arena=Arena.empty()), sched) is None
+
+
+def test_a_fleet_file_reads_its_map_relative_to_itself_and_16_bit_images(tmp_path):
+    from microdubins_ros.commands.fleet import load_problem
+    img = np.array([[0, 65535], [30000, 65535]], dtype=np.uint16)
+    Image.fromarray(img).save(tmp_path / "deep.png")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "m.yaml").write_text("image: ../deep.png\nresolution: 1.0\norigin: [10, 10, 0]\nnegate: 0\n"
+                                             "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    (tmp_path / "p.yaml").write_text("robots:\n  - {x: 0, y: 0, alpha: 0, target: [2, 1]}\nmap: sub/m.yaml\n")
+    p, _ = load_problem(str(tmp_path / "p.yaml"))
+    grid = p.limits.arena.grid
+    # 16-bit shades v / 65535: 0 -> occ 1 (occupied); 30000 -> occ 0.54 (unknown: blocks); 65535 free
+    assert grid.occupied.tolist() == [[True, False], [True, False]] and grid.origin == (10.0, 10.0, 0.0)
