@@ -441,8 +441,8 @@ def test_the_fleet_planner_refuses_a_blocked_target_and_the_planner_logic_checks
     p = Problem("fleet", starts, 1.0, 1.0, goals=np.array([[2.1, 1.0], [np.nan, np.nan]]),
                 limits=Limits(arena=arena))
     res = solve(p, time_limit=1.0)
-    assert not res.success and res.message.startswith("a target breaks a limit: arena: the target of robot 1 (2.1, 1) m "
-                                                      "is inside obstacle 1 (circle)"), res.message
+    assert not res.success and res.message.startswith(
+        "a target breaks a limit: arena: the target of robot 1 (2.1, 1) m is inside obstacle 1 (circle)"), res.message
     goal = Request("goal", (0,), (2.1, 1.0), "g")
     assert goal_limit_error(problem_for(goal, starts, np.ones(2), np.ones(2), 1.0, Limits(arena=arena))) == \
         "arena: the goal (2.1, 1) m is inside obstacle 1 (circle)"
