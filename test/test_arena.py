@@ -165,6 +165,28 @@ def test_first_contact_against_dense_sampling_of_random_arenas(body):
     assert hits >= 8, hits
 
 
+def test_arc_contacts_gives_every_arcs_own_first_contact():
+    from microdubins_ros.core.arena_clearance import arc_contacts, owner_label
+    rng = np.random.default_rng(3)
+    g = rng.random((20, 20)) < 0.08
+    arena = Arena((Polygon([[0, 0], [1, 0], [0.5, 1]], "obstacle 1 (polygon)"),),
+                  (Circle((-2.0, 2.0), 0.4, "obstacle 2 (circle)"),), OccupancyMap(g, 0.3, (-3.0, -3.0, 0.0)))
+    states = np.column_stack([rng.uniform(-3, 3, (60, 2)), rng.uniform(-3, 3, 60)])
+    radius, turn = rng.uniform(0.2, 1.5, 60), rng.uniform(-4, 4, 60)
+    delta, owner = arc_contacts(Arcs.of_states(states, radius, turn), 0.05, arena)
+    found = 0
+    for j in range(60):
+        one = first_contact(states[j], radius[j], math.copysign(1.0, turn[j]), abs(turn[j]), 0.05, arena)
+        if one is None:
+            assert np.isnan(delta[j]) and owner[j] == -1
+            continue
+        found += 1
+        assert abs(delta[j] - one[0]) < 1e-12
+        p = Arcs.of_states(states[j:j + 1], radius[j:j + 1], turn[j:j + 1]).at(np.array([delta[j]]))[0]
+        assert owner_label(arena, int(owner[j]), p) == one[1]
+    assert found >= 10, found
+
+
 def test_map_cells_are_named_and_the_robot_at_rest_is_checked():
     g = np.zeros((20, 30), bool)
     g[5:8, 10:20] = True

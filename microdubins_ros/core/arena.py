@@ -241,6 +241,10 @@ class Arena:
 
     def bounds(self) -> tuple[float, float, float, float] | None:
         """(x0, y0, x1, y1) [m] around every obstacle and the whole map, or None for an empty arena."""
+        return self._bounds
+
+    @cached_property
+    def _bounds(self) -> tuple[float, float, float, float] | None:
         parts = [p.bounds() for p in self.polygons] + [c.bounds() for c in self.circles]
         if self.grid is not None:
             parts.append(self.grid.extent())

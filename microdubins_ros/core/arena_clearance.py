@@ -23,7 +23,11 @@ the vertices, the disc of radius r + b) are solved in closed form (line–circle
 the arc is cut at them, and the signed distance is evaluated in the middle of each piece (no
 piece holds a crossing, so one value decides it); the first piece deeper than ``tol`` gives the
 contact at its start — exact up to rounding, and a graze shallower than ``tol`` is not a contact.
-ROS-free.
+
+Bounding boxes filter the (arc, obstacle) pairs first.  Batch arcs where possible: one call
+costs about 1 ms of numpy overhead (``first_contact``), and each arc that does come near an
+obstacle about as much again; ``first_contact_of`` (the earliest among K arcs, stopping at it)
+and ``arc_contacts`` (every arc's own) take K arcs at once.  ROS-free.
 """
 from __future__ import annotations
 
@@ -99,6 +103,17 @@ def in_arc(phi: FloatArray, start: FloatArray, sweep: FloatArray) -> BoolArray:
     return inside
 
 
+def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Dot products over the last axis (of length 2)."""
+    out: FloatArray = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+    return out
+
+
+def _norm(v: FloatArray) -> FloatArray:
+    out: FloatArray = np.hypot(v[..., 0], v[..., 1])
+    return out
+
+
 def _arc_point(c: FloatArray, r: FloatArray, beta: FloatArray) -> FloatArray:
     out: FloatArray = c + r[..., None] * np.stack([np.cos(beta), np.sin(beta)], axis=-1)
     return out
@@ -107,10 +122,9 @@ def _arc_point(c: FloatArray, r: FloatArray, beta: FloatArray) -> FloatArray:
 def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     """Distance [m] from points ``p`` (..., 2) to segments ``a``–``b`` (..., 2)."""
     u = b - a
-    uu = np.einsum("...i,...i->...", u, u)
-    s = np.clip(np.einsum("...i,...i->...", p - a, u) / np.where(uu > 0, uu, 1.0), 0.0, 1.0)
-    d: FloatArray = np.hypot(*np.moveaxis(p - a - s[..., None] * u, -1, 0))
-    return d
+    uu = _dot(u, u)
+    s = np.clip(_dot(p - a, u) / np.where(uu > 0, uu, 1.0), 0.0, 1.0)
+    return _norm(p - a - s[..., None] * u)
 
 
 def point_arc_distance(p: FloatArray, c: FloatArray, r: FloatArray, start: FloatArray,
@@ -120,7 +134,7 @@ def point_arc_distance(p: FloatArray, c: FloatArray, r: FloatArray, start: Float
     rho = np.hypot(v[..., 0], v[..., 1])
     phi = np.arctan2(v[..., 1], v[..., 0])
     e0, e1 = _arc_point(c, r, start), _arc_point(c, r, start + sweep)
-    ends = np.minimum(np.hypot(*np.moveaxis(p - e0, -1, 0)), np.hypot(*np.moveaxis(p - e1, -1, 0)))
+    ends = np.minimum(_norm(p - e0), _norm(p - e1))
     d: FloatArray = np.where(in_arc(phi, start, sweep), np.abs(rho - r), ends)
     return d
 
@@ -132,15 +146,15 @@ def arc_segment_distance(c: FloatArray, r: FloatArray, start: FloatArray, sweep:
     d = np.minimum(np.minimum(point_segment_distance(e0, a, b), point_segment_distance(e1, a, b)),
                    np.minimum(point_arc_distance(a, c, r, start, sweep), point_arc_distance(b, c, r, start, sweep)))
     u = b - a
-    uu = np.einsum("...i,...i->...", u, u)
+    uu = _dot(u, u)
     safe = np.where(uu > 0, uu, 1.0)
     w = a - c
-    s = np.clip(-np.einsum("...i,...i->...", w, u) / safe, 0.0, 1.0)
+    s = np.clip(-_dot(w, u) / safe, 0.0, 1.0)
     f = w + s[..., None] * u                                          # foot of c, relative to c
     rho = np.hypot(f[..., 0], f[..., 1])
     d = np.where(in_arc(np.arctan2(f[..., 1], f[..., 0]), start, sweep), np.minimum(d, np.abs(rho - r)), d)
-    half_b = np.einsum("...i,...i->...", w, u)                       # |w + t u|² = r²
-    disc = half_b * half_b - uu * (np.einsum("...i,...i->...", w, w) - r * r)
+    half_b = _dot(w, u)                                               # |w + t u|² = r²
+    disc = half_b * half_b - uu * (_dot(w, w) - r * r)
     root = np.sqrt(np.maximum(disc, 0.0))
     for t in ((-half_b - root) / safe, (-half_b + root) / safe):
         q = w + t[..., None] * u
@@ -157,18 +171,18 @@ def arc_disc_distance(c: FloatArray, r: FloatArray, start: FloatArray, sweep: Fl
     return d
 
 
-def _box_edges(box: FloatArray) -> list[tuple[FloatArray, FloatArray]]:
-    x0, y0, x1, y1 = (box[..., i] for i in range(4))
-    p = [np.stack(v, axis=-1) for v in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
-    return [(p[i], p[(i + 1) % 4]) for i in range(4)]
+def _box_edges(box: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(a, b), each (..., 4, 2): the four edges of boxes (..., 4: x0, y0, x1, y1), counter-clockwise."""
+    x, y = box[..., [0, 2, 2, 0]], box[..., [1, 1, 3, 3]]
+    a = np.stack([x, y], axis=-1)
+    return a, np.roll(a, -1, axis=-2)
 
 
 def arc_box_distance(c: FloatArray, r: FloatArray, start: FloatArray, sweep: FloatArray,
                      box: FloatArray) -> FloatArray:
     """Exact distance [m] between arcs and solid axis-aligned boxes (..., 4: x0, y0, x1, y1)."""
-    d = np.full(np.broadcast_shapes(r.shape, box.shape[:-1]), np.inf)
-    for a, b in _box_edges(box):
-        d = np.minimum(d, arc_segment_distance(c, r, start, sweep, a, b))
+    a, b = _box_edges(box)
+    d = np.min(arc_segment_distance(c[..., None, :], r[..., None], start[..., None], sweep[..., None], a, b), axis=-1)
     p = _arc_point(c, r, start)
     inside = (p[..., 0] >= box[..., 0]) & (p[..., 0] <= box[..., 2]) & (p[..., 1] >= box[..., 1]) & \
         (p[..., 1] <= box[..., 3])
@@ -329,7 +343,7 @@ def _owner_crossings(c: FloatArray, r: float, body: float, geo: ArenaGeometry, o
     if owner < npoly:
         e = geo.edges[geo.poly_edges[owner]:geo.poly_edges[owner + 1]]
     else:
-        e = np.stack([np.stack(ab, axis=0) for ab in _box_edges(geo.boxes[owner - npoly - nd])], axis=0)
+        e = np.stack(_box_edges(geo.boxes[owner - npoly - nd]), axis=1)  # (4, 2, 2)
     u = e[:, 1] - e[:, 0]
     length = np.hypot(u[:, 0], u[:, 1])
     keep = length > 0
@@ -386,6 +400,31 @@ def scene_tol(arcs: Arcs, arena: Arena) -> float:
     return CONTACT_RTOL * max(big)
 
 
+def near_pairs(arcs: Arcs, body: FloatArray, geo: ArenaGeometry, tol: float) -> tuple[IntArray, IntArray, FloatArray]:
+    """(arc, owner, exact distance) of the pairs that may overlap: the arc comes nearer than its
+    body radius (less ``tol``), or touches the owner (a point robot may cross into it)."""
+    k, o = candidate_pairs(arcs, body + tol, geo)
+    d = pair_distance(arcs, geo, k, o)
+    near = (d < body[k] - tol) | (d <= tol)
+    return k[near], o[near], d[near]
+
+
+def arc_contacts(arcs: Arcs, body: FloatArray | float, arena: Arena, tol: float | None = None
+                 ) -> tuple[FloatArray, IntArray]:
+    """Every arc's own first contact: (turn δ (K,) [rad] to it, NaN for none; owner (K,), −1 for
+    none) — what a simulator stepping every robot needs (``owner_label`` names the owner)."""
+    geo = arena.geometry
+    n = len(arcs)
+    body = np.broadcast_to(np.asarray(body, dtype=float), (n,))
+    tol = scene_tol(arcs, arena) if tol is None else tol
+    delta, owner = np.full(n, np.nan), np.full(n, -1, dtype=np.int64)
+    for i, own in zip(*near_pairs(arcs, body, geo, tol)[:2], strict=True):
+        dl = pair_contact(arcs, int(i), int(own), float(body[i]), geo, tol)
+        if dl is not None and not dl >= delta[i]:  # (NaN: none yet)
+            delta[i], owner[i] = dl, own
+    return delta, owner
+
+
 def first_contact_of(arcs: Arcs, body: FloatArray, arena: Arena, t0: FloatArray | None = None,
                      rate: FloatArray | None = None, tol: float | None = None) -> Contact | None:
     """The earliest contact among ``arcs`` (arc k starts at ``t0[k]`` [s] and turns at ``rate[k]``
@@ -397,12 +436,7 @@ def first_contact_of(arcs: Arcs, body: FloatArray, arena: Arena, t0: FloatArray 
     t0 = np.arange(n, dtype=float) if t0 is None else np.asarray(t0, dtype=float)
     rate = np.ones(n) if rate is None else np.abs(np.asarray(rate, dtype=float))
     tol = scene_tol(arcs, arena) if tol is None else tol
-    k, o = candidate_pairs(arcs, body + tol, geo)
-    if k.size == 0:
-        return None
-    d = pair_distance(arcs, geo, k, o)
-    near = (d < body[k] - tol) | (d <= tol)
-    k, o, d = k[near], o[near], d[near]
+    k, o, d = near_pairs(arcs, body, geo, tol)
     best: Contact | None = None
     for j in np.argsort(t0[k], kind="stable"):
         i, own = int(k[j]), int(o[j])
