@@ -103,18 +103,23 @@ def test_item4_a_negative_stamp_is_applied_with_a_warning(live):
     assert wait_until(lambda: "negative stamp (-5.000000000 s): applied now" in stack.log(), 10), stack.log()
 
 
+@pytest.mark.slow
 def test_item6_a_second_stack_on_the_domain_refuses_and_the_first_keeps_its_clock(live, tmp_path):
     stack, client, _, started = live
     wait_until(lambda: time.monotonic() - started > DUPLICATE_WINDOW + 0.5, DUPLICATE_WINDOW + 1)
     clock: list[int] = []
-    sub = client.node.create_subscription(Clock, "/clock", lambda m: clock.append(stamp_ns(m.clock)), qos.CLOCK)
+    listening = [True]
+    # Not destroyed afterwards: destroying a subscription while the client's executor spins in its
+    # own thread once left that executor deaf to everything (the next test heard no diagnostics).
+    client.node.create_subscription(Clock, "/clock", lambda m: listening[0] and clock.append(stamp_ns(m.clock)),
+                                    qos.CLOCK)
     try:
         second = subprocess.run([PYTHON, "-m", "microdubins_ros.cli", "launch", str(stack.config_path)],
                                 capture_output=True, text=True, timeout=60, env=ros_env(), cwd=ROOT)
         n = len(clock)
         assert client.wait_for(lambda: len(clock) > n + 20, 10)
     finally:
-        client.node.destroy_subscription(sub)
+        listening[0] = False
     assert second.returncode == 2, second.stdout + second.stderr
     assert "another node named /simulator is already running" in second.stdout or \
         "another node named /planner is already running" in second.stdout, second.stdout

@@ -155,3 +155,36 @@ def test_waiting_for_a_state_gives_up_when_superseded_or_out_of_time():
     assert wait_for_state(measured(0.5), clock(1.0), never)  # returns at once
     threading.Timer(0.05, lambda: setattr(empty, "measured", (S, np.zeros((1, 3))))).start()
     wait_for_state(empty, clock(1.0), never, timeout=5.0)  # returns once a state comes
+
+
+def test_a_track_lost_after_the_callers_check_is_waited_for_never_planned_from():
+    """The race of issue 23 item 1: the node checked the pose was known, then a NaN (a lost track)
+    replaced it before the plan took its start states; the plan waits for a known pose again."""
+    state = measured(0.9)
+    state.measured = (to_ns(0.9), np.full((1, 3), np.nan))
+    waits = []
+
+    def wait_known() -> bool:  # the track comes back while the planner waits
+        waits.append(1)
+        state.measured = (to_ns(0.95), np.zeros((1, 3)))
+        return True
+    placed = place_plan(GOAL, state, Settings(), ONE, ONE, clock(1.0, 1.2), never, wait_known=wait_known)
+    assert waits == [1] and placed is not None and placed.t_meas_ns == to_ns(0.95)
+    np.testing.assert_array_equal(placed.starts, np.zeros((1, 3)))
+    state.measured = (to_ns(0.9), np.full((1, 3), np.nan))  # superseded while waiting: dropped
+    assert place_plan(GOAL, state, Settings(), ONE, ONE, clock(1.0), never, wait_known=lambda: False) is None
+    with pytest.raises(PlanningError, match=r"robot\(s\) \[1\] is unknown"):  # no one to wait: a reason
+        place_plan(GOAL, state, Settings(), ONE, ONE, clock(1.0), never)
+
+
+def test_an_other_robots_lost_track_does_not_stop_a_goal_and_the_fleet_check_numbers_stay():
+    """A goal for robot 1 while robot 2's track is lost: the whole-fleet workspace check runs on the
+    robots it can see (robot 3 leaving the box is named as robot 3), never on a NaN."""
+    starts = np.array([[0.0, 0.0, 0.0], [np.nan, np.nan, np.nan], [0.0, 9.5, 0.0]])
+    three = np.ones(3)
+    limits = Limits(workspace=(-10.0, -10.0, 10.0, 10.0))
+    with pytest.raises(PlanningError, match="robot 3 leaves"):
+        plan_request(Request("goal", (0,), (4.0, 4.0), "g"), starts, three, three, 3, 1.0, limits=limits)
+    starts[2] = (0.0, 0.0, 0.0)
+    res = plan_request(Request("goal", (0,), (4.0, 4.0), "g"), starts, three, three, 3, 1.0, limits=limits)
+    assert res.success

@@ -12,6 +12,7 @@ from __future__ import annotations
 import bisect
 import math
 import multiprocessing
+import re
 import signal
 import threading
 import time
@@ -146,9 +147,21 @@ def others_violation(request: Request, starts: FloatArray, radius: FloatArray, c
             (limits.workspace is None and limits.min_distance <= 0):
         return None
     path = Limits(workspace=limits.workspace, min_distance=limits.min_distance if request.kind == "goal" else 0.0)
-    whole = Problem("fleet", starts, radius, charge_to_mass, field_magnitude, None, path)
+    seen = np.flatnonzero(np.all(np.isfinite(starts), axis=1))  # a robot whose track is lost cannot be checked
+    if seen.size < 2 and path.workspace is None or seen.size == 0:
+        return None
+    whole = Problem("fleet", starts[seen], radius[seen], charge_to_mass[seen], field_magnitude, None, path)
     v = path.first_violation(whole, schedule)
-    return None if v is None else f"limit violated by the fleet (robots in robot_names order), {v.reason}"
+    if v is None:
+        return None
+    reason = re.sub(r"\brobot(s?) (\d+)(?: and (\d+))?", lambda m: _fleet_numbers(m, seen), v.reason)
+    return f"limit violated by the fleet (robots in robot_names order), {reason}"
+
+
+def _fleet_numbers(match: re.Match[str], seen: IntArray) -> str:
+    """'robot 2' / 'robots 1 and 3' of a check over the fleet's rows ``seen`` renumbered in the fleet's order."""
+    numbers = [str(int(seen[int(g) - 1]) + 1) for g in match.groups()[1:] if g is not None]
+    return f"robot{match.group(1)} {' and '.join(numbers)}"
 
 
 def plan_request(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
@@ -534,22 +547,30 @@ def wait_for_state(state: PlannerState, now: Callable[[], int], superseded: Call
 
 
 def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius: FloatArray, qm: FloatArray,
-               now: Callable[[], int], superseded: Callable[[], bool], fleet_solver: Solver = plan_request
-               ) -> Placement | None:
+               now: Callable[[], int], superseded: Callable[[], bool], fleet_solver: Solver = plan_request,
+               wait_known: Callable[[], bool] | None = None) -> Placement | None:
     """Plan ``req`` to start ``command_lead_time`` after now, from the states predicted then under
     the field already commanded (and, with τ > 0, as the lagged coil leaves them); the start never
     cuts the field-on segment in effect below ``min_dwell``.  Robots at rest: the start slides to
     the clock after planning plus the lead; moving robots that planning overtook: planned again,
-    further ahead (5 tries, then PlanningError).  None if ``superseded()`` meanwhile."""
+    further ahead (5 tries, then PlanningError).  None if ``superseded()`` meanwhile.  A pose of
+    ``req``'s robots that turned unknown (NaN: a lost track) since the caller checked is waited
+    for with ``wait_known()`` (False: superseded; it raises when the pose stays unknown), never
+    planned from (PlanningError without ``wait_known``)."""
     lead = max(settings.command_lead_time, 1e-3)
     tau = settings.coil_time_constant
     solver = fleet_solver if req.kind == "fleet" else plan_request
-    for _attempt in range(5):
+    needed = list(range(radius.shape[0])) if req.kind == "fleet" else list(req.robots)
+    attempt = waits = 0
+    while attempt < 5:
         t_now = now()
+        unknown: list[int] = []
         with state.lock:
             measured = state.measured
             if measured is not None:
                 t_meas, states = measured
+                unknown = [r for r in needed if not np.all(np.isfinite(states[r]))]
+            if measured is not None and not unknown:
                 timeline = state.timeline
                 # a new first command ends the field-on segment in effect: never before min_dwell
                 t_start = dwell_start(timeline, max(t_now, t_meas) + int(lead * NS_PER_S), settings.min_dwell)
@@ -559,6 +580,14 @@ def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius
                     segs = timeline.segments(t_meas, t_start)
                 else:
                     starts = timeline.predict(states, radius, qm, t_meas, t_start)
+        if unknown:  # a track lost since the caller checked: wait until its pose is known again
+            if wait_known is None or waits >= 100:
+                raise PlanningError(f"the pose of robot(s) {[r + 1 for r in unknown]} is unknown (a lost track): "
+                                    "no plan from an unknown pose")
+            waits += 1
+            if not wait_known():
+                return None
+            continue
         if measured is None:  # forgotten meanwhile (a /reset, a clock that went back): wait for the next
             if not wait_for_state(state, now, superseded):
                 return None
@@ -580,6 +609,7 @@ def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius
             # robots moved on while we planned: plan further ahead (at least twice the sim
             # time this planning took, so a slow fleet plan needs one retry, not five)
             lead = max(2.0 * lead, 2.0 * (t_now - planned_at) / NS_PER_S)
+            attempt += 1
             continue
         return Placement(t_start, t_meas, starts, result, lag)
     raise PlanningError("could not plan ahead of the moving robots (raise command_lead_time)")
@@ -661,9 +691,10 @@ def plan_on_clock(req: Request, state: PlannerState, settings: PlanSettings, rad
                   now: Callable[[], int], superseded: Callable[[], bool], generation: int, wall0: float,
                   max_commands: int, publish: Callable[[list[tuple[int, float]]], None],
                   fleet_solver: Solver = plan_request,
-                  on_replaced: Callable[[ActivePlan], None] | None = None) -> ActivePlan | None:
+                  on_replaced: Callable[[ActivePlan], None] | None = None,
+                  wait_known: Callable[[], bool] | None = None) -> ActivePlan | None:
     """``place_plan`` then ``start_plan``: the executing plan, or None if superseded or cancelled."""
-    placed = place_plan(req, state, settings, radius, qm, now, superseded, fleet_solver)
+    placed = place_plan(req, state, settings, radius, qm, now, superseded, fleet_solver, wait_known)
     if placed is None:
         return None
     return start_plan(state, req, placed, settings, radius, qm, generation, wall0, max_commands, publish,

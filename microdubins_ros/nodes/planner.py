@@ -495,14 +495,17 @@ class Planner(Node):
             return self.slot.pending() or self.state.generation != generation
         plan = None
         robots = range(self.fleet.n) if req.kind == "fleet" else req.robots
-        if wait_for_state(self.state, now, superseded) and \
-                wait_for_known(self.state, self.poses_known, robots, self.fleet.names, now, params.pose_timeout,
-                               superseded):
+
+        def known() -> bool:  # every robot of ``req`` has a known pose (waits up to pose_timeout)
+            return wait_for_known(self.state, self.poses_known, robots, self.fleet.names, now, params.pose_timeout,
+                                  superseded)
+        if wait_for_state(self.state, now, superseded) and known():
             qm = self.charge_to_mass(params)  # one q/m for the whole plan: prediction, planning, checks
             plan = plan_on_clock(req, self.state, params, self.fleet.radius, qm, now, superseded, generation,
                                  wall0, qos.FIELD_DEPTH, lambda commands: self._command(commands, record=False),
                                  self.fleet_planning.plan_request,
-                                 on_replaced=lambda old: self._preempted(self._plan_fields(old), old.request, req))
+                                 on_replaced=lambda old: self._preempted(self._plan_fields(old), old.request, req),
+                                 wait_known=known)
         if plan is None:
             self._dropped(req)
             return
