@@ -25,7 +25,6 @@ import numpy as np
 from .field_queue import FieldTimeline
 from .lag_compensation import applied_after, compensate, first_sign, lagged_predict, plan_start, settle_time
 from .planning import Limits, PlanResult, Problem, solve
-from .planning.limits import goal_outside
 from .planning.result import finished
 from .propagation import sample, schedule_field
 from .schedule import Schedule
@@ -132,25 +131,28 @@ def problem_for(request: Request, starts: FloatArray, radius: FloatArray, charge
 
 def goal_limit_error(problem: Problem) -> str | None:
     """Why ``problem``'s goal (or a fleet target) can never be reached under its limits, or None:
-    outside the workspace (``limits.goal_outside``)."""
-    w = problem.limits.workspace
-    v = None if w is None or problem.goals is None else goal_outside(problem.goals, w)
+    outside the workspace (``limits.goal_outside``), or the robot's disc overlapping an obstacle
+    (``limits.goal_blocked``)."""
+    v = problem.limits.goal_violation(problem)
     return None if v is None else v.reason
 
 
 def others_violation(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
-                     field_magnitude: float, limits: Limits, schedule: Schedule) -> str | None:
-    """The workspace or min_distance limit ``schedule`` breaks for the whole fleet (a goal or
-    rendezvous is planned for its robots only, but the one field moves every robot), or None.
-    Robots are numbered in the fleet's order."""
+                     field_magnitude: float, limits: Limits, schedule: Schedule,
+                     body_radius: FloatArray | float = 0.0) -> str | None:
+    """The workspace, min_distance or arena limit ``schedule`` breaks for the whole fleet (a goal
+    or rendezvous is planned for its robots only, but the one field moves every robot), or None.
+    Robots are numbered in the fleet's order; ``body_radius`` [m] is each robot's disc."""
     if request.kind == "fleet" or len(request.robots) == starts.shape[0] or \
-            (limits.workspace is None and limits.min_distance <= 0):
+            (limits.workspace is None and limits.min_distance <= 0 and not limits.has_arena):
         return None
-    path = Limits(workspace=limits.workspace, min_distance=limits.min_distance if request.kind == "goal" else 0.0)
+    path = Limits(workspace=limits.workspace, min_distance=limits.min_distance if request.kind == "goal" else 0.0,
+                  arena=limits.arena)
     seen = np.flatnonzero(np.all(np.isfinite(starts), axis=1))  # a robot whose track is lost cannot be checked
-    if seen.size < 2 and path.workspace is None or seen.size == 0:
+    if seen.size < 2 and path.workspace is None and not path.has_arena or seen.size == 0:
         return None
-    whole = Problem("fleet", starts[seen], radius[seen], charge_to_mass[seen], field_magnitude, None, path)
+    body = np.broadcast_to(np.asarray(body_radius, dtype=float), (starts.shape[0],))[seen]
+    whole = Problem("fleet", starts[seen], radius[seen], charge_to_mass[seen], field_magnitude, None, path, body)
     v = path.first_violation(whole, schedule)
     if v is None:
         return None
