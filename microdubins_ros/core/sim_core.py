@@ -8,15 +8,23 @@ on (a robot at rest stays at rest): a turn-rate error ``N(0, σ_u²)`` [rad/s] h
 the piece (so the arc is still exact), and a position random walk ``N(0, σ_p² dt)`` per axis.
 With ``coil_time_constant`` τ > 0 the field acting on the robots follows the applied set-point
 through a first-order lag (``core.coil``: exact, the arcs split where the field changes sign).
+With an ``arena`` a robot's disc (``body_radius``) never enters an obstacle: a robot whose arc
+would enter one stops at the exact contact (``core.arena_clearance``) while its heading keeps
+turning with the field (a robot always moves forwards, whatever the field's sign, so it stays
+pressed to the obstacle until it points away from it, then moves on along its arc).  Each new contact is a
+``ContactEvent`` in ``contacts`` (the simulator node reports them on /diagnostics).
 """
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .arena import Arena
+from .arena_clearance import Arcs, first_contact_of, nearest_owner
 from .coil import coil_field, coil_pieces
 from .field_queue import FieldQueue
 from .model import wrap_angle
@@ -49,6 +57,16 @@ class FieldEvent:
     states: FloatArray
 
 
+@dataclass(frozen=True)
+class ContactEvent:
+    """Robot ``robot`` (0-based) touched ``obstacle`` at sim time ``stamp_ns`` with its centre at ``point``."""
+
+    robot: int
+    obstacle: str
+    stamp_ns: int
+    point: tuple[float, float]
+
+
 @dataclass
 class SimCore:
     """Vectorised state (N, 3: x, y, α) of every robot and the field acting on them."""
@@ -61,6 +79,8 @@ class SimCore:
     bz: float = 0.0
     max_field: float = 1e3  # |Bz| [T] above which a command is refused (a finite state whatever arrives)
     coil_time_constant: float = 0.0  # τ [s] of the coil's first-order lag; 0 = the field switches at once
+    arena: Arena | None = None  # obstacles the robots' discs cannot enter (None: an open plane)
+    body_radius: FloatArray | float = 0.0  # each robot's disc [m] (0: a point)
 
     def __post_init__(self) -> None:
         self.initial = np.array(self.initial, dtype=float).reshape(-1, 3)
@@ -76,6 +96,19 @@ class SimCore:
         self.bz_on = 0.0    # |Bz| of the last field-on command [T]
         self.queue = FieldQueue()
         self.rng = np.random.default_rng(self.disturbance.seed)
+        self.body: FloatArray = np.broadcast_to(np.asarray(self.body_radius, dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(self.body)) or np.any(self.body < 0):
+            raise ValueError("body_radius must be finite and >= 0")
+        if self.arena is not None and self.arena.is_empty:
+            self.arena = None
+        self.touching: list[str | None] = [None] * n  # the obstacle each robot rests against
+        self.contacts: list[ContactEvent] = []  # new contacts, oldest first (the node takes them)
+        if self.arena is not None:
+            depth, _ = nearest_owner(self.initial[:, :2], self.arena)
+            inside = np.flatnonzero(depth < self.body - 1e-9)
+            if inside.size:
+                raise ValueError(f"robot {int(inside[0]) + 1} starts with its disc inside an obstacle "
+                                 f"(clearance {float(depth[inside[0]] - self.body[inside[0]]):.6g} m)")
 
     @property
     def n(self) -> int:
@@ -128,6 +161,7 @@ class SimCore:
         self.queue.clear()
         self.bz = 0.0
         self.bz_coil = 0.0
+        self.touching = [None] * self.n
 
     def _apply(self, stamp_ns: int, bz: float) -> FieldEvent:
         self.bz = float(bz)
@@ -157,11 +191,40 @@ class SimCore:
         d = self.disturbance
         if d.turn_rate_std > 0.0:  # the rate error over the whole piece, on its last arc
             turns[-1] = turns[-1] + self.rng.normal(0.0, d.turn_rate_std, self.n) * dt
-        for dalpha in turns:
-            self.state = arc(self.state, self.radius, dalpha)
+        t_begin = t_ns - int(round(dt * NS_PER_S))
+        for k, dalpha in enumerate(turns):  # (lagged pieces: contact times shared out evenly, an estimate)
+            self.state = self._move(dalpha, t_begin + int(round(k * dt / len(turns) * NS_PER_S)),
+                                    int(round(dt / len(turns) * NS_PER_S)))
         self.state[:, 2] = wrap_angle(self.state[:, 2])  # α stays in [−π, π): no overflow, full precision
         if d.position_std > 0.0:
+            before = self.state[:, :2].copy()
             self.state[:, :2] += self.rng.normal(0.0, d.position_std * np.sqrt(dt), (self.n, 2))
+            if self.arena is not None:  # a random walk into an obstacle is not taken
+                depth, _ = nearest_owner(self.state[:, :2], self.arena)
+                into = depth < self.body
+                self.state[into, :2] = before[into]
+
+    def _move(self, dalpha: FloatArray, t0_ns: int, span_ns: int) -> FloatArray:
+        """The states after every robot turns by ``dalpha`` (N,) over [t0, t0 + span] [ns]: along
+        its exact arc, or to its first contact with the arena (a ``ContactEvent`` when it is new)."""
+        moved = arc(self.state, self.radius, dalpha)
+        if self.arena is None:
+            return moved
+        for i in np.flatnonzero(dalpha != 0.0):
+            arcs = Arcs.of_states(self.state[i:i + 1], self.radius[i:i + 1], dalpha[i:i + 1])
+            hit = first_contact_of(arcs, self.body[i:i + 1], self.arena, np.zeros(1),
+                                   np.array([abs(float(dalpha[i]))]))
+            if hit is None:
+                self.touching[i] = None
+                continue
+            turn = np.array([math.copysign(hit.delta, float(dalpha[i]))])
+            moved[i] = arc(self.state[i:i + 1], self.radius[i:i + 1], turn)[0]
+            moved[i, 2] = self.state[i, 2] + dalpha[i]  # the field still turns it: it leaves once it points away
+            if self.touching[i] != hit.label:
+                stamp = t0_ns + int(round(min(hit.time, 1.0) * span_ns))
+                self.contacts.append(ContactEvent(int(i), hit.label, stamp, hit.point))
+            self.touching[i] = hit.label
+        return moved
 
 
 class ScaledClock:
