@@ -163,7 +163,23 @@ def parse_config(data: Any, source: str = "<config>") -> LaunchConfig:
         if node.enabled and not _module_exists(node.module):
             raise ConfigError(f"{source}: launch.nodes.{node.name}.module: no Python module named {node.module!r}")
     check_parameter_blocks(params, nodes, source)
+    _resolve_files(params, Path(source).parent if source != "<config>" else Path.cwd())
     return LaunchConfig(tuple(nodes), params, stop_timeout, launch, source)
+
+
+#: Parameters naming a file: a relative path means relative to the launch file's folder (as a
+#: Nav2 map YAML names its image), so a config and its arena travel together.
+FILE_PARAMETERS = ("arena_file",)
+
+
+def _resolve_files(params: dict[str, Any], base: Path) -> None:
+    """Make the relative paths of ``FILE_PARAMETERS`` in every block absolute against ``base``."""
+    for block in params.values():
+        values = block.get("ros__parameters") or {}
+        for name in FILE_PARAMETERS:
+            value = values.get(name)
+            if isinstance(value, str) and value and not Path(value).is_absolute():
+                values[name] = str((base / value).resolve())
 
 
 def _count(where: str, v: Any) -> int:

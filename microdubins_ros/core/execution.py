@@ -117,16 +117,20 @@ def fleet_goal_error(targets: FloatArray, names: Sequence[str]) -> str | None:
 
 
 def problem_for(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
-                field_magnitude: float, limits: Limits = Limits()) -> Problem:  # noqa: B008 (frozen)
+                field_magnitude: float, limits: Limits = Limits(),  # noqa: B008 (frozen)
+                body_radius: FloatArray | float = 0.0) -> Problem:
     """The core planner's ``Problem`` for ``request``: its robots' rows of the fleet arrays (a
-    fleet goal: every robot, a row of NaN for each free one), under ``limits``."""
+    fleet goal: every robot, a row of NaN for each free one), under ``limits``, each robot's disc
+    ``body_radius`` [m] (one value or one per robot of the fleet)."""
+    body = np.broadcast_to(np.asarray(body_radius, dtype=float), (starts.shape[0],))
     if request.kind == "fleet":
         goals = np.full((starts.shape[0], 2), np.nan)
         goals[list(request.robots)] = np.asarray(request.targets, dtype=float).reshape(-1, 2)
-        return Problem("fleet", starts, radius, charge_to_mass, field_magnitude, goals, limits)
+        return Problem("fleet", starts, radius, charge_to_mass, field_magnitude, goals, limits, body)
     idx = list(request.robots)
     goal = None if request.goal is None else np.array([request.goal], dtype=float)
-    return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goal, limits)
+    return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goal, limits,
+                   body[idx])
 
 
 def goal_limit_error(problem: Problem) -> str | None:
@@ -168,14 +172,14 @@ def _fleet_numbers(match: re.Match[str], seen: IntArray) -> str:
 
 def plan_request(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                  p: int | str, field_magnitude: float, time_limit: float = 2.0,
-                 limits: Limits = Limits()) -> PlanResult:  # noqa: B008 (frozen)
+                 limits: Limits = Limits(), body_radius: FloatArray | float = 0.0) -> PlanResult:  # noqa: B008
     """Plan ``request`` from ``starts`` (N, 3) through the planner registry (``time_limit`` [s wall]
     bounds a fleet plan and its certificate) under ``limits`` (min_dwell, max_segments, workspace,
-    min_distance; a goal outside the workspace fails before any planning, and a goal's or
-    rendezvous's schedule must keep the other robots within the workspace too); PlanningError if
-    unusable."""
+    min_distance, arena, with each robot's disc ``body_radius`` [m]; a goal outside the workspace
+    or on an obstacle fails before any planning, and a goal's or rendezvous's schedule must keep
+    the other robots within them too); PlanningError if unusable."""
     try:
-        problem = problem_for(request, starts, radius, charge_to_mass, field_magnitude, limits)
+        problem = problem_for(request, starts, radius, charge_to_mass, field_magnitude, limits, body_radius)
         why = goal_limit_error(problem)
         if why:
             raise PlanningError(why)
@@ -186,7 +190,8 @@ def plan_request(request: Request, starts: FloatArray, radius: FloatArray, charg
         raise PlanningError(f"solver failed: {res.message}")
     if not np.all(np.isfinite(res.durations)) or not math.isfinite(res.T) or res.schedule.total_time <= 0.0:
         raise PlanningError("solver returned a non-finite or empty schedule")
-    why = others_violation(request, starts, radius, charge_to_mass, field_magnitude, limits, res.schedule)
+    why = others_violation(request, starts, radius, charge_to_mass, field_magnitude, limits, res.schedule,
+                           body_radius)
     if why:
         raise PlanningError(why)
     return res
@@ -214,9 +219,10 @@ class PlanningProcess:
 
     def plan_request(self, request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                      p: int | str, field_magnitude: float, time_limit: float = 2.0,
-                     limits: Limits = Limits()) -> PlanResult:  # noqa: B008 (frozen)
+                     limits: Limits = Limits(), body_radius: FloatArray | float = 0.0  # noqa: B008 (frozen)
+                     ) -> PlanResult:
         """:func:`plan_request` in the child process; PlanningError as there, or if the child fails."""
-        args = (request, starts, radius, charge_to_mass, p, field_magnitude, time_limit, limits)
+        args = (request, starts, radius, charge_to_mass, p, field_magnitude, time_limit, limits, body_radius)
         with self._lock:
             try:
                 if self._proc is None or not self._proc.is_alive():
@@ -517,10 +523,13 @@ class PlanSettings(Protocol):
     def fleet_time_limit(self) -> float: ...  # [s wall]
     @property
     def switch_budget(self) -> int | str: ...  # p, or "auto"
+    @property
+    def clearance_radius(self) -> FloatArray | float: ...  # each robot's disc the arena keeps clear [m]
 
 
 #: ``plan_request``'s signature: (request, starts, radius, q/m, p, |B|, time limit, limits) → result.
-Solver = Callable[[Request, FloatArray, FloatArray, FloatArray, int | str, float, float, Limits], PlanResult]
+Solver = Callable[[Request, FloatArray, FloatArray, FloatArray, int | str, float, float, Limits, FloatArray | float],
+                  PlanResult]
 
 
 @dataclass
@@ -633,7 +642,7 @@ def _plan_from_start(req: Request, lag: tuple[FloatArray, float] | None, starts:
         assert begin is not None
         return begin, already_there(req, begin, radius, qm, settings.field_magnitude, settings.goal_tolerance) \
             or solver(req, begin, radius, qm, settings.switch_budget, settings.field_magnitude,
-                      settings.fleet_time_limit, settings.limits)
+                      settings.fleet_time_limit, settings.limits, settings.clearance_radius)
     guess = 0 if lag is None or lag[1] == 0.0 else int(math.copysign(1.0, lag[1]))
     begin, result = plan_from(guess)
     sign = first_sign(result.schedule)

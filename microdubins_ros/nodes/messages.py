@@ -2,6 +2,7 @@
 planner's paths, commands, diagnostics."""
 from __future__ import annotations
 
+import array
 import importlib
 import importlib.util
 import os
@@ -14,7 +15,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Path
+from nav_msgs.msg import OccupancyGrid, Path
 from sensor_msgs.msg import MagneticField
 
 from ..core.cdr import quaternion_from_yaw
@@ -23,6 +24,8 @@ from ..core.stamps import stamp_parts
 from ..core.units import NS_PER_S
 
 STATUS_NAME = "microdubins/planner"
+#: The simulator's status of a robot that touched an obstacle of the arena (``contact_diagnostics``).
+CONTACT_STATUS_NAME = "microdubins/simulator/contact"
 LEVELS = {"idle": DiagnosticStatus.OK, "planning": DiagnosticStatus.OK, "executing": DiagnosticStatus.OK,
           "arrived": DiagnosticStatus.OK, "cancelled": DiagnosticStatus.OK, "failed": DiagnosticStatus.ERROR,
           "aborted": DiagnosticStatus.ERROR, "preempted": DiagnosticStatus.OK}
@@ -183,3 +186,32 @@ def _status(values: dict[str, str]) -> DiagnosticStatus:
                           level=LEVELS.get(values["state"], DiagnosticStatus.OK), message=values["state"])
     st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
     return st
+
+
+def contact_diagnostics(contacts: Sequence[tuple[str, str, int, tuple[float, float]]], stamp) -> DiagnosticArray:
+    """The simulator's DiagnosticArray of new contacts, each (robot name, obstacle, sim time [ns],
+    centre (x, y) [m]): a WARN status named ``CONTACT_STATUS_NAME`` per contact, hardware_id the robot."""
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp
+    for robot, obstacle, t_ns, (x, y) in contacts:
+        t = f"{t_ns / 1e9:.9f}"
+        st = DiagnosticStatus(name=CONTACT_STATUS_NAME, hardware_id=robot, level=DiagnosticStatus.WARN,
+                              message=f"{robot} touched {obstacle} at t = {t} s")
+        st.values = [KeyValue(key=k, value=v) for k, v in (("robot", robot), ("obstacle", obstacle), ("t", t),
+                                                            ("x", f"{x:.9g}"), ("y", f"{y:.9g}"))]
+        msg.status.append(st)
+    return msg
+
+
+def occupancy_grid(cells, origin: tuple[float, float], resolution: float, frame_id: str, stamp) -> OccupancyGrid:
+    """A ``nav_msgs/OccupancyGrid`` of ``cells`` (int8 (rows, cols), row 0 at ``origin`` (x, y) [m],
+    the lower-left corner of cell (0, 0); 0 free, 100 occupied, −1 unknown), as map_server sends it."""
+    msg = OccupancyGrid()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    msg.info.map_load_time = stamp
+    msg.info.resolution = float(resolution)
+    msg.info.height, msg.info.width = (int(v) for v in cells.shape)
+    msg.info.origin.position.x, msg.info.origin.position.y = float(origin[0]), float(origin[1])
+    msg.info.origin.orientation.w = 1.0
+    msg.data = array.array("b", cells.astype("int8").tobytes())
+    return msg

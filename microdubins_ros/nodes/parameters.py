@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, Protocol, TypeVar
@@ -29,6 +30,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..core.arena import Arena, read_arena
 from ..core.camera_model import PlaneCamera
 from ..core.fleet import Fleet
 from ..core.units import FloatArray
@@ -206,10 +208,66 @@ class FleetParameters:
 
 
 _CAMERA = "the camera model is built once at start-up; restart the node to change it"
+_BODY = "the robots' bodies are fixed for the node's life (the camera model and the arena are built from them)"
+_ARENA = "the arena is read once at start-up; restart the stack to change it (every node reads the same file)"
 
 
 @dataclasses.dataclass(frozen=True)
-class CameraViewParameters:
+class BodyParameters:
+    """Each robot's body disc, shared under ``/**``: what the camera sees and what the arena keeps clear."""
+
+    robot_body_radius: list[float] | None = param(None, "Optional: radius of each robot's body [m] (one value = "
+                                                        "all): the disc the camera sees and the arena keeps clear "
+                                                        "of obstacles; unset: 0.1 R to the camera, a point to the "
+                                                        "arena.", unset_type="double[]", why=_BODY)
+
+    def body_radius(self, fleet: Fleet) -> FloatArray:
+        """Each robot's body radius as the camera sees it [m]: ``robot_body_radius``, else 0.1 R."""
+        values = self._body_values(fleet)
+        return 0.1 * np.asarray(fleet.radius, dtype=float) if values is None else values
+
+    def contact_radius(self, fleet: Fleet) -> FloatArray:
+        """Each robot's disc that the arena keeps clear of obstacles [m]: ``robot_body_radius``, else 0."""
+        values = self._body_values(fleet)
+        return np.zeros(fleet.n) if values is None else values
+
+    def _body_values(self, fleet: Fleet) -> FloatArray | None:
+        """``robot_body_radius`` for each robot (one value or one per robot), None if unset; ValueError if bad."""
+        if not self.robot_body_radius:
+            return None
+        values = np.asarray(self.robot_body_radius, dtype=float)
+        if values.size == 1:
+            values = np.full(fleet.n, float(values[0]))
+        if values.size != fleet.n:
+            raise ValueError(f"parameter robot_body_radius has {values.size} entries for {fleet.n} robots: "
+                             "give one, or one per robot")
+        if not (np.all(np.isfinite(values)) and np.all(values > 0)):
+            raise ValueError(f"parameter robot_body_radius must be > 0, got {values.tolist()}")
+        return values
+
+
+@dataclasses.dataclass(frozen=True)
+class ArenaParameters(BodyParameters):
+    """The arena (obstacles, a map), shared under ``/**``: the simulator enforces it, the planner
+    plans around it and publishes it on /map, the visualizer draws it (``core.arena``)."""
+
+    arena_file: str = param("", "Optional: the arena, a YAML file of obstacles and/or a Nav2 map (docs/planners.md "
+                                "#arenas); empty: an open plane.", why=_ARENA)
+
+    def arena(self) -> Arena:
+        """The configured arena (empty without ``arena_file``), read once per process; ArenaError (a
+        ValueError) naming the bad item."""
+        return _read_arena_once(self.arena_file) if self.arena_file else Arena.empty()
+
+
+@functools.lru_cache(maxsize=4)
+def _read_arena_once(path: str) -> Arena:
+    """``read_arena``, once per path (every plan's limits hold the arena: never a file read each)."""
+    return read_arena(path)
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraViewParameters(BodyParameters):
     """The camera looking at the robots' plane, shared under ``/**`` so that the simulator that
     renders it and the detector that reads it agree by default (``core.camera_model``)."""
 
@@ -223,26 +281,9 @@ class CameraViewParameters:
     camera_homography: list[float] | None = param(None, "Optional: a general map -> pixel homography, 9 numbers "
                                                         "row-major (a tilted camera); replaces the four above.",
                                                   unset_type="double[]", why=_CAMERA)
-    robot_body_radius: list[float] | None = param(None, "Optional: radius of each robot's body as the camera sees "
-                                                        "it [m] (one value = all); unset: 0.1 R.",
-                                                  unset_type="double[]", why=_CAMERA)
 
     def plane_camera(self) -> PlaneCamera:
         """The configured camera (ValueError naming the bad parameter)."""
         return PlaneCamera.from_parameters(self.camera_image_width, self.camera_image_height,
                                            self.camera_pixels_per_metre, self.camera_view_center,
                                            self.camera_rotation, self.camera_homography or ())
-
-    def body_radius(self, fleet: Fleet) -> FloatArray:
-        """Each robot's body radius [m]: ``robot_body_radius`` (one value or one per robot), else 0.1 R."""
-        if not self.robot_body_radius:
-            return 0.1 * np.asarray(fleet.radius, dtype=float)
-        values = np.asarray(self.robot_body_radius, dtype=float)
-        if values.size == 1:
-            values = np.full(fleet.n, float(values[0]))
-        if values.size != fleet.n:
-            raise ValueError(f"parameter robot_body_radius has {values.size} entries for {fleet.n} robots: "
-                             "give one, or one per robot")
-        if not (np.all(np.isfinite(values)) and np.all(values > 0)):
-            raise ValueError(f"parameter robot_body_radius must be > 0, got {values.tolist()}")
-        return values

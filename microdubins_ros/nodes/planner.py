@@ -26,13 +26,14 @@ from functools import partial
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
-from nav_msgs.msg import Path
+from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import MagneticField
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from ..core.arena import Arena
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from ..core.charge_to_mass_estimate import ChargeToMassEstimate
 from ..core.execution import (
@@ -59,7 +60,7 @@ from ..core.pose_watch import PoseWatch, wait_for_known
 from ..core.stamps import StampGuard, Throttle
 from ..core.units import NS_PER_S, to_ns
 from . import messages, qos
-from .parameters import FleetParameters, declare_parameters, param, watch_parameters
+from .parameters import ArenaParameters, FleetParameters, declare_parameters, param, watch_parameters
 from .runner import RUN_DIR_ENV, run_node
 
 #: Why the plan limits are read-only.
@@ -67,7 +68,7 @@ LIMITS = "the limits (the camera's view) are fixed for the planner's life; resta
 
 
 @dataclass(frozen=True)
-class PlannerParameters(FleetParameters):
+class PlannerParameters(FleetParameters, ArenaParameters):
     """The planner's parameters: the live ones take effect from the next plan, goal or check on,
     the rest are read at start-up (read-only)."""
 
@@ -92,6 +93,9 @@ class PlannerParameters(FleetParameters):
     replan_min_remaining: float = param(0.5, "No deviation replan this close to the plan's end [s].",
                                         lo=0.0, hi=1e6, live=True)
     max_replans: int = param(10, "Replans per goal before reporting failure.", lo=0, hi=10_000, live=True)
+    map_resolution: float = param(0.05, "Cell size of /map [m] when the arena has no map of its own (its "
+                                        "obstacles rasterised; a map keeps its resolution).", lo=1e-4, hi=100.0,
+                                  why="/map is published once, latched, at start-up")
     max_plan_paths: int = param(32, "/<name>/plan and /<name>/goal for the first this many robots.",
                                 lo=0, hi=100_000, why="the per-robot publishers and subscriptions are created "
                                                       "at start-up")
@@ -135,10 +139,17 @@ class PlannerParameters(FleetParameters):
         if w is not None and len(w) != 4:  # (an unset double[] comes as None; [] cannot be given)
             raise ValueError(f"parameter workspace must be [x_min, y_min, x_max, y_max], got {list(w)}")
         try:
+            arena = self.arena()
             return Limits(self.min_dwell, self.max_segments or None, None if w is None else (w[0], w[1], w[2], w[3]),
-                          self.min_distance)
+                          self.min_distance, None if arena.is_empty else arena)
         except ValueError as exc:
             raise ValueError(f"parameter {exc}".replace("limits.", "", 1)) from None
+
+    @property
+    def clearance_radius(self) -> np.ndarray | float:
+        """Each robot's disc that the arena keeps clear [m]: ``robot_body_radius`` (one or one per
+        robot; checked against the fleet at start-up), else 0 (a point)."""
+        return np.asarray(self.robot_body_radius, dtype=float) if self.robot_body_radius else 0.0
 
     @property
     def switch_budget(self) -> int | str:
@@ -185,7 +196,7 @@ class Planner(Node):
             self.get_logger().warn("use_sim_time is false: the simulator's /clock will not be used")
         self.params = p = declare_parameters(self, PlannerParameters)
         self.fleet = fleet = p.fleet()
-        _ = p.limits  # a bad workspace or limit: one FATAL line at start-up
+        _ = p.limits, p.contact_radius(fleet)  # a bad workspace, limit, arena or body: one FATAL line at start-up
         self.active, self.rendezvous = p.active_index(fleet), p.rendezvous_indices(fleet)
         self.fleet_goal_robots = p.fleet_indices(fleet)
         self.state = PlannerState(sent_stop=not p.stop_field_on_start)
@@ -223,6 +234,11 @@ class Planner(Node):
         self.create_service(Trigger, "/rendezvous", self._on_rendezvous)
         self.create_service(Trigger, "/cancel", self._on_cancel)
         self.create_subscription(Trigger.Event, "/reset/_service_event", self._on_reset_event, qos.EVENTS)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.DIAGNOSTICS)
+        arena = p.arena()
+        if not arena.is_empty:  # the arena for RViz's Map display and any map consumer (on a rig no simulator)
+            self.map_pub = self.create_publisher(OccupancyGrid, "/map", qos.MAP)
+            self.map_pub.publish(self._map_message(arena, p))
         self.create_timer(1.0, self._publish_status, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(0.1, self._check_pose_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
@@ -230,6 +246,16 @@ class Planner(Node):
         watch_parameters(self, lambda: self.params, self._check_parameters, self._apply_parameters)
         self._report_previous_goal(self.record.take())
         self._publish_status()
+
+    def _map_message(self, arena: Arena, p: PlannerParameters) -> OccupancyGrid:
+        """/map: the arena rasterised over its bounds and the workspace (a map keeps its cells' size)."""
+        res = arena.grid.resolution if arena.grid is not None else p.map_resolution
+        bounds = list(arena.bounds() or (0.0, 0.0, res, res))
+        if p.workspace is not None:
+            w = p.workspace
+            bounds = [min(bounds[0], w[0]), min(bounds[1], w[1]), max(bounds[2], w[2]), max(bounds[3], w[3])]
+        cells, origin = arena.occupancy_grid(res, bounds)
+        return messages.occupancy_grid(cells, origin, res, p.frame_id, self.get_clock().now().to_msg())
 
     # -- live parameters (executor thread) ---------------------------------------------------
     def _check_parameters(self, new: PlannerParameters, changed: set[str]) -> None:
@@ -247,6 +273,24 @@ class Planner(Node):
         self.params = new
 
     # -- inputs (executor thread; never block) -----------------------------------------------
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """The simulator's contacts: a robot of the executing plan touched an obstacle (it stopped
+        there): a replan from the contact (closed loop, replans left), else the goal fails with it."""
+        for st in msg.status:
+            if st.name != messages.CONTACT_STATUS_NAME:
+                continue
+            with self.state.lock:
+                plan = self.state.plan
+            robot = self.fleet.names.index(st.hardware_id) if st.hardware_id in self.fleet.names else -1
+            if plan is None or robot not in plan.request.robots and plan.request.kind != "fleet":
+                continue
+            why = st.message
+            if self.params.closed_loop and plan.request.replans < self.params.max_replans:
+                self._replan(plan, self._plan_fields(plan), why)
+            elif self.state.end_plan(plan):
+                self._command([(0, 0.0)])
+                self._report("failed", self._plan_fields(plan), req=plan.request, reason=why)
+
     def _on_poses(self, data: bytes) -> None:
         t, frame, poses = decode_pose_array(data)
         if not self._stamp_ok(t):

@@ -64,6 +64,10 @@ GOAL_INTAKE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
 #: /diagnostics: reliable so that a waiting client sees every verdict.
 DIAGNOSTICS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+#: /map: as Nav2's map_server publishes it (reliable, transient local), so RViz's Map display and
+#: any map consumer that comes late still get the arena.
+MAP = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
 #: /plan and /<name>/plan: latched, so a late RViz still shows the current plan.
 PLAN = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                   durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)

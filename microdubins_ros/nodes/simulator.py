@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.clock import Clock, ClockType, ROSClock
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -37,8 +38,15 @@ from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore
 from ..core.stamps import MAX_STAMP_NS
 from ..core.units import NS_PER_S, to_ns
 from . import qos
-from .messages import stamp_ns, to_stamp
-from .parameters import CameraViewParameters, FleetParameters, declare_parameters, param, watch_parameters
+from .messages import contact_diagnostics, stamp_ns, to_stamp
+from .parameters import (
+    ArenaParameters,
+    CameraViewParameters,
+    FleetParameters,
+    declare_parameters,
+    param,
+    watch_parameters,
+)
 from .runner import run_node
 
 #: Wall time [s] one camera wake-up may spend rendering frames due together; the timer then waits
@@ -49,7 +57,7 @@ _REALISM = "the simulated rig (coil, robots, camera) is built once at start-up; 
 
 
 @dataclass(frozen=True)
-class SimulatorParameters(FleetParameters, CameraViewParameters):
+class SimulatorParameters(FleetParameters, CameraViewParameters, ArenaParameters):
     """The simulator's parameters: the live ones take effect at the next tick, the rest are read
     at start-up (read-only)."""
 
@@ -169,7 +177,8 @@ class Simulator(Node):
         self.render_tick_s = 0.0    # wall time the last camera wake-up spent rendering [s]
         self.core = SimCore(fleet.initial, fleet.radius, self.true_charge_to_mass, p.disturbance(),
                             t_ns=to_ns(p.start_time), max_field=p.max_field,
-                            coil_time_constant=p.coil_time_constant)
+                            coil_time_constant=p.coil_time_constant, arena=p.arena(),
+                            body_radius=p.contact_radius(fleet))
         self.clock = ScaledClock(p.real_time_factor, self.core.t_ns)
         model = p.camera()
         self.camera = Camera(model, self.core.t_ns) if model.enabled else None
@@ -177,6 +186,7 @@ class Simulator(Node):
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
         self.truth_pub = self.create_publisher(PoseArray, "/robots/ground_truth", qos.STATE)
         self.applied_pub = self.create_publisher(MagneticField, "/field/applied", qos.EVENTS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         if self.camera is None:  # exact states for the planner
             self.poses_pub: Publisher | None = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
             self.event_pub: Publisher | None = self.create_publisher(PoseArray, "/robots/poses_at_events", qos.EVENTS)
@@ -256,7 +266,18 @@ class Simulator(Node):
                     self.camera.capture(exposure, self.core.state, self.core.turn_rates())
         for event in self.core.advance(t):
             self._publish_event(event)
+        if self.core.contacts:
+            self._publish_contacts()
         return t
+
+    def _publish_contacts(self) -> None:
+        """Each robot that touched an obstacle since the last tick: a warning and a /diagnostics status."""
+        contacts = [(self.fleet.names[c.robot], c.obstacle, c.stamp_ns, c.point) for c in self.core.contacts]
+        self.core.contacts.clear()
+        for name, obstacle, t_ns, _ in contacts:
+            self.get_logger().warn(f"{name} touched {obstacle} at t = {t_ns / NS_PER_S:.9f} s: it stops there")
+        stamp = Time(nanoseconds=self.core.t_ns).to_msg()
+        self.diagnostics_pub.publish(contact_diagnostics(contacts, stamp))
 
     def _camera_tick(self) -> None:
         """Publish the frames due by now; wake again when the next one is due (steady timer)."""
