@@ -13,10 +13,12 @@ message. --wait-for-subscribers [TOPIC ...] instead waits (up to --wait-timeout)
 until those topics (all if none named) have a matched subscriber, then starts at once.
 Reliable topics are flushed (wait for acknowledgements) before exit.
 
-Commands: while a stack is live (a node named as one of the stack's, or any subscriber to
-/field), the topics that command the robots or feed the planner (``core/stack_inputs.py``:
+Commands: while a stack is live (a node named as one of the stack's or the camera detector,
+or any subscriber to /field), the topics that command the robots or feed the planner (``core/stack_inputs.py``:
 /field, goals of every kind, poses, detections, /clock, q/m estimates, service events of
-/cancel, /reset, ...) are not replayed, so a bag cannot drive the live robots; one line on
+/cancel, /reset, ...), and those a live stack node publishes (a live detector's
+/camera/detections; not its images, which are replayed into it), are not replayed, so a bag
+cannot drive the live robots; one line on
 stderr names them. --allow-commands replays them anyway (as rosbag2 does). The graph is
 checked after discovery (at least --discovery-wait s after start-up) and again right before
 the first such message would be published (then at most every 0.2 s).

@@ -7,8 +7,9 @@ paths, the field), and goals published from the app's 3D panel on /goal_pose (or
 default /move_base_simple/goal) and /clicked_point go to the planner.  Binds 127.0.0.1 unless
 --host says otherwise.  At most --max-clients apps at once (one more gets HTTP 503); each app's
 queue holds --client-queue MiB (the oldest messages are dropped past it, counted and said), and
-an app that takes nothing for --stall-timeout s is disconnected.  Needs the foxglove extra:
-pip install microdubins_ros[foxglove].
+an app that takes nothing for --stall-timeout s is disconnected.  Image topics (sensor_msgs
+Image and CompressedImage, for the Image panel) are forwarded at most --image-rate frames/s
+each.  Needs the foxglove extra: pip install microdubins_ros[foxglove].
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ DEFAULT_HOST = "127.0.0.1"
 MAX_CLIENTS = 8
 CLIENT_QUEUE_MIB = 8.0
 STALL_TIMEOUT = 10.0
+IMAGE_RATE = 10.0
 MISSING_EXTRA = "install the foxglove extra: pip install microdubins_ros[foxglove]"
 
 
@@ -75,6 +77,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stall-timeout", type=positive_float, default=STALL_TIMEOUT, metavar="S",
                         help=f"disconnect an app that took nothing for S seconds while messages waited "
                              f"(default {STALL_TIMEOUT:g})")
+    parser.add_argument("--image-rate", type=image_rate, default=IMAGE_RATE, metavar="HZ",
+                        help=f"frames per second forwarded per image topic at most (default {IMAGE_RATE:g}; "
+                             "0 = every frame): a 30-200 Hz camera would saturate a browser")
+
+
+def image_rate(text: str) -> float:
+    """argparse type of --image-rate: 0 (every frame) to 1000 Hz."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"not a number: {text!r}") from None
+    if not 0.0 <= value <= 1000.0:
+        raise UsageError(f"must be from 0 to 1000 Hz: {text!r}")
+    return value
 
 
 def is_loopback(host: str) -> bool:
@@ -90,7 +106,7 @@ def url(host: str, port: int) -> str:
 
 def start(host: str, port: int, out: Any = None, **limits: Any) -> Any:
     """A started ``view.server.ViewServer`` (``limits``: its max_clients, client_queue_mib,
-    stall_timeout); ValueError (exit 2) without the foxglove extra, RuntimeError when the port
+    stall_timeout, image_rate); ValueError (exit 2) without the foxglove extra, RuntimeError when the port
     cannot be bound.  A non-loopback ``host`` prints a warning."""
     try:
         import foxglove  # noqa: F401
@@ -124,7 +140,8 @@ def wait_for_interrupt(stop: threading.Event | None = None) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         view = start(args.host, args.port, max_clients=args.max_clients,
-                     client_queue_mib=args.client_queue, stall_timeout=args.stall_timeout)
+                     client_queue_mib=args.client_queue, stall_timeout=args.stall_timeout,
+                     image_rate=args.image_rate)
     except RuntimeError as exc:
         print(f"microdubins view: {exc}", file=sys.stderr)
         return 1

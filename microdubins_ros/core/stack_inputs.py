@@ -28,6 +28,16 @@ INPUT_SERVICES = ("/cancel", "/rendezvous", "/reset", "/pause")
 #: Names of the stack's nodes: one of them on the graph means a live stack; their own services
 #: (``/<node>/...``: parameters, the field driver's lifecycle) count as inputs as well.
 STACK_NODES = ("simulator", "planner", "field_driver", "tracker_bridge")
+#: Nodes that turn sensor data into a stack input (the camera detector: images -> detections).
+#: On the graph they make a stack live too, but what they subscribe to (``/camera/image_raw``)
+#: is sensor data, replayed into them: that is how a lab develops a detector on recorded data.
+SENSOR_NODES = ("camera_detector",)
+#: Every node that makes a stack live; a bag topic that one of them publishes live (e.g.
+#: ``/camera/detections`` of a live detector, ``/camera/image_raw`` of a rendering simulator)
+#: is not replayed either: two sources on one topic would interleave.
+LIVE_NODES = STACK_NODES + SENSOR_NODES
+#: Topics every node publishes: never counted as a live node's product.
+INFRASTRUCTURE_TOPICS = ("/rosout", "/parameter_events")
 SERVICE_EVENT_SUFFIX = "/_service_event"
 
 
@@ -39,5 +49,5 @@ def is_stack_input(topic: str) -> bool:
         return True
     if topic.endswith(SERVICE_EVENT_SUFFIX):
         service = topic[:-len(SERVICE_EVENT_SUFFIX)]
-        return service in INPUT_SERVICES or any(service.startswith(f"/{node}/") for node in STACK_NODES)
+        return service in INPUT_SERVICES or any(service.startswith(f"/{node}/") for node in LIVE_NODES)
     return False

@@ -26,7 +26,7 @@ from microdubins_ros.bag.playback import PlaybackClock, PlaybackControl, play
 from microdubins_ros.bag.qos import QosProfile, playback_profile
 from microdubins_ros.bag.reader import BagReader, RawMessage
 from microdubins_ros.bag.selection import absolute
-from microdubins_ros.core.stack_inputs import STACK_NODES, is_stack_input
+from microdubins_ros.core.stack_inputs import INFRASTRUCTURE_TOPICS, LIVE_NODES, STACK_NODES, is_stack_input
 from microdubins_ros.core.units import NS_PER_S
 from microdubins_ros.nodes import qos as stack_qos
 from microdubins_ros.nodes.control import add_pause_services
@@ -189,24 +189,30 @@ class Player(Node):
             time.sleep(SETTLE_S)
 
     def live_driver(self) -> str | None:
-        """Who runs a live stack on the graph (a node named as one of the stack's, or any
-        /field subscriber), or None."""
+        """Who runs a live stack on the graph (a node named as one of the stack's, the camera
+        detector included, or any /field subscriber), or None."""
         for name, namespace in self.get_node_names_and_namespaces():
-            if name in STACK_NODES:
+            if name in LIVE_NODES:
                 return f"node {namespace.rstrip('/')}/{name} is running"
         for info in self.get_subscriptions_info_by_topic("/field"):
             return f"{info.node_namespace.rstrip('/')}/{info.node_name} subscribes to /field"
         return None
 
     def _live_inputs(self) -> set[str]:
-        """Topics the live stack nodes subscribe to (renamed inputs, e.g. a planner's goal_topic)."""
+        """Topics the live stack nodes subscribe to (renamed inputs, e.g. a planner's goal_topic)
+        and those every live node publishes (a live detector's /camera/detections: two sources
+        on one topic would interleave); a sensor node's subscriptions (images) are not inputs."""
         topics: set[str] = set()
         for name, namespace in self.get_node_names_and_namespaces():
-            if name in STACK_NODES:
-                try:
+            if name not in LIVE_NODES:
+                continue
+            try:
+                if name in STACK_NODES:
                     topics.update(t for t, _ in self.get_subscriber_names_and_types_by_node(name, namespace))
-                except Exception:  # noqa: BLE001 - gone again (NodeNameNonExistentError)
-                    continue
+                topics.update(t for t, _ in self.get_publisher_names_and_types_by_node(name, namespace)
+                              if t not in INFRASTRUCTURE_TOPICS)
+            except Exception:  # noqa: BLE001 - gone again (NodeNameNonExistentError)
+                continue
         return topics
 
     def _inputs(self) -> list[str]:

@@ -12,11 +12,18 @@ accepts clients offering the ``foxglove.sdk.v1`` subprotocol, as current Foxglov
 Lichtblick do beside ``foxglove.websocket.v1``.  It listens on a private loopback port behind
 ``view.gate``, which caps the clients and bounds each one's queue; the gate's counts go to
 ``/diagnostics`` (status ``microdubins/view``) every ``STATUS_PERIOD`` s.
+
+Images (``sensor_msgs/Image`` and ``CompressedImage``: /camera/image_raw, /camera/detections_image,
+``<topic>/compressed``) are forwarded the same way, which the Foxglove Image panel shows; a
+camera's 30-200 frames/s of up to 4 MB each would saturate a browser, so each image topic is
+subscribed with depth 1 (the newest frame) and forwarded at most ``image_rate`` Hz of wall time
+(``IMAGE_RATE``; 0: every frame), and only while an app subscribes to it.
 """
 from __future__ import annotations
 
 import sys
 import threading
+import time
 from collections.abc import Callable
 from typing import Any, TextIO
 
@@ -58,6 +65,9 @@ CLIENT_QUEUE_MIB = 8.0
 STALL_TIMEOUT = 10.0
 #: Nodes that hold the shared robot parameters, asked in this order (a rig runs no simulator).
 ROBOT_PARAMETERS = ("/simulator/get_parameters", "/planner/get_parameters", "/tracker_bridge/get_parameters")
+#: Default of ``microdubins view --image-rate`` [Hz]: frames forwarded per image topic at most.
+IMAGE_RATE = 10.0
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 #: Foxglove apps publish in the first of these they support: json first (see ``view.goals``).
 SUPPORTED_ENCODINGS = ["json", "cdr"]
 
@@ -160,8 +170,11 @@ class ViewServer:
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, out: TextIO | None = None, *,
                  max_clients: int = MAX_CLIENTS, client_queue_mib: float = CLIENT_QUEUE_MIB,
-                 stall_timeout: float = STALL_TIMEOUT) -> None:
+                 stall_timeout: float = STALL_TIMEOUT, image_rate: float = IMAGE_RATE) -> None:
         self.out = out if out is not None else sys.stderr
+        self.image_period = 1.0 / image_rate if image_rate > 0 else 0.0
+        self.images_forwarded = 0                # image frames sent to the apps
+        self.images_capped = 0                   # image frames left out by the rate cap
         self.scene = Scene()
         self.feed = SceneFeed(self.scene)
         self.forwarded: dict[str, Any] = {}      # topic -> foxglove channel
@@ -254,6 +267,11 @@ class ViewServer:
             return
         channel = foxglove.Channel(topic, message_encoding="cdr", context=self.fox, schema=foxglove.Schema(
             name=type_name, encoding=definition.encoding, data=definition.text.encode()))
+        if type_name in IMAGE_TYPES:
+            self.node.create_subscription(cls, topic, self._image_forwarder(channel),
+                                          stack_qos.subscription_qos(publishers, depth=1), raw=True)
+            self.forwarded[topic] = channel
+            return
         feed = self.feed.handler(topic)
 
         def on_message(data: bytes) -> None:
@@ -265,6 +283,23 @@ class ViewServer:
                     print(f"microdubins view: {topic}: {exc}", file=self.out)
         self.node.create_subscription(cls, topic, on_message, stack_qos.subscription_qos(publishers), raw=True)
         self.forwarded[topic] = channel
+
+    def _image_forwarder(self, channel: Any) -> Callable[[bytes], None]:
+        """The callback of one image topic: a frame goes out only while an app subscribes, and at
+        most once per ``image_period`` s (the others are counted)."""
+        last = [-float("inf")]
+
+        def on_image(data: bytes) -> None:
+            if not channel.has_sinks():
+                return
+            now = time.monotonic()
+            if now - last[0] < self.image_period:
+                self.images_capped += 1
+                return
+            last[0] = now
+            channel.log(data)
+            self.images_forwarded += 1
+        return on_image
 
     def _ask_robots(self) -> None:
         """The robots' names and radii from the shared robot parameters (the simulator's, else
@@ -294,7 +329,9 @@ class ViewServer:
         behind = {n: c for n, c in clients.items() if c["dropped"]}
         values = [KeyValue(key="clients", value=str(len(clients))),
                   KeyValue(key="max_clients", value=str(self.gate.max_clients)),
-                  KeyValue(key="refused", value=str(self.gate.refused))]
+                  KeyValue(key="refused", value=str(self.gate.refused)),
+                  KeyValue(key="images_forwarded", value=str(self.images_forwarded)),
+                  KeyValue(key="images_capped", value=str(self.images_capped))]
         values += [KeyValue(key=f"client #{n} dropped", value=f"{c['dropped']} messages ({c['dropped_bytes']} bytes), "
                                                               f"{c['peer']}") for n, c in behind.items()]
         message = (f"{len(behind)} of {len(clients)} clients are not keeping up: oldest messages dropped"
