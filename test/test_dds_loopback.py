@@ -101,7 +101,7 @@ def test_the_launcher_sets_it_for_its_children() -> None:
 
 def test_the_profile_allows_loopback_only() -> None:
     """The XML: no builtin transports; shared memory and UDPv4 on 127.0.0.1; 127.0.0.1 as the
-    initial peer and the only unicast locators (no multicast locator)."""
+    initial peer and the only metatraffic unicast locator (no multicast locator)."""
     ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
     root = ET.parse(transport.loopback_profile()).getroot()
     participant = root.find("f:participant", ns)
@@ -113,9 +113,14 @@ def test_the_profile_allows_loopback_only() -> None:
     assert sorted(kinds[t].findtext("f:type", namespaces=ns) for t in used) == ["SHM", "UDPv4"]
     udp = next(kinds[t] for t in used if kinds[t].findtext("f:type", namespaces=ns) == "UDPv4")
     assert [i.get("name") for i in udp.findall("f:interfaces/f:allowlist/f:interface", ns)] == ["127.0.0.1"]
-    for where in ("f:defaultUnicastLocatorList", "f:builtin/f:metatrafficUnicastLocatorList",
-                  "f:builtin/f:initialPeersList"):
+    for where in ("f:builtin/f:metatrafficUnicastLocatorList", "f:builtin/f:initialPeersList"):
         assert [a.text for a in rtps.findall(f"{where}/f:locator/f:udpv4/f:address", ns)] == ["127.0.0.1"], where
+    # no default unicast list: each transport announces its own locators (the UDP one 127.0.0.1 by
+    # its allowlist), so user data between local processes goes over shared memory, in a segment
+    # that holds a 2048x2048 frame (bench/bench_image_transport.py)
+    assert rtps.find("f:defaultUnicastLocatorList", ns) is None
+    shm = next(kinds[t] for t in used if kinds[t].findtext("f:type", namespaces=ns) == "SHM")
+    assert int(shm.findtext("f:segment_size", namespaces=ns)) >= 2 * 2048 * 2048
     assert rtps.find("f:builtin/f:metatrafficMulticastLocatorList", ns) is None
 
 

@@ -425,6 +425,21 @@ def test_rviz_config_shows_the_markers_with_the_publishers_qos_and_the_planners_
         assert same_qos(tools[tool]["Topic"], qos.GOAL) and tools[tool]["Topic"]["Depth"] == qos.GOAL.depth
 
 
+def test_the_rviz_image_displays_show_the_cameras_topics_best_effort():
+    """The overlay (enabled) and the raw frames (the fall-back): topics the camera detector
+    publishes and subscribes to, best effort like a camera (which matches a reliable publisher too)."""
+    import yaml
+
+    from microdubins_ros.nodes.camera_detector import OVERLAY_TOPIC, CameraDetectorParameters
+    cfg = yaml.safe_load((helpers.ROOT / "config" / "microdubins.rviz").read_text())
+    images = {d["Topic"]["Value"]: d for d in cfg["Visualization Manager"]["Displays"]
+              if d["Class"] == "rviz_default_plugins/Image"}
+    assert set(images) == {OVERLAY_TOPIC, CameraDetectorParameters().image_topic}
+    assert images[OVERLAY_TOPIC]["Enabled"]
+    for display in images.values():
+        assert display["Topic"]["Reliability Policy"] == "Best Effort", display
+
+
 def test_every_marker_namespace_is_in_the_rviz_config():
     import yaml
     cfg = yaml.safe_load((helpers.ROOT / "config" / "microdubins.rviz").read_text())

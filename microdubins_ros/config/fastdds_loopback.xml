@@ -8,12 +8,18 @@
   keeps discovery local, but Fast DDS still binds its UDP sockets on 0.0.0.0 and on every
   interface's address; here the builtin transports are replaced by shared memory (local by
   nature) and a UDPv4 transport allowed on 127.0.0.1 only, so every socket binds 127.0.0.1.
+  No default unicast locator list: each transport announces its own, so user data between local
+  processes goes over shared memory (a list of UDP 127.0.0.1 alone sent every sample over UDP,
+  and best effort lost 2 of 3 640x480 camera frames at 30 Hz); the shared-memory segment holds
+  a 2048x2048 frame (the default 512 kB does not: such frames went over UDP, fragmented).
+  Measured: bench/bench_image_transport.py, docs/rig.md "Camera frames over DDS".
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
     <transport_descriptor>
       <transport_id>microdubins_shm</transport_id>
       <type>SHM</type>
+      <segment_size>33554432</segment_size>
     </transport_descriptor>
     <transport_descriptor>
       <transport_id>microdubins_udp_loopback</transport_id>
@@ -33,9 +39,6 @@
         <transport_id>microdubins_udp_loopback</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
-      <defaultUnicastLocatorList>
-        <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
-      </defaultUnicastLocatorList>
       <builtin>
         <metatrafficUnicastLocatorList>
           <locator><udpv4><address>127.0.0.1</address></udpv4></locator>

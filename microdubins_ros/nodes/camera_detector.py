@@ -40,6 +40,8 @@ from .runner import run_node
 _START = "the subscriptions, publishers and camera model are built once at start-up; restart the node"
 #: Seconds between two warnings of one kind of bad frame.
 WARN_PERIOD = 10.0
+#: The overlay of ``publish_overlay`` (the frame with the detections drawn; RViz's Image display).
+OVERLAY_TOPIC = "/camera/detections_image"
 #: The status name on /diagnostics: this prefix and the node's name.
 STATUS_PREFIX = "microdubins/"
 
@@ -139,7 +141,7 @@ class CameraDetector(Node):
         self.cv = threading.Condition()
         self.closed = False
         self.detections_pub = self.create_publisher(PoseArray, p.detections_topic, qos.STATE)
-        self.overlay_pub = self.create_publisher(Image, "/camera/detections_image", qos.STATE) \
+        self.overlay_pub = self.create_publisher(Image, OVERLAY_TOPIC, qos.STATE) \
             if p.publish_overlay else None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         topic = f"{p.image_topic.rstrip('/')}/compressed" if p.compressed else p.image_topic
