@@ -91,3 +91,13 @@ def test_inputs_are_told_from_other_topics() -> None:
 def test_the_module_is_where_the_docs_say() -> None:
     assert (Path(ROOT) / "microdubins_ros" / "core" / "stack_inputs.py").is_file()
     assert "core/stack_inputs.py" in (Path(ROOT) / "docs" / "recording.md").read_text()
+
+
+def test_a_sensor_nodes_images_are_replayed_into_it_but_its_services_are_guarded() -> None:
+    """The camera detector makes a stack live (its own products are then withheld by the player),
+    but the images it subscribes to are no stack input: a lab replays recorded frames into it."""
+    from microdubins_ros.core.stack_inputs import LIVE_NODES, SENSOR_NODES
+    assert set(LIVE_NODES) == set(STACK_NODES) | set(SENSOR_NODES) and "camera_detector" in SENSOR_NODES
+    assert not is_stack_input("/camera/image_raw") and not is_stack_input("/camera/image_raw/compressed")
+    assert is_stack_input("/camera/detections")
+    assert is_stack_input("/camera_detector/set_parameters/_service_event")

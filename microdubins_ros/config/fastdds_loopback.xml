@@ -11,7 +11,8 @@
   No default unicast locator list: each transport announces its own, so user data between local
   processes goes over shared memory (a list of UDP 127.0.0.1 alone sent every sample over UDP,
   and best effort lost 2 of 3 640x480 camera frames at 30 Hz); the shared-memory segment holds
-  a 2048x2048 frame (the default 512 kB does not: such frames went over UDP, fragmented).
+  a 2048x2048 frame (the default 512 kB does not: such frames went over UDP, fragmented); it is
+  RAM in /dev/shm, 34 MB per process (a stack of six nodes: about 200 MB).
   Measured: bench/bench_image_transport.py, docs/rig.md "Camera frames over DDS".
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
