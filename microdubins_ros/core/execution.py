@@ -12,6 +12,7 @@ from __future__ import annotations
 import bisect
 import math
 import multiprocessing
+import re
 import signal
 import threading
 import time
@@ -116,16 +117,20 @@ def fleet_goal_error(targets: FloatArray, names: Sequence[str]) -> str | None:
 
 
 def problem_for(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
-                field_magnitude: float, limits: Limits = Limits()) -> Problem:  # noqa: B008 (frozen)
+                field_magnitude: float, limits: Limits = Limits(),  # noqa: B008 (frozen)
+                body_radius: FloatArray | float = 0.0) -> Problem:
     """The core planner's ``Problem`` for ``request``: its robots' rows of the fleet arrays (a
-    fleet goal: every robot, a row of NaN for each free one), under ``limits``."""
+    fleet goal: every robot, a row of NaN for each free one), under ``limits``, each robot's disc
+    ``body_radius`` [m] (one value or one per robot of the fleet)."""
+    body = np.broadcast_to(np.asarray(body_radius, dtype=float), (starts.shape[0],))
     if request.kind == "fleet":
         goals = np.full((starts.shape[0], 2), np.nan)
         goals[list(request.robots)] = np.asarray(request.targets, dtype=float).reshape(-1, 2)
-        return Problem("fleet", starts, radius, charge_to_mass, field_magnitude, goals, limits)
+        return Problem("fleet", starts, radius, charge_to_mass, field_magnitude, goals, limits, body)
     idx = list(request.robots)
     goal = None if request.goal is None else np.array([request.goal], dtype=float)
-    return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goal, limits)
+    return Problem(request.kind, starts[idx], radius[idx], charge_to_mass[idx], field_magnitude, goal, limits,
+                   body[idx])
 
 
 def goal_limit_error(problem: Problem) -> str | None:
@@ -147,21 +152,34 @@ def others_violation(request: Request, starts: FloatArray, radius: FloatArray, c
         return None
     path = Limits(workspace=limits.workspace, min_distance=limits.min_distance if request.kind == "goal" else 0.0,
                   arena=limits.arena)
-    whole = Problem("fleet", starts, radius, charge_to_mass, field_magnitude, None, path, body_radius)
+    seen = np.flatnonzero(np.all(np.isfinite(starts), axis=1))  # a robot whose track is lost cannot be checked
+    if seen.size < 2 and path.workspace is None and not path.has_arena or seen.size == 0:
+        return None
+    body = np.broadcast_to(np.asarray(body_radius, dtype=float), (starts.shape[0],))[seen]
+    whole = Problem("fleet", starts[seen], radius[seen], charge_to_mass[seen], field_magnitude, None, path, body)
     v = path.first_violation(whole, schedule)
-    return None if v is None else f"limit violated by the fleet (robots in robot_names order), {v.reason}"
+    if v is None:
+        return None
+    reason = re.sub(r"\brobot(s?) (\d+)(?: and (\d+))?", lambda m: _fleet_numbers(m, seen), v.reason)
+    return f"limit violated by the fleet (robots in robot_names order), {reason}"
+
+
+def _fleet_numbers(match: re.Match[str], seen: IntArray) -> str:
+    """'robot 2' / 'robots 1 and 3' of a check over the fleet's rows ``seen`` renumbered in the fleet's order."""
+    numbers = [str(int(seen[int(g) - 1]) + 1) for g in match.groups()[1:] if g is not None]
+    return f"robot{match.group(1)} {' and '.join(numbers)}"
 
 
 def plan_request(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                  p: int | str, field_magnitude: float, time_limit: float = 2.0,
-                 limits: Limits = Limits()) -> PlanResult:  # noqa: B008 (frozen)
+                 limits: Limits = Limits(), body_radius: FloatArray | float = 0.0) -> PlanResult:  # noqa: B008
     """Plan ``request`` from ``starts`` (N, 3) through the planner registry (``time_limit`` [s wall]
     bounds a fleet plan and its certificate) under ``limits`` (min_dwell, max_segments, workspace,
-    min_distance; a goal outside the workspace fails before any planning, and a goal's or
-    rendezvous's schedule must keep the other robots within the workspace too); PlanningError if
-    unusable."""
+    min_distance, arena, with each robot's disc ``body_radius`` [m]; a goal outside the workspace
+    or on an obstacle fails before any planning, and a goal's or rendezvous's schedule must keep
+    the other robots within them too); PlanningError if unusable."""
     try:
-        problem = problem_for(request, starts, radius, charge_to_mass, field_magnitude, limits)
+        problem = problem_for(request, starts, radius, charge_to_mass, field_magnitude, limits, body_radius)
         why = goal_limit_error(problem)
         if why:
             raise PlanningError(why)
@@ -172,7 +190,8 @@ def plan_request(request: Request, starts: FloatArray, radius: FloatArray, charg
         raise PlanningError(f"solver failed: {res.message}")
     if not np.all(np.isfinite(res.durations)) or not math.isfinite(res.T) or res.schedule.total_time <= 0.0:
         raise PlanningError("solver returned a non-finite or empty schedule")
-    why = others_violation(request, starts, radius, charge_to_mass, field_magnitude, limits, res.schedule)
+    why = others_violation(request, starts, radius, charge_to_mass, field_magnitude, limits, res.schedule,
+                           body_radius)
     if why:
         raise PlanningError(why)
     return res
@@ -200,9 +219,10 @@ class PlanningProcess:
 
     def plan_request(self, request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray,
                      p: int | str, field_magnitude: float, time_limit: float = 2.0,
-                     limits: Limits = Limits()) -> PlanResult:  # noqa: B008 (frozen)
+                     limits: Limits = Limits(), body_radius: FloatArray | float = 0.0  # noqa: B008 (frozen)
+                     ) -> PlanResult:
         """:func:`plan_request` in the child process; PlanningError as there, or if the child fails."""
-        args = (request, starts, radius, charge_to_mass, p, field_magnitude, time_limit, limits)
+        args = (request, starts, radius, charge_to_mass, p, field_magnitude, time_limit, limits, body_radius)
         with self._lock:
             try:
                 if self._proc is None or not self._proc.is_alive():
@@ -503,10 +523,13 @@ class PlanSettings(Protocol):
     def fleet_time_limit(self) -> float: ...  # [s wall]
     @property
     def switch_budget(self) -> int | str: ...  # p, or "auto"
+    @property
+    def clearance_radius(self) -> FloatArray | float: ...  # each robot's disc the arena keeps clear [m]
 
 
 #: ``plan_request``'s signature: (request, starts, radius, q/m, p, |B|, time limit, limits) → result.
-Solver = Callable[[Request, FloatArray, FloatArray, FloatArray, int | str, float, float, Limits], PlanResult]
+Solver = Callable[[Request, FloatArray, FloatArray, FloatArray, int | str, float, float, Limits, FloatArray | float],
+                  PlanResult]
 
 
 @dataclass
@@ -535,22 +558,30 @@ def wait_for_state(state: PlannerState, now: Callable[[], int], superseded: Call
 
 
 def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius: FloatArray, qm: FloatArray,
-               now: Callable[[], int], superseded: Callable[[], bool], fleet_solver: Solver = plan_request
-               ) -> Placement | None:
+               now: Callable[[], int], superseded: Callable[[], bool], fleet_solver: Solver = plan_request,
+               wait_known: Callable[[], bool] | None = None) -> Placement | None:
     """Plan ``req`` to start ``command_lead_time`` after now, from the states predicted then under
     the field already commanded (and, with τ > 0, as the lagged coil leaves them); the start never
     cuts the field-on segment in effect below ``min_dwell``.  Robots at rest: the start slides to
     the clock after planning plus the lead; moving robots that planning overtook: planned again,
-    further ahead (5 tries, then PlanningError).  None if ``superseded()`` meanwhile."""
+    further ahead (5 tries, then PlanningError).  None if ``superseded()`` meanwhile.  A pose of
+    ``req``'s robots that turned unknown (NaN: a lost track) since the caller checked is waited
+    for with ``wait_known()`` (False: superseded; it raises when the pose stays unknown), never
+    planned from (PlanningError without ``wait_known``)."""
     lead = max(settings.command_lead_time, 1e-3)
     tau = settings.coil_time_constant
     solver = fleet_solver if req.kind == "fleet" else plan_request
-    for _attempt in range(5):
+    needed = list(range(radius.shape[0])) if req.kind == "fleet" else list(req.robots)
+    attempt = waits = 0
+    while attempt < 5:
         t_now = now()
+        unknown: list[int] = []
         with state.lock:
             measured = state.measured
             if measured is not None:
                 t_meas, states = measured
+                unknown = [r for r in needed if not np.all(np.isfinite(states[r]))]
+            if measured is not None and not unknown:
                 timeline = state.timeline
                 # a new first command ends the field-on segment in effect: never before min_dwell
                 t_start = dwell_start(timeline, max(t_now, t_meas) + int(lead * NS_PER_S), settings.min_dwell)
@@ -560,6 +591,14 @@ def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius
                     segs = timeline.segments(t_meas, t_start)
                 else:
                     starts = timeline.predict(states, radius, qm, t_meas, t_start)
+        if unknown:  # a track lost since the caller checked: wait until its pose is known again
+            if wait_known is None or waits >= 100:
+                raise PlanningError(f"the pose of robot(s) {[r + 1 for r in unknown]} is unknown (a lost track): "
+                                    "no plan from an unknown pose")
+            waits += 1
+            if not wait_known():
+                return None
+            continue
         if measured is None:  # forgotten meanwhile (a /reset, a clock that went back): wait for the next
             if not wait_for_state(state, now, superseded):
                 return None
@@ -581,6 +620,7 @@ def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius
             # robots moved on while we planned: plan further ahead (at least twice the sim
             # time this planning took, so a slow fleet plan needs one retry, not five)
             lead = max(2.0 * lead, 2.0 * (t_now - planned_at) / NS_PER_S)
+            attempt += 1
             continue
         return Placement(t_start, t_meas, starts, result, lag)
     raise PlanningError("could not plan ahead of the moving robots (raise command_lead_time)")
@@ -602,7 +642,7 @@ def _plan_from_start(req: Request, lag: tuple[FloatArray, float] | None, starts:
         assert begin is not None
         return begin, already_there(req, begin, radius, qm, settings.field_magnitude, settings.goal_tolerance) \
             or solver(req, begin, radius, qm, settings.switch_budget, settings.field_magnitude,
-                      settings.fleet_time_limit, settings.limits)
+                      settings.fleet_time_limit, settings.limits, settings.clearance_radius)
     guess = 0 if lag is None or lag[1] == 0.0 else int(math.copysign(1.0, lag[1]))
     begin, result = plan_from(guess)
     sign = first_sign(result.schedule)
@@ -662,9 +702,10 @@ def plan_on_clock(req: Request, state: PlannerState, settings: PlanSettings, rad
                   now: Callable[[], int], superseded: Callable[[], bool], generation: int, wall0: float,
                   max_commands: int, publish: Callable[[list[tuple[int, float]]], None],
                   fleet_solver: Solver = plan_request,
-                  on_replaced: Callable[[ActivePlan], None] | None = None) -> ActivePlan | None:
+                  on_replaced: Callable[[ActivePlan], None] | None = None,
+                  wait_known: Callable[[], bool] | None = None) -> ActivePlan | None:
     """``place_plan`` then ``start_plan``: the executing plan, or None if superseded or cancelled."""
-    placed = place_plan(req, state, settings, radius, qm, now, superseded, fleet_solver)
+    placed = place_plan(req, state, settings, radius, qm, now, superseded, fleet_solver, wait_known)
     if placed is None:
         return None
     return start_plan(state, req, placed, settings, radius, qm, generation, wall0, max_commands, publish,
