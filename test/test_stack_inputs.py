@@ -80,10 +80,10 @@ def test_every_listed_input_is_subscribed_by_a_stack_node(endpoints: dict[str, d
 
 
 def test_inputs_are_told_from_other_topics() -> None:
-    for topic in ("/robots/goals", "/robot7/goal", "/clock", "/cancel/_service_event",
+    for topic in ("/robots/goals", "/robot7/goal", "/clock", "/diagnostics", "/cancel/_service_event",
                   "/planner/set_parameters/_service_event", "/field_driver/change_state/_service_event"):
         assert is_stack_input(topic), topic
-    for topic in ("/plan", "/robot1/plan", "/diagnostics", "/chatter", "/a/b/goal",
+    for topic in ("/plan", "/robot1/plan", "/chatter", "/a/b/goal",
                   "/player/pause/_service_event", "/cancel"):
         assert not is_stack_input(topic), topic
 

@@ -20,6 +20,7 @@ INPUT_TOPICS = (
     "/camera/detections",                # tracker_bridge: camera detections
     "/robots/charge_to_mass_estimate",   # planner: q/m estimates
     "/clock",                            # every node with use_sim_time
+    "/diagnostics",                      # planner: the simulator's contacts with the arena
 )
 #: Per-robot inputs (``/<name>/goal``).
 INPUT_PATTERNS = (re.compile(r"/[^/]+/goal"),)
