@@ -37,6 +37,7 @@ class Settings:
     goal_tolerance: float = 1e-3
     fleet_time_limit: float = 2.0
     switch_budget: int | str = 3
+    clearance_radius: float = 0.0
 
     @property
     def limits(self) -> Limits:

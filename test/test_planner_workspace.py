@@ -32,9 +32,10 @@ def plan(goal, limits, starts=None):
 # -- ROS-free ------------------------------------------------------------------------------------
 
 def test_the_parameters_make_the_limits():
-    assert PlannerParameters().limits == Limits()
+    assert PlannerParameters().limits == Limits(turnable_end=True)  # (it acts only with a workspace or an arena)
     got = PlannerParameters(min_dwell=0.1, workspace=list(BOX), min_distance=0.2, max_segments=7).limits
-    assert got == Limits(min_dwell=0.1, max_segments=7, workspace=BOX, min_distance=0.2)
+    assert got == Limits(min_dwell=0.1, max_segments=7, workspace=BOX, min_distance=0.2, turnable_end=True)
+    assert not PlannerParameters(turnable_end=False).limits.turnable_end
 
 
 @pytest.mark.parametrize(("workspace", "why"), [

@@ -34,3 +34,18 @@ def test_an_obstacle_on_both_circles_traps_and_the_exact_clearance_decides():
                                       {"circle": {"center": [-2.5, 0.0], "radius": 0.25}}]}, ".")
     assert end_trap(np.array([[0.0, 0.0, 0.0]]), np.ones(1), 0.24, None, graze) is None
     assert end_trap(np.array([[0.0, 0.0, 0.0]]), np.ones(1), 0.26, None, graze) is not None
+
+
+def test_the_limit_rejects_a_schedule_that_parks_the_robot_facing_the_wall():
+    from microdubins_ros.core.planning import Limits, Problem
+    from microdubins_ros.core.schedule import Schedule
+    # from (0, -4.4) with α = π/2 (its CCW circle about (0, -3.4) fits), a quarter turn clockwise
+    # about (0, -5.4) ends at (1, -5.4) with α = 0: both circles then reach y = -6.4
+    problem = Problem("goal", starts=np.array([[0.0, -4.4, math.pi / 2]]), radius=1.0, charge_to_mass=1.0,
+                      goals=np.array([[1.0, -5.4]]), limits=Limits(workspace=BOX))
+    park = Schedule(np.array([math.pi / 2]), np.array([-1]))
+    assert Limits(workspace=BOX).violation(problem, park) is None  # the path itself stays inside
+    why = Limits(workspace=BOX, turnable_end=True).violation(problem, park)
+    assert why is not None and why.startswith("turnable_end: robot 1 would end at (1, -5.4) m")
+    away = Schedule(np.array([math.pi]), np.array([1]))  # half a turn on the circle that fits
+    assert Limits(workspace=BOX, turnable_end=True).violation(problem, away) is None

@@ -112,6 +112,8 @@ class PlannerParameters(FleetParameters, ArenaParameters):
                                 lo=0.0, hi=1e6, why=LIMITS)
     max_segments: int = param(0, "At most this many field-on segments per plan (0 = no limit).", lo=0,
                               hi=1_000_000, why=LIMITS)
+    turnable_end: bool = param(True, "With a workspace or an arena: every plan leaves each robot where one of "
+                                     "its circles still fits them (else no later plan could steer it).", why=LIMITS)
     coil_time_constant: float = param(0.0, "First-order coil lag tau compensated in the command timing [s] "
                                            "(0 = off).", lo=0.0, hi=10.0, live=True)
     max_stamp_skew: float = param(10.0, "Measured poses stamped further than this from the node's clock (ahead "
@@ -141,7 +143,7 @@ class PlannerParameters(FleetParameters, ArenaParameters):
         try:
             arena = self.arena()
             return Limits(self.min_dwell, self.max_segments or None, None if w is None else (w[0], w[1], w[2], w[3]),
-                          self.min_distance, None if arena.is_empty else arena)
+                          self.min_distance, None if arena.is_empty else arena, self.turnable_end)
         except ValueError as exc:
             raise ValueError(f"parameter {exc}".replace("limits.", "", 1)) from None
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..arena import Arena
 from ..arena_clearance import Arcs, first_contact_of, nearest_owner, owner_label, scene_tol
-from ..propagation import arc, boundary_states
+from ..propagation import arc, boundary_states, propagate
 from ..schedule import Schedule
 from ..units import TWO_PI, BoolArray, FloatArray, IntArray
 
@@ -83,13 +83,16 @@ class Limits:
     ``max_segments``: at most this many field-on segments (None: no limit);
     ``workspace`` [m]: (x_min, y_min, x_max, y_max) every robot's whole path stays inside;
     ``min_distance`` [m]: no two robots closer than this at any time (0: no limit);
-    ``arena``: obstacles and an occupancy map every robot's disc keeps clear of (None: none)."""
+    ``arena``: obstacles and an occupancy map every robot's disc keeps clear of (None: none);
+    ``turnable_end``: with a workspace or an arena, every robot ends where one of its circles
+    still fits them (``core/planning/turnable.py``: else no later plan could steer it)."""
 
     min_dwell: float = 0.0
     max_segments: int | None = None
     workspace: tuple[float, float, float, float] | None = None
     min_distance: float = 0.0
     arena: Arena | None = None
+    turnable_end: bool = False
 
     def __post_init__(self) -> None:
         for name in ("min_dwell", "min_distance"):
@@ -162,6 +165,17 @@ class Limits:
         if self.arena is not None and self.has_arena and \
                 (v := arena_violation(*args, schedule, problem.body_radius, self.arena)):
             return v
+        if self.turnable_end and (self.workspace is not None or self.has_arena):
+            from .turnable import end_trap  # (it imports Violation from here)
+            bz = np.asarray(schedule.signs, dtype=float) * problem.field_magnitude
+            final = propagate(problem.starts, problem.radius, problem.charge_to_mass, schedule.durations, bz)
+            arena = self.arena if self.has_arena else None
+            body = np.broadcast_to(np.asarray(problem.body_radius, dtype=float), (final.shape[0],))
+            free = [i for i in range(final.shape[0]) if end_trap(problem.starts[i:i + 1], problem.radius[i:i + 1],
+                                                                body[i:i + 1], self.workspace,
+                                                                arena) is None]  # (a trapped start is no one's doing)
+            if v := end_trap(final, problem.radius, problem.body_radius, self.workspace, arena, free):
+                return v
         return None
 
     def violation(self, problem: Problem, schedule: Schedule) -> str | None:
