@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "rendezvous": "microdubins_ros.commands.rendezvous",
     "fleet": "microdubins_ros.commands.fleet",
     "launch": "microdubins_ros.commands.launch",
+    "configs": "microdubins_ros.commands.configs",
     "demo": "microdubins_ros.commands.demo",
     "goal": "microdubins_ros.commands.goal",
     "rendezvous-request": "microdubins_ros.commands.rendezvous_request",

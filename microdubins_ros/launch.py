@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -218,9 +219,69 @@ def _module_exists(name: str) -> bool:
         return False
 
 
+def bundled_configs() -> dict[str, str]:
+    """The bundled launch configs (files with a ``launch:`` block): name -> its first comment
+    line (what ``microdubins configs`` lists), by name."""
+    folder = bundled_config().parent
+    found: dict[str, str] = {}
+    for path in sorted(folder.glob("*.yaml")):
+        try:
+            text = path.read_text()
+            data = read_yaml(path, "config", ConfigError)
+        except (OSError, ConfigError):
+            continue
+        if isinstance(data, dict) and "launch" in data:
+            found[path.name] = _about(text)
+    return found
+
+
+_BOILERPLATE = re.compile(r"^microdubins launch configuration[:,]?\s*|\s*\(format: [^)]*\)\.?")
+
+
+def _about(text: str, width: int = 80) -> str:
+    """A config's one-line description: the first sentence of its header comment that says more
+    than "this is a launch configuration" (the header's boilerplate removed)."""
+    paragraphs, lines = [], []
+    for line in text.splitlines():
+        if not line.startswith("#"):
+            break
+        body = line.lstrip("#").strip()
+        if body:
+            lines.append(body)
+        elif lines:
+            paragraphs.append(" ".join(lines))
+            lines = []
+    paragraphs.append(" ".join(lines))
+    for paragraph in paragraphs:
+        rest = _BOILERPLATE.sub("", paragraph).strip()
+        if rest and not rest.startswith("The `launch:` block"):
+            sentence = re.split(r"\.\s+|\s{2,}", rest)[0].rstrip(".")
+            return sentence if len(sentence) <= width else sentence[:width - 1].rstrip() + "…"
+    return ""
+
+
+def resolve_config(name: str | os.PathLike[str] | None) -> Path:
+    """The launch file ``name`` means: an existing path, else a bundled config of that name
+    (``fleet3.yaml`` or ``fleet3``) when it is a bare name; ConfigError naming the bundled ones."""
+    if name is None:
+        return bundled_config()
+    path = Path(name)
+    if path.exists() or len(path.parts) != 1:
+        return path
+    for candidate in (path.name, f"{path.name}.yaml"):
+        try:
+            return bundled_config(candidate)
+        except ConfigError:
+            continue
+    names = ", ".join(bundled_configs())
+    raise ConfigError(f"cannot read config '{name}': no such file, and no bundled config of that "
+                      f"name (bundled: {names}; 'microdubins configs' lists them)")
+
+
 def load_config(path: str | os.PathLike[str] | None = None) -> LaunchConfig:
-    """Read and validate a launch file (the bundled default when ``path`` is None)."""
-    p = Path(path) if path is not None else bundled_config()
+    """Read and validate a launch file: a path, or a bundled config's name (the bundled default
+    when ``path`` is None)."""
+    p = resolve_config(path)
     return parse_config(read_yaml(p, "config", ConfigError), str(p))
 
 
