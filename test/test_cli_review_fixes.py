@@ -144,7 +144,7 @@ def test_table_rows_are_true(capsys) -> None:
     rows = out[out.index("differs from ros2:"):].splitlines()
     assert all(len(line) <= 100 for line in rows), max(rows, key=len)
     text = " ".join(d for _, d in ROS2_DIFFERENCES)
-    for words in ("~/toggle_paused extra", "no ~/split_bagfile", "(read-only)",
+    for words in ("~/toggle_paused extra", "~/split_bagfile and ~/snapshot are std_srvs Trigger", "(read-only)",
                   "--timeout S default 5 (ros2: 1)", "wrong type exits 2 before",
                   "stdin and stdout are a terminal", "--clock drops the bag's own /clock"):
         assert words in text, words

@@ -2,6 +2,8 @@
 
 Pause and resume: the node's ~/pause, ~/resume, ~/toggle_paused (std_srvs/Empty) and
 ~/is_paused (std_srvs/Trigger) services, --start-paused, and SPACE when stdin is a terminal.
+~/split_bagfile (std_srvs/Trigger) starts the next file; with --snapshot-mode nothing is
+written until ~/snapshot (std_srvs/Trigger) writes the ring buffer.
 
 Stops cleanly on Ctrl-C or SIGTERM (summary and metadata.yaml written). After a SIGKILL,
 run ``microdubins bag reindex BAG``. When the disk fills it stops with exit status 1 and one
@@ -72,8 +74,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-d", "--max-bag-duration", type=float, default=0.0, metavar="S",
                         help="split after this many seconds (0: no split)")
     parser.add_argument("--max-cache-size", type=int, default=100 * 1024 * 1024,
-                        metavar="BYTES", help="rosbag2's write cache (accepted; here messages "
-                        "go straight into the open MCAP chunk, see --help's table)")
+                        metavar="BYTES", help="with --snapshot-mode the ring buffer's size; else "
+                        "rosbag2's write cache (accepted; messages go straight into the open MCAP "
+                        "chunk, see --help's table)")
+    parser.add_argument("--max-cache-duration", type=float, default=0.0, metavar="S",
+                        help="with --snapshot-mode: keep at most S seconds of log time (0: no limit)")
+    parser.add_argument("--snapshot-mode", action="store_true",
+                        help="keep messages in a ring buffer (--max-cache-size, --max-cache-duration); "
+                             "nothing is written until /NODE/snapshot (std_srvs/Trigger) is called")
     parser.add_argument("--storage-preset-profile", default="none", choices=list(PRESETS),
                         help="MCAP preset: zstd_fast (zstd chunks), zstd_small (zstd, 4 MiB "
                              "chunks), fastwrite (uncompressed), none (default)")
@@ -156,8 +164,11 @@ def _check(args: argparse.Namespace) -> tuple[str, int]:
         raise ValueError("--exclude-services needs -a/--all, --all-services or -e/--regex")
     if args.max_bag_size < 0 or args.max_bag_duration < 0:
         raise ValueError("--max-bag-size and --max-bag-duration must be >= 0")
-    if args.max_cache_size < 0:
-        raise ValueError("--max-cache-size must be >= 0")
+    if args.max_cache_size < 0 or args.max_cache_duration < 0:
+        raise ValueError("--max-cache-size and --max-cache-duration must be >= 0")
+    if args.snapshot_mode and not (args.max_cache_size or args.max_cache_duration):
+        raise ValueError("--snapshot-mode needs --max-cache-size > 0 or --max-cache-duration > 0 "
+                         "(the ring buffer's bound)")
     if not 10 <= args.polling_interval <= 3_600_000:
         raise ValueError("-p/--polling-interval must be 10..3600000 ms")
     if not _NODE_NAME.fullmatch(args.node_name):
@@ -203,6 +214,8 @@ def parameter_overrides(args: argparse.Namespace, compression: str = "none",
         "qos_profile_overrides_path": str(Path(args.qos_profile_overrides_path).resolve())
         if args.qos_profile_overrides_path else "",
         "start_paused": bool(args.start_paused),
+        "snapshot_mode": bool(args.snapshot_mode), "max_cache_size": int(args.max_cache_size),
+        "max_cache_duration": float(args.max_cache_duration),
         "use_sim_time": bool(args.use_sim_time)}
     return [Parameter(name, value=value) for name, value in values.items()]
 

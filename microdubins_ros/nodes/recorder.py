@@ -6,6 +6,12 @@ with rosbag2's QoS rule, stamps messages and publishes ``~/status`` (DiagnosticA
 When the bag cannot be written any more (a full disk), the node stops (``exit_status`` 1),
 closes the bag with what is complete and logs one error line; so it does, within the chunk
 timer's period (at most 0.25 s), when the bag folder is deleted or moved while it records.
+
+rosbag2's recorder services beside pause/resume (standard types, as ``nodes/control`` explains):
+``~/split_bagfile`` (std_srvs/Trigger; rosbag2: ``SplitBagfile``, empty) closes the current file
+with its summary and continues in the next; with ``snapshot_mode`` messages wait in a ring
+buffer (:mod:`microdubins_ros.bag.snapshot`) and ``~/snapshot`` (std_srvs/Trigger; rosbag2:
+``Snapshot``, ``bool success``) writes it to the bag.
 """
 from __future__ import annotations
 
@@ -22,12 +28,14 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.msgdefs import installed_type_hash
 from microdubins_ros.bag.qos import adapt_request
 from microdubins_ros.bag.qos_overrides import load_qos_overrides
 from microdubins_ros.bag.selection import TopicSelection
+from microdubins_ros.bag.snapshot import SnapshotBuffer
 from microdubins_ros.bag.writer import BagWriter
 from microdubins_ros.nodes.control import add_pause_services
 from microdubins_ros.nodes.messages import message_class
@@ -83,7 +91,7 @@ class _TopicSink:
         sub = self.subscription
         taken = 0
         try:
-            write = self.recorder.writer.write
+            write = self.recorder.write_message     # the writer's, or the snapshot buffer's
             topic_id = counter.topic_id
             if sub is None:
                 taken = 1
@@ -170,6 +178,11 @@ class RecorderParameters:
                                             why="the subscriptions are created with these profiles")
     start_paused: bool = param(False, "start paused (~/resume starts writing)",
                                why="it acts once, at start-up; use ~/pause and ~/resume while recording")
+    snapshot_mode: bool = param(False, "keep messages in a ring buffer; ~/snapshot writes it", why=BAG)
+    max_cache_size: int = param(100 * 1024 * 1024, "snapshot ring buffer size, bytes of payload (0: no limit)",
+                                lo=0, hi=2**62, why=BAG)
+    max_cache_duration: float = param(0.0, "snapshot ring buffer span, s of log time (0: no limit)",
+                                      lo=0.0, hi=1e9, why=BAG)
 
 
 class Recorder(Node):
@@ -195,10 +208,21 @@ class Recorder(Node):
                                 chunk_max_age_s=p.chunk_max_age,
                                 custom_data=dict(kv.split("=", 1) for kv in _nonempty(p.custom_data) if "=" in kv))
         self.writer.open()
+        self.snapshot: SnapshotBuffer | None = None
+        if p.snapshot_mode:
+            try:
+                self.snapshot = SnapshotBuffer(p.max_cache_size, int(p.max_cache_duration * 1e9))
+            except ValueError as exc:
+                self.writer.close()
+                raise BagError(str(exc)) from None
+            self.create_service(Trigger, "~/snapshot", self._snapshot_service)
+        self.write_message = self.snapshot.push if self.snapshot is not None else self.writer.write
+        self.create_service(Trigger, "~/split_bagfile", self._split_service)
         self.counters: dict[str, _Counter] = {}
         self._raw_subs: list[Any] = []
         self._warned: set[str] = set()
         self.write_error: Exception | None = None    # the first failed write: recording stops
+        self.snapshot_written = 0                     # messages written by ~/snapshot
         self.status_pub = self.create_publisher(
             DiagnosticArray, STATUS_TOPIC,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -274,10 +298,49 @@ class Recorder(Node):
         else:
             log_time = int(info.get("received_timestamp") or 0) or time.time_ns()
         try:
-            self.writer.write(counter.topic_id, data, log_time, source)
+            self.write_message(counter.topic_id, data, log_time, source)
         except (BagError, OSError) as exc:
             counter.dropped += 1
             self.write_failed(exc)
+
+    # ---- split and snapshot services ------------------------------------------------------
+    def _split_service(self, request: Any, response: Any) -> Any:
+        """~/split_bagfile: finish the current file (summary, metadata) and go on in the next."""
+        if self.write_error is not None:
+            response.success, response.message = False, f"not recording: {self.write_error}"
+            return response
+        try:
+            self.writer.split()
+        except BagError as exc:
+            self.write_failed(exc)
+            response.success, response.message = False, str(exc)
+            return response
+        response.success = True
+        response.message = f"now writing {self.writer.file_paths[-1].name}"
+        self.get_logger().info(f"split: {response.message}")
+        return response
+
+    def _snapshot_service(self, request: Any, response: Any) -> Any:
+        """~/snapshot: write the ring buffer to the bag (log-time order) and empty it."""
+        assert self.snapshot is not None
+        if self.write_error is not None:
+            response.success, response.message = False, f"not recording: {self.write_error}"
+            return response
+        evicted = self.snapshot.evicted
+        messages = self.snapshot.take()
+        try:
+            for m in messages:
+                self.writer.write(m.topic_id, m.data, m.log_time_ns, m.publish_time_ns)
+        except (BagError, OSError) as exc:
+            self.write_failed(exc)
+            response.success, response.message = False, str(exc)
+            return response
+        self.snapshot_written += len(messages)
+        response.success = True
+        response.message = (f"wrote {len(messages)} messages to {self.writer.file_paths[-1].name} "
+                            f"({evicted} older ones had left the buffer)")
+        self.get_logger().info(f"snapshot: {response.message}")
+        return response
 
     def flush_stale_chunk(self) -> None:
         """Timer: stop if the bag folder was deleted, close a chunk that is too old (crash
@@ -318,6 +381,10 @@ class Recorder(Node):
                          KeyValue(key="file", value=str(self.writer.file_paths[-1].name)),
                          KeyValue(key="messages", value=str(written)),
                          KeyValue(key="lost_or_dropped", value=str(lost))]
+        if self.snapshot is not None:   # per-topic counts are then messages taken (buffered or written)
+            status.message = f"snapshot mode: {len(self.snapshot)} messages buffered; " + status.message
+            status.values += [KeyValue(key="snapshot_buffered", value=str(len(self.snapshot))),
+                              KeyValue(key="snapshot_written", value=str(self.snapshot_written))]
         for topic, c in sorted(self.counters.items()):
             status.values.append(KeyValue(key=f"{topic}",
                                           value=f"{c.received - c.dropped} written, "
@@ -340,6 +407,11 @@ class Recorder(Node):
         parts = [f"{t}: {c.received - c.dropped}"
                  + (f" (+{c.lost} lost, {c.dropped} dropped)" if c.lost or c.dropped else "")
                  for t, c in sorted(self.counters.items())]
+        if self.snapshot is not None:
+            self.get_logger().info(f"bag '{self.output}' closed: {self.snapshot_written} messages "
+                                   f"written by snapshots, {len(self.snapshot)} still buffered "
+                                   f"(not written, as rosbag2); {written} taken")
+            return
         self.get_logger().info(f"bag '{self.output}' closed: {written} messages, {lost} lost or "
                                f"dropped; " + ("; ".join(parts) or "no topics"))
 
