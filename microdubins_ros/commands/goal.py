@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
         targets = fleet_targets(args.fleet)
     elif args.x is None or args.y is None:
         raise ValueError("the goal X Y is required (or --fleet X1 Y1 X2 Y2 ...)")
-    with stack_client("microdubins_goal", args.timeout, "microdubins goal") as client:
+    with stack_client("microdubins_goal", args.timeout, "microdubins goal", latched_goals=True) as client:
         if client is None:
             return 1
         try:
@@ -51,10 +51,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"microdubins goal: {exc}", file=sys.stderr)
             return 1
         print(f"{what} sent, goal_id {gid}", file=sys.stderr)
-        if args.wait:
-            return report_verdict(client, gid, args.timeout, "microdubins goal")
         pub = client.fleet_goal_publisher() if args.fleet is not None else client.goal_publisher(args.robot)
-        if not client.wait_delivered(pub, min(args.timeout, 5.0)):  # before this process exits
+        if args.wait:
+            status = report_verdict(client, gid, args.timeout, "microdubins goal")
+        elif not client.wait_delivered(pub, min(args.timeout, 5.0)):  # before this process exits
             print("microdubins goal: the planner did not acknowledge the goal", file=sys.stderr)
             return 1
-        return 0
+        else:
+            status = 0
+        client.wait_recorded(pub)      # the goal is latched: a running recorder gets it too
+        return status

@@ -42,11 +42,13 @@ def report_verdict(client: Any, goal_id: str | None, timeout: float, prog: str) 
 
 
 @contextmanager
-def stack_client(node_name: str, timeout: float, prog: str) -> Iterator[Any | None]:
-    """A ``StackClient`` once the planner and simulator answer; None (after one line) if they do not."""
+def stack_client(node_name: str, timeout: float, prog: str,
+                 latched_goals: bool = False) -> Iterator[Any | None]:
+    """A ``StackClient`` once the planner and simulator answer; None (after one line) if they do not.
+    ``latched_goals``: its goals are published transient local (``qos.GOAL_LATCHED``)."""
     ros_env()
     from ..nodes.client import StackClient
-    with StackClient(node_name) as client:
+    with StackClient(node_name, latched_goals=latched_goals) as client:
         if client.wait_ready(min(timeout, 20.0)):
             yield client
         else:

@@ -60,7 +60,11 @@ class Poses:
 class StackClient:
     """Talks to the simulator and the planner from any (non-ROS) program."""
 
-    def __init__(self, name: str = "microdubins_client", use_sim_time: bool = True) -> None:
+    def __init__(self, name: str = "microdubins_client", use_sim_time: bool = True,
+                 latched_goals: bool = False) -> None:
+        """``latched_goals``: publish goals with :data:`~microdubins_ros.nodes.qos.GOAL_LATCHED`
+        (the one-shot tools: a late recorder still gets the last goal), else as RViz does."""
+        self.goal_qos = qos.GOAL_LATCHED if latched_goals else qos.GOAL
         self.context = Context()
         rclpy.init(context=self.context, args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.node = Node(name, context=self.context,
@@ -75,8 +79,8 @@ class StackClient:
         n.create_subscription(PoseArray, "/robots/poses_at_events", self._on_event, qos.EVENTS, raw=True)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos.DIAGNOSTICS)
         n.create_subscription(MagneticField, "/field/applied", self._on_applied, qos.EVENTS)
-        self.goal_pub = n.create_publisher(PoseStamped, "/goal_pose", qos.GOAL)
-        self.point_pub = n.create_publisher(PointStamped, "/clicked_point", qos.GOAL)
+        self.goal_pub = n.create_publisher(PoseStamped, "/goal_pose", self.goal_qos)
+        self.point_pub = n.create_publisher(PointStamped, "/clicked_point", self.goal_qos)
         self._fleet_pub = None
         self._robot_pubs: dict[str, Publisher] = {}
         self._clients: dict[tuple[str, type], Client] = {}
@@ -164,7 +168,7 @@ class StackClient:
         if robot is None:
             return self.goal_pub
         if robot not in self._robot_pubs:
-            self._robot_pubs[robot] = self.node.create_publisher(PointStamped, f"/{robot}/goal", qos.GOAL)
+            self._robot_pubs[robot] = self.node.create_publisher(PointStamped, f"/{robot}/goal", self.goal_qos)
             deadline = time.monotonic() + 5.0
             while self._robot_pubs[robot].get_subscription_count() == 0 and time.monotonic() < deadline:
                 time.sleep(0.02)
@@ -174,7 +178,7 @@ class StackClient:
         """The publisher of fleet goals on ``/robots/goals``, created on first use (then waits up to
         5 s for a subscriber to match)."""
         if self._fleet_pub is None:
-            self._fleet_pub = self.node.create_publisher(PoseArray, FLEET_GOAL_TOPIC, qos.GOAL)
+            self._fleet_pub = self.node.create_publisher(PoseArray, FLEET_GOAL_TOPIC, self.goal_qos)
             deadline = time.monotonic() + 5.0
             while self._fleet_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
                 time.sleep(0.02)
@@ -205,6 +209,37 @@ class StackClient:
         message is lost if the process exits first); False on timeout."""
         from rclpy.duration import Duration
         return publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout * 1e9)))
+
+    def recorders(self) -> set[tuple[str, str]]:
+        """(namespace, name) of the bag recorders on the graph: the nodes that offer a
+        ``split_bagfile`` service (this package's recorder and rosbag2's)."""
+        found = set()
+        for name, namespace in self.node.get_node_names_and_namespaces():
+            try:
+                services = self.node.get_service_names_and_types_by_node(name, namespace)
+            except Exception:  # noqa: BLE001 - the node went away meanwhile
+                continue
+            if any(srv.rsplit("/", 1)[-1] == "split_bagfile" for srv, _ in services):
+                found.add((namespace, name))
+        return found
+
+    def wait_recorded(self, publisher, timeout: float = 1.5) -> bool:
+        """Keep a latched goal ``publisher`` alive until every recorder on the graph subscribes
+        to its topic and acknowledged the goal (a recorder discovers a new topic on its next
+        graph poll, after the goal went out); False after ``timeout`` (e.g. a recorder that
+        does not record this topic)."""
+        from rclpy.duration import Duration
+        deadline = time.monotonic() + timeout
+        while True:
+            recorders = self.recorders()
+            subscribers = {(info.node_namespace, info.node_name)
+                           for info in self.node.get_subscriptions_info_by_topic(publisher.topic_name)}
+            if recorders <= subscribers:
+                left = max(0.0, deadline - time.monotonic())
+                return bool(publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))))
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.02)
 
     def node_subscribes(self, node_name: str, topics: list[str]) -> bool:
         """True when the graph shows ``node_name`` subscribed to every topic of ``topics``."""

@@ -57,7 +57,15 @@ FIELD_DRIVER = QoSProfile(depth=FIELD_DEPTH, reliability=ReliabilityPolicy.RELIA
 #: Goals: as the RViz goal tools publish them (reliable, depth 5).
 GOAL = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                   durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
-#: The planner's goal subscriptions: the same policies (so they match every goal tool), a deeper
+#: One-shot goal publishers (``microdubins goal``, the view's goals from the app): the last goal
+#: transient local, depth 1, while the publisher lives, so a recorder that subscribes after the
+#: goal went out (it discovers a new topic on its next graph poll) still records it; readers
+#: that ask for volatile (the planner, RViz, a tutorial subscriber) still match and get no history.
+GOAL_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+#: The planner's goal subscriptions: volatile (a restarted planner never gets, so never
+#: re-executes, a goal published before it started, even from a latched publisher); the same
+#: reliability (so they match every goal tool), a deeper
 #: queue: a burst of goals is not dropped before the planner has seen (and answered) each one.
 GOAL_INTAKE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)

@@ -185,7 +185,8 @@ class ViewServer:
             rclpy.init(context=self.context, args=[], signal_handler_options=SignalHandlerOptions.NO)
             self.node = Node("microdubins_view", context=self.context, start_parameter_services=False)
             forwarded_to = dict(goals.GOAL_TOPICS.values())      # ROS topic -> message class
-            self.goal_pubs = {t: self.node.create_publisher(cls, t, stack_qos.GOAL) for t, cls in forwarded_to.items()}
+            self.goal_pubs = {t: self.node.create_publisher(cls, t, stack_qos.GOAL_LATCHED)
+                              for t, cls in forwarded_to.items()}
             self.param_clients = [self.node.create_client(GetParameters, srv) for srv in ROBOT_PARAMETERS]
             self.node.create_timer(DISCOVERY_PERIOD, self._discover)
             self.node.create_timer(1.0 / SCENE_RATE, self._draw)
