@@ -52,7 +52,7 @@ ROS2_DIFFERENCES: list[tuple[str, str]] = [
     ("record", "refused: --no-discovery --ignore-leaf-topics -f/--serialization-format"),
     ("record", "refused: --log-level --compression-queue-size --compression-threads[-priority]"),
     ("replay", "node player; control services are std_srvs/rcl_interfaces types (see docs)"),
-    ("replay", "no burst/seek/stop/get_rate services (rate: parameter); -d once, not per loop"),
+    ("replay", "burst/seek/play: SetParameters, get_rate: GetParameters; -d once, not per loop"),
     ("replay", "--services plays event topics; --clock drops the bag's own /clock"),
     ("replay", "waits --discovery-wait (3 s); skips /field, goals while a simulator runs"),
     ("replay", "refused: --read-ahead-queue-size --storage-config-file --clock-topics[-all]"),

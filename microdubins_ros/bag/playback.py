@@ -13,6 +13,8 @@ interpreter's switch interval while playing, so the publisher gets the GIL back 
 """
 from __future__ import annotations
 
+import contextlib
+import functools
 import os
 import sys
 import threading
@@ -71,10 +73,12 @@ MAX_RATE = 1e6
 
 
 class PlaybackControl:
-    """Pause, resume, rate and play-next for a :func:`play` in progress, from any thread
-    (services, keyboard); what rosbag2's player offers. While paused the bag time stands
-    still; :meth:`play_next` publishes the next message at once and moves the bag time to it;
-    a rate change keeps the current bag time. ``on_change(text)`` hears each change."""
+    """Pause, resume, rate, play-next, burst, seek and stop for a :func:`play` in progress, from
+    any thread (services, keyboard); what rosbag2's player offers. While paused the bag time
+    stands still; :meth:`play_next` publishes the next message at once and moves the bag time to
+    it, :meth:`burst` does so for N; a rate change keeps the current bag time; :meth:`seek` moves
+    the bag time (paused or not) and playback goes on from the first message at or after it;
+    :meth:`stop` ends the playback. ``on_change(text)`` hears each change."""
 
     def __init__(self, clock: PlaybackClock, paused: bool = False,
                  on_change: Callable[[str], None] | None = None) -> None:
@@ -88,6 +92,9 @@ class PlaybackControl:
         self._finished = False
         self.played = 0                 # messages published so far (set by play())
         self._on_change = on_change or (lambda text: None)
+        self._seek_to: int | None = None   # a seek play() has not acted on yet
+        self._stopped = False
+        self.end_ns: int | None = None     # last bag time played (None: the end); the player reads it
 
     # ---- the controls ------------------------------------------------------------------
     @property
@@ -146,6 +153,52 @@ class PlaybackControl:
             self._next_wanted = max(0, self._next_wanted - 1)
             return False
 
+    def burst(self, count: int, timeout: float = 60.0) -> int:
+        """While paused: publish the next ``count`` messages at once (0: all that are left), as
+        rosbag2's ``burst``; how many were published (0 when not paused)."""
+        with self._cond:
+            if not self._paused or self._finished or self._stopped:
+                return 0
+            want = count if count > 0 else 1 << 62
+            before = self._served
+            target = self._served + self._next_wanted + want
+            self._next_wanted += want
+            self._changed()
+            self._cond.wait_for(lambda: self._served >= target or self._finished or not self._paused
+                                or self._stopped or self._seek_to is not None, timeout)
+            self._next_wanted = max(0, self._next_wanted - max(0, target - self._served))
+            return self._served - before
+
+    def seek(self, bag_ns: int) -> None:
+        """Go on from bag time ``bag_ns`` (the first message at or after it is next): paused, the
+        bag time stands there; playing, it runs on from there."""
+        with self._cond:
+            self._seek_to = int(bag_ns)
+            self._next_wanted = 0
+            if self._paused:
+                self._paused_at = int(bag_ns)
+            else:
+                self.clock.reanchor(int(bag_ns))
+            self._changed()
+        self._on_change(f"Seeking to {bag_ns / 1e9:.9f}")
+
+    def take_seek(self) -> int | None:
+        """The bag time of a seek requested since the last call (for play()), or None."""
+        with self._cond:
+            seek, self._seek_to = self._seek_to, None
+            return seek
+
+    def stop(self) -> None:
+        """End the playback (play() returns), as rosbag2's ``stop``."""
+        with self._cond:
+            self._stopped = True
+            self._changed()
+        self._on_change("Stopping play.")
+
+    @property
+    def stopped(self) -> bool:
+        return self._stopped
+
     def bag_time_ns(self) -> int:
         """Bag time now (stands still while paused)."""
         return self._paused_at if self._paused else self.clock.bag_time_ns()
@@ -171,6 +224,8 @@ class PlaybackControl:
         it is published for play_next (call :meth:`published` after publishing it)."""
         while True:
             with self._cond:
+                if self._stopped or self._seek_to is not None:
+                    return False      # play() looks at the control before publishing
                 if self._paused:
                     if self._next_wanted:
                         self._next_wanted -= 1
@@ -379,18 +434,37 @@ def play(messages: Callable[[], Iterable[T]], publish: Callable[[T], None],
          max_items: int = 20_000, max_bytes: int = 64 << 20,
          size: Callable[[T], int] = lambda item: 0, realtime_priority: int = 0,
          warn: Callable[[str], None] | None = None,
-         control: PlaybackControl | None = None) -> int:
+         control: PlaybackControl | None = None,
+         seek_source: Callable[[int], Iterable[T]] | None = None) -> int:
     """Publish every item of ``messages()`` at ``clock.target_ns(log_time(item))``; returns
     how many. A :class:`ReadAhead` thread reads; this thread only sleeps and publishes.
     ``between`` runs during sleeps and before each publish (the /clock publisher);
     ``on_pass`` after each (re)start of the clock. With ``loop`` it plays until interrupted
     (or a pass turns out empty). ``realtime_priority`` > 0 runs this thread (not the reader)
     under SCHED_FIFO, see :func:`realtime_thread`. With ``control`` (built on ``clock``) the
-    playback can be paused, resumed, stepped and re-rated while it runs."""
+    playback can be paused, resumed, stepped, re-rated, stopped and (with ``seek_source(bag_ns)``,
+    the messages from that bag time on) moved while it runs; after a seek the pass goes on from
+    there, the next loop pass starts over with ``messages()``."""
     played = 0
-    with fine_gil_switching(), ReadAhead(messages, loop=loop, max_items=max_items,
-                                         max_bytes=max_bytes, size=size) as source, \
+    reads: list[ReadAhead[T]] = []
+
+    def reader(first: Callable[[], Iterable[T]]) -> ReadAhead[T]:
+        passes = [0]
+
+        def source() -> Iterable[T]:       # the first pass from ``first``, the next ones in full
+            passes[0] += 1
+            return first() if passes[0] == 1 else messages()
+        reads.append(ReadAhead(source, loop=loop, max_items=max_items, max_bytes=max_bytes, size=size))
+        return reads[-1]
+
+    def close_readers() -> None:
+        for r in reads:
+            r.close()
+
+    with fine_gil_switching(), contextlib.ExitStack() as cleanup, \
             realtime_thread(realtime_priority, warn):
+        cleanup.callback(close_readers)
+        source = reader(messages)
         item = source.get()        # the clock starts once the first item is at hand
         clock.start()
         if control is not None:
@@ -415,6 +489,16 @@ def play(messages: Callable[[], Iterable[T]], publish: Callable[[T], None],
                 stepped = False
             else:
                 stepped = control.wait_due(log_time(item), between)  # type: ignore[arg-type]
+                if control.stopped:
+                    break
+                seek = control.take_seek()
+                if seek is not None:
+                    if seek_source is None:     # nowhere to read from: wait for this one again
+                        continue
+                    source.close()
+                    source = reader(functools.partial(seek_source, seek))
+                    item = source.get()
+                    continue
             if between is not None:
                 between()
             publish(item)          # type: ignore[arg-type]

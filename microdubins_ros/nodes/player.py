@@ -3,23 +3,30 @@
 ``microdubins replay`` (``commands/replay.py``: the flags, the bag, the topics) starts it through
 :func:`~microdubins_ros.nodes.runner.run_node`: the executor serves the controls on a thread of
 its own (~/pause, ~/resume, ~/toggle_paused, ~/is_paused from ``nodes/control``, ~/play_next,
-~/set_rate and the ``rate`` parameter) while the command's foreground waits for matching and
-plays (:meth:`Player.play`).  Lines for the user go to ``say`` (the command prints them).
+~/set_rate and the ``rate`` parameter, ~/burst, ~/seek, ~/play, ~/stop, ~/get_rate) while the
+command's foreground waits for matching and plays (:meth:`Player.play`).  Lines for the user go
+to ``say`` (the command prints them).
+
+rosbag2's ``rosbag2_interfaces`` are not on PyPI: a service that takes values uses
+``rcl_interfaces/srv/SetParameters`` with parameters named after rosbag2's request fields
+(``num_messages``, ``time``, ``start_offset``, ...), ``~/get_rate`` answers as
+``rcl_interfaces/srv/GetParameters``, ``~/stop`` is ``std_srvs/srv/Empty``.
 """
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from rcl_interfaces.msg import ParameterType, SetParametersResult
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from std_srvs.srv import Trigger
+from std_srvs.srv import Empty, Trigger
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.playback import PlaybackClock, PlaybackControl, play
@@ -71,6 +78,34 @@ class Playback:
 class _Out:
     publisher: Any
     reliable: bool
+
+
+def _request_values(request: Any) -> dict[str, Any]:
+    """A SetParameters request as {name: value} (integers, doubles, bools, strings)."""
+    out: dict[str, Any] = {}
+    for p in request.parameters:
+        v = p.value
+        out[p.name] = {ParameterType.PARAMETER_INTEGER: v.integer_value,
+                       ParameterType.PARAMETER_DOUBLE: v.double_value,
+                       ParameterType.PARAMETER_BOOL: v.bool_value,
+                       ParameterType.PARAMETER_STRING: v.string_value}.get(v.type)
+    return out
+
+
+def _answer(response: Any, ok: bool, reason: str) -> Any:
+    response.results = [SetParametersResult(successful=ok, reason=reason)]
+    return response
+
+
+def _real(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _time_ns(value: Any) -> int | None:
+    """A bag time given as integer ns or double s (>= 0), or None."""
+    if not _real(value) or value < 0:
+        return None
+    return int(value) if isinstance(value, int) else int(round(value * NS_PER_S))
 
 
 def is_command(topic: str) -> bool:
@@ -129,6 +164,66 @@ class Player(Node):
                                 SetParametersResult(successful=True)))
         self.create_service(SetParameters, "~/set_rate", self._set_rate_service)
         self.create_service(Trigger, "~/play_next", self._play_next_service)
+        self.create_service(SetParameters, "~/burst", self._burst_service)
+        self.create_service(SetParameters, "~/seek", self._seek_service)
+        self.create_service(SetParameters, "~/play", self._play_service)
+        self.create_service(Empty, "~/stop", self._stop_service)
+        self.create_service(GetParameters, "~/get_rate", self._get_rate_service)
+
+    # ---- rosbag2's burst, seek, play, stop, get_rate ----------------------------------------
+    def _burst_service(self, request: Any, response: Any) -> Any:
+        """Burst (``uint64 num_messages`` -> ``uint64 actually_burst``): parameter
+        ``num_messages`` (integer >= 0; 0 or none: the rest of the bag); ``reason`` is
+        ``actually_burst: N``, ``successful`` whether the player was paused."""
+        values = _request_values(request)
+        count = values.get("num_messages", 0)
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0 or set(values) - {"num_messages"}:
+            return _answer(response, False, "give one integer parameter num_messages >= 0")
+        if not self.control.paused:
+            return _answer(response, False, "actually_burst: 0 (not paused)")
+        return _answer(response, True, f"actually_burst: {self.control.burst(count)}")
+
+    def _seek_service(self, request: Any, response: Any) -> Any:
+        """Seek (``builtin_interfaces/Time time`` -> ``bool success``): parameter ``time``, bag
+        time as integer ns or double s since the epoch; before the bag's start it is the start
+        (rosbag2 clamps too)."""
+        values = _request_values(request)
+        when = _time_ns(values.get("time"))
+        if when is None or set(values) != {"time"}:
+            return _answer(response, False, "give one parameter time: integer ns or double s (bag time)")
+        self.control.seek(max(when, self.bag.start_ns))
+        return _answer(response, True, f"bag time {max(when, self.bag.start_ns)}")
+
+    def _play_service(self, request: Any, response: Any) -> Any:
+        """Play (``start_offset``, ``playback_duration``, ``playback_until_timestamp`` -> ``bool
+        success``): play again from the bag's start + ``start_offset`` s (default 0) up to the later
+        of start + ``playback_duration`` s and ``playback_until_timestamp`` (double s or integer ns;
+        negative or absent: no limit), resuming if paused."""
+        values = _request_values(request)
+        known = {"start_offset", "playback_duration", "playback_until_timestamp"}
+        offset = values.get("start_offset", 0.0)
+        duration = values.get("playback_duration", -1.0)
+        until = values.get("playback_until_timestamp", -1)
+        if set(values) - known or not (_real(offset) and offset >= 0) or not _real(duration) or not _real(until):
+            return _answer(response, False, "parameters: start_offset >= 0 [s], playback_duration [s], "
+                                            "playback_until_timestamp [s or ns] (negative: no limit)")
+        start = self.bag.start_ns + int(offset * NS_PER_S)
+        ends = [start + int(duration * NS_PER_S)] if duration >= 0 else []
+        ends += [t for t in [_time_ns(until)] if t is not None]
+        self.control.end_ns = max(ends) if ends else None
+        self.control.seek(start)
+        if self.control.paused:
+            self.control.resume()
+        return _answer(response, True, f"playing from bag time {start}")
+
+    def _stop_service(self, request: Any, response: Any) -> Any:
+        self.control.stop()
+        return response
+
+    def _get_rate_service(self, request: Any, response: Any) -> Any:
+        """GetRate (``-> float64 rate``): ``values[0].double_value``, whatever names are asked."""
+        response.values = [ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(self.control.rate))]
+        return response
 
     def _set_rate_service(self, request: Any, response: Any) -> Any:
         results = []
@@ -260,7 +355,8 @@ class Player(Node):
         a read-ahead thread reads and parses the bag; this thread only sleeps and publishes)."""
         control, playback, clock_pub = self.control, self.playback, self.clock_pub
         clock = control.clock
-        start_ns, end_ns = clock.origin_ns, playback.end_ns
+        start_ns = clock.origin_ns
+        control.end_ns = playback.end_ns       # ~/play may change it
         period_ns = int(NS_PER_S / playback.clock_hz) if playback.clock_hz else 0
         next_tick = [0]
         publishers = {name: out.publisher.publish for name, out in self.outs.items()}
@@ -288,8 +384,9 @@ class Player(Node):
                 return
             publishers[message.topic](message.data)
 
-        def messages() -> Any:
-            for message in self.bag.messages(topics=topics, start_ns=start_ns):
+        def messages(from_ns: int | None = None) -> Any:
+            for message in self.bag.messages(topics=topics, start_ns=start_ns if from_ns is None else from_ns):
+                end_ns = control.end_ns
                 if end_ns is not None and message.log_time_ns > end_ns:
                     return
                 yield message
@@ -300,7 +397,7 @@ class Player(Node):
                     max_items=READ_AHEAD_MESSAGES, max_bytes=READ_AHEAD_BYTES,
                     size=lambda m: len(m.data), realtime_priority=playback.realtime_priority,
                     warn=lambda text: self.say(f"warning: {text}"),
-                    control=control)
+                    control=control, seek_source=messages)
         return played - self.withheld
 
     def flush(self) -> None:
