@@ -104,9 +104,10 @@ def info_text(bag: BagReader, verbose: bool = False) -> str:
     lines.append("Files:".ljust(pad) + (names[0] if names else ""))
     lines += [" " * pad + n for n in names[1:]]
     lines.append("Bag size:".ljust(pad) + human_size(sum(f.size for f in bag.file_summaries)))
-    lines.append("Storage id:".ljust(pad) + "mcap")
+    lines.append("Storage id:".ljust(pad) + bag.storage_id)
     comps = sorted({c or "none" for f in bag.file_summaries for c in f.compressions}) or ["none"]
-    lines.append("Compression:".ljust(pad) + ", ".join(comps) + " (MCAP chunk)")
+    lines.append("Compression:".ljust(pad) + ", ".join(comps)
+                 + (" (MCAP chunk)" if bag.storage_id == "mcap" else ""))
     distro = bag.metadata.ros_distro if bag.metadata else ""
     lines.append("ROS Distro:".ljust(pad) + (distro or "unknown"))
     duration = bag.end_ns - bag.start_ns

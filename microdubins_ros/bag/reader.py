@@ -1,13 +1,15 @@
-"""Bag reader: a rosbag2 MCAP bag folder or a bare ``.mcap`` file, messages in log-time order.
+"""Bag reader: a rosbag2 bag folder or a bare ``.mcap`` / ``.db3`` file, messages in log-time order.
 
-Reads what this stack writes and what rosbag2_storage_mcap writes. Any file that is missing,
-truncated or not MCAP raises :class:`BagError` with a one-line reason.
+Reads what this stack writes, what rosbag2_storage_mcap writes and rosbag2's sqlite3 storage
+(``.db3``, :mod:`microdubins_ros.bag.sqlite_reader`). Any file that is missing, truncated or not
+such a file raises :class:`BagError` with a one-line reason.
 """
 from __future__ import annotations
 
+import functools
 import heapq
 import re
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
@@ -19,10 +21,14 @@ from mcap.stream_reader import StreamReader
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.metadata import METADATA_FILE, BagMetadata, file_in_bag, read_metadata_file
+from microdubins_ros.bag.msgdefs import definition_type, message_definition
 from microdubins_ros.bag.qos import QosProfile, parse_profiles
+from microdubins_ros.bag.sqlite_reader import Db3File
 
 MAGIC = b"\x89MCAP0\r\n"
-_INDEX = re.compile(r"_(\d+)\.mcap$")
+_INDEX = re.compile(r"_(\d+)\.(?:mcap|db3)$")
+#: rosbag2 storage ids read here, and the file suffix of each.
+STORAGE_SUFFIX = {"mcap": ".mcap", "sqlite3": ".db3"}
 
 
 @dataclass(frozen=True)
@@ -65,7 +71,7 @@ class FileSummary:
 
 
 def bag_files(path: Path) -> list[Path]:
-    """The ``.mcap`` files of a bag folder (metadata order, else by split index) or the file."""
+    """The ``.mcap`` or ``.db3`` files of a bag folder (metadata order, else by split index) or the file."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"no such bag: '{path}'")
@@ -73,18 +79,19 @@ def bag_files(path: Path) -> list[Path]:
         return [path]
     if (path / METADATA_FILE).exists():
         meta = read_metadata_file(path)
-        if meta.storage_identifier != "mcap":
+        if meta.storage_identifier not in STORAGE_SUFFIX:
             raise BagError(f"{path}: storage '{meta.storage_identifier}' is not supported "
-                           "(only mcap)")
+                           "(mcap or sqlite3)")
         files = [file_in_bag(path, f.path) for f in meta.files]
         missing = [f.name for f in files if not f.exists()]
         if missing:
             raise BagError(f"{path}: file listed in metadata.yaml is missing: {missing[0]}")
         if files:
             return files
-    files = [file_in_bag(path, p.name, "") for p in path.glob("*.mcap")]
+    files = [file_in_bag(path, p.name, "") for p in path.glob("*.mcap")] or \
+        [file_in_bag(path, p.name, "") for p in path.glob("*.db3")]
     if not files:
-        raise BagError(f"{path}: no .mcap files in this folder")
+        raise BagError(f"{path}: no .mcap or .db3 files in this folder")
 
     def order(p: Path) -> tuple[int, str]:
         match = _INDEX.search(p.name)
@@ -119,7 +126,9 @@ class BagReader:
         if self.path.is_dir() and (self.path / METADATA_FILE).exists():
             self.metadata = read_metadata_file(self.path)
         self._streams: list[BinaryIO] = []
-        self._readers: list[SeekingReader] = []
+        self._readers: list[SeekingReader] = []      # the MCAP files' (reindex reads their metadata)
+        self._db3: list[Db3File] = []
+        self._sources: list[Callable[[list[str] | None, int | None], Iterator[RawMessage]]] = []
         self.file_summaries: list[FileSummary] = []
         self.topics: dict[str, TopicSummary] = {}
         try:
@@ -140,6 +149,14 @@ class BagReader:
         for stream in self._streams:
             stream.close()
         self._streams.clear()
+        for db in self._db3:
+            db.close()
+        self._db3.clear()
+
+    @property
+    def storage_id(self) -> str:
+        """rosbag2's storage id of the files: ``sqlite3`` for ``.db3`` ones, else ``mcap``."""
+        return "sqlite3" if self._db3 and not self._readers else "mcap"
 
     @property
     def message_count(self) -> int:
@@ -159,6 +176,9 @@ class BagReader:
         return max(used) if used else 0
 
     def _open(self, file: Path) -> None:
+        if file.suffix == ".db3":
+            self._open_db3(file)
+            return
         try:
             stream = open(file, "rb")
         except OSError as exc:
@@ -182,6 +202,7 @@ class BagReader:
             raise BagError(f"{file}: unreadable MCAP file ({type(exc).__name__}: {exc})"
                            .splitlines()[0]) from None
         self._readers.append(reader)
+        self._sources.append(functools.partial(self._file_messages, reader))
         self.file_summaries.append(FileSummary(
             path=file, size=file.stat().st_size, message_count=sum(counts.values()),
             start_ns=start, end_ns=end, compressions=comps, profile=header.profile,
@@ -189,6 +210,35 @@ class BagReader:
         for cid, channel in channels.items():
             schema = schemas.get(channel.schema_id)
             self._merge_topic(channel, schema, counts.get(cid, 0))
+
+    def _open_db3(self, file: Path) -> None:
+        db = Db3File(file)
+        self._db3.append(db)
+        summary = db.summary
+        self._sources.append(functools.partial(self._db3_messages, db))
+        self.file_summaries.append(FileSummary(
+            path=file, size=file.stat().st_size, message_count=summary.message_count,
+            start_ns=summary.start_ns, end_ns=summary.end_ns, library="sqlite3"))
+        if self.metadata is None and summary.ros_distro:   # a bare .db3: its schema table knows
+            self.metadata = BagMetadata(ros_distro=summary.ros_distro, storage_identifier="sqlite3")
+        for t in summary.topics:
+            topic = self.topics.get(t.name)
+            if topic is None:
+                encoding, text = t.definition_encoding, t.definition_text
+                if not text:    # before schema version 4 no definitions: the installed ones
+                    found = message_definition(definition_type(t.name, t.type))
+                    encoding, text = found.encoding, found.text
+                topic = self.topics[t.name] = TopicSummary(
+                    name=t.name, type=t.type, serialization_format=t.serialization_format,
+                    offered_qos_profiles=t.offered_qos_profiles, type_hash=t.type_hash,
+                    schema_encoding=encoding, schema_text=text)
+            topic.message_count += t.message_count
+
+    @staticmethod
+    def _db3_messages(db: Db3File, topics: list[str] | None,
+                      start_ns: int | None) -> Iterator[RawMessage]:
+        for name, type_name, data, stamp in db.rows(topics, start_ns):
+            yield RawMessage(name, type_name, data, stamp, stamp)
 
     def _merge_topic(self, channel: Channel, schema: Schema | None, count: int) -> None:
         topic = self.topics.get(channel.topic)
@@ -210,7 +260,7 @@ class BagReader:
                  start_ns: int | None = None) -> Iterator[RawMessage]:
         """Messages of the chosen topics (all if None) from ``start_ns`` on, by log time."""
         wanted = None if topics is None else list(topics)
-        iters = [self._file_messages(r, wanted, start_ns) for r in self._readers]
+        iters = [source(wanted, start_ns) for source in self._sources]
         yield from heapq.merge(*iters, key=lambda m: m.log_time_ns)
 
     def _file_messages(self, reader: SeekingReader, topics: list[str] | None,

@@ -1,4 +1,5 @@
-"""Inspect or repair a bag: ``info`` (like ``ros2 bag info``) and ``reindex`` (after a crash)."""
+"""Inspect, repair or convert a bag: ``info`` (like ``ros2 bag info``), ``reindex`` (after a crash)
+and ``convert IN OUT`` (a rosbag2 sqlite3 ``.db3`` bag, or any bag read here, to MCAP)."""
 from __future__ import annotations
 
 import argparse
@@ -10,7 +11,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="bag_command", required=True,
                                 parser_class=type(parser))
     info = sub.add_parser("info", help="files, size, duration, times, topics, services, counts")
-    info.add_argument("bag", help="bag folder or .mcap file")
+    info.add_argument("bag", help="bag folder, .mcap or .db3 file")
     info.add_argument("-s", "--storage", choices=("mcap",), default="mcap",
                       help="storage of the bag (only mcap)")
     info.add_argument("-t", "--topic-name", action="store_true",
@@ -22,6 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "from what is on disk (after SIGKILL, power loss or a full "
                              "disk; needs free space for the largest damaged file)")
     reindex.add_argument("bag", help="bag folder")
+    convert = sub.add_parser("convert", help="write a bag (e.g. rosbag2 sqlite3 .db3) as a new "
+                             "MCAP bag folder, payloads and offered QoS unchanged")
+    convert.add_argument("input", help="bag folder, .db3 or .mcap file")
+    convert.add_argument("output", help="MCAP bag folder to create (never overwritten)")
+    convert.add_argument("--compression", choices=("none", "zstd", "lz4"), default="none",
+                         help="MCAP chunk compression (default none, as rosbag2)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,6 +45,12 @@ def run(args: argparse.Namespace) -> int:
                     print(names)
             else:
                 print(info_text(bag, verbose=args.verbose))
+        return 0
+    if args.bag_command == "convert":
+        from microdubins_ros.bag.convert import convert
+        meta = convert(args.input, args.output, args.compression)
+        print(f"wrote {args.output}: {meta.message_count} messages, {len(meta.topics)} topics, "
+              f"{len(meta.files)} file(s)")
         return 0
     from microdubins_ros.bag.reindex import reindex
     for report in reindex(args.bag):
