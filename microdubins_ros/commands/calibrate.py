@@ -103,11 +103,11 @@ def read_bag_frame(path: str, topic: str, index: int) -> np.ndarray:
 def read_frame(args: argparse.Namespace) -> np.ndarray:
     """The frame of an image file, or of a bag (a folder or .mcap) with --topic."""
     src = Path(args.source)
-    is_bag = src.is_dir() or src.suffix == ".mcap"
+    is_bag = src.is_dir() or src.suffix in (".mcap", ".db3")
     if is_bag and not args.topic:
         raise UsageError(f"'{src}' is a bag: give its image topic with --topic")
     if not is_bag and (args.topic or args.index):
-        raise UsageError(f"--topic and --index are for a bag, and '{src}' is not one (a folder or .mcap)")
+        raise UsageError(f"--topic and --index are for a bag, and '{src}' is not one (a folder, .mcap or .db3)")
     return read_bag_frame(str(src), args.topic, args.index) if is_bag else read_image(str(src))
 
 
