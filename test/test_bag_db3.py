@@ -148,6 +148,9 @@ def test_plot_reads_a_db3_bag_as_its_mcap_conversion(foxy: Any, tmp_path: Path) 
     with BagReader(foxy[0]) as db3, BagReader(out) as mcap:
         a, b = load_run(db3), load_run(mcap)
     assert len(a.paths) == 2 and len(a.paths[0]) == 4 and a == b
+    png = tmp_path / "run.png"
+    result = microdubins_here("plot", str(foxy[0]), "-o", str(png))
+    assert result.returncode == 0 and png.stat().st_size > 0, result.stderr
 
 
 @pytest.mark.parametrize("which", ["jazzy", "foxy"])
@@ -178,6 +181,7 @@ def test_convert_db3_to_mcap_byte_faithful_with_qos(which: str, request: pytest.
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_replay_plays_a_db3_bag(jazzy: Any) -> None:
     from helpers import PrivateNode
     listener = PrivateNode("db3_listener")

@@ -42,6 +42,7 @@ def messages(bag: Path) -> dict[str, int]:
         return {name: t.message_count for name, t in reader.topics.items()}
 
 
+@pytest.mark.slow
 def test_goal_fleet_reaches_a_running_recorder_that_subscribes_after_it(stack: Stack, tmp_path: Path) -> None:
     bag = tmp_path / "goals"
     probe = PrivateNode("latch_probe")
@@ -60,6 +61,7 @@ def test_goal_fleet_reaches_a_running_recorder_that_subscribes_after_it(stack: S
         probe.close()
 
 
+@pytest.mark.slow
 def test_late_recorder_records_the_goal_and_a_respawned_planner_ignores_it(stack: Stack, tmp_path: Path) -> None:
     bag = tmp_path / "late"
     with StackClient("latch_client", latched_goals=True) as client, Processes() as procs:

@@ -46,6 +46,7 @@ def result(listener: Listener, name: str, **named: Any) -> tuple[bool, str]:
     return answer.successful, answer.reason
 
 
+@pytest.mark.slow
 def test_burst_seek_play_and_get_rate(bag: Path, listener: Listener, procs: Any) -> None:
     listener.got.clear()
     proc = procs.replay(str(bag), "-p", "--wait-for-subscribers", TOPIC, "-r", "2")
@@ -70,6 +71,7 @@ def test_burst_seek_play_and_get_rate(bag: Path, listener: Listener, procs: Any)
     assert "published 8 messages" in "".join(err)
 
 
+@pytest.mark.slow
 def test_stop_ends_a_looping_replay_and_burst_needs_pause(bag: Path, listener: Listener, procs: Any) -> None:
     listener.got.clear()
     proc = procs.replay(str(bag), "-l", "-r", "10", "--wait-for-subscribers", TOPIC)

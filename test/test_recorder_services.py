@@ -70,6 +70,7 @@ def values(bag: Path) -> list[int]:
         return [int(deserialize_message(m.data, String).data) for m in reader.messages()]
 
 
+@pytest.mark.slow
 def test_snapshot_mode_writes_nothing_until_snapshot_then_the_ring_buffer(probe: PrivateNode,
                                                                          tmp_path: Path) -> None:
     bag = tmp_path / "snap"
@@ -89,8 +90,7 @@ def test_snapshot_mode_writes_nothing_until_snapshot_then_the_ring_buffer(probe:
     assert "5 still buffered" in err
 
 
-def test_snapshot_mode_without_a_bound_and_snapshot_absent_without_the_mode(probe: PrivateNode,
-                                                                             tmp_path: Path) -> None:
+def test_snapshot_mode_without_a_bound_exits_2_in_one_line(tmp_path: Path) -> None:
     with Processes() as procs:
         bad = record(procs, tmp_path / "bad", "badrec", "--snapshot-mode", "--max-cache-size", "0")
         status, _, err = stop(bad, 0)
@@ -98,6 +98,7 @@ def test_snapshot_mode_without_a_bound_and_snapshot_absent_without_the_mode(prob
         assert not (tmp_path / "bad").exists()
 
 
+@pytest.mark.slow
 def test_split_bagfile_closes_the_file_and_metadata_lists_both(probe: PrivateNode, tmp_path: Path) -> None:
     bag = tmp_path / "split"
     with Processes() as procs:
