@@ -31,10 +31,12 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -52,7 +54,7 @@ from helpers import ready_stack, stack_config, wait_until  # noqa: E402
 
 TAU, R = 0.02, 1.0
 CAMERA_SIM = ROOT / "config" / "camera_sim.yaml"
-BOX = 5.5  # pixels: goals inside [-BOX, BOX]^2 (the planner's workspace is [-6, 6]^2)
+BOX = 5.5  # pixels: goals inside [-BOX, BOX]^2 by default (the planner's workspace is [-6, 6]^2)
 
 
 FLEET = [("robot1", 0.0, 0.0, 0.0), ("robot2", 3.0, 0.0, 0.0), ("robot3", 6.0, 0.0, 0.0)]
@@ -114,6 +116,9 @@ def main() -> int:
                     help="real-time factor of the simulator (default 10; --pixels: the config's, 1)")
     ap.add_argument("--pixels", action="store_true", help="through config/camera_sim.yaml: rendered frames, "
                     "camera_detector, tracker bridge, the view as the planner's workspace")
+    ap.add_argument("--box", type=float, default=BOX, help="--pixels: goals inside [-BOX, BOX]^2 [m]")
+    ap.add_argument("--fleet-time-limit", type=float, default=None,
+                    help="the planner's fleet_time_limit [s wall] (default: the config's, 2)")
     ap.add_argument("--verdict-timeout", type=float, default=300.0, help="wall seconds a goal may take")
     ap.add_argument("--fleet", action="store_true", help="three robots (q/m 0.7, 1.0, 1.4), one fleet goal a trial")
     args = ap.parse_args()
@@ -134,7 +139,9 @@ def main() -> int:
     rows = []
     cfg = pixel_config(args.seed, args.rtf, args.fleet) if args.pixels \
         else config(args.seed, 10.0 if args.rtf is None else args.rtf, args.fleet)
-    box = BOX if args.pixels else None
+    if args.fleet_time_limit is not None:
+        cfg["planner"]["ros__parameters"]["fleet_time_limit"] = args.fleet_time_limit
+    box = args.box if args.pixels else None
     redraws = 0
     print(f"load average {os.getloadavg()[0]:.2f} at the start", flush=True)
     with tempfile.TemporaryDirectory() as tmp, ready_stack(cfg, Path(tmp), "rig_trials") as (stack, client):
@@ -159,8 +166,10 @@ def main() -> int:
             with lock:
                 err = float(np.hypot(*(truth[-1][1] - goal).T).max())  # the worst robot
             rows.append((v["state"], err, int(v.get("replans", -1)), float(v.get("T", "nan"))))
+            where = "" if v["state"] == "arrived" else \
+                f"  from {np.round(here, 2).tolist()} to {np.round(goal, 2).tolist()}"
             print(f"{k:3d} {v['state']:8s} error {err / R:.4f} R  replans {v.get('replans')}  "
-                  f"T {float(v.get('T', 'nan')):.2f} s  {v.get('reason', '')[:80]}", flush=True)
+                  f"T {float(v.get('T', 'nan')):.2f} s  {v.get('reason', '')[:300]}{where}", flush=True)
         wall = time.monotonic() - wall0
         latency = probe.report()
         warnings = [ln for ln in stack.log().splitlines() if "WARN" in ln or "ERROR" in ln or "FATAL" in ln]
@@ -179,7 +188,10 @@ def main() -> int:
         print(f"goals redrawn (outside [-{box:g}, {box:g}]^2 or < 1 R apart): {redraws}")
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
     print(latency)
-    print(f"launch log: {len(warnings)} WARN/ERROR/FATAL lines" + "".join(f"\n  {ln[:200]}" for ln in warnings[-15:]))
+    kinds = Counter(re.sub(r"[\d.]+", "#", re.sub(r"^(\[\w+\]) \[(\w+)\] \[[\d.]+\] \[\w+\]:", r"\1 \2", ln))[:90]
+                    for ln in warnings)
+    print(f"launch log: {len(warnings)} WARN/ERROR/FATAL lines" + "".join(f"\n  {n:4d} x {k}" for k, n in
+                                                                          kinds.most_common(12)))
     return 0
 
 

@@ -40,6 +40,9 @@ from microdubins_ros.core.camera_model import Marker, PlaneCamera  # noqa: E402
 from microdubins_ros.core.render import Renderer, RenderSettings  # noqa: E402
 
 BEGIN, END = "<!-- vision:begin -->", "<!-- vision:end -->"
+#: Inside the section: the closed-loop and latency figures of ``bench_rig_trials.py --pixels``,
+#: written by hand; kept as they are when this benchmark rewrites its section.
+LOOP_BEGIN, LOOP_END = "<!-- vision-loop:begin -->", "<!-- vision-loop:end -->"
 NOTES = """
 Targets of issue 18 met here: median error ≤ 0.1 px on clean frames and ≤ 0.5 px at noise 10;
 median time per frame ≤ 5 ms at 640×480 and ≤ 15 ms at 1280×1024 (on a loaded machine: the
@@ -109,6 +112,17 @@ def calibration_row(cam: PlaneCamera, noise: float) -> str:
     err = np.linalg.norm(cal.to_map(g) - cam.to_map(g), axis=1)
     return (f"| {cam.width}×{cam.height} | {noise:g} | {cal.inliers}/{cal.points} | {cal.rms_px:.3f} | "
             f"{cal.rms_m * 1e3:.2f} | {err.max() * 1e3:.2f} | {np.median(err) * 1e3:.2f} | {ms:.0f} |")
+
+
+def kept_loop_section(path: str) -> str:
+    """The closed-loop subsections of ``path``'s vision section ("" if none), to keep them."""
+    try:
+        old = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return ""
+    if LOOP_BEGIN not in old or LOOP_END not in old:
+        return ""
+    return "\n\n" + old[old.index(LOOP_BEGIN):old.index(LOOP_END) + len(LOOP_END)]
 
 
 def main() -> int:
@@ -184,7 +198,7 @@ def main() -> int:
     ])
     print("\n" + body)
     if a.write:
-        write_section(a.write, body, BEGIN, END)
+        write_section(a.write, body + kept_loop_section(a.write), BEGIN, END)
     return 0
 
 
