@@ -86,5 +86,6 @@ planner:
     max_replans: 40
     command_lead_time: 1.0
     min_dwell: 0.1
+    fleet_time_limit: 5.0              # s (wall): a fleet plan inside the view needs its walks mended
     workspace: [-6.0, -6.0, 6.0, 6.0]  # m: inside the camera's view
     active_robot: robot1
