@@ -413,8 +413,15 @@ def test_rviz_config_shows_the_markers_with_the_publishers_qos_and_the_planners_
     markers = displays[f"MarkerArray:{MARKERS_TOPIC}"]
     assert same_qos(markers["Topic"], qos.STATE) and markers["Enabled"]
     namespaces = {"field", "fleet/robots", "fleet/trail", "goals", "goals/label", "meeting", "meeting/label",
-                  "plans", "robots/circle", "robots/disc", "robots/heading", "robots/name", "robots/trail"}
+                  "plans", "robots/body", "robots/circle", "robots/disc", "robots/heading", "robots/name",
+                  "robots/trail"}
     assert set(markers["Namespaces"]) == namespaces
+    from microdubins_ros.nodes.visualizer import ARENA_MARKERS_TOPIC
+    arena = displays[f"MarkerArray:{ARENA_MARKERS_TOPIC}"]   # latched: a late RViz gets the arena
+    assert same_qos(arena["Topic"], qos.MAP) and arena["Enabled"] and arena["Topic"]["Depth"] == qos.MAP.depth
+    assert set(arena["Namespaces"]) == {"arena/polygons", "arena/outlines", "arena/circles", "arena/map"}
+    grid = displays["Map:/map"]                               # the planner's /map, as map_server's
+    assert same_qos(grid["Topic"], qos.MAP) and grid["Enabled"] and grid["Topic"]["Depth"] == qos.MAP.depth
     assert same_qos(displays["PoseArray:/robots/poses"]["Topic"], qos.STATE)
     for topic in ("/plan", "/robot1/plan", "/robot2/plan", "/robot3/plan"):
         assert same_qos(displays[f"Path:{topic}"]["Topic"], qos.PLAN), topic
@@ -443,8 +450,10 @@ def test_the_rviz_image_displays_show_the_cameras_topics_best_effort():
 def test_every_marker_namespace_is_in_the_rviz_config():
     import yaml
     cfg = yaml.safe_load((helpers.ROOT / "config" / "microdubins.rviz").read_text())
-    (markers,) = [d for d in cfg["Visualization Manager"]["Displays"] if d["Class"].endswith("/MarkerArray")]
+    (markers,) = [d for d in cfg["Visualization Manager"]["Displays"]
+                  if d["Class"].endswith("/MarkerArray") and d["Topic"]["Value"] == "/robots/markers"]
     scene = _moving_scene(n=3)
+    scene.set_bodies(0.1)
     scene.update_field(1, 1.0)
     scene.set_plan("r0", [1, 2], [[0.0, 0.0], [1.0, 1.0]])
     scene.set_goal("r1", 5.0, 6.0)

@@ -15,11 +15,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.reader import BagReader, TopicSummary
+from microdubins_ros.core.arena import ArenaError, OccupancyMap
+from microdubins_ros.core.arena_shapes import map_from_grid
+from microdubins_ros.core.cdr import yaw_from_quaternion
 from microdubins_ros.core.units import NS_PER_S
 
 POSES_TOPIC = "/robots/poses"
@@ -31,6 +35,7 @@ FLEET_GOALS_TOPIC = "/robots/goals"
 CLICKED_POINT_TOPIC = "/clicked_point"
 PLAN_TOPIC = "/plan"
 DIAGNOSTICS_TOPIC = "/diagnostics"
+MAP_TOPIC = "/map"
 PLANNER_STATUS = "microdubins/planner"
 _ROBOT_GOAL = re.compile(r"^/([^/]+)/goal$")
 _ROBOT_POSE = re.compile(r"^/([^/]+)/pose$")
@@ -42,6 +47,7 @@ POINT_STAMPED = "geometry_msgs/msg/PointStamped"
 MAGNETIC_FIELD = "sensor_msgs/msg/MagneticField"
 PATH = "nav_msgs/msg/Path"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
 
 Point = tuple[float, float]
 
@@ -62,6 +68,7 @@ class RunData:
     switch_points: list[list[Point]] = field(default_factory=list)  # per robot, at switch_times
     stop_points: list[list[Point]] = field(default_factory=list)    # per robot, where the field went off
     end_time: float = 0.0                                          # s, last sample of anything
+    map: OccupancyMap | None = None                                # the last /map (the planner's arena)
 
 
 def _stamp_ns(msg: Any) -> int:
@@ -90,7 +97,8 @@ def _roles(bag: BagReader) -> dict[str, str]:
         kind = {(POSES_TOPIC, POSE_ARRAY): "poses", (EVENT_POSES_TOPIC, POSE_ARRAY): "events",
                 (FIELD_TOPIC, MAGNETIC_FIELD): "field", (APPLIED_FIELD_TOPIC, MAGNETIC_FIELD): "applied",
                 (GOAL_POSE_TOPIC, POSE_STAMPED): "goal_pose", (FLEET_GOALS_TOPIC, POSE_ARRAY): "fleet_goals",
-                (DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY): "status"}.get((name, topic.type))
+                (DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY): "status", (MAP_TOPIC, OCCUPANCY_GRID): "map"
+                }.get((name, topic.type))
         if kind is None and topic.type == POINT_STAMPED and (
                 name == CLICKED_POINT_TOPIC or _ROBOT_GOAL.match(name)):
             kind = "point"
@@ -138,6 +146,20 @@ def _meeting_points(msg: Any) -> list[tuple[str, float, float]]:
     return points
 
 
+def _occupancy(msg: Any) -> OccupancyMap | None:
+    """A decoded OccupancyGrid as an ``OccupancyMap`` (None for one that is not a drawable map:
+    empty, rotated, the wrong size)."""
+    info = msg.info
+    q = info.origin.orientation
+    yaw = float(yaw_from_quaternion(np.array([[q.x, q.y, q.z, q.w]], dtype=float))[0])
+    try:
+        return map_from_grid(np.asarray(msg.data, dtype=np.int8), int(info.width), int(info.height),
+                             float(info.resolution), (info.origin.position.x, info.origin.position.y),
+                             round(yaw, 12), MAP_TOPIC)
+    except ArenaError:
+        return None
+
+
 def load_run(bag: BagReader) -> RunData:
     """Collect poses, goals, plans and field changes from a bag into a :class:`RunData`."""
     roles = _roles(bag)
@@ -167,6 +189,8 @@ def load_run(bag: BagReader) -> RunData:
             singles.setdefault(name, {})[t] = (msg.pose.position.x, msg.pose.position.y)
         elif kind == "plan":
             plans[message.topic] = [(p.pose.position.x, p.pose.position.y) for p in msg.poses]
+        elif kind == "map":
+            run.map = _occupancy(msg) or run.map
         elif kind == "status":
             for goal in _meeting_points(msg):
                 if goal not in run.goals:

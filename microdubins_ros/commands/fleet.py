@@ -135,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
         from ..plotting import plot_schedule
         plot_schedule(args.plot, problem.starts, problem.radius, problem.charge_to_mass, res.schedule,
                       problem.field_magnitude, goals=problem.goals, names=names,
-                      title=f"fleet: T = {res.T:.4g} s, certified bound {res.lower_bound:.4g} s")
+                      title=f"fleet: T = {res.T:.4g} s, certified bound {res.lower_bound:.4g} s",
+                      arena=problem.limits.arena, body_radius=problem.body_radius)
     if args.json:
         out = res.to_dict() | {"names": names}
         if args.plot and res.success:

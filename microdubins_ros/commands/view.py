@@ -9,7 +9,10 @@ default /move_base_simple/goal) and /clicked_point go to the planner.  Binds 127
 queue holds --client-queue MiB (the oldest messages are dropped past it, counted and said), and
 an app that takes nothing for --stall-timeout s is disconnected.  Image topics (sensor_msgs
 Image and CompressedImage, for the Image panel) are forwarded at most --image-rate frames/s
-each.  Needs the foxglove extra: pip install microdubins_ros[foxglove].
+each.  The arena is drawn in /scene from --arena FILE, else from the stack's arena_file
+parameter (exact polygons and circles), else from the planner's /map (its occupied cells); /map
+itself is forwarded too, which the 3D panel draws as an occupancy grid.  Needs the foxglove
+extra: pip install microdubins_ros[foxglove].
 """
 from __future__ import annotations
 
@@ -80,6 +83,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image-rate", type=image_rate, default=IMAGE_RATE, metavar="HZ",
                         help=f"frames per second forwarded per image topic at most (default {IMAGE_RATE:g}; "
                              "0 = every frame): a 30-200 Hz camera would saturate a browser")
+    parser.add_argument("--arena", type=arena_file, default=None, metavar="FILE",
+                        help="arena YAML (obstacles, map) drawn in /scene; default: the stack's arena_file "
+                             "parameter, else the planner's /map")
+
+
+def arena_file(text: str) -> Any:
+    """argparse type of --arena: the arena read now (a bad file: one line, exit 2)."""
+    from ..core.arena import ArenaError, read_arena
+    try:
+        return text, read_arena(text)
+    except ArenaError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def image_rate(text: str) -> float:
@@ -141,7 +156,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         view = start(args.host, args.port, max_clients=args.max_clients,
                      client_queue_mib=args.client_queue, stall_timeout=args.stall_timeout,
-                     image_rate=args.image_rate)
+                     image_rate=args.image_rate,
+                     **({"arena": args.arena[1], "arena_source": args.arena[0]} if args.arena else {}))
     except RuntimeError as exc:
         print(f"microdubins view: {exc}", file=sys.stderr)
         return 1

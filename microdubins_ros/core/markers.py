@@ -5,7 +5,10 @@ ROS-free: markers are plain records with numpy points, serialized straight to XC
 through rclpy's message classes costs far more than the whole frame (docs/benchmarks.md,
 "Visualizer markers").  Up to ``per_robot_max`` robots each gets a disc of diameter 2R
 centred on it, a heading arrow, its name, a fading trail, its planned path and, while the
-field is on, the circle it turns on; above that the robots are one SPHERE_LIST and their trails one POINTS.
+field is on, the circle it turns on, and its body disc when one is known; above that the robots are
+one SPHERE_LIST and their trails one POINTS.  The arena (``arena_markers``) is drawn once, muted,
+on a latched topic of its own: polygons filled (TRIANGLE_LIST) and outlined (LINE_STRIP), circles
+as thin CYLINDERs, the map's occupied cells merged into rectangles as one TRIANGLE_LIST.
 Namespaces and ids are stable, so RViz replaces markers instead of accumulating them;
 :class:`MarkerTracker` deletes what is no longer drawn (DELETEALL when the robot set changes).
 """
@@ -19,11 +22,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from .arena import Arena
+from .arena_shapes import arena_triangles, box_triangles, circle_ring, map_boxes, polygon_outline
 from .scene import MEETING, Scene
 from .units import NS_PER_S, FloatArray
 
 # visualization_msgs/Marker types and actions
 ARROW, CUBE, SPHERE, CYLINDER, LINE_STRIP, LINE_LIST, CUBE_LIST, SPHERE_LIST, POINTS, TEXT_VIEW_FACING = range(10)
+TRIANGLE_LIST = 11
 ADD, DELETE, DELETEALL = 0, 2, 3
 
 #: Robot colours (RGB), one per robot in turn.
@@ -36,6 +42,10 @@ STATE_COLOURS = {"arrived": (0.1, 0.8, 0.2), "failed": (0.9, 0.1, 0.1), "aborted
 GOAL_COLOUR, MEETING_COLOUR = (1.0, 0.85, 0.0), (0.85, 0.2, 0.85)
 FIELD_COLOURS = {1: (0.2, 0.8, 0.2), -1: (1.0, 0.55, 0.1), 0: (0.7, 0.7, 0.7)}
 CIRCLE_POINTS = 49  # closed polygon of the turning circle (48 segments)
+#: The arena's colours (muted: obstacles are the background of the robots): fill and outline.
+ARENA_FILL, ARENA_EDGE = (0.45, 0.47, 0.52, 0.85), (0.22, 0.24, 0.28, 1.0)
+#: Height of the arena's drawing below the robots' plane [m] (the robot discs sit at z ≈ 0).
+ARENA_Z = -0.02
 
 
 @dataclass
@@ -121,12 +131,17 @@ def robot_markers(scene: Scene, style: MarkerStyle) -> list[Marker]:
     sign = scene.field_sign
     centres = scene.circle_centres() if sign else None
     ring = np.linspace(0.0, 2.0 * math.pi, CIRCLE_POINTS)
+    bodies = scene.bodies
     for i, name in enumerate(scene.names):
         x, y, yaw, r = float(scene.xy[i, 0]), float(scene.xy[i, 1]), float(scene.yaw[i]), float(scene.radius[i])
         rgb = PALETTE[i % len(PALETTE)]
         lost = bool(scene.lost[i]) if i < len(scene.lost) else False
         out.append(Marker("robots/disc", i, CYLINDER, pose=_pose(x, y, -0.005 * r), scale=(2 * r, 2 * r, 0.01 * r),
                           color=_rgba(rgb, style.disc_alpha * (0.3 if lost else 1.0))))
+        body = float(bodies[i])
+        if body > 0:
+            out.append(Marker("robots/body", i, CYLINDER, pose=_pose(x, y, 0.0), scale=(2 * body, 2 * body, 0.02 * r),
+                              color=_rgba(rgb, 0.8 * (0.3 if lost else 1.0))))
         out.append(Marker("robots/heading", i, ARROW, pose=_pose(x, y, 0.01 * r, yaw),
                           scale=(style.arrow_length * r, 0.1 * r, 0.1 * r), color=_rgba(rgb, 1.0)))
         out.append(Marker("robots/name", i, TEXT_VIEW_FACING, pose=_pose(x, y + 1.25 * r, 0.2 * r),
@@ -196,6 +211,31 @@ def goal_markers(scene: Scene, style: MarkerStyle) -> list[Marker]:
         out.append(Marker(ns, k, SPHERE, pose=_pose(g.x, g.y, 0.0), scale=(size * r,) * 3, color=_rgba(rgb, 0.9)))
         out.append(Marker(f"{ns}/label", k, TEXT_VIEW_FACING, pose=_pose(g.x, g.y - 0.6 * r, 0.2 * r),
                           scale=(0.0, 0.0, style.text_height * r), color=_rgba(rgb, 1.0), text=label))
+    return out
+
+
+def arena_markers(arena: Arena, line_width: float) -> list[Marker]:
+    """The arena, muted, just below the robots: ``arena/polygons`` (one TRIANGLE_LIST: every
+    polygon triangulated from its own vertices), ``arena/outlines`` (a closed LINE_STRIP per
+    polygon, then per circle, ``line_width`` [m] wide), ``arena/circles`` (a thin CYLINDER per
+    circle) and ``arena/map`` (one TRIANGLE_LIST: the occupied cells merged into rectangles, two
+    triangles each, exact cell edges; at most ``arena_shapes.MAX_DRAWN_BOXES``).  Empty for an
+    empty arena."""
+    out: list[Marker] = []
+    tris = arena_triangles(arena)
+    if len(tris):
+        out.append(Marker("arena/polygons", 0, TRIANGLE_LIST, pose=_pose(0.0, 0.0, ARENA_Z), color=ARENA_FILL,
+                          points=_xyz(tris.reshape(-1, 2))))
+    rings = [polygon_outline(p) for p in arena.polygons] + [circle_ring(c.center, c.radius) for c in arena.circles]
+    out += [Marker("arena/outlines", k, LINE_STRIP, pose=_pose(0.0, 0.0, ARENA_Z), scale=(line_width, 0.0, 0.0),
+                   color=ARENA_EDGE, points=_xyz(ring)) for k, ring in enumerate(rings)]
+    out += [Marker("arena/circles", j, CYLINDER, pose=_pose(c.center[0], c.center[1], ARENA_Z),
+                   scale=(2 * c.radius, 2 * c.radius, line_width), color=ARENA_FILL)
+            for j, c in enumerate(arena.circles)]
+    boxes, _ = map_boxes(arena)
+    if len(boxes):
+        out.append(Marker("arena/map", 0, TRIANGLE_LIST, pose=_pose(0.0, 0.0, ARENA_Z), color=ARENA_FILL,
+                          points=_xyz(box_triangles(boxes).reshape(-1, 2))))
     return out
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .arena import Arena
 from .cdr import decode_pose_array, yaw_from_quaternion
 from .model import alpha_from_yaw
 from .units import NS_PER_S, BoolArray, FloatArray, IntArray
@@ -83,6 +84,13 @@ class Scene:
     goals: dict[str, Goal] = field(default_factory=dict)
     plans: dict[str, PlannedPath] = field(default_factory=dict)
     planner_state: str = ""
+    #: What the robots must keep clear of (drawn muted); ``arena_source`` says where it came from
+    #: (a file's path, "/map", or "" for none) and ``arena_generation`` grows when it changes.
+    arena: Arena = field(default_factory=Arena.empty)
+    arena_source: str = ""
+    arena_generation: int = 0
+    #: Each robot's body radius [m] (N,), drawn as a disc on its pose; empty or zeros: none drawn.
+    body_radius: FloatArray = field(default_factory=lambda: np.zeros(0))
     #: Key of the meeting point in ``goals``.
     meeting_key: str = "__meeting__"
 
@@ -113,6 +121,25 @@ class Scene:
         self.names, self.radius = names, r
         if changed:
             self._new_generation(len(names))
+
+    def set_arena(self, arena: Arena, source: str) -> None:
+        """The arena to draw and where it came from (a new ``arena_generation``)."""
+        self.arena, self.arena_source = arena, source
+        self.arena_generation += 1
+
+    def set_bodies(self, radius: Sequence[float] | FloatArray | float | None) -> None:
+        """Each robot's body radius [m] (one value = all; None or empty = none drawn)."""
+        r = np.asarray([] if radius is None else radius, dtype=float).reshape(-1)
+        if r.size == 1:
+            r = np.full(self.n, r[0])
+        if r.size and r.shape != (self.n,):
+            raise ValueError(f"{r.size} body radii for {self.n} robots")
+        self.body_radius = r
+
+    @property
+    def bodies(self) -> FloatArray:
+        """(N,) body radii to draw [m] (zeros when none are known or the robot set changed)."""
+        return self.body_radius if self.body_radius.shape == (self.n,) else np.zeros(self.n)
 
     def _new_generation(self, n: int) -> None:
         self.generation += 1

@@ -3,7 +3,9 @@
 It listens to what the stack publishes (poses, the applied field, goals, the planner's status
 and plans), keeps it in a ``core.scene.Scene`` and publishes one visualization_msgs/MarkerArray
 per wall-clock tick (a steady timer, also under ``use_sim_time``), serialized with numpy
-(``core.markers``).  Topics and parameters: docs/ros-interface.md, "Visualizer".
+(``core.markers``).  The arena (``arena_file``) does not change, so it is drawn once at start-up
+on /arena/markers, latched (transient local): a late RViz gets it, and the 10 Hz frames do not
+carry it again.  Topics and parameters: docs/ros-interface.md, "Visualizer".
 """
 from __future__ import annotations
 
@@ -20,23 +22,34 @@ from sensor_msgs.msg import MagneticField
 from visualization_msgs.msg import MarkerArray
 
 from ..core.fleet import Fleet
-from ..core.markers import MarkerStyle, MarkerTracker, encode_marker_array, scene_markers
+from ..core.markers import (
+    DELETEALL,
+    Marker,
+    MarkerStyle,
+    MarkerTracker,
+    arena_markers,
+    encode_marker_array,
+    scene_markers,
+)
 from ..core.scene import GOAL, Scene
 from ..core.units import NS_PER_S
 from . import qos
 from .messages import STATUS_NAME, stamp_ns
-from .parameters import FleetParameters, declare_parameters, param, watch_parameters
+from .parameters import ArenaParameters, FleetParameters, declare_parameters, param, watch_parameters
 from .runner import run_node
 
 #: The MarkerArray topic.
 MARKERS_TOPIC = "/robots/markers"
+#: The arena's MarkerArray topic (latched: published once).
+ARENA_MARKERS_TOPIC = "/arena/markers"
 #: Most marker frames per wall second (the issue's limit; RViz redraws at its own rate anyway).
 MAX_RATE = 10.0
 
 
 @dataclass(frozen=True)
-class VisualizerParameters(FleetParameters):
-    """The visualizer's parameters: the robots (shared ``/**`` block) and how they are drawn."""
+class VisualizerParameters(FleetParameters, ArenaParameters):
+    """The visualizer's parameters: the robots, their bodies and the arena (shared ``/**`` block)
+    and how they are drawn."""
 
     publish_rate: float = param(10.0, "MarkerArray frames per wall second [Hz].", lo=0.1, hi=MAX_RATE, live=True)
     frame_id: str = param("map", "Frame of the markers.", live=True)
@@ -71,7 +84,11 @@ class Visualizer(Node):
                            trail_samples=p.trail_samples)
         self.style = MarkerStyle(per_robot_max=p.per_robot_pose_max, fleet_trail_points=p.fleet_trail_points)
         self.tracker = MarkerTracker()
+        self.scene.set_bodies(p.contact_radius(fleet))   # a bad robot_body_radius or arena_file:
+        self.scene.set_arena(p.arena(), p.arena_file)    # one FATAL line, exit 2
         self.dirty = True
+        self.arena_pub = self.create_publisher(MarkerArray, ARENA_MARKERS_TOPIC, qos.MAP)
+        self._publish_arena()
         # reliable, volatile, keep_last 5 (as the state topics): RViz's displays subscribe reliable
         self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, qos.STATE)
         self.create_subscription(PoseArray, "/robots/poses", self._on_poses, qos.STATE, raw=True)
@@ -132,9 +149,18 @@ class Visualizer(Node):
         if "publish_rate" in changed:
             self.timer.timer_period_ns = int(round(NS_PER_S / new.publish_rate))
             self.timer.reset()
+        if "frame_id" in changed:
+            self._publish_arena()
         self.dirty = True
 
     # -- output ------------------------------------------------------------------------------
+    def _publish_arena(self) -> None:
+        """The arena's markers (latched), after a DELETEALL (an RViz that saw another arena), stamped
+        0: RViz then draws them with the newest transform of their frame, whatever the clock."""
+        width = self.style.trail_width * float(np.median(self.scene.radius)) if self.scene.n else 0.04
+        markers = [Marker("", 0, action=DELETEALL)] + arena_markers(self.scene.arena, width)
+        self.arena_pub.publish(encode_marker_array(0, self.params.frame_id, markers))
+
     def _publish(self) -> None:
         """One MarkerArray frame, if anything changed since the last."""
         if not self.dirty:

@@ -5,7 +5,11 @@ diameter 2R per robot, R being the only size a robot has here, as the RViz marke
 its heading arrow of length R and its name for small fleets), ``circles`` (each robot's turning circle under the
 current field, +1 while it is off), ``trails`` (fading line segments of the last seconds),
 ``goals`` (a sphere per goal, target or meeting point, with a label), ``plans`` (each planned
-path as a line) and ``field`` (the field direction and the planner's state as text).  Large
+path as a line), ``field`` (the field direction and the planner's state as text) and ``arena``
+(the obstacles, muted: polygons filled with triangles of their own vertices and outlined,
+circles as thin cylinders, the map's occupied cells merged into rectangles as triangles; sent
+when it changes and every ``ARENA_EVERY`` updates, not in each: it does not move).  A robot
+whose body radius is known also gets its body disc in ``robots``.  Large
 fleets keep the cost bounded: above ``DETAIL_MAX`` robots only discs and short trails are drawn.
 """
 from __future__ import annotations
@@ -29,9 +33,12 @@ from foxglove.messages import (
     SpherePrimitive,
     TextPrimitive,
     Timestamp,
+    TriangleListPrimitive,
     Vector3,
 )
 
+from ..core.arena import Arena
+from ..core.arena_shapes import arena_triangles, box_triangles, circle_ring, map_boxes, polygon_outline
 from ..core.scene import FLEET, MEETING, Scene
 from ..core.units import NS_PER_S
 
@@ -53,6 +60,13 @@ TEXT = Color(r=1.0, g=1.0, b=1.0, a=1.0)
 GOAL_COLORS = {"arrived": Color(r=0.2, g=0.85, b=0.2, a=0.9), "failed": Color(r=0.9, g=0.2, b=0.2, a=0.9)}
 PENDING = Color(r=1.0, g=0.8, b=0.1, a=0.9)
 MEETING_COLOR = Color(r=0.75, g=0.3, b=0.9, a=0.9)
+ARENA_FILL = Color(r=0.45, g=0.47, b=0.52, a=0.85)
+ARENA_EDGE = Color(r=0.22, g=0.24, b=0.28, a=1.0)
+BODY = Color(r=0.10, g=0.25, b=0.60, a=0.8)
+#: Below the robots' plane [m] (the robot discs sit at z = 0).
+ARENA_Z = -0.02
+#: The arena entity goes out with every this many scene updates (1 s at 10 Hz: a new app gets it).
+ARENA_EVERY = 10
 _IDENTITY = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
 
 
@@ -78,10 +92,15 @@ def robots_entity(scene: Scene, stamp: Timestamp) -> SceneEntity:
     a heading arrow (length R) and the robot's name."""
     discs, arrows, texts = [], [], []
     detail = scene.n <= DETAIL_MAX
+    bodies = scene.bodies
     for k in range(scene.n if scene.has_poses else 0):
         x, y, r = float(scene.xy[k, 0]), float(scene.xy[k, 1]), float(scene.radius[k])
         discs.append(CylinderPrimitive(pose=_at(x, y), size=Vector3(x=2 * r, y=2 * r, z=0.01 * r),
                                        bottom_scale=1.0, top_scale=1.0, color=ROBOT))
+        b = float(bodies[k])
+        if b > 0:
+            discs.append(CylinderPrimitive(pose=_at(x, y, 0.005 * r), size=Vector3(x=2 * b, y=2 * b, z=0.02 * r),
+                                           bottom_scale=1.0, top_scale=1.0, color=BODY))
         if detail:
             arrows.append(ArrowPrimitive(pose=_at(x, y, 0.02 * r, _yaw_quaternion(float(scene.yaw[k]))),
                                          shaft_length=0.7 * r, shaft_diameter=0.04 * r,
@@ -169,11 +188,37 @@ def field_entity(scene: Scene, stamp: Timestamp) -> SceneEntity:
                                                         scale_invariant=True, color=TEXT, text=text)])
 
 
-def scene_update(scene: Scene, clear: bool = False) -> SceneUpdate:
+def _points(xy: np.ndarray, z: float = 0.0) -> list[Point3]:
+    return [Point3(x=float(x), y=float(y), z=z) for x, y in xy]
+
+
+def arena_entity(arena: Arena, stamp: Timestamp) -> SceneEntity:
+    """The arena: ``triangles`` (the polygons' triangulation, then the map's rectangles, two
+    triangles each), ``lines`` (a loop per polygon, then per circle) and ``cylinders`` (a thin
+    one per circle), all just below the robots' plane."""
+    triangles, lines, cylinders = [], [], []
+    origin = _at(0.0, 0.0, ARENA_Z)
+    for tris in (arena_triangles(arena), box_triangles(map_boxes(arena)[0])):
+        if len(tris):
+            triangles.append(TriangleListPrimitive(pose=origin, points=_points(tris.reshape(-1, 2)), color=ARENA_FILL))
+    rings = [polygon_outline(p)[:-1] for p in arena.polygons] + \
+        [circle_ring(c.center, c.radius, CIRCLE_SEGMENTS)[:-1] for c in arena.circles]
+    lines = [LinePrimitive(type=LinePrimitiveLineType.LineLoop, pose=origin, thickness=1.5, scale_invariant=True,
+                           points=_points(ring), color=ARENA_EDGE) for ring in rings]
+    cylinders = [CylinderPrimitive(pose=_at(c.center[0], c.center[1], ARENA_Z),
+                                   size=Vector3(x=2 * c.radius, y=2 * c.radius, z=0.01 * c.radius),
+                                   bottom_scale=1.0, top_scale=1.0, color=ARENA_FILL) for c in arena.circles]
+    return _entity("arena", stamp, triangles=triangles, lines=lines, cylinders=cylinders)
+
+
+def scene_update(scene: Scene, clear: bool = False, arena: bool = True) -> SceneUpdate:
     """The whole scene as one update; ``clear`` first deletes everything drawn before (a new
-    robot set: its entities are rebuilt anyway, this also drops a renderer's stale state)."""
+    robot set: its entities are rebuilt anyway, this also drops a renderer's stale state) and
+    then always carries the arena; ``arena`` False leaves the arena entity out (it stays drawn)."""
     stamp = _stamp(scene.stamp_ns)
     deletions = [SceneEntityDeletion(timestamp=stamp, type=SceneEntityDeletionType.All)] if clear else []
     entities = [robots_entity(scene, stamp), circles_entity(scene, stamp), trails_entity(scene, stamp),
                 goals_entity(scene, stamp), plans_entity(scene, stamp), field_entity(scene, stamp)]
+    if arena or clear:
+        entities.append(arena_entity(scene.arena, stamp))
     return SceneUpdate(deletions=deletions, entities=entities)

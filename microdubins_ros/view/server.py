@@ -34,7 +34,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from foxglove.channels import SceneUpdateChannel
 from foxglove.websocket import Capability, ServerListener
 from geometry_msgs.msg import PointStamped, PoseStamped
-from nav_msgs.msg import Path
+from nav_msgs.msg import OccupancyGrid, Path
 from rcl_interfaces.srv import GetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -45,15 +45,19 @@ from sensor_msgs.msg import MagneticField
 
 from ..bag.msgdefs import is_service_event_topic, message_definition
 from ..bag.selection import is_hidden
-from ..core.cdr import decode_pose_array
+from ..core.arena import Arena, ArenaError, read_arena
+from ..core.arena_shapes import map_from_grid
+from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from ..core.scene import Scene
 from ..core.units import NS_PER_S
 from ..nodes import qos as stack_qos
 from ..nodes.messages import message_class
 from . import gate, goals
-from .scene_update import scene_update
+from .scene_update import ARENA_EVERY, scene_update
 
 SCENE_TOPIC = "/scene"
+#: The planner's occupancy grid: drawn in /scene when no arena file is known.
+MAP_TOPIC = "/map"
 SCENE_RATE = 10.0
 DISCOVERY_PERIOD = 0.5
 PLANNER_STATUS = "microdubins/planner"
@@ -86,7 +90,8 @@ class SceneFeed:
         """The scene update for messages on ``topic``, or None if the scene does not use it."""
         fixed = {"/robots/poses": self.scene.update_pose_array, "/field/applied": self._field,
                  "/diagnostics": self._diagnostics, "/goal_pose": self._goal_pose,
-                 "/clicked_point": lambda data: self._point(data, ""), "/robots/goals": self._fleet_goal}
+                 "/clicked_point": lambda data: self._point(data, ""), "/robots/goals": self._fleet_goal,
+                 MAP_TOPIC: self._map}
         if topic in fixed:
             return fixed[topic]
         parts = topic.strip("/").split("/")
@@ -104,6 +109,18 @@ class SceneFeed:
         for status in deserialize_message(data, DiagnosticArray).status:
             if status.name == PLANNER_STATUS:
                 self.scene.update_status({kv.key: kv.value for kv in status.values})
+
+    def _map(self, data: bytes) -> None:
+        """The planner's /map, unless an arena file (exact polygons and circles) is drawn."""
+        if self.scene.arena_source not in ("", MAP_TOPIC):
+            return
+        msg = deserialize_message(data, OccupancyGrid)
+        q = msg.info.origin.orientation
+        yaw = float(yaw_from_quaternion(np.array([[q.x, q.y, q.z, q.w]]))[0])
+        grid = map_from_grid(bytes(np.asarray(msg.data, dtype=np.int8).tobytes()), msg.info.width, msg.info.height,
+                             msg.info.resolution, (msg.info.origin.position.x, msg.info.origin.position.y),
+                             round(yaw, 12), MAP_TOPIC)
+        self.scene.set_arena(Arena(grid=grid), MAP_TOPIC)
 
     def _goal_pose(self, data: bytes) -> None:
         msg = deserialize_message(data, PoseStamped)
@@ -170,12 +187,18 @@ class ViewServer:
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, out: TextIO | None = None, *,
                  max_clients: int = MAX_CLIENTS, client_queue_mib: float = CLIENT_QUEUE_MIB,
-                 stall_timeout: float = STALL_TIMEOUT, image_rate: float = IMAGE_RATE) -> None:
+                 stall_timeout: float = STALL_TIMEOUT, image_rate: float = IMAGE_RATE,
+                 arena: Arena | None = None, arena_source: str = "") -> None:
         self.out = out if out is not None else sys.stderr
         self.image_period = 1.0 / image_rate if image_rate > 0 else 0.0
         self.images_forwarded = 0                # image frames sent to the apps
         self.images_capped = 0                   # image frames left out by the rate cap
         self.scene = Scene()
+        if arena is not None:   # --arena FILE: the stack's arena_file and /map are not drawn then
+            self.scene.set_arena(arena, arena_source or "--arena")
+        self._arena_fixed = arena is not None
+        self._drawn_arena = -1
+        self._draws = 0
         self.feed = SceneFeed(self.scene)
         self.forwarded: dict[str, Any] = {}      # topic -> foxglove channel
         self._skipped: set[str] = set()
@@ -310,18 +333,34 @@ class ViewServer:
         if client is None:
             return
         self._param_future = client.call_async(
-            GetParameters.Request(names=["robot_names", "robot_radius"]))
+            GetParameters.Request(names=["robot_names", "robot_radius", "arena_file", "robot_body_radius"]))
         self._param_future.add_done_callback(self._on_robots)
 
     def _on_robots(self, future: Any) -> None:
         self._param_future = None
         try:
-            names, radius = future.result().values
+            names, radius, arena_file, body = future.result().values
             names, radius = list(names.string_array_value), list(radius.double_array_value)
             self.scene.set_robots(names, radius if radius else None)
             self._robots_known = bool(names)
         except Exception:
-            pass
+            return
+        try:
+            self.scene.set_bodies(list(body.double_array_value) or None)
+        except ValueError as exc:
+            self.say(f"robot_body_radius not drawn: {exc}")
+        self._read_stack_arena(arena_file.string_value)
+
+    def _read_stack_arena(self, path: str) -> None:
+        """The stack's ``arena_file`` (exact obstacles), unless ``--arena`` gave one; a file this
+        machine cannot read is said once, and /map is drawn instead."""
+        if self._arena_fixed or not path:
+            return
+        self._arena_fixed = True
+        try:
+            self.scene.set_arena(read_arena(path), path)
+        except (ArenaError, OSError) as exc:
+            self.say(f"the stack's arena_file is not drawn ({exc}); drawing {MAP_TOPIC} instead")
 
     def _publish_status(self) -> None:
         """The gate's counts on /diagnostics: WARN while a connected client has had messages dropped."""
@@ -347,7 +386,10 @@ class ViewServer:
             return
         clear = self.scene.generation != self._drawn_generation
         self._drawn_generation = self.scene.generation
-        self.scene_channel.log(scene_update(self.scene, clear=clear))
+        arena = self.scene.arena_generation != self._drawn_arena or self._draws % ARENA_EVERY == 0
+        self._drawn_arena = self.scene.arena_generation
+        self._draws += 1
+        self.scene_channel.log(scene_update(self.scene, clear=clear, arena=arena))
 
     def close(self) -> None:
         """Stop the gate and the server, then the node (whatever was started)."""
