@@ -121,7 +121,7 @@ def plot_schedule(path: str, states0: np.ndarray, radius: Sequence[float] | np.n
                   charge_to_mass: Sequence[float] | np.ndarray, schedule: Schedule,
                   field_magnitude: float, goals: np.ndarray | None = None,
                   names: Sequence[str] | None = None, title: str = "", arena: Arena | None = None,
-                  body_radius: Sequence[float] | np.ndarray | None = None) -> str:
+                  body_radius: Sequence[float] | np.ndarray | float | None = None) -> str:
     """Draw every robot's trajectory, start, switch points and goal(s), plus the field panel;
     the arena under them and each robot's body disc (``body_radius`` [m]) at its start and end."""
     plt, fig, ax, axf = _figure((7.5, 9.0), (3.2, 1))
@@ -144,8 +144,9 @@ def plot_schedule(path: str, states0: np.ndarray, radius: Sequence[float] | np.n
         if sw.size:
             ax.plot(sw[:, j, 0], sw[:, j, 1], "x", color=c, ms=7, mew=2)
     if body_radius is not None and np.any(np.asarray(body_radius) > 0):
-        draw_bodies(ax, states0[:, :2], body_radius, colours, "body (start, end)")
-        draw_bodies(ax, traj[-1, :, :2], body_radius, colours, None)
+        bodies = np.broadcast_to(np.asarray(body_radius, dtype=float), (states0.shape[0],))
+        draw_bodies(ax, states0[:, :2], bodies, colours, "body (start, end)")
+        draw_bodies(ax, traj[-1, :, :2], bodies, colours, None)
     ax.plot([], [], "ko", label="start (arrow: heading)")
     if sw.size:
         ax.plot([], [], "kx", mew=2, label="switch points")

@@ -24,7 +24,8 @@ def polygon_triangles(polygon: Polygon) -> FloatArray:
     clipping."""
     v = polygon.vertices
     if len(v) == 3:
-        return v[None].copy()
+        one: FloatArray = np.array(v[None], dtype=float)
+        return one
     import shapely
     if hasattr(shapely, "constrained_delaunay_triangles"):
         rings = shapely.get_coordinates(shapely.constrained_delaunay_triangles(shapely.Polygon(v)))
@@ -77,7 +78,7 @@ def _ccw(tris: FloatArray) -> FloatArray:
     """The triangles with every one counter-clockwise (a renderer's front face up)."""
     a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
     cw = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) < 0
-    out = tris.copy()
+    out: FloatArray = np.array(tris, dtype=float)
     out[cw] = tris[cw][:, ::-1]
     return out
 
