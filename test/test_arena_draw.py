@@ -9,6 +9,7 @@ starts the visualizer alone with an arena file and a body radius and reads its l
 """
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 from typing import Any
@@ -381,3 +382,25 @@ def test_the_visualizer_latches_the_arena_and_draws_the_bodies(tmp_path: Path):
             node.close()
             helpers.stop(proc)
 
+
+
+@pytest.mark.ros
+def test_the_view_draws_the_stacks_arena_file_and_bodies(tmp_path: Path):
+    """The view asks the simulator for its arena_file and robot_body_radius (the same node that
+    names the robots) and draws them in /scene."""
+    pytest.importorskip("foxglove")
+    from microdubins_ros.view.server import ViewServer
+    path = tmp_path / "arena.yaml"
+    path.write_text(ARENA_YAML)
+    with helpers.Processes() as procs:
+        proc = procs.start([helpers.PYTHON, "-m", "microdubins_ros.nodes.simulator", "--ros-args",
+                            "-p", "robot_names:=[a, b]", "-p", "robot_x:=[0.0, 3.0]", "-p", "robot_y:=[0.0, 0.0]",
+                            "-p", "robot_yaw:=[0.0, 0.0]", "-p", f"arena_file:={path}",
+                            "-p", "robot_body_radius:=[0.2]"])
+        log = io.StringIO()
+        with ViewServer(port=0, out=log) as view:
+            assert helpers.wait_until(lambda: view.scene.arena_source == str(path)
+                                      and list(view.scene.bodies) == [0.2, 0.2], 60.0), \
+                (view.scene.arena_source, view.scene.bodies, proc.poll(), log.getvalue())
+            assert view.scene.names == ["a", "b"] and len(view.scene.arena.polygons) == 2
+        helpers.stop(proc)

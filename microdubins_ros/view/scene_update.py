@@ -14,6 +14,7 @@ fleets keep the cost bounded: above ``DETAIL_MAX`` robots only discs and short t
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -211,6 +212,13 @@ def arena_entity(arena: Arena, stamp: Timestamp) -> SceneEntity:
     return _entity("arena", stamp, triangles=triangles, lines=lines, cylinders=cylinders)
 
 
+@functools.lru_cache(maxsize=2)
+def cached_arena_entity(arena: Arena) -> SceneEntity:
+    """``arena_entity`` built once per arena (stamp 0: it does not move): 40,000 map rectangles
+    take about 2 s to build as foxglove objects, so the periodic resend must not rebuild them."""
+    return arena_entity(arena, _stamp(0))
+
+
 def scene_update(scene: Scene, clear: bool = False, arena: bool = True) -> SceneUpdate:
     """The whole scene as one update; ``clear`` first deletes everything drawn before (a new
     robot set: its entities are rebuilt anyway, this also drops a renderer's stale state) and
@@ -220,5 +228,5 @@ def scene_update(scene: Scene, clear: bool = False, arena: bool = True) -> Scene
     entities = [robots_entity(scene, stamp), circles_entity(scene, stamp), trails_entity(scene, stamp),
                 goals_entity(scene, stamp), plans_entity(scene, stamp), field_entity(scene, stamp)]
     if arena or clear:
-        entities.append(arena_entity(scene.arena, stamp))
+        entities.append(cached_arena_entity(scene.arena))
     return SceneUpdate(deletions=deletions, entities=entities)

@@ -21,6 +21,7 @@ subscribed with depth 1 (the newest frame) and forwarded at most ``image_rate`` 
 """
 from __future__ import annotations
 
+import functools
 import sys
 import threading
 import time
@@ -205,6 +206,8 @@ class ViewServer:
         self._drawn_generation = -1
         self._robots_known = False
         self._param_future: Any = None
+        self._param_client: Any = None
+        self._extras = ["arena_file", "robot_body_radius"]   # asked once the robots are known
         self.fox = foxglove.Context()
         self.server = foxglove.start_server(     # reached through the gate only
             name="microdubins", host="127.0.0.1", port=0, capabilities=[Capability.ClientPublish],
@@ -326,30 +329,48 @@ class ViewServer:
 
     def _ask_robots(self) -> None:
         """The robots' names and radii from the shared robot parameters (the simulator's, else
-        the planner's or the tracker bridge's), until they come."""
-        if self._robots_known or self._param_future is not None:
+        the planner's or the tracker bridge's), until they come; then, from the node that gave
+        them, ``arena_file`` and ``robot_body_radius``, one request each (a node answers a
+        request naming a parameter it lacks, or one that is unset, with no values at all)."""
+        if self._param_future is not None or (self._robots_known and not self._extras):
             return
-        client = next((c for c in self.param_clients if c.service_is_ready()), None)
-        if client is None:
-            return
-        self._param_future = client.call_async(
-            GetParameters.Request(names=["robot_names", "robot_radius", "arena_file", "robot_body_radius"]))
-        self._param_future.add_done_callback(self._on_robots)
+        if not self._robots_known:
+            client = next((c for c in self.param_clients if c.service_is_ready()), None)
+            if client is None:
+                return
+            self._param_client, names, done = client, ["robot_names", "robot_radius"], self._on_robots
+        else:
+            name = self._extras.pop(0)
+            names, done = [name], functools.partial(self._on_extra, name)
+        self._param_future = self._param_client.call_async(GetParameters.Request(names=names))
+        self._param_future.add_done_callback(done)
 
     def _on_robots(self, future: Any) -> None:
         self._param_future = None
         try:
-            names, radius, arena_file, body = future.result().values
+            names, radius = future.result().values
             names, radius = list(names.string_array_value), list(radius.double_array_value)
             self.scene.set_robots(names, radius if radius else None)
             self._robots_known = bool(names)
         except Exception:
-            return
+            pass
+
+    def _on_extra(self, name: str, future: Any) -> None:
+        """``arena_file`` or ``robot_body_radius`` of the node that named the robots (none: nothing drawn)."""
+        self._param_future = None
         try:
-            self.scene.set_bodies(list(body.double_array_value) or None)
-        except ValueError as exc:
-            self.say(f"robot_body_radius not drawn: {exc}")
-        self._read_stack_arena(arena_file.string_value)
+            values = future.result().values
+        except Exception:
+            return
+        if not values:
+            return
+        if name == "robot_body_radius":
+            try:
+                self.scene.set_bodies(list(values[0].double_array_value) or None)
+            except ValueError as exc:
+                self.say(f"robot_body_radius not drawn: {exc}")
+        else:
+            self._read_stack_arena(values[0].string_value)
 
     def _read_stack_arena(self, path: str) -> None:
         """The stack's ``arena_file`` (exact obstacles), unless ``--arena`` gave one; a file this
