@@ -404,3 +404,15 @@ def test_the_view_draws_the_stacks_arena_file_and_bodies(tmp_path: Path):
                 (view.scene.arena_source, view.scene.bodies, proc.poll(), log.getvalue())
             assert view.scene.names == ["a", "b"] and len(view.scene.arena.polygons) == 2
         helpers.stop(proc)
+
+
+@pytest.mark.ros
+def test_a_bad_arena_file_stops_the_visualizer_with_one_fatal_line(tmp_path: Path):
+    import subprocess
+    path = tmp_path / "bad.yaml"
+    path.write_text("obstacles: [{polygon: [[0, 0], [1, 1], [1, 0], [0, 1]]}]")   # a bow tie
+    out = subprocess.run([helpers.PYTHON, "-m", "microdubins_ros.nodes.visualizer", "--ros-args",
+                          "-p", f"arena_file:={path}"],
+                         capture_output=True, text=True, timeout=60, env=helpers.ros_env())
+    lines = [line for line in (out.stdout + out.stderr).splitlines() if line.strip()]
+    assert out.returncode == 2 and len(lines) == 1 and "FATAL" in lines[0] and "self-intersects" in lines[0], out
