@@ -189,3 +189,28 @@ def test_an_other_robots_lost_track_does_not_stop_a_goal_and_the_fleet_check_num
     starts[2] = (0.0, 0.0, 0.0)
     res = plan_request(Request("goal", (0,), (4.0, 4.0), "g"), starts, three, three, 3, 1.0, limits=limits)
     assert res.success
+
+
+def test_a_plan_with_more_commands_than_the_queue_is_planned_again_within_it():
+    """A fleet walk of fine zig-zags can need more /field commands than the queue holds (1185 for
+    1000 was seen): ``within_queue`` plans it again with the segments the queue holds."""
+    from microdubins_ros.core.execution import within_queue
+    from microdubins_ros.core.planning.result import PlanResult
+    from microdubins_ros.core.schedule import Schedule
+    calls: list[Limits] = []
+
+    def solver(request, starts, radius, qm, p, b, time_limit, limits, body) -> PlanResult:
+        calls.append(limits)
+        n = 12 if limits.max_segments is None else limits.max_segments
+        res = PlanResult.__new__(PlanResult)
+        res.schedule = Schedule(np.full(n, 0.1), np.resize([1, -1], n))
+        return res
+    fits = within_queue(solver, 10, 1.0, 0.0)
+    res = fits(GOAL, np.zeros((1, 3)), ONE, ONE, 3, 1.0, 2.0, Limits(), 0.0)
+    assert [c.max_segments for c in calls] == [None, 8] and len(res.schedule.durations) == 8
+    calls.clear()
+    res = within_queue(solver, 100, 1.0, 0.0)(GOAL, np.zeros((1, 3)), ONE, ONE, 3, 1.0, 2.0, Limits(), 0.0)
+    assert [c.max_segments for c in calls] == [None]  # it fits: planned once
+    calls.clear()
+    within_queue(solver, 10, 1.0, 0.0)(GOAL, np.zeros((1, 3)), ONE, ONE, 3, 1.0, 2.0, Limits(max_segments=11), 0.0)
+    assert [c.max_segments for c in calls] == [11]  # the user's own cap is theirs: not replanned

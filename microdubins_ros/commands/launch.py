@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import signal
 import sys
+from pathlib import Path
 
 from ..launch import Launcher, load_config
 
@@ -23,11 +25,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def ros_missing() -> str | None:
-    """Why rclpy cannot be imported (the nodes need it), or None when it can."""
+    """Why rclpy cannot be imported (the nodes need it), or None when it can.  Found, never
+    imported: loading rclpy's extension runs rcl's RMW_IMPLEMENTATION check in this process
+    (exit 102 for a middleware the launcher itself never uses)."""
     try:
-        importlib.import_module("rclpy")
-    except ImportError as exc:
+        spec = importlib.util.find_spec("rclpy")
+    except (ImportError, ValueError) as exc:
         return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if spec is None:
+        return "No module named 'rclpy'"
+    places = [Path(p) for p in spec.submodule_search_locations or ()]
+    if not any(next(place.glob("_rclpy_pybind11*"), None) for place in places):
+        return f"rclpy at {places[0] if places else spec.origin} has no compiled extension (_rclpy_pybind11)"
     return None
 
 

@@ -10,6 +10,7 @@ does both for the node).
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 import multiprocessing
 import re
@@ -530,6 +531,24 @@ class PlanSettings(Protocol):
 #: ``plan_request``'s signature: (request, starts, radius, q/m, p, |B|, time limit, limits) → result.
 Solver = Callable[[Request, FloatArray, FloatArray, FloatArray, int | str, float, float, Limits, FloatArray | float],
                   PlanResult]
+
+
+def within_queue(solver: Solver, max_commands: int, field_magnitude: float, coil_time_constant: float) -> Solver:
+    """``solver`` whose plan always fits the /field queue: a schedule of more than ``max_commands``
+    field commands (a fleet walk of fine zig-zags, say), planned with no ``max_segments`` of its
+    own, is planned again with the segments the queue holds (with a coil lag, half of them: the
+    compensation may add a command at each switch)."""
+    cap = max(1, max_commands // 2 - 1 if coil_time_constant > 0.0 else max_commands - 2)
+
+    def solve(request: Request, starts: FloatArray, radius: FloatArray, charge_to_mass: FloatArray, p: int | str,
+              field_b: float, time_limit: float, limits: Limits, body_radius: FloatArray | float) -> PlanResult:
+        res = solver(request, starts, radius, charge_to_mass, p, field_b, time_limit, limits, body_radius)
+        too_many = len(plan_commands(res.schedule, 0, field_magnitude, coil_time_constant)) > max_commands
+        if too_many and limits.max_segments is None:
+            capped = dataclasses.replace(limits, max_segments=cap)
+            res = solver(request, starts, radius, charge_to_mass, p, field_b, time_limit, capped, body_radius)
+        return res
+    return solve
 
 
 @dataclass

@@ -50,6 +50,7 @@ from ..core.execution import (
     same_goal,
     target_errors,
     wait_for_state,
+    within_queue,
 )
 from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
@@ -549,7 +550,8 @@ class Planner(Node):
             qm = self.charge_to_mass(params)  # one q/m for the whole plan: prediction, planning, checks
             plan = plan_on_clock(req, self.state, params, self.fleet.radius, qm, now, superseded, generation,
                                  wall0, qos.FIELD_DEPTH, lambda commands: self._command(commands, record=False),
-                                 self.fleet_planning.plan_request,
+                                 within_queue(self.fleet_planning.plan_request, qos.FIELD_DEPTH,
+                                              params.field_magnitude, params.coil_time_constant),
                                  on_replaced=lambda old: self._preempted(self._plan_fields(old), old.request, req),
                                  wait_known=known)
         if plan is None:
