@@ -1,0 +1,1 @@
+../../config/arena_passage.yaml

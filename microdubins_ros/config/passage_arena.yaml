@@ -1,0 +1,1 @@
+../../config/passage_arena.yaml
