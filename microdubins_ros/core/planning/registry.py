@@ -9,17 +9,20 @@ from __future__ import annotations
 from types import ModuleType
 from typing import Any
 
-from . import fleet_plan, meeting_exact, meeting_sqp, point_exact, point_sqp
+from . import arena_plan, fleet_plan, meeting_exact, meeting_sqp, point_exact, point_sqp
 from .problem import Options, Problem
 from .result import PlanResult
 
-#: (kind, method) → planner module; for ``method="auto"`` the first that supports the problem wins.
+#: (kind, method) → planner module; for ``method="auto"`` the first that supports the problem wins,
+#: those whose ``preferred(problem)`` is true tried first (the arena planner, when there is an arena).
 PLANNERS: dict[tuple[str, str], ModuleType] = {
     ("goal", "exact"): point_exact,
     ("goal", "sqp"): point_sqp,
     ("rendezvous", "exact"): meeting_exact,
     ("rendezvous", "sqp"): meeting_sqp,
     ("fleet", "lp"): fleet_plan,
+    ("goal", "arena"): arena_plan,
+    ("fleet", "arena"): arena_plan,
 }
 
 
@@ -41,12 +44,19 @@ def planner_for(problem: Problem, method: str = "auto") -> ModuleType:
             raise ValueError(f"method {method!r} does not apply to this {problem.kind} problem: {reason}")
         return module
     reasons = []
-    for m in methods(problem.kind):
+    order = sorted(methods(problem.kind), key=lambda m: not _preferred(PLANNERS[(problem.kind, m)], problem))
+    for m in order:
         reason = PLANNERS[(problem.kind, m)].supports(problem)
         if reason is None:
             return PLANNERS[(problem.kind, m)]
         reasons.append(f"{m}: {reason}")
     raise ValueError(f"no planner for this {problem.kind} problem ({'; '.join(reasons)})")
+
+
+def _preferred(module: ModuleType, problem: Problem) -> bool:
+    """Whether ``module`` asks to be tried first for ``problem`` under ``method="auto"``."""
+    prefers = getattr(module, "preferred", None)
+    return bool(prefers(problem)) if prefers is not None else False
 
 
 def solve(problem: Problem, method: str = "auto", options: Options | None = None, **kwargs: Any) -> PlanResult:
