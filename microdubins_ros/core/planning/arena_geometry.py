@@ -74,7 +74,10 @@ class Obstacles:
     def distances(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Signed distance (K, O) [m] of each point (K, 2) to each obstacle, and its gradient (K, O, 2)."""
         p = np.asarray(points, dtype=float).reshape(-1, 2)
-        parts = [self._polygons(p), self._circles(p), self._boxes(p)]
+        parts = [f(p) for f, count in ((self._polygons, self.polygons), (self._circles, self.circles.shape[0]),
+                                       (self._boxes, self.boxes.shape[0])) if count]
+        if not parts:
+            return np.zeros((p.shape[0], 0)), np.zeros((p.shape[0], 0, 2))
         return np.concatenate([d for d, _ in parts], axis=1), np.concatenate([g for _, g in parts], axis=1)
 
     def clearance(self, points: FloatArray) -> FloatArray:
@@ -146,24 +149,3 @@ class Obstacles:
         normals = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
         inside = out <= 0.0
         return np.where(inside, inner, out), np.where(inside[..., None], normals[k], g)
-
-
-def target_blocked(problem: Problem, obstacles: Obstacles) -> str | None:
-    """Why some robot's target cannot be reached: its body there would overlap an obstacle, or
-    leave the workspace (sampled distances are exact at a point); None if every target is clear."""
-    if problem.goals is None:
-        return None
-    body = body_radius(problem)
-    for j in np.flatnonzero(problem.targeted):
-        g = problem.goals[j]
-        d = float(obstacles.clearance(g[None])[0])
-        whose = "the goal" if problem.n == 1 else f"robot {j + 1}'s target"
-        if d < body[j]:
-            where = "inside an obstacle" if d < 0 else f"{d:.3g} m from an obstacle"
-            return (f"{whose} ({g[0]:.6g}, {g[1]:.6g}) m is {where}: a body of radius {body[j]:.3g} m "
-                    "cannot be there")
-        w = problem.limits.workspace
-        if w is not None and body[j] > 0 and min(g[0] - w[0], g[1] - w[1], w[2] - g[0], w[3] - g[1]) < body[j]:
-            return (f"{whose} ({g[0]:.6g}, {g[1]:.6g}) m is within {body[j]:.3g} m (the body radius) of the "
-                    "workspace's edge")
-    return None

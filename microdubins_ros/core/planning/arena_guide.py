@@ -70,10 +70,11 @@ class Guide:
 
     def cost(self, states: FloatArray) -> float:
         """The cost-to-go of every robot's position in ``states`` (N, 3) [s]; inf off the free grid."""
-        vals = []
-        for j, f in self.fields.items():
-            vals.append(float(f[self._cell(states[j:j + 1, :2])[0]]) / float(self.speed[j]))
-        v = np.array(vals)
-        if not np.all(np.isfinite(v)):
-            return float(np.inf)
-        return float(v.max() + 0.1 * v.mean())
+        return float(self.costs(np.asarray(states)[None])[0])
+
+    def costs(self, states: FloatArray) -> FloatArray:
+        """``cost`` of each of several fleet states (C, N, 3) at once, (C,) [s]."""
+        s = np.asarray(states, dtype=float)
+        v = np.stack([f[self._cell(s[:, j, :2])] / float(self.speed[j]) for j, f in self.fields.items()], axis=1)
+        out: FloatArray = v.max(axis=1) + 0.1 * v.mean(axis=1)
+        return out

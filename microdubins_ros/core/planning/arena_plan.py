@@ -37,7 +37,7 @@ from ..units import FloatArray
 from . import fleet_plan, point_exact
 from .arena_bound import PathBound, inflated, obstacle_shapes, path_bound, route
 from .arena_guide import Guide
-from .arena_geometry import Obstacles, arena_of, body_radius, target_blocked
+from .arena_geometry import Obstacles, arena_of, body_radius
 from .arena_mend import mend, random_start
 from .limits import Limits, enforce
 from .problem import Options, Problem
@@ -70,7 +70,7 @@ WAYPOINT_MARGINS = (0.5, 0.25, 1.0)
 #: Share of the time limit spent searching for a better solution once one is found (then polish).
 IMPROVE_SHARE = 0.3
 #: Margin of the certified edge check [R] (``edge_clear``).
-CERTIFY = 0.01
+CERTIFY = 0.03
 #: A fleet node is connected only where every robot's straight line to its target keeps this
 #: many radii (R) clear of the inflated obstacles (farther robots still detour on arcs).
 SIGHT_RADII = 0.5
@@ -257,7 +257,7 @@ def extend(search: Search, options: Options) -> int | None:
     ds = rng.uniform(lo, hi, CONTROLS)
     ends = arc(np.broadcast_to(node.states, (CONTROLS, p.n, 3)), p.radius,
                (signs * ds)[:, None] * p.omega[None, :])
-    costs = np.array([search.guide.cost(e) for e in ends])
+    costs = search.guide.costs(ends)
     score = costs if guided else np.hypot(*(ends[:, j, :2] - q).T)
     for c in np.argsort(score)[:TRIES]:
         if not np.isfinite(costs[c]):
@@ -354,9 +354,9 @@ def plan(problem: Problem, options: Options) -> PlanResult:
     start = problem.limits.start_violation(problem)
     if start is not None:
         return failed(problem, METHOD, 1, f"the start breaks a limit: {start}", math.nan, t0, bound_kind=kind0)
-    why = target_blocked(problem, obstacles)
-    if why:
-        return failed(problem, METHOD, 1, why, math.nan, t0, bound_kind=kind0)
+    goal = problem.limits.goal_violation(problem)
+    if goal is not None:
+        return failed(problem, METHOD, 1, f"a target breaks a limit: {goal}", math.nan, t0, bound_kind=kind0)
     vis = path_bound(problem, arena)
     blocked = vis.blocked()
     if blocked is not None:
