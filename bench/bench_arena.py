@@ -211,6 +211,10 @@ def table(rows: list[tuple[Instance, Outcome, Outcome, float, str]]) -> str:
     return "\n".join(out)
 
 
+def name(inst: Instance) -> str:
+    return f"{inst.suite} N={inst.n} #{inst.k}"
+
+
 def verdict(rows: list[tuple[Instance, Outcome, Outcome, float, str]]) -> str:
     lines = []
     small = [r for r in rows if r[0].n <= 5]
@@ -224,14 +228,15 @@ def verdict(rows: list[tuple[Instance, Outcome, Outcome, float, str]]) -> str:
                      f"{'met' if b_ok >= 0.9 * len(big) else 'not met'}.")
     worse = [r for r in rows if r[1].ok and r[2].ok and r[1].T > r[2].T * (1 + 1e-6)]
     both = sum(r[1].ok and r[2].ok for r in rows)
+    which = ", ".join(name(r[0]) for r in worse)
     lines.append(f"* T no worse than the baseline where both solve: {both - len(worse)}/{both} instances"
-                 f"{' (met)' if not worse else ' (not met: ' + ', '.join(f'{r[0].suite} N={r[0].n} #{r[0].k}' for r in worse) + ')'}.")
+                 f"{' (met)' if not worse else f' (not met: {which})'}.")
     rej = sum(r[1].rejected for r in rows)
     lines.append(f"* The exact check rejected {rej} of the planner's returned schedules"
                  f"{' (met)' if rej == 0 else ' (NOT met)'}.")
     base_only = [r for r in rows if r[2].ok and not r[1].ok]
     if base_only:
-        lines.append(f"* Solved by the baseline only: {', '.join(f'{r[0].suite} N={r[0].n} #{r[0].k}' for r in base_only)}.")
+        lines.append(f"* Solved by the baseline only: {', '.join(name(r[0]) for r in base_only)}.")
     return "\n".join(lines)
 
 
@@ -269,7 +274,8 @@ def main(argv: list[str] | None = None) -> None:
         f"`{cmd.strip()}` at commit `{commit}`, {platform.machine()}, {os.cpu_count()} cores, load average "
         f"{load0[0]:.2f} at the start and {load1[0]:.2f} at the end (the machine was shared), "
         f"{(time.time() - began) / 60:.1f} min. Time limits: 10 s (N ≤ 5), 60 s (N = 10), the same for the baseline "
-        "(multistart least squares + SLSQP with sampled clearance rows from random starts, see the script's docstring). "
+        "(multistart least squares + SLSQP with sampled clearance rows from random starts, see the script's "
+        "docstring). "
         "T / bound: the planner's T over its reported lower bound (the larger of the open-plane bound and the "
         "visibility-graph bound).", "",
         table(rows), "", verdict(rows)])

@@ -43,7 +43,7 @@ def test_auto_takes_the_first_planner_that_applies():
         solve(mixed, "exact", p=3)
     with pytest.raises(ValueError, match="method must be one of auto, exact, sqp"):
         solve(same, "ipopt", p=3)
-    assert methods("goal") == ["exact", "sqp"]
+    assert methods("goal") == ["exact", "sqp", "arena"]
 
 
 def test_a_new_planner_is_one_module_and_one_registry_line(monkeypatch):

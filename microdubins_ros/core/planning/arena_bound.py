@@ -109,7 +109,8 @@ def route(start: FloatArray, goal: FloatArray, blocker: Any, box: FloatArray | N
     w = np.hypot(*(v[i] - v[j]).T)[free]
     n = v.shape[0]
     graph = csr_matrix((np.r_[w, w] + 1e-300, (np.r_[i[free], j[free]], np.r_[j[free], i[free]])), shape=(n, n))
-    d, pred = dijkstra(graph, indices=0, return_predecessors=True)
+    d, pred = dijkstra(graph, indices=[0], return_predecessors=True)
+    d, pred = d[0], pred[0]
     if not np.isfinite(d[1]):
         return math.inf, np.zeros((0, 2))
     chain = [1]

@@ -69,7 +69,7 @@ class Obstacles:
     @property
     def count(self) -> int:
         """How many obstacles: polygons, then circles, then boxes (the column order of ``distances``)."""
-        return self.polygons + self.circles.shape[0] + self.boxes.shape[0]
+        return int(self.polygons + self.circles.shape[0] + self.boxes.shape[0])
 
     def distances(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Signed distance (K, O) [m] of each point (K, 2) to each obstacle, and its gradient (K, O, 2)."""

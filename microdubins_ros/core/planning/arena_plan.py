@@ -36,8 +36,8 @@ from ..schedule import Schedule
 from ..units import FloatArray
 from . import fleet_plan, point_exact
 from .arena_bound import PathBound, inflated, obstacle_shapes, path_bound, route
-from .arena_guide import Guide
 from .arena_geometry import Obstacles, arena_of, body_radius
+from .arena_guide import Guide
 from .arena_mend import mend, random_start
 from .limits import Limits, enforce
 from .problem import Options, Problem
@@ -87,14 +87,12 @@ def supports(problem: Problem) -> str | None:
         return "a goal or fleet problem (targets for the robots)"
     if problem.kind == "goal" and problem.n != 1:
         return "one robot with one goal"
-    if arena_of(problem) is None:
-        return "no arena (the open-plane planners apply)"
     return None
 
 
 def without_arena(limits: Limits) -> Limits:
     """``limits`` with no arena (the open plane; every other limit kept)."""
-    return dataclasses.replace(limits, arena=None) if hasattr(limits, "arena") else limits  # type: ignore[call-arg]
+    return dataclasses.replace(limits, arena=None)
 
 
 def edge_limits(limits: Limits) -> Limits:
@@ -187,12 +185,14 @@ def edge_clear(search: Search, states: FloatArray, duration: float, sign: int) -
     if np.any(search.obstacles.clearance(xy) < need):
         return False
     w = p.limits.workspace
-    if w is not None and (np.any(xy - need[:, None] < np.asarray(w[:2])) or np.any(xy + need[:, None] > np.asarray(w[2:]))):
+    if w is not None and (np.any(xy - need[:, None] < np.asarray(w[:2]))
+                          or np.any(xy + need[:, None] > np.asarray(w[2:]))):
         return False
     if p.limits.min_distance > 0 and p.n > 1:
         q = pts[..., :2]
         i, j = np.triu_indices(p.n, 1)
-        if np.any(np.hypot(*np.moveaxis(q[:, i] - q[:, j], -1, 0)) < p.limits.min_distance + 2 * CERTIFY * float(p.radius.max())):
+        apart = np.hypot(*np.moveaxis(q[:, i] - q[:, j], -1, 0))
+        if np.any(apart < p.limits.min_distance + 2 * CERTIFY * float(p.radius.max())):
             return False
     search.edges_checked += 1
     return True
@@ -225,7 +225,8 @@ def connect(search: Search, k: int, options: Options, time_limit: float) -> None
     tail: Schedule | None = res.schedule
     edge = at(p, node.states, edge_limits(p.limits))
     if edge.limits.violation(edge, res.schedule) is not None:
-        left = time_limit - (time.perf_counter() - began) if p.kind == "fleet" else MEND_CONNECT * float(options.time_limit)
+        left = time_limit - (time.perf_counter() - began) if p.kind == "fleet" \
+            else MEND_CONNECT * float(options.time_limit)
         tail = mend(edge, search.obstacles, res.schedule, time.perf_counter() + left) if left > 0 else None
     if tail is not None:
         total = Schedule.from_segments([*prefix, *zip(tail.durations, tail.signs.tolist(), strict=True)])
@@ -329,7 +330,8 @@ def sample_region(problem: Problem, obstacles: Any) -> FloatArray:
         b = np.asarray(obstacles.bounds)
         lo, hi = np.minimum(lo, b[:2]), np.maximum(hi, b[2:])
     grow = 2.0 * float(problem.radius.max())
-    return np.r_[lo - grow, hi + grow]
+    region: FloatArray = np.r_[lo - grow, hi + grow]
+    return region
 
 
 def bound_note(open_bound: float, vis: PathBound, kind: str) -> tuple[float, str, str]:
@@ -349,6 +351,12 @@ def plan(problem: Problem, options: Options) -> PlanResult:
         fleet_plan.check_rates(problem)
     deadline = t0 + float(options.time_limit)
     arena = arena_of(problem)
+    if arena is None:  # the open plane: its planner's result as it is
+        res = open_plan(problem, options, float(options.time_limit))
+        if not res.success:
+            return failed(problem, METHOD, res.p, res.message, res.lower_bound, t0, bound_kind=res.bound_kind)
+        return done(problem, res.schedule, f"no arena: the open-plane planner's result ({res.method}: {res.message})",
+                    res.lower_bound, res.bound_kind, t0)
     obstacles = Obstacles.of(arena)
     kind0 = "dubins" if problem.kind == "goal" else "lp"
     start = problem.limits.start_violation(problem)
@@ -424,7 +432,8 @@ def grow(search: Search, options: Options, t0: float) -> None:
         if p.kind == "goal":
             connect(search, k, options, 0.0)
         else:
-            connect(search, k, options, min(FLEET_CONNECT_SHARE * limit, max(1e-3, search.deadline - time.perf_counter())))
+            connect(search, k, options,
+                    min(FLEET_CONNECT_SHARE * limit, max(1e-3, search.deadline - time.perf_counter())))
         if search.best is not None and stop == search.deadline:
             stop = min(stop, time.perf_counter() + IMPROVE_SHARE * limit)
 
