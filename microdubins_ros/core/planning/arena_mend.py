@@ -7,10 +7,13 @@ which is the only word on whether it is clear.
 """
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import math
 import time
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares, minimize
@@ -20,16 +23,16 @@ from ..time_scaling import newton_polish
 from ..units import FloatArray, IntArray
 from .arena_geometry import Obstacles, body_radius
 from .fleet_candidate import TerminalConstraint
-from .path_constraints import PathConstraint, sample_points, stop_at
+from .path_constraints import PathConstraint, PathPenalty, sample_points, stop_at
 from .problem import Problem
 
 #: Samples per arc in each round, and the clearance margin of each round [relative to the largest R].
-ROUNDS = ((6, 0.01), (12, 0.02), (24, 0.04))
+ROUNDS = ((8, 0.05), (16, 0.04), (24, 0.06))
 #: Rows kept: (sample, robot, obstacle) within this many radii of contact at the round's start,
 #: at most ``MAX_ROWS`` of them (the nearest; SLSQP's subproblem grows with rows × durations).
 NEAR = 0.75
 MAX_ROWS = 400
-#: Schedules of at most 2 (targets) + this many arcs are ``split`` first; the short arcs' turn [rad].
+#: Schedules of fewer than this many arcs per (target + 1) are ``split`` first; the short arcs' turn [rad].
 SPLIT_BELOW = 4
 SPLIT_TURN = 0.02
 #: Schedules of more segments are not mended (one SLSQP iteration would take seconds).
@@ -89,6 +92,18 @@ class ClearanceRows:
         return self._val
 
 
+def for_rows(problem: Problem) -> Problem:
+    """``problem`` with its workspace shrunk by the largest body radius, for the sampled rows of
+    ``path_constraints`` (which know no bodies; the exact check shrinks it per robot)."""
+    w, b = problem.limits.workspace, float(np.max(body_radius(problem), initial=0.0))
+    if w is None or b <= 0:
+        return problem
+    box = (w[0] + b, w[1] + b, w[2] - b, w[3] - b)
+    if not (box[0] < box[2] and box[1] < box[3]):
+        return problem
+    return dataclasses.replace(problem, limits=dataclasses.replace(problem.limits, workspace=box))
+
+
 def split(schedule: Schedule, short: float) -> Schedule:
     """Every arc d as d/2, a ``short`` arc the other way, d/2: nearly the same path with room for
     SLSQP to bend it (a leg of two arcs has as many durations as equalities, none to spare)."""
@@ -99,7 +114,7 @@ def split(schedule: Schedule, short: float) -> Schedule:
 
 
 def mend(problem: Problem, obstacles: Obstacles, schedule: Schedule, deadline: float,
-         max_growth: float = math.inf, maxiter: int = 150) -> Schedule | None:
+         max_growth: float = math.inf, maxiter: int = 60) -> Schedule | None:
     """A schedule near ``schedule`` (same direction pattern) that reaches the targets, keeps
     clear of every obstacle and within the other path limits, as short as SLSQP makes it; None
     unless the exact check accepts one (or if it grows beyond ``max_growth`` times)."""
@@ -107,7 +122,7 @@ def mend(problem: Problem, obstacles: Obstacles, schedule: Schedule, deadline: f
     if c.durations.size == 0 or np.any(c.signs == 0):
         return None
     targets = int(problem.targeted.sum())
-    if c.durations.size <= 2 * targets + SPLIT_BELOW:
+    if c.durations.size < SPLIT_BELOW * (targets + 1):
         c = split(c, max(problem.limits.min_dwell, SPLIT_TURN / float(problem.omega.max())))
     x0 = c.durations.copy()
     n, first = x0.size, int(c.signs[0])
@@ -120,6 +135,10 @@ def mend(problem: Problem, obstacles: Obstacles, schedule: Schedule, deadline: f
     ones = np.ones(n)
     x = np.clip(x0, lower, upper)
     path_limits = limits.workspace is not None or limits.min_distance > 0
+    probe = clearance_penalty(problem, obstacles, Schedule.from_theta(x, first).signs.astype(float),
+                              np.arange(1, ROUNDS[0][0] + 1) / ROUNDS[0][0])
+    if np.any(probe(x)[0] < 0):  # SLSQP from a point inside an obstacle often finds no feasible step
+        x = penalized_fit(problem, obstacles, first, x, lower, upper, deadline)
     for samples, margin in ROUNDS:
         if time.perf_counter() > deadline:
             return None
@@ -128,10 +147,9 @@ def mend(problem: Problem, obstacles: Obstacles, schedule: Schedule, deadline: f
         cons = [{"type": "eq", "fun": lambda v: terminal(v)[0], "jac": lambda v: terminal(v)[1]},
                 {"type": "ineq", "fun": lambda v, r=rows: r(v)[0], "jac": lambda v, r=rows: r(v)[1]}]
         if path_limits:
-            path = PathConstraint(problem, n, first, samples, margin)
-            if limits.min_distance > 0 and path.select(x, 8.0) == 0:
-                path.rows = None
-            cons.append({"type": "ineq", "fun": lambda v, q=path: q(v)[0], "jac": lambda v, q=path: q(v)[1]})
+            path = PathConstraint(for_rows(problem), n, first, samples, margin)
+            if path.select(x, NEAR) > 0:  # (the rows near their limit: a workspace has 4 per sample)
+                cons.append({"type": "ineq", "fun": lambda v, q=path: q(v)[0], "jac": lambda v, q=path: q(v)[1]})
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             res = minimize(lambda v: float(v.sum()), x, jac=lambda v: ones, method="SLSQP",  # type: ignore[call-overload]
@@ -149,22 +167,33 @@ def mend(problem: Problem, obstacles: Obstacles, schedule: Schedule, deadline: f
 
 
 #: ``fit_around``: samples per arc of the clearance penalty, its weight, least-squares evaluations.
-PENALTY_SAMPLES = 6
+PENALTY_SAMPLES = 4
 PENALTY_WEIGHT = 1.0
-FIT_EVALS = 80
+FIT_EVALS = 40
+#: Obstacles farther than this [R] from every sample of the start of a fit get no residuals.
+PENALTY_NEAR = 1.0
 
 
-def clearance_penalty(problem: Problem, obstacles: Obstacles, signs: FloatArray,
-                      fractions: FloatArray) -> Callable[[FloatArray], tuple[FloatArray, FloatArray]]:
-    """Hinge residuals min(0, d − r) / R of every sampled point against every obstacle, with the
-    Jacobian (a fixed count: least squares needs one), for durations with directions ``signs``."""
+def clearance_penalty(problem: Problem, obstacles: Obstacles, signs: FloatArray, fractions: FloatArray,
+                      near: FloatArray | None = None) -> Callable[[FloatArray], tuple[FloatArray, FloatArray]]:
+    """Hinge residuals min(0, d − r) / R of every sampled point against every obstacle (those
+    ``near`` a path at durations ``near``, if given), with the Jacobian (a fixed count: least
+    squares needs one), for durations with directions ``signs``."""
     scale = float(problem.radius.max())
     body = body_radius(problem)
 
-    def fun(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def sampled(x: FloatArray) -> tuple[FloatArray, FloatArray]:
         pts, jac = sample_points(x, signs, problem.starts, problem.radius, problem.omega, fractions)
-        pts, jac = pts.reshape(-1, 2), jac.reshape(-1, 2, x.size)
+        return pts.reshape(-1, 2), jac.reshape(-1, 2, x.size)
+    keep = np.arange(obstacles.count)
+    if near is not None:
+        d0, _ = obstacles.distances(sampled(near)[0])
+        keep = np.flatnonzero(np.min(d0, axis=0, initial=np.inf) < PENALTY_NEAR * scale)
+
+    def fun(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        pts, jac = sampled(x)
         d, g = obstacles.distances(pts)
+        d, g = d[:, keep], g[:, keep]
         robot = np.arange(pts.shape[0]) % problem.n
         gap = (d - body[robot][:, None]) / scale
         out = gap < 0
@@ -174,30 +203,58 @@ def clearance_penalty(problem: Problem, obstacles: Obstacles, signs: FloatArray,
     return fun
 
 
-def fit_around(problem: Problem, obstacles: Obstacles, n: int, first: int, x0: FloatArray,
-               deadline: float) -> Schedule | None:
-    """From durations ``x0`` (n arcs from ``first``): onto the targets and away from the obstacles
-    by bounded least squares (a hinge penalty on sampled clearance), then ``mend`` (SLSQP with
-    clearance rows, exact check); None if that fails."""
-    lower = problem.limits.min_dwell
-    upper = 4.0 * math.pi / float(problem.omega.min())
+def penalized_fit(problem: Problem, obstacles: Obstacles, first: int, x0: FloatArray, lower: float,
+                  upper: float, deadline: float = math.inf) -> FloatArray:
+    """Durations from ``x0`` onto the targets and away from the obstacles by bounded least squares
+    (terminal residuals and a hinge penalty on sampled clearance, in radii), ended at ``deadline``
+    where scipy takes a callback (≥ 1.16)."""
+    n = x0.size
     signs = first * (1.0 - 2.0 * (np.arange(n) % 2))
     terminal = TerminalConstraint(problem, n, first)
-    penalty = clearance_penalty(problem, obstacles, signs, np.arange(1, PENALTY_SAMPLES + 1) / PENALTY_SAMPLES)
+    penalty = clearance_penalty(problem, obstacles, signs, np.arange(1, PENALTY_SAMPLES + 1) / PENALTY_SAMPLES,
+                                near=np.clip(x0, lower, upper))
     scale = float(problem.radius.max())
+    limits = problem.limits
+    path = PathPenalty(for_rows(problem), n, first) if limits.workspace is not None or limits.min_distance > 0 \
+        else None
 
     def residuals(x: FloatArray) -> FloatArray:
-        r: FloatArray = np.r_[terminal(x)[0] / scale, PENALTY_WEIGHT * penalty(x)[0]]
+        r: FloatArray = np.r_[terminal(x)[0] / scale, PENALTY_WEIGHT * penalty(x)[0],
+                              path(x)[0] if path is not None else np.zeros(0)]
         return r
 
     def jacobian(x: FloatArray) -> FloatArray:
-        return np.vstack([terminal(x)[1] / scale, PENALTY_WEIGHT * penalty(x)[1]])
+        return np.vstack([terminal(x)[1] / scale, PENALTY_WEIGHT * penalty(x)[1],
+                          path(x)[1] if path is not None else np.zeros((0, n))])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         fit = least_squares(residuals, np.clip(x0, lower, upper), jac=jacobian, bounds=(lower, upper),
-                            method="trf", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=FIT_EVALS)
-    x = np.clip(fit.x, lower, upper)
-    if terminal.residual(x) > 1e-3 * scale or time.perf_counter() > deadline:
+                            method="trf", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=FIT_EVALS,
+                            **until(deadline))
+    out: FloatArray = np.clip(fit.x, lower, upper)
+    return out
+
+
+def until(deadline: float) -> dict[str, Any]:
+    """``least_squares`` keyword arguments that end a fit at ``deadline`` (``perf_counter``), if it takes a callback."""
+    if "callback" not in inspect.signature(least_squares).parameters:
+        return {}
+
+    def callback(intermediate_result: Any) -> None:
+        if time.perf_counter() > deadline:
+            raise StopIteration
+    return {"callback": callback}
+
+
+def fit_around(problem: Problem, obstacles: Obstacles, n: int, first: int, x0: FloatArray,
+               deadline: float) -> Schedule | None:
+    """From durations ``x0`` (n arcs from ``first``): ``penalized_fit``, then ``mend`` (SLSQP with
+    clearance rows, exact check); None if that fails."""
+    lower = problem.limits.min_dwell
+    upper = 4.0 * math.pi / float(problem.omega.min())
+    x = penalized_fit(problem, obstacles, first, x0, lower, upper, deadline)
+    if TerminalConstraint(problem, n, first).residual(x) > 1e-3 * float(problem.radius.max()) or \
+            time.perf_counter() > deadline:
         return None
     return mend(problem, obstacles, Schedule.from_theta(x, first), deadline, max_growth=1.5)
 

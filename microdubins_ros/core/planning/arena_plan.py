@@ -62,6 +62,9 @@ OPEN_SHARE = 0.25
 CONNECT_PERIOD = 0.1
 #: Most of the time limit spent mending the open-plane optimum, and polishing the best found.
 MEND_SHARE = 0.1
+#: A fleet's open-plane optimum is mended for up to this share (its best chance: a search over
+#: joint states rarely finds what a local repair does).
+FLEET_MEND_SHARE = 0.6
 #: Most of the time limit spent mending one one-robot connection that hits an obstacle.
 MEND_CONNECT = 0.01
 POLISH_SHARE = 0.1
@@ -385,7 +388,8 @@ def plan(problem: Problem, options: Options) -> PlanResult:
                     deadline - POLISH_SHARE * float(options.time_limit), sight, region, guide)
     search.nodes.append(Node(problem.starts.copy(), -1, 0.0, 0, 0.0, tried=True, cost=guide.cost(problem.starts)))
     if first.success and first.schedule.durations.size:
-        fixed = mend(problem, obstacles, first.schedule, time.perf_counter() + MEND_SHARE * float(options.time_limit))
+        share = MEND_SHARE if problem.kind == "goal" else FLEET_MEND_SHARE
+        fixed = mend(problem, obstacles, first.schedule, time.perf_counter() + share * float(options.time_limit))
         if fixed is not None:
             search.offer(fixed, "the open-plane optimum mended around the obstacles by SLSQP")
     if problem.kind == "goal":
