@@ -130,6 +130,63 @@ def test_first_contact_is_the_exact_crossing(body):
     assert first_contact(state, 1.0, 1.0, hit[0] * 0.999, body, arena) is None
 
 
+@pytest.mark.parametrize("body", [0.0, 0.1])
+def test_first_contact_against_dense_sampling_of_random_arenas(body):
+    """Before the contact every sample keeps the disc clear; at it the disc just touches (the
+    signed distance of its centre is the body radius to 1e-9 m); without one, no sample overlaps."""
+    from microdubins_ros.core.arena_clearance import nearest_owner
+    rng = np.random.default_rng(7)
+    hits = 0
+    for _ in range(30):
+        tri = [Polygon(p + rng.uniform(-0.6, 0.6, (3, 2)), f"obstacle {i + 1} (polygon)")
+               for i, p in enumerate(rng.uniform(-3, 3, (3, 2)))]
+        g = rng.random((12, 12)) < 0.05
+        arena = Arena(tuple(tri), (Circle(tuple(rng.uniform(-3, 3, 2)), rng.uniform(0.1, 0.6), "c"),),
+                      OccupancyMap(g, 0.5, (-3.0, -3.0, 0.0)))
+        state = np.array([*rng.uniform(-4, 4, 2), rng.uniform(-3, 3)])
+        radius, omega, duration = rng.uniform(0.3, 2.0), rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 2), 5.0
+        arcs = Arcs.of_states(state[None], np.array([radius]), np.array([omega * duration]))
+        delta = np.linspace(0.0, abs(omega) * duration, 4001)
+        beta = arcs.start[0] + np.sign(omega) * delta
+        pts = arcs.center[0] + radius * np.stack([np.cos(beta), np.sin(beta)], axis=1)
+        phi = nearest_owner(pts, arena)[0] - body
+        hit = first_contact(state, radius, omega, duration, body, arena)
+        if hit is None:
+            assert phi.min() > -1e-9, phi.min()
+            continue
+        hits += 1
+        d_hit = hit[0] * abs(omega)
+        before = delta < d_hit - 1e-9
+        assert np.all(phi[before] > -1e-9)
+        p = arcs.center[0] + radius * np.array([math.cos(arcs.start[0] + np.sign(omega) * d_hit),
+                                                 math.sin(arcs.start[0] + np.sign(omega) * d_hit)])
+        at = nearest_owner(p[None], arena)[0][0] - body
+        assert abs(at) < 1e-9 or (d_hit == 0 and at < 0), (at, d_hit)
+    assert hits >= 8, hits
+
+
+def test_arc_contacts_gives_every_arcs_own_first_contact():
+    from microdubins_ros.core.arena_clearance import arc_contacts, owner_label
+    rng = np.random.default_rng(3)
+    g = rng.random((20, 20)) < 0.08
+    arena = Arena((Polygon([[0, 0], [1, 0], [0.5, 1]], "obstacle 1 (polygon)"),),
+                  (Circle((-2.0, 2.0), 0.4, "obstacle 2 (circle)"),), OccupancyMap(g, 0.3, (-3.0, -3.0, 0.0)))
+    states = np.column_stack([rng.uniform(-3, 3, (60, 2)), rng.uniform(-3, 3, 60)])
+    radius, turn = rng.uniform(0.2, 1.5, 60), rng.uniform(-4, 4, 60)
+    delta, owner = arc_contacts(Arcs.of_states(states, radius, turn), 0.05, arena)
+    found = 0
+    for j in range(60):
+        one = first_contact(states[j], radius[j], math.copysign(1.0, turn[j]), abs(turn[j]), 0.05, arena)
+        if one is None:
+            assert np.isnan(delta[j]) and owner[j] == -1
+            continue
+        found += 1
+        assert abs(delta[j] - one[0]) < 1e-12
+        p = Arcs.of_states(states[j:j + 1], radius[j:j + 1], turn[j:j + 1]).at(np.array([delta[j]]))[0]
+        assert owner_label(arena, int(owner[j]), p) == one[1]
+    assert found >= 10, found
+
+
 def test_map_cells_are_named_and_the_robot_at_rest_is_checked():
     g = np.zeros((20, 30), bool)
     g[5:8, 10:20] = True
@@ -155,7 +212,7 @@ def test_a_hundred_segments_twenty_robots_and_hundreds_of_boxes_check_fast():
     problem.limits.violation(problem, sched)
     spent = time.perf_counter() - t0
     assert arena.boxes().shape[0] >= 250
-    assert spent < 1.5, spent  # about 0.1 s on the project's machine
+    assert spent < 1.5, spent  # 0.04-0.1 s on the project's machine (2 cores, load 8)
 
 
 # ---- the format ------------------------------------------------------------------------------
@@ -397,3 +454,39 @@ def test_fleet_problem_files_read_the_arena_and_bad_items_exit_2(tmp_path, capsy
     problem.write_text("robots:\n  - {x: 0, y: 0, alpha: 0, target: [2, 1], body_radius: -1}\n")
     assert main(["fleet", str(problem)]) == 2
     assert "robots[0].body_radius must be a finite number >= 0, got -1" in capsys.readouterr().err
+
+
+def test_the_fleet_planner_refuses_a_blocked_target_and_the_planner_logic_checks_the_fleet():
+    from microdubins_ros.core.execution import Request, goal_limit_error, others_violation, problem_for
+    arena = Arena(circles=(Circle((2.0, 1.0), 0.3, "obstacle 1 (circle)"),))
+    starts = np.array([[0.0, 0.0, 0.0], [3.0, -3.0, 0.0]])
+    p = Problem("fleet", starts, 1.0, 1.0, goals=np.array([[2.1, 1.0], [np.nan, np.nan]]),
+                limits=Limits(arena=arena))
+    res = solve(p, time_limit=1.0)
+    assert not res.success and res.message.startswith(
+        "a target breaks a limit: arena: the target of robot 1 (2.1, 1) m is inside obstacle 1 (circle)"), res.message
+    goal = Request("goal", (0,), (2.1, 1.0), "g")
+    assert goal_limit_error(problem_for(goal, starts, np.ones(2), np.ones(2), 1.0, Limits(arena=arena))) == \
+        "arena: the goal (2.1, 1) m is inside obstacle 1 (circle)"
+    # robot 1's goal at (2, 0): a half turn CCW about (1, 0) moves robot 2 (same rate) below (4, -3)
+    wall = Arena(circles=(Circle((4.0, -4.0), 0.2, "obstacle 1 (circle)"),))  # robot 2 passes (4, -4)
+    sched = Schedule(np.array([math.pi]), np.array([1]))
+    why = others_violation(Request("goal", (0,), (2.0, 0.0), "g"), starts, np.ones(2), np.ones(2), 1.0,
+                           Limits(arena=wall), sched)
+    assert why is not None and "robot 2 touches obstacle 1 (circle)" in why, why
+    assert others_violation(Request("goal", (0,), (2.0, 0.0), "g"), starts, np.ones(2), np.ones(2), 1.0,
+                            Limits(arena=Arena.empty()), sched) is None
+
+
+def test_a_fleet_file_reads_its_map_relative_to_itself_and_16_bit_images(tmp_path):
+    from microdubins_ros.commands.fleet import load_problem
+    img = np.array([[0, 65535], [30000, 65535]], dtype=np.uint16)
+    Image.fromarray(img).save(tmp_path / "deep.png")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "m.yaml").write_text("image: ../deep.png\nresolution: 1.0\norigin: [10, 10, 0]\nnegate: 0\n"
+                                             "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    (tmp_path / "p.yaml").write_text("robots:\n  - {x: 0, y: 0, alpha: 0, target: [2, 1]}\nmap: sub/m.yaml\n")
+    p, _ = load_problem(str(tmp_path / "p.yaml"))
+    grid = p.limits.arena.grid
+    # 16-bit shades v / 65535: 0 -> occ 1 (occupied); 30000 -> occ 0.54 (unknown: blocks); 65535 free
+    assert grid.occupied.tolist() == [[True, False], [True, False]] and grid.origin == (10.0, 10.0, 0.0)

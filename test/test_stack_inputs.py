@@ -80,10 +80,10 @@ def test_every_listed_input_is_subscribed_by_a_stack_node(endpoints: dict[str, d
 
 
 def test_inputs_are_told_from_other_topics() -> None:
-    for topic in ("/robots/goals", "/robot7/goal", "/clock", "/cancel/_service_event",
+    for topic in ("/robots/goals", "/robot7/goal", "/clock", "/diagnostics", "/cancel/_service_event",
                   "/planner/set_parameters/_service_event", "/field_driver/change_state/_service_event"):
         assert is_stack_input(topic), topic
-    for topic in ("/plan", "/robot1/plan", "/diagnostics", "/chatter", "/a/b/goal",
+    for topic in ("/plan", "/robot1/plan", "/chatter", "/a/b/goal",
                   "/player/pause/_service_event", "/cancel"):
         assert not is_stack_input(topic), topic
 
@@ -91,3 +91,13 @@ def test_inputs_are_told_from_other_topics() -> None:
 def test_the_module_is_where_the_docs_say() -> None:
     assert (Path(ROOT) / "microdubins_ros" / "core" / "stack_inputs.py").is_file()
     assert "core/stack_inputs.py" in (Path(ROOT) / "docs" / "recording.md").read_text()
+
+
+def test_a_sensor_nodes_images_are_replayed_into_it_but_its_services_are_guarded() -> None:
+    """The camera detector makes a stack live (its own products are then withheld by the player),
+    but the images it subscribes to are no stack input: a lab replays recorded frames into it."""
+    from microdubins_ros.core.stack_inputs import LIVE_NODES, SENSOR_NODES
+    assert set(LIVE_NODES) == set(STACK_NODES) | set(SENSOR_NODES) and "camera_detector" in SENSOR_NODES
+    assert not is_stack_input("/camera/image_raw") and not is_stack_input("/camera/image_raw/compressed")
+    assert is_stack_input("/camera/detections")
+    assert is_stack_input("/camera_detector/set_parameters/_service_event")

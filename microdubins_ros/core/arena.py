@@ -241,6 +241,10 @@ class Arena:
 
     def bounds(self) -> tuple[float, float, float, float] | None:
         """(x0, y0, x1, y1) [m] around every obstacle and the whole map, or None for an empty arena."""
+        return self._bounds
+
+    @cached_property
+    def _bounds(self) -> tuple[float, float, float, float] | None:
         parts = [p.bounds() for p in self.polygons] + [c.bounds() for c in self.circles]
         if self.grid is not None:
             parts.append(self.grid.extent())
@@ -308,7 +312,8 @@ class ArenaGeometry:
         boxes = arena.boxes()
         ob = np.concatenate([np.array([p.bounds() for p in arena.polygons]).reshape(-1, 4),
                              np.array([c.bounds() for c in arena.circles]).reshape(-1, 4), boxes])
-        labels = tuple(p.label for p in arena.polygons) + tuple(c.label for c in arena.circles)
+        labels = tuple(p.label if p.label != "polygon" else f"polygon {i + 1}" for i, p in enumerate(arena.polygons)) \
+            + tuple(c.label if c.label != "circle" else f"circle {i + 1}" for i, c in enumerate(arena.circles))
         return cls(e, owner, np.cumsum(counts), discs, boxes, ob, labels)
 
 
