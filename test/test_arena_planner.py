@@ -96,3 +96,17 @@ def test_auto_takes_the_arena_planner_only_with_an_arena():
     assert planner_for(Problem("fleet", two, 1.0, rates, 1.0, targets, Limits(arena=WALL))).METHOD == "arena"
     plain = solve(Problem("goal", start, 1.0, 1.0, 1.0, target), "arena")  # asked for: the open-plane result
     assert plain.success and plain.T == pytest.approx(solve(Problem("goal", start, 1.0, 1.0, 1.0, target)).T)
+
+
+def test_a_goal_whose_optimum_would_park_the_robot_at_the_workspace_edge_is_searched_inside_it():
+    """Issue 18's trap: the closed form's optimum to (0.55, -5.2) ends facing y_min = -6 within R
+    (turnable_end refuses it: no later plan could steer the robot); auto searches the workspace."""
+    from microdubins_ros.core.planning import Limits, Problem, solve
+    limits = Limits(workspace=(-6.0, -6.0, 6.0, 6.0), turnable_end=True)
+    problem = Problem("goal", starts=np.array([[-0.61, 2.62, -0.57]]), radius=1.0, charge_to_mass=1.0,
+                      goals=np.array([[0.55, -5.2]]), limits=limits)
+    exact = solve(problem, "exact", p="auto")
+    assert not exact.success and "turnable_end: robot 1" in exact.message
+    res = solve(problem, "auto", p="auto", time_limit=5.0)
+    assert res.success and res.method == "arena" and limits.violation(problem, res.schedule) is None
+    assert res.residual < 1e-6 and res.T < 2.0 * exact.T

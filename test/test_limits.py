@@ -286,7 +286,7 @@ def test_max_segments_bounds_the_closed_form_and_no_four_arc_slsqp_point_beats_i
     (Problem("rendezvous", PAIR, np.ones(2), np.array([1.0, 1.3]), limits=Limits(min_distance=0.1)), "cannot hold"),
 ])
 def test_an_impossible_limit_is_a_failed_result_saying_why(problem, words):
-    res = solve(problem, p=3, starts=4)
+    res = solve(problem, p=3, starts=4, time_limit=2.0)  # (the workspace search gives up after it)
     assert not res.success and words in res.message, res.message
 
 

@@ -589,8 +589,10 @@ def place_plan(req: Request, state: PlannerState, settings: PlanSettings, radius
     planned from (PlanningError without ``wait_known``)."""
     lead = max(settings.command_lead_time, 1e-3)
     tau = settings.coil_time_constant
-    # a fleet plan, or any plan around an arena (a search of seconds), in the planning process
-    solver = fleet_solver if req.kind == "fleet" or settings.limits.has_arena else plan_request
+    # a fleet plan, or any plan that may search around an arena or inside a workspace (seconds of
+    # Python), in the planning process
+    limits = settings.limits
+    solver = fleet_solver if req.kind == "fleet" or limits.has_arena or limits.workspace is not None else plan_request
     needed = list(range(radius.shape[0])) if req.kind == "fleet" else list(req.robots)
     attempt = waits = 0
     while attempt < 5:

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import shapely
 
+from ..arena import Arena, Polygon
 from ..propagation import arc, propagate
 from ..schedule import Schedule
 from ..units import FloatArray
@@ -80,8 +81,20 @@ SIGHT_RADII = 0.5
 
 
 def preferred(problem: Problem) -> bool:
-    """Whether ``method="auto"`` takes this planner first: when the problem has an arena."""
-    return arena_of(problem) is not None
+    """Whether ``method="auto"`` takes this planner first: when the problem has an arena, or is
+    one robot's goal inside a workspace (the closed form only checks the workspace; this searches
+    it when the optimum leaves it)."""
+    return arena_of(problem) is not None or (problem.kind == "goal" and problem.limits.workspace is not None)
+
+
+def workspace_frame(workspace: tuple[float, float, float, float], margin: float) -> Arena:
+    """The outside of ``workspace`` as four walls ``margin`` [m] thick: leaving the box is touching one."""
+    x0, y0, x1, y1 = workspace
+    m = max(margin, 1e-3 * max(x1 - x0, y1 - y0))
+    walls = [((x0 - m, y0 - m), (x1 + m, y0)), ((x0 - m, y1), (x1 + m, y1 + m)),
+             ((x0 - m, y0), (x0, y1)), ((x1, y0), (x1 + m, y1))]
+    return Arena(tuple(Polygon(np.array([[a[0], a[1]], [b[0], a[1]], [b[0], b[1]], [a[0], b[1]]]), f"workspace {side}")
+                       for (a, b), side in zip(walls, ("y_min", "y_max", "x_min", "x_max"), strict=True)), (), None)
 
 
 def supports(problem: Problem) -> str | None:
@@ -354,6 +367,16 @@ def plan(problem: Problem, options: Options) -> PlanResult:
         fleet_plan.check_rates(problem)
     deadline = t0 + float(options.time_limit)
     arena = arena_of(problem)
+    if arena is None and problem.kind == "goal" and problem.limits.workspace is not None:
+        first = open_plan(problem, options, OPEN_SHARE * float(options.time_limit))
+        if first.success and problem.limits.violation(problem, first.schedule) is None:
+            return first  # the closed form inside the workspace: nothing to search
+        frame = workspace_frame(problem.limits.workspace, 2.0 * float(problem.radius.max()))
+        inside = plan(dataclasses.replace(problem, limits=dataclasses.replace(problem.limits, arena=frame)), options)
+        if inside.success or not first.message:
+            return inside
+        first.message += f"; a search inside the workspace found no other schedule within {options.time_limit:g} s"
+        return first
     if arena is None:  # the open plane: its planner's result as it is
         res = open_plan(problem, options, float(options.time_limit))
         if not res.success:
