@@ -22,7 +22,7 @@ import sys
 import threading
 from typing import Any
 
-from .tool_args import UsageError, positive_float, ros_env
+from .tool_args import UsageError, finite_float, positive_float, ros_env
 
 DEFAULT_PORT = 8765
 DEFAULT_HOST = "127.0.0.1"
@@ -99,10 +99,7 @@ def arena_file(text: str) -> Any:
 
 def image_rate(text: str) -> float:
     """argparse type of --image-rate: 0 (every frame) to 1000 Hz."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise UsageError(f"not a number: {text!r}") from None
+    value = finite_float(text)
     if not 0.0 <= value <= 1000.0:
         raise UsageError(f"must be from 0 to 1000 Hz: {text!r}")
     return value
