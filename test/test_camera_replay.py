@@ -53,7 +53,8 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
             written = watcher.recorder_written()
             assert watcher.spin_until(lambda: all(written().get(t, 0) > 0 for t in (IMAGES, TRUTH, DETECTIONS)),
                                       30.0), stack.log()[-3000:]
-            client.send_goal(3.0, 3.0, robot="robot1")
+            gid = client.send_goal(3.0, 3.0, robot="robot1")
+            assert client.verdict(gid, 60.0, ("executing",)), stack.log()[-3000:]  # moving from here on
             start = client.poses.stamp_ns
             assert client.wait_for(lambda: client.poses.stamp_ns > start + int(RECORD_S * 1e9), 30.0), \
                 stack.log()[-3000:]

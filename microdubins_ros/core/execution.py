@@ -241,6 +241,12 @@ class PlanningProcess:
             return result
         raise value
 
+    def warm(self) -> None:
+        """Start the child process now (its imports take a second or two), not on the first plan."""
+        with self._lock:
+            if self._proc is None or not self._proc.is_alive():
+                self._start()
+
     def _start(self) -> None:
         ctx = multiprocessing.get_context("spawn")  # never fork a process with DDS threads
         self._conn, child = ctx.Pipe()

@@ -239,6 +239,8 @@ class Planner(Node):
         self.create_subscription(Trigger.Event, "/reset/_service_event", self._on_reset_event, qos.EVENTS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.DIAGNOSTICS)
         arena = p.arena()
+        if p.workspace is not None or not arena.is_empty:
+            self.fleet_planning.warm()  # every goal plans in it (a search may take seconds): ready for the first
         if not arena.is_empty:  # the arena for RViz's Map display and any map consumer (on a rig no simulator)
             self.map_pub = self.create_publisher(OccupancyGrid, "/map", qos.MAP)
             self.map_pub.publish(self._map_message(arena, p))
