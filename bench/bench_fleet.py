@@ -33,6 +33,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+import fleet_instances
 import numpy as np
 from bench_common import ipopt_options, sym_arc, write_section
 
@@ -58,6 +59,7 @@ class Suite:
     about: str
     close: bool = False            # ω spaced by 1e-3 instead of ≥ 0.4/N
     limit: str | None = None       # which limit is active
+    spacing: str | None = None     # drawn by fleet_instances (issue 20) with this q/m spacing
 
 
 SUITES = [
@@ -71,6 +73,9 @@ SUITES = [
     Suite("segments", 3, 20, "N = 3, max_segments 2N + 4 = 10", limit="segments"),
     Suite("workspace", 3, 20, "N = 3, workspace = box of starts and targets + 2 m", limit="workspace"),
     Suite("distance", 3, 20, "N = 3, min_distance 0.3 m", limit="distance"),
+    Suite("n50", 50, 3, "N = 50, q/m evenly over [0.5, 1.5], 16 m box, targets 1–3 m", spacing="even"),
+    Suite("n100", 100, 2, "N = 100, q/m evenly over [0.5, 1.5], 16 m box, targets 1–3 m", spacing="even"),
+    Suite("pair50", 50, 2, "N = 50, q/m random over [0.5, 1.5] with a pair 1.2e-4 apart", spacing="pair"),
 ]
 BY_NAME = {s.name: s for s in SUITES}
 
@@ -81,6 +86,8 @@ def default_time_limit(suite: Suite) -> float:
     (the baseline takes a median 7–10 s there)."""
     if suite.limit in ("workspace", "distance"):
         return 5.0
+    if suite.spacing is not None:  # issue 20: 60 s at N = 50, 120 s at N = 100
+        return 60.0 if suite.n <= 50 else 120.0
     return 2.0 if suite.n <= 5 else 5.0 if suite.n <= 10 else 30.0
 
 
@@ -114,6 +121,9 @@ def apart(p: np.ndarray, d: float) -> bool:
 
 
 def make_instance(suite: Suite, k: int, seed: int) -> Instance:
+    if suite.spacing is not None:
+        spec = fleet_instances.Spec(suite.n, suite.spacing)
+        return Instance(suite.name, k, fleet_instances.make(spec, [seed, SUITES.index(suite), k]))
     rng = np.random.default_rng([seed, SUITES.index(suite), k])
     n = suite.n
     while True:
@@ -629,7 +639,9 @@ def run(args: argparse.Namespace) -> tuple[str, list[SuiteRun]]:
             inst = make_instance(s, k, args.seed)
             o = planner.run(inst, limit, args.hard_limit if args.hard_limit is not None else 2 * limit + 20)
             row = Row(inst, o)
-            if base is not None:
+            if base is not None and s.spacing is not None:  # it solved none of n10, n20 (issue 9's run)
+                row.base = Outcome(False, note=f"not run at N = {s.n}: the baseline solves none at N >= 10")
+            elif base is not None:
                 base.warm_up(inst.problem)  # builds its solvers once, outside the timing
                 row.base = base.solve(inst.problem, np.random.default_rng([args.seed, SUITES.index(s), k, 1]))
             sr.rows.append(row)

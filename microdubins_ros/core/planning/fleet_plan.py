@@ -26,6 +26,7 @@ from ..schedule import Schedule
 from .fleet_bound import Range, RangeSearch, Robots
 from .fleet_candidate import Candidate
 from .fleet_few_arcs import few_arcs
+from .fleet_pairs import PairBound, pair_bound
 from .fleet_walks import FINE_TURN, FINER, repair, schedules, walk_note
 from .problem import Options, Problem
 from .result import PlanResult, failed, finished
@@ -54,6 +55,8 @@ REPAIR_SHARE = 0.25
 FEWEST_SHARE = 0.02
 #: T above this multiple of the bound: also try few-arc schedules (``few_arcs``).
 FEW_ARCS_GAP = 1.02
+#: The range search's first span: at least this multiple of the pair bound (``fleet_pairs``).
+PAIR_SPAN = 1.5
 
 
 def supports(problem: Problem) -> str | None:
@@ -129,6 +132,7 @@ class FleetPlan:
     rejected: list[Candidate] = field(default_factory=list)  # walks that broke a limit
     refined: bool = False  # the final range's finer walk was polished during the search
     polish_cost: float = 0.0  # [s] per zig-zag fineness of the last range polished
+    pair: PairBound = field(default_factory=lambda: PairBound(0.0))  # the near-identical pairs' bound
 
     def left(self) -> float:
         """Seconds until the deadline."""
@@ -142,12 +146,16 @@ class FleetPlan:
 def begin(problem: Problem, robots: Robots, limit: float, t0: float) -> FleetPlan:
     """The budget: the deadline, and the time kept from the range search for polishing what the
     last search found and for few-arc schedules; more under limits, which rule out the LP's walks
-    more often than not (and which the bound ignores)."""
+    more often than not (and which the bound ignores).  The pair bound (``fleet_pairs``) is the
+    search's floor, and its span starts at ``PAIR_SPAN`` times it (shorter spans would only be
+    ruled out one doubling at a time)."""
     path = problem.limits.workspace is not None or problem.limits.min_distance > 0
     reserve = (PATH_RESERVE if path else 0.4 if problem.limits.active else 0.1) * limit
-    search = RangeSearch(robots, 8 * math.pi / float(robots.omega.min()), keep=12 if problem.limits.active else 6)
+    pair = pair_bound(robots)
+    span = max(8 * math.pi / float(robots.omega.min()), PAIR_SPAN * pair.value)
+    search = RangeSearch(robots, span, keep=12 if problem.limits.active else 6, floor=pair.value)
     return FleetPlan(problem, t0, limit, t0 + DEADLINE_SHARE * limit, reserve, search,
-                     why=f"no walk reaches every target within {limit:g} s of planning")
+                     why=f"no walk reaches every target within {limit:g} s of planning", pair=pair)
 
 
 def fewest_arcs(state: FleetPlan, seed: int) -> None:
@@ -257,6 +265,10 @@ def result(state: FleetPlan, note: str) -> PlanResult:
         converged = "; bound not converged within the time limit"
     limited = "; the bound ignores the limits" if problem.limits.active else ""
     message = f"{state.how}; certified bound from {search.cells} range cells{converged}{limited}"
+    if state.pair.value > 0 and lower <= state.pair.value * (1 + 1e-9):
+        i, j = (int(k) + 1 for k in np.flatnonzero(problem.targeted)[[state.pair.i, state.pair.j]])
+        message += (f" (the bound is the near-identical pair bound of robots {i} and {j}: "
+                    f"{state.pair.value:.6g} s; docs/planners.md#near-identical-robots)")
     theta, first = best.schedule.to_theta()
     return finished(problem, METHOD, best.schedule, theta * float(problem.omega[0]), first,
                     int(math.ceil(len(best.schedule) / 2)), "; ".join(filter(None, [message, note])),
