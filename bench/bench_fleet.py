@@ -286,7 +286,12 @@ class Outcome:
 
 def _serve(conn, warm: Problem) -> None:
     """The planner's process: warm up (imports, caches), then plan every problem sent, timing
-    the call alone."""
+    the call alone; one BLAS thread, as ``microdubins fleet`` runs it (where the code has it)."""
+    try:
+        from microdubins_ros.core.blas_threads import single_blas_thread
+        single_blas_thread()
+    except ImportError:  # the planner's previous code
+        pass
     solve(warm, time_limit=0.2)
     conn.send("ready")
     while True:

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..core.arena import ARENA_KEYS, ArenaError, load_arena
+from ..core.blas_threads import single_blas_thread
 from ..core.model import alpha_from_yaw
 from ..core.node_source import suggest
 from ..core.planning import Limits, Problem, solve
@@ -129,6 +130,7 @@ def load_limits(path: str, block: Any) -> Limits:
 def run(args: argparse.Namespace) -> int:
     """Plan, print (and draw); exit 0 when every robot reaches its target, 1 otherwise."""
     deadline = time.monotonic() + args.time_limit
+    single_blas_thread()  # small matrices: a BLAS thread pool only contends (core/blas_threads)
     problem, names = load_problem(args.problem, deadline)
     res = solve(problem, time_limit=max(deadline - time.monotonic(), 1e-3))
     if args.plot and res.success:

@@ -50,6 +50,9 @@ MANY_ROBOTS = 10
 MIN_WIDTH = 1.0 / 256
 #: Dual excess over 1 between grid points that sends the point into the LP (exchange method).
 EXCHANGE_TOL = 5e-4
+#: Beyond this many robots the range LPs price by Devex instead of Dantzig: at N = 50 (100 rows,
+#: ~4600 grid columns) Dantzig's pivots are many and slow (issue 20: 1.5× faster search, same cells).
+DEVEX_ROBOTS = 20
 
 
 @dataclass(frozen=True)
@@ -164,6 +167,8 @@ class GridLP:
         lp.a_matrix_.index_ = np.tile(self.rows, cols.shape[1])
         lp.a_matrix_.value_ = cols.T.reshape(-1)
         self.h = _highs()
+        if robots.omega.size > DEVEX_ROBOTS:
+            self.h.setOptionValue("simplex_primal_edge_weight_strategy", 1)
         self.h.passModel(lp)
         self.on = np.zeros(self.n0, dtype=bool)
 
@@ -412,8 +417,9 @@ class RangeSearch:
 
     @property
     def lower(self) -> float:
-        """Certified: no walk is shorter (walks longer than ``span`` are beyond every cell)."""
-        return min(self.heap[0].lower if self.heap else math.inf, self.dropped, self.span)
+        """Certified: no walk is shorter (walks longer than ``span`` are beyond every cell;
+        ``floor`` holds for every walk)."""
+        return max(self.floor, min(self.heap[0].lower if self.heap else math.inf, self.dropped, self.span))
 
     @property
     def complete(self) -> bool:

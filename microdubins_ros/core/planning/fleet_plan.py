@@ -55,8 +55,6 @@ REPAIR_SHARE = 0.25
 FEWEST_SHARE = 0.02
 #: T above this multiple of the bound: also try few-arc schedules (``few_arcs``).
 FEW_ARCS_GAP = 1.02
-#: The range search's first span: at least this multiple of the pair bound (``fleet_pairs``).
-PAIR_SPAN = 1.5
 
 
 def supports(problem: Problem) -> str | None:
@@ -147,13 +145,12 @@ def begin(problem: Problem, robots: Robots, limit: float, t0: float) -> FleetPla
     """The budget: the deadline, and the time kept from the range search for polishing what the
     last search found and for few-arc schedules; more under limits, which rule out the LP's walks
     more often than not (and which the bound ignores).  The pair bound (``fleet_pairs``) is the
-    search's floor, and its span starts at ``PAIR_SPAN`` times it (shorter spans would only be
-    ruled out one doubling at a time)."""
+    search's floor: a bound on every walk, kept when the span widens."""
     path = problem.limits.workspace is not None or problem.limits.min_distance > 0
     reserve = (PATH_RESERVE if path else 0.4 if problem.limits.active else 0.1) * limit
     pair = pair_bound(robots)
-    span = max(8 * math.pi / float(robots.omega.min()), PAIR_SPAN * pair.value)
-    search = RangeSearch(robots, span, keep=12 if problem.limits.active else 6, floor=pair.value)
+    search = RangeSearch(robots, 8 * math.pi / float(robots.omega.min()), keep=12 if problem.limits.active else 6,
+                         floor=pair.value)
     return FleetPlan(problem, t0, limit, t0 + DEADLINE_SHARE * limit, reserve, search,
                      why=f"no walk reaches every target within {limit:g} s of planning", pair=pair)
 
