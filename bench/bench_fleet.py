@@ -10,7 +10,10 @@ spacing ≥ 0.4/N (rejection sampling).  Suites: n2, n3, n5, n10, n20 (N robots)
 N = 3: ``dwell`` (min_dwell 0.3 s), ``segments`` (max_segments 2N + 4), ``workspace`` (the
 bounding box of starts and targets grown by 2 m = 2R) and ``distance`` (min_distance 0.3 m; starts
 and targets 0.6 m apart).  Instance k of a suite is drawn from ``default_rng([seed, suite, k])``
-alone, so ``--suite n5 --index 7`` reruns exactly one instance of the full run.
+alone, so ``--suite n5 --index 7`` reruns exactly one instance of the full run.  Issue 20's
+suites n50, n100 and pair50 are drawn by ``fleet_instances.py`` (16 m box, targets 1–3 m, q/m
+over [0.5, 1.5]: evenly spaced, or random with a pair 1.2e-4 apart) from the same kind of seed;
+their time limit is 60 s (120 s at N = 100) and the baseline is not run there (none solved at N ≥ 10).
 
 Every result is verified here, independently of the planner: exact propagation of the returned
 durations and signs (``core.propagation``) to a residual ≤ 1e-9 R for every robot, and every

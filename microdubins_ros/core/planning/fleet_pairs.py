@@ -75,13 +75,14 @@ def pair_value(delta: float, dw: float, wi: float, wj: float) -> float:
     first = float(min(low.min(), edges[-1]))  # [M_K, ∞): T ≥ M ≥ M_K
     cap = REFINE * first
     redo = np.flatnonzero(low < cap)
+    tail = float(edges[-1])  # [M_K, ∞) is never split: its value stays in the minimum
     if redo.size == 0:
-        return cap * (1 - ROUNDING)
+        return min(cap, tail) * (1 - ROUNDING)
     step = (edges[redo] - lo[redo]) / SPLIT
     sub = lo[redo][:, None] + step[:, None] * np.arange(SPLIT + 1)[None, :]
     sub[:, -1] = edges[redo]  # the intervals cover [lo, edge] exactly
     fine = _lower(np.float64(delta), np.float64(dw), np.float64(wi), np.float64(wj), sub[:, :-1], sub[:, 1:])
-    return min(cap, float(fine.min())) * (1 - ROUNDING)
+    return min(cap, tail, float(fine.min())) * (1 - ROUNDING)
 
 
 def pair_bound(robots: Robots, pairs: int = PAIRS) -> PairBound:
