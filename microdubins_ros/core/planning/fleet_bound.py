@@ -45,6 +45,10 @@ SLACK_TOL = 1e-9
 POINTS_PER_PERIOD = 48
 POINTS_PER_PERIOD_MANY = 24
 MANY_ROBOTS = 10
+#: Beyond ``DEVEX_ROBOTS`` robots, fewer still: at N = 50 (spans to 400 s, ~4600 columns at 24) the
+#: LPs are most of the time limit; 12 points a period gave the same search 2.5× faster and, within
+#: 60 s, gaps of 5.9 % instead of 15.6 % and 100 % instead of 200 % (issue 20, benchmarks.md).
+POINTS_PER_PERIOD_LARGE = 12
 #: Cells narrower than this share of the LP grid's step are not split (their bound is the grid's:
 #: halving them further, down to 1e-6 s, took up to half a search and never raised it).
 MIN_WIDTH = 1.0 / 256
@@ -67,7 +71,9 @@ class Robots:
     @property
     def step(self) -> float:
         """ψ grid spacing of the range LPs [s]."""
-        per = POINTS_PER_PERIOD if self.omega.size <= MANY_ROBOTS else POINTS_PER_PERIOD_MANY
+        n = self.omega.size
+        per = POINTS_PER_PERIOD if n <= MANY_ROBOTS else POINTS_PER_PERIOD_MANY if n <= DEVEX_ROBOTS \
+            else POINTS_PER_PERIOD_LARGE
         return float(np.min(2 * math.pi / self.omega)) / per
 
     def columns(self, psi: FloatArray) -> FloatArray:
