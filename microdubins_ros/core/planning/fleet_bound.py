@@ -45,11 +45,18 @@ SLACK_TOL = 1e-9
 POINTS_PER_PERIOD = 48
 POINTS_PER_PERIOD_MANY = 24
 MANY_ROBOTS = 10
+#: Beyond ``DEVEX_ROBOTS`` robots, fewer still: at N = 50 (spans to 400 s, ~4600 columns at 24) the
+#: LPs are most of the time limit; 12 points a period gave the same search 2.5× faster and, within
+#: 60 s, gaps of 5.9 % instead of 15.6 % and 100 % instead of 200 % (issue 20, benchmarks.md).
+POINTS_PER_PERIOD_LARGE = 12
 #: Cells narrower than this share of the LP grid's step are not split (their bound is the grid's:
 #: halving them further, down to 1e-6 s, took up to half a search and never raised it).
 MIN_WIDTH = 1.0 / 256
 #: Dual excess over 1 between grid points that sends the point into the LP (exchange method).
 EXCHANGE_TOL = 5e-4
+#: Beyond this many robots the range LPs price by Devex instead of Dantzig: at N = 50 (100 rows,
+#: ~4600 grid columns) Dantzig's pivots are many and slow (issue 20: 1.5× faster search, same cells).
+DEVEX_ROBOTS = 20
 
 
 @dataclass(frozen=True)
@@ -64,7 +71,9 @@ class Robots:
     @property
     def step(self) -> float:
         """ψ grid spacing of the range LPs [s]."""
-        per = POINTS_PER_PERIOD if self.omega.size <= MANY_ROBOTS else POINTS_PER_PERIOD_MANY
+        n = self.omega.size
+        per = POINTS_PER_PERIOD if n <= MANY_ROBOTS else POINTS_PER_PERIOD_MANY if n <= DEVEX_ROBOTS \
+            else POINTS_PER_PERIOD_LARGE
         return float(np.min(2 * math.pi / self.omega)) / per
 
     def columns(self, psi: FloatArray) -> FloatArray:
@@ -164,6 +173,8 @@ class GridLP:
         lp.a_matrix_.index_ = np.tile(self.rows, cols.shape[1])
         lp.a_matrix_.value_ = cols.T.reshape(-1)
         self.h = _highs()
+        if robots.omega.size > DEVEX_ROBOTS:
+            self.h.setOptionValue("simplex_primal_edge_weight_strategy", 1)
         self.h.passModel(lp)
         self.on = np.zeros(self.n0, dtype=bool)
 
@@ -412,8 +423,9 @@ class RangeSearch:
 
     @property
     def lower(self) -> float:
-        """Certified: no walk is shorter (walks longer than ``span`` are beyond every cell)."""
-        return min(self.heap[0].lower if self.heap else math.inf, self.dropped, self.span)
+        """Certified: no walk is shorter (walks longer than ``span`` are beyond every cell;
+        ``floor`` holds for every walk)."""
+        return max(self.floor, min(self.heap[0].lower if self.heap else math.inf, self.dropped, self.span))
 
     @property
     def complete(self) -> bool:
