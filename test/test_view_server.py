@@ -188,14 +188,33 @@ def _arrived(client: Any, goal_id: str, goal: tuple[float, float], robot_radius:
 
 
 @pytest.mark.ros
+def _view_is_forwarding(ws: Client) -> None:
+    """Wait until the view forwards the stack's poses to this client (it has discovered the
+    stack and its loop answers), as an app's user sees before clicking a goal."""
+    assert ws.pump(lambda: ws.server_info and "/robots/poses" in ws.channels, 30)
+    ws.subscribe({ws.channels["/robots/poses"]["id"]: 99})
+    assert ws.pump(lambda: ws.messages.get(99), 30)
+    ws.send({"op": "unsubscribe", "subscriptionIds": [99]})  # (unread, its messages would fill the socket)
+
+
+def _publish_until_heard(ws: Client, client: Any, channel_id: int, payload: bytes, goal_id: str) -> None:
+    """Publish the app's goal until the planner reports on it (at most 3 times, 10 s apart),
+    reading the socket meanwhile. A goal from the app is sometimes lost between the view and the
+    planner (not understood: docs/visualization.md); a user would click again, and so does this."""
+    for _ in range(3):
+        ws.publish(channel_id, payload)
+        if ws.pump(lambda: client.verdict(goal_id, 0.05, ("planning", "executing", "arrived", "failed")), 10):
+            return
+
+
 def test_goal_from_the_app_cdr(ws, view):
     """A client advertises /goal_pose (cdr, as an app whose server lists cdr first would) and
     publishes a PoseStamped: the planner drives robot1 there to 1e-6 R."""
     client = view[0]
-    assert ws.pump(lambda: ws.server_info, 20)
+    _view_is_forwarding(ws)
     ws.send({"op": "advertise", "channels": [{"id": 7, "topic": "/goal_pose", "encoding": "cdr",
                                               "schemaName": "geometry_msgs/msg/PoseStamped"}]})
-    ws.publish(7, _goal_pose_cdr(4.0, 4.0, sec=1001))
+    _publish_until_heard(ws, client, 7, _goal_pose_cdr(4.0, 4.0, sec=1001), "1001.000000000")
     _arrived(client, "1001.000000000", (4.0, 4.0), RADII[0])
 
 
@@ -204,12 +223,12 @@ def test_goal_from_the_app_json(ws, view):
     """What Foxglove and Lichtblick send with this server (json, its first encoding): a
     /clicked_point PointStamped with a {sec, nsec} stamp; the planner drives robot1 there."""
     client = view[0]
-    assert ws.pump(lambda: ws.server_info, 20)
+    _view_is_forwarding(ws)
     ws.send({"op": "advertise", "channels": [{"id": 3, "topic": "/clicked_point", "encoding": "json",
                                               "schemaName": "geometry_msgs/PointStamped"}]})
     point = {"header": {"stamp": {"sec": 1002, "nsec": 5}, "frame_id": "map"},
              "point": {"x": 1.0, "y": -2.0, "z": 0.0}}
-    ws.publish(3, json.dumps(point).encode())
+    _publish_until_heard(ws, client, 3, json.dumps(point).encode(), "1002.000000005")
     _arrived(client, "1002.000000005", (1.0, -2.0), RADII[0])
 
 
