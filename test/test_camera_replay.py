@@ -161,7 +161,7 @@ def test_with_only_the_detector_live_the_bags_detections_are_withheld(recorded: 
             assert watcher.spin_until(lambda: watcher.node.count_publishers(DETECTIONS) > 0, 30.0)
         finally:
             watcher.close()
-        proc = procs.replay(str(recorded), "--discovery-wait", "2", "--disable-keyboard-controls",
+        proc = procs.replay(str(recorded), "--discovery-wait", "6", "--disable-keyboard-controls",
                             "--playback-duration", "0.5")
         err = wait_for_line(proc, "not replaying", 30.0)
         rc, _, rest = stop(proc, 0, timeout=30.0)
