@@ -8,7 +8,6 @@ One module: two detector processes (raw Image with the overlay on, and ``compres
 under another name), one test node publishing the frames."""
 from __future__ import annotations
 
-import dataclasses
 import subprocess
 import sys
 import time
@@ -351,22 +350,3 @@ def test_a_missing_or_singular_calibration_file_is_one_fatal_line(tmp_path):
                 proc.communicate()
         lines = [line for line in (out + err).splitlines() if line.strip()]
         assert proc.returncode == 2 and len(lines) == 1 and "FATAL" in lines[0] and what in lines[0], (out, err)
-
-
-def test_the_documented_parameters_are_the_declared_ones():
-    from test_docs_reference import SHARED, documented_default, documented_range, parameter_rows, ros_type, same
-
-    from microdubins_ros.nodes.camera_detector import CameraDetectorParameters
-    from microdubins_ros.nodes.parameters import default_of
-    own = parameter_rows("camera_detector")
-    assert not set(own) & set(parameter_rows(SHARED))
-    rows = own | parameter_rows(SHARED)
-    fields = {f.name: f for f in dataclasses.fields(CameraDetectorParameters)}
-    assert set(rows) == set(fields), (set(rows) ^ set(fields))
-    for name, f in fields.items():
-        row = rows[name]
-        assert row["Type"] == ros_type(f) and same(documented_default(row["Default"]), default_of(f)), name
-        lo, hi = f.metadata["range"]
-        assert documented_range(row["Range"]) == (None if lo is None else float(lo), None if hi is None else float(hi))
-        assert row["Live"] == ("no" if f.metadata["read_only"] else "yes"), name
-

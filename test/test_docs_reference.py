@@ -30,17 +30,21 @@ import yaml
 
 import helpers
 from microdubins_ros.launch import Launcher, load_config
+from microdubins_ros.nodes.camera_detector import CameraDetectorParameters
 from microdubins_ros.nodes.client import StackClient
 from microdubins_ros.nodes.parameters import FleetParameters, default_of
 from microdubins_ros.nodes.planner import PlannerParameters
 from microdubins_ros.nodes.recorder import RecorderParameters
 from microdubins_ros.nodes.simulator import SimulatorParameters
+from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters
 
 DOCS = pathlib.Path(__file__).resolve().parents[1] / "docs"
 REFERENCE = (DOCS / "ros-interface.md", DOCS / "recording.md")
 SHARED = "/**"
 PARAMETERS = {SHARED: FleetParameters, "simulator": SimulatorParameters,
-              "planner": PlannerParameters, "recorder": RecorderParameters}
+              "planner": PlannerParameters, "recorder": RecorderParameters,
+              "camera_detector": CameraDetectorParameters, "tracker_bridge": TrackerBridgeParameters}
+#: The nodes of the default stack (their running endpoints are checked too).
 NODES = ("simulator", "planner", "recorder")
 #: Every rclpy node has these; the reference does not list them.
 STANDARD_TOPICS = {"/rosout", "/parameter_events"}
@@ -158,7 +162,7 @@ def declared(owner: str) -> dict[str, dataclasses.Field]:
 
 
 # -- parameters: tables against the dataclasses --------------------------------------------------
-@pytest.mark.parametrize("owner", [SHARED, *NODES])
+@pytest.mark.parametrize("owner", list(PARAMETERS))
 def test_parameter_table_matches_the_declarations(owner):
     fields = declared(owner)
     rows = parameter_rows(owner)

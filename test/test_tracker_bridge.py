@@ -314,24 +314,6 @@ def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
     assert np.hypot(*(final_truth[0, :2] - np.array(GOAL))) < 0.1
 
 
-def test_the_documented_parameters_are_the_declared_ones():
-    import dataclasses
-
-    from test_docs_reference import SHARED, documented_default, documented_range, parameter_rows, ros_type, same
-
-    from microdubins_ros.nodes.parameters import default_of
-    from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters
-    rows = parameter_rows("tracker_bridge") | parameter_rows(SHARED)
-    fields = {f.name: f for f in dataclasses.fields(TrackerBridgeParameters)}
-    assert set(rows) == set(fields)
-    for name, f in fields.items():
-        row = rows[name]
-        assert row["Type"] == ros_type(f) and same(documented_default(row["Default"]), default_of(f)), name
-        lo, hi = f.metadata["range"]
-        assert documented_range(row["Range"]) == (None if lo is None else float(lo), None if hi is None else float(hi))
-        assert row["Live"] == ("no" if f.metadata["read_only"] else "yes"), name
-
-
 @pytest.mark.ros
 def test_the_running_bridge_has_the_documented_topics(rig):
     from test_docs_reference import Graph, documented_endpoints
