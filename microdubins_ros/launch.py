@@ -11,7 +11,10 @@ process groups; SIGINT/SIGTERM to the launcher are forwarded to them, and after 
 seconds any survivor is SIGKILLed.  A node that dies is restarted if it has ``respawn: true``, at
 most ``respawn_max`` times in a row, each wait twice the last (``respawn_delay`` doubling up to
 ``respawn_delay_max``; a node that stayed up ``STABLE_AFTER`` seconds starts afresh); otherwise
-the others are stopped and the launcher exits with status 1.  A node that exits with status 2
+the others are stopped and the launcher exits with status 1.  With a namespace (``launch.namespace``
+or ``microdubins launch --namespace``) every node starts in it, its parameter block still applied
+(the params file names it by its namespaced name) and ``/clock`` and ``/diagnostics`` remapped
+into it (``core/names``).  A node that exits with status 2
 refused its configuration: it is never respawned, the others are stopped and the launcher exits
 with status 2.  When a field driver dies (or had to be SIGKILLed on stop) the launcher writes
 field 0 to its port first (``zero_coil``).  The run folder (params file, the planner's goal
@@ -39,6 +42,7 @@ import yaml
 
 from .core import transport
 from .core.amplifier import DeviceFault, LineSettings, write_zero
+from .core.names import check_namespace, ros_args
 from .core.node_source import is_ros_parameter, read_node_source, suggest
 from .core.run_dir import new_run_dir
 from .core.yaml_file import read_yaml
@@ -84,6 +88,7 @@ class LaunchConfig:
     stop_timeout: float = 5.0
     extra: dict[str, Any] = field(default_factory=dict)
     source: str = ""
+    namespace: str = ""   # "" (the root) or "/lab1": every node's namespace (core/names)
 
     @property
     def enabled(self) -> tuple[NodeSpec, ...]:
@@ -133,6 +138,11 @@ def parse_config(data: Any, source: str = "<config>") -> LaunchConfig:
     delay_max = _number("launch.respawn_delay_max", launch.pop("respawn_delay_max", 10.0))
     most = _count("launch.respawn_max", launch.pop("respawn_max", 5))
     stop_timeout = _number("launch.stop_timeout", launch.pop("stop_timeout", 5.0))
+    namespace = launch.pop("namespace", "")
+    try:
+        namespace = check_namespace(namespace if isinstance(namespace, str) else repr(namespace))
+    except ValueError as exc:
+        raise ConfigError(f"{source}: launch.namespace: {exc}") from None
     nodes = []
     for name, spec in nodes_raw.items():
         where = f"launch.nodes.{name}"
@@ -165,7 +175,7 @@ def parse_config(data: Any, source: str = "<config>") -> LaunchConfig:
             raise ConfigError(f"{source}: launch.nodes.{node.name}.module: no Python module named {node.module!r}")
     check_parameter_blocks(params, nodes, source)
     _resolve_files(params, Path(source).parent if source != "<config>" else Path.cwd())
-    return LaunchConfig(tuple(nodes), params, stop_timeout, launch, source)
+    return LaunchConfig(tuple(nodes), params, stop_timeout, launch, source, namespace)
 
 
 #: Parameters naming a file: a relative path means relative to the launch file's folder (as a
@@ -308,10 +318,22 @@ class _PlainDumper(yaml.SafeDumper):
         return True
 
 
+def namespaced_params(params: dict[str, Any], namespace: str) -> dict[str, Any]:
+    """The parameter blocks with each node's block keyed by its fully qualified name in
+    ``namespace`` (``planner`` -> ``/lab1/planner``: rcl matches a block to the node's full
+    name, so ``-r __ns:=`` alone leaves every block unapplied); wildcard blocks as they are."""
+    if not namespace:
+        return params
+    return {key if "*" in str(key) else f"{namespace}/{str(key).removeprefix('/')}": block
+            for key, block in params.items()}
+
+
 def write_params(config: LaunchConfig, directory: str | os.PathLike[str]) -> Path:
-    """Write the ROS parameter blocks as a params file in ``directory``; its path."""
+    """Write the ROS parameter blocks as a params file in ``directory`` (for the nodes'
+    namespace); its path."""
     path = Path(directory) / "params.yaml"
-    path.write_text(yaml.dump(config.params, Dumper=_PlainDumper, sort_keys=False))
+    path.write_text(yaml.dump(namespaced_params(config.params, config.namespace), Dumper=_PlainDumper,
+                              sort_keys=False))
     return path
 
 
@@ -346,10 +368,11 @@ def zero_coil(config: LaunchConfig, spec: NodeSpec) -> str:
 class _Child:
     """A running node process and its log-forwarding thread."""
 
-    def __init__(self, spec: NodeSpec, params: Path, env: dict[str, str], sink: Callable[[str], None]):
+    def __init__(self, spec: NodeSpec, params: Path, env: dict[str, str], sink: Callable[[str], None],
+                 namespace: str = ""):
         self.spec = spec
         cmd = [sys.executable, "-m", "microdubins_ros.launch_child", spec.module, *spec.args,
-               "--ros-args", "--params-file", str(params), "-r", f"__node:={spec.name}"]
+               "--ros-args", "--params-file", str(params), "-r", f"__node:={spec.name}", *ros_args(namespace)]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, env=env, start_new_session=True)
         self.started = time.monotonic()
@@ -403,7 +426,7 @@ class Launcher:
 
     def _spawn(self, spec: NodeSpec, respawn: bool = False) -> None:
         env = self.env | {"MICRODUBINS_RESPAWN": "1"} if respawn else self.env
-        self.children[spec.name] = _Child(spec, self.params_file, env, self._sink)
+        self.children[spec.name] = _Child(spec, self.params_file, env, self._sink, self.config.namespace)
         self._sink(f"[launch] started {spec.name} (pid {self.children[spec.name].proc.pid})")
 
     def _zero_after(self, child: _Child, rc: int) -> None:

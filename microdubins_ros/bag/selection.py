@@ -1,7 +1,12 @@
 """Which topics a recorder (or the player) takes: explicit names, a regex, or all, minus
 excludes (ros2 bag rules). Services are recorded through their service event topics
 (``<service>/_service_event``): ``services`` / ``all_services`` / ``exclude_services`` select
-those, the regexes match the event topic's name; ``topics`` / ``all`` never select them."""
+those, the regexes match the event topic's name; ``topics`` / ``all`` never select them.
+
+With a ``namespace`` (a recorder in ``/lab1``) only the topics inside it are taken, and every
+rule reads them by their names at the root (``core/names``): ``/robots/poses`` in ``topics``
+means ``/lab1/robots/poses`` and a regex sees ``/robot1/goal`` for ``/lab1/robot1/goal``, so one
+config records any one rig."""
 from __future__ import annotations
 
 import re
@@ -10,6 +15,7 @@ from dataclasses import dataclass, field
 
 from microdubins_ros.bag.errors import BagError
 from microdubins_ros.bag.msgdefs import SERVICE_EVENT_SUFFIX
+from microdubins_ros.core.names import check_namespace, strip
 
 
 def is_hidden(topic: str) -> bool:
@@ -52,10 +58,15 @@ class TopicSelection:
     services: Collection[str] = ()   # a set after __post_init__
     all_services: bool = False
     exclude_services: Collection[str] = ()   # a set after __post_init__
+    namespace: str = ""   # "" (every topic) or "/lab1": its topics only, read without it
     _include: re.Pattern[str] | None = field(init=False, default=None)
     _exclude: re.Pattern[str] | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
+        try:
+            self.namespace = check_namespace(self.namespace)
+        except ValueError as exc:
+            raise BagError(str(exc)) from None
         self.topics = [normalize(t) for t in self.topics if t.strip()]
         self.exclude_topics = {normalize(t) for t in self.exclude_topics if t.strip()}
         self.services = {service_event_topic(s) for s in self.services if s.strip()}
@@ -71,6 +82,12 @@ class TopicSelection:
 
     def wants(self, topic: str) -> bool:
         """True if ``topic`` should be recorded."""
+        if topic in self.always_exclude:
+            return False
+        inside = strip(topic, self.namespace)
+        if inside is None:
+            return False
+        topic = inside
         if topic in self.always_exclude or topic in self.exclude_topics:
             return False
         if self._exclude is not None and self._exclude.search(topic):

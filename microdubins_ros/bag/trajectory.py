@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,6 +24,7 @@ from microdubins_ros.bag.reader import BagReader, TopicSummary
 from microdubins_ros.core.arena import ArenaError, OccupancyMap
 from microdubins_ros.core.arena_shapes import map_from_grid
 from microdubins_ros.core.cdr import yaw_from_quaternion
+from microdubins_ros.core.names import strip
 from microdubins_ros.core.units import NS_PER_S
 
 POSES_TOPIC = "/robots/poses"
@@ -90,10 +91,23 @@ def sign(value: float) -> int:
     return (value > 0) - (value < 0)
 
 
+def stack_namespace(topics: Collection[str]) -> str:
+    """The namespace of the stack a bag recorded: ``""`` when it has ``/robots/poses``, else
+    the one prefix of a ``<ns>/robots/poses`` it has (a recorder in ``/lab1``), else ``""``."""
+    if POSES_TOPIC in topics:
+        return ""
+    found = {t[:-len(POSES_TOPIC)] for t in topics if t.endswith(POSES_TOPIC) and len(t) > len(POSES_TOPIC)}
+    return found.pop() if len(found) == 1 else ""
+
+
 def _roles(bag: BagReader) -> dict[str, str]:
-    """Which topics the plot reads, and as what."""
+    """Which topics the plot reads, and as what (a namespaced stack's by their names at the root)."""
     roles: dict[str, str] = {}
-    for name, topic in bag.topics.items():
+    namespace = stack_namespace(bag.topics)
+    for full, topic in bag.topics.items():
+        name = strip(full, namespace)
+        if name is None:
+            continue
         kind = {(POSES_TOPIC, POSE_ARRAY): "poses", (EVENT_POSES_TOPIC, POSE_ARRAY): "events",
                 (FIELD_TOPIC, MAGNETIC_FIELD): "field", (APPLIED_FIELD_TOPIC, MAGNETIC_FIELD): "applied",
                 (GOAL_POSE_TOPIC, POSE_STAMPED): "goal_pose", (FLEET_GOALS_TOPIC, POSE_ARRAY): "fleet_goals",
@@ -107,7 +121,7 @@ def _roles(bag: BagReader) -> dict[str, str]:
         elif kind is None and topic.type == PATH and (name == PLAN_TOPIC or _ROBOT_PLAN.match(name)):
             kind = "plan"
         if kind is not None:
-            roles[name] = kind
+            roles[full] = kind
     if "poses" not in roles.values():
         raise BagError(f"{bag.path}: no {POSES_TOPIC} ({POSE_ARRAY}) to plot")
     return roles
@@ -171,8 +185,10 @@ def load_run(bag: BagReader) -> RunData:
     plans: dict[str, list[Point]] = {}
     run = RunData()
     latest = 0  # newest stamp seen so far, in log order: the clock of "on receipt"
+    namespace = stack_namespace(bag.topics)
     for message in bag.messages(topics=list(roles)):
         kind = roles[message.topic]
+        local = strip(message.topic, namespace) or message.topic   # its name at the root
         msg = decoders[message.topic](message.data)
         stamp = _stamp_ns(msg)
         latest = max(latest, stamp) if kind in ("poses", "events", "robot_pose") else latest
@@ -183,7 +199,7 @@ def load_run(bag: BagReader) -> RunData:
         elif kind in ("field", "applied"):
             fields[kind].append((t, sign(msg.magnetic_field.z)))
         elif kind == "robot_pose":
-            match = _ROBOT_POSE.match(message.topic)
+            match = _ROBOT_POSE.match(local)
             assert match is not None  # _roles gives "robot_pose" only to names it matches
             name = match.group(1)
             singles.setdefault(name, {})[t] = (msg.pose.position.x, msg.pose.position.y)
@@ -201,7 +217,7 @@ def load_run(bag: BagReader) -> RunData:
             run.goals.extend((f"fleet target {k + 1}", p.position.x, p.position.y) for k, p in enumerate(msg.poses)
                              if math.isfinite(p.position.x) and math.isfinite(p.position.y))
         else:
-            match = _ROBOT_GOAL.match(message.topic)
+            match = _ROBOT_GOAL.match(local)
             run.goals.append((f"{match.group(1)} goal" if match else message.topic,
                               msg.point.x, msg.point.y))
     run.field_source = APPLIED_FIELD_TOPIC if fields["applied"] else FIELD_TOPIC

@@ -22,9 +22,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from ..core.names import resolve
 from ..core.units import to_ns
 from ..launch import LaunchConfig, Launcher, NodeSpec, load_config
-from .tool_args import positive_float, ros_env
+from .tool_args import add_namespace_argument, positive_float, ros_env
 from .view import DEFAULT_PORT as VIEW_PORT
 from .view import port_number
 
@@ -43,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "open the printed URL in Foxglove or Lichtblick); Ctrl-C stops")
     parser.add_argument("--view-port", type=port_number, default=VIEW_PORT, metavar="PORT",
                         help=f"the view server's port (default {VIEW_PORT}; 127.0.0.1 only)")
+    add_namespace_argument(parser, default=None)   # unset: the config's launch.namespace
 
 
 RECORDER = "recorder"
@@ -101,15 +103,16 @@ def wait_recording(client: Any, robot: str | None, timeout: float, goal_pub: Any
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     goal_pub = client.goal_publisher(robot) if goal_pub is None else goal_pub
-    topics = [*MUST_RECORD, goal_pub.topic_name]
+    topics = [*(resolve(t, client.namespace) for t in MUST_RECORD), goal_pub.topic_name]
+    flowing = [resolve(t, client.namespace) for t in FLOWING]
     counts: dict[str, int] = {}
     client.node.create_subscription(   # kept: destroying it under the spinning client is unsafe
-        DiagnosticArray, RECORDER_STATUS, lambda msg: counts.update(recorded_counts(msg)),
+        DiagnosticArray, resolve(RECORDER_STATUS, client.namespace), lambda msg: counts.update(recorded_counts(msg)),
         QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
     def recording() -> bool:
-        return (all(t in counts for t in topics) and all(counts[t] > 0 for t in FLOWING)
+        return (all(t in counts for t in topics) and all(counts[t] > 0 for t in flowing)
                 and goal_pub.get_subscription_count() >= 2)
     deadline = time.monotonic() + timeout
     while not recording():
@@ -230,7 +233,7 @@ def run_demo(config: LaunchConfig, timeout: float | None = None, log: Any = None
     launcher.start()
     supervisor = threading.Thread(target=launcher.run, daemon=True)
     supervisor.start()
-    client = StackClient("microdubins_demo")
+    client = StackClient("microdubins_demo", namespace=config.namespace)
     try:
         if not client.wait_ready(timeout):
             raise RuntimeError("the stack did not come up (no poses or no planner)")
@@ -308,6 +311,8 @@ def prepare_output_dir(path: Path) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)
+    if getattr(args, "namespace", None) is not None:
+        config = replace(config, namespace=args.namespace)
     output_dir = None if args.no_record else prepare_output_dir(Path(args.output_dir))
     import io
     log = io.StringIO() if args.quiet else sys.stderr

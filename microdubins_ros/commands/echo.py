@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy
 
-from .tool_args import UsageError, count, positive_float, ros_env
+from ..core.names import resolve
+from .tool_args import UsageError, add_namespace_argument, count, positive_float, ros_env
 
 # rclpy's short keys (QoSPresetProfiles / *Policy.short_keys() of Jazzy's rclpy; a test checks
 # they still agree), spelled here so that building the parser does not import rclpy.
@@ -46,6 +47,7 @@ SWITCHES: list[tuple[tuple[str, ...], str]] = [
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("topic", help="topic name, e.g. /robots/poses")
+    add_namespace_argument(parser)
     parser.add_argument("message_type", nargs="?",
                         help="message type, e.g. geometry_msgs/msg/PoseArray (default: the "
                              "topic's type in the graph)")
@@ -395,8 +397,8 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.executors import SingleThreadedExecutor
 
     from .graph import make_node
-    topic = args.topic if args.topic.startswith("/") else "/" + args.topic
-    ctx, node = make_node("microdubins_echo")
+    topic = resolve(args.topic, args.namespace)   # /x (or x) is NS/x with --namespace NS
+    ctx, node = make_node("microdubins_echo", args.namespace)
     executor = SingleThreadedExecutor(context=ctx)
     try:
         if cls is None:

@@ -37,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
         targets = fleet_targets(args.fleet)
     elif args.x is None or args.y is None:
         raise ValueError("the goal X Y is required (or --fleet X1 Y1 X2 Y2 ...)")
-    with stack_client("microdubins_goal", args.timeout, "microdubins goal", latched_goals=True) as client:
+    with stack_client("microdubins_goal", args.timeout, "microdubins goal", latched_goals=True,
+                      namespace=args.namespace) as client:
         if client is None:
             return 1
         try:

@@ -9,14 +9,15 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from .tool_args import UsageError
+from .tool_args import UsageError, node_args
 
 
-def make_node(name: str) -> tuple[Context, Node]:
-    """A node in a private context (no signal handlers: Ctrl-C raises KeyboardInterrupt)."""
+def make_node(name: str, namespace: str = "") -> tuple[Context, Node]:
+    """A node in a private context (no signal handlers: Ctrl-C raises KeyboardInterrupt), in
+    the stack namespace ``namespace`` (``--namespace``; ``tool_args.node_args``)."""
     ctx = Context()
     rclpy.init(context=ctx, args=[], signal_handler_options=SignalHandlerOptions.NO)
-    return ctx, Node(name, context=ctx, start_parameter_services=False)
+    return ctx, Node(name, context=ctx, start_parameter_services=False, cli_args=node_args(namespace) or None)
 
 
 def discover(node: Node, seconds: float) -> dict[str, list[str]]:

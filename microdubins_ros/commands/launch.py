@@ -7,6 +7,7 @@ robot) is used.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import importlib.util
 import signal
@@ -14,6 +15,7 @@ import sys
 from pathlib import Path
 
 from ..launch import Launcher, load_config
+from .tool_args import add_namespace_argument
 
 #: What to install when the ROS 2 Python packages are missing (setup.py's ``ros`` extra).
 ROS_HINT = "pip install 'microdubins_ros[ros]' (the ROS 2 Jazzy wheels) or source a ROS 2 Jazzy install"
@@ -22,6 +24,9 @@ ROS_HINT = "pip install 'microdubins_ros[ros]' (the ROS 2 Jazzy wheels) or sourc
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("config", nargs="?",
                         help="launch YAML, or a bundled config's name (default: default.yaml)")
+    add_namespace_argument(parser, default=None)
+    parser.epilog = ("--namespace NS (or launch.namespace in the config) starts every node in NS with its "
+                     "parameter block applied; /clock and /diagnostics are remapped into NS")
 
 
 def ros_missing() -> str | None:
@@ -42,6 +47,8 @@ def ros_missing() -> str | None:
 
 def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)
+    if getattr(args, "namespace", None) is not None:
+        config = dataclasses.replace(config, namespace=args.namespace)
     missing = ros_missing()
     if missing is not None:     # every node would die with a traceback: one line instead
         print(f"microdubins launch: error: the nodes need ROS 2's rclpy, which cannot be "

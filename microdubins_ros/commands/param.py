@@ -19,7 +19,8 @@ from typing import Any
 
 import yaml
 
-from .tool_args import UsageError, positive_float, ros_env
+from ..core.names import resolve
+from .tool_args import UsageError, add_namespace_argument, positive_float, ros_env
 
 VERBS = ("list", "get", "set")
 #: What `get` prints before the value (ros2 param get's wording), by ParameterType value.
@@ -35,6 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("value", nargs="?", help="new value, YAML (set)")
     parser.add_argument("--timeout", type=positive_float, default=5.0, metavar="S",
                         help="seconds to wait for the node's parameter services (default 5)")
+    add_namespace_argument(parser)   # planner is NS/planner
 
 
 def check_arguments(args: argparse.Namespace) -> None:
@@ -165,9 +167,9 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"value is not YAML: {args.value!r}") from None
     ros_env()
     from .graph import make_node
-    ctx, node = make_node("microdubins_param")
+    ctx, node = make_node("microdubins_param", args.namespace)
     try:
-        client = ParamClient(node, args.node, args.timeout)
+        client = ParamClient(node, resolve(args.node, args.namespace), args.timeout)
         try:
             if args.verb == "list":
                 names = client.names()

@@ -27,7 +27,7 @@ from microdubins_ros.bag.selection import TopicSelection
 from microdubins_ros.bag.writer import CHUNK_SIZE, check_new_bag_folder
 from microdubins_ros.core.yaml_file import read_yaml
 
-from .tool_args import add_selection_arguments, ros_env
+from .tool_args import add_namespace_argument, add_selection_arguments, node_args, ros_env
 
 #: rosbag2_storage_mcap's presets: (chunk compression, chunk size). ``fastwrite`` (libmcap:
 #: no chunks) keeps chunks here (crash recovery needs them), uncompressed.
@@ -98,6 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start paused; /NODE/resume (std_srvs/Empty) starts writing")
     parser.add_argument("--disable-keyboard-controls", action="store_true",
                         help="no SPACE (pause/resume) even when stdin is a terminal")
+    add_namespace_argument(parser)
     parser.add_argument("--node-name", default="recorder",
                         help="the recorder node's name (default recorder)")
     parser.add_argument("--use-sim-time", action="store_true",
@@ -258,4 +259,5 @@ def run(args: argparse.Namespace) -> int:
 
     with terminal_keys(on_input, "record: Press SPACE for pausing/resuming",
                        not args.disable_keyboard_controls):
-        return run_node(recorder, ["--ros-args", "-r", f"__node:={args.node_name}"])
+        extra = node_args(args.namespace)[1:]   # in NS: records NS's topics (bag/selection.py)
+        return run_node(recorder, ["--ros-args", "-r", f"__node:={args.node_name}", *extra])

@@ -13,12 +13,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    with stack_client("microdubins_rendezvous", args.timeout, "microdubins rendezvous-request") as client:
+    with stack_client("microdubins_rendezvous", args.timeout, "microdubins rendezvous-request",
+                      namespace=args.namespace) as client:
         if client is None:
             return 1
         resp = client.call("/rendezvous", timeout=min(args.timeout, 10.0))
         if resp is None:
-            print("microdubins rendezvous-request: /rendezvous did not answer", file=sys.stderr)
+            print(f"microdubins rendezvous-request: {client.namespace}/rendezvous did not answer", file=sys.stderr)
             return 1
         print(resp.message, file=sys.stderr)
         if not resp.success:

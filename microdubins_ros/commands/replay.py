@@ -45,10 +45,20 @@ from microdubins_ros.bag.playback import PlaybackControl
 from microdubins_ros.bag.qos_overrides import load_qos_overrides
 from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.bag.selection import TopicSelection, absolute, normalize
+from microdubins_ros.core.names import resolve
 from microdubins_ros.core.units import NS_PER_S
 
 from .keys import terminal_keys
-from .tool_args import MAX_SECONDS, add_selection_arguments, count, positive_float, ros_env, seconds
+from .tool_args import (
+    MAX_SECONDS,
+    add_namespace_argument,
+    add_selection_arguments,
+    count,
+    node_args,
+    positive_float,
+    ros_env,
+    seconds,
+)
 
 if TYPE_CHECKING:
     from microdubins_ros.nodes.player import Player
@@ -88,6 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-p", "--start-paused", action="store_true",
                         help="start paused (~/resume, ~/toggle_paused or SPACE plays)")
     add_selection_arguments(parser, "replay")
+    add_namespace_argument(parser)
     parser.add_argument("-m", "--remap", nargs="+", default=[], metavar="OLD:=NEW",
                         help="publish topic OLD as NEW")
     parser.add_argument("--qos-profile-overrides-path", default="", metavar="FILE",
@@ -200,12 +211,15 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
     from microdubins_ros.nodes.runner import run_node
 
     start_ns = bag.start_ns + int(args.start_offset * NS_PER_S)
-    playback = Playback(topics=_topics_to_play(bag, args), remap=args.remap_rules,
+    topics = _topics_to_play(bag, args)
+    remap = {absolute(t): resolve(args.remap_rules.get(absolute(t), absolute(t)), args.namespace)
+             for t in topics} if args.namespace else args.remap_rules    # NS/<its name>
+    playback = Playback(topics=topics, remap=remap,
                         qos_overrides=args.qos_overrides, clock_hz=args.clock, start_ns=start_ns,
                         end_ns=_end_ns(start_ns, args), loop=args.loop,
                         start_paused=args.start_paused, realtime_priority=args.realtime_priority)
     rate = [Parameter("rate", Parameter.Type.DOUBLE, float(args.rate))]
-    return run_node(lambda: Player(bag, playback, _say, rate), [],
+    return run_node(lambda: Player(bag, playback, _say, rate), node_args(args.namespace),
                     foreground=lambda player: _session(player, args))
 
 

@@ -6,6 +6,7 @@ import math
 import os
 
 from ..core import transport
+from ..core.names import check_namespace
 
 
 class UsageError(ValueError, argparse.ArgumentTypeError):
@@ -78,3 +79,30 @@ def add_selection_arguments(parser: argparse.ArgumentParser, verb: str, exclude_
                         help=f"do not {verb} these topics{exclude_note}")
     parser.add_argument("--exclude-services", nargs="+", default=[], metavar="SERVICE",
                         help=f"do not {verb} these services' events{exclude_note}")
+
+
+def namespace(text: str) -> str:
+    """argparse type of --namespace: ``""`` (the root) or ``/lab1`` (``core.names.check_namespace``)."""
+    try:
+        return check_namespace(text)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def add_namespace_argument(parser: argparse.ArgumentParser, default: str | None = "") -> None:
+    """``--namespace NS`` (the one option every tool that talks to a stack takes): the stack's
+    names are resolved in NS (``/robots/poses`` means ``NS/robots/poses``; ``core/names``).
+    ``default`` None: unset (the launcher's config decides).  The value is ``args.namespace``:
+    give it to :func:`node_args` (a tool's node), ``StackClient(namespace=...)`` or
+    ``core.names.resolve``."""
+    parser.add_argument("--namespace", type=namespace, default=default, metavar="NS",
+                        help="the stack's namespace, e.g. /lab1 (its topics, services and nodes are "
+                             "looked up in it; /clock and /diagnostics too; default: the root)")
+
+
+def node_args(ns: str) -> list[str]:
+    """rclpy command-line arguments (``--ros-args ...``, or none) that put a tool's node in the
+    namespace ``ns``: its relative names, ``/clock`` and ``/diagnostics`` are the stack's there."""
+    from ..core.names import ros_args
+    rules = ros_args(ns)
+    return ["--ros-args", *rules] if rules else []

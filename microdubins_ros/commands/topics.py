@@ -4,7 +4,8 @@ from __future__ import annotations
 import argparse
 
 from ..bag.selection import is_hidden
-from .tool_args import positive_float, ros_env
+from ..core.names import strip
+from .tool_args import add_namespace_argument, positive_float, ros_env
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,6 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-daemon", action="store_true",
                         help="accepted for ros2's sake: there is no daemon, discovery is direct")
     parser.add_argument("--no-types", action="store_true", help=argparse.SUPPRESS)  # old default
+    add_namespace_argument(parser)   # only the topics inside NS (full names)
 
 
 def verbose_text(rows: list[tuple[str, list[str], int, int]], publishers: bool) -> str:
@@ -39,9 +41,9 @@ def verbose_text(rows: list[tuple[str, list[str], int, int]], publishers: bool) 
 def run(args: argparse.Namespace) -> int:
     ros_env()
     from .graph import discover, make_node
-    ctx, node = make_node("microdubins_topics")
+    ctx, node = make_node("microdubins_topics", args.namespace)
     try:
-        topics = discover(node, args.wait)
+        topics = {n: t for n, t in discover(node, args.wait).items() if strip(n, args.namespace) is not None}
         if not args.include_hidden_topics:
             topics = {n: t for n, t in topics.items() if not is_hidden(n)}
         rows = [(name, topics[name],

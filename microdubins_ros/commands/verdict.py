@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from .tool_args import positive_float, ros_env
+from .tool_args import add_namespace_argument, positive_float, ros_env
 
 #: ``--wait``'s exit status when a newer goal replaced this one (0: arrived, 1: failed, cancelled,
 #: aborted or no verdict in time, 2: bad input).
@@ -17,12 +17,13 @@ EXIT_PREEMPTED = 3
 
 
 def add_wait_arguments(parser: argparse.ArgumentParser) -> None:
-    """--wait and --timeout."""
+    """--wait, --timeout and --namespace."""
     parser.add_argument("--wait", action="store_true",
                         help="wait for the planner's verdict and print it (JSON); exit 0 on arrived, "
                              f"{EXIT_PREEMPTED} if a newer goal preempted this one, 1 otherwise "
                              "(failed, cancelled, aborted, no verdict in time)")
     parser.add_argument("--timeout", type=positive_float, default=60.0, help="wall seconds (default 60)")
+    add_namespace_argument(parser)
 
 
 def report_verdict(client: Any, goal_id: str | None, timeout: float, prog: str) -> int:
@@ -43,12 +44,13 @@ def report_verdict(client: Any, goal_id: str | None, timeout: float, prog: str) 
 
 @contextmanager
 def stack_client(node_name: str, timeout: float, prog: str,
-                 latched_goals: bool = False) -> Iterator[Any | None]:
+                 latched_goals: bool = False, namespace: str = "") -> Iterator[Any | None]:
     """A ``StackClient`` once the planner and simulator answer; None (after one line) if they do not.
-    ``latched_goals``: its goals are published transient local (``qos.GOAL_LATCHED``)."""
+    ``latched_goals``: its goals are published transient local (``qos.GOAL_LATCHED``);
+    ``namespace``: the stack's (``--namespace``)."""
     ros_env()
     from ..nodes.client import StackClient
-    with StackClient(node_name, latched_goals=latched_goals) as client:
+    with StackClient(node_name, latched_goals=latched_goals, namespace=namespace) as client:
         if client.wait_ready(min(timeout, 20.0)):
             yield client
         else:

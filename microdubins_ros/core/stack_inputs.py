@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import re
 
+from .names import strip
+
 #: Topics the stack's nodes subscribe to (with their default names): the field command and
 #: the applied field, goals of every kind, poses, detections, q/m estimates and the sim clock.
 INPUT_TOPICS = (
@@ -42,10 +44,16 @@ INFRASTRUCTURE_TOPICS = ("/rosout", "/parameter_events")
 SERVICE_EVENT_SUFFIX = "/_service_event"
 
 
-def is_stack_input(topic: str) -> bool:
+def is_stack_input(topic: str, namespace: str = "") -> bool:
     """True for a topic (absolute name) that commands or feeds the stack: :data:`INPUT_TOPICS`,
     :data:`INPUT_PATTERNS`, or the service events of :data:`INPUT_SERVICES` and of the stack
-    nodes' own services."""
+    nodes' own services.  These are the names of a stack at the root: in ``namespace`` (a
+    stack in ``/lab1``) the topic is read without it, and a topic outside it is not this
+    stack's input (``core/names.strip``)."""
+    inside = strip(topic, namespace)
+    if inside is None:
+        return False
+    topic = inside
     if topic in INPUT_TOPICS or any(p.fullmatch(topic) for p in INPUT_PATTERNS):
         return True
     if topic.endswith(SERVICE_EVENT_SUFFIX):

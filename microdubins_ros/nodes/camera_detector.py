@@ -32,6 +32,7 @@ from ..core.calibration import read_calibration
 from ..core.camera_model import PlaneCamera
 from ..core.cdr import encode_pose_array
 from ..core.image_buffer import ImageError, decode_compressed, image_array, to_gray
+from ..core.names import relative, resolve
 from . import qos
 from .messages import stamp_ns
 from .parameters import CameraViewParameters, FleetParameters, declare_parameters, param, watch_parameters
@@ -140,11 +141,13 @@ class CameraDetector(Node):
         self.slot: Any = None  # the newest frame (Image or CompressedImage) not yet taken by the worker
         self.cv = threading.Condition()
         self.closed = False
-        self.detections_pub = self.create_publisher(PoseArray, p.detections_topic, qos.STATE)
-        self.overlay_pub = self.create_publisher(Image, OVERLAY_TOPIC, qos.STATE) \
+        self.detections_pub = self.create_publisher(PoseArray, resolve(p.detections_topic, self.get_namespace()),
+                                                     qos.STATE)
+        self.overlay_pub = self.create_publisher(Image, relative(OVERLAY_TOPIC), qos.STATE) \
             if p.publish_overlay else None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
-        topic = f"{p.image_topic.rstrip('/')}/compressed" if p.compressed else p.image_topic
+        image_topic = resolve(p.image_topic, self.get_namespace())   # a stack name (core/names)
+        topic = f"{image_topic.rstrip('/')}/compressed" if p.compressed else image_topic
         kind = CompressedImage if p.compressed else Image
         # best effort: matches a best-effort camera driver and a reliable one alike
         self.image_sub = self.create_subscription(kind, topic, self._on_image, qos_profile_sensor_data)

@@ -26,6 +26,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from ..core.goal_record import TERMINAL_STATES
+from ..core.names import check_namespace, resolve, ros_args
 from . import qos
 from .messages import stamp_ns, to_stamp
 
@@ -61,13 +62,16 @@ class StackClient:
     """Talks to the simulator and the planner from any (non-ROS) program."""
 
     def __init__(self, name: str = "microdubins_client", use_sim_time: bool = True,
-                 latched_goals: bool = False) -> None:
+                 latched_goals: bool = False, namespace: str = "") -> None:
         """``latched_goals``: publish goals with :data:`~microdubins_ros.nodes.qos.GOAL_LATCHED`
-        (the one-shot tools: a late recorder still gets the last goal), else as RViz does."""
+        (the one-shot tools: a late recorder still gets the last goal), else as RViz does.
+        ``namespace``: the stack's (``/lab1``; its clock and diagnostics too, ``core/names``)."""
         self.goal_qos = qos.GOAL_LATCHED if latched_goals else qos.GOAL
+        self.namespace = check_namespace(namespace)
         self.context = Context()
         rclpy.init(context=self.context, args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        self.node = Node(name, context=self.context,
+        rules = ros_args(self.namespace)
+        self.node = Node(name, context=self.context, cli_args=["--ros-args", *rules] if rules else None,
                          parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
         self._cv = threading.Condition()
         self.poses: Poses | None = None
@@ -75,12 +79,12 @@ class StackClient:
         self.diagnostics: list[dict[str, str]] = []
         self.applied: list[tuple[int, float]] = []
         n = self.node
-        n.create_subscription(PoseArray, "/robots/poses", self._on_poses, qos.STATE, raw=True)
-        n.create_subscription(PoseArray, "/robots/poses_at_events", self._on_event, qos.EVENTS, raw=True)
+        n.create_subscription(PoseArray, "robots/poses", self._on_poses, qos.STATE, raw=True)
+        n.create_subscription(PoseArray, "robots/poses_at_events", self._on_event, qos.EVENTS, raw=True)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos.DIAGNOSTICS)
-        n.create_subscription(MagneticField, "/field/applied", self._on_applied, qos.EVENTS)
-        self.goal_pub = n.create_publisher(PoseStamped, "/goal_pose", self.goal_qos)
-        self.point_pub = n.create_publisher(PointStamped, "/clicked_point", self.goal_qos)
+        n.create_subscription(MagneticField, "field/applied", self._on_applied, qos.EVENTS)
+        self.goal_pub = n.create_publisher(PoseStamped, "goal_pose", self.goal_qos)
+        self.point_pub = n.create_publisher(PointStamped, "clicked_point", self.goal_qos)
         self._fleet_pub = None
         self._robot_pubs: dict[str, Publisher] = {}
         self._clients: dict[tuple[str, type], Client] = {}
@@ -168,7 +172,7 @@ class StackClient:
         if robot is None:
             return self.goal_pub
         if robot not in self._robot_pubs:
-            self._robot_pubs[robot] = self.node.create_publisher(PointStamped, f"/{robot}/goal", self.goal_qos)
+            self._robot_pubs[robot] = self.node.create_publisher(PointStamped, f"{robot}/goal", self.goal_qos)
             deadline = time.monotonic() + 5.0
             while self._robot_pubs[robot].get_subscription_count() == 0 and time.monotonic() < deadline:
                 time.sleep(0.02)
@@ -178,7 +182,7 @@ class StackClient:
         """The publisher of fleet goals on ``/robots/goals``, created on first use (then waits up to
         5 s for a subscriber to match)."""
         if self._fleet_pub is None:
-            self._fleet_pub = self.node.create_publisher(PoseArray, FLEET_GOAL_TOPIC, self.goal_qos)
+            self._fleet_pub = self.node.create_publisher(PoseArray, FLEET_GOAL_TOPIC[1:], self.goal_qos)
             deadline = time.monotonic() + 5.0
             while self._fleet_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
                 time.sleep(0.02)
@@ -192,7 +196,7 @@ class StackClient:
         """
         pub = self.fleet_goal_publisher()
         if pub.get_subscription_count() == 0:
-            raise LookupError(f"nobody subscribes to {FLEET_GOAL_TOPIC}: no planner running?")
+            raise LookupError(f"nobody subscribes to {resolve(FLEET_GOAL_TOPIC, self.namespace)}: no planner running?")
         msg = PoseArray()
         for x, y in targets:
             pose = Pose()
@@ -212,9 +216,12 @@ class StackClient:
 
     def recorders(self) -> set[tuple[str, str]]:
         """(namespace, name) of the bag recorders on the graph: the nodes that offer a
-        ``split_bagfile`` service (this package's recorder and rosbag2's)."""
+        ``split_bagfile`` service (this package's recorder and rosbag2's); with a namespace,
+        those in it (another rig's recorder does not record this stack's topics)."""
         found = set()
         for name, namespace in self.node.get_node_names_and_namespaces():
+            if self.namespace and namespace != self.namespace:
+                continue
             try:
                 services = self.node.get_service_names_and_types_by_node(name, namespace)
             except Exception:  # noqa: BLE001 - the node went away meanwhile
@@ -244,7 +251,7 @@ class StackClient:
     def node_subscribes(self, node_name: str, topics: list[str]) -> bool:
         """True when the graph shows ``node_name`` subscribed to every topic of ``topics``."""
         return all(any(info.node_name == node_name
-                       for info in self.node.get_subscriptions_info_by_topic(topic))
+                       for info in self.node.get_subscriptions_info_by_topic(resolve(topic, self.namespace)))
                    for topic in topics)
 
     def send_goal(self, x: float, y: float, robot: str | None = None, frame_id: str = "map") -> str:
@@ -262,7 +269,7 @@ class StackClient:
             msg = PointStamped()
             msg.point.x, msg.point.y = float(x), float(y)
             if pub.get_subscription_count() == 0:
-                raise LookupError(f"nobody subscribes to /{robot}/goal: unknown robot {robot!r}?")
+                raise LookupError(f"nobody subscribes to {pub.topic_name}: unknown robot {robot!r}?")
         to_stamp(t, msg.header.stamp)
         msg.header.frame_id = frame_id
         pub.publish(msg)
@@ -285,7 +292,7 @@ class StackClient:
         key = (service, kind)
         cli = self._clients.get(key)
         if cli is None:
-            cli = self._clients[key] = self.node.create_client(kind, service)
+            cli = self._clients[key] = self.node.create_client(kind, resolve(service, self.namespace))
         if not cli.wait_for_service(timeout_sec=timeout):
             return None
         req = kind.Request()

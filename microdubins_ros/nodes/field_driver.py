@@ -144,7 +144,7 @@ class FieldDriver(LifecycleNode):
         self.stopping = False
         self.epoch = 0                        # bumped by every stop: a command taken before is stale
 
-        self.applied_pub = self.create_publisher(MagneticField, "/field/applied", qos.EVENTS)
+        self.applied_pub = self.create_publisher(MagneticField, "field/applied", qos.EVENTS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.status_pub = self.create_publisher(DiagnosticArray, "~/status", QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
@@ -185,7 +185,7 @@ class FieldDriver(LifecycleNode):
             self._publish_status()
             return FAILURE
         self.field_sub = self.create_subscription(
-            MagneticField, "/field", self._on_field, qos.FIELD_DRIVER,
+            MagneticField, "field", self._on_field, qos.FIELD_DRIVER,
             event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness))
         self.get_logger().info(f"configured: {self.params.port} at {self.params.baud} baud")
         self._publish_status()

@@ -56,6 +56,7 @@ from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
 from ..core.lag_compensation import lagged_predict
 from ..core.model import alpha_from_yaw
+from ..core.names import resolve
 from ..core.planning import Limits
 from ..core.pose_watch import PoseWatch, wait_for_known
 from ..core.stamps import StampGuard, Throttle
@@ -218,31 +219,32 @@ class Planner(Node):
                                              os.environ.get(RUN_DIR_ENV), os.environ.get("ROS_HOME")))
         n_paths = min(fleet.n, p.max_plan_paths)
 
-        self.field_pub = self.create_publisher(MagneticField, "/field", qos.FIELD)
+        self.field_pub = self.create_publisher(MagneticField, "field", qos.FIELD)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
-        self.plan_pub = self.create_publisher(Path, "/plan", qos.PLAN)
-        self.path_pubs = [self.create_publisher(Path, f"/{n}/plan", qos.PLAN) for n in fleet.names[:n_paths]]
-        self.create_subscription(PoseArray, "/robots/poses", self._on_poses, qos.STATE, raw=True)
-        self.create_subscription(PoseArray, "/robots/poses_at_events", self._on_poses, qos.EVENTS, raw=True)
-        self.create_subscription(PoseStamped, p.goal_topic, self._on_goal_pose, qos.GOAL_INTAKE)
-        self.create_subscription(PointStamped, "/clicked_point", self._on_point, qos.GOAL_INTAKE)
-        self.create_subscription(PoseArray, "/robots/goals", self._on_fleet_goal, qos.GOAL_INTAKE)
+        self.plan_pub = self.create_publisher(Path, "plan", qos.PLAN)
+        self.path_pubs = [self.create_publisher(Path, f"{n}/plan", qos.PLAN) for n in fleet.names[:n_paths]]
+        self.create_subscription(PoseArray, "robots/poses", self._on_poses, qos.STATE, raw=True)
+        self.create_subscription(PoseArray, "robots/poses_at_events", self._on_poses, qos.EVENTS, raw=True)
+        self.create_subscription(PoseStamped, resolve(p.goal_topic, self.get_namespace()), self._on_goal_pose,
+                                 qos.GOAL_INTAKE)
+        self.create_subscription(PointStamped, "clicked_point", self._on_point, qos.GOAL_INTAKE)
+        self.create_subscription(PoseArray, "robots/goals", self._on_fleet_goal, qos.GOAL_INTAKE)
         self.qm_estimate = ChargeToMassEstimate(fleet.charge_to_mass)  # /robots/charge_to_mass_estimate
         self.poses_known = PoseWatch(fleet.n)  # robots whose latest pose is finite (not a lost track)
-        self.create_subscription(Float64MultiArray, "/robots/charge_to_mass_estimate", self._on_qm_estimate,
+        self.create_subscription(Float64MultiArray, "robots/charge_to_mass_estimate", self._on_qm_estimate,
                                  qos.STATE)
         for k, name in enumerate(fleet.names[:p.max_plan_paths]):
-            self.create_subscription(PointStamped, f"/{name}/goal",
+            self.create_subscription(PointStamped, f"{name}/goal",
                                      partial(self._on_point, robot=k), qos.GOAL_INTAKE)
-        self.create_service(Trigger, "/rendezvous", self._on_rendezvous)
-        self.create_service(Trigger, "/cancel", self._on_cancel)
-        self.create_subscription(Trigger.Event, "/reset/_service_event", self._on_reset_event, qos.EVENTS)
+        self.create_service(Trigger, "rendezvous", self._on_rendezvous)
+        self.create_service(Trigger, "cancel", self._on_cancel)
+        self.create_subscription(Trigger.Event, "reset/_service_event", self._on_reset_event, qos.EVENTS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.DIAGNOSTICS)
         arena = p.arena()
         if p.workspace is not None or not arena.is_empty:
             self.fleet_planning.warm()  # every goal plans in it (a search may take seconds): ready for the first
         if not arena.is_empty:  # the arena for RViz's Map display and any map consumer (on a rig no simulator)
-            self.map_pub = self.create_publisher(OccupancyGrid, "/map", qos.MAP)
+            self.map_pub = self.create_publisher(OccupancyGrid, "map", qos.MAP)
             self.map_pub.publish(self._map_message(arena, p))
         self.create_timer(1.0, self._publish_status, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(0.1, self._check_pose_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))

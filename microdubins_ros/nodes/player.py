@@ -108,9 +108,10 @@ def _time_ns(value: Any) -> int | None:
     return int(value) if isinstance(value, int) else int(round(value * NS_PER_S))
 
 
-def is_command(topic: str) -> bool:
-    """True for a topic that commands or feeds the stack (:func:`~microdubins_ros.core.stack_inputs.is_stack_input`)."""
-    return is_stack_input(absolute(topic))
+def is_command(topic: str, namespace: str = "") -> bool:
+    """True for a topic that commands or feeds the stack (in ``namespace``:
+    :func:`~microdubins_ros.core.stack_inputs.is_stack_input`)."""
+    return is_stack_input(absolute(topic), namespace)
 
 
 class Player(Node):
@@ -287,10 +288,11 @@ class Player(Node):
         """Who runs a live stack on the graph (a node named as one of the stack's, the camera
         detector included, or any /field subscriber), or None."""
         for name, namespace in self.get_node_names_and_namespaces():
-            if name in LIVE_NODES:
+            if name in LIVE_NODES and namespace == self.get_namespace():   # another rig's is not live here
                 return f"node {namespace.rstrip('/')}/{name} is running"
-        for info in self.get_subscriptions_info_by_topic("/field"):
-            return f"{info.node_namespace.rstrip('/')}/{info.node_name} subscribes to /field"
+        field = self.resolve_topic_name("field")   # /field, or this namespace's
+        for info in self.get_subscriptions_info_by_topic(field):
+            return f"{info.node_namespace.rstrip('/')}/{info.node_name} subscribes to {field}"
         return None
 
     def _live_inputs(self) -> set[str]:
@@ -299,7 +301,7 @@ class Player(Node):
         on one topic would interleave); a sensor node's subscriptions (images) are not inputs."""
         topics: set[str] = set()
         for name, namespace in self.get_node_names_and_namespaces():
-            if name not in LIVE_NODES:
+            if name not in LIVE_NODES or namespace != self.get_namespace():
                 continue
             try:
                 if name in STACK_NODES:
@@ -314,7 +316,7 @@ class Player(Node):
         """The replayed bag topics that are stack inputs (by their published names)."""
         live = self._live_inputs()
         return [t for t, o in self.outs.items()
-                if is_command(o.publisher.topic_name) or o.publisher.topic_name in live]
+                if is_command(o.publisher.topic_name, self.get_namespace()) or o.publisher.topic_name in live]
 
     def skip_commands(self, discovered_at: float) -> None:
         """Stop replaying the stack's inputs (one line to ``say``) if a stack is live by

@@ -195,7 +195,8 @@ class Recorder(Node):
             topics=_nonempty(p.topics), regex=p.regex, exclude_regex=p.exclude_regex,
             exclude_topics=_nonempty(p.exclude_topics), all=p.all, include_hidden=p.include_hidden_topics,
             always_exclude=[self.resolve_topic_name(STATUS_TOPIC)], services=_nonempty(p.services),
-            all_services=p.all_services, exclude_services=_nonempty(p.exclude_services))
+            all_services=p.all_services, exclude_services=_nonempty(p.exclude_services),
+            namespace=self.get_namespace())   # a recorder in /lab1 records /lab1's stack
         self.qos_overrides = load_qos_overrides(p.qos_profile_overrides_path) \
             if p.qos_profile_overrides_path else {}
         self.paused = bool(p.start_paused)

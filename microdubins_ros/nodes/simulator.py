@@ -184,33 +184,33 @@ class Simulator(Node):
         self.camera = Camera(model, self.core.t_ns) if model.enabled else None
 
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
-        self.truth_pub = self.create_publisher(PoseArray, "/robots/ground_truth", qos.STATE)
-        self.applied_pub = self.create_publisher(MagneticField, "/field/applied", qos.EVENTS)
+        self.truth_pub = self.create_publisher(PoseArray, "robots/ground_truth", qos.STATE)
+        self.applied_pub = self.create_publisher(MagneticField, "field/applied", qos.EVENTS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         if self.camera is None:  # exact states for the planner
-            self.poses_pub: Publisher | None = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
-            self.event_pub: Publisher | None = self.create_publisher(PoseArray, "/robots/poses_at_events", qos.EVENTS)
-            self.robot_pubs = [self.create_publisher(PoseStamped, f"/{n}/pose", qos.STATE)
+            self.poses_pub: Publisher | None = self.create_publisher(PoseArray, "robots/poses", qos.STATE)
+            self.event_pub: Publisher | None = self.create_publisher(PoseArray, "robots/poses_at_events", qos.EVENTS)
+            self.robot_pubs = [self.create_publisher(PoseStamped, f"{n}/pose", qos.STATE)
                                for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
         else:  # a camera: the planner sees only what a tracker makes of the detections (or images)
             if self.renderer is None:
-                self.detections_pub = self.create_publisher(PoseArray, "/camera/detections", qos.STATE)
+                self.detections_pub = self.create_publisher(PoseArray, "camera/detections", qos.STATE)
             else:
-                self.image_pub = self.create_publisher(Image, "/camera/image_raw", qos.STATE)
+                self.image_pub = self.create_publisher(Image, "camera/image_raw", qos.STATE)
             self.poses_pub = self.event_pub = None
             self.robot_pubs = []
             self.camera_timer = self.create_timer(model.period_ns / 1e9 / p.real_time_factor, self._camera_tick,
                                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_subscription(MagneticField, "/field", self._on_field, qos.FIELD_APPLIER,
+        self.create_subscription(MagneticField, "field", self._on_field, qos.FIELD_APPLIER,
                                  event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_field_liveliness))
         # its service events (/reset/_service_event), stamped with the sim time of the reset, tell the
         # planner (and a recorder) of each reset
         self.event_clock = ROSClock()
         self.event_clock._set_ros_time_is_active(True)  # (as a TimeSource drives a node's clock)
-        self.create_service(Trigger, "/reset", self._on_reset).configure_introspection(
+        self.create_service(Trigger, "reset", self._on_reset).configure_introspection(
             self.event_clock, qos.EVENTS, ServiceIntrospectionState.METADATA)
         self.at_end_of_time = False
-        self.create_service(SetBool, "/pause", self._on_pause)
+        self.create_service(SetBool, "pause", self._on_pause)
         self.tick_timer = self.create_timer(1.0 / p.publish_rate, self._tick,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         watch_parameters(self, lambda: self.params, lambda new, changed: None, self._apply_parameters)

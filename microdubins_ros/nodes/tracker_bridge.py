@@ -31,6 +31,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from ..core.cdr import decode_pose_array, encode_pose_array, quaternion_from_yaw
 from ..core.coil import LaggedField
 from ..core.model import yaw_from_alpha
+from ..core.names import resolve
 from ..core.tracking import Tracker, TrackerSettings
 from ..core.units import NS_PER_S
 from . import qos
@@ -112,13 +113,14 @@ class TrackerBridge(Node):
         self.field_known_ns: int | None = None  # stamp of the first field change seen (before: unknown)
         self.started_ns = self.get_clock().now().nanoseconds
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
-        self.poses_pub = self.create_publisher(PoseArray, "/robots/poses", qos.STATE)
-        self.estimate_pubs = [self.create_publisher(PoseWithCovarianceStamped, f"/{n}/pose_estimate", qos.STATE)
+        self.poses_pub = self.create_publisher(PoseArray, "robots/poses", qos.STATE)
+        self.estimate_pubs = [self.create_publisher(PoseWithCovarianceStamped, f"{n}/pose_estimate", qos.STATE)
                               for n in fleet.names] if fleet.n <= p.per_robot_pose_max else []
-        self.qm_pub = self.create_publisher(Float64MultiArray, "/robots/charge_to_mass_estimate", qos.STATE)
-        self.field_sub = self.create_subscription(MagneticField, p.field_topic, self._on_field, qos.EVENTS)
+        self.qm_pub = self.create_publisher(Float64MultiArray, "robots/charge_to_mass_estimate", qos.STATE)
+        ns = self.get_namespace()   # the topic parameters are stack names (core/names.resolve)
+        self.field_sub = self.create_subscription(MagneticField, resolve(p.field_topic, ns), self._on_field, qos.EVENTS)
         # best effort: matches a reliable simulator and a best-effort camera driver alike
-        self.detections_sub = self.create_subscription(PoseArray, p.detections_topic, self._on_detections,
+        self.detections_sub = self.create_subscription(PoseArray, resolve(p.detections_topic, ns), self._on_detections,
                                                        qos_profile_sensor_data, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.1, self._check_silence, clock=steady)

@@ -31,6 +31,7 @@ from ..core.markers import (
     encode_marker_array,
     scene_markers,
 )
+from ..core.names import relative, resolve
 from ..core.scene import GOAL, Scene
 from ..core.units import NS_PER_S
 from . import qos
@@ -87,20 +88,20 @@ class Visualizer(Node):
         self.scene.set_bodies(p.contact_radius(fleet))   # a bad robot_body_radius or arena_file:
         self.scene.set_arena(p.arena(), p.arena_file)    # one FATAL line, exit 2
         self.dirty = True
-        self.arena_pub = self.create_publisher(MarkerArray, ARENA_MARKERS_TOPIC, qos.MAP)
+        self.arena_pub = self.create_publisher(MarkerArray, relative(ARENA_MARKERS_TOPIC), qos.MAP)
         self._publish_arena()
         # reliable, volatile, keep_last 5 (as the state topics): RViz's displays subscribe reliable
-        self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, qos.STATE)
-        self.create_subscription(PoseArray, "/robots/poses", self._on_poses, qos.STATE, raw=True)
-        self.create_subscription(MagneticField, "/field/applied", self._on_field, qos.EVENTS)
-        self.create_subscription(PoseStamped, p.goal_topic, self._on_goal_pose, qos.GOAL)
-        self.create_subscription(PointStamped, "/clicked_point", self._on_point, qos.GOAL)
-        self.create_subscription(PoseArray, "/robots/goals", self._on_fleet_goal, qos.GOAL)
+        self.markers_pub = self.create_publisher(MarkerArray, relative(MARKERS_TOPIC), qos.STATE)
+        self.create_subscription(PoseArray, "robots/poses", self._on_poses, qos.STATE, raw=True)
+        self.create_subscription(MagneticField, "field/applied", self._on_field, qos.EVENTS)
+        self.create_subscription(PoseStamped, resolve(p.goal_topic, self.get_namespace()), self._on_goal_pose, qos.GOAL)
+        self.create_subscription(PointStamped, "clicked_point", self._on_point, qos.GOAL)
+        self.create_subscription(PoseArray, "robots/goals", self._on_fleet_goal, qos.GOAL)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_status, qos.DIAGNOSTICS)
         for name in fleet.names[:p.max_plan_paths]:
-            self.create_subscription(PointStamped, f"/{name}/goal", functools.partial(self._on_point, robot=name),
+            self.create_subscription(PointStamped, f"{name}/goal", functools.partial(self._on_point, robot=name),
                                      qos.GOAL)
-            self.create_subscription(Path, f"/{name}/plan", functools.partial(self._on_plan, robot=name), qos.PLAN)
+            self.create_subscription(Path, f"{name}/plan", functools.partial(self._on_plan, robot=name), qos.PLAN)
         self.timer = self.create_timer(1.0 / p.publish_rate, self._publish,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         watch_parameters(self, lambda: self.params, lambda new, changed: None, self._apply_parameters)
