@@ -363,8 +363,9 @@ class Stack:
     in a log file; on exit SIGINT, then SIGKILL for the group and any child left behind.
     """
 
-    def __init__(self, config: dict[str, Any], workdir: Path, **env: str) -> None:
+    def __init__(self, config: dict[str, Any], workdir: Path, launch_args: Sequence[str] = (), **env: str) -> None:
         self.env = ros_env(**env)
+        self.launch_args = list(launch_args)   # after CONFIG, e.g. ["--namespace", "/lab2"]
         self.workdir = Path(workdir)
         self.config_path = self.workdir / "launch.yaml"
         self.config_path.write_text(yaml.safe_dump(config, sort_keys=False))
@@ -374,7 +375,8 @@ class Stack:
 
     def __enter__(self) -> Stack:
         self._log = open(self.log_path, "wb")
-        self.proc = subprocess.Popen([PYTHON, "-m", "microdubins_ros.cli", "launch", str(self.config_path)],
+        self.proc = subprocess.Popen([PYTHON, "-m", "microdubins_ros.cli", "launch", str(self.config_path),
+                                      *self.launch_args],
                                      stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      env=self.env, cwd=ROOT, start_new_session=True)
         return self

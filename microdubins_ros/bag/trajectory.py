@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Collection
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,7 +24,7 @@ from microdubins_ros.bag.reader import BagReader, TopicSummary
 from microdubins_ros.core.arena import ArenaError, OccupancyMap
 from microdubins_ros.core.arena_shapes import map_from_grid
 from microdubins_ros.core.cdr import yaw_from_quaternion
-from microdubins_ros.core.names import strip
+from microdubins_ros.core.names import stack_namespace, strip
 from microdubins_ros.core.units import NS_PER_S
 
 POSES_TOPIC = "/robots/poses"
@@ -89,15 +89,6 @@ def _decoder(topic: TopicSummary) -> Callable[[bytes], Any]:
 def sign(value: float) -> int:
     """+1, 0 or -1."""
     return (value > 0) - (value < 0)
-
-
-def stack_namespace(topics: Collection[str]) -> str:
-    """The namespace of the stack a bag recorded: ``""`` when it has ``/robots/poses``, else
-    the one prefix of a ``<ns>/robots/poses`` it has (a recorder in ``/lab1``), else ``""``."""
-    if POSES_TOPIC in topics:
-        return ""
-    found = {t[:-len(POSES_TOPIC)] for t in topics if t.endswith(POSES_TOPIC) and len(t) > len(POSES_TOPIC)}
-    return found.pop() if len(found) == 1 else ""
 
 
 def _roles(bag: BagReader) -> dict[str, str]:

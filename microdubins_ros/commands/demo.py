@@ -332,7 +332,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.view:   # before the stack: a busy port fails first; topics are picked up as they appear
             from .view import start
-            view = start("127.0.0.1", args.view_port)
+            view = start("127.0.0.1", args.view_port, namespace=config.namespace)
         if output_dir is None:
             summary = run_demo(config, args.timeout, log, hold=hold if view else None)
         else:

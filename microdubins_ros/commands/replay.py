@@ -45,7 +45,7 @@ from microdubins_ros.bag.playback import PlaybackControl
 from microdubins_ros.bag.qos_overrides import load_qos_overrides
 from microdubins_ros.bag.reader import BagReader
 from microdubins_ros.bag.selection import TopicSelection, absolute, normalize
-from microdubins_ros.core.names import resolve
+from microdubins_ros.core.names import resolve, stack_namespace, strip
 from microdubins_ros.core.units import NS_PER_S
 
 from .keys import terminal_keys
@@ -197,6 +197,20 @@ def _topics_to_play(bag: BagReader, args: argparse.Namespace) -> list[str]:
     return names
 
 
+def namespaced(topics: list[str], remap: dict[str, str], namespace: str, recorded_in: str) -> dict[str, str]:
+    """``--remap`` rules (absolute bag name -> published) for a replay into ``namespace``:
+    each topic (remapped first) goes to ``namespace/<its name at the root>``, a bag recorded in
+    a namespace (``recorded_in``, e.g. ``/lab1``) having that namespace replaced; the rules
+    as they are without ``--namespace``."""
+    if not namespace:
+        return remap
+    out = {}
+    for topic in topics:
+        name = remap.get(absolute(topic), absolute(topic))
+        out[absolute(topic)] = resolve(strip(name, recorded_in) or name, namespace)
+    return out
+
+
 def _say(text: str) -> None:
     """One line for the user on stderr."""
     print(f"replay: {text}", file=sys.stderr)
@@ -212,8 +226,7 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
 
     start_ns = bag.start_ns + int(args.start_offset * NS_PER_S)
     topics = _topics_to_play(bag, args)
-    remap = {absolute(t): resolve(args.remap_rules.get(absolute(t), absolute(t)), args.namespace)
-             for t in topics} if args.namespace else args.remap_rules    # NS/<its name>
+    remap = namespaced(topics, args.remap_rules, args.namespace, stack_namespace(bag.topics))
     playback = Playback(topics=topics, remap=remap,
                         qos_overrides=args.qos_overrides, clock_hz=args.clock, start_ns=start_ns,
                         end_ns=_end_ns(start_ns, args), loop=args.loop,

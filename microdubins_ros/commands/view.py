@@ -22,7 +22,7 @@ import sys
 import threading
 from typing import Any
 
-from .tool_args import UsageError, finite_float, positive_float, ros_env
+from .tool_args import UsageError, add_namespace_argument, finite_float, positive_float, ros_env
 
 DEFAULT_PORT = 8765
 DEFAULT_HOST = "127.0.0.1"
@@ -83,6 +83,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image-rate", type=image_rate, default=IMAGE_RATE, metavar="HZ",
                         help=f"frames per second forwarded per image topic at most (default {IMAGE_RATE:g}; "
                              "0 = every frame): a 30-200 Hz camera would saturate a browser")
+    add_namespace_argument(parser)
     parser.add_argument("--arena", type=arena_file, default=None, metavar="FILE",
                         help="arena YAML (obstacles, map) drawn in /scene; default: the stack's arena_file "
                              "parameter, else the planner's /map")
@@ -118,7 +119,7 @@ def url(host: str, port: int) -> str:
 
 def start(host: str, port: int, out: Any = None, **limits: Any) -> Any:
     """A started ``view.server.ViewServer`` (``limits``: its max_clients, client_queue_mib,
-    stall_timeout, image_rate); ValueError (exit 2) without the foxglove extra, RuntimeError when the port
+    stall_timeout, image_rate, namespace); ValueError (exit 2) without the foxglove extra, RuntimeError when the port
     cannot be bound.  A non-loopback ``host`` prints a warning."""
     try:
         import foxglove  # noqa: F401
@@ -153,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         view = start(args.host, args.port, max_clients=args.max_clients,
                      client_queue_mib=args.client_queue, stall_timeout=args.stall_timeout,
-                     image_rate=args.image_rate,
+                     image_rate=args.image_rate, namespace=args.namespace,
                      **({"arena": args.arena[1], "arena_source": args.arena[0]} if args.arena else {}))
     except RuntimeError as exc:
         print(f"microdubins view: {exc}", file=sys.stderr)

@@ -15,6 +15,7 @@ namespace, as Nav2's multi-robot launch remaps ``/tf`` to ``tf``.  ``/rosout`` a
 from __future__ import annotations
 
 import re
+from collections.abc import Collection
 
 #: Absolute names that a namespace leaves where they are (each message names its node).
 GLOBAL_TOPICS = ("/rosout", "/parameter_events")
@@ -81,3 +82,17 @@ def relative(name: str) -> str:
     """The relative spelling of a root name (``/robots/markers`` -> ``robots/markers``): what a
     node creates so that its namespace moves it."""
     return name.lstrip("/")
+
+
+#: The topic every stack publishes: what tells a bag's stack namespace (:func:`stack_namespace`).
+ANCHOR_TOPIC = "/robots/poses"
+
+
+def stack_namespace(topics: Collection[str], anchor: str = ANCHOR_TOPIC) -> str:
+    """The namespace of the stack whose topics these are (a bag's): ``""`` when ``anchor`` is
+    among them, else the one prefix of a ``<ns><anchor>`` among them (a recorder in ``/lab1``),
+    else ``""`` (none, or several rigs)."""
+    if anchor in topics:
+        return ""
+    found = {t[:-len(anchor)] for t in topics if t.endswith(anchor) and len(t) > len(anchor)}
+    return found.pop() if len(found) == 1 else ""

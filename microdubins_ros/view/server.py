@@ -49,6 +49,7 @@ from ..bag.selection import is_hidden
 from ..core.arena import Arena, ArenaError, read_arena
 from ..core.arena_shapes import map_from_grid
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
+from ..core.names import check_namespace, relative, ros_args, strip
 from ..core.scene import Scene
 from ..core.units import NS_PER_S
 from ..nodes import qos as stack_qos
@@ -189,8 +190,9 @@ class ViewServer:
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, out: TextIO | None = None, *,
                  max_clients: int = MAX_CLIENTS, client_queue_mib: float = CLIENT_QUEUE_MIB,
                  stall_timeout: float = STALL_TIMEOUT, image_rate: float = IMAGE_RATE,
-                 arena: Arena | None = None, arena_source: str = "") -> None:
+                 arena: Arena | None = None, arena_source: str = "", namespace: str = "") -> None:
         self.out = out if out is not None else sys.stderr
+        self.namespace = check_namespace(namespace)   # the stack's (core/names): its topics only
         self.image_period = 1.0 / image_rate if image_rate > 0 else 0.0
         self.images_forwarded = 0                # image frames sent to the apps
         self.images_capped = 0                   # image frames left out by the rate cap
@@ -222,11 +224,13 @@ class ViewServer:
             self.scene_channel = SceneUpdateChannel(SCENE_TOPIC, context=self.fox)
             self.context = Context()
             rclpy.init(context=self.context, args=[], signal_handler_options=SignalHandlerOptions.NO)
-            self.node = Node("microdubins_view", context=self.context, start_parameter_services=False)
+            rules = ros_args(self.namespace)
+            self.node = Node("microdubins_view", context=self.context, start_parameter_services=False,
+                             cli_args=["--ros-args", *rules] if rules else None)
             forwarded_to = dict(goals.GOAL_TOPICS.values())      # ROS topic -> message class
-            self.goal_pubs = {t: self.node.create_publisher(cls, t, stack_qos.GOAL_LATCHED)
+            self.goal_pubs = {t: self.node.create_publisher(cls, relative(t), stack_qos.GOAL_LATCHED)
                               for t, cls in forwarded_to.items()}
-            self.param_clients = [self.node.create_client(GetParameters, srv) for srv in ROBOT_PARAMETERS]
+            self.param_clients = [self.node.create_client(GetParameters, relative(srv)) for srv in ROBOT_PARAMETERS]
             self.node.create_timer(DISCOVERY_PERIOD, self._discover)
             self.node.create_timer(1.0 / SCENE_RATE, self._draw)
             self.node.create_timer(0.25, self._ask_robots)
@@ -273,7 +277,8 @@ class ViewServer:
     def _discover(self) -> None:
         """Subscribe to every new topic that has a publisher, and advertise it."""
         for topic, types in self.node.get_topic_names_and_types():
-            if topic in self.forwarded or topic in self._skipped or is_hidden(topic):
+            if topic in self.forwarded or topic in self._skipped or is_hidden(topic) \
+                    or strip(topic, self.namespace) is None:   # another rig's
                 continue
             if len(types) != 1 or is_service_event_topic(topic, types[0]):
                 continue
@@ -299,7 +304,7 @@ class ViewServer:
                                           stack_qos.subscription_qos(publishers, depth=1), raw=True)
             self.forwarded[topic] = channel
             return
-        feed = self.feed.handler(topic)
+        feed = self.feed.handler(strip(topic, self.namespace) or topic)
 
         def on_message(data: bytes) -> None:
             channel.log(data)
