@@ -105,7 +105,7 @@ class Visualizer(Node):
         self.timer = self.create_timer(1.0 / p.publish_rate, self._publish,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         watch_parameters(self, lambda: self.params, lambda new, changed: None, self._apply_parameters)
-        self.get_logger().info(f"{fleet.n} robots, markers on {MARKERS_TOPIC} at {p.publish_rate:g} Hz "
+        self.get_logger().info(f"{fleet.n} robots, markers on {self.markers_pub.topic_name} at {p.publish_rate:g} Hz "
                                f"({'per robot' if fleet.n <= p.per_robot_pose_max else 'one SPHERE_LIST'})")
 
     # -- inputs ------------------------------------------------------------------------------
