@@ -31,6 +31,9 @@ COMMANDS: dict[str, str] = {
     "calibrate": "microdubins_ros.commands.calibrate",
     "param": "microdubins_ros.commands.param",
     "view": "microdubins_ros.commands.view",
+    "topic": "microdubins_ros.commands.topic",        # ros2's verbs: topic pub|hz|info|list|echo,
+    "service": "microdubins_ros.commands.service",    # service call|list|type,
+    "node": "microdubins_ros.commands.node",          # node list|info
 }
 
 
@@ -63,6 +66,10 @@ ROS2_DIFFERENCES: list[tuple[str, str]] = [
     ("param", "set: a value of the wrong type exits 2 before anything is sent (one line)"),
     ("param", "refused: --hide-type --param-type --param-prefixes --filter --include-hidden-nodes"),
     ("param", "refused: -s/--use-sim-time --no-daemon --spin-time (--timeout S waits)"),
+    ("topic pub", "YAML checked before ROS starts (exit 2); no -s/--use-sim-time"),
+    ("topic hz", "--duration S stops it (extra); --wait S for the type; no -s/--use-sim-time"),
+    ("service call", "TYPE optional (the graph's); --wait S (default 5) then exit 2; --timeout S"),
+    ("node info", "--wait S for the node (default 2); unknown node: exit 2"),
 ]
 
 

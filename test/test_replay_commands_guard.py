@@ -1,9 +1,10 @@
 """Replay into a live stack (issue 23, item 8): no topic that commands the robots or feeds the
 planner (``core/stack_inputs.py``: /field, goals of every kind, poses, detections, /clock, q/m
 estimates, the service events of /cancel, /reset, /rendezvous) is replayed while a stack is on
-the graph (a /field subscriber, or a node named as one of the stack's), also when the stack
-appears only after playback started; --allow-commands replays them; with nothing live every
-topic is replayed as before.
+the graph (a node that applies /field: it subscribes to /field and publishes /field/applied,
+or a node named as one of the stack's), also when the stack appears only after playback
+started; --allow-commands replays them; with nothing live (a plain /field listener, as
+``microdubins echo /field``, applies nothing) every topic is replayed as before.
 
 Self-contained: a bag written by ``BagWriter``, listener nodes in a private rclpy context spun
 by a thread of this process, and ``microdubins replay`` as a child process.
@@ -86,11 +87,12 @@ def test_every_input_here_is_a_stack_input() -> None:
 
 
 class LiveGraph:
-    """A private rclpy context with a listener node (counting what arrives on ``topics``) and
+    """A private rclpy context with a listener node (counting what arrives on ``topics``; with
+    ``applies`` it also publishes /field/applied, so that it applies /field as a driver does) and
     optionally a node named ``extra``; a thread spins them until ``close``."""
 
     def __init__(self, topics: list[str], listener: str = "replay_listener",
-                 extra: str | None = None) -> None:
+                 extra: str | None = None, applies: bool = False) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -103,6 +105,8 @@ class LiveGraph:
         profile = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         for topic in topics:
             self.nodes[0].create_subscription(TOPICS[topic], topic, self._counter(topic), profile)
+        if applies:
+            self.nodes[0].create_publisher(MagneticField, "/field/applied", profile)
         for node in self.nodes:
             self.executor.add_node(node)
         self._stop = threading.Event()
@@ -173,14 +177,14 @@ def harmless(counts: dict[str, int]) -> dict[str, int]:
 
 
 @pytest.mark.slow
-def test_a_field_subscriber_keeps_every_input_from_being_replayed(bag: Path, graph: Any) -> None:
-    live = graph(list(TOPICS), listener="coil_driver")   # subscribes to /field: a driver
+def test_a_node_that_applies_the_field_keeps_every_input_from_being_replayed(bag: Path, graph: Any) -> None:
+    live = graph(list(TOPICS), listener="coil_driver", applies=True)   # /field in, /field/applied out
     want = harmless(live.got)
     got, lines = replay(bag, live, want, *GUARD_WAIT)
     assert got == want, lines
     (line,) = skip_lines(lines)
     assert all(topic in line for topic in COMMANDS) and not any(t in line for t in OTHERS), line
-    assert "coil_driver subscribes to /field" in line and "--allow-commands" in line, line
+    assert "node /coil_driver applies /field" in line and "--allow-commands" in line, line
     assert "published 6 messages on 2 topics" in lines[-1], lines
 
 
@@ -216,7 +220,7 @@ def test_a_stack_that_starts_after_playback_began_gets_no_input(tmp_path: Path, 
     try:
         assert wait_until(lambda: observer.got["/chatter"] or proc.poll() is not None, 60), "no /chatter"
         assert proc.poll() is None, (observer.got, proc.communicate())
-        live = graph(list(INPUTS), listener="coil_driver")    # the stack appears now
+        live = graph(list(INPUTS), listener="coil_driver", applies=True)    # the stack appears now
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -227,12 +231,12 @@ def test_a_stack_that_starts_after_playback_began_gets_no_input(tmp_path: Path, 
     assert observer.got["/chatter"] == COUNT, lines
     assert live.got == {topic: 0 for topic in INPUTS}, lines
     (line,) = skip_lines(lines)
-    assert all(topic in line for topic in COMMANDS) and "coil_driver subscribes to /field" in line, line
+    assert all(topic in line for topic in COMMANDS) and "node /coil_driver applies /field" in line, line
 
 
 @pytest.mark.slow
 def test_allow_commands_replays_everything_to_a_live_driver(bag: Path, graph: Any) -> None:
-    live = graph(list(TOPICS), listener="coil_driver")
+    live = graph(list(TOPICS), listener="coil_driver", applies=True)
     want = {topic: COUNT for topic in TOPICS}
     got, lines = replay(bag, live, want, "--allow-commands")
     assert got == want, lines
@@ -241,7 +245,8 @@ def test_allow_commands_replays_everything_to_a_live_driver(bag: Path, graph: An
 
 @pytest.mark.slow
 def test_with_nothing_live_every_topic_is_replayed(bag: Path, graph: Any) -> None:
-    live = graph([t for t in TOPICS if t != "/field"])   # goals heard, but nobody drives
+    # an echo-like listener: /field and the goals heard, but nothing applied (issue 22, item 3)
+    live = graph(list(TOPICS), listener="echo_listener")
     want = {topic: COUNT for topic in live.got}
     got, lines = replay(bag, live, want)
     assert got == want, lines

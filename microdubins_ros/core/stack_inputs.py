@@ -37,6 +37,12 @@ SENSOR_NODES = ("camera_detector",)
 #: ``/camera/detections`` of a live detector, ``/camera/image_raw`` of a rendering simulator)
 #: is not replayed either: two sources on one topic would interleave.
 LIVE_NODES = STACK_NODES + SENSOR_NODES
+#: A node that *applies* field commands: it subscribes to :data:`COMMAND_TOPIC` and publishes
+#: :data:`APPLIED_TOPIC` (what it applied, as the simulator and the field driver do). Such a node
+#: makes a stack live whatever its name: how a lab's own coil driver declares itself. A plain
+#: /field listener (``microdubins echo /field``, a plotter) applies nothing and does not.
+COMMAND_TOPIC = "/field"
+APPLIED_TOPIC = "/field/applied"
 #: Topics every node publishes: never counted as a live node's product.
 INFRASTRUCTURE_TOPICS = ("/rosout", "/parameter_events")
 SERVICE_EVENT_SUFFIX = "/_service_event"

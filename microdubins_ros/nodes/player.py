@@ -33,7 +33,8 @@ from microdubins_ros.bag.playback import PlaybackClock, PlaybackControl, play
 from microdubins_ros.bag.qos import QosProfile, playback_profile
 from microdubins_ros.bag.reader import BagReader, RawMessage
 from microdubins_ros.bag.selection import absolute
-from microdubins_ros.core.stack_inputs import INFRASTRUCTURE_TOPICS, LIVE_NODES, STACK_NODES, is_stack_input
+from microdubins_ros.core.stack_inputs import (APPLIED_TOPIC, COMMAND_TOPIC, INFRASTRUCTURE_TOPICS, LIVE_NODES,
+                                              STACK_NODES, is_stack_input)
 from microdubins_ros.core.units import NS_PER_S
 from microdubins_ros.nodes import qos as stack_qos
 from microdubins_ros.nodes.control import add_pause_services
@@ -111,6 +112,11 @@ def _time_ns(value: Any) -> int | None:
 def is_command(topic: str) -> bool:
     """True for a topic that commands or feeds the stack (:func:`~microdubins_ros.core.stack_inputs.is_stack_input`)."""
     return is_stack_input(absolute(topic))
+
+
+def _full_name(name: str, namespace: str) -> str:
+    """/namespace/name of a node (``/name`` in the root namespace)."""
+    return f"{namespace.rstrip('/')}/{name}"
 
 
 class Player(Node):
@@ -284,13 +290,18 @@ class Player(Node):
             time.sleep(SETTLE_S)
 
     def live_driver(self) -> str | None:
-        """Who runs a live stack on the graph (a node named as one of the stack's, the camera
-        detector included, or any /field subscriber), or None."""
+        """Who runs a live stack on the graph, or None: a node named as one of the stack's (the
+        camera detector included), or a node that applies field commands (it subscribes to
+        /field and publishes /field/applied: ``core/stack_inputs.py``). A node that only
+        listens to /field (an echo, a plotter) applies nothing and is not counted."""
         for name, namespace in self.get_node_names_and_namespaces():
             if name in LIVE_NODES:
-                return f"node {namespace.rstrip('/')}/{name} is running"
-        for info in self.get_subscriptions_info_by_topic("/field"):
-            return f"{info.node_namespace.rstrip('/')}/{info.node_name} subscribes to /field"
+                return f"node {_full_name(name, namespace)} is running"
+        appliers = {(i.node_name, i.node_namespace) for i in self.get_publishers_info_by_topic(APPLIED_TOPIC)}
+        for info in self.get_subscriptions_info_by_topic(COMMAND_TOPIC):
+            if (info.node_name, info.node_namespace) in appliers:
+                return (f"node {_full_name(info.node_name, info.node_namespace)} applies {COMMAND_TOPIC} "
+                        f"(subscribes to it and publishes {APPLIED_TOPIC})")
         return None
 
     def _live_inputs(self) -> set[str]:
