@@ -145,7 +145,7 @@ def check_value(kind: str, value: Any) -> Any:
         if bound is not None and len(value) > int(bound):
             raise ValueError(f"give at most {bound} items (got {len(value)})")
         items = [check_value(element, v) for v in value]
-        return b"".join(items) if element in ("octet", "byte") else items
+        return items
     if kind == "boolean":
         if not isinstance(value, bool):
             raise ValueError("give true or false")

@@ -15,7 +15,8 @@ Reliable topics are flushed (wait for acknowledgements) before exit.
 
 Commands: while a stack is live (a node named as one of the stack's or the camera detector,
 or a node that applies /field: it subscribes to /field and publishes /field/applied; a plain
-/field listener such as ``microdubins echo /field`` does not count), the topics that command the robots or feed the planner (``core/stack_inputs.py``:
+/field listener such as ``microdubins echo /field`` does not count), the topics that command
+the robots or feed the planner (``core/stack_inputs.py``:
 /field, goals of every kind, poses, detections, /clock, q/m estimates, service events of
 /cancel, /reset, ...), and those a live stack node publishes (a live detector's
 /camera/detections; not its images, which are replayed into it), are not replayed, so a bag

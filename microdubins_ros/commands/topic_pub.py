@@ -15,7 +15,6 @@ import time
 from typing import Any
 
 from .echo import QOS_DURABILITY, QOS_HISTORY, QOS_LIVELINESS, QOS_PROFILES, QOS_RELIABILITY, choose_qos
-from .graph import import_type
 from .msg_values import parse_values, set_fields, stamp_all
 from .tool_args import MAX_SECONDS, UsageError, count, positive_float, seconds
 
@@ -67,6 +66,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, list[Any]]:
     type or values is a UsageError here, before ROS starts."""
     if args.rate < 1 / MAX_SECONDS:
         raise UsageError(f"--rate must be at least {1 / MAX_SECONDS:g} Hz")
+    from .graph import import_type  # rclpy: only once the arguments are parsed
     cls = import_type(args.message_type)
     if args.max_wait_time_secs is not None and matching(args) == 0:
         raise UsageError("--max-wait-time-secs needs --wait-matching-subscriptions, --once or --times")

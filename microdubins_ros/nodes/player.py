@@ -33,8 +33,8 @@ from microdubins_ros.bag.playback import PlaybackClock, PlaybackControl, play
 from microdubins_ros.bag.qos import QosProfile, playback_profile
 from microdubins_ros.bag.reader import BagReader, RawMessage
 from microdubins_ros.bag.selection import absolute
-from microdubins_ros.core.stack_inputs import (APPLIED_TOPIC, COMMAND_TOPIC, INFRASTRUCTURE_TOPICS, LIVE_NODES,
-                                              STACK_NODES, is_stack_input)
+from microdubins_ros.core import stack_inputs
+from microdubins_ros.core.stack_inputs import INFRASTRUCTURE_TOPICS, LIVE_NODES, STACK_NODES, is_stack_input
 from microdubins_ros.core.units import NS_PER_S
 from microdubins_ros.nodes import qos as stack_qos
 from microdubins_ros.nodes.control import add_pause_services
@@ -297,11 +297,12 @@ class Player(Node):
         for name, namespace in self.get_node_names_and_namespaces():
             if name in LIVE_NODES:
                 return f"node {_full_name(name, namespace)} is running"
-        appliers = {(i.node_name, i.node_namespace) for i in self.get_publishers_info_by_topic(APPLIED_TOPIC)}
-        for info in self.get_subscriptions_info_by_topic(COMMAND_TOPIC):
+        command, applied = stack_inputs.COMMAND_TOPIC, stack_inputs.APPLIED_TOPIC
+        appliers = {(i.node_name, i.node_namespace) for i in self.get_publishers_info_by_topic(applied)}
+        for info in self.get_subscriptions_info_by_topic(command):
             if (info.node_name, info.node_namespace) in appliers:
-                return (f"node {_full_name(info.node_name, info.node_namespace)} applies {COMMAND_TOPIC} "
-                        f"(subscribes to it and publishes {APPLIED_TOPIC})")
+                return (f"node {_full_name(info.node_name, info.node_namespace)} applies {command} "
+                        f"(subscribes to it and publishes {applied})")
         return None
 
     def _live_inputs(self) -> set[str]:
