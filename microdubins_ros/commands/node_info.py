@@ -35,9 +35,9 @@ def info_text(name: str, sections: Sequence[Sequence[tuple[str, list[str]]]], in
 def run(args: argparse.Namespace) -> int:
     from rclpy.action import graph as action_graph
 
-    from .graph_tools import close_node, full_name, open_node, wait_for
-    wanted = "/" + args.node.lstrip("/")
-    ctx, node = open_node("microdubins_node_info")
+    from .graph_tools import close_node, full_name, node_name, open_node, wait_for
+    wanted = node_name(args.node, args)
+    ctx, node = open_node("microdubins_node_info", args)
     try:
         def find() -> list[tuple[str, str]] | None:
             found = [(n, ns) for n, ns in node.get_node_names_and_namespaces() if full_name(n, ns) == wanted]

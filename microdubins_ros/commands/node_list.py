@@ -17,24 +17,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_wait_argument(parser, 2.0, "nodes (all of this time: discovery is gradual)")
 
 
-def node_names(pairs: list[tuple[str, str]], include_hidden: bool, own: str) -> list[str]:
-    """Sorted full names of (name, namespace) pairs, without hidden ones unless asked and
-    without this tool's own node ``own``; duplicates kept."""
-    from .graph_tools import full_name
+def node_names(pairs: list[tuple[str, str]], include_hidden: bool, own: str, namespace: str = "") -> list[str]:
+    """Sorted full names of (name, namespace) pairs, without hidden ones unless asked, without
+    this tool's own node ``own`` and (a stack ``namespace``) those outside it; duplicates kept."""
+    from .graph_tools import full_name, inside
     return sorted(full_name(n, ns) for n, ns in pairs
-                  if n and (include_hidden or not n.startswith("_")) and full_name(n, ns) != own)
+                  if n and (include_hidden or not n.startswith("_")) and full_name(n, ns) != own
+                  and inside(full_name(n, ns), namespace))
 
 
 def run(args: argparse.Namespace) -> int:
-    from .graph_tools import close_node, open_node, wait_for
-    ctx, node = open_node("microdubins_node_list")
+    from .graph_tools import close_node, namespace_of, open_node, wait_for
+    ctx, node = open_node("microdubins_node_list", args)
     try:
         pairs: list[tuple[str, str]] = []
 
         def gather() -> None:
             pairs[:] = node.get_node_names_and_namespaces()
         wait_for(gather, args.wait)
-        names = node_names(pairs, args.all, node.get_fully_qualified_name())
+        names = node_names(pairs, args.all, node.get_fully_qualified_name(), namespace_of(args))
     finally:
         close_node(ctx, node)
     if args.count_nodes:

@@ -58,10 +58,10 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.executors import SingleThreadedExecutor
 
     from .graph_tools import close_node, open_node, resolve
-    ctx, node = open_node("microdubins_service_call")
+    ctx, node = open_node("microdubins_service_call", args)
     executor = SingleThreadedExecutor(context=ctx)
     try:
-        name = resolve(node, args.service, service=True)
+        name = resolve(node, args.service, args, service=True)
         if cls is None:
             cls = _graph_type(node, name, args.wait)
         request, stamps = request_of(cls, values)

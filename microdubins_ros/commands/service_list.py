@@ -16,8 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .graph_tools import close_node, open_node, wait_for
-    ctx, node = open_node("microdubins_service_list")
+    from .graph_tools import close_node, inside, namespace_of, open_node, wait_for
+    ctx, node = open_node("microdubins_service_list", args)
     try:
         seen: dict[str, list[str]] = {}
 
@@ -26,7 +26,8 @@ def run(args: argparse.Namespace) -> int:
         wait_for(gather, args.wait)
     finally:
         close_node(ctx, node)
-    names = sorted(n for n in seen if args.include_hidden_services or not is_hidden(n))
+    names = sorted(n for n in seen if (args.include_hidden_services or not is_hidden(n))
+                   and inside(n, namespace_of(args)))   # with --namespace NS: NS's services only
     if args.count_services:
         print(len(names))
     for name in [] if args.count_services else names:

@@ -14,9 +14,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .graph_tools import close_node, open_node, resolve, wait_for
-    ctx, node = open_node("microdubins_service_type")
+    ctx, node = open_node("microdubins_service_type", args)
     try:
-        name = resolve(node, args.service, service=True)
+        name = resolve(node, args.service, args, service=True)
         types = wait_for(lambda: dict(node.get_service_names_and_types()).get(name), args.wait)
     finally:
         close_node(ctx, node)

@@ -90,10 +90,10 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.qos import qos_profile_sensor_data
 
     from .graph_tools import close_node, open_node, resolve
-    ctx, node = open_node("microdubins_topic_hz")
+    ctx, node = open_node("microdubins_topic_hz", args)
     executor = SingleThreadedExecutor(context=ctx)
     try:
-        names = [resolve(node, t) for t in args.topics]
+        names = [resolve(node, t, args) for t in args.topics]
         stats = {name: HzStats(args.window) for name in names}
         for name in names:
             node.create_subscription(_graph_class(node, name, args.wait), name, _counter(node, stats[name], code, args),

@@ -67,10 +67,10 @@ def info_text(types: list[str], publishers: list[Any], subscriptions: list[Any],
 
 def run(args: argparse.Namespace) -> int:
     from .graph_tools import close_node, open_node, resolve, wait_for
-    ctx, node = open_node("microdubins_topic_info")
+    ctx, node = open_node("microdubins_topic_info", args)
     started = time.monotonic()
     try:
-        topic = resolve(node, args.topic)
+        topic = resolve(node, args.topic, args)
         types = wait_for(lambda: dict(node.get_topic_names_and_types()).get(topic), args.wait)
         # the rest of the wait: endpoints of other processes may still be on their way (as `topics`)
         time.sleep(max(0.0, started + args.wait - time.monotonic()))

@@ -15,6 +15,7 @@ import time
 from typing import Any
 
 from .echo import QOS_DURABILITY, QOS_HISTORY, QOS_LIVELINESS, QOS_PROFILES, QOS_RELIABILITY, choose_qos
+from .graph_tools import add_namespace
 from .msg_values import parse_values, set_fields, stamp_all
 from .tool_args import MAX_SECONDS, UsageError, count, positive_float, seconds
 
@@ -59,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stay S s after the last message, so that it reaches the wire (default 0.1)")
     parser.add_argument("-n", "--node-name", default="microdubins_topic_pub", help="the publishing node's name")
     add_qos_arguments(parser, "publish", "default")
+    add_namespace(parser)
 
 
 def prepare(args: argparse.Namespace) -> tuple[Any, list[Any]]:
@@ -90,9 +92,9 @@ def matching(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     msg, stamps = prepare(args)
     from .graph_tools import close_node, open_node, resolve
-    ctx, node = open_node(args.node_name)
+    ctx, node = open_node(args.node_name, args)
     try:
-        pub = node.create_publisher(type(msg), resolve(node, args.topic), choose_qos(args, []))
+        pub = node.create_publisher(type(msg), resolve(node, args.topic, args), choose_qos(args, []))
         if not _wait_for_subscriptions(pub, matching(args), args.max_wait_time_secs):
             return 1
         return _loop(node, pub, msg, stamps, args)

@@ -114,11 +114,6 @@ def is_command(topic: str) -> bool:
     return is_stack_input(absolute(topic))
 
 
-def _full_name(name: str, namespace: str) -> str:
-    """/namespace/name of a node (``/name`` in the root namespace)."""
-    return f"{namespace.rstrip('/')}/{name}"
-
-
 class Player(Node):
     """Re-offers each bag topic with its recorded QoS and publishes its raw messages on time."""
 
@@ -291,17 +286,19 @@ class Player(Node):
 
     def live_driver(self) -> str | None:
         """Who runs a live stack on the graph, or None: a node named as one of the stack's (the
-        camera detector included), or a node that applies field commands (it subscribes to
-        /field and publishes /field/applied: ``core/stack_inputs.py``). A node that only
-        listens to /field (an echo, a plotter) applies nothing and is not counted."""
+        camera detector included) in this node's namespace, or a node that applies field commands
+        (it subscribes to ``field`` and publishes ``field/applied``, resolved in this namespace:
+        ``core/stack_inputs.py``). A node that only listens to the field command (an echo, a
+        plotter) applies nothing and is not counted."""
         for name, namespace in self.get_node_names_and_namespaces():
-            if name in LIVE_NODES:
-                return f"node {_full_name(name, namespace)} is running"
-        command, applied = stack_inputs.COMMAND_TOPIC, stack_inputs.APPLIED_TOPIC
+            if name in LIVE_NODES and namespace == self.get_namespace():   # another rig's is not live here
+                return f"node {namespace.rstrip('/')}/{name} is running"
+        command = self.resolve_topic_name(stack_inputs.COMMAND_TOPIC.lstrip("/"))   # /field, or this namespace's
+        applied = self.resolve_topic_name(stack_inputs.APPLIED_TOPIC.lstrip("/"))
         appliers = {(i.node_name, i.node_namespace) for i in self.get_publishers_info_by_topic(applied)}
         for info in self.get_subscriptions_info_by_topic(command):
             if (info.node_name, info.node_namespace) in appliers:
-                return (f"node {_full_name(info.node_name, info.node_namespace)} applies {command} "
+                return (f"node {info.node_namespace.rstrip('/')}/{info.node_name} applies {command} "
                         f"(subscribes to it and publishes {applied})")
         return None
 
