@@ -69,7 +69,7 @@ ROS2_DIFFERENCES: list[tuple[str, str]] = [
     ("topic pub", "YAML checked before ROS starts (exit 2); no -s/--use-sim-time"),
     ("topic hz", "--duration S stops it (extra); --wait S for the type; no -s/--use-sim-time"),
     ("service call", "TYPE optional (the graph's); --wait S (default 5) then exit 2; --timeout S"),
-    ("node info", "--wait S for the node (default 2); unknown node: exit 2"),
+    ("node info", "--wait S for the node (default 5); unknown node: exit 2"),
 ]
 
 

@@ -168,7 +168,9 @@ def test_service_call_finds_the_type_on_the_graph(out: dict[str, Any]) -> None:
 
 
 def test_service_list_and_type(out: dict[str, Any]) -> None:
-    assert f"{NS}/set [std_srvs/srv/SetBool]" in ok(out["service_list"]).splitlines()
+    services = ok(out["service_list"]).splitlines()
+    assert f"{NS}/set [std_srvs/srv/SetBool]" in services, services
+    assert not any(s.startswith("/microdubins_service_list/") for s in services), services   # its own
     assert ok(out["service_type"]) == "std_srvs/srv/SetBool\n"
 
 

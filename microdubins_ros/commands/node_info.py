@@ -18,7 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("node", help="full node name, e.g. /planner")
     parser.add_argument("--include-hidden", action="store_true",
                         help="also hidden topics, services and actions")
-    add_wait_argument(parser, 2.0, "the node")
+    add_wait_argument(parser, 5.0, "the node")
 
 
 def info_text(name: str, sections: Sequence[Sequence[tuple[str, list[str]]]], include_hidden: bool) -> str:

@@ -24,10 +24,11 @@ def run(args: argparse.Namespace) -> int:
         def gather() -> None:
             seen.update(node.get_service_names_and_types())
         wait_for(gather, args.wait)
+        own = node.get_fully_qualified_name() + "/"     # this tool's own type-description service
     finally:
         close_node(ctx, node)
     names = sorted(n for n in seen if (args.include_hidden_services or not is_hidden(n))
-                   and inside(n, namespace_of(args)))   # with --namespace NS: NS's services only
+                   and inside(n, namespace_of(args)) and not n.startswith(own))   # --namespace NS: NS's only
     if args.count_services:
         print(len(names))
     for name in [] if args.count_services else names:
