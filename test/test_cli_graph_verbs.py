@@ -121,7 +121,9 @@ def one_line(r: Any, words: str) -> None:
 
 def test_topic_pub_publishes_n_messages_and_prints_them(graph: Graph, out: dict[str, Any]) -> None:
     text = ok(out["pub"])
-    assert text.startswith("publisher: beginning loop\n"), text
+    waiting, _, text = text.rpartition("publisher: beginning loop\n")    # ros2: wait for a subscription
+    assert set(waiting.splitlines()) <= {"Waiting for at least 1 matching subscription(s)..."}, waiting
+    assert text.startswith("publishing #1: "), text
     assert "publishing #3: std_msgs.msg.String(data='hi')\n" in text and "publishing #4" not in text, text
     assert wait_until(lambda: len(graph.received) >= 3, 10), graph.received
     assert graph.received == ["hi"] * 3
