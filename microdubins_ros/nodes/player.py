@@ -33,6 +33,7 @@ from microdubins_ros.bag.playback import PlaybackClock, PlaybackControl, play
 from microdubins_ros.bag.qos import QosProfile, playback_profile
 from microdubins_ros.bag.reader import BagReader, RawMessage
 from microdubins_ros.bag.selection import absolute
+from microdubins_ros.core import stack_inputs
 from microdubins_ros.core.stack_inputs import INFRASTRUCTURE_TOPICS, LIVE_NODES, STACK_NODES, is_stack_input
 from microdubins_ros.core.units import NS_PER_S
 from microdubins_ros.nodes import qos as stack_qos
@@ -285,14 +286,21 @@ class Player(Node):
             time.sleep(SETTLE_S)
 
     def live_driver(self) -> str | None:
-        """Who runs a live stack on the graph (a node named as one of the stack's, the camera
-        detector included, or any /field subscriber), or None."""
+        """Who runs a live stack on the graph, or None: a node named as one of the stack's (the
+        camera detector included) in this node's namespace, or a node that applies field commands
+        (it subscribes to ``field`` and publishes ``field/applied``, resolved in this namespace:
+        ``core/stack_inputs.py``). A node that only listens to the field command (an echo, a
+        plotter) applies nothing and is not counted."""
         for name, namespace in self.get_node_names_and_namespaces():
             if name in LIVE_NODES and namespace == self.get_namespace():   # another rig's is not live here
                 return f"node {namespace.rstrip('/')}/{name} is running"
-        field = self.resolve_topic_name("field")   # /field, or this namespace's
-        for info in self.get_subscriptions_info_by_topic(field):
-            return f"{info.node_namespace.rstrip('/')}/{info.node_name} subscribes to {field}"
+        command = self.resolve_topic_name(stack_inputs.COMMAND_TOPIC.lstrip("/"))   # /field, or this namespace's
+        applied = self.resolve_topic_name(stack_inputs.APPLIED_TOPIC.lstrip("/"))
+        appliers = {(i.node_name, i.node_namespace) for i in self.get_publishers_info_by_topic(applied)}
+        for info in self.get_subscriptions_info_by_topic(command):
+            if (info.node_name, info.node_namespace) in appliers:
+                return (f"node {info.node_namespace.rstrip('/')}/{info.node_name} applies {command} "
+                        f"(subscribes to it and publishes {applied})")
         return None
 
     def _live_inputs(self) -> set[str]:
