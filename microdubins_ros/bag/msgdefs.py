@@ -176,6 +176,33 @@ def _service_text(root: str) -> MessageDefinition:
     return MessageDefinition(root, encoding, out)
 
 
+SERVICE_PARTS = ("_Request", "_Response")
+
+
+@cache
+def service_part_definition(type_name: str) -> MessageDefinition:
+    """The ``ros2msg`` schema of one half of a service, ``pkg/srv/Name_Request`` or
+    ``_Response``, as foxglove_bridge advertises services: the ``.srv`` text before (or after)
+    its ``---`` line, then each dependency as ``MSG:``; encoding ``unknown`` and no text when
+    the ``.srv`` or a dependency's ``.msg`` is missing."""
+    part = next((s for s in SERVICE_PARTS if type_name.endswith(s)), "")
+    try:
+        package = split_type(type_name)[0]
+        if not part or "/srv/" not in type_name:
+            raise DefinitionNotFound(type_name)
+        lines = _read_definition(type_name[:-len(part)], ".srv").splitlines(keepends=True)
+        cut = next(i for i, line in enumerate(lines) if line.strip() == "---")
+        text = "".join(lines[:cut] if part == "_Request" else lines[cut + 1:])
+        seen: set[str] = set()
+        for dep in msg_dependencies(text, package):
+            if dep not in seen:
+                seen.add(dep)
+                text += "\n" + DELIMITER + f"MSG: {dep}\n" + _full_text(dep, ".msg", "MSG", seen)
+    except (ValueError, DefinitionNotFound, StopIteration, RecursionError):
+        return MessageDefinition(type_name, "unknown", "")
+    return MessageDefinition(type_name, "ros2msg", text)
+
+
 @cache
 def message_definition(type_name: str) -> MessageDefinition:
     """The schema rosbag2 would store for ``type_name`` (``.msg`` first, ``.idl`` fallback;

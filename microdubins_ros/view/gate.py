@@ -15,10 +15,14 @@ queue of at most ``queue_bytes``.
   behind, and its totals when it leaves.
 * A client that took nothing for ``stall_timeout`` s while messages waited is disconnected
   (its socket aborted), which frees its queue.
+* ``server_info`` (optional) rewrites each ``serverInfo`` the SDK sends (its Python API sets
+  no metadata: the view adds ``ROS_DISTRO`` there, and offers ``time`` only while the stack
+  has a clock).
 """
 from __future__ import annotations
 
 import asyncio
+import json
 import threading
 import time
 from collections import deque
@@ -81,8 +85,10 @@ class Gate:
     """The relay in front of the SDK server: its own asyncio loop on a daemon thread."""
 
     def __init__(self, host: str, port: int, upstream_port: int, max_clients: int, queue_bytes: int,
-                 stall_timeout: float, say: Callable[[str], None]) -> None:
+                 stall_timeout: float, say: Callable[[str], None],
+                 server_info: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> None:
         self.upstream = f"ws://127.0.0.1:{upstream_port}"
+        self.server_info = server_info
         self.max_clients = max_clients
         self.queue_bytes = queue_bytes
         self.stall_timeout = stall_timeout
@@ -180,6 +186,8 @@ class Gate:
 
         async def from_server() -> None:
             async for message in upstream:
+                if self.server_info is not None and isinstance(message, str) and is_server_info(message):
+                    message = json.dumps(self.server_info(json.loads(message)), separators=(",", ":"))
                 if queue.put(message) and not stats["dropped"]:
                     self.say(f"client #{number} ({stats['peer']}) is not keeping up: dropping its oldest "
                              f"messages (queue {self.queue_bytes / MIB:g} MiB)")
@@ -241,6 +249,11 @@ class Gate:
             asyncio.run_coroutine_threadsafe(shutdown(), self._loop).result(timeout=5.0)
             self._loop.call_soon_threadsafe(self._loop.stop)
             self._thread.join(timeout=2.0)
+
+
+def is_server_info(message: str) -> bool:
+    """True for the SDK's serverInfo (its JSON starts with the op; other messages are not parsed)."""
+    return message[:40].replace(" ", "").startswith('{"op":"serverInfo"')
 
 
 async def _close(connection: Any) -> None:

@@ -18,10 +18,21 @@ Images (``sensor_msgs/Image`` and ``CompressedImage``: /camera/image_raw, /camer
 camera's 30-200 frames/s of up to 4 MB each would saturate a browser, so each image topic is
 subscribed with depth 1 (the newest frame) and forwarded at most ``image_rate`` Hz of wall time
 (``IMAGE_RATE``; 0: every frame), and only while an app subscribes to it.
+
+The rest of a ROS connection, as foxglove_bridge offers it: the stack's services
+(``view.services``: called from the app's Service Call panel, CDR both ways), its nodes'
+parameters (``view.parameters``: get, set, subscribe, through each node's parameter services),
+the connection graph (``view.connection_graph``: while an app subscribes to it, read every
+``GRAPH_PERIOD`` s and sent when it changes), and time: while /clock has a publisher (the stack
+runs on sim time) serverInfo offers ``time``, each /clock message is broadcast, and messages
+are logged at the clock's time (the spec's one time source); when /clock comes or goes the
+session is renewed, so apps get the new serverInfo.  serverInfo's metadata names
+``ROS_DISTRO`` (the SDK sets none: the gate adds it).
 """
 from __future__ import annotations
 
 import functools
+import os
 import sys
 import threading
 import time
@@ -42,8 +53,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import MagneticField
 
+from ..bag.metadata import ROS_DISTRO
 from ..bag.msgdefs import is_service_event_topic, message_definition
 from ..bag.selection import is_hidden
 from ..core.arena import Arena, ArenaError, read_arena
@@ -53,8 +66,10 @@ from ..core.scene import Scene
 from ..core.units import NS_PER_S
 from ..nodes import qos as stack_qos
 from ..nodes.messages import message_class
-from . import gate, goals
+from . import connection_graph, gate, goals
+from .parameters import ParameterBridge
 from .scene_update import ARENA_EVERY, scene_update
+from .services import ServiceBridge, served_services
 
 SCENE_TOPIC = "/scene"
 #: The planner's occupancy grid: drawn in /scene when no arena file is known.
@@ -75,6 +90,11 @@ IMAGE_RATE = 10.0
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 #: Foxglove apps publish in the first of these they support: json first (see ``view.goals``).
 SUPPORTED_ENCODINGS = ["json", "cdr"]
+CAPABILITIES = [Capability.ClientPublish, Capability.Services, Capability.Parameters,
+                Capability.ConnectionGraph, Capability.Time]
+CLOCK_TOPIC = "/clock"
+#: How often the connection graph is read while an app subscribes to it [s].
+GRAPH_PERIOD = 1.0
 
 
 def _ns(stamp: Any) -> int:
@@ -143,8 +163,8 @@ class SceneFeed:
 
 
 class _Listener(ServerListener):
-    """The WebSocket server's callbacks (foxglove-sdk threads): client channels and their data
-    (the protocol's other callbacks, for capabilities not offered, keep its do-nothing bodies)."""
+    """The WebSocket server's callbacks (foxglove-sdk threads): client channels and their data,
+    parameters (through ``view.params``) and the connection graph's subscription."""
 
     def __init__(self, view: ViewServer) -> None:
         self.view = view
@@ -182,6 +202,29 @@ class _Listener(ServerListener):
             return
         self.view.publish_goal(channel.ros_topic, msg)
 
+    def on_get_parameters(self, client: Any, param_names: list[str], request_id: str | None = None) -> list[Any]:
+        params = self.view.params
+        return params.get(param_names) if params is not None else []
+
+    def on_set_parameters(self, client: Any, parameters: list[Any], request_id: str | None = None) -> list[Any]:
+        params = self.view.params
+        return params.set(parameters) if params is not None else []
+
+    def on_parameters_subscribe(self, param_names: list[str]) -> None:
+        if self.view.params is not None:
+            self.view.params.subscribe(param_names)
+
+    def on_parameters_unsubscribe(self, param_names: list[str]) -> None:
+        if self.view.params is not None:
+            self.view.params.unsubscribe(param_names)
+
+    def on_connection_graph_subscribe(self) -> None:
+        self.view.graph_wanted = True      # published from the executor thread (the SDK forbids it here)
+        self.view.graph_sent = None
+
+    def on_connection_graph_unsubscribe(self) -> None:
+        self.view.graph_wanted = False
+
 
 class ViewServer:
     """The WebSocket server and its ROS node (own context, spun on a background thread)."""
@@ -208,13 +251,18 @@ class ViewServer:
         self._param_future: Any = None
         self._param_client: Any = None
         self._extras = ["arena_file", "robot_body_radius"]   # asked once the robots are known
+        self.params: ParameterBridge | None = None
+        self.graph_wanted = False                # an app subscribes to the connection graph
+        self.graph_sent: connection_graph.GraphSnapshot | None = None
+        self.sim_time = False                    # /clock has a publisher: time is the clock's
+        self.clock_ns: int | None = None
         self.fox = foxglove.Context()
         self.server = foxglove.start_server(     # reached through the gate only
-            name="microdubins", host="127.0.0.1", port=0, capabilities=[Capability.ClientPublish],
+            name="microdubins", host="127.0.0.1", port=0, capabilities=CAPABILITIES,
             supported_encodings=SUPPORTED_ENCODINGS, server_listener=_Listener(self), context=self.fox)
         try:
             self.gate = gate.Gate(host, port, self.server.port, max_clients, int(client_queue_mib * gate.MIB),
-                                  stall_timeout, self.say)
+                                  stall_timeout, self.say, server_info=self._server_info)
         except BaseException:
             self.server.stop()
             raise
@@ -227,6 +275,10 @@ class ViewServer:
             self.goal_pubs = {t: self.node.create_publisher(cls, t, stack_qos.GOAL_LATCHED)
                               for t, cls in forwarded_to.items()}
             self.param_clients = [self.node.create_client(GetParameters, srv) for srv in ROBOT_PARAMETERS]
+            self.services = ServiceBridge(self.node, self.server, self.say)
+            self.params = ParameterBridge(self.node, self.server, self.warn)
+            self.node.create_subscription(Clock, CLOCK_TOPIC, self._on_clock, stack_qos.CLOCK)
+            self.node.create_timer(GRAPH_PERIOD, self._publish_graph)
             self.node.create_timer(DISCOVERY_PERIOD, self._discover)
             self.node.create_timer(1.0 / SCENE_RATE, self._draw)
             self.node.create_timer(0.25, self._ask_robots)
@@ -265,22 +317,60 @@ class ViewServer:
         except Exception:
             pass
 
+    def _server_info(self, info: dict[str, Any]) -> dict[str, Any]:
+        """serverInfo as the apps get it (gate thread): ROS_DISTRO in the metadata (the
+        environment's, else the distro of the wheels), ``time`` only while the stack has a clock."""
+        info["metadata"] = {**(info.get("metadata") or {}), "ROS_DISTRO": os.environ.get("ROS_DISTRO") or ROS_DISTRO}
+        if not self.sim_time:
+            info["capabilities"] = [c for c in info.get("capabilities", []) if c != "time"]
+        return info
+
+    def log_time(self) -> int | None:
+        """The log time of a forwarded message: the clock's under sim time, else now (None)."""
+        return self.clock_ns if self.sim_time else None
+
     def publish_goal(self, topic: str, msg: Any) -> None:
         """Forward one goal from the app to the planner's topic."""
         self.goal_pubs[topic].publish(msg)
 
     # -- executor thread ---------------------------------------------------------------------
     def _discover(self) -> None:
-        """Subscribe to every new topic that has a publisher, and advertise it."""
+        """Subscribe to every new topic that has a publisher, and advertise it; offer the
+        services and parameters of the graph; follow whether the stack has a clock."""
+        served = served_services(self.node)
+        self.services.sync(served)
+        if self.params is not None:
+            self.params.sync(set(served))
+        clocked = any(not self._is_own(p) for p in self.node.get_publishers_info_by_topic(CLOCK_TOPIC))
+        if clocked != self.sim_time:
+            self.sim_time = clocked
+            self.say(f"{CLOCK_TOPIC} {'found: the apps follow sim time' if clocked else 'gone: wall time'}")
+            self.server.clear_session()          # a new serverInfo: with (or without) time
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.forwarded or topic in self._skipped or is_hidden(topic):
                 continue
             if len(types) != 1 or is_service_event_topic(topic, types[0]):
                 continue
-            publishers = [p for p in self.node.get_publishers_info_by_topic(topic)
-                          if p.node_name != self.node.get_name() or p.node_namespace != self.node.get_namespace()]
+            publishers = [p for p in self.node.get_publishers_info_by_topic(topic) if not self._is_own(p)]
             if publishers:
                 self._forward(topic, types[0], publishers)
+
+    def _is_own(self, info: Any) -> bool:
+        return bool(info.node_name == self.node.get_name() and info.node_namespace == self.node.get_namespace())
+
+    def _on_clock(self, msg: Clock) -> None:
+        self.clock_ns = _ns(msg.clock)
+        if self.sim_time:
+            self.server.broadcast_time(self.clock_ns)
+
+    def _publish_graph(self) -> None:
+        """The connection graph, while an app subscribes to it, when it changed."""
+        if not self.graph_wanted:
+            return
+        graph = connection_graph.snapshot(self.node)
+        if graph != self.graph_sent:
+            self.server.publish_connection_graph(graph.graph())
+            self.graph_sent = graph
 
     def _forward(self, topic: str, type_name: str, publishers: list[Any]) -> None:
         definition = message_definition(type_name)
@@ -302,7 +392,7 @@ class ViewServer:
         feed = self.feed.handler(topic)
 
         def on_message(data: bytes) -> None:
-            channel.log(data)
+            channel.log(data, log_time=self.log_time())
             if feed is not None:
                 try:
                     feed(data)
@@ -324,7 +414,7 @@ class ViewServer:
                 self.images_capped += 1
                 return
             last[0] = now
-            channel.log(data)
+            channel.log(data, log_time=self.log_time())
             self.images_forwarded += 1
         return on_image
 
@@ -411,7 +501,7 @@ class ViewServer:
         arena = self.scene.arena_generation != self._drawn_arena or self._draws % ARENA_EVERY == 0
         self._drawn_arena = self.scene.arena_generation
         self._draws += 1
-        self.scene_channel.log(scene_update(self.scene, clear=clear, arena=arena))
+        self.scene_channel.log(scene_update(self.scene, clear=clear, arena=arena), log_time=self.log_time())
 
     def close(self) -> None:
         """Stop the gate and the server, then the node (whatever was started)."""
