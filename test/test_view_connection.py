@@ -133,7 +133,8 @@ def view(tmp_path_factory):
 @pytest.fixture
 def ws(view):
     websockets_sync = pytest.importorskip("websockets.sync.client")
-    with websockets_sync.connect(view[1], subprotocols=SUBPROTOCOLS, open_timeout=10, max_size=None) as conn:
+    with websockets_sync.connect(view[1], subprotocols=SUBPROTOCOLS, open_timeout=10, max_size=None,
+                                 max_queue=None) as conn:   # (unread time messages would hold up the close)
         client = Client(conn)
         # the view found the stack's clock and services (a fresh view renews the session then)
         assert client.pump(lambda: client.infos and "time" in client.infos[-1]["capabilities"]
@@ -350,3 +351,64 @@ def test_time_is_the_stacks_sim_time(ws, view):
     assert ws.times[0] - 10**9 <= min(log_times) and max(log_times) <= ws.times[-1] + 10**9
     assert ws.times[-1] < 10**6 * 10**9           # sim time (the stack starts it at 0), not wall time
     ws.send({"op": "unsubscribe", "subscriptionIds": [1, 2]})
+
+
+# ---- ROS-free: the conversions behind the messages above --------------------------------------
+
+def test_parameter_names_and_values_convert_as_the_nodes_hold_them() -> None:
+    """``/node.param`` splits at the first dot; app values become the node's type where JSON
+    cannot tell (an integer for a double, an empty list); ROS values come back with the spec's
+    type hints (float64, float64_array, byte_array)."""
+    pytest.importorskip("foxglove")
+    from foxglove.websocket import Parameter
+    from foxglove.websocket import ParameterType as FoxType
+    from rcl_interfaces.msg import ParameterType as T
+    from rcl_interfaces.msg import ParameterValue
+
+    from microdubins_ros.view.parameters import ParameterError, split_name, to_foxglove, to_ros
+    assert split_name("/lab1/planner.qos_overrides./clock.depth") == ("/lab1/planner", "qos_overrides./clock.depth")
+    for bad in ("planner.x", "/planner", "/planner."):
+        with pytest.raises(ParameterError):
+            split_name(bad)
+    cases = [(Parameter("/n.a", value=3), T.PARAMETER_DOUBLE, T.PARAMETER_DOUBLE, 3.0),
+             (Parameter("/n.a", value=3), T.PARAMETER_NOT_SET, T.PARAMETER_INTEGER, 3),
+             (Parameter("/n.a", value=3, type=FoxType.Float64), T.PARAMETER_NOT_SET, T.PARAMETER_DOUBLE, 3.0),
+             (Parameter("/n.a", value=True), T.PARAMETER_NOT_SET, T.PARAMETER_BOOL, True),
+             (Parameter("/n.a", value=[1, 2]), T.PARAMETER_DOUBLE_ARRAY, T.PARAMETER_DOUBLE_ARRAY, [1.0, 2.0]),
+             (Parameter("/n.a", value=[1, 2]), T.PARAMETER_NOT_SET, T.PARAMETER_INTEGER_ARRAY, [1, 2]),
+             (Parameter("/n.a", value=[1, 2.5]), T.PARAMETER_NOT_SET, T.PARAMETER_DOUBLE_ARRAY, [1.0, 2.5]),
+             (Parameter("/n.a", value=[]), T.PARAMETER_STRING_ARRAY, T.PARAMETER_STRING_ARRAY, []),
+             (Parameter("/n.a", value=["x"]), T.PARAMETER_NOT_SET, T.PARAMETER_STRING_ARRAY, ["x"]),
+             (Parameter("/n.a", value="x"), T.PARAMETER_NOT_SET, T.PARAMETER_STRING, "x")]
+    for param, held, kind, value in cases:
+        ros = to_ros(param, held)
+        assert ros.type == kind, (param.get_value(), held)
+        back = to_foxglove("/n.a", ros)
+        assert back is not None and back.get_value() == value
+    assert to_ros(Parameter("/n.a"), T.PARAMETER_DOUBLE).type == T.PARAMETER_NOT_SET    # the node refuses it
+    for value in ([], [1, "x"], {"k": 1}):
+        with pytest.raises(ParameterError):
+            to_ros(Parameter("/n.a", value=value))
+    double = to_foxglove("/n.d", ParameterValue(type=T.PARAMETER_DOUBLE, double_value=1.0))
+    assert double is not None and double.type == FoxType.Float64
+    raw = to_foxglove("/n.b", ParameterValue(type=T.PARAMETER_BYTE_ARRAY, byte_array_value=[b"a", b"b"]))
+    assert raw is not None and raw.type == FoxType.ByteArray and raw.get_value() == b"ab"
+    assert to_foxglove("/n.u", ParameterValue()) is None
+
+
+def test_service_halves_and_server_info_detection() -> None:
+    """The request and response schemas are the two halves of the .srv with their
+    dependencies; the gate rewrites serverInfo only."""
+    pytest.importorskip("websockets")
+    from microdubins_ros.bag.msgdefs import DELIMITER, service_part_definition
+    from microdubins_ros.view.gate import is_server_info
+    request = service_part_definition("std_srvs/srv/SetBool_Request")
+    assert (request.encoding, request.text.strip()) == ("ros2msg", "bool data # e.g. for hardware enabling / disabling")
+    assert service_part_definition("std_srvs/srv/Empty_Response").text == ""
+    params = service_part_definition("rcl_interfaces/srv/GetParameters_Response").text
+    assert "ParameterValue[] values" in params
+    assert f"{DELIMITER}MSG: rcl_interfaces/ParameterValue\n" in params
+    assert service_part_definition("no_such_pkg/srv/Nope_Request").encoding == "unknown"
+    assert service_part_definition("std_srvs/msg/SetBool").encoding == "unknown"
+    assert is_server_info('{"op":"serverInfo","name":"x"}') and is_server_info('{"op": "serverInfo"}')
+    assert not is_server_info('{"op":"status","message":"serverInfo"}')

@@ -62,6 +62,8 @@ class Client:
                         self.subscribe({int(retry.group(1)): self.subscriptions[int(retry.group(1))]})
                     else:
                         self.statuses.append(msg)
+            elif frame[0] == 0x02:     # time (the stack runs on sim time: test_view_connection.py)
+                assert len(frame) == 9
             else:
                 assert frame[0] == 0x01, f"unexpected binary opcode {frame[0]}"
                 sub, log_time = struct.unpack_from("<IQ", frame, 1)
@@ -104,7 +106,8 @@ def view(tmp_path_factory):
 @pytest.fixture
 def ws(view):
     websockets_sync = pytest.importorskip("websockets.sync.client")
-    with websockets_sync.connect(view[1], subprotocols=SUBPROTOCOLS, open_timeout=10, max_size=None) as conn:
+    with websockets_sync.connect(view[1], subprotocols=SUBPROTOCOLS, open_timeout=10, max_size=None,
+                                 max_queue=None) as conn:   # (unread time messages would hold up the close)
         yield Client(conn)
 
 

@@ -11,8 +11,10 @@ an app that takes nothing for --stall-timeout s is disconnected.  Image topics (
 Image and CompressedImage, for the Image panel) are forwarded at most --image-rate frames/s
 each.  The arena is drawn in /scene from --arena FILE, else from the stack's arena_file
 parameter (exact polygons and circles), else from the planner's /map (its occupied cells); /map
-itself is forwarded too, which the 3D panel draws as an occupancy grid.  Needs the foxglove
-extra: pip install microdubins_ros[foxglove].
+itself is forwarded too, which the 3D panel draws as an occupancy grid.  As foxglove_bridge,
+it also offers the stack's services (the Service Call panel), its nodes' parameters
+(/node.param: get, set, subscribe), the connection graph, and sim time from /clock.  Needs the
+foxglove extra: pip install microdubins_ros[foxglove].
 """
 from __future__ import annotations
 

@@ -93,6 +93,9 @@ SUPPORTED_ENCODINGS = ["json", "cdr"]
 CAPABILITIES = [Capability.ClientPublish, Capability.Services, Capability.Parameters,
                 Capability.ConnectionGraph, Capability.Time]
 CLOCK_TOPIC = "/clock"
+#: How long a goal from the app waits for its subscriber to be matched [s], polled every GOAL_POLL s.
+GOAL_WAIT = 20.0
+GOAL_POLL = 0.05
 #: How often the connection graph is read while an app subscribes to it [s].
 GRAPH_PERIOD = 1.0
 
@@ -252,6 +255,8 @@ class ViewServer:
         self._param_client: Any = None
         self._extras = ["arena_file", "robot_body_radius"]   # asked once the robots are known
         self.params: ParameterBridge | None = None
+        self._goal_lock = threading.Lock()
+        self._waiting_goals: dict[str, tuple[Any, float]] = {}   # ROS topic -> (goal, deadline)
         self.graph_wanted = False                # an app subscribes to the connection graph
         self.graph_sent: connection_graph.GraphSnapshot | None = None
         self.sim_time = False                    # /clock has a publisher: time is the clock's
@@ -282,6 +287,7 @@ class ViewServer:
             self.node.create_timer(DISCOVERY_PERIOD, self._discover)
             self.node.create_timer(1.0 / SCENE_RATE, self._draw)
             self.node.create_timer(0.25, self._ask_robots)
+            self.node.create_timer(GOAL_POLL, self._send_waiting_goals)
             self.status_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", stack_qos.DIAGNOSTICS)
             self.node.create_timer(STATUS_PERIOD, self._publish_status)
             self.executor = SingleThreadedExecutor(context=self.context)
@@ -330,8 +336,38 @@ class ViewServer:
         return self.clock_ns if self.sim_time else None
 
     def publish_goal(self, topic: str, msg: Any) -> None:
-        """Forward one goal from the app to the planner's topic."""
-        self.goal_pubs[topic].publish(msg)
+        """Forward one goal from the app to the planner's topic (any thread).  The goal
+        subscriptions are volatile, so a goal published before the view has matched them is
+        lost: until it has (DDS discovery of a planner has been seen to take up to 10 s), the
+        goal waits, the latest per topic, for at most ``GOAL_WAIT`` s (``_send_waiting_goals``)."""
+        if self._goal_readers_matched(topic):
+            self.goal_pubs[topic].publish(msg)
+            return
+        with self._goal_lock:
+            self._waiting_goals[topic] = (msg, time.monotonic() + GOAL_WAIT)
+        self.say(f"{topic}: no subscriber matched yet; the goal is sent once one is (at most {GOAL_WAIT:g} s)")
+
+    def _goal_readers_matched(self, topic: str) -> bool:
+        """Another node subscribes to ``topic``, and the goal publisher matches every subscription."""
+        readers = self.node.get_subscriptions_info_by_topic(topic)
+        return any(not self._is_own(r) for r in readers) and \
+            self.goal_pubs[topic].get_subscription_count() >= len(readers)
+
+    def _send_waiting_goals(self) -> None:
+        """Publish the goals that waited for a subscriber once it matched; drop stale ones."""
+        with self._goal_lock:
+            waiting = list(self._waiting_goals.items())
+        for topic, (msg, deadline) in waiting:
+            ready = self._goal_readers_matched(topic)
+            if ready or time.monotonic() > deadline:
+                with self._goal_lock:
+                    if self._waiting_goals.get(topic, (None,))[0] is msg:
+                        del self._waiting_goals[topic]
+                if ready:
+                    self.goal_pubs[topic].publish(msg)
+                else:
+                    self.warn(f"{topic}: goal dropped: no subscriber matched within {GOAL_WAIT:g} s "
+                              "(is the planner running?)")
 
     # -- executor thread ---------------------------------------------------------------------
     def _discover(self) -> None:
