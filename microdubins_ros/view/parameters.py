@@ -183,8 +183,8 @@ class ParameterBridge:
             batch = [n for n in names if n not in alone]
         values = _wait(clients.get, GetParameters.Request(names=batch), f"{fqn} get_parameters").values \
             if batch else []
-        if len(values) != len(batch):
-            values, alone = [], set(names)
+        if len(values) != len(batch):     # one of them has no value: ask each alone
+            batch, values, alone = [], [], set(names)
         got = dict(zip(batch, values, strict=True))
         for name in [n for n in names if n in alone]:
             one = _wait(clients.get, GetParameters.Request(names=[name]), f"{fqn} get_parameters").values
