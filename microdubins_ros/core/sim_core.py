@@ -25,6 +25,7 @@ import numpy as np
 
 from .arena import Arena
 from .arena_clearance import Arcs, first_contact_of, nearest_owner
+from .camera import Camera
 from .coil import coil_field, coil_pieces
 from .field_queue import FieldQueue
 from .model import wrap_angle
@@ -225,6 +226,34 @@ class SimCore:
                 self.contacts.append(ContactEvent(int(i), hit.label, stamp, hit.point))
             self.touching[i] = hit.label
         return moved
+
+
+def true_charge_to_mass(configured: FloatArray, error: float, seed: int) -> FloatArray:
+    """Each robot's true q/m: configured × (1 + ε), ε ~ N(0, error²) drawn once from ``seed``
+    (the factor is kept ≥ 0.05 so that every robot still turns the right way)."""
+    qm = np.asarray(configured, dtype=float)
+    if error <= 0.0:
+        same: FloatArray = qm.copy()
+        return same
+    eps = np.random.default_rng(seed).normal(0.0, error, qm.shape)
+    out: FloatArray = qm * np.maximum(1.0 + eps, 0.05)
+    return out
+
+
+def advance_with_camera(core: SimCore, camera: Camera | None, t_ns: int, rendered: bool) -> list[FieldEvent]:
+    """Integrate ``core`` to ``t_ns``, taking each camera exposure due on the way at its exact
+    instant (``rendered``: the scene for the renderer, else detections); the field events applied
+    on the way, in order.  The simulator node and the closed-loop runner both step this way."""
+    events: list[FieldEvent] = []
+    if camera is not None:
+        for exposure in camera.exposures_until(t_ns):
+            events += core.advance(exposure)
+            if rendered:
+                camera.capture(exposure, core.state, core.turn_rates())
+            else:
+                camera.expose(exposure, core.state)
+    events += core.advance(t_ns)
+    return events
 
 
 class ScaledClock:

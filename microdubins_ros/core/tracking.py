@@ -334,3 +334,30 @@ class Tracker:
         self.acquired[i] = True
         hist.clear()
         return True
+
+
+def track_frame(tracker: Tracker, field: LaggedField, stamp_ns: int, detections: FloatArray) -> BoolArray | None:
+    """One detection frame (M, 2) stamped at exposure ``stamp_ns``: the tracker updated and the
+    field history it no longer needs pruned; the lost mask (N,), or None for a frame older than
+    the last (ignored).  The tracker bridge node and the closed-loop runner both take frames so."""
+    if tracker.update(stamp_ns, detections) is None:
+        return None
+    oldest = min([h[0][0] for h in tracker.history if h] + [tracker.t_ns])
+    field.prune(oldest)
+    return tracker.lost(stamp_ns)
+
+
+def lost_covariance() -> FloatArray:
+    """The (4, 4) covariance of a lost track: x, y, α and k unknown (infinite variance)."""
+    return np.diag([math.inf] * 4)
+
+
+def published_estimate(tracker: Tracker, t_ns: int, lost: BoolArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """What the tracker bridge publishes at ``t_ns``: the states (N, 4) predicted from the last
+    frame under the known field (NaN x, y, α for the ``lost`` robots), their covariances, and
+    each robot's q/m estimate [C/kg] (NaN until acquired, and while lost)."""
+    x, P = tracker.predicted(t_ns)
+    x[lost, :3] = np.nan
+    P[lost] = lost_covariance()
+    qm = np.where(tracker.acquired, np.where(lost, np.nan, x[:, 3]) * tracker.charge_to_mass, np.nan)
+    return x, P, qm

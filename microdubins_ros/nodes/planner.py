@@ -43,18 +43,16 @@ from ..core.execution import (
     PlanningProcess,
     Request,
     RequestSlot,
-    final_error,
     fleet_goal_error,
     plan_on_clock,
     predicted_paths,
     same_goal,
-    target_errors,
     wait_for_state,
     within_queue,
 )
+from ..core.execution_check import check_execution
 from ..core.fleet import Fleet
 from ..core.goal_record import TERMINAL_STATES, GoalRecord, record_path
-from ..core.lag_compensation import lagged_predict
 from ..core.model import alpha_from_yaw
 from ..core.planning import Limits
 from ..core.pose_watch import PoseWatch, wait_for_known
@@ -453,43 +451,17 @@ class Planner(Node):
 
     # -- execution monitoring ----------------------------------------------------------------
     def _check_execution(self, plan: ActivePlan, t: int, states: np.ndarray) -> None:
-        """Arrival at the plan's end; deviation-triggered replans while it runs."""
-        fleet = self.fleet
+        """Arrival at the plan's end; deviation-triggered replans while it runs (``core.execution_check``)."""
         if self.poses_known.unknown(plan.request.robots):
             return  # no verdict and no replan from a pose no detection backs (_check_pose_timeout waits)
-        if t >= plan.t_end_ns:
-            err = final_error(plan, states[:, :2])
-            fields = self._plan_fields(plan) | {"final_error": f"{err:.9g}",
-                                                "arrival_time": f"{(t - plan.t_start_ns) / NS_PER_S:.9f}"}
-            if plan.request.kind == "fleet":
-                fields["final_errors"] = ",".join(f"{e:.9g}" for e in target_errors(plan.request, states[:, :2]))
-            if err <= self.params.goal_tolerance:
-                if self.state.end_plan(plan):  # (not if a newer plan replaced it meanwhile)
-                    self._report("arrived", fields, req=plan.request)
-            elif self.params.closed_loop and plan.request.replans < self.params.max_replans:
-                self._replan(plan, fields, f"final error {err:.3g} m > tolerance")
-            elif self.state.end_plan(plan):
-                self._report("failed", fields, req=plan.request,
-                             reason=f"final error {err:.3g} m > tolerance {self.params.goal_tolerance:g} m")
+        verdict = check_execution(plan, t, states, self.state, self.fleet.radius, self.params)
+        if verdict is None:
             return
-        if not self.params.closed_loop or t < plan.t_start_ns:
-            return
-        if (plan.t_end_ns - t) / NS_PER_S < self.params.replan_min_remaining:
-            return
-        idx = list(plan.request.robots)
-        assert plan.qm is not None  # (``start_plan`` sets it)
-        with self.state.lock:
-            if plan.lag_states is None:
-                pred = self.state.timeline.predict(plan.start_states[idx], fleet.radius[idx],
-                                                   plan.qm[idx], plan.t_start_ns, t)
-            else:
-                segs = self.state.timeline.segments(plan.t_start_ns, t)
-        if plan.lag_states is not None:  # the commands through the coil's lag, from the state at t_start
-            pred = lagged_predict(plan.lag_states[idx], fleet.radius[idx], plan.qm[idx], segs,
-                                  plan.lag_field, plan.coil_time_constant)[0]
-        dev = float(np.hypot(*(pred[:, :2] - states[idx, :2]).T).max())
-        if dev > self.params.replan_threshold and plan.request.replans < self.params.max_replans:
-            self._replan(plan, self._plan_fields(plan), f"deviation {dev:.3g} m")
+        fields = self._plan_fields(plan) | verdict.fields
+        if verdict.action == "replan":
+            self._replan(plan, fields, verdict.reason)
+        elif self.state.end_plan(plan):  # (not if a newer plan replaced it meanwhile)
+            self._report(verdict.action, fields, req=plan.request, reason=verdict.reason)
 
     def _check_pose_timeout(self) -> None:
         """A plan whose robots had no known pose for ``pose_timeout`` past its end fails, naming them

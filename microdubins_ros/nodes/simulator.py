@@ -34,7 +34,7 @@ from ..core.camera_model import markers_from_flat
 from ..core.cdr import encode_pose_array, encode_pose_stamped_many
 from ..core.model import yaw_from_alpha
 from ..core.render import Renderer, RenderSettings
-from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore
+from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore, advance_with_camera, true_charge_to_mass
 from ..core.stamps import MAX_STAMP_NS
 from ..core.units import NS_PER_S, to_ns
 from . import qos
@@ -145,11 +145,7 @@ class SimulatorParameters(FleetParameters, CameraViewParameters, ArenaParameters
     def true_charge_to_mass(self, configured: np.ndarray) -> np.ndarray:
         """Each robot's true q/m: configured × (1 + ε), ε ~ N(0, charge_to_mass_error²) drawn once
         (the factor is kept ≥ 0.05 so that every robot still turns the right way)."""
-        qm = np.asarray(configured, dtype=float)
-        if self.charge_to_mass_error <= 0.0:
-            return qm.copy()
-        eps = np.random.default_rng(self.charge_to_mass_seed).normal(0.0, self.charge_to_mass_error, qm.shape)
-        return qm * np.maximum(1.0 + eps, 0.05)
+        return true_charge_to_mass(configured, self.charge_to_mass_error, self.charge_to_mass_seed)
 
     def disturbance(self) -> Disturbance:
         """The configured process noise."""
@@ -256,15 +252,7 @@ class Simulator(Node):
                 self.at_end_of_time = True
                 self.get_logger().error(f"sim time reached {MAX_STAMP_NS / NS_PER_S:.9f} s, the last instant a ROS "
                                         "stamp (int32 seconds) holds: the clock stops there")
-        if self.camera is not None:
-            for exposure in self.camera.exposures_until(t):
-                for event in self.core.advance(exposure):
-                    self._publish_event(event)
-                if self.renderer is None:
-                    self.camera.expose(exposure, self.core.state)
-                else:
-                    self.camera.capture(exposure, self.core.state, self.core.turn_rates())
-        for event in self.core.advance(t):
+        for event in advance_with_camera(self.core, self.camera, t, self.renderer is not None):
             self._publish_event(event)
         if self.core.contacts:
             self._publish_contacts()

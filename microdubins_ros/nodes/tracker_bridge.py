@@ -31,7 +31,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from ..core.cdr import decode_pose_array, encode_pose_array, quaternion_from_yaw
 from ..core.coil import LaggedField
 from ..core.model import yaw_from_alpha
-from ..core.tracking import Tracker, TrackerSettings
+from ..core.tracking import Tracker, TrackerSettings, published_estimate, track_frame
 from ..core.units import NS_PER_S
 from . import qos
 from .messages import stamp_ns, to_stamp
@@ -152,16 +152,14 @@ class TrackerBridge(Node):
                                    stamp, self.params.settings())
             self.tracker.field_known_ns = self.field_known_ns
         tracker = self.tracker
-        if tracker.update(stamp, poses[:, :2]) is None:
+        lost = track_frame(tracker, self.field, stamp, poses[:, :2])
+        if lost is None:
             self.get_logger().warn(f"detections stamped {(tracker.t_ns - stamp) * 1e-6:.3f} ms before the "
                                    "previous frame: ignored", throttle_duration_sec=5.0)
             return
         self._report_acquired(tracker)
-        oldest = min([h[0][0] for h in tracker.history if h] + [tracker.t_ns])
-        self.field.prune(oldest)
         now = self.get_clock().now().nanoseconds
         self.last_frame_ns = now
-        lost = tracker.lost(stamp)
         self._report_lost(tracker, lost, stamp)
         self._publish(tracker, max(now, stamp), lost)
 
@@ -256,13 +254,11 @@ class TrackerBridge(Node):
     def _publish(self, tracker: Tracker, t_ns: int, lost: np.ndarray) -> None:
         """The estimate at ``t_ns``: predicted from the last frame under the known field; NaN for
         the ``lost`` robots (no detection backs them)."""
-        x, P = tracker.predicted(t_ns)
-        x[lost, :3] = np.nan
-        P[lost] = lost_covariance()
+        x, P, qm = published_estimate(tracker, t_ns, lost)
         yaw = np.asarray(yaw_from_alpha(x[:, 2]))
         frame_id = self.params.frame_id
         self.poses_pub.publish(encode_pose_array(t_ns, frame_id, x[:, :2], yaw))
-        self.qm_pub.publish(self._charge_to_mass_message(tracker, np.where(lost, np.nan, x[:, 3])))
+        self.qm_pub.publish(self._charge_to_mass_message(qm))
         if not self.estimate_pubs:
             return
         quats = quaternion_from_yaw(yaw)
@@ -277,12 +273,11 @@ class TrackerBridge(Node):
             pub.publish(msg)
 
 
-    def _charge_to_mass_message(self, tracker: Tracker, ratio: np.ndarray) -> Float64MultiArray:
+    def _charge_to_mass_message(self, qm: np.ndarray) -> Float64MultiArray:
         """Estimated q/m [C/kg] per robot (robot order); NaN until the robot is acquired."""
         msg = Float64MultiArray()
         n = self.fleet.n
         msg.layout.dim = [MultiArrayDimension(label="robots", size=n, stride=n)]
-        qm = np.where(tracker.acquired, ratio * self.fleet.charge_to_mass, np.nan)
         msg.data = qm.tolist()
         return msg
 
@@ -291,11 +286,6 @@ def _since(tracker: Tracker, i: int, t_ns: int) -> str:
     """'no detection for 0.52 s' or 'no detection since start' for track ``i`` at ``t_ns``."""
     seen = int(tracker.last_seen_ns[i])
     return "no detection since start" if seen < 0 else f"no detection for {(t_ns - seen) / NS_PER_S:.3g} s"
-
-
-def lost_covariance() -> np.ndarray:
-    """The (4, 4) covariance of a lost track: x, y, α and k unknown (infinite variance)."""
-    return np.diag([math.inf] * 4)
 
 
 def pose_covariance(P: np.ndarray) -> np.ndarray:
