@@ -50,6 +50,8 @@ setup(
         # (rosdep key in package.xml), and a pip wheel on top of it would shadow that cv2.
         "vision": ["opencv-python-headless>=4.7"],
         "bench": ["casadi>=3.6"],
+        # `microdubins trials`: campaigns of closed-loop trials (Parquet tables, progress, Dask clusters).
+        "campaign": ["pyarrow>=14", "tqdm>=4.60", "dask[distributed]>=2024.1"],
         # scripts/lint.sh; the checkers pinned so that a new release cannot fail CI by itself.
         "lint": ["ruff==0.17.8", "mypy==2.5.0", "types-PyYAML", "scipy-stubs"],
     },

@@ -31,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "calibrate": "microdubins_ros.commands.calibrate",
     "param": "microdubins_ros.commands.param",
     "view": "microdubins_ros.commands.view",
+    "trials": "microdubins_ros.commands.trials",
 }
 
 
