@@ -286,7 +286,7 @@ def _run(args: argparse.Namespace) -> int:
     done = _prepare(out, camp, args.resume)
     todo = [s for s in camp.specs if s.key not in done]
     rows = [done[s.key] for s in camp.specs if s.key in done]
-    from tqdm import tqdm  # type: ignore[import-untyped]
+    from tqdm import tqdm
     bar = tqdm(total=len(camp.specs), initial=len(rows), unit="trial", file=sys.stderr, dynamic_ncols=True,
                disable=None, desc=camp.name)
     workers = args.workers or os.cpu_count() or 1

@@ -249,7 +249,7 @@ def draw_goal(rng: np.random.Generator, here: np.ndarray, radius: np.ndarray, go
     for _ in range(10_000):
         d = rng.uniform(goals["min"], goals["max"], rows.shape[0]) * scale
         th = rng.uniform(-math.pi, math.pi, rows.shape[0])
-        goal = rows + d[:, None] * np.column_stack([np.cos(th), np.sin(th)])
+        goal: np.ndarray = rows + d[:, None] * np.column_stack([np.cos(th), np.sin(th)])
         box = goals["box"]
         if box is not None and not np.all(np.abs(goal) <= box):
             continue
