@@ -181,9 +181,12 @@ def _dask(specs: list[TrialSpec], address: str) -> Iterator[dict[str, Any]]:
     import logging
 
     from distributed import Client, as_completed
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    quiet = logging.getLogger("distributed")  # its reconnection tracebacks: the one line below says it
+    quiet.setLevel(logging.CRITICAL)
+    for handler in quiet.handlers:
+        handler.setLevel(logging.CRITICAL)
     try:
-        client = Client(address, timeout="10s")
+        client = Client(address, timeout="5s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise TrialsError(f"Dask scheduler {address} cannot be reached: {str(exc).splitlines()[0]}") from None
     try:
