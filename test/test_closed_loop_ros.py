@@ -1,0 +1,130 @@
+"""The ROS-free closed-loop runner against the live stack (issue 21), and its parameter tables
+against the nodes' declarations.
+
+Exact agreement: one seeded trial (coil lag 20 ms, a 10 % q/m error drawn from the seed, goals
+planned from rest, open loop) gives the same verdicts and true final errors (to 1e-9 m) in
+``core.closed_loop`` and through the live nodes: from rest the plan does not depend on when it
+starts, so the live stack's timing (DDS delivery, the ticks of a wall-clock simulator, the
+planning time) cannot show.  Closed loop on a camera (noise, latency, dropout, the tracker
+bridge) the timing does show: which frames the tracker has taken when the planner plans, and
+the instants of its checks.  ``test_rig_trials_agree_within_the_measured_bound`` runs three such
+goals both ways and bounds the difference (docs/campaigns.md#agreement-with-the-live-stack).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from helpers import ready_stack, stack_config, wait_until
+from microdubins_ros.core.closed_loop import FIELD_DEPTH, ClosedLoop
+from microdubins_ros.core.rig_settings import PLANNER, SIMULATOR, TRACKER, rig_from_blocks
+
+pytestmark = pytest.mark.ros
+
+GOALS = [(3.0, 2.0), (0.5, 5.0), (-2.0, 1.0)]
+
+
+def test_the_runner_reads_the_nodes_parameters():
+    """Every parameter the runner models has the node's name, default and range (no drift)."""
+    from microdubins_ros.nodes import qos
+    from microdubins_ros.nodes.planner import PlannerParameters
+    from microdubins_ros.nodes.simulator import SimulatorParameters
+    from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters
+    assert FIELD_DEPTH == qos.FIELD_DEPTH
+    for table, cls in ((SIMULATOR, SimulatorParameters), (PLANNER, PlannerParameters),
+                       (TRACKER, TrackerBridgeParameters)):
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        for name, (default, lo, hi) in table.items():
+            f = fields[name]
+            declared = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+            assert declared == default and type(declared) is type(default), (cls.__name__, name)
+            if lo is not None:
+                assert f.metadata["range"] == (lo, hi), (cls.__name__, name)
+
+
+def live_trials(cfg: dict, tmp_path, goals: list[tuple[float, float]]) -> list[tuple[int, dict, float]]:
+    """Each goal through the live stack, one after another: (the goal's stamp [ns sim], the
+    planner's verdict, the true final error [m] once at rest past the plan's end)."""
+    from geometry_msgs.msg import PoseArray
+
+    from microdubins_ros.core.cdr import decode_pose_array
+    from microdubins_ros.nodes import qos
+    truth: list[tuple[int, np.ndarray]] = []
+    lock = threading.Lock()
+
+    def on_truth(data: bytes) -> None:
+        t, _, p = decode_pose_array(data)
+        with lock:
+            truth.append((t, p[:, :2].copy()))
+            del truth[:-50]
+    out = []
+    with ready_stack(cfg, tmp_path, "closed_loop_agreement") as (stack, client):
+        client.node.create_subscription(PoseArray, "/robots/ground_truth", on_truth, qos.STATE, raw=True)
+        assert wait_until(lambda: truth, 20), stack.log()[-2000:]
+        for x, y in goals:
+            gid = client.send_goal(x, y, robot="robot1")
+            v = client.verdict(gid, 60)
+            assert v is not None, stack.log()[-3000:]
+            t_end = int(round(float(v["t_end"]) * 1e9))
+            assert wait_until(lambda t_end=t_end: truth and truth[-1][0] > t_end + int(0.5e9), 20)
+            with lock:
+                err = float(np.hypot(*(truth[-1][1][0] - np.array([x, y]))))
+            sec, nsec = gid.split(".")
+            out.append((int(sec) * 10**9 + int(nsec), v, err))
+    return out
+
+
+def runner_trials(cfg: dict, live: list[tuple[int, dict, float]], goals: list[tuple[float, float]]) -> list:
+    """The same goals on the runner, each given at the live goal's stamp."""
+    blocks = {k: (v or {}).get("ros__parameters", {}) for k, v in cfg.items() if k != "launch"}
+    tracker = bool(cfg["launch"]["nodes"].get("tracker_bridge", {}).get("enabled"))
+    loop = ClosedLoop(rig_from_blocks(blocks, tracker))
+    out = []
+    for (stamp, _, _), goal in zip(live, goals, strict=True):
+        loop.run_until(stamp)
+        out.append(loop.run_goal([goal]))
+    return out
+
+
+@pytest.mark.slow
+def test_a_seeded_trial_from_rest_agrees_to_1e9(tmp_path):
+    cfg = stack_config(coil_time_constant=0.02,
+                       simulator={"real_time_factor": 10.0, "coil_time_constant": 0.02, "charge_to_mass_error": 0.1,
+                                  "charge_to_mass_seed": 6},  # true q/m 1.105
+                       planner={"closed_loop": False, "goal_tolerance": 0.05, "p": 0})
+    live = live_trials(cfg, tmp_path, GOALS)
+    runner = runner_trials(cfg, live, GOALS)
+    for (_, v, err), out in zip(live, runner, strict=True):
+        assert out.verdict == v["state"], (v, out)
+        assert abs(out.final_error - err) <= 1e-9, (err, out.final_error)
+        assert abs(out.T - float(v["T"])) <= 1e-9
+        print(f"{v['state']}: live {err:.12f} m, runner {out.final_error:.12f} m")
+    assert max(e for _, _, e in live) > 0.05  # the q/m error shows (open loop: no correction)
+
+
+@pytest.mark.slow
+def test_rig_trials_agree_within_the_measured_bound(tmp_path):
+    """The issue-11 rig (camera, tracker bridge, closed loop): same verdicts, and final errors that
+    differ by less than the goal tolerance (the differences are printed: -s)."""
+    tol = 0.05
+    cfg = stack_config(coil_time_constant=0.02,
+                       simulator={"real_time_factor": 10.0, "coil_time_constant": 0.02, "charge_to_mass_error": 0.1,
+                                  "charge_to_mass_seed": 3, "camera_rate": 30.0, "camera_latency": 0.066,
+                                  "camera_position_std": 0.01, "camera_dropout": 0.05, "camera_seed": 3},
+                       planner={"goal_tolerance": tol, "replan_threshold": 0.1, "max_replans": 40, "p": 0},
+                       nodes={"tracker_bridge": {"module": "microdubins_ros.nodes.tracker_bridge", "enabled": True}})
+    cfg["tracker_bridge"] = {"ros__parameters": {"use_sim_time": True, "detection_std": 0.01}}
+    live = live_trials(cfg, tmp_path, GOALS)
+    runner = runner_trials(cfg, live, GOALS)
+    diffs = []
+    for (_, v, err), out in zip(live, runner, strict=True):
+        assert out.verdict == v["state"] == "arrived", (v, out)
+        assert err <= tol and out.final_error <= tol
+        diffs.append(abs(out.final_error - err))
+        print(f"live {err:.6f} m ({v['replans']} replans), runner {out.final_error:.6f} m ({out.replans}): "
+              f"difference {diffs[-1]:.2e} m")
+    assert max(diffs) < tol and not math.isnan(max(diffs))
