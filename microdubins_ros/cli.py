@@ -34,6 +34,7 @@ COMMANDS: dict[str, str] = {
     "topic": "microdubins_ros.commands.topic",        # ros2's verbs: topic pub|hz|info|list|echo,
     "service": "microdubins_ros.commands.service",    # service call|list|type,
     "node": "microdubins_ros.commands.node",          # node list|info
+    "trials": "microdubins_ros.commands.trials",
 }
 
 
