@@ -29,7 +29,7 @@ from .units import NS_PER_S
 
 #: Columns every row has, in order (the swept parameters come between ``point`` and ``seed``).
 COLUMNS = ("point", "seed", "trial", "goal_x", "goal_y", "verdict", "final_error_m", "final_error_R", "T_s",
-           "replans", "planning_ms", "reported_error_m", "sim_s", "wall_s", "reason")
+           "replans", "planning_ms", "reported_error_m", "sim_s", "sim_total_s", "wall_s", "reason")
 #: Columns measured in wall time: machine-dependent, left out when two runs' tables are compared.
 WALL_COLUMNS = ("planning_ms", "wall_s")
 #: Keys a campaign file may have.
@@ -270,6 +270,7 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
                                                "disturbance_seed": dist_seed})
     rig = rig_from_blocks(blocks, spec.tracker)
     loop = ClosedLoop(rig)
+    t0 = loop.now
     loop.run_until(loop.now + int(round(spec.settle * NS_PER_S)))
     rng = np.random.default_rng(g_seed)
     radius = rig.fleet.radius
@@ -286,7 +287,7 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
             "goal_x": ";".join(f"{v:.9g}" for v in goal[:, 0]), "goal_y": ";".join(f"{v:.9g}" for v in goal[:, 1]),
             "verdict": out.verdict, "final_error_m": out.final_error, "final_error_R": err_r, "T_s": out.T,
             "replans": out.replans, "planning_ms": out.planning_ms, "reported_error_m": out.reported_error,
-            "sim_s": out.sim_time, "wall_s": time.perf_counter() - wall0, "reason": out.reason[:300]}
+            "sim_s": out.sim_time, "sim_total_s": (loop.now - t0) / NS_PER_S, "wall_s": time.perf_counter() - wall0, "reason": out.reason[:300]}
     return row
 
 
