@@ -287,7 +287,8 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
             "goal_x": ";".join(f"{v:.9g}" for v in goal[:, 0]), "goal_y": ";".join(f"{v:.9g}" for v in goal[:, 1]),
             "verdict": out.verdict, "final_error_m": out.final_error, "final_error_R": err_r, "T_s": out.T,
             "replans": out.replans, "planning_ms": out.planning_ms, "reported_error_m": out.reported_error,
-            "sim_s": out.sim_time, "sim_total_s": (loop.now - t0) / NS_PER_S, "wall_s": time.perf_counter() - wall0, "reason": out.reason[:300]}
+            "sim_s": out.sim_time, "sim_total_s": (loop.now - t0) / NS_PER_S, "wall_s": time.perf_counter() - wall0,
+            "reason": out.reason[:300]}
     return row
 
 
