@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import signal
+import struct
 
 import pytest
 
@@ -62,6 +63,11 @@ def test_each_stack_has_its_parameter_blocks_and_its_own_names(rigs):
     assert r1.returncode == 0 and "20.0" in r1.stdout, (r1, stacks[LAB1].log()[-2000:])
     assert r2.returncode == 0 and "1.0" in r2.stdout, r2
     assert u1.returncode == 0 and "True" in u1.stdout, u1
+    nodes, topics, pose = microdubins_many(["node", "list", "--namespace", LAB1, "--wait", "8"], ["topics", "--namespace", LAB2, "--wait", "8"],
+                                           ["echo", "robots/poses", "--once", "--namespace", LAB2])
+    assert nodes.returncode == 0 and "/lab1/planner" in nodes.stdout and "/lab2/" not in nodes.stdout, nodes
+    assert topics.returncode == 0 and "/lab2/robots/poses" in topics.stdout and "/lab1/" not in topics.stdout, topics
+    assert pose.returncode == 0 and "poses:" in pose.stdout, pose
     node = listener.node
 
     def graph_settled() -> bool:
@@ -122,6 +128,55 @@ def test_goals_in_both_namespaces_are_served_by_their_own_planner_and_recorded_p
                            "--disable-keyboard-controls", "--discovery-wait", "1")
         assert listener.spin_until(lambda: got, 30.0), rep.poll()
         stop(rep, signal.SIGINT)
+    # Without --namespace the /lab1 bag goes back to /lab1, whose simulator is live: the guard
+    # keeps its field commands and goals from being replayed into that rig.
+    guarded = microdubins("replay", str(bag), "--topics", f"{LAB1}/field", f"{LAB1}/goal_pose",
+                          "--disable-keyboard-controls", "--discovery-wait", "8", timeout=120)
+    skips = [line for line in guarded.stderr.splitlines() if line.startswith("replay: not replaying")]
+    assert guarded.returncode == 0 and len(skips) == 1, guarded
+    assert f"{LAB1}/field" in skips[0] and f"node {LAB1}/simulator" in skips[0], skips
+
+
+def test_a_view_in_a_namespace_offers_its_rig_only_and_sends_the_apps_goal_to_it(rigs, tmp_path):
+    """``microdubins view --namespace /lab1``: /lab1's topics and services only (no /lab2/reset
+    for a stray click), and a goal from the app reaches /lab1's planner, not /lab2's."""
+    pytest.importorskip("foxglove")
+    websockets_sync = pytest.importorskip("websockets.sync.client")
+    import re
+    import threading
+
+    from test_view_connection import SUBPROTOCOLS, Client
+
+    from helpers import wait_until
+    _, clients, _, _ = rigs
+    with Processes() as procs:
+        proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "view", "--port", "0", "--namespace", LAB1])
+        lines: list[str] = []
+        threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+        found = wait_until(lambda: next((m for line in lines
+                                         if (m := re.search(r"ws://localhost:(\d+)", line))), None), 30)
+        assert found, f"no URL from the view server: {lines} {proc.poll()}"
+        with websockets_sync.connect(f"ws://127.0.0.1:{found.group(1)}", subprotocols=SUBPROTOCOLS, open_timeout=10,
+                                     max_size=None, max_queue=None) as conn:
+            ws = Client(conn)
+            assert ws.pump(lambda: f"{LAB1}/reset" in ws.services and f"{LAB1}/robots/poses" in ws.channels, 30), \
+                (sorted(ws.services), sorted(ws.channels))
+            assert not [n for n in ws.services if not n.startswith(LAB1 + "/")], sorted(ws.services)
+            assert not [t for t in ws.channels if not t.startswith(LAB1 + "/") and t != "/scene"], \
+                sorted(ws.channels)                     # (/scene: the view's own drawing)
+            ws.send({"op": "advertise", "channels": [{"id": 3, "topic": "/clicked_point", "encoding": "json",
+                                                      "schemaName": "geometry_msgs/PointStamped"}]})
+            point = {"header": {"stamp": {"sec": 2001, "nsec": 0}, "frame_id": "map"},
+                     "point": {"x": 1.0, "y": 2.0, "z": 0.0}}
+            ws.ws.send(struct.pack("<BI", 0x01, 3) + json.dumps(point).encode())
+            states = ("planning", "executing", "arrived", "failed")
+            heard = ws.pump(lambda: clients[LAB1].verdict("2001.000000000", 0.05, states), 40)
+            assert heard, (ws.statuses[-3:], clients[LAB1].diagnostics[-3:])
+            verdict = clients[LAB1].verdict("2001.000000000", 60)
+            assert verdict is not None and verdict["state"] == "arrived", verdict
+            assert "2001.000000000" not in {d.get("goal_id") for d in clients[LAB2].diagnostics}
+        status, _, err = stop(proc, timeout=15)
+        assert status == 0 and "Traceback" not in err, err[-3000:]
 
 
 def test_each_rig_has_its_own_clock(rigs):

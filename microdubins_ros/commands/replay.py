@@ -234,7 +234,10 @@ def _play(bag: BagReader, args: argparse.Namespace) -> int:
                         end_ns=_end_ns(start_ns, args), loop=args.loop,
                         start_paused=args.start_paused, realtime_priority=args.realtime_priority)
     rate = [Parameter("rate", Parameter.Type.DOUBLE, float(args.rate))]
-    return run_node(lambda: Player(bag, playback, _say, rate), node_args(args.namespace),
+    # Without --namespace the player stands in the bag's own namespace (a /lab1 bag's /lab1/field
+    # goes to /lab1's rig), so that its guard looks for that rig's simulator or field driver.
+    player_ns = args.namespace or stack_namespace(bag.topics)
+    return run_node(lambda: Player(bag, playback, _say, rate), node_args(player_ns),
                     foreground=lambda player: _session(player, args))
 
 

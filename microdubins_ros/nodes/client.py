@@ -220,7 +220,7 @@ class StackClient:
         those in it (another rig's recorder does not record this stack's topics)."""
         found = set()
         for name, namespace in self.node.get_node_names_and_namespaces():
-            if self.namespace and namespace != self.namespace:
+            if namespace != (self.namespace or "/"):    # another rig's records not this stack's topics
                 continue
             try:
                 services = self.node.get_service_names_and_types_by_node(name, namespace)

@@ -8,6 +8,7 @@ and the whole graph to one that subscribes.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from foxglove.websocket import ConnectionGraph
@@ -37,10 +38,13 @@ class GraphSnapshot:
         return out
 
 
-def snapshot(node: Node) -> GraphSnapshot:
-    """The graph as ``node`` sees it now."""
+def snapshot(node: Node, keep: Callable[[str], bool] = lambda name: True) -> GraphSnapshot:
+    """The graph as ``node`` sees it now: the topics and services whose names ``keep`` (a
+    namespaced view: its rig's)."""
     published, subscribed = [], []
     for topic, _ in node.get_topic_names_and_types():
+        if not keep(topic):
+            continue
         pubs = sorted({_fqn(i.node_namespace, i.node_name) for i in node.get_publishers_info_by_topic(topic)})
         subs = sorted({_fqn(i.node_namespace, i.node_name) for i in node.get_subscriptions_info_by_topic(topic)})
         published.append((topic, tuple(pubs)))      # empty too: the app forgets the old ones
@@ -52,6 +56,8 @@ def snapshot(node: Node) -> GraphSnapshot:
         except Exception:      # the node left between the two calls
             continue
         for service, _ in services:
+            if not keep(service):
+                continue
             providers.setdefault(service, set()).add(_fqn(namespace, name))
     return GraphSnapshot(tuple(sorted(published)), tuple(sorted(subscribed)),
                          tuple(sorted((s, tuple(sorted(ids))) for s, ids in providers.items())))

@@ -353,9 +353,9 @@ class ViewServer:
 
     def _goal_readers_matched(self, topic: str) -> bool:
         """Another node subscribes to ``topic``, and the goal publisher matches every subscription."""
-        readers = self.node.get_subscriptions_info_by_topic(topic)
-        return any(not self._is_own(r) for r in readers) and \
-            self.goal_pubs[topic].get_subscription_count() >= len(readers)
+        pub = self.goal_pubs[topic]
+        readers = self.node.get_subscriptions_info_by_topic(pub.topic_name)   # /goal_pose, or /lab1/goal_pose
+        return any(not self._is_own(r) for r in readers) and pub.get_subscription_count() >= len(readers)
 
     def _send_waiting_goals(self) -> None:
         """Publish the goals that waited for a subscriber once it matched; drop stale ones."""
@@ -377,7 +377,8 @@ class ViewServer:
     def _discover(self) -> None:
         """Subscribe to every new topic that has a publisher, and advertise it; offer the
         services and parameters of the graph; follow whether the stack has a clock."""
-        served = served_services(self.node)
+        served = {name: types for name, types in served_services(self.node).items()
+                  if strip(name, self.namespace) is not None}     # this rig's only: not another's /reset
         self.services.sync(served)
         if self.params is not None:
             self.params.sync(set(served))
@@ -409,7 +410,7 @@ class ViewServer:
         """The connection graph, while an app subscribes to it, when it changed."""
         if not self.graph_wanted:
             return
-        graph = connection_graph.snapshot(self.node)
+        graph = connection_graph.snapshot(self.node, lambda name: strip(name, self.namespace) is not None)
         if graph != self.graph_sent:
             self.server.publish_connection_graph(graph.graph())
             self.graph_sent = graph
