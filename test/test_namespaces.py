@@ -63,7 +63,8 @@ def test_each_stack_has_its_parameter_blocks_and_its_own_names(rigs):
     assert r1.returncode == 0 and "20.0" in r1.stdout, (r1, stacks[LAB1].log()[-2000:])
     assert r2.returncode == 0 and "1.0" in r2.stdout, r2
     assert u1.returncode == 0 and "True" in u1.stdout, u1
-    nodes, topics, pose = microdubins_many(["node", "list", "--namespace", LAB1, "--wait", "8"], ["topics", "--namespace", LAB2, "--wait", "8"],
+    nodes, topics, pose = microdubins_many(["node", "list", "--namespace", LAB1, "--wait", "8"],
+                                           ["topics", "--namespace", LAB2, "--wait", "8"],
                                            ["echo", "robots/poses", "--once", "--namespace", LAB2])
     assert nodes.returncode == 0 and "/lab1/planner" in nodes.stdout and "/lab2/" not in nodes.stdout, nodes
     assert topics.returncode == 0 and "/lab2/robots/poses" in topics.stdout and "/lab1/" not in topics.stdout, topics

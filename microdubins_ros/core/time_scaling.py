@@ -198,13 +198,31 @@ def random_seeds(n: int, count: int, rng: np.random.Generator, upper: float = TW
 
 def single_robot_constraint(x0: float, y0: float, alpha0: float, gx: float, gy: float,
                             signs: FloatArray) -> Callable[[FloatArray], tuple[FloatArray, FloatArray]]:
-    """Terminal constraint P(T) − G of one unit robot (scaled form, eq. 10) and its Jacobian."""
-    start = np.array([[x0, y0, alpha0]])
-    goal = np.array([gx, gy])
+    """Terminal constraint P(T) − G of one unit robot (scaled form, eq. 10) and its Jacobian.
+
+    The arithmetic of ``end_points_and_jacobian`` for one robot, arc by arc in scalars: SLSQP
+    calls this some 100 times per start, and numpy's per-call overhead on arrays of a few arcs
+    made it 6-12× slower, the same numbers (``bench/bench_time_scaling.py``)."""
+    sg = [float(v) for v in np.asarray(signs, dtype=float).reshape(-1)]
+    n = len(sg)
+    sin, cos = math.sin, math.cos
 
     def c(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
-        end, jac = end_points_and_jacobian(theta, signs, start, 1.0, 1.0)
-        return end[0] - goal, jac[0]
+        th = np.asarray(theta, dtype=float).reshape(-1).tolist()
+        x, y, a = x0, y0, alpha0
+        centres = []
+        for s, t in zip(sg, th, strict=True):
+            centres.append((x + s * cos(a), y + s * sin(a)))   # the arc's centre (R = 1, ω = 1)
+            d = s * t
+            chord = 2.0 * sin(0.5 * abs(d))
+            mid = a + 0.5 * d
+            x += chord * sin(mid)
+            y += -chord * cos(mid)
+            a += d
+        jac = np.empty((2, n))
+        jac[0] = [-s * (y - cy) for s, (_, cy) in zip(sg, centres, strict=True)]
+        jac[1] = [s * (x - cx) for s, (cx, _) in zip(sg, centres, strict=True)]
+        return np.array([x - gx, y - gy]), jac
     return c
 
 
