@@ -183,3 +183,17 @@ def test_killed_halfway_then_resumed_gives_the_straight_table(tmp_path):
     assert table(tmp_path / "c") == table(tmp_path / "straight")
     assert (tmp_path / "c" / "plot_charge_to_mass_error.png").stat().st_size > 1000
     assert (tmp_path / "c" / "results.parquet").is_file()
+
+
+def test_bundled_campaigns_load_by_name_from_anywhere(tmp_path, monkeypatch):
+    """Each config/campaign_*.yaml is shipped (package data) and named as a launch config is:
+    ``microdubins trials campaign_rig`` from any folder; a name that is neither exits 2."""
+    root = Path(__file__).resolve().parent.parent
+    shipped = root / "microdubins_ros" / "config"
+    monkeypatch.chdir(tmp_path)
+    for path in sorted((root / "config").glob("campaign_*.yaml")):
+        assert (shipped / path.name).resolve() == path.resolve(), f"{path.name} is not package data"
+        camp = load_campaign(path.stem)
+        assert camp.specs and camp.name == path.stem, path
+    r = microdubins_here("trials", "no_such_campaign", "-o", str(tmp_path / "x"))
+    assert r.returncode == 2 and "cannot read campaign" in r.stderr and "Traceback" not in r.stderr, r

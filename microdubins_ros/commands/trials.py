@@ -44,7 +44,7 @@ from ..core.campaign import (
     tolerance_of,
 )
 from ..core.yaml_file import read_yaml
-from ..launch import ConfigError, load_config
+from ..launch import ConfigError, bundled_config, load_config
 
 EXTRA = "pip install 'microdubins_ros[campaign]'"
 JOURNAL = "rows.jsonl"
@@ -60,7 +60,8 @@ class TrialsError(Exception):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("campaign", help="the campaign YAML (docs/campaigns.md)")
+    parser.add_argument("campaign", help="the campaign YAML (docs/campaigns.md), or a bundled one's name "
+                                         "(campaign_rig, campaign_sweep)")
     parser.add_argument("-o", "--output", help="results folder (default: out/trials_<campaign file name>)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
@@ -75,8 +76,24 @@ def _need(module: str, why: str) -> None:
         raise TrialsError(f"{why} needs {module}, which is not installed: {EXTRA}")
 
 
+def campaign_path(name: str) -> Path:
+    """``name`` as a path, else a bundled campaign of that name (``campaign_rig``, ``campaign_rig.yaml``:
+    shipped beside the launch configs), so that an installed package's campaigns can be named."""
+    path = Path(name)
+    if path.is_file() or "/" in name:
+        return path
+    for candidate in (name, f"{name}.yaml"):
+        try:
+            return bundled_config(candidate)
+        except ConfigError:
+            continue
+    return path
+
+
 def load_campaign(path: str) -> Campaign:
-    """The campaign of ``path`` on its base config (a bundled name or a path, relative to the file)."""
+    """The campaign of ``path`` (or a bundled campaign's name) on its base config (a bundled name
+    or a path, relative to the file)."""
+    path = str(campaign_path(path))
     data = read_yaml(Path(path), "campaign", CampaignError)
     if not isinstance(data, dict) or "base" not in data:
         raise CampaignError(f"{path}: a campaign needs 'base:' (a stack config: a bundled name or a path)")

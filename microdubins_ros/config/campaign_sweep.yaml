@@ -1,0 +1,1 @@
+../../config/campaign_sweep.yaml
