@@ -43,13 +43,17 @@
   <exec_depend>python3-websockets</exec_depend>
   <!-- mcap-ros2-support is a pip key; pip brings its dependency mcap, and mcap's lz4 and zstandard. -->
   <exec_depend>mcap-ros2-support</exec_depend>
-  <!-- No rosdep key exists for these runtime imports (no-key: mcap lz4 zstandard highspy foxglove):
+  <!-- tqdm: `microdubins trials`' progress bar (setup.py's campaign extra) -->
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- No rosdep key exists for these runtime imports (no-key: mcap lz4 zstandard highspy foxglove pyarrow distributed):
        mcap, lz4 and zstandard come with the mcap-ros2-support pip key above (mcap-ros2-support
        requires mcap, mcap requires lz4 and zstandard); highspy (the fleet planner's LP solver)
        has no key at all: `pip install highspy` (or `pip install .`, which installs every
        requirement of setup.py). foxglove (foxglove-sdk, only for `microdubins view`; the
        foxglove_sdk_vendor key is the C++ SDK) is setup.py's optional foxglove extra:
-       `pip install foxglove-sdk`. -->
+       `pip install foxglove-sdk`. pyarrow (the campaign tables in Parquet) and distributed (Dask,
+       for campaigns on a Dask cluster) are setup.py's optional campaign extra:
+       `pip install 'microdubins_ros[campaign]'`. -->
 
   <test_depend>python3-pytest</test_depend>
   <!-- scripts/run-tests.sh runs the suite on two pytest-xdist workers -->

@@ -29,7 +29,8 @@ MODULE_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "pyth
                "websockets": "python3-websockets", "protobuf": "python3-protobuf",
                "pytest-xdist": "python3-pytest-xdist",
                "cv2": "python3-opencv", "opencv-python-headless": "python3-opencv",
-               "shapely": "python3-shapely", "PIL": "python3-pil", "pillow": "python3-pil"}
+               "shapely": "python3-shapely", "PIL": "python3-pil", "pillow": "python3-pil",
+               "tqdm": "python3-tqdm"}
 
 
 def keys() -> dict[str, tuple[str, str]]:

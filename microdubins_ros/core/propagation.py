@@ -27,9 +27,12 @@ def arc(state: FloatArray, radius: FloatArray | float, dalpha: FloatArray | floa
     dalpha = np.asarray(dalpha, dtype=float)
     chord = 2.0 * np.asarray(radius, dtype=float) * np.sin(0.5 * np.abs(dalpha))
     mid = s[..., 2] + 0.5 * dalpha
-    return np.stack([s[..., 0] + chord * np.sin(mid),
-                     s[..., 1] - chord * np.cos(mid),
-                     s[..., 2] + dalpha], axis=-1)
+    x = s[..., 0] + chord * np.sin(mid)
+    out = np.empty(np.shape(x) + (3,))       # (filled in place: np.stack costs more than the arc itself)
+    out[..., 0] = x
+    out[..., 1] = s[..., 1] - chord * np.cos(mid)
+    out[..., 2] = s[..., 2] + dalpha
+    return out
 
 
 def turn_angles(charge_to_mass: FloatArray | float, durations: FloatArray,

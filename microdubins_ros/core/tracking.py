@@ -67,7 +67,8 @@ def arc_jacobian(state: FloatArray, radius: FloatArray, nominal: FloatArray) -> 
     mid = a + 0.5 * d
     sm, cm = np.sin(mid), np.cos(mid)
     dchord_dk = nominal * radius * np.cos(half) * np.sign(d)
-    out = np.stack([x + chord * sm, y - chord * cm, a + d, k], axis=-1)
+    out = np.empty(state.shape[:1] + (4,))
+    out[:, 0], out[:, 1], out[:, 2], out[:, 3] = x + chord * sm, y - chord * cm, a + d, k
     jac = np.zeros(state.shape[:1] + (4, 4))
     jac[:, 0, 0] = jac[:, 1, 1] = jac[:, 2, 2] = jac[:, 3, 3] = 1.0
     jac[:, 0, 2] = chord * cm
@@ -79,17 +80,23 @@ def arc_jacobian(state: FloatArray, radius: FloatArray, nominal: FloatArray) -> 
 
 
 def associate(predicted: FloatArray, innovation_cov: FloatArray, detections: FloatArray,
-              gate: float) -> IntArray:
+              gate: float, inverse: FloatArray | None = None) -> IntArray:
     """Index of the detection assigned to each robot (−1: none): minimum total squared
-    Mahalanobis distance, pairs beyond ``gate`` σ never assigned."""
+    Mahalanobis distance, pairs beyond ``gate`` σ never assigned (``inverse``: the covariances'
+    inverses, when the caller has them)."""
     n, m = predicted.shape[0], detections.shape[0]
     out = np.full(n, -1, dtype=int)
     if n == 0 or m == 0:
         return out
-    inv = np.linalg.inv(innovation_cov)                        # (N, 2, 2)
+    inv = np.linalg.inv(innovation_cov) if inverse is None else inverse   # (N, 2, 2)
     diff = detections[None, :, :] - predicted[:, None, :]      # (N, M, 2)
     d2 = np.einsum("nmi,nij,nmj->nm", diff, inv, diff)
     big = gate * gate
+    if n == 1:   # one robot: the nearest detection is the assignment (no Hungarian method needed)
+        j = int(np.argmin(d2[0]))
+        if d2[0, j] <= big:
+            out[0] = j
+        return out
     cost = np.where(d2 <= big, d2, big * 1e3 + d2)
     rows, cols = linear_sum_assignment(cost)
     ok = d2[rows, cols] <= big
@@ -204,18 +211,21 @@ class Tracker:
     def _propagate(self, x: FloatArray, P: FloatArray, t0_ns: int, t1_ns: int) -> tuple[FloatArray, FloatArray]:
         s = self.settings
         loose = ~self.acquired  # heading unknown: the robot may go any way along its path
+        any_loose = bool(loose.any())
+        q_pos, q_head, q_k = s.position_process_std ** 2, s.heading_process_std ** 2, s.charge_to_mass_process_std ** 2
         for integral in self.field.pieces(t0_ns, t1_ns):
             nominal = self.charge_to_mass * integral
             path = self.radius * np.abs(x[:, 3] * nominal)
             x, F = arc_jacobian(x, self.radius, nominal)
             P = F @ P @ np.swapaxes(F, 1, 2)
             turn = np.abs(nominal)
-            P[:, 0, 0] += (s.position_process_std ** 2) * turn
-            P[:, 1, 1] += (s.position_process_std ** 2) * turn
-            P[:, 2, 2] += (s.heading_process_std ** 2) * turn
-            P[:, 3, 3] += (s.charge_to_mass_process_std ** 2) * turn
-            P[loose, 0, 0] += path[loose] ** 2  # (the linearised heading spread alone is one-sided)
-            P[loose, 1, 1] += path[loose] ** 2
+            P[:, 0, 0] += q_pos * turn
+            P[:, 1, 1] += q_pos * turn
+            P[:, 2, 2] += q_head * turn
+            P[:, 3, 3] += q_k * turn
+            if any_loose:
+                P[loose, 0, 0] += path[loose] ** 2  # (the linearised heading spread alone is one-sided)
+                P[loose, 1, 1] += path[loose] ** 2
         x = x.copy()
         x[:, 2] = wrap_angle(x[:, 2])
         x[:, 3] = np.clip(x[:, 3], K_MIN, K_MAX)
@@ -244,14 +254,15 @@ class Tracker:
         s = self.settings
         r2 = s.position_std ** 2
         S = self.P[:, :2, :2] + r2 * np.eye(2)
+        S_inv = np.linalg.inv(S)
         lost_before = self.lost(stamp_ns)
-        assign = associate(self.x[:, :2], S, z, s.gate)
+        assign = associate(self.x[:, :2], S, z, s.gate, S_inv)
         idx = np.flatnonzero(assign >= 0)
         self.frames += 1
         self.associations += idx.size
         if idx.size:
             P = self.P[idx]
-            K = P[:, :, :2] @ np.linalg.inv(S[idx])            # (n, 4, 2)
+            K = P[:, :, :2] @ S_inv[idx]                        # (n, 4, 2)
             K[~self.acquired[idx], 2:, :] = 0.0                 # consider update before acquisition
             innov = z[assign[idx]] - self.x[idx, :2]
             self.x[idx] += np.einsum("nij,nj->ni", K, innov)
@@ -274,7 +285,10 @@ class Tracker:
         match persisted ``reacquire_frames`` frames (moving no more than the robot can)."""
         s = self.settings
         tracks = np.flatnonzero(lost)
-        free = np.setdiff1d(np.arange(z.shape[0]), assign[assign >= 0])
+        if tracks.size:
+            free = np.setdiff1d(np.arange(z.shape[0]), assign[assign >= 0])
+        else:  # no lost track: only the number of unclaimed detections is used (setdiff1d costs)
+            free = np.empty(z.shape[0] - int(np.count_nonzero(assign >= 0)), dtype=int)
         pairs = unambiguous_match(self.x[tracks, :2], z[free], s.reacquire_ratio) \
             if tracks.size and free.size else None
         matched = {} if pairs is None else {int(tracks[a]): z[free[b]] for a, b in pairs}
