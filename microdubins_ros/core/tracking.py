@@ -254,7 +254,7 @@ class Tracker:
         s = self.settings
         r2 = s.position_std ** 2
         S = self.P[:, :2, :2] + r2 * np.eye(2)
-        S_inv: FloatArray = np.linalg.inv(S)
+        S_inv = np.asarray(np.linalg.inv(S), dtype=float)
         lost_before = self.lost(stamp_ns)
         assign = associate(self.x[:, :2], S, z, s.gate, S_inv)
         idx = np.flatnonzero(assign >= 0)
