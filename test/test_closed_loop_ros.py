@@ -15,13 +15,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from helpers import ready_stack, stack_config, wait_until
 from microdubins_ros.core.closed_loop import FIELD_DEPTH, ClosedLoop
-from microdubins_ros.core.rig_settings import PLANNER, SIMULATOR, TRACKER, rig_from_blocks
+from microdubins_ros.core.rig_settings import CAMERA_DETECTOR, PLANNER, SIMULATOR, TRACKER, rig_from_blocks
 
 pytestmark = pytest.mark.ros
 
@@ -31,12 +32,13 @@ GOALS = [(3.0, 2.0), (0.5, 5.0), (-2.0, 1.0)]
 def test_the_runner_reads_the_nodes_parameters():
     """Every parameter the runner models has the node's name, default and range (no drift)."""
     from microdubins_ros.nodes import qos
+    from microdubins_ros.nodes.camera_detector import CameraDetectorParameters
     from microdubins_ros.nodes.planner import PlannerParameters
     from microdubins_ros.nodes.simulator import SimulatorParameters
     from microdubins_ros.nodes.tracker_bridge import TrackerBridgeParameters
     assert FIELD_DEPTH == qos.FIELD_DEPTH
     for table, cls in ((SIMULATOR, SimulatorParameters), (PLANNER, PlannerParameters),
-                       (TRACKER, TrackerBridgeParameters)):
+                       (TRACKER, TrackerBridgeParameters), (CAMERA_DETECTOR, CameraDetectorParameters)):
         fields = {f.name: f for f in dataclasses.fields(cls)}
         for name, (default, lo, hi) in table.items():
             f = fields[name]
@@ -45,6 +47,37 @@ def test_the_runner_reads_the_nodes_parameters():
             if lo is not None:
                 assert f.metadata["range"] == (lo, hi), (cls.__name__, name)
 
+
+
+def test_the_runner_renders_and_detects_as_the_nodes_do():
+    """config/camera_sim.yaml: the runner's camera, renderer (frames bit for bit, the start-up frame
+    included) and detector (settings, pixel -> map) are those the nodes build from the same values."""
+    import yaml
+
+    from microdubins_ros.core.camera import Scene, render_scene, warm_up
+    from microdubins_ros.nodes.camera_detector import CameraDetectorParameters
+    from microdubins_ros.nodes.simulator import SimulatorParameters
+    cfg = yaml.safe_load(open(Path(__file__).resolve().parent.parent / "config" / "camera_sim.yaml"))
+    blocks = {k: v["ros__parameters"] for k, v in cfg.items() if k != "launch"}
+    rig = rig_from_blocks(blocks, True, True)
+
+    def node_params(cls, node):
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in {**blocks["/**"], **blocks.get(node, {})}.items() if k in names})
+    sim = node_params(SimulatorParameters, "simulator")
+    det = node_params(CameraDetectorParameters, "camera_detector")
+    fleet = sim.fleet()
+    assert rig.camera == sim.camera() and rig.simulator["camera_exposure"] == sim.camera_exposure
+    ours, theirs = rig.renderer(), sim.renderer(sim.body_radius(fleet))
+    scene = Scene(np.array([[1.0, -2.0, 0.3]]), np.array([1.5]), np.ones(1, bool))
+    for r in (ours, theirs):
+        warm_up(r, fleet.initial, fleet.radius, sim.camera_exposure)
+    for _ in range(2):
+        a = render_scene(ours, scene, fleet.radius, sim.camera_exposure)
+        assert np.array_equal(a, render_scene(theirs, scene, fleet.radius, sim.camera_exposure))
+    view = det.plane_camera()
+    assert np.array_equal(rig.pixels.detector_view.map_to_pixel, view.map_to_pixel)
+    assert rig.pixels.detector == det.detector_settings(view, float(np.median(det.body_radius(fleet))))
 
 def live_trials(cfg: dict, tmp_path, goals: list[tuple[float, float]]) -> list[tuple[int, dict, float]]:
     """Each goal through the live stack, one after another: (the goal's stamp [ns sim], the

@@ -90,7 +90,8 @@ def load_campaign(path: str) -> Campaign:
         raise CampaignError(f"{path}: base: {exc}") from None
     blocks = {k: dict((v or {}).get("ros__parameters", {}) or {}) for k, v in config.params.items()}
     tracker = any(n.name == "tracker_bridge" for n in config.enabled)
-    return read_campaign(data, blocks, tracker, Path(path).stem, base)
+    detector = any(n.name == "camera_detector" for n in config.enabled)
+    return read_campaign(data, blocks, tracker, Path(path).stem, base, detector)
 
 
 def _job(spec: TrialSpec) -> dict[str, Any]:

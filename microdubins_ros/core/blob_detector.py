@@ -15,7 +15,9 @@ ROS-free.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import cv2
 import numpy as np
@@ -86,6 +88,20 @@ def settings_for(camera: PlaneCamera, body_radius: float, **overrides: object) -
     centre = camera.to_map(np.array([(camera.width - 1) / 2.0, (camera.height - 1) / 2.0]))
     s = DetectorSettings(expected_area=float(camera.blob_area(centre, body_radius)))
     return replace(s, **overrides)  # type: ignore[arg-type]
+
+
+#: The camera detector's parameters that are ``DetectorSettings`` knobs of the same name.
+DETECTOR_PARAMETERS = ("threshold", "threshold_value", "adaptive_block", "adaptive_offset", "polarity", "opening",
+                       "min_area", "max_area", "min_circularity", "split_touching", "margin", "reject_border")
+
+
+def detector_settings(camera: PlaneCamera, body_radius: float, values: Mapping[str, Any]) -> DetectorSettings:
+    """The camera detector's settings from its parameter ``values`` (``expected_area`` 0: that of a
+    robot of ``body_radius`` [m] at the image centre); ValueError naming what is wrong."""
+    over: dict[str, object] = {k: values[k] for k in DETECTOR_PARAMETERS}
+    if values.get("expected_area", 0.0) > 0:
+        over["expected_area"] = values["expected_area"]
+    return settings_for(camera, body_radius, **over)
 
 
 @dataclass(frozen=True)
@@ -272,3 +288,11 @@ def _split(comp: np.ndarray, k: int, uu: IntArray, vv: IntArray,
         out.append((float((wt[sel] * uu[sel]).sum() / wsum), float((wt[sel] * vv[sel]).sum() / wsum),
                     float(np.count_nonzero(lab == j))))
     return out
+
+
+def detect_in_map(gray: np.ndarray, settings: DetectorSettings, camera: PlaneCamera) -> tuple[Blobs, FloatArray]:
+    """The camera detector's work on one frame: its blobs, and their centroids mapped to the map
+    (M, 2) [m] through ``camera`` (those beyond the horizon left out)."""
+    blobs = detect_blobs(gray, settings)
+    xy = camera.to_map(blobs.pixels).reshape(-1, 2)
+    return blobs, xy[np.all(np.isfinite(xy), axis=1)]

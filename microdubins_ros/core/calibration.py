@@ -13,7 +13,7 @@ from __future__ import annotations
 import datetime
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -263,6 +263,17 @@ def write_calibration(path: str | os.PathLike[str], cal: Calibration) -> None:
     doc["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     text = "# microdubins camera calibration: map = pixel_to_map · (u, v, 1), pixel centres at integers\n"
     Path(path).write_text(text + yaml.safe_dump(doc, sort_keys=False))
+
+
+def detector_camera(calibration_file: str, width: int, height: int,
+                    shared: Callable[[], PlaneCamera]) -> tuple[PlaneCamera, str]:
+    """The camera detector's pixel → map camera and where it came from: ``calibration_file`` (its image
+    size, else ``width`` × ``height``) if given, else ``shared()`` (the shared ``camera_*`` parameters)."""
+    if not calibration_file:
+        return shared(), "the shared camera_* parameters"
+    cal = read_calibration(calibration_file)
+    size = cal.image_size or (width, height)
+    return cal.camera(*size), f"calibration {calibration_file} (RMS {cal.rms_px:.3g} px)"
 
 
 def read_calibration(path: str | os.PathLike[str]) -> Calibration:

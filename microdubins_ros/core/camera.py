@@ -44,6 +44,18 @@ class CameraModel:
         return int(round(self.latency * NS_PER_S))
 
 
+def simulator_camera(rate: float, image_rate: float, latency: float, position_std: float, dropout: float,
+                     seed: int) -> CameraModel:
+    """The simulator's camera: detections at ``rate`` or rendered frames at ``image_rate`` (rates 0: none);
+    a rendered camera has no position noise (its pixels have).  ValueError for both rates > 0."""
+    if image_rate > 0.0 and rate > 0.0:
+        raise ValueError("camera_rate and camera_image_rate are both > 0: the simulator's camera publishes "
+                         "either detections or images (set one of them to 0)")
+    if image_rate > 0.0:
+        return CameraModel(image_rate, latency, 0.0, dropout, seed)
+    return CameraModel(rate, latency, position_std, dropout, seed)
+
+
 @dataclass(frozen=True)
 class Scene:
     """What a rendered frame shows: the exact states (N, 3) at its exposure, each robot's turn
@@ -143,3 +155,11 @@ def render_scene(renderer: Renderer, scene: Scene, radius: FloatArray, exposure:
     k = smear_substeps(renderer.camera, scene.states, radius, scene.turn_rate, exposure,
                        renderer.settings.max_substep_px)
     return renderer.render(exposure_positions(scene.states, radius, scene.turn_rate, exposure, k), scene.visible)
+
+
+def warm_up(renderer: Renderer, states: FloatArray, radius: FloatArray, exposure: float) -> None:
+    """Render one still frame of ``states`` (N, 3), as the simulator does at start-up (OpenCV's import,
+    the first frame's cost); it draws from the renderer's generator like any frame, so a runner that
+    renders the same frames must take it too."""
+    n = np.asarray(states).reshape(-1, 3).shape[0]
+    render_scene(renderer, Scene(np.asarray(states, dtype=float), np.zeros(n), np.ones(n, bool)), radius, exposure)

@@ -56,6 +56,7 @@ class TrialSpec:
     timeout: float = 300.0
     rest: float = 0.5
     settle: float = 1.0
+    detector: bool = False  # the camera detector runs (on a rendered camera's frames)
 
     @property
     def key(self) -> tuple[int, int, int]:
@@ -179,10 +180,10 @@ def _goals(data: Any, n_robots: int) -> dict[str, Any]:
 
 
 def read_campaign(data: Any, base_blocks: Mapping[str, Mapping[str, Any]], tracker: bool, name: str = "campaign",
-                  base_name: str = "") -> Campaign:
+                  base_name: str = "", detector: bool = False) -> Campaign:
     """The ``Campaign`` of a parsed campaign file, on the base config's parameter blocks
-    (``ros__parameters`` of each) and whether its tracker bridge runs; CampaignError if bad
-    (every sweep point's config is checked here, before any trial runs)."""
+    (``ros__parameters`` of each) and whether its tracker bridge and camera detector run;
+    CampaignError if bad (every sweep point's config is checked here, before any trial runs)."""
     if not isinstance(data, Mapping):
         raise CampaignError("a campaign file must be a mapping (base, trials, seeds, goals, sweep, ...)")
     unknown = set(data) - KEYS
@@ -199,15 +200,16 @@ def read_campaign(data: Any, base_blocks: Mapping[str, Mapping[str, Any]], track
         _targets(name_)
     extra = data.get("set") or {}
     if not isinstance(extra, Mapping) or not all(isinstance(v, Mapping) for v in extra.values()):
-        raise CampaignError("set must map node names (/**, simulator, planner, tracker_bridge) to parameters")
+        raise CampaignError(f"set must map node names (/**, {', '.join(TABLES)}) to parameters")
     base_blocks = {k: dict(v) for k, v in base_blocks.items()}
     for node, values in extra.items():
         if node not in ("/**", *TABLES):
             raise CampaignError(f"set: unknown block {node!r} (/**, {', '.join(TABLES)})")
         base_blocks.setdefault(node, {}).update(values)
     tracker = tracker or "tracker_bridge" in extra
+    detector = detector or "camera_detector" in extra
     try:
-        rig0 = rig_from_blocks(base_blocks, tracker)
+        rig0 = rig_from_blocks(base_blocks, tracker, detector)
     except (ValueError, OSError) as exc:
         raise CampaignError(f"base config {base_name}: {exc}") from None
     goals = _goals(data.get("goals"), rig0.fleet.n)
@@ -219,13 +221,13 @@ def read_campaign(data: Any, base_blocks: Mapping[str, Mapping[str, Any]], track
     for k, point in enumerate(points):
         blocks = apply_point(base_blocks, point)
         try:
-            rig_from_blocks(blocks, tracker)
+            rig_from_blocks(blocks, tracker, detector)
         except (ValueError, OSError) as exc:
             raise CampaignError(f"sweep point {k + 1} {point}: {exc}") from None
         for s in seeds:
             for i in range(trials):
                 camp.specs.append(TrialSpec(k, dict(point), s, i, copy.deepcopy(blocks), tracker, goals, warm,
-                                            timeout, rest, settle))
+                                            timeout, rest, settle, detector))
     return camp
 
 
@@ -268,7 +270,7 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
     blocks = {k: dict(v) for k, v in spec.blocks.items()}
     blocks.setdefault("simulator", {}).update({"charge_to_mass_seed": qm_seed, "camera_seed": cam_seed,
                                                "disturbance_seed": dist_seed})
-    rig = rig_from_blocks(blocks, spec.tracker)
+    rig = rig_from_blocks(blocks, spec.tracker, spec.detector)
     loop = ClosedLoop(rig)
     t0 = loop.now
     loop.run_until(loop.now + int(round(spec.settle * NS_PER_S)))
@@ -294,7 +296,7 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
 
 def tolerance_of(spec: TrialSpec) -> float:
     """The goal tolerance [m] of the trial's planner (what "within tolerance" means in its summary)."""
-    return float(rig_from_blocks(spec.blocks, spec.tracker).planner.goal_tolerance)
+    return float(rig_from_blocks(spec.blocks, spec.tracker, spec.detector).planner.goal_tolerance)
 
 
 def summary(rows: Sequence[Mapping[str, Any]], points: Sequence[Mapping[str, Any]],

@@ -1,13 +1,20 @@
-"""The closed loop without ROS: simulator, tracker bridge and planner of one stack, on a virtual clock.
+"""The closed loop without ROS: simulator, camera detector, tracker bridge and planner of one stack, on a virtual clock.
 
 ``ClosedLoop(rig)`` plays what the nodes do, through the same core code, stepped from one
 instant at which something happens to the next as fast as the CPU allows (no DDS, no threads):
 
 * the simulator: ``sim_core.SimCore`` (exact arcs, coil lag, the true q/m drawn by
   ``sim_core.true_charge_to_mass``, disturbances, an arena) stepped by
-  ``sim_core.advance_with_camera`` (the detections camera of ``core.camera``: noise, latency,
-  dropouts); without a camera the exact poses go to the planner at each tick (``publish_rate``
-  ticks of ``real_time_factor / publish_rate`` sim seconds) and at each field event;
+  ``sim_core.advance_with_camera`` (the camera of ``core.camera``: detections with noise,
+  latency and dropouts, or rendered frames); without a camera the exact poses go to the planner
+  at each tick (``publish_rate`` ticks of ``real_time_factor / publish_rate`` sim seconds) and at
+  each field event;
+* a rendered camera (``camera_image_rate`` > 0, e.g. config/camera_sim.yaml) and the camera
+  detector: each exposure's scene is drawn by ``render.simulator_renderer`` (``camera.render_scene``:
+  smear, noise, specks, the renderer warmed up as the node does) and its blobs found and mapped
+  to the map by ``blob_detector.detect_in_map`` (the detector's settings and its view from
+  ``calibration_file`` or the shared ``camera_*`` parameters); the detections reach the tracker
+  bridge at the frame's release (exposure + ``camera_latency``), as a detections camera's do;
 * the tracker bridge (with a camera): ``tracking.Tracker`` through ``tracking.track_frame`` and
   ``tracking.published_estimate`` on each frame at its release, the applied field from the
   simulator's events (``coil.LaggedField``);
@@ -19,7 +26,11 @@ What differs from the live stack is timing only (docs/campaigns.md#agreement-wit
 here a message is handled at the instant it is published (the live nodes get it after a DDS
 delivery and, for the tracker bridge, stamp it with a /clock that lags by up to a tick), and
 planning takes no sim time (live, the sim clock runs on meanwhile: a plan from rest starts later,
-along the same path).  ROS-free.
+along the same path).  Rendering and detecting a frame take no sim time either: live, the
+detections reach the tracker bridge after the frame's release plus the detector's processing
+(a few ms of wall time, more sim time at a real-time factor > 1), and a detector that falls
+behind drops frames (its latest-wins slot), as a simulator whose rendering falls behind skips
+them; here every frame is rendered, detected and tracked.  ROS-free.
 """
 from __future__ import annotations
 
@@ -31,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera import Camera, Frame
+from .camera import Camera, Frame, render_scene, warm_up
 from .charge_to_mass_estimate import ChargeToMassEstimate
 from .coil import LaggedField
 from .execution import ActivePlan, PlannerState, PlanningError, Request, plan_on_clock, plan_request, within_queue
@@ -64,6 +75,29 @@ class Outcome:
     goal_stamp_ns: int = 0  # when the goal was given [ns sim]
 
 
+class FramePipeline:
+    """The rendered camera's frames to detections: the simulator's renderer (warmed up as the node
+    does at start-up) and the camera detector's blobs → map, the nodes' core code."""
+
+    def __init__(self, rig: Rig) -> None:
+        assert rig.pixels is not None  # (a rendered camera only)
+        self.pixels = rig.pixels
+        self.exposure = float(rig.simulator["camera_exposure"])
+        self.renderer = rig.renderer()
+        warm_up(self.renderer, rig.fleet.initial, rig.fleet.radius, self.exposure)
+        self.frames = 0
+
+    def detect(self, frame: Frame, radius: FloatArray) -> FloatArray:
+        """The detections (M, 2) [m] of ``frame``: its scene rendered (robots of turning ``radius``)
+        and the frame's blobs mapped through the detector's view."""
+        from .blob_detector import detect_in_map
+
+        assert frame.scene is not None  # (rendered frames carry their scene)
+        pixels = render_scene(self.renderer, frame.scene, radius, self.exposure)
+        self.frames += 1
+        return detect_in_map(pixels, self.pixels.detector, self.pixels.detector_view)[1]
+
+
 class ClosedLoop:
     """One stack's closed loop (``Rig``) from its configured initial states; ``run_goal`` gives it
     goals one after another, as a client of the live stack does."""
@@ -80,6 +114,7 @@ class ClosedLoop:
                             body_radius=rig.body_radius)
         model = rig.camera
         self.camera = Camera(model, self.core.t_ns) if model.enabled else None
+        self.frames = FramePipeline(rig) if rig.pixels is not None else None
         self.tick_ns = max(1, int(round(s["real_time_factor"] / s["publish_rate"] * NS_PER_S)))
         self.next_tick_ns = self.core.t_ns + self.tick_ns
         self.now = self.core.t_ns
@@ -125,14 +160,15 @@ class ClosedLoop:
         cam = self.camera
         t = cam.next_release_ns() if cam is not None else self.next_tick_ns
         self.now = t
-        for event in advance_with_camera(self.core, cam, t, False):
+        for event in advance_with_camera(self.core, cam, t, self.frames is not None):
             self._on_event(event)
         if cam is None:
             self.next_tick_ns = t + self.tick_ns
             self._on_poses(t, self.core.state.copy())
         else:
             for frame in cam.release(t):
-                self._on_frame(frame, t)
+                positions = frame.positions if self.frames is None else self.frames.detect(frame, self.core.radius)
+                self._on_frame(frame.stamp_ns, positions, t)
         self._check_pose_timeout()
 
     def run_until(self, t_ns: int) -> None:
@@ -141,16 +177,17 @@ class ClosedLoop:
             self.step()
 
     # -- the tracker bridge --------------------------------------------------------------------
-    def _on_frame(self, frame: Frame, now: int) -> None:
+    def _on_frame(self, stamp_ns: int, positions: FloatArray, now: int) -> None:
+        """/camera/detections (stamped at the exposure) taken by the tracker bridge ``now``."""
         if self.tracker is None:
             assert self.rig.tracker is not None  # (a camera comes with the tracker bridge: ``rig_from_blocks``)
             self.tracker = Tracker(self.fleet.initial, self.fleet.radius, self.fleet.charge_to_mass, self.field,
-                                   frame.stamp_ns, self.rig.tracker)
+                                   stamp_ns, self.rig.tracker)
             self.tracker.field_known_ns = self.field_known_ns
-        lost = track_frame(self.tracker, self.field, frame.stamp_ns, frame.positions)
+        lost = track_frame(self.tracker, self.field, stamp_ns, positions)
         if lost is None:
             return
-        t = max(now, frame.stamp_ns)
+        t = max(now, stamp_ns)
         x, _, qm = published_estimate(self.tracker, t, lost)
         p = self.settings
         self.qm_estimate.offer(qm, self.now, p.charge_to_mass_estimate_band, self.fleet.names)

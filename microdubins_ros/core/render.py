@@ -18,7 +18,7 @@ from types import ModuleType
 
 import numpy as np
 
-from .camera_model import Marker, PlaneCamera
+from .camera_model import Marker, PlaneCamera, markers_from_flat
 from .units import BoolArray, FloatArray, IntArray
 
 #: The ArUco dictionary markers are drawn from (and the calibration detects) by default.
@@ -271,3 +271,15 @@ class Renderer:
         u0, v0, u1, v1 = roi
         floor = self.floor
         floor[v0:v1, u0:u1] = floor[v0:v1, u0:u1] * (1.0 - frac) + mean_in * frac
+
+
+def simulator_renderer(camera: PlaneCamera, body_radius: FloatArray, illumination: float, pixel_noise: float,
+                       specks: int, seed: int, markers: Sequence[float] = ()) -> Renderer:
+    """The simulator's renderer of its ``camera_*`` parameters (``markers``: 5 numbers a marker, as
+    ``camera_markers``); ValueError naming the bad parameter (markers without OpenCV too)."""
+    settings = RenderSettings(illumination=illumination, pixel_noise=pixel_noise, specks=specks, seed=seed)
+    flat = markers_from_flat(list(markers))
+    try:
+        return Renderer(camera, body_radius, settings, flat)
+    except ImportError as exc:  # markers need OpenCV
+        raise ValueError(f"camera_markers: {exc}") from None

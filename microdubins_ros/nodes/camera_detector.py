@@ -13,6 +13,7 @@ Interface: docs/ros-interface.md.
 """
 from __future__ import annotations
 
+import dataclasses
 import re
 import threading
 import time
@@ -27,8 +28,8 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CompressedImage, Image
 
-from ..core.blob_detector import Blobs, DetectorSettings, detect_blobs, settings_for
-from ..core.calibration import read_calibration
+from ..core.blob_detector import Blobs, DetectorSettings, detect_in_map, detector_settings
+from ..core.calibration import detector_camera
 from ..core.camera_model import PlaneCamera
 from ..core.cdr import encode_pose_array
 from ..core.image_buffer import ImageError, decode_compressed, image_array, to_gray
@@ -86,15 +87,7 @@ class CameraDetectorParameters(FleetParameters, CameraViewParameters):
 
     def detector_settings(self, camera: PlaneCamera, body_radius: float) -> DetectorSettings:
         """The blob detector's settings (ValueError naming what is wrong)."""
-        over: dict[str, object] = dict(threshold=self.threshold, threshold_value=self.threshold_value,
-                                       adaptive_block=self.adaptive_block, adaptive_offset=self.adaptive_offset,
-                                       polarity=self.polarity, opening=self.opening, min_area=self.min_area,
-                                       max_area=self.max_area, min_circularity=self.min_circularity,
-                                       split_touching=self.split_touching, margin=self.margin,
-                                       reject_border=self.reject_border)
-        if self.expected_area > 0:
-            over["expected_area"] = self.expected_area
-        return settings_for(camera, body_radius, **over)
+        return detector_settings(camera, body_radius, dataclasses.asdict(self))
 
 
 class Stats:
@@ -125,14 +118,9 @@ class CameraDetector(Node):
         super().__init__("camera_detector")
         self.params = p = declare_parameters(self, CameraDetectorParameters)
         fleet = p.fleet()
-        if p.calibration_file:
-            cal = read_calibration(p.calibration_file)  # ValueError: one FATAL line, exit 2
-            size = cal.image_size or (p.camera_image_width, p.camera_image_height)
-            self.camera = cal.camera(*size)
-            source = f"calibration {p.calibration_file} (RMS {cal.rms_px:.3g} px)"
-        else:
-            self.camera = p.plane_camera()
-            source = "the shared camera_* parameters"
+        # a bad calibration file is a ValueError: one FATAL line, exit 2
+        self.camera, source = detector_camera(p.calibration_file, p.camera_image_width, p.camera_image_height,
+                                              p.plane_camera)
         self.body_radius = float(np.median(p.body_radius(fleet)))
         self.settings = p.detector_settings(self.camera, self.body_radius)
         self.stats = Stats()
@@ -210,10 +198,7 @@ class CameraDetector(Node):
             self.get_logger().warn(f"image {gray.shape[1]}×{gray.shape[0]} px, but the camera model is "
                                    f"{self.camera.width}×{self.camera.height}: check camera_image_width/height "
                                    "or the calibration (pixels are mapped as they are)")
-        blobs = detect_blobs(gray, self.settings)
-        xy = self.camera.to_map(blobs.pixels).reshape(-1, 2)
-        ok = np.all(np.isfinite(xy), axis=1)
-        xy = xy[ok]
+        blobs, xy = detect_in_map(gray, self.settings, self.camera)
         stamp = stamp_ns(msg.header.stamp)
         self.detections_pub.publish(encode_pose_array(stamp, self.params.frame_id, xy, np.zeros(len(xy))))
         if self.overlay_pub is not None and self.overlay_pub.get_subscription_count() > 0:

@@ -29,11 +29,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, MagneticField
 from std_srvs.srv import SetBool, Trigger
 
-from ..core.camera import Camera, CameraModel, Frame, Scene, render_scene
-from ..core.camera_model import markers_from_flat
+from ..core.camera import Camera, CameraModel, Frame, render_scene, simulator_camera, warm_up
 from ..core.cdr import encode_pose_array, encode_pose_stamped_many
 from ..core.model import yaw_from_alpha
-from ..core.render import Renderer, RenderSettings
+from ..core.render import Renderer, RenderSettings, simulator_renderer
 from ..core.sim_core import Disturbance, FieldEvent, ScaledClock, SimCore, advance_with_camera, true_charge_to_mass
 from ..core.stamps import MAX_STAMP_NS
 from ..core.units import NS_PER_S, to_ns
@@ -123,24 +122,13 @@ class SimulatorParameters(FleetParameters, CameraViewParameters, ArenaParameters
     def camera(self) -> CameraModel:
         """The configured camera (rate 0: none); a rendered camera has no position noise (its
         pixels have) and is not allowed together with the detections camera."""
-        if self.renders and self.camera_rate > 0.0:
-            raise ValueError("camera_rate and camera_image_rate are both > 0: the simulator's camera publishes "
-                             "either detections or images (set one of them to 0)")
-        if self.renders:
-            return CameraModel(self.camera_image_rate, self.camera_latency, 0.0, self.camera_dropout,
-                               self.camera_seed)
-        return CameraModel(self.camera_rate, self.camera_latency, self.camera_position_std,
-                           self.camera_dropout, self.camera_seed)
+        return simulator_camera(self.camera_rate, self.camera_image_rate, self.camera_latency,
+                                self.camera_position_std, self.camera_dropout, self.camera_seed)
 
     def renderer(self, body_radius: np.ndarray) -> Renderer:
         """The renderer of the configured camera view (ValueError naming the bad parameter)."""
-        settings = RenderSettings(illumination=self.camera_illumination, pixel_noise=self.camera_pixel_noise,
-                                  specks=self.camera_specks, seed=self.camera_seed)
-        markers = markers_from_flat(self.camera_markers or [])
-        try:
-            return Renderer(self.plane_camera(), body_radius, settings, markers)
-        except ImportError as exc:  # markers need OpenCV
-            raise ValueError(f"camera_markers: {exc}") from None
+        return simulator_renderer(self.plane_camera(), body_radius, self.camera_illumination, self.camera_pixel_noise,
+                                  self.camera_specks, self.camera_seed, self.camera_markers or [])
 
     def true_charge_to_mass(self, configured: np.ndarray) -> np.ndarray:
         """Each robot's true q/m: configured × (1 + ε), ε ~ N(0, charge_to_mass_error²) drawn once
@@ -165,8 +153,7 @@ class Simulator(Node):
         # starts once that is done
         self.renderer = p.renderer(p.body_radius(fleet)) if p.renders else None
         if self.renderer is not None:
-            render_scene(self.renderer, Scene(fleet.initial, np.zeros(fleet.n), np.ones(fleet.n, bool)),
-                         fleet.radius, p.camera_exposure)
+            warm_up(self.renderer, fleet.initial, fleet.radius, p.camera_exposure)
         self.frames_skipped = 0     # rendered frames dropped because rendering fell behind
         self.images = 0             # rendered frames published
         self.render_wall_s = 0.0    # wall time of the last frame's render [s]
