@@ -158,7 +158,9 @@ class Renderer:
             img = cv2.GaussianBlur(img, (0, 0), st.blur)
         if st.pixel_noise > 0.0:
             img += self.rng.standard_normal(img.shape, dtype=np.float32) * np.float32(st.pixel_noise)
-        out: np.ndarray = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        np.rint(img, out=img)  # in place: a frame's copies would cost more than its arithmetic
+        np.clip(img, 0, 255, out=img)
+        out: np.ndarray = img.astype(np.uint8)
         return out
 
     # -- drawing ----------------------------------------------------------------------------------
