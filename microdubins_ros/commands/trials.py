@@ -4,7 +4,9 @@
                                      [--json] [--plot] [--resume]
 
 Each trial runs on the ROS-free closed-loop runner (``core.closed_loop``: the nodes' simulator,
-tracker and planner code on a virtual clock); the file format is in docs/campaigns.md.  The
+camera detector, tracker and planner code on a virtual clock; a base config with a rendered
+camera, e.g. camera_sim, renders and detects every frame); the file format is in
+docs/campaigns.md.  The
 trials run in a process pool (``--workers``, default the CPU count) or on an existing Dask
 cluster (``--scheduler tcp://HOST:8786``); either way a trial depends only on its seeds, so the
 tables are the same (but for the wall-time columns).  Every finished trial is appended to
