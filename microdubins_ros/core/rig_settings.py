@@ -258,6 +258,12 @@ def _bodies(values: Any, n: int) -> FloatArray | None:
     return b
 
 
+def _camera_bodies(values: Any, fleet: Fleet) -> FloatArray:
+    """Each robot's disc as the camera sees it [m]: ``robot_body_radius``, else 0.1 R (``BodyParameters``)."""
+    bodies = _bodies(values, fleet.n)
+    return 0.1 * np.asarray(fleet.radius, dtype=float) if bodies is None else bodies
+
+
 def _view(values: Mapping[str, Any]) -> PlaneCamera:
     """A node's camera view of its ``camera_*`` parameters (``CameraViewParameters.plane_camera``)."""
     return PlaneCamera.from_parameters(values["camera_image_width"], values["camera_image_height"],
@@ -272,12 +278,12 @@ def _pixels(shared: Mapping[str, Any], own: Mapping[str, Mapping[str, Any]], sim
     from .calibration import detector_camera
 
     values = node_values("camera_detector", shared, own["camera_detector"])
-    bodies = _bodies({**shared, **own["simulator"]}.get("robot_body_radius"), fleet.n)
-    body = 0.1 * np.asarray(fleet.radius, dtype=float) if bodies is None else bodies
+    body, seen = (_camera_bodies({**shared, **own[n]}.get("robot_body_radius"), fleet)
+                  for n in ("simulator", "camera_detector"))
     try:
         view, _ = detector_camera(values["calibration_file"], values["camera_image_width"],
                                   values["camera_image_height"], lambda: _view(values))
-        settings = detector_settings(view, float(np.median(body)), values)
+        settings = detector_settings(view, float(np.median(seen)), values)
     except ValueError as exc:
         raise ValueError(f"camera_detector: {exc}") from None
     try:
