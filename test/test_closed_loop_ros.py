@@ -8,7 +8,9 @@ starts, so the live stack's timing (DDS delivery, the ticks of a wall-clock simu
 planning time) cannot show.  Closed loop on a camera (noise, latency, dropout, the tracker
 bridge) the timing does show: which frames the tracker has taken when the planner plans, and
 the instants of its checks.  ``test_rig_trials_agree_within_the_measured_bound`` runs three such
-goals both ways and bounds the difference (docs/campaigns.md#agreement-with-the-live-stack).
+goals both ways and bounds the difference (docs/campaigns.md#agreement-with-the-live-stack);
+``test_pixel_trials_agree_within_the_measured_bound`` does the same from rendered frames
+(config/camera_sim.yaml: the camera detector's processing time shows too).
 """
 from __future__ import annotations
 
@@ -114,8 +116,10 @@ def live_trials(cfg: dict, tmp_path, goals: list[tuple[float, float]]) -> list[t
 def runner_trials(cfg: dict, live: list[tuple[int, dict, float]], goals: list[tuple[float, float]]) -> list:
     """The same goals on the runner, each given at the live goal's stamp."""
     blocks = {k: (v or {}).get("ros__parameters", {}) for k, v in cfg.items() if k != "launch"}
-    tracker = bool(cfg["launch"]["nodes"].get("tracker_bridge", {}).get("enabled"))
-    loop = ClosedLoop(rig_from_blocks(blocks, tracker))
+    nodes = cfg["launch"]["nodes"]
+    tracker = bool(nodes.get("tracker_bridge", {}).get("enabled"))
+    detector = bool(nodes.get("camera_detector", {}).get("enabled"))
+    loop = ClosedLoop(rig_from_blocks(blocks, tracker, detector))
     out = []
     for (stamp, _, _), goal in zip(live, goals, strict=True):
         loop.run_until(stamp)
@@ -160,4 +164,27 @@ def test_rig_trials_agree_within_the_measured_bound(tmp_path):
         diffs.append(abs(out.final_error - err))
         print(f"live {err:.6f} m ({v['replans']} replans), runner {out.final_error:.6f} m ({out.replans}): "
               f"difference {diffs[-1]:.2e} m")
+    assert max(diffs) < tol and not math.isnan(max(diffs))
+
+
+
+@pytest.mark.slow
+def test_pixel_trials_agree_within_the_measured_bound(tmp_path):
+    """config/camera_sim.yaml (rendered frames, the camera detector, the tracker bridge, real-time
+    factor 1): same verdicts, final errors that differ by less than the goal tolerance (-s prints them)."""
+    import yaml
+    tol = 0.05
+    cfg = yaml.safe_load(open(Path(__file__).resolve().parent.parent / "config" / "camera_sim.yaml"))
+    cfg["launch"]["nodes"]["visualizer"]["enabled"] = False
+    cfg["simulator"]["ros__parameters"].update({"charge_to_mass_seed": 3, "camera_seed": 3})
+    goals = [(3.0, 2.0), (0.5, 4.5), (-2.0, 1.0)]
+    live = live_trials(cfg, tmp_path, goals)
+    runner = runner_trials(cfg, live, goals)
+    diffs = []
+    for (_, v, err), out in zip(live, runner, strict=True):
+        assert out.verdict == v["state"] == "arrived", (v, out)
+        assert err <= tol and out.final_error <= tol
+        diffs.append(abs(out.final_error - err))
+        print(f"pixels: live {err:.6f} m ({v['replans']} replans), runner {out.final_error:.6f} m "
+              f"({out.replans}): difference {diffs[-1]:.2e} m")
     assert max(diffs) < tol and not math.isnan(max(diffs))
