@@ -18,7 +18,7 @@ from types import ModuleType
 
 import numpy as np
 
-from .camera_model import Marker, PlaneCamera
+from .camera_model import Marker, PlaneCamera, markers_from_flat
 from .units import BoolArray, FloatArray, IntArray
 
 #: The ArUco dictionary markers are drawn from (and the calibration detects) by default.
@@ -158,7 +158,9 @@ class Renderer:
             img = cv2.GaussianBlur(img, (0, 0), st.blur)
         if st.pixel_noise > 0.0:
             img += self.rng.standard_normal(img.shape, dtype=np.float32) * np.float32(st.pixel_noise)
-        out: np.ndarray = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        np.rint(img, out=img)  # in place: a frame's copies would cost more than its arithmetic
+        np.clip(img, 0, 255, out=img)
+        out: np.ndarray = img.astype(np.uint8)
         return out
 
     # -- drawing ----------------------------------------------------------------------------------
@@ -271,3 +273,15 @@ class Renderer:
         u0, v0, u1, v1 = roi
         floor = self.floor
         floor[v0:v1, u0:u1] = floor[v0:v1, u0:u1] * (1.0 - frac) + mean_in * frac
+
+
+def simulator_renderer(camera: PlaneCamera, body_radius: FloatArray, illumination: float, pixel_noise: float,
+                       specks: int, seed: int, markers: Sequence[float] = ()) -> Renderer:
+    """The simulator's renderer of its ``camera_*`` parameters (``markers``: 5 numbers a marker, as
+    ``camera_markers``); ValueError naming the bad parameter (markers without OpenCV too)."""
+    settings = RenderSettings(illumination=illumination, pixel_noise=pixel_noise, specks=specks, seed=seed)
+    flat = markers_from_flat(list(markers))
+    try:
+        return Renderer(camera, body_radius, settings, flat)
+    except ImportError as exc:  # markers need OpenCV
+        raise ValueError(f"camera_markers: {exc}") from None
