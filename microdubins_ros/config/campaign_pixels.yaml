@@ -1,0 +1,1 @@
+../../config/campaign_pixels.yaml
