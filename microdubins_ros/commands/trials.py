@@ -251,30 +251,51 @@ def _tables(out: Path, camp: Campaign, rows: list[dict[str, Any]]) -> list[dict[
     return summ
 
 
+#: At most this many lines per panel: one per combination of the other swept parameters' values.
+MAX_SERIES = 8
+
+
+def _series(summ: list[dict[str, Any]], others: list[str]) -> dict[str, list[dict[str, Any]]]:
+    """The sweep points grouped by the other swept parameters' values (label -> points), or all
+    in one group when there are none or more than ``MAX_SERIES`` combinations."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for point in summ:
+        label = ", ".join(f"{k} = {point.get(k)}" for k in others)
+        groups.setdefault(label, []).append(point)
+    return groups if len(groups) <= MAX_SERIES else {"all points (mean)": summ}
+
+
 def _plots(out: Path, camp: Campaign, summ: list[dict[str, Any]]) -> list[str]:
-    """One PNG per swept parameter: the share within tolerance and the error quantiles against it."""
+    """One PNG per swept parameter: the share within tolerance and the median and p95 error
+    against it, one line per combination of the other swept parameters (so that one parameter's
+    effect is not averaged with another's)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     paths = []
     for name in camp.swept or ["point"]:
-        values = sorted({s.get(name, s["point"]) for s in summ}, key=lambda v: (str(type(v)), v))
-        by = {v: [s for s in summ if s.get(name, s["point"]) == v] for v in values}
+        others = [k for k in camp.swept if k != name]
+        fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+        for k, (label, points) in enumerate(_series(summ, others).items()):
+            values = sorted({s.get(name, s["point"]) for s in points}, key=lambda v: (str(type(v)), v))
+            by = {v: [s for s in points if s.get(name, s["point"]) == v] for v in values}
 
-        def mean(v: Any, key: str, by: dict[Any, list[dict[str, Any]]] = by) -> float:
-            w = [s["trials"] for s in by[v]]
-            return sum(s[key] * n for s, n in zip(by[v], w, strict=True)) / max(1, sum(w))
-        fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-        x = list(range(len(values))) if any(isinstance(v, str) for v in values) else values
-        a.plot(x, [100 * mean(v, "within_tolerance") for v in values], "o-")
+            def mean(v: Any, key: str, by: dict[Any, list[dict[str, Any]]] = by) -> float:
+                w = [s["trials"] for s in by[v]]
+                return sum(s[key] * n for s, n in zip(by[v], w, strict=True)) / max(1, sum(w))
+            x = list(range(len(values))) if any(isinstance(v, str) for v in values) else values
+            color = f"C{k % 10}"
+            a.plot(x, [100 * mean(v, "within_tolerance") for v in values], "o-", color=color, label=label or None)
+            b.plot(x, [mean(v, "error_R_median") for v in values], "o-", color=color)
+            b.plot(x, [mean(v, "error_R_p95") for v in values], "s--", color=color, alpha=0.7)
         a.set_xlabel(name)
         a.set_ylabel("within tolerance [%]")
         a.set_ylim(0, 105)
-        for key, label in (("error_R_median", "median"), ("error_R_p95", "p95"), ("error_R_max", "max")):
-            b.plot(x, [mean(v, key) for v in values], "o-", label=label)
+        if others:
+            a.legend(fontsize=8)
         b.set_xlabel(name)
-        b.set_ylabel("true final error / R")
-        b.legend()
+        b.set_ylabel("true final error / R (o median, s p95)")
+        b.set_yscale("log")
         fig.suptitle(f"{camp.name}: {sum(s['trials'] for s in summ)} trials")
         fig.tight_layout()
         path = out / f"plot_{name.replace('.', '_')}.png"
