@@ -1,4 +1,10 @@
-"""Seeded goal trials on a simulated real rig (issue 11's single-robot target).
+"""Seeded goal trials on a simulated real rig through the live stack (issue 11's single-robot target).
+
+The trial statistics are now a campaign: ``microdubins trials campaign_rig`` (and
+``campaign_pixels`` for ``--pixels``) runs the same rig on the ROS-free closed-loop runner, some
+50× faster than real time per core (docs/campaigns.md, docs/benchmarks.md "Campaigns").  This
+script stays for what only live processes show: DDS delivery, the nodes' own timing and CPU
+share, the exposure → /robots/poses latency, and a cross-check of the runner.
 
 The stack: simulator with coil lag τ = 20 ms, 10 % q/m error, a camera (30 Hz, 66 ms latency,
 σ = 0.01 R, 5 % dropout: positions only, the heading never observed), the tracker bridge

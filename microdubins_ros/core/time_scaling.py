@@ -202,7 +202,7 @@ def single_robot_constraint(x0: float, y0: float, alpha0: float, gx: float, gy: 
 
     The arithmetic of ``end_points_and_jacobian`` for one robot, arc by arc in scalars: SLSQP
     calls this some 100 times per start, and numpy's per-call overhead on arrays of a few arcs
-    made it 6-12× slower, the same numbers (``bench/bench_time_scaling.py``)."""
+    made it 5-11× slower, the same numbers (``bench/bench_time_scaling.py``)."""
     sg = [float(v) for v in np.asarray(signs, dtype=float).reshape(-1)]
     n = len(sg)
     sin, cos = math.sin, math.cos
