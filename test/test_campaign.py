@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import signal
+import subprocess
 import textwrap
 from pathlib import Path
 
@@ -197,3 +199,25 @@ def test_bundled_campaigns_load_by_name_from_anywhere(tmp_path, monkeypatch):
         assert camp.specs and camp.name == path.stem, path
     r = microdubins_here("trials", "no_such_campaign", "-o", str(tmp_path / "x"))
     assert r.returncode == 2 and "cannot read campaign" in r.stderr and "Traceback" not in r.stderr, r
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() != 0, reason="mounts a tmpfs (root)")
+def test_a_full_disk_is_one_line_exit_2_and_the_journal_stays_readable(tmp_path):
+    """A results folder on an 8 KiB tmpfs fills up mid-campaign: one line naming the folder's
+    file and the cause, exit 2, no traceback; what was written of the journal still reads
+    (``--resume`` elsewhere can use it)."""
+    camp = write(tmp_path, FAST % 40)
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8k", "tmpfs", str(disk)], check=True, timeout=30)
+    try:
+        r = microdubins_here("trials", str(camp), "-o", str(disk / "out"), "--workers", "1")
+        assert r.returncode == 2, (r.returncode, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and "No space left on device" in lines[0] and "Traceback" not in r.stderr, r.stderr
+        journal = disk / "out" / "rows.jsonl"
+        if journal.is_file():
+            for line in journal.read_text().splitlines()[:-1]:   # (the last one may be cut short)
+                assert json.loads(line)["verdict"]
+    finally:
+        subprocess.run(["umount", str(disk)], check=False, timeout=30)
