@@ -292,8 +292,10 @@ def test_a_field_above_max_field_is_refused_and_reported(rig):
 @pytest.mark.ros
 def test_deactivate_writes_zero_and_drops_pending_commands(rig):
     device, _, cmd = rig
-    cmd.command(0.002)
-    start, _ = device.wait_line(line(0.002), len(device.lines))
+    n0 = len(device.lines)   # (published until written: on a loaded machine the first one was once lost)
+    assert helpers.wait_until(lambda: cmd.command(0.002) or line(0.002) in device.texts(n0), 10, 0.05), \
+        device.texts(n0)
+    start, _ = device.wait_line(line(0.002), n0)
     cmd.command(0.003, cmd.now_ns() + 600_000_000)  # pending: must never be written
     assert cmd.transition(Transition.TRANSITION_DEACTIVATE)
     device.wait_line(ZERO, start)
@@ -302,7 +304,8 @@ def test_deactivate_writes_zero_and_drops_pending_commands(rig):
     assert cmd.transition(Transition.TRANSITION_ACTIVATE)
     cmd.command(0.005, cmd.now_ns() + 800_000_000)   # after the dropped one's stamp
     device.wait_line(line(0.005), start)
-    assert device.texts(start) == [line(0.002), ZERO, line(0.005)]  # activate: field 0 was the last line
+    written = [t for k, t in enumerate(device.texts(start)) if k == 0 or t != device.texts(start)[k - 1]]
+    assert written == [line(0.002), ZERO, line(0.005)]  # activate: field 0 was the last line (repeats merged)
 
 
 @pytest.mark.ros

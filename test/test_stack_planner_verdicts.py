@@ -116,6 +116,9 @@ def test_item3_the_clock_of_a_restarted_simulator_is_followed(stack):
         assert verdict is not None and verdict["state"] == "aborted", (verdict, stack.log()[-3000:])
         assert "the clock went back" in verdict["reason"], verdict
     with client(stack, "after_restart") as c:  # (the first client keeps the old, later stamps as its latest)
+        # the new simulator settled (its clock started at 1 s): a goal at once met a simulator still
+        # starting up on a loaded machine, which applied the first command late (an honest failure)
+        assert c.wait_for(lambda: c.poses is not None and c.poses.stamp_ns > 3 * NS_PER_S, 30)
         arrives(c, stack)
 
 
