@@ -40,7 +40,6 @@ import os
 import re
 import sys
 import tempfile
-import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -56,7 +55,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 import conftest  # noqa: E402,F401  (loopback DDS, a private domain)
 from latency_probe import LatencyProbe  # noqa: E402
 
-from helpers import ready_stack, stack_config, wait_until  # noqa: E402
+from helpers import GroundTruthLog, ready_stack, stack_config, wait_until  # noqa: E402
 
 TAU, R = 0.02, 1.0
 CAMERA_SIM = ROOT / "config" / "camera_sim.yaml"
@@ -128,20 +127,7 @@ def main() -> int:
     ap.add_argument("--verdict-timeout", type=float, default=300.0, help="wall seconds a goal may take")
     ap.add_argument("--fleet", action="store_true", help="three robots (q/m 0.7, 1.0, 1.4), one fleet goal a trial")
     args = ap.parse_args()
-    from geometry_msgs.msg import PoseArray
-
-    from microdubins_ros.core.cdr import decode_pose_array
-    from microdubins_ros.nodes import qos
     rng = np.random.default_rng(args.seed)
-    truth: list[tuple[int, np.ndarray]] = []
-    lock = threading.Lock()
-
-    def on_truth(data: bytes) -> None:
-        t, _, p = decode_pose_array(data)
-        with lock:
-            truth.append((t, p[:, :2].copy()))
-            del truth[:-50]
-
     rows = []
     cfg = pixel_config(args.seed, args.rtf, args.fleet) if args.pixels \
         else config(args.seed, 10.0 if args.rtf is None else args.rtf, args.fleet)
@@ -151,13 +137,12 @@ def main() -> int:
     redraws = 0
     print(f"load average {os.getloadavg()[0]:.2f} at the start", flush=True)
     with tempfile.TemporaryDirectory() as tmp, ready_stack(cfg, Path(tmp), "rig_trials") as (stack, client):
-        client.node.create_subscription(PoseArray, "/robots/ground_truth", on_truth, qos.STATE, raw=True)
+        truth = GroundTruthLog(client.node)
         probe = LatencyProbe(client.node)
-        assert wait_until(lambda: truth, 20), stack.log()[-2000:]
+        assert wait_until(truth.latest, 20), stack.log()[-2000:]
         wall0 = time.monotonic()
         for k in range(args.goals):
-            with lock:
-                here = truth[-1][1]
+            here = truth.positions()
             goal, n = draw_goal(rng, here, box)
             redraws += n
             gid = client.send_fleet_goal([tuple(g) for g in goal.tolist()]) if args.fleet \
@@ -168,9 +153,8 @@ def main() -> int:
                 print(f"{k:3d} timeout (no verdict in {args.verdict_timeout:g} s)", flush=True)
                 continue
             t_end = int(round(float(v.get("t_end", "0")) * 1e9))
-            wait_until(lambda t_end=t_end: truth and truth[-1][0] > t_end + int(0.5e9), 10)  # at rest, past the end
-            with lock:
-                err = float(np.hypot(*(truth[-1][1] - goal).T).max())  # the worst robot
+            wait_until(lambda t_end=t_end: truth.after(t_end + int(0.5e9)), 10)  # at rest, past the end
+            err = float(np.hypot(*(truth.positions() - goal).T).max())  # the worst robot
             rows.append((v["state"], err, int(v.get("replans", -1)), float(v.get("T", "nan"))))
             where = "" if v["state"] == "arrived" else \
                 f"  from {np.round(here, 2).tolist()} to {np.round(goal, 2).tolist()}"

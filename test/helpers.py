@@ -207,6 +207,41 @@ def wait_for_line(proc: subprocess.Popen[str], text: str, timeout: float = 15.0)
     return found
 
 
+class GroundTruthLog:
+    """The latest /robots/ground_truth messages a node hears (raw CDR, decoded here): ``latest()``
+    is (stamp [ns], positions (N, 2)) of the newest, or None; the last ``keep`` are kept."""
+
+    def __init__(self, node: Any, keep: int = 50) -> None:
+        from geometry_msgs.msg import PoseArray
+
+        from microdubins_ros.core.cdr import decode_pose_array
+        from microdubins_ros.nodes import qos
+        self.items: list[tuple[int, Any]] = []
+        self.lock = threading.Lock()
+
+        def on_truth(data: bytes) -> None:
+            t, _, p = decode_pose_array(data)
+            with self.lock:
+                self.items.append((t, p[:, :2].copy()))
+                del self.items[:-keep]
+        node.create_subscription(PoseArray, "/robots/ground_truth", on_truth, qos.STATE, raw=True)
+
+    def latest(self) -> tuple[int, Any] | None:
+        with self.lock:
+            return self.items[-1] if self.items else None
+
+    def positions(self) -> Any:
+        """The newest positions (N, 2) [m]."""
+        last = self.latest()
+        assert last is not None, "no /robots/ground_truth heard"
+        return last[1]
+
+    def after(self, t_ns: int) -> bool:
+        """A message stamped later than ``t_ns`` has been heard."""
+        last = self.latest()
+        return last is not None and last[0] > t_ns
+
+
 class PrivateNode:
     """A node in its own rclpy context with its own executor, for listeners in a test."""
 

@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from helpers import ready_stack, stack_config, wait_until
+from helpers import GroundTruthLog, ready_stack, stack_config, wait_until
 from microdubins_ros.core.closed_loop import FIELD_DEPTH, ClosedLoop
 from microdubins_ros.core.rig_settings import CAMERA_DETECTOR, PLANNER, SIMULATOR, TRACKER, rig_from_blocks
 
@@ -81,33 +80,21 @@ def test_the_runner_renders_and_detects_as_the_nodes_do():
     assert np.array_equal(rig.pixels.detector_view.map_to_pixel, view.map_to_pixel)
     assert rig.pixels.detector == det.detector_settings(view, float(np.median(det.body_radius(fleet))))
 
+
 def live_trials(cfg: dict, tmp_path, goals: list[tuple[float, float]]) -> list[tuple[int, dict, float]]:
     """Each goal through the live stack, one after another: (the goal's stamp [ns sim], the
     planner's verdict, the true final error [m] once at rest past the plan's end)."""
-    from geometry_msgs.msg import PoseArray
-
-    from microdubins_ros.core.cdr import decode_pose_array
-    from microdubins_ros.nodes import qos
-    truth: list[tuple[int, np.ndarray]] = []
-    lock = threading.Lock()
-
-    def on_truth(data: bytes) -> None:
-        t, _, p = decode_pose_array(data)
-        with lock:
-            truth.append((t, p[:, :2].copy()))
-            del truth[:-50]
     out = []
     with ready_stack(cfg, tmp_path, "closed_loop_agreement") as (stack, client):
-        client.node.create_subscription(PoseArray, "/robots/ground_truth", on_truth, qos.STATE, raw=True)
-        assert wait_until(lambda: truth, 20), stack.log()[-2000:]
+        truth = GroundTruthLog(client.node)
+        assert wait_until(truth.latest, 20), stack.log()[-2000:]
         for x, y in goals:
             gid = client.send_goal(x, y, robot="robot1")
             v = client.verdict(gid, 60)
             assert v is not None, stack.log()[-3000:]
             t_end = int(round(float(v["t_end"]) * 1e9))
-            assert wait_until(lambda t_end=t_end: truth and truth[-1][0] > t_end + int(0.5e9), 20)
-            with lock:
-                err = float(np.hypot(*(truth[-1][1][0] - np.array([x, y]))))
+            assert wait_until(lambda t_end=t_end: truth.after(t_end + int(0.5e9)), 20)
+            err = float(np.hypot(*(truth.positions()[0] - np.array([x, y]))))
             sec, nsec = gid.split(".")
             out.append((int(sec) * 10**9 + int(nsec), v, err))
     return out
