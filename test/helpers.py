@@ -132,6 +132,19 @@ class Processes:
         self.procs.append(proc)
         return proc
 
+    def view(self, *args: str) -> tuple[subprocess.Popen[str], str]:
+        """Start ``microdubins view --port 0 ARGS``; (the process, its ``ws://127.0.0.1:PORT``)
+        once it printed its URL (its stdout is read on a thread from then on)."""
+        import re
+        proc = self.start([PYTHON, "-m", "microdubins_ros.cli", "view", "--port", "0", *args])
+        lines: list[str] = []
+        assert proc.stdout is not None
+        threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()  # type: ignore[arg-type]
+        found = wait_until(lambda: next((m for line in lines
+                                         if (m := re.search(r"ws://localhost:(\d+)", line))), None), 30)
+        assert found, f"no URL from the view server: {lines} {proc.poll()}"
+        return proc, f"ws://127.0.0.1:{found.group(1)}"
+
     def recorder(self, *ros_args: str) -> subprocess.Popen[str]:
         """Start the recorder node with ``--ros-args ROS_ARGS``."""
         return self.start([PYTHON, "-m", "microdubins_ros.nodes.recorder", "--ros-args", *ros_args])

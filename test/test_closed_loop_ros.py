@@ -2,10 +2,15 @@
 against the nodes' declarations.
 
 Exact agreement: one seeded trial (coil lag 20 ms, a 10 % q/m error drawn from the seed, goals
-planned from rest, open loop) gives the same verdicts and true final errors (to 1e-9 m) in
+planned from rest, open loop) gives the same verdicts, T and true final errors in
 ``core.closed_loop`` and through the live nodes: from rest the plan does not depend on when it
 starts, so the live stack's timing (DDS delivery, the ticks of a wall-clock simulator, the
-planning time) cannot show.  Closed loop on a camera (noise, latency, dropout, the tracker
+planning time) cannot show, but for the stamps' nanoseconds: the plan starts at another
+instant (live, after the planning's wall time), and each command's stamp is rounded to 1 ns
+there, so a switch may move by up to 1 ns against the runner's, which moves a robot by at most
+2 v · 1 ns (v = R (q/m) |B|, its speed) per command.  Measured: 0 to 2.5e-9 m (the bound here:
+2.2e-9 m a command, 2.0e-8 and 2.9e-8 m for these goals' 9 and 13 commands).
+Closed loop on a camera (noise, latency, dropout, the tracker
 bridge) the timing does show: which frames the tracker has taken when the planner plans, and
 the instants of its checks.  ``test_rig_trials_agree_within_the_measured_bound`` runs three such
 goals both ways and bounds the difference (docs/campaigns.md#agreement-with-the-live-stack);
@@ -115,18 +120,20 @@ def runner_trials(cfg: dict, live: list[tuple[int, dict, float]], goals: list[tu
 
 
 @pytest.mark.slow
-def test_a_seeded_trial_from_rest_agrees_to_1e9(tmp_path):
+def test_a_seeded_trial_from_rest_agrees_to_the_stamps_nanosecond(tmp_path):
     cfg = stack_config(coil_time_constant=0.02,
                        simulator={"real_time_factor": 10.0, "coil_time_constant": 0.02, "charge_to_mass_error": 0.1,
                                   "charge_to_mass_seed": 6},  # true q/m 1.105
                        planner={"closed_loop": False, "goal_tolerance": 0.05, "p": 0})
     live = live_trials(cfg, tmp_path, GOALS)
     runner = runner_trials(cfg, live, GOALS)
+    speed = 1.0 * 1.105 * 1.0    # R (q/m, the true one of seed 6) |B| [m/s]
     for (_, v, err), out in zip(live, runner, strict=True):
         assert out.verdict == v["state"], (v, out)
-        assert abs(out.final_error - err) <= 1e-9, (err, out.final_error)
+        commands = int(v.get("switches", "0")) + 2      # the first command, the switches, field off
+        assert abs(out.final_error - err) <= commands * 2 * speed * 1e-9, (err, out.final_error, commands)
         assert abs(out.T - float(v["T"])) <= 1e-9
-        print(f"{v['state']}: live {err:.12f} m, runner {out.final_error:.12f} m")
+        print(f"{v['state']}: live {err:.12f} m, runner {out.final_error:.12f} m, {commands} commands")
     assert max(e for _, _, e in live) > 0.05  # the q/m error shows (open loop: no correction)
 
 

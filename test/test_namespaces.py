@@ -143,21 +143,13 @@ def test_a_view_in_a_namespace_offers_its_rig_only_and_sends_the_apps_goal_to_it
     for a stray click), and a goal from the app reaches /lab1's planner, not /lab2's."""
     pytest.importorskip("foxglove")
     websockets_sync = pytest.importorskip("websockets.sync.client")
-    import re
-    import threading
 
     from test_view_connection import SUBPROTOCOLS, Client
 
-    from helpers import wait_until
     _, clients, _, _ = rigs
     with Processes() as procs:
-        proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "view", "--port", "0", "--namespace", LAB1])
-        lines: list[str] = []
-        threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
-        found = wait_until(lambda: next((m for line in lines
-                                         if (m := re.search(r"ws://localhost:(\d+)", line))), None), 30)
-        assert found, f"no URL from the view server: {lines} {proc.poll()}"
-        with websockets_sync.connect(f"ws://127.0.0.1:{found.group(1)}", subprotocols=SUBPROTOCOLS, open_timeout=10,
+        proc, url = procs.view("--namespace", LAB1)
+        with websockets_sync.connect(url, subprotocols=SUBPROTOCOLS, open_timeout=10,
                                      max_size=None, max_queue=None) as conn:
             ws = Client(conn)
             assert ws.pump(lambda: f"{LAB1}/reset" in ws.services and f"{LAB1}/robots/poses" in ws.channels, 30), \

@@ -11,15 +11,13 @@ and one view process serve the whole module.
 from __future__ import annotations
 
 import json
-import re
 import struct
-import threading
 from collections.abc import Callable
 from typing import Any
 
 import pytest
 
-from helpers import PYTHON, Processes, ready_stack, stack_config, stop, wait_until
+from helpers import Processes, ready_stack, stack_config, stop, wait_until
 
 SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
 ROBOTS = [("robot1", 0.0, 0.0, 0.0), ("robot2", 3.0, 0.0, 0.0)]
@@ -118,13 +116,8 @@ def view(tmp_path_factory):
     cfg = stack_config(ROBOTS, nodes={"recorder": {"enabled": True}})
     cfg["recorder"] = {"ros__parameters": {"output": str(tmp / "bag"), "topics": ["/field"]}}
     with ready_stack(cfg, tmp, client="view_connection_test") as (_, client), Processes() as procs:
-        proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "view", "--port", "0"])
-        lines: list[str] = []
-        threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
-        found = wait_until(lambda: next((m for line in lines
-                                         if (m := re.search(r"ws://localhost:(\d+)", line))), None), 30)
-        assert found, f"no URL from the view server: {lines} {proc.poll()}"
-        yield client, f"ws://127.0.0.1:{found.group(1)}"
+        proc, url = procs.view()
+        yield client, url
         status, _, err = stop(proc, timeout=15)
         assert status == 0, f"view exited {status}: {err[-2000:]}"
         assert "Traceback" not in err, err[-3000:]

@@ -6,7 +6,6 @@ No stack: publishers in this process (30 Hz, a camera's best-effort QoS) and the
 """
 from __future__ import annotations
 
-import re
 import threading
 import time
 from typing import Any
@@ -14,7 +13,7 @@ from typing import Any
 import pytest
 from test_view_server import SUBPROTOCOLS, Client
 
-from helpers import PYTHON, PrivateNode, Processes, microdubins_here, stop, wait_until
+from helpers import PrivateNode, Processes, microdubins_here, stop
 
 RATE_CAP = 5.0          # --image-rate of the view under test [Hz]
 PUBLISH_HZ = 30.0
@@ -58,14 +57,8 @@ def view_with_images():
     thread.start()
     try:
         with Processes() as procs:
-            proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "view", "--port", "0",
-                                "--image-rate", str(RATE_CAP)])
-            lines: list[str] = []
-            threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
-            found = wait_until(lambda: next((m for line in lines
-                                             if (m := re.search(r"ws://localhost:(\d+)", line))), None), 30)
-            assert found, f"no URL from the view server: {lines} {proc.poll()}"
-            yield f"ws://127.0.0.1:{found.group(1)}", frames
+            proc, url = procs.view("--image-rate", str(RATE_CAP))
+            yield url, frames
             status, _, err = stop(proc, timeout=15)
             assert status == 0, f"view exited {status}: {err[-2000:]}"
     finally:

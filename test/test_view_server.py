@@ -92,13 +92,8 @@ def view(tmp_path_factory):
     config = stack_config(ROBOTS, robot_radius=RADII)
     with ready_stack(config, tmp_path_factory.mktemp("view"), client="view_test") as (stack, client), \
             Processes() as procs:
-        proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "view", "--port", "0"])
-        lines: list[str] = []
-        threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
-        found = wait_until(lambda: next((m for line in lines
-                                         if (m := re.search(r"ws://localhost:(\d+)", line))), None), 30)
-        assert found, f"no URL from the view server: {lines} {proc.poll()}"
-        yield client, f"ws://127.0.0.1:{found.group(1)}", proc
+        proc, url = procs.view()
+        yield client, url, proc
         status, _, err = stop(proc, timeout=15)
         assert status == 0, f"view exited {status}: {err[-2000:]}"
 
@@ -366,14 +361,8 @@ def test_stalled_clients_are_bounded_counted_and_dropped_and_the_cap_refuses(vie
     spinner.start()
     with Processes() as procs:
         args = [a for kv in LIMITS.items() for a in kv]
-        proc = procs.start([PYTHON, "-m", "microdubins_ros.cli", "view", "--port", "0", *args])
+        proc, url = procs.view(*args)
         err = _err_lines(proc)
-        out: list[str] = []
-        threading.Thread(target=lambda: out.extend(proc.stdout), daemon=True).start()
-        found = wait_until(lambda: next((m for line in out
-                                         if (m := re.search(r"ws://localhost:(\d+)", line))), None), 30)
-        assert found, f"no URL: {out} {''.join(err)}"
-        url = f"ws://127.0.0.1:{found.group(1)}"
         clients: list[Any] = []
         contexts = contextlib.ExitStack()
         try:
