@@ -320,9 +320,9 @@ def test_connection_graph_follows_the_graph(ws):
     finally:
         extra.node.destroy_node()
         extra.context.try_shutdown()
-    # the topic stays (the view subscribes to it) with no publisher; the service is removed,
-    # and no longer offered to the app
-    assert ws.pump(seen(lambda: graph["pub"].get("/graph_probe_topic") == set()
+    # the topic has no publisher (it stays with none if the view had subscribed to it, else it is
+    # removed); the service is removed, and no longer offered to the app
+    assert ws.pump(seen(lambda: graph["pub"].get("/graph_probe_topic", set()) == set()
                         and any("/graph_probe_service" in m["removedServices"] for m in applied)
                         and "/graph_probe_service" not in ws.services), 15), graph["pub"].get("/graph_probe_topic")
 

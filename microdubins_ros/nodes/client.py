@@ -58,6 +58,12 @@ class Poses:
     yaw: np.ndarray
 
 
+#: How long a fresh client node looks for recorders before it trusts the list it found [s]
+#: (a one-shot goal tool's node exits after its goal: a recorder it had not yet discovered
+#: then never got the latched goal; seen on a loaded CI run).
+RECORDER_DISCOVERY_S = 1.0
+
+
 class StackClient:
     """Talks to the simulator and the planner from any (non-ROS) program."""
 
@@ -73,6 +79,7 @@ class StackClient:
         rules = ros_args(self.namespace)
         self.node = Node(name, context=self.context, cli_args=["--ros-args", *rules] if rules else None,
                          parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
+        self.created = time.monotonic()   # (how long this node has had to discover the graph)
         self._cv = threading.Condition()
         self.poses: Poses | None = None
         self.event_poses: list[Poses] = []
@@ -234,14 +241,16 @@ class StackClient:
         """Keep a latched goal ``publisher`` alive until every recorder on the graph subscribes
         to its topic and acknowledged the goal (a recorder discovers a new topic on its next
         graph poll, after the goal went out); False after ``timeout`` (e.g. a recorder that
-        does not record this topic)."""
+        does not record this topic).  A node seen for less than ``RECORDER_DISCOVERY_S`` may not
+        know every recorder yet (a node's services are discovered after its name): until then
+        an empty or partial list of recorders is not taken as the whole."""
         from rclpy.duration import Duration
-        deadline = time.monotonic() + timeout
+        deadline = max(time.monotonic() + timeout, self.created + RECORDER_DISCOVERY_S + 0.5)
         while True:
             recorders = self.recorders()
             subscribers = {(info.node_namespace, info.node_name)
                            for info in self.node.get_subscriptions_info_by_topic(publisher.topic_name)}
-            if recorders <= subscribers:
+            if recorders <= subscribers and time.monotonic() - self.created >= RECORDER_DISCOVERY_S:
                 left = max(0.0, deadline - time.monotonic())
                 return bool(publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))))
             if time.monotonic() >= deadline:
