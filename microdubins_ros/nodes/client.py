@@ -237,7 +237,7 @@ class StackClient:
                 found.add((namespace, name))
         return found
 
-    def wait_recorded(self, publisher, timeout: float = 1.5) -> bool:
+    def wait_recorded(self, publisher, timeout: float = 3.0) -> bool:
         """Keep a latched goal ``publisher`` alive until every recorder on the graph subscribes
         to its topic and acknowledged the goal (a recorder discovers a new topic on its next
         graph poll, after the goal went out); False after ``timeout`` (e.g. a recorder that
