@@ -249,6 +249,8 @@ def test_a_bad_camera_model_is_one_fatal_line_and_exit_2():
                 ["-p", "robot_body_radius:=[0.0]"]):
         r = subprocess.run(sim_args("-p", "camera_image_rate:=30.0", *bad), env=ros_env(), capture_output=True,
                            text=True, timeout=60)
-        lines = [ln for ln in (r.stdout + r.stderr).splitlines() if ln.strip()]
+        # (Fast DDS's own shared-memory transport may complain of a port a killed process left in
+        # /dev/shm: the middleware's line, not the node's)
+        lines = [ln for ln in (r.stdout + r.stderr).splitlines() if ln.strip() and "RTPS_TRANSPORT_SHM" not in ln]
         assert r.returncode == 2 and len(lines) == 1 and "FATAL" in lines[0], (r.returncode, lines)
         assert "Traceback" not in r.stderr
