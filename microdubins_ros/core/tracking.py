@@ -285,18 +285,17 @@ class Tracker:
         match persisted ``reacquire_frames`` frames (moving no more than the robot can)."""
         s = self.settings
         tracks = np.flatnonzero(lost)
-        if tracks.size:
+        n_free = z.shape[0] - int(np.count_nonzero(assign >= 0))  # (each detection is assigned once at most)
+        pairs, free = None, None
+        if tracks.size and n_free:   # (setdiff1d costs: only when a lost track may take a detection)
             free = np.setdiff1d(np.arange(z.shape[0]), assign[assign >= 0])
-        else:  # no lost track: only the number of unclaimed detections is used (setdiff1d costs)
-            free = np.empty(z.shape[0] - int(np.count_nonzero(assign >= 0)), dtype=int)
-        pairs = unambiguous_match(self.x[tracks, :2], z[free], s.reacquire_ratio) \
-            if tracks.size and free.size else None
-        matched = {} if pairs is None else {int(tracks[a]): z[free[b]] for a, b in pairs}
+            pairs = unambiguous_match(self.x[tracks, :2], z[free], s.reacquire_ratio)
+        matched = {} if pairs is None or free is None else {int(tracks[a]): z[free[b]] for a, b in pairs}
         c = self.candidates
         reach = {i: (self._reach(i, c.stamp(i), stamp_ns), self._reach(i, c.anchor(i), stamp_ns)) for i in matched}
         c.observe(stamp_ns, matched, reach, [int(i) for i in tracks],
-                  ambiguous=pairs is None and tracks.size > 0 and free.size > 0,
-                  counts=(int(tracks.size), int(free.size)))
+                  ambiguous=pairs is None and tracks.size > 0 and n_free > 0,
+                  counts=(int(tracks.size), n_free))
         settle = int(round(s.track_timeout * NS_PER_S))
         for i in c.ready(s.reacquire_frames, self.field_known_ns, stamp_ns, settle):
             self._reset(i, stamp_ns, matched[i])
