@@ -54,9 +54,28 @@ def test_goal_fleet_reaches_a_running_recorder_that_subscribes_after_it(stack: S
             assert ready, stop(rec)
             result = microdubins("goal", "--fleet", "1", "1", timeout=60)
             assert result.returncode == 0, (result, stack.log()[-2000:])
+            assert "did not take the goal" not in result.stderr, result.stderr
             status, _, err = stop(rec, signal.SIGINT)
         assert status == 0, err
         assert messages(bag) == {"/robots/goals": 1}, err
+    finally:
+        probe.close()
+
+
+@pytest.mark.slow
+def test_goal_says_which_running_recorder_did_not_take_it(stack: Stack, tmp_path: Path) -> None:
+    """A recorder of other topics never subscribes to the goal's: the tool waits its 3 s for it,
+    then says so (the goal itself was delivered: exit status 0)."""
+    probe = PrivateNode("latch_probe_other")
+    try:
+        with Processes() as procs:
+            rec = recorder(procs, tmp_path / "other", "otherrec", "/robots/poses")
+            ready = probe.spin_until(lambda: any(name == "/otherrec/split_bagfile"
+                                                 for name, _ in probe.node.get_service_names_and_types()), 20.0)
+            assert ready, stop(rec)
+            result = microdubins("goal", "2", "1", timeout=60)
+            assert result.returncode == 0, (result, stack.log()[-2000:])
+            assert "recorder /otherrec did not take the goal on /goal_pose" in result.stderr, result.stderr
     finally:
         probe.close()
 

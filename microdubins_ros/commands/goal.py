@@ -60,5 +60,8 @@ def run(args: argparse.Namespace) -> int:
             return 1
         else:
             status = 0
-        client.wait_recorded(pub)      # the goal is latched: a running recorder gets it too
+        missed = client.wait_recorded(pub)      # the goal is latched: a running recorder gets it too
+        if missed:
+            print(f"microdubins goal: warning: recorder {', '.join(sorted(missed))} did not take the goal "
+                  f"on {pub.topic_name} (not recorded there?)", file=sys.stderr)
         return status

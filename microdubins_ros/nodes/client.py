@@ -225,36 +225,49 @@ class StackClient:
         """(namespace, name) of the bag recorders on the graph: the nodes that offer a
         ``split_bagfile`` service (this package's recorder and rosbag2's); with a namespace,
         those in it (another rig's recorder does not record this stack's topics)."""
-        found = set()
+        return self._recorders_and_unknown()[0]
+
+    def _recorders_and_unknown(self) -> tuple[set[tuple[str, str]], set[tuple[str, str]]]:
+        """(the recorders, the nodes in this namespace whose services are not discovered yet: a
+        node's name is known before its endpoints, so any of them may still be a recorder)."""
+        found, unknown = set(), set()
+        me = (self.node.get_namespace(), self.node.get_name())
         for name, namespace in self.node.get_node_names_and_namespaces():
-            if namespace != (self.namespace or "/"):    # another rig's records not this stack's topics
-                continue
+            if namespace != (self.namespace or "/") or (namespace, name) == me:
+                continue    # another rig's recorder records not this stack's topics
             try:
                 services = self.node.get_service_names_and_types_by_node(name, namespace)
             except Exception:  # noqa: BLE001 - the node went away meanwhile
                 continue
-            if any(srv.rsplit("/", 1)[-1] == "split_bagfile" for srv, _ in services):
+            if not services:
+                unknown.add((namespace, name))
+            elif any(srv.rsplit("/", 1)[-1] == "split_bagfile" for srv, _ in services):
                 found.add((namespace, name))
-        return found
+        return found, unknown
 
-    def wait_recorded(self, publisher, timeout: float = 3.0) -> bool:
+    def wait_recorded(self, publisher, timeout: float = 3.0) -> set[str]:
         """Keep a latched goal ``publisher`` alive until every recorder on the graph subscribes
         to its topic and acknowledged the goal (a recorder discovers a new topic on its next
-        graph poll, after the goal went out); False after ``timeout`` (e.g. a recorder that
-        does not record this topic).  A node seen for less than ``RECORDER_DISCOVERY_S`` may not
-        know every recorder yet (a node's services are discovered after its name): until then
-        an empty or partial list of recorders is not taken as the whole."""
+        graph poll, after the goal went out); the recorders that did not by ``timeout`` [s] (e.g.
+        one that does not record this topic), empty when all did.  The graph is trusted once this
+        node has looked for ``RECORDER_DISCOVERY_S`` and every node it sees has its services
+        discovered (a loaded machine may take longer: a node's services come after its name);
+        until then an empty or partial list of recorders is not taken as the whole."""
         from rclpy.duration import Duration
         deadline = max(time.monotonic() + timeout, self.created + RECORDER_DISCOVERY_S + 0.5)
         while True:
-            recorders = self.recorders()
+            recorders, unknown = self._recorders_and_unknown()
             subscribers = {(info.node_namespace, info.node_name)
                            for info in self.node.get_subscriptions_info_by_topic(publisher.topic_name)}
-            if recorders <= subscribers and time.monotonic() - self.created >= RECORDER_DISCOVERY_S:
+            settled = time.monotonic() - self.created >= RECORDER_DISCOVERY_S and not unknown
+            expired = time.monotonic() >= deadline
+            if recorders <= subscribers and (settled or expired):
                 left = max(0.0, deadline - time.monotonic())
-                return bool(publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))))
-            if time.monotonic() >= deadline:
-                return False
+                if publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                    return set()
+                return {resolve(name, ns) for ns, name in recorders}
+            if expired:
+                return {resolve(name, ns) for ns, name in recorders - subscribers}
             time.sleep(0.02)
 
     def node_subscribes(self, node_name: str, topics: list[str]) -> bool:

@@ -27,6 +27,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
+from rosgraph_msgs.msg import Clock as ClockMsg
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import MagneticField
@@ -36,6 +37,7 @@ from std_srvs.srv import Trigger
 from ..core.arena import Arena
 from ..core.cdr import decode_pose_array, yaw_from_quaternion
 from ..core.charge_to_mass_estimate import ChargeToMassEstimate
+from ..core.clock_estimate import ClockEstimate
 from ..core.execution import (
     ActivePlan,
     PlannerState,
@@ -194,8 +196,11 @@ class Planner(Node):
 
     def __init__(self) -> None:
         super().__init__("planner")
-        if not self.has_parameter("use_sim_time") or not self.get_parameter("use_sim_time").value:
+        sim_time = self.has_parameter("use_sim_time") and bool(self.get_parameter("use_sim_time").value)
+        if not sim_time:
             self.get_logger().warn("use_sim_time is false: the simulator's /clock will not be used")
+        # sim time for placing plans: /clock extrapolated over the time the executor stood still
+        self.clock_estimate = ClockEstimate() if sim_time else None
         self.params = p = declare_parameters(self, PlannerParameters)
         self.fleet = fleet = p.fleet()
         _ = p.limits, p.contact_radius(fleet)  # a bad workspace, limit, arena or body: one FATAL line at start-up
@@ -221,6 +226,8 @@ class Planner(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.plan_pub = self.create_publisher(Path, "plan", qos.PLAN)
         self.path_pubs = [self.create_publisher(Path, f"{n}/plan", qos.PLAN) for n in fleet.names[:n_paths]]
+        if self.clock_estimate is not None:
+            self.create_subscription(ClockMsg, "/clock", self._on_clock, qos.CLOCK)
         self.create_subscription(PoseArray, "robots/poses", self._on_poses, qos.STATE, raw=True)
         self.create_subscription(PoseArray, "robots/poses_at_events", self._on_poses, qos.EVENTS, raw=True)
         self.create_subscription(PoseStamped, resolve(p.goal_topic, self.get_namespace()), self._on_goal_pose,
@@ -295,6 +302,10 @@ class Planner(Node):
             elif self.state.end_plan(plan):
                 self._command([(0, 0.0)])
                 self._report("failed", self._plan_fields(plan), req=plan.request, reason=why)
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        assert self.clock_estimate is not None
+        self.clock_estimate.sample(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
 
     def _on_poses(self, data: bytes) -> None:
         t, frame, poses = decode_pose_array(data)
@@ -510,8 +521,9 @@ class Planner(Node):
         if req.replans == 0:
             self._report("planning", self._request_fields(req), req=req)
 
-        def now() -> int:
-            return self.get_clock().now().nanoseconds
+        def now() -> int:  # (the worker held the GIL while planning: the ROS time stood still meanwhile)
+            ros = self.get_clock().now().nanoseconds
+            return self.clock_estimate.ahead_of(ros) if self.clock_estimate is not None else ros
         generation = req.generation  # not the state's now: a /cancel after the goal came must drop it
 
         def superseded() -> bool:  # a newer goal waits (a replan never does: ``put_replan``), or a /cancel came
