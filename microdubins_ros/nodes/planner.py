@@ -27,9 +27,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
-from rosgraph_msgs.msg import Clock as ClockMsg
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import MagneticField
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
