@@ -184,8 +184,9 @@ class Simulator(Node):
             self.robot_pubs = []
             self.camera_timer = self.create_timer(model.period_ns / 1e9 / p.real_time_factor, self._camera_tick,
                                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_subscription(MagneticField, "field", self._on_field, qos.FIELD_APPLIER,
-                                 event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_field_liveliness))
+        self.field_sub = self.create_subscription(
+            MagneticField, "field", self._on_field, qos.FIELD_APPLIER,
+            event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_field_liveliness))
         # its service events (/reset/_service_event), stamped with the sim time of the reset, tell the
         # planner (and a recorder) of each reset
         self.event_clock = ROSClock()
@@ -229,9 +230,26 @@ class Simulator(Node):
                                    "dropped, field off")
             self._publish_event(event)
 
+    def _take_received_commands(self) -> None:
+        """Every /field command already received, queued before the clock moves on.  rclpy's
+        executor runs a ready timer before a ready subscription, so on a loaded machine a tick
+        integrated past a command waiting in the queue and then applied it late."""
+        sub = self.field_sub
+        for _ in range(qos.FIELD_DEPTH):
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            except Exception:  # noqa: BLE001 - destroyed meanwhile, or another rclpy: the executor takes it
+                return
+            if taken is None:
+                return
+            self._on_field(taken[0])
+
     def _advance(self) -> int:
         """Integrate to the current sim time, publishing the exact states of due field changes
-        (and taking each camera exposure due on the way, at its exact instant)."""
+        (and taking each camera exposure due on the way, at its exact instant); the commands
+        received so far are taken first."""
+        self._take_received_commands()
         t = self.clock.now_ns(self.core.t_ns)
         if t > MAX_STAMP_NS:  # a ROS stamp holds no later instant: time stops there, it never wraps
             t = MAX_STAMP_NS
