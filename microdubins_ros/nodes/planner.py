@@ -19,7 +19,7 @@ import os
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from functools import partial
 
@@ -28,6 +28,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import MagneticField
@@ -66,6 +67,8 @@ from .parameters import ArenaParameters, FleetParameters, declare_parameters, pa
 from .runner import RUN_DIR_ENV, run_node
 
 #: Why the plan limits are read-only.
+#: How long a plan waits for a /field subscriber (a restarted simulator is matched after its poses) [s wall].
+FIELD_APPLIER_WAIT = 5.0
 LIMITS = "the limits (the camera's view) are fixed for the planner's life; restart it to change them"
 
 
@@ -222,7 +225,10 @@ class Planner(Node):
                                              os.environ.get(RUN_DIR_ENV), os.environ.get("ROS_HOME")))
         n_paths = min(fleet.n, p.max_plan_paths)
 
-        self.field_pub = self.create_publisher(MagneticField, "field", qos.FIELD)
+        self.field_matched_at = -math.inf  # when a /field reader last matched [s monotonic]
+        self.applier_restarted_at: float | None = None  # the clock went back then [s monotonic]: a new reader is due
+        self.field_pub = self.create_publisher(MagneticField, "field", qos.FIELD,
+                                               event_callbacks=PublisherEventCallbacks(matched=self._on_field_matched))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.plan_pub = self.create_publisher(Path, "plan", qos.PLAN)
         self.path_pubs = [self.create_publisher(Path, f"{n}/plan", qos.PLAN) for n in fleet.names[:n_paths]]
@@ -451,6 +457,7 @@ class Planner(Node):
             self.get_logger().warn(why)
             self._stop_all("aborted", why, forget_motion=True, report_idle=False)
             self.pose_floor = 0
+            self.applier_restarted_at = time.monotonic()
         if now <= 0:
             return False
         reason = self.stamp_guard.refusal(t, now)
@@ -534,7 +541,7 @@ class Planner(Node):
         def known() -> bool:  # every robot of ``req`` has a known pose (waits up to pose_timeout)
             return wait_for_known(self.state, self.poses_known, robots, self.fleet.names, now, params.pose_timeout,
                                   superseded)
-        if wait_for_state(self.state, now, superseded) and known():
+        if wait_for_state(self.state, now, superseded) and known() and self._applier_listens(superseded):
             qm = self.charge_to_mass(params)  # one q/m for the whole plan: prediction, planning, checks
             plan = plan_on_clock(req, self.state, params, self.fleet.radius, qm, now, superseded, generation,
                                  wall0, qos.FIELD_DEPTH, lambda commands: self._command(commands, record=False),
@@ -547,6 +554,34 @@ class Planner(Node):
             return
         self._report("executing", self._plan_fields(plan), req=req)
         self._publish_paths(plan, params.field_magnitude)
+
+    def _on_field_matched(self, info: QoSPublisherMatchedInfo) -> None:
+        if info.current_count_change > 0:
+            self.field_matched_at = time.monotonic()
+
+    def _applier_listens(self, superseded: Callable[[], bool]) -> bool:
+        """True once a node subscribes to /field (a simulator or a field driver: a plan sent to
+        nobody is lost, reliable or not, and its verdict would be about a field never applied)
+        and, after the clock went back (a restarted simulator), once a reader matched around then
+        (a killed simulator's reader stays matched until its lease ends: the count alone does not
+        say the new one listens; without one within ``FIELD_APPLIER_WAIT`` s the plan goes out);
+        False if superseded meanwhile; PlanningError if nobody subscribes within that time."""
+        deadline = time.monotonic() + FIELD_APPLIER_WAIT
+        while True:
+            restarted = self.applier_restarted_at
+            fresh = restarted is None or self.field_matched_at >= restarted - FIELD_APPLIER_WAIT
+            if self.field_pub.get_subscription_count() > 0 and fresh:
+                self.applier_restarted_at = None
+                return True
+            if superseded():
+                return False
+            if time.monotonic() > deadline:
+                if self.field_pub.get_subscription_count() == 0:
+                    raise PlanningError(f"nobody subscribes to {self.field_pub.topic_name} (no simulator or "
+                                        f"field driver) within {FIELD_APPLIER_WAIT:g} s: no plan sent")
+                self.applier_restarted_at = None
+                return True
+            time.sleep(0.02)
 
     def _dropped(self, req: Request) -> None:
         """``req`` was abandoned before it ran: cancelled (a /cancel, /reset or clock jump since it
