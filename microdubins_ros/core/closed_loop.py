@@ -45,7 +45,16 @@ import numpy as np
 from .camera import Camera, Frame, render_scene, warm_up
 from .charge_to_mass_estimate import ChargeToMassEstimate
 from .coil import LaggedField
-from .execution import ActivePlan, PlannerState, PlanningError, Request, plan_on_clock, plan_request, within_queue
+from .execution import (
+    ActivePlan,
+    PlannerState,
+    PlanningError,
+    Request,
+    note_applied,
+    plan_on_clock,
+    plan_request,
+    within_queue,
+)
 from .execution_check import check_execution
 from .pose_watch import PoseWatch
 from .rig_settings import Rig
@@ -146,8 +155,14 @@ class ClosedLoop:
                 self._on_event(event)
 
     def _on_event(self, event: FieldEvent) -> None:
-        """/field/applied (to the tracker bridge) and /robots/poses_at_events (to the planner)."""
+        """/field/applied (to the tracker bridge and the planner) and /robots/poses_at_events (to
+        the planner)."""
         self.field.applied(max(0, event.stamp_ns), event.bz)
+        confirmed = note_applied(self.state, event.stamp_ns, event.bz)
+        measured = self.state.measured
+        if confirmed is not None and measured is not None and measured[0] >= confirmed.t_end_ns \
+                and not confirmed.replan_requested:  # (a pose past the planned end waited for this)
+            self._check(confirmed, *measured)
         if self.field_known_ns is None:
             self.field_known_ns = event.stamp_ns
             if self.tracker is not None:
@@ -204,6 +219,12 @@ class ClosedLoop:
             self._try_waiting()
         plan = self.state.plan
         if plan is None or plan.replan_requested or self.poses_known.unknown(plan.request.robots):
+            return
+        self._check(plan, t, states)
+
+    def _check(self, plan: ActivePlan, t: int, states: FloatArray) -> None:
+        """The planner node's ``_check_execution``: a replan, or the goal's verdict."""
+        if self.poses_known.unknown(plan.request.robots):
             return
         verdict = check_execution(plan, t, states, self.state, self.fleet.radius, self.settings)
         if verdict is None:

@@ -72,6 +72,17 @@ class ActivePlan:
     lag_field: float = 0.0  # the applied (lagged) field at t_start [T]
     qm: FloatArray | None = None  # (N,) the q/m [C/kg] the plan was made and is checked with
     t_meas_ns: int = 0  # the stamp of the measured states it was predicted from
+    off_applied_ns: int | None = None  # when the applier reported its field-off applied (/field/applied)
+
+    @property
+    def last_on_ns(self) -> int | None:
+        """The stamp of its last field-on command (None: it never turns the field on)."""
+        return max((stamp for stamp, bz in self.commands if bz != 0.0), default=None)
+
+    @property
+    def off_delay_ns(self) -> int:
+        """How much later than commanded the applier reported the field-off applied (0 if not, or on time)."""
+        return 0 if self.off_applied_ns is None else max(0, self.off_applied_ns - self.commands[-1][0])
 
     @property
     def t_end_ns(self) -> int:
@@ -87,6 +98,23 @@ class ActivePlan:
             return [self.request.goal]
         assert self.result is not None and self.result.meeting_point is not None  # a rendezvous (``finished``)
         return [self.result.meeting_point]
+
+
+def note_applied(state: PlannerState, stamp_ns: int, bz: float) -> ActivePlan | None:
+    """An applier's report (/field/applied) that ``bz`` took effect at ``stamp_ns``: the executing
+    plan whose field-off this is (an off after its last field-on), returned once, else None.  A
+    late off (a loaded applier applies a command when it takes it) moves the plan's end with it:
+    no arrival is read from a pose at a planned end the robots had not stopped by."""
+    with state.lock:
+        state.echoes = True
+        plan = state.plan
+        if plan is None or bz != 0.0 or plan.off_applied_ns is not None:
+            return None
+        last_on = plan.last_on_ns
+        if last_on is None or stamp_ns <= last_on:
+            return None
+        plan.off_applied_ns = stamp_ns
+        return plan
 
 
 class PlanningError(Exception):
@@ -467,6 +495,7 @@ class PlannerState:
     plan_count: int = 0
     generation: int = 0  # bumped by /cancel: in-flight planning results are then dropped
     sent_stop: bool = False  # the start-up field-off command went out
+    echoes: bool = False  # an applier reports each change it applied (/field/applied): arrivals wait for the off
     status: dict[str, str] = field(default_factory=lambda: {"state": "idle"})  # last reported
     stop_verdict: tuple[str, str] = ("cancelled", "cancelled by /cancel")  # (state, reason) of the last bump
 

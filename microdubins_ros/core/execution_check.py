@@ -17,6 +17,10 @@ from .execution import ActivePlan, PlannerState, final_error, target_errors
 from .lag_compensation import lagged_predict
 from .units import NS_PER_S, FloatArray
 
+#: How long past a plan's end the check waits for the applier's report of its field-off [ns sim]
+#: (a report lost, or an applier whose stamps run early: then the end is read as planned).
+OFF_REPORT_WAIT_NS = 5 * NS_PER_S
+
 
 class CheckSettings(Protocol):
     """The parameter values the check reads (the node's ``PlannerParameters``)."""
@@ -46,8 +50,16 @@ class Verdict:
 def check_execution(plan: ActivePlan, t: int, states: FloatArray, state: PlannerState, radius: FloatArray,
                     settings: CheckSettings) -> Verdict | None:
     """Arrival at the plan's end, or a deviation replan while it runs, from the states (N, 3)
-    measured at ``t`` [ns]; None when nothing is to be done."""
-    if t >= plan.t_end_ns:
+    measured at ``t`` [ns]; None when nothing is to be done.  Where an applier reports what it
+    applied (``state.echoes``), the end is read only once it reported the plan's field-off (and
+    as much later as that came late; ``OFF_REPORT_WAIT`` s past the end without the report, as
+    planned)."""
+    end = plan.t_end_ns
+    if state.echoes and plan.last_on_ns is not None:
+        if plan.off_applied_ns is None and end <= t < end + OFF_REPORT_WAIT_NS:
+            return None  # the off not reported yet: the robots may still move (``note_applied``)
+        end += plan.off_delay_ns
+    if t >= end:
         err = final_error(plan, states[:, :2])
         fields = {"final_error": f"{err:.9g}", "arrival_time": f"{(t - plan.t_start_ns) / NS_PER_S:.9f}"}
         if plan.request.kind == "fleet":
@@ -59,7 +71,7 @@ def check_execution(plan: ActivePlan, t: int, states: FloatArray, state: Planner
         return Verdict("failed", f"final error {err:.3g} m > tolerance {settings.goal_tolerance:g} m", fields)
     if not settings.closed_loop or t < plan.t_start_ns:
         return None
-    if (plan.t_end_ns - t) / NS_PER_S < settings.replan_min_remaining:
+    if (plan.t_end_ns - t) / NS_PER_S < settings.replan_min_remaining or t >= plan.t_end_ns:
         return None
     idx = list(plan.request.robots)
     assert plan.qm is not None  # (``start_plan`` sets it)

@@ -47,6 +47,7 @@ from ..core.execution import (
     Request,
     RequestSlot,
     fleet_goal_error,
+    note_applied,
     plan_on_clock,
     predicted_paths,
     same_goal,
@@ -236,6 +237,7 @@ class Planner(Node):
             self.create_subscription(ClockMsg, "/clock", self._on_clock, qos.CLOCK)
         self.create_subscription(PoseArray, "robots/poses", self._on_poses, qos.STATE, raw=True)
         self.create_subscription(PoseArray, "robots/poses_at_events", self._on_poses, qos.EVENTS, raw=True)
+        self.create_subscription(MagneticField, "field/applied", self._on_applied, qos.EVENTS)
         self.create_subscription(PoseStamped, resolve(p.goal_topic, self.get_namespace()), self._on_goal_pose,
                                  qos.GOAL_INTAKE)
         self.create_subscription(PointStamped, "clicked_point", self._on_point, qos.GOAL_INTAKE)
@@ -308,6 +310,17 @@ class Planner(Node):
             elif self.state.end_plan(plan):
                 self._command([(0, 0.0)])
                 self._report("failed", self._plan_fields(plan), req=plan.request, reason=why)
+
+    def _on_applied(self, msg: MagneticField) -> None:
+        """The applier's report of a field change: the executing plan's field-off (its end moves
+        with it when it came late), then its end is checked on the newest measured poses."""
+        plan = note_applied(self.state, messages.stamp_ns(msg.header.stamp), float(msg.magnetic_field.z))
+        if plan is None:
+            return
+        with self.state.lock:
+            measured = self.state.measured
+        if measured is not None and measured[0] >= plan.t_end_ns and not plan.replan_requested:
+            self._check_execution(plan, measured[0], measured[1])  # (a pose past the planned end waited for this)
 
     def _on_clock(self, msg: ClockMsg) -> None:
         assert self.clock_estimate is not None
