@@ -16,7 +16,7 @@ from sensor_msgs.msg import MagneticField
 from helpers import PYTHON, ROOT, ready_stack, ros_env, stack_config, wait_until
 from microdubins_ros.nodes import qos
 from microdubins_ros.nodes.messages import stamp_ns
-from microdubins_ros.nodes.runner import DUPLICATE_WINDOW
+from microdubins_ros.nodes.runner import DUPLICATE_WINDOW_MAX
 
 pytestmark = pytest.mark.ros
 
@@ -106,7 +106,8 @@ def test_item4_a_negative_stamp_is_applied_with_a_warning(live):
 @pytest.mark.slow
 def test_item6_a_second_stack_on_the_domain_refuses_and_the_first_keeps_its_clock(live, tmp_path):
     stack, client, _, started = live
-    wait_until(lambda: time.monotonic() - started > DUPLICATE_WINDOW + 0.5, DUPLICATE_WINDOW + 1)
+    # the first stack's nodes are past their duplicate watch (at most DUPLICATE_WINDOW_MAX)
+    wait_until(lambda: time.monotonic() - started > DUPLICATE_WINDOW_MAX + 0.5, DUPLICATE_WINDOW_MAX + 1)
     clock: list[int] = []
     listening = [True]
     # Not destroyed afterwards: destroying a subscription while the client's executor spins in its

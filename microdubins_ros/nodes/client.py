@@ -212,8 +212,18 @@ class StackClient:
             msg.poses.append(pose)
         to_stamp(self._stamp(), msg.header.stamp)
         msg.header.frame_id = frame_id
+        self._match_subscribers(pub)
         pub.publish(msg)
         return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+
+    def _match_subscribers(self, publisher, timeout: float = 2.0) -> None:
+        """Wait (``timeout`` s at most) until ``publisher`` matched every subscription the graph
+        shows on its topic: a volatile reader (a recorder that subscribed before this publisher
+        existed, from another publisher's QoS) that matches after the goal went out never gets it."""
+        deadline = time.monotonic() + timeout
+        while publisher.get_subscription_count() < len(self.node.get_subscriptions_info_by_topic(
+                publisher.topic_name)) and time.monotonic() < deadline:
+            time.sleep(0.02)
 
     def wait_delivered(self, publisher, timeout: float = 5.0) -> bool:
         """Wait until every matched subscriber acknowledged what ``publisher`` sent (a reliable
@@ -294,6 +304,7 @@ class StackClient:
                 raise LookupError(f"nobody subscribes to {pub.topic_name}: unknown robot {robot!r}?")
         to_stamp(t, msg.header.stamp)
         msg.header.frame_id = frame_id
+        self._match_subscribers(pub)
         pub.publish(msg)
         return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
 
@@ -303,6 +314,7 @@ class StackClient:
         msg.point.x, msg.point.y = float(x), float(y)
         to_stamp(self._stamp(), msg.header.stamp)
         msg.header.frame_id = frame_id
+        self._match_subscribers(self.point_pub)
         self.point_pub.publish(msg)
         return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
 

@@ -44,8 +44,11 @@ RUN_DIR_ENV = "MICRODUBINS_RUN_DIR"
 RESPAWN_ENV = "MICRODUBINS_RESPAWN"
 #: Seconds after start-up during which another node of the same name makes this one exit; the
 #: first ``DISCOVERY_WAIT`` of them pass before the first callback runs (a new node sees the
-#: running ones within 40-120 ms on loopback here), so a second stack publishes no clock.
+#: running ones within 40-120 ms on loopback here), so a second stack publishes no clock.  The
+#: window counts from when the node first saw another node (a loaded CI machine's second stack
+#: discovered the first only after its 3 s and ran on), at most ``DUPLICATE_WINDOW_MAX`` s.
 DUPLICATE_WINDOW = 3.0
+DUPLICATE_WINDOW_MAX = 10.0
 DISCOVERY_WAIT = 0.25
 #: Exit status of a configuration error (the launcher does not respawn it).
 CONFIG_ERROR = 2
@@ -98,12 +101,16 @@ def parameter_error(exc: ParameterException) -> str:
 
 
 class UniqueName:
-    """Watches the graph for another node of this node's name during the first ``window`` seconds."""
+    """Watches the graph for another node of this node's name during the ``window`` seconds after
+    it first saw any other node (the graph is being discovered until then), at most ``longest``
+    seconds after start-up; a ``window`` of 0: no watch."""
 
-    def __init__(self, node: Node, window: float, every: float = 0.02) -> None:
+    def __init__(self, node: Node, window: float, every: float = 0.02, longest: float = DUPLICATE_WINDOW_MAX) -> None:
         self.node = node
         self.start = time.monotonic()
-        self.until = self.start + window
+        self.window = window
+        self.until = self.start + (max(window, longest) if window > 0 else 0.0)
+        self.seen_others = False
         self.every = every
         self.next = self.start
         self.duplicate = False
@@ -115,7 +122,11 @@ class UniqueName:
             return not self.duplicate
         self.next = now + self.every
         me = (self.node.get_name(), self.node.get_namespace())
-        if sum(1 for entry in self.node.get_node_names_and_namespaces() if entry == me) > 1:
+        entries = self.node.get_node_names_and_namespaces()
+        if not self.seen_others and any(entry != me for entry in entries):
+            self.seen_others = True
+            self.until = min(self.until, now + self.window)
+        if sum(1 for entry in entries if entry == me) > 1:
             self.duplicate = True
             self.node.get_logger().fatal(
                 f"another node named {self.node.get_fully_qualified_name()} is already running on "
