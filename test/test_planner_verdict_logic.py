@@ -169,3 +169,20 @@ def test_throttle_counts_what_it_suppressed():
     assert [throttle.ready() for _ in range(3)] == [None] * 3
     t[0] = 5.0
     assert throttle.ready() == 3 and throttle.ready() is None
+
+
+# -- a replan that could not be planned -----------------------------------------------------------
+
+def test_a_failed_replan_keeps_the_running_plan_and_counts_the_attempt():
+    from microdubins_ros.core.execution import ActivePlan, keep_after_failed_replan
+    from microdubins_ros.core.schedule import Schedule
+    state = PlannerState()
+    plan = ActivePlan(1, goal(1), 1 * S, Schedule(np.array([2.0]), np.array([1])), np.zeros((1, 3)),
+                      [(1 * S, 1.0), (3 * S, 0.0)], qm=np.ones(1))
+    plan.replan_requested = True
+    state.plan = plan
+    assert keep_after_failed_replan(state, goal(1), 2 * S) is None               # a new goal: it fails
+    assert keep_after_failed_replan(state, goal(2, replans=1), 2 * S) is None    # another goal's replan
+    assert keep_after_failed_replan(state, goal(1, replans=1), 3 * S) is None    # the plan has ended
+    assert keep_after_failed_replan(state, goal(1, replans=2), 2 * S) is plan    # it still runs
+    assert state.plan is plan and not plan.replan_requested and plan.request.replans == 2

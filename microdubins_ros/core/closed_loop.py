@@ -50,6 +50,7 @@ from .execution import (
     PlannerState,
     PlanningError,
     Request,
+    keep_after_failed_replan,
     note_applied,
     plan_on_clock,
     plan_request,
@@ -282,6 +283,8 @@ class ClosedLoop:
                                  self.solver)
         except PlanningError as exc:
             self.planning_ms += (time.perf_counter() - wall0) * 1e3
+            if keep_after_failed_replan(self.state, req, self.now) is not None:
+                return  # (the executing plan runs on, as in the planner node)
             self.state.plan = None
             self._finish("failed", str(exc), None, req=req)
             return

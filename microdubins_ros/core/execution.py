@@ -117,6 +117,24 @@ def note_applied(state: PlannerState, stamp_ns: int, bz: float) -> ActivePlan | 
         return plan
 
 
+def keep_after_failed_replan(state: PlannerState, req: Request, now_ns: int) -> ActivePlan | None:
+    """A replan ``req`` could not be planned: the executing plan of its goal, if it still runs at
+    ``now_ns`` (a deviation replan), runs on and may ask again (its request counts the attempt
+    against ``max_replans``); returned, else None (then the goal fails).  The replan was a
+    correction: the plan it would have replaced still steers the robots to the goal, and the
+    next attempt starts from other states (a fleet search bounded by wall time that found
+    nothing on a loaded machine found a schedule in the same time offline)."""
+    if req.replans == 0:
+        return None
+    with state.lock:
+        plan = state.plan
+        if plan is None or not same_goal(plan.request, req) or now_ns >= plan.t_end_ns:
+            return None
+        plan.request = dataclasses.replace(plan.request, replans=req.replans)
+        plan.replan_requested = False
+        return plan
+
+
 class PlanningError(Exception):
     """The planner could not produce a usable plan (reason in the message)."""
 

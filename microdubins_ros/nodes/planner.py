@@ -47,6 +47,7 @@ from ..core.execution import (
     Request,
     RequestSlot,
     fleet_goal_error,
+    keep_after_failed_replan,
     note_applied,
     plan_on_clock,
     predicted_paths,
@@ -610,8 +611,15 @@ class Planner(Node):
             self._preempted(self._request_fields(req), req, newer)
 
     def _failed(self, req: Request, reason: str) -> None:
-        """``req`` could not be planned: ``failed``.  A replan's plan stops executing; a new goal
-        that fails preempts nothing (the executing plan of another goal runs on)."""
+        """``req`` could not be planned: ``failed``, except a replan while its goal's plan still
+        runs (that plan runs on and may ask again: ``keep_after_failed_replan``).  A replan's plan
+        then stops executing; a new goal that fails preempts nothing (the executing plan of
+        another goal runs on)."""
+        kept = keep_after_failed_replan(self.state, req, self.get_clock().now().nanoseconds)
+        if kept is not None:
+            self.get_logger().warn(f"replan {req.replans} of goal {req.goal_id} failed ({reason}): "
+                                   "the executing plan runs on")
+            return
         with self.state.lock:
             plan = self.state.plan
             own = plan is not None and same_goal(plan.request, req)
