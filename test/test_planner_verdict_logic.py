@@ -186,3 +186,8 @@ def test_a_failed_replan_keeps_the_running_plan_and_counts_the_attempt():
     assert keep_after_failed_replan(state, goal(1, replans=1), 3 * S) is None    # the plan has ended
     assert keep_after_failed_replan(state, goal(1, replans=2), 2 * S) is plan    # it still runs
     assert state.plan is plan and not plan.replan_requested and plan.request.replans == 2
+    state.measured = (2 * S, np.array([[7.0, 0.0, 0.0]]))
+    assert keep_after_failed_replan(state, goal(1, replans=3), 2 * S, (-6.0, -6.0, 6.0, 6.0)) is None  # out of view
+    state.measured = (2 * S, np.array([[5.0, 0.0, 0.0]]))
+    assert keep_after_failed_replan(state, goal(1, replans=3), 2 * S, (-6.0, -6.0, 6.0, 6.0)) is plan
+    assert keep_after_failed_replan(state, goal(1, replans=4), 2 * S) is None    # KEPT_REPLANS (2) used up

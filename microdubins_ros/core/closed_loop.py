@@ -283,8 +283,10 @@ class ClosedLoop:
                                  self.solver)
         except PlanningError as exc:
             self.planning_ms += (time.perf_counter() - wall0) * 1e3
-            if keep_after_failed_replan(self.state, req, self.now) is not None:
+            if keep_after_failed_replan(self.state, req, self.now, self.settings.limits.workspace) is not None:
                 return  # (the executing plan runs on, as in the planner node)
+            if self.state.plan is not None:  # (the node's _failed: nobody watches its commands, field off)
+                self._command([(0, 0.0)])
             self.state.plan = None
             self._finish("failed", str(exc), None, req=req)
             return

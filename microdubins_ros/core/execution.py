@@ -73,6 +73,7 @@ class ActivePlan:
     qm: FloatArray | None = None  # (N,) the q/m [C/kg] the plan was made and is checked with
     t_meas_ns: int = 0  # the stamp of the measured states it was predicted from
     off_applied_ns: int | None = None  # when the applier reported its field-off applied (/field/applied)
+    kept_replans: int = 0  # replans that failed while it ran on (``keep_after_failed_replan``)
 
     @property
     def last_on_ns(self) -> int | None:
@@ -117,10 +118,17 @@ def note_applied(state: PlannerState, stamp_ns: int, bz: float) -> ActivePlan | 
         return plan
 
 
-def keep_after_failed_replan(state: PlannerState, req: Request, now_ns: int) -> ActivePlan | None:
+#: Failed replans a running plan survives (the goal fails at the next one).
+KEPT_REPLANS = 2
+
+
+def keep_after_failed_replan(state: PlannerState, req: Request, now_ns: int,
+                             workspace: tuple[float, float, float, float] | None = None) -> ActivePlan | None:
     """A replan ``req`` could not be planned: the executing plan of its goal, if it still runs at
     ``now_ns`` (a deviation replan), runs on and may ask again (its request counts the attempt
-    against ``max_replans``); returned, else None (then the goal fails).  The replan was a
+    against ``max_replans``), at most ``KEPT_REPLANS`` times and only while every measured robot
+    is inside ``workspace`` (x_min, y_min, x_max, y_max; the plan deviates: it may steer a robot
+    out of the camera's view); returned, else None (then the goal fails).  The replan was a
     correction: the plan it would have replaced still steers the robots to the goal, and the
     next attempt starts from other states (a fleet search bounded by wall time that found
     nothing on a loaded machine found a schedule in the same time offline)."""
@@ -128,10 +136,17 @@ def keep_after_failed_replan(state: PlannerState, req: Request, now_ns: int) -> 
         return None
     with state.lock:
         plan = state.plan
-        if plan is None or not same_goal(plan.request, req) or now_ns >= plan.t_end_ns:
+        if plan is None or not same_goal(plan.request, req) or now_ns >= plan.t_end_ns \
+                or plan.kept_replans >= KEPT_REPLANS:
             return None
+        if workspace is not None and state.measured is not None:
+            xy = state.measured[1][:, :2]
+            x0, y0, x1, y1 = workspace
+            if not np.all((xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)):
+                return None
         plan.request = dataclasses.replace(plan.request, replans=req.replans)
         plan.replan_requested = False
+        plan.kept_replans += 1
         return plan
 
 

@@ -615,7 +615,8 @@ class Planner(Node):
         runs (that plan runs on and may ask again: ``keep_after_failed_replan``).  A replan's plan
         then stops executing; a new goal that fails preempts nothing (the executing plan of
         another goal runs on)."""
-        kept = keep_after_failed_replan(self.state, req, self.get_clock().now().nanoseconds)
+        kept = keep_after_failed_replan(self.state, req, self.get_clock().now().nanoseconds,
+                                        self.params.limits.workspace)
         if kept is not None:
             self.get_logger().warn(f"replan {req.replans} of goal {req.goal_id} failed ({reason}): "
                                    "the executing plan runs on")
@@ -625,6 +626,8 @@ class Planner(Node):
             own = plan is not None and same_goal(plan.request, req)
             if own:
                 self.state.plan = None
+        if own:  # its plan's commands would run on with nobody watching them: the field goes off
+            self._command([(0, 0.0)])
         self._report("failed", self._request_fields(req), reason=reason, req=req)
 
     def _replan_dropped(self, req: Request) -> None:
