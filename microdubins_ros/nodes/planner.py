@@ -475,6 +475,10 @@ class Planner(Node):
         if now <= 0:
             return False
         reason = self.stamp_guard.refusal(t, now)
+        if reason is not None and t > now and self.clock_estimate is not None:
+            # "ahead" of a ROS time that stood still while planning held the GIL: judged against
+            # the sim clock the estimate extrapolates instead
+            reason = self.stamp_guard.refusal(t, self.clock_estimate.ahead_of(now))
         if reason is None:
             return t >= self.pose_floor  # (a pose from before the last /reset, arriving late: stale)
         more = self.stamp_warning.ready()

@@ -1,0 +1,1 @@
+../../config/campaign_fleet_pixels.yaml
