@@ -68,9 +68,9 @@ from . import messages, qos
 from .parameters import ArenaParameters, FleetParameters, declare_parameters, param, watch_parameters
 from .runner import RUN_DIR_ENV, run_node
 
-#: Why the plan limits are read-only.
 #: How long a plan waits for a /field subscriber (a restarted simulator is matched after its poses) [s wall].
 FIELD_APPLIER_WAIT = 5.0
+#: Why the plan limits are read-only.
 LIMITS = "the limits (the camera's view) are fixed for the planner's life; restart it to change them"
 
 
