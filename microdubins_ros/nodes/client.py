@@ -60,8 +60,11 @@ class Poses:
 
 #: How long a fresh client node looks for recorders before it trusts the list it found [s]
 #: (a one-shot goal tool's node exits after its goal: a recorder it had not yet discovered
-#: then never got the latched goal; seen on a loaded CI run).
-RECORDER_DISCOVERY_S = 1.0
+#: then never got the latched goal; seen on loaded CI runs after 1-1.5 s, and here after 2 s
+#: with a load on another domain: 3.5 s covers Fast DDS's 3 s participant announcement period),
+#: and for how long the graph must have shown no new node before then.
+RECORDER_DISCOVERY_S = 3.5
+GRAPH_SETTLED_S = 0.5
 
 
 class StackClient:
@@ -247,7 +250,8 @@ class StackClient:
                 continue    # another rig's recorder records not this stack's topics
             try:
                 services = self.node.get_service_names_and_types_by_node(name, namespace)
-            except Exception:  # noqa: BLE001 - the node went away meanwhile
+            except Exception:  # noqa: BLE001 - gone meanwhile, or not in the graph cache yet: unknown
+                unknown.add((namespace, name))
                 continue
             if not services:
                 unknown.add((namespace, name))
@@ -260,16 +264,22 @@ class StackClient:
         to its topic and acknowledged the goal (a recorder discovers a new topic on its next
         graph poll, after the goal went out); the recorders that did not by ``timeout`` [s] (e.g.
         one that does not record this topic), empty when all did.  The graph is trusted once this
-        node has looked for ``RECORDER_DISCOVERY_S`` and every node it sees has its services
-        discovered (a loaded machine may take longer: a node's services come after its name);
-        until then an empty or partial list of recorders is not taken as the whole."""
+        node has looked for ``RECORDER_DISCOVERY_S``, every node it sees has its services
+        discovered (a loaded machine may take longer: a node's services come after its name) and
+        no new node appeared for ``GRAPH_SETTLED_S``; until then an empty or partial list of
+        recorders is not taken as the whole."""
         from rclpy.duration import Duration
         deadline = max(time.monotonic() + timeout, self.created + RECORDER_DISCOVERY_S + 0.5)
+        nodes, changed = -1, time.monotonic()
         while True:
             recorders, unknown = self._recorders_and_unknown()
             subscribers = {(info.node_namespace, info.node_name)
                            for info in self.node.get_subscriptions_info_by_topic(publisher.topic_name)}
-            settled = time.monotonic() - self.created >= RECORDER_DISCOVERY_S and not unknown
+            seen = len(self.node.get_node_names_and_namespaces())
+            if seen != nodes:
+                nodes, changed = seen, time.monotonic()
+            settled = time.monotonic() - self.created >= RECORDER_DISCOVERY_S and not unknown \
+                and time.monotonic() - changed >= GRAPH_SETTLED_S
             expired = time.monotonic() >= deadline
             if recorders <= subscribers and (settled or expired):
                 left = max(0.0, deadline - time.monotonic())
