@@ -102,6 +102,11 @@ def run(args: argparse.Namespace) -> int:
         close_node(ctx, node)
 
 
+#: How long, after the last message, a reliable publisher waits for the subscriptions to have it [s]
+#: (a loaded CI run's listener got 1 of 3 messages when the tool exited after its 0.1 s keep-alive).
+ACK_WAIT_S = 5.0
+
+
 def _wait_for_subscriptions(pub: Any, wanted: int, max_wait: float | None) -> bool:
     """Wait until ``pub`` has ``wanted`` matching subscriptions; False (a line on stderr) after
     ``max_wait`` s."""
@@ -131,5 +136,7 @@ def _loop(node: Any, pub: Any, msg: Any, stamps: list[Any], args: argparse.Names
         published += 1
         if args.print_nth and published % args.print_nth == 0:
             print(f"publishing #{published}: {msg!r}\n", flush=True)
+    from rclpy.duration import Duration
+    pub.wait_for_all_acked(Duration(seconds=ACK_WAIT_S))  # reliable: every message delivered before exiting
     time.sleep(args.keep_alive)
     return 0
