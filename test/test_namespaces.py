@@ -138,7 +138,9 @@ def test_goals_in_both_namespaces_are_served_by_their_own_planner_and_recorded_p
                           "--disable-keyboard-controls", "--discovery-wait", "8", timeout=120)
     skips = [line for line in guarded.stderr.splitlines() if line.startswith("replay: not replaying")]
     assert guarded.returncode == 0 and len(skips) == 1, guarded
-    assert f"{LAB1}/field" in skips[0] and f"node {LAB1}/simulator" in skips[0], skips
+    # (the guard names the first live stack node the graph lists: /lab1's simulator or planner)
+    assert f"{LAB1}/field" in skips[0] and any(f"node {LAB1}/{n} is running" in skips[0]
+                                               for n in ("simulator", "planner")), skips
 
 
 def test_a_view_in_a_namespace_offers_its_rig_only_and_sends_the_apps_goal_to_it(rigs, tmp_path):
