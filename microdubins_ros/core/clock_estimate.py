@@ -1,7 +1,7 @@
 """The sim clock now, extrapolated from the /clock samples a node received and the wall time since.
 
 A node's ROS time under ``use_sim_time`` is the last /clock message its executor processed.  A
-thread that holds the GIL (the planner's worker, planning for 50-300 ms) stops the executor, so
+thread that holds the GIL (the planner's worker, planning for 50-500 ms) stops the executor, so
 that time stands still meanwhile: at a real-time factor of 20, 100 ms of planning leaves the
 planner's "now" 2 s of sim time behind the simulator's, and a plan placed from it is late before
 it is sent.  This estimate adds the wall time since the newest sample at the rate the clock ran

@@ -26,6 +26,7 @@ import numpy as np
 from .field_queue import FieldTimeline
 from .lag_compensation import applied_after, compensate, first_sign, lagged_predict, plan_start, settle_time
 from .planning import Limits, PlanResult, Problem, solve
+from .planning.limits import start_outside
 from .planning.result import finished
 from .propagation import sample, schedule_field
 from .schedule import Schedule
@@ -139,11 +140,9 @@ def keep_after_failed_replan(state: PlannerState, req: Request, now_ns: int,
         if plan is None or not same_goal(plan.request, req) or now_ns >= plan.t_end_ns \
                 or plan.kept_replans >= KEPT_REPLANS:
             return None
-        if workspace is not None and state.measured is not None:
-            xy = state.measured[1][:, :2]
-            x0, y0, x1, y1 = workspace
-            if not np.all((xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)):
-                return None
+        if workspace is not None and state.measured is not None \
+                and start_outside(state.measured[1], workspace) is not None:
+            return None
         plan.request = dataclasses.replace(plan.request, replans=req.replans)
         plan.replan_requested = False
         plan.kept_replans += 1

@@ -240,12 +240,14 @@ class StackClient:
         those in it (another rig's recorder does not record this stack's topics)."""
         return self._recorders_and_unknown()[0]
 
-    def _recorders_and_unknown(self) -> tuple[set[tuple[str, str]], set[tuple[str, str]]]:
+    def _recorders_and_unknown(self) -> tuple[set[tuple[str, str]], set[tuple[str, str]], int]:
         """(the recorders, the nodes in this namespace whose services are not discovered yet: a
-        node's name is known before its endpoints, so any of them may still be a recorder)."""
+        node's name is known before its endpoints, so any of them may still be a recorder; the
+        number of nodes on the graph)."""
         found, unknown = set(), set()
         me = (self.node.get_namespace(), self.node.get_name())
-        for name, namespace in self.node.get_node_names_and_namespaces():
+        nodes = self.node.get_node_names_and_namespaces()
+        for name, namespace in nodes:
             if namespace != (self.namespace or "/") or (namespace, name) == me:
                 continue    # another rig's recorder records not this stack's topics
             try:
@@ -257,7 +259,7 @@ class StackClient:
                 unknown.add((namespace, name))
             elif any(srv.rsplit("/", 1)[-1] == "split_bagfile" for srv, _ in services):
                 found.add((namespace, name))
-        return found, unknown
+        return found, unknown, len(nodes)
 
     def wait_recorded(self, publisher, timeout: float = 3.0) -> set[str]:
         """Keep a latched goal ``publisher`` alive until every recorder on the graph subscribes
@@ -272,10 +274,9 @@ class StackClient:
         deadline = max(time.monotonic() + timeout, self.created + RECORDER_DISCOVERY_S + 0.5)
         nodes, changed = -1, time.monotonic()
         while True:
-            recorders, unknown = self._recorders_and_unknown()
+            recorders, unknown, seen = self._recorders_and_unknown()
             subscribers = {(info.node_namespace, info.node_name)
                            for info in self.node.get_subscriptions_info_by_topic(publisher.topic_name)}
-            seen = len(self.node.get_node_names_and_namespaces())
             if seen != nodes:
                 nodes, changed = seen, time.monotonic()
             settled = time.monotonic() - self.created >= RECORDER_DISCOVERY_S and not unknown \
