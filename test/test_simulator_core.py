@@ -4,7 +4,13 @@ import math
 import numpy as np
 import pytest
 
-from microdubins_ros.core.cdr import decode_pose_array, encode_pose_array, encode_pose_stamped_many, yaw_from_quaternion
+from microdubins_ros.core.cdr import (
+    decode_pose_array,
+    encode_pose_array,
+    encode_pose_stamped_many,
+    leading_time_ns,
+    yaw_from_quaternion,
+)
 from microdubins_ros.core.field_queue import FieldQueue, FieldTimeline
 from microdubins_ros.core.model import wrap_angle
 from microdubins_ros.core.propagation import propagate
@@ -128,6 +134,19 @@ def test_pose_array_cdr_round_trip_matches_rclpy():
         assert (t, f) == (12 * NS_PER_S + 34, frame)
         np.testing.assert_allclose(poses[:, :2], xy)
         np.testing.assert_allclose(np.cos(yaw_from_quaternion(poses[:, 3:]) - yaw), 1.0)
+
+
+@pytest.mark.ros
+def test_leading_time_of_a_clock_and_a_header():
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+    clock = Clock()
+    clock.clock.sec, clock.clock.nanosec = 204, 68_710_460
+    assert leading_time_ns(serialize_message(clock)) == 204 * NS_PER_S + 68_710_460
+    pose = PoseStamped()
+    pose.header.stamp.sec, pose.header.stamp.nanosec, pose.header.frame_id = 3, 999_999_999, "map"
+    assert leading_time_ns(serialize_message(pose)) == 4 * NS_PER_S - 1
 
 
 @pytest.mark.ros

@@ -273,7 +273,7 @@ def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
     ratios: list[list[float]] = []
     node.create_subscription(Float64MultiArray, "/robots/charge_to_mass_estimate",
                              lambda m: ratios.append(list(m.data)), qos.STATE)
-    assert wait_until(lambda: len(covariances) > 3 and len(truth) > 3, 20.0), stack.log()[-3000:]
+    assert wait_until(lambda: len(covariances) > 3 and len(truth) > 3 and ratios, 20.0), stack.log()[-3000:]
     with lock:
         unknown = covariances[-1]
     assert unknown[5, 5] >= math.pi ** 2 and unknown[0, 0] > 0  # at rest: heading not yet observed

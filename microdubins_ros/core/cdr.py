@@ -51,6 +51,14 @@ def encode_pose_array(stamp_ns: int, frame_id: str, xy: FloatArray, yaw: FloatAr
     return _ENCAPSULATION + body + arr.tobytes()
 
 
+def leading_time_ns(data: bytes) -> int:
+    """The builtin_interfaces/Time a serialized message begins with (rosgraph_msgs/Clock, or any
+    message whose first field is a Header), in ns; either CDR byte order."""
+    order = "<" if data[1:2] == b"\x01" else ">"
+    sec, nsec = struct.unpack_from(order + "iI", data, 4)
+    return int(sec) * NS_PER_S + int(nsec)
+
+
 def decode_pose_array(data: bytes) -> tuple[int, str, FloatArray]:
     """(stamp [ns], frame_id, poses (N, 7): x y z qx qy qz qw) from a serialized PoseArray."""
     if data[:2] != b"\x00\x01":

@@ -61,7 +61,7 @@ from ..bag.msgdefs import is_service_event_topic, message_definition
 from ..bag.selection import is_hidden
 from ..core.arena import Arena, ArenaError, read_arena
 from ..core.arena_shapes import map_from_grid
-from ..core.cdr import decode_pose_array, yaw_from_quaternion
+from ..core.cdr import decode_pose_array, leading_time_ns, yaw_from_quaternion
 from ..core.names import check_namespace, relative, ros_args, strip
 from ..core.scene import Scene
 from ..core.units import NS_PER_S
@@ -433,9 +433,12 @@ class ViewServer:
             self.forwarded[topic] = channel
             return
         feed = self.feed.handler(strip(topic, self.namespace) or topic)
+        is_clock = type_name == "rosgraph_msgs/msg/Clock"
 
         def on_message(data: bytes) -> None:
-            channel.log(data, log_time=self.log_time())
+            # a clock message is logged at its own time: the latest /clock taken by _on_clock may
+            # already be newer than this one when the executor runs behind
+            channel.log(data, log_time=leading_time_ns(data) if is_clock and self.sim_time else self.log_time())
             if feed is not None:
                 try:
                     feed(data)
