@@ -24,11 +24,11 @@ from helpers import PrivateNode, microdubins_many, wait_until
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 NS = "/md_verbs"
-WAIT = "4"       # discovery seconds (a shared machine, a dozen tools starting at once)
+WAIT = "8"       # discovery seconds (a shared machine, a dozen tools starting at once)
 RATE_HZ = 20.0
 COMMANDS: dict[str, tuple[str, ...]] = {
     "pub": ("topic", "pub", f"{NS}/in", "std_msgs/msg/String", "{data: hi}", "-t", "3", "-r", "20",
-            "--max-wait-time-secs", "30"),
+            "--max-wait-time-secs", "30", "--qos-durability", "transient_local", "--qos-depth", "10"),
     "hz": ("topic", "hz", f"{NS}/chatter", "--duration", "5", "--wait", WAIT),
     "info": ("topic", "info", "-v", f"{NS}/latched", "--wait", WAIT),
     "info_plain": ("topic", "info", f"{NS}/latched", "--wait", WAIT),
@@ -62,8 +62,11 @@ class Graph:
         latched.publish(String(data="once"))
         node.create_subscription(String, f"{NS}/latched", lambda _m: None,
                                  QoSProfile(depth=3, reliability=ReliabilityPolicy.BEST_EFFORT))
+        # transient local (as the tool's publisher here): a reader whose side of the match comes
+        # after the tool's first message still gets all three
         node.create_subscription(String, f"{NS}/in", lambda m: self.received.append(m.data),
-                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                            durability=DurabilityPolicy.TRANSIENT_LOCAL))
         node.create_service(SetBool, f"{NS}/set", self._set)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)

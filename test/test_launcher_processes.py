@@ -59,13 +59,15 @@ def test_a_node_ignoring_sigint_is_killed_within_the_stop_timeout(tmp_path):
                         "print('up', flush=True)\nwhile True: time.sleep(1)\n")
     cfg = stack_config(nodes={"planner": {"enabled": False},
                               "stubborn": {"module": "stubborn", "respawn": False}})
+    cfg["launch"]["stop_timeout"] = 2.0
     path = str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", "")
     with Stack(cfg, tmp_path, PYTHONPATH=path) as stack:
         assert wait_until(lambda: "[stubborn] up" in stack.log(), 10), stack.log()
         pid = stack.node_pids("stubborn")[0]
         t0 = time.monotonic()
         code = stack.interrupt(timeout=8.0)
-        assert code == 0 and time.monotonic() - t0 < 5.0
+        elapsed = time.monotonic() - t0
+        assert code == 0 and 1.4 < elapsed < 3.0, elapsed   # SIGKILL at 1.5 s; a second to reap and exit
         assert not alive(pid)
         assert "SIGKILL" in stack.log()
 

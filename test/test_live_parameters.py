@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 import yaml
 
-from helpers import ROOT, microdubins, ready_stack
+from helpers import ROOT, microdubins, ready_stack, wait_until
 from microdubins_ros.commands.param import ParamClient
 from microdubins_ros.core.cdr import decode_pose_array, yaw_from_quaternion
 from microdubins_ros.nodes import qos
@@ -270,7 +270,7 @@ def _real_time_factor(lv: Live) -> None:
     for rtf in (5.0, 40.0):
         with lv.setting("simulator", real_time_factor=rtf):
             after = time.monotonic() + 0.05
-            lv.wait(lambda after=after: lv.poses[-1][0] > after + 0.6, what="0.6 s of poses")
+            lv.wait(lambda after=after: lv.poses[-1][0] > after + 1.5, what="1.5 s of poses")
             with lv.cv:
                 got = [(p[0], p[1] * 1e-9) for p in lv.poses if p[0] > after]
             wall, sim = np.array(got).T
@@ -343,7 +343,9 @@ def _lead(lv: Live) -> None:
         with lv.setting("planner", command_lead_time=lead):
             got = lv.plan()
             ahead = float(got["t_start"]) - float(got["goal_id"])
-            assert lead - 1e-9 <= ahead < lead + 1.0, (lead, got)  # stamps printed as decimal seconds
+            # stamps printed as decimal seconds; the margin is the goal's delivery and planning time
+            # in sim seconds (0.15 s of wall time at this stack's real-time factor), below 4 - 1
+            assert lead - 1e-9 <= ahead < lead + 3.0, (lead, got)
 
 
 @check("planner", "min_dwell")
@@ -380,7 +382,9 @@ def _estimates(lv: Live, values: list[float]):
             time.sleep(0.02)
     thread = threading.Thread(target=run, daemon=True)
     thread.start()
-    time.sleep(0.3)  # best effort: a few copies out before the next plan
+    # the planner matched (both sides: 1 s of copies) before the next plan
+    assert wait_until(lambda: pub.get_subscription_count() > 0, 20), "no reader of the estimates"
+    time.sleep(1.0)
     try:
         yield
     finally:

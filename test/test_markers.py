@@ -498,10 +498,14 @@ def test_live_parameters_take_effect_and_start_up_ones_are_refused(live):
     try:
         assert params.set("publish_rate", 2.0) == (True, "")
         t0 = time.monotonic() + 0.6  # a frame of the old period may still come
-        helpers.wait_until(lambda: time.monotonic() > t0 + 3.0, 10.0)
-        with watch.lock:
-            times = [t for t, _ in watch.frames[FLEET_TOPIC] if t >= t0]
-        assert 4 <= len(times) <= 8, len(times)  # 2 Hz over 3 s
+
+        def since() -> list[float]:
+            with watch.lock:
+                return [t for t, _ in watch.frames[FLEET_TOPIC] if t >= t0]
+        # 2 Hz: the median gap of arrival (a loaded machine delays some frames, not the period)
+        assert helpers.wait_until(lambda: len(since()) >= 7, 20.0), since()
+        gaps = np.diff(since())
+        assert 0.4 < float(np.median(gaps)) < 0.6, gaps
         assert params.set("frame_id", "odom") == (True, "")
         assert helpers.wait_until(lambda: watch.matched(
             FLEET_TOPIC, lambda m: m.markers[-1].header.frame_id == "odom"), TIMEOUT)

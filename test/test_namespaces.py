@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import signal
 import struct
+import time
 
 import pytest
 
@@ -191,7 +192,14 @@ def test_each_rig_has_its_own_clock(rigs):
     assert listener.spin_until(lambda: len(latest) == 2, 20.0)
     assert clients[LAB1].call("/pause", SetBool, data=True).success
     try:
-        listener.spin_until(lambda: False, 0.3)   # what was sent before the pause has arrived
+        # what was sent before the pause has arrived: LAB1's clock unchanged for 0.5 s
+        seen = {"at": latest[LAB1], "since": time.monotonic()}
+
+        def quiet() -> bool:
+            if latest[LAB1] != seen["at"]:
+                seen.update(at=latest[LAB1], since=time.monotonic())
+            return time.monotonic() - seen["since"] > 0.5
+        assert listener.spin_until(quiet, 10.0), latest
         paused_at, other_at = latest[LAB1], latest[LAB2]
         assert listener.spin_until(lambda: latest[LAB2] - other_at > 2 * 10**9, 20.0), latest
         assert latest[LAB1] == paused_at, (latest, paused_at)

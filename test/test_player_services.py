@@ -74,7 +74,7 @@ def test_burst_seek_play_and_get_rate(bag: Path, listener: Listener, procs: Any)
 @pytest.mark.slow
 def test_stop_ends_a_looping_replay_and_burst_needs_pause(bag: Path, listener: Listener, procs: Any) -> None:
     listener.got.clear()
-    proc = procs.replay(str(bag), "-l", "-r", "10", "--wait-for-subscribers", TOPIC)
+    proc = procs.replay(str(bag), "-l", "-r", "4", "--wait-for-subscribers", TOPIC)
     err = _reader(proc)
     assert len(listener.wait_for(3)) >= 3
     assert result(listener, "burst", num_messages=2) == (False, "actually_burst: 0 (not paused)")
@@ -82,4 +82,4 @@ def test_stop_ends_a_looping_replay_and_burst_needs_pause(bag: Path, listener: L
     listener.spin_while(proc, timeout=20)
     rc, _, _ = stop(proc, timeout=10)
     assert rc == 0 and "Stopping play." in "".join(err), "".join(err)
-    assert len(listener.got) < 3 * N     # a loop would have gone on
+    assert len(listener.got) < 10 * N    # a loop (one a second) would have gone on for 20 s

@@ -63,7 +63,7 @@ class Estimates:
         assert wait_until(lambda: self.pub.get_subscription_count() > 0, 20.0)
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
-        time.sleep(0.3)  # a few messages out before the goal
+        time.sleep(1.0)  # the planner's side of the match settled, and copies out before the goal
 
     def _run(self) -> None:
         while not self.stop.is_set():

@@ -238,7 +238,7 @@ def test_a_stack_that_starts_after_playback_began_gets_no_input(tmp_path: Path, 
 def test_allow_commands_replays_everything_to_a_live_driver(bag: Path, graph: Any) -> None:
     live = graph(list(TOPICS), listener="coil_driver", applies=True)
     want = {topic: COUNT for topic in TOPICS}
-    got, lines = replay(bag, live, want, "--allow-commands")
+    got, lines = replay(bag, live, want, "--allow-commands", "--wait-for-subscribers")
     assert got == want, lines
     assert skip_lines(lines) == []
 
@@ -248,6 +248,6 @@ def test_with_nothing_live_every_topic_is_replayed(bag: Path, graph: Any) -> Non
     # an echo-like listener: /field and the goals heard, but nothing applied (issue 22, item 3)
     live = graph(list(TOPICS), listener="echo_listener")
     want = {topic: COUNT for topic in live.got}
-    got, lines = replay(bag, live, want)
+    got, lines = replay(bag, live, want, "--wait-for-subscribers")   # every topic has a listener
     assert got == want, lines
     assert skip_lines(lines) == []

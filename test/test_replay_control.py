@@ -56,25 +56,38 @@ def quick_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_bag(tmp_path_factory.mktemp("control") / "quick", GAP_NS // 4)
 
 
+#: Player services whose repeated call changes nothing: asked again when no answer comes.
+REPEATABLE = {"is_paused", "get_rate", "get_parameters", "set_rate", "pause", "resume", "seek", "stop"}
+
+
 class Listener(PrivateNode):
     """Keeps the indices that arrive on TOPIC; calls the player's services."""
 
     def __init__(self) -> None:
         super().__init__("control_listener")
         self.got: list[int] = []
+        self.clients: dict[str, Any] = {}
         self.node.create_subscription(
             String, TOPIC, lambda m: self.got.append(int(m.data)),
             QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
 
     def call(self, srv_type: Any, name: str, request: Any = None) -> Any:
-        cli = self.node.create_client(srv_type, f"/player/{name}")
-        try:
+        """The answer of /player/<name>.  A client is kept per service and settles 0.5 s after it
+        first finds the server: Fast DDS drops a reply (after 100 ms) whose reader the server has
+        not matched yet, which a loaded machine's discovery can take; a query that still gets no
+        answer is asked again (only those: a repeated burst or step would change the replay)."""
+        cli = self.clients.get(name)
+        if cli is None:
+            cli = self.clients[name] = self.node.create_client(srv_type, f"/player/{name}")
             assert self.spin_until(cli.service_is_ready, 30), f"/player/{name} not served"
+            self.spin_until(lambda: False, 0.5)
+        assert self.spin_until(cli.service_is_ready, 30), f"/player/{name} not served"
+        attempts = 3 if name in REPEATABLE else 1
+        for _ in range(attempts):
             future = cli.call_async(request if request is not None else srv_type.Request())
-            assert self.spin_until(future.done, 10), f"/player/{name}: no answer"
-            return future.result()
-        finally:
-            self.node.destroy_client(cli)
+            if self.spin_until(future.done, 10 / attempts):
+                return future.result()
+        raise AssertionError(f"/player/{name}: no answer")
 
     def wait_for(self, count: int, timeout: float = 20.0) -> list[int]:
         self.spin_until(lambda: len(self.got) >= count, timeout)

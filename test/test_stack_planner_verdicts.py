@@ -90,6 +90,8 @@ def test_item3_a_pose_stamped_far_from_the_clock_is_refused_and_goals_still_arri
 
 def test_item3_reset_ends_the_executing_goal_and_the_next_goal_arrives(stack):
     with client(stack, "resetter") as c:
+        assert c.call("/reset").success   # the client found and settled: the next reset lands mid-plan
+        assert c.wait_for(lambda: c.poses is not None and abs(c.poses.xy[0]).max() < 1e-12, 10)
         x, y = c.poses.xy[0]
         gid = c.send_goal(float(x) + 4.0, float(y) + 4.0)  # T ~ 8 s sim: still executing when reset
         assert c.verdict(gid, 30, states=("executing",)), stack.log()[-3000:]
@@ -139,16 +141,22 @@ def test_item5_a_flood_of_goals_gives_every_goal_one_final_verdict(stack):
             history=HistoryPolicy.KEEP_LAST))  # a writer that keeps them all: nothing lost before the planner
         assert wait_until(lambda: pub.get_subscription_count() > 0, 10)
         x, y = c.poses.xy[0]
-        first = len(c.diagnostics)
-        ids = []
-        for k in range(n):  # as fast as one publisher goes (well under 1 s)
+
+        def goal(k: int) -> str:
             msg = PointStamped()
             msg.header.frame_id = "map"
             stamp = c._stamp()
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, NS_PER_S)
             msg.point.x, msg.point.y = float(x) + 1.5 + 0.002 * k, float(y) + 1.0
             pub.publish(msg)
-            ids.append(f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}")
+            return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+        # a new writer's first samples are lost while the planner's side of the match settles:
+        # one goal at a time until the planner answers one, then the flood
+        warm: set[str] = set()
+        assert wait_until(lambda: (warm.add(goal(0)), any(d.get("goal_id") in warm for d in list(c.diagnostics)))[1],
+                          20, 0.5), "the planner heard no goal"
+        first = len(c.diagnostics)
+        ids = [goal(k) for k in range(n)]  # as fast as one publisher goes (well under 1 s)
         assert c.wait_delivered(pub, 10.0)
         last = c.verdict(ids[-1], 60)
         assert last is not None and last["state"] == "arrived", (last, stack.log()[-3000:])

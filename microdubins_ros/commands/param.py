@@ -64,24 +64,42 @@ class ParamClient:
         self.target = "/" + target.strip("/")
         self.types = {"list": ListParameters, "get": GetParameters, "set": SetParameters,
                       "describe": DescribeParameters}
+        self.settled: set[str] = set()
         self.clients = {k: node.create_client(t, f"{self.target}/{s}") for k, t, s in (
             ("list", ListParameters, "list_parameters"), ("get", GetParameters, "get_parameters"),
             ("set", SetParameters, "set_parameters"), ("describe", DescribeParameters, "describe_parameters"))}
 
     def _call(self, kind: str, request: Any) -> Any:
+        """The answer to ``request``.  A client's first call waits ``CLIENT_SETTLE_S`` after the
+        server is found, and a request without answer after a third of the timeout is sent again
+        (every parameter service is idempotent): Fast DDS drops a reply whose reader the server
+        has not matched yet."""
         client = self.clients[kind]
         if not client.wait_for_service(timeout_sec=self.timeout):
             raise LookupError(f"no node {self.target} (no {client.srv_name} service within {self.timeout:g} s)")
-        future = client.call_async(request)
+        if kind not in self.settled:
+            from ..nodes.client import CLIENT_SETTLE_S
+            self._spin_for(CLIENT_SETTLE_S)
+            self.settled.add(kind)
         deadline = time.monotonic() + self.timeout
-        while not future.done():
-            if time.monotonic() > deadline:
+        while True:
+            future = client.call_async(request)
+            resend = min(deadline, time.monotonic() + self.timeout / 3)
+            while not future.done() and time.monotonic() < resend:
+                self._spin_for(0.01)
+            if future.done():
+                return future.result()
+            if time.monotonic() >= deadline:
                 raise LookupError(f"{self.target} did not answer {client.srv_name} within {self.timeout:g} s")
+
+    def _spin_for(self, seconds: float) -> None:
+        """Let ``seconds`` pass, spinning the node if nobody else does."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
             if self.executor is not None:
-                self.executor.spin_once(timeout_sec=0.01)
+                self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
             else:
                 time.sleep(0.002)
-        return future.result()
 
     def names(self) -> list[str]:
         """Every declared parameter name."""

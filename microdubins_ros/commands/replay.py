@@ -10,7 +10,7 @@ that started earlier), then waits until every subscriber that the ROS graph show
 replayed topic has matched its publisher, plus 0.5 s for the subscriber's side to match
 (at most --match-timeout s); so a subscriber that is already listening receives every
 message. --wait-for-subscribers [TOPIC ...] instead waits (up to --wait-timeout)
-until those topics (all if none named) have a matched subscriber, then starts at once.
+until those topics (all if none named) have a matched subscriber, then 0.5 s more.
 Reliable topics are flushed (wait for acknowledgements) before exit.
 
 Commands: while a stack is live (a node named as one of the stack's or the camera detector,

@@ -71,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
             print("waiting for service to become available...", flush=True)
             if not client.wait_for_service(timeout_sec=args.wait):
                 raise UsageError(f"service {name} is not available (waited {args.wait:g} s)")
+        from ..nodes.client import CLIENT_SETTLE_S
+        time.sleep(CLIENT_SETTLE_S)   # the server matches our reply reader, else it drops the reply
         return _calls(executor, node, client, request, stamps, args)
     finally:
         executor.shutdown(timeout_sec=1.0)

@@ -65,6 +65,9 @@ class Poses:
 #: and for how long the graph must have shown no new node before then.
 RECORDER_DISCOVERY_S = 3.5
 GRAPH_SETTLED_S = 0.5
+#: After a new service client finds its server: time for the server to match the client's reply
+#: reader (Fast DDS waits 100 ms for it, then drops the reply: ros2/rmw_fastrtps#390).
+CLIENT_SETTLE_S = 0.3
 
 
 class StackClient:
@@ -332,22 +335,33 @@ class StackClient:
     def call(self, service: str, kind=Trigger, data: bool | None = None, timeout: float = 10.0):
         """Call a Trigger or SetBool service; the response, or None on timeout.
 
-        Service clients are kept, so only the first call to a service waits for discovery.
+        Service clients are kept, so only the first call to a service waits for discovery, and
+        then ``CLIENT_SETTLE_S`` more: Fast DDS drops a reply (after 100 ms) to a client whose
+        reply reader the server has not matched yet.  A SetBool request (setting a state: the same
+        again changes nothing) is sent once more if half the timeout brought no answer.
         """
         key = (service, kind)
         cli = self._clients.get(key)
+        fresh = cli is None
         if cli is None:
             cli = self._clients[key] = self.node.create_client(kind, resolve(service, self.namespace))
+        deadline = time.monotonic() + timeout
         if not cli.wait_for_service(timeout_sec=timeout):
             return None
+        if fresh:
+            time.sleep(CLIENT_SETTLE_S)
         req = kind.Request()
         if data is not None:
             req.data = data
-        fut = cli.call_async(req)
-        deadline = time.monotonic() + timeout
-        while not fut.done() and time.monotonic() < deadline:
-            time.sleep(0.002)
-        return fut.result() if fut.done() else None
+        attempts = 2 if kind is SetBool else 1
+        for k in range(attempts):
+            fut = cli.call_async(req)
+            until = deadline if k == attempts - 1 else time.monotonic() + (deadline - time.monotonic()) / 2
+            while not fut.done() and time.monotonic() < until:
+                time.sleep(0.002)
+            if fut.done():
+                return fut.result()
+        return None
 
     def close(self) -> None:
         """Stop spinning and shut the private context down."""

@@ -254,8 +254,9 @@ class Player(Node):
 
     # ---- before playing (foreground) --------------------------------------------------------
     def wait_for_subscribers(self, topics: Sequence[str], timeout: float) -> None:
-        """Wait until each of ``topics`` (every replayed one if none) has a matched subscriber;
-        BagError for a topic not replayed or after ``timeout`` s."""
+        """Wait until each of ``topics`` (every replayed one if none) has a matched subscriber,
+        then let the subscribers' side of the match settle (as after discovery); BagError for a
+        topic not replayed or after ``timeout`` s."""
         outs = self.outs
         by_absolute = {absolute(t): t for t in outs}
         unknown = [absolute(t) for t in topics if absolute(t) not in by_absolute]
@@ -266,6 +267,7 @@ class Player(Node):
         while True:
             waiting = [t for t in wanted if outs[t].publisher.get_subscription_count() == 0]
             if not waiting:
+                time.sleep(SETTLE_S)
                 return
             if time.monotonic() > deadline:
                 raise BagError(f"no subscriber on {waiting[0]} after {timeout:g} s")

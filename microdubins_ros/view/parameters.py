@@ -27,8 +27,11 @@ from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.node import Node
 from rclpy.qos import qos_profile_parameter_events
 
-#: How long one request to a node's parameter service may take [s].
-TIMEOUT = 3.0
+#: How long one request to a node's parameter service may take [s], sent at most ATTEMPTS times.
+TIMEOUT = 4.0
+ATTEMPTS = 2
+#: How long a request waits for a parameter service in the graph to be ready [s].
+READY_TIMEOUT = 2.0
 SEPARATOR = "."
 EVENTS_TOPIC = "/parameter_events"
 _SCALAR = {ParameterType.PARAMETER_BOOL: "bool_value", ParameterType.PARAMETER_INTEGER: "integer_value",
@@ -122,16 +125,19 @@ class _NodeClients:
 
 
 def _wait(client: Any, request: Any, what: str) -> Any:
-    """Call ``client`` from a non-executor thread and wait for the answer (ParameterError)."""
-    if not client.service_is_ready():
+    """Call ``client`` from a non-executor thread and wait for the answer (ParameterError).  A
+    request left without answer is sent once more (parameter services are idempotent): Fast DDS
+    drops the reply to a client whose reply reader the server has not matched yet."""
+    if not client.wait_for_service(timeout_sec=READY_TIMEOUT):
         raise ParameterError(f"{what}: the service is not ready")
-    done = threading.Event()
-    future = client.call_async(request)
-    future.add_done_callback(lambda _: done.set())
-    if not done.wait(TIMEOUT) or future.result() is None:
+    for _ in range(ATTEMPTS):
+        done = threading.Event()
+        future = client.call_async(request)
+        future.add_done_callback(lambda _, done=done: done.set())
+        if done.wait(TIMEOUT / ATTEMPTS) and future.result() is not None:
+            return future.result()
         client.remove_pending_request(future)
-        raise ParameterError(f"{what}: no answer within {TIMEOUT:g} s")
-    return future.result()
+    raise ParameterError(f"{what}: no answer within {TIMEOUT:g} s")
 
 
 class ParameterBridge:

@@ -29,7 +29,7 @@ from ..nodes.messages import interface_module
 #: How long a call from the app waits for the ROS service's answer [s].
 CALL_TIMEOUT = 30.0
 #: How long a call waits for a service that is in the graph but not ready yet [s].
-READY_TIMEOUT = 1.0
+READY_TIMEOUT = 5.0
 ENCODING = "cdr"
 
 
