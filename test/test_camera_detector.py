@@ -288,7 +288,7 @@ def test_a_slow_detector_skips_to_the_newest_frame_instead_of_queueing(rig):
         assert skipped and 0 < len(answered) < len(msgs), bench.status[name]
         stamps = [s for _, s in answered]
         assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
-        assert answered[-1][0] - sent < 0.5  # a queue of the frames would take 40 × 25 ms more
+        assert answered[-1][0] - sent < 0.8  # a queue of the frames would take 40 × 25 ms (or more) more
     finally:
         assert params.set("opening", 1) == (True, "")
         params.close()

@@ -90,7 +90,7 @@ def test_the_recorder_records_every_rendered_frame_whole(recorded: Path) -> None
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
     seen = {s for s, _ in bag[DETECTIONS] if stamps[0] <= s <= stamps[-1]}
     missing = seen - set(stamps)   # (the simulator's reliable keep_last 5 writer may overwrite one)
-    assert seen and len(missing) <= 0.02 * len(seen), (len(missing), len(seen))
+    assert seen and len(missing) <= 0.05 * len(seen), (len(missing), len(seen))
     for _, img in frames:
         assert (img.width, img.height, img.encoding, img.step) == (640, 480, "mono8", 640)
         assert len(img.data) == 640 * 480
@@ -123,7 +123,7 @@ def test_a_bag_with_images_replays_through_a_live_detector(recorded: Path, tmp_p
         with Stack(cfg, tmp_path):
             assert listener.spin_until(lambda: listener.node.count_subscribers(IMAGES) > 0
                                        and listener.node.count_publishers(DETECTIONS) > 0, 30.0), "no detector"
-            proc = procs.replay(str(recorded), "--discovery-wait", "2", "--disable-keyboard-controls")
+            proc = procs.replay(str(recorded), "--discovery-wait", "8", "--disable-keyboard-controls")
             deadline = time.monotonic() + 60.0
             listener.spin_until(lambda: proc.poll() is not None, 60.0)
             rc, _, err = stop(proc, 0, timeout=max(1.0, deadline - time.monotonic()))

@@ -64,7 +64,7 @@ def test_goal_fleet_reaches_a_running_recorder_that_subscribes_after_it(stack: S
 
 @pytest.mark.slow
 def test_goal_says_which_running_recorder_did_not_take_it(stack: Stack, tmp_path: Path) -> None:
-    """A recorder of other topics never subscribes to the goal's: the tool waits its 3 s for it,
+    """A recorder of other topics never subscribes to the goal's: the tool waits its 6 s for it,
     then says so (the goal itself was delivered: exit status 0)."""
     probe = PrivateNode("latch_probe_other")
     try:

@@ -518,15 +518,15 @@ def _max_replans(lv: Live) -> None:
 @check("planner", "fleet_time_limit")
 def _fleet_time_limit(lv: Live) -> None:
     got = {}
-    for limit in (0.1, 3.0):
+    for limit in (0.1, 10.0):   # 10 s: the bound is certified in time on a loaded machine too
         with lv.setting("planner", fleet_time_limit=limit):
             try:
                 got[limit] = lv.verdict(lv.client.send_fleet_goal(TARGETS), ("executing", "failed"))
             finally:
                 lv.settle()
-    full = float(got[3.0]["lower_bound"])
+    full = float(got[10.0]["lower_bound"])
     short = got[0.1]
-    assert got[3.0]["state"] == "executing" and math.isfinite(full), got
+    assert got[10.0]["state"] == "executing" and math.isfinite(full), got
     assert ("within 0.1 s" in short.get("reason", "")
             or not float(short["lower_bound"]) >= full - 1e-6), (short, full)  # nan: no bound in time
 

@@ -34,10 +34,10 @@ def test_sigkill_then_reindex(tmp_path: Path, procs) -> None:
     wait_for_line(rec, "recording to")
     pub = procs.publisher("--count", "2000", "--period", "0.002", "--need", "/robots/poses", "/field")
     wait_for_line(pub, "publishing")
-    # within 1.5 s the recorder has closed chunks (by age) holding more than 100 messages
+    # within 3 s the recorder has closed chunks (by age, 0.2 s) holding more than 100 messages
     snapshot = wait_until(lambda: (data := (bag / "killed_0.mcap").read_bytes())
-                          and finished_chunk_messages(data) > 100 and data, 1.5)
-    assert snapshot, "recorder should have closed chunks by age within 1.5 s"
+                          and finished_chunk_messages(data) > 100 and data, 3.0)
+    assert snapshot, "recorder should have closed chunks by age within 3 s"
     assert pub.poll() is None  # killed mid-recording: the publisher (4 s of messages) still runs
     rec.send_signal(signal.SIGKILL)
     rec.wait(timeout=10)

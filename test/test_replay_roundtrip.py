@@ -2,6 +2,7 @@
 original gaps kept; with --clock, /clock follows bag time (the bag's own /clock is not sent)."""
 from __future__ import annotations
 
+import statistics
 import time
 from pathlib import Path
 from typing import Any
@@ -97,7 +98,9 @@ def test_every_message_arrives_with_timing(listener: Listener, replay) -> None:
                     f"poses ({err})")
     assert_same(listener.got["/robots/status"][0][1], latched_message())
     gaps = [b[0] - a[0] for a, b in zip(poses, poses[1:], strict=False)]
-    assert abs(sum(gaps) - to_seconds((N - 1) * GAP_NS)) < 0.1, gaps
+    # the bag's 20 ms gaps kept: the median arrival gap, and the whole span but for one late message
+    assert abs(statistics.median(gaps) - to_seconds(GAP_NS)) < 0.005, gaps
+    assert abs(sum(gaps) - to_seconds((N - 1) * GAP_NS)) < 0.25, gaps
     assert "/clock" in listener.got   # without --clock the bag's /clock is replayed as data
     assert listener.got["/clock"][0][1].clock.sec == 42
 

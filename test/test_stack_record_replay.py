@@ -126,8 +126,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             assert verdict is not None and verdict["state"] == "arrived", (verdict, stack.log())
             t_end = to_ns(float(verdict["t_end"]))
             assert client.wait_for(lambda: client.poses.stamp_ns > t_end + 200_000_000, 10)
-            time.sleep(0.3)  # in-flight reliable messages reach the collector and the recorder
-            collector.on.clear()
+            collector.on.clear()   # what the collector has is a run within what the recorder gets:
+            time.sleep(1.0)        # the recorder takes its in-flight messages (a loaded machine's lag)
             assert stack.interrupt(10) == 0, stack.log()
             log = stack.log()
         finally:

@@ -248,9 +248,12 @@ def test_the_bridge_reports_lost_robots_on_every_output():
                 assert wait_until(lambda: seen("robot1", "tracking") and seen("robot2", "lost", lambda s: s == "never"),
                                   20.0), status
                 assert status["robot2"]["message"].startswith("lost: "), status
-                with lock:
-                    last = poses[-1]
-                assert np.abs(last[0]).max() < 0.05 and np.isnan(last[1]).all(), last
+
+                def tracked_pose():   # the poses come on their own queue: wait for them too
+                    with lock:
+                        last = poses[-1]
+                    return np.abs(last[0]).max() < 0.05 and np.isnan(last[1]).all()
+                assert wait_until(tracked_pose, 10.0), poses[-1:]
                 assert wait_until(lambda: cov and np.isfinite(cov[-1][0, 0]), 10.0)
                 frames.clear()
                 pub.join(5)
@@ -379,8 +382,9 @@ def test_a_tracker_respawned_mid_plan_reacquires_and_no_false_arrival_is_reporte
     else:
         assert verdict["state"] == "failed" and "not backed by a detection (track lost)" in verdict["reason"], \
             (verdict, stack.log()[-4000:])
+    assert wait_until(lambda: "robot1: re-acquired at" in stack.log(), 30.0), stack.log()[-4000:]
     log = stack.log()
-    assert "robot1: track lost (no detection since start)" in log and "robot1: re-acquired at" in log, log[-4000:]
+    assert "robot1: track lost (no detection since start)" in log, log[-4000:]
     # /diagnostics says so: tracking again, re-acquired once (the lost interval is short, and the
     # new bridge's first statuses may go out before the listener has discovered it: if heard, lost
     # with no detection since its start)

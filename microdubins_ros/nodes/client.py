@@ -264,7 +264,7 @@ class StackClient:
                 found.add((namespace, name))
         return found, unknown, len(nodes)
 
-    def wait_recorded(self, publisher, timeout: float = 3.0) -> set[str]:
+    def wait_recorded(self, publisher, timeout: float = 6.0) -> set[str]:
         """Keep a latched goal ``publisher`` alive until every recorder on the graph subscribes
         to its topic and acknowledged the goal (a recorder discovers a new topic on its next
         graph poll, after the goal went out); the recorders that did not by ``timeout`` [s] (e.g.
