@@ -114,6 +114,7 @@ def test_new_goal_preempts_the_running_one(stack, client):
     assert client.wait_for(lambda: client.poses.stamp_ns > t_b_end, 5)
     assert math.hypot(*(client.poses.xy[0] - [3.0, -2.0])) < 1e-6
     # no command of A took effect after B started: exactly B's switches, then off at B's end
+    assert client.wait_for(lambda: (t_b_end, 0.0) in client.applied, 5)   # the echoes' own queue
     after = [(t, bz) for t, bz in client.applied if t >= t_b_start]
     assert len(after) == int(vb["switches"]) + 2 and after[-1] == (t_b_end, 0.0)
     assert abs(to_seconds(t_b_end - t_b_start) - float(vb["T"])) < 1e-6

@@ -286,6 +286,7 @@ def test_the_estimate_tracks_the_ground_truth_and_a_goal_is_reached(rig):
     assert wait_until(lambda: "robot3: heading acquired" in stack.log(), 5.0), stack.log()[-3000:]
     # from 2 s (sim) after the first field change on, every robot is tracked tightly; the poses are
     # best effort, and a loaded machine drops some: wait until more than 50 of those are paired
+    assert client.wait_for(lambda: any(bz != 0.0 for _, bz in client.applied), 10.0)   # its own queue
     t_move = min(t for t, bz in client.applied if bz != 0.0)
 
     def paired_late() -> list[tuple[np.ndarray, np.ndarray]]:

@@ -185,7 +185,6 @@ def _arrived(client: Any, goal_id: str, goal: tuple[float, float], robot_radius:
     assert err < 1e-6 * robot_radius, err
 
 
-@pytest.mark.ros
 def _view_is_forwarding(ws: Client) -> None:
     """Wait until the view forwards the stack's poses to this client (it has discovered the
     stack and its loop answers), as an app's user sees before clicking a goal."""
@@ -205,6 +204,7 @@ def _publish_until_heard(ws: Client, client: Any, channel_id: int, payload: byte
             return
 
 
+@pytest.mark.ros
 def test_goal_from_the_app_cdr(ws, view):
     """A client advertises /goal_pose (cdr, as an app whose server lists cdr first would) and
     publishes a PoseStamped: the planner drives robot1 there to 1e-6 R."""
