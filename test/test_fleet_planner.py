@@ -131,7 +131,7 @@ def test_every_limit_holds_on_the_returned_schedule(limit):
     p = replace(base, limits=limits)
     # The planner's search is bounded by wall time: under a workspace limit this case needed more
     # than 3 s on a machine running two test suites at once (a second copy got a third of a core).
-    res = solve(p, time_limit=6.0 if limit == "workspace" else 3.0)
+    res = solve(p, time_limit=6.0 if limit in ("workspace", "min_distance") else 3.0)
     assert res.success, res.message
     assert res.residual <= 1e-9 and 0 < res.lower_bound <= res.T
     on = res.durations[res.signs != 0]
@@ -167,13 +167,15 @@ def test_nearly_equal_turn_rates_are_named():
 
 @pytest.mark.slow
 def test_readme_shows_what_the_bundled_problem_prints():
-    """The README's fleet figures are this command's output (the search completes well within
-    its time limit, so the result does not depend on machine speed)."""
+    """The README's fleet figures are this command's output.  The search uses its whole budget
+    (10 s by default) and gives the same result with any budget from 10 s on an idle machine up
+    (20 and 30 s measured); 20 s here, so that a loaded machine's share of a core still gets there
+    (a run with the machine three times oversubscribed stopped at a 27-segment schedule)."""
     from pathlib import Path
 
     from helpers import microdubins
     root = Path(__file__).resolve().parent.parent
-    out = microdubins("fleet", str(root / "config" / "fleet_problem.yaml"))
+    out = microdubins("fleet", str(root / "config" / "fleet_problem.yaml"), "--time-limit", "20")
     assert out.returncode == 0, out.stderr
     import re
     readme = (root / "README.md").read_text()

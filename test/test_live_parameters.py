@@ -451,7 +451,11 @@ def _pose_timeout(lv: Live) -> None:
 
     from microdubins_ros.core.cdr import encode_pose_array
     pub = lv.client.node.create_publisher(PoseArray, "/robots/poses", qos.STATE)
-    assert lv.wait(lambda: pub.get_subscription_count() > 1, what="the planner subscribed")
+    node = lv.client.node
+    readers = lambda: node.get_subscriptions_info_by_topic("/robots/poses")  # noqa: E731
+    assert lv.wait(lambda: any(r.node_name == "planner" for r in readers())
+                   and pub.get_subscription_count() >= len(readers()), what="the planner subscribed")
+    time.sleep(0.5)   # and its side of the match settled (a new writer's first sample is lost before)
 
     def lose_robot1() -> int:
         with lv.cv:

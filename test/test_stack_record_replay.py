@@ -33,6 +33,7 @@ from helpers import PrivateNode, assert_all_same, assert_same, header_ns, ready_
 from microdubins_ros.commands.demo import STATUS_PERIOD, wait_recording
 from microdubins_ros.core.units import to_ns
 from microdubins_ros.nodes import qos
+from microdubins_ros.nodes.spinning import spin_while
 
 pytestmark = pytest.mark.ros
 
@@ -67,11 +68,7 @@ class Collector(PrivateNode):
         return callback
 
     def _spin(self) -> None:
-        try:
-            while self.context.ok():
-                self.executor.spin_once(timeout_sec=0.02)
-        except Exception:  # context shut down under us
-            pass
+        spin_while(self.executor, self.context.ok, 0.02, "test collector")
 
     def decoded(self, topic: str) -> list[Any]:
         return [deserialize_message(raw, self.types[topic]) for raw in self.got[topic]]

@@ -29,6 +29,7 @@ from ..core.goal_record import TERMINAL_STATES
 from ..core.names import check_namespace, resolve, ros_args
 from . import qos
 from .messages import stamp_ns, to_stamp
+from .spinning import spin_thread
 
 T = TypeVar("T")
 
@@ -37,16 +38,9 @@ FLEET_GOAL_TOPIC = "/robots/goals"
 
 
 def spin_in_background(executor: SingleThreadedExecutor, context: Context, period: float = 0.05) -> threading.Thread:
-    """Spin ``executor`` on a daemon thread until ``context`` is shut down (which ends it)."""
-    def spin() -> None:
-        try:
-            while context.ok():
-                executor.spin_once(timeout_sec=period)
-        except Exception:  # context shut down under us
-            pass
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
-    return thread
+    """Spin ``executor`` on a daemon thread until ``context`` is shut down (which ends it); a
+    failing callback is reported and does not end it (``spinning``)."""
+    return spin_thread(executor, context.ok, period, "microdubins client")
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,8 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from .spinning import spin_thread
+
 #: Set by the launcher in its children's environment: the launcher's process id.
 PARENT_ENV = "MICRODUBINS_PARENT_PID"
 #: Executor of the spin loop: "events" (rclpy.experimental.EventsExecutor) or "single".  Each
@@ -156,16 +158,7 @@ def _spin_in_thread(spinner: rclpy.executors.Executor, period: float) -> Callabl
     """Spin ``spinner`` on a daemon thread (the calling one runs a foreground loop); returns the
     function that stops it, so the node can be destroyed while nothing spins it."""
     done = threading.Event()
-
-    def spin() -> None:
-        try:
-            while not done.is_set() and rclpy.ok():
-                spinner.spin_once(timeout_sec=period)
-        except ExternalShutdownException:
-            pass
-
-    thread = threading.Thread(target=spin, name="node-executor", daemon=True)
-    thread.start()
+    thread = spin_thread(spinner, lambda: not done.is_set() and rclpy.ok(), period, "microdubins", "node-executor")
 
     def stop() -> None:
         done.set()

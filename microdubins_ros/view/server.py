@@ -67,6 +67,7 @@ from ..core.scene import Scene
 from ..core.units import NS_PER_S
 from ..nodes import qos as stack_qos
 from ..nodes.messages import message_class
+from ..nodes.spinning import spin_while
 from . import connection_graph, gate, goals
 from .parameters import ParameterBridge
 from .scene_update import ARENA_EVERY, scene_update
@@ -309,11 +310,7 @@ class ViewServer:
         return self.gate.port
 
     def _spin(self) -> None:
-        try:
-            while self.context.ok():
-                self.executor.spin_once(timeout_sec=0.1)
-        except Exception:  # the context was shut down under the spin
-            pass
+        spin_while(self.executor, self.context.ok, 0.1, "microdubins view", self.out)
 
     def say(self, text: str) -> None:
         """One line on ``out`` (any thread)."""
