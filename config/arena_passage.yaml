@@ -49,7 +49,7 @@ planner:
     command_lead_time: 0.5
     active_robot: robot1
     fleet_robots: [robot1, robot2, robot3]
-    fleet_time_limit: 30.0         # s (wall): the search around the wall
+    fleet_time_limit: 60.0         # s (wall): the search around the wall (about 21 s idle here; a loaded machine needs more)
     workspace: [-8.0, -8.0, 8.0, 8.0]
     closed_loop: true
     replan_threshold: 0.02
