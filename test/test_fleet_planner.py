@@ -118,7 +118,7 @@ def _samples(p: Problem, res, per_segment: int = 400) -> np.ndarray:
 
 
 @pytest.mark.parametrize("limit", ["min_dwell", "max_segments", pytest.param("workspace", marks=pytest.mark.slow),
-                                   "min_distance"])
+                                   pytest.param("min_distance", marks=pytest.mark.slow)])
 def test_every_limit_holds_on_the_returned_schedule(limit):
     from dataclasses import replace
 

@@ -491,6 +491,7 @@ def test_visualizer_topics_and_parameters_are_the_documented_ones(live):
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_live_parameters_take_effect_and_start_up_ones_are_refused(live):
     from microdubins_ros.commands.param import ParamClient
     stack, client, watch = live
