@@ -503,10 +503,12 @@ def test_live_parameters_take_effect_and_start_up_ones_are_refused(live):
         def since() -> list[float]:
             with watch.lock:
                 return [t for t, _ in watch.frames[FLEET_TOPIC] if t >= t0]
-        # 2 Hz: the median gap of arrival (a loaded machine delays some frames, not the period)
-        assert helpers.wait_until(lambda: len(since()) >= 7, 20.0), since()
-        gaps = np.diff(since())
-        assert 0.4 < float(np.median(gaps)) < 0.6, gaps
+        # 2 Hz: frames over arrival span, over 5 s (a loaded machine delays some frames and hands
+        # them over in a burst: that moves single gaps, not the count; 10 Hz would give 50)
+        assert helpers.wait_until(lambda: len(since()) >= 11, 30.0), since()
+        times = since()
+        rate = (len(times) - 1) / (times[-1] - times[0])
+        assert 1.5 < rate < 2.7, (rate, np.diff(times))
         assert params.set("frame_id", "odom") == (True, "")
         assert helpers.wait_until(lambda: watch.matched(
             FLEET_TOPIC, lambda m: m.markers[-1].header.frame_id == "odom"), TIMEOUT)
