@@ -98,7 +98,8 @@ def test_goals_in_both_namespaces_are_served_by_their_own_planner_and_recorded_p
                                     for ns in (LAB1, LAB2)), timeout=90)
         # the recorder has written the goal (a SIGINT the moment the tools exit could beat its
         # write on a loaded machine); a goal it never got fails here
-        assert listener.spin_until(lambda: written().get(f"{LAB1}/goal_pose", 0) >= 1, 15.0), written()
+        assert listener.spin_until(lambda: written().get(f"{LAB1}/goal_pose", 0) >= 1, 15.0), \
+            (written(), g1.stderr[-2000:])
         stop(rec, signal.SIGINT)
     verdicts = {}
     for ns, r in ((LAB1, g1), (LAB2, g2)):

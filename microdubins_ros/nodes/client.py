@@ -237,11 +237,12 @@ class StackClient:
         those in it (another rig's recorder does not record this stack's topics)."""
         return self._recorders_and_unknown()[0]
 
-    def _recorders_and_unknown(self) -> tuple[set[tuple[str, str]], set[tuple[str, str]], int]:
+    def _recorders_and_unknown(self) -> tuple[set[tuple[str, str]], set[tuple[str, str]], tuple[int, int]]:
         """(the recorders, the nodes in this namespace whose services are not discovered yet: a
         node's name is known before its endpoints, so any of them may still be a recorder; the
-        number of nodes on the graph)."""
-        found, unknown = set(), set()
+        number of nodes on the graph and of services of this namespace's nodes: a node's services
+        come in over time on a loaded machine, its ``split_bagfile`` maybe after the others)."""
+        found, unknown, count = set(), set(), 0
         me = (self.node.get_namespace(), self.node.get_name())
         nodes = self.node.get_node_names_and_namespaces()
         for name, namespace in nodes:
@@ -252,11 +253,12 @@ class StackClient:
             except Exception:  # noqa: BLE001 - gone meanwhile, or not in the graph cache yet: unknown
                 unknown.add((namespace, name))
                 continue
+            count += len(services)
             if not services:
                 unknown.add((namespace, name))
             elif any(srv.rsplit("/", 1)[-1] == "split_bagfile" for srv, _ in services):
                 found.add((namespace, name))
-        return found, unknown, len(nodes)
+        return found, unknown, (len(nodes), count)
 
     def wait_recorded(self, publisher, timeout: float = 6.0) -> set[str]:
         """Keep a latched goal ``publisher`` alive until every recorder on the graph subscribes
@@ -265,11 +267,12 @@ class StackClient:
         one that does not record this topic), empty when all did.  The graph is trusted once this
         node has looked for ``RECORDER_DISCOVERY_S``, every node it sees has its services
         discovered (a loaded machine may take longer: a node's services come after its name) and
-        no new node appeared for ``GRAPH_SETTLED_S``; until then an empty or partial list of
-        recorders is not taken as the whole."""
+        no new node or service appeared for ``GRAPH_SETTLED_S``; until then an empty or partial
+        list of recorders is not taken as the whole."""
         from rclpy.duration import Duration
         deadline = max(time.monotonic() + timeout, self.created + RECORDER_DISCOVERY_S + 0.5)
-        nodes, changed = -1, time.monotonic()
+        nodes: tuple[int, int] = (-1, -1)
+        changed = time.monotonic()
         while True:
             recorders, unknown, seen = self._recorders_and_unknown()
             subscribers = {(info.node_namespace, info.node_name)
