@@ -198,3 +198,28 @@ def test_realtime_thread_off_or_refused_changes_nothing(monkeypatch: pytest.Monk
     with realtime_thread(10, warnings.append) as on:
         assert on is False
     assert warnings and "real-time priority 10" in warnings[0]
+
+
+def test_a_burst_right_after_a_seek_plays_from_the_seek() -> None:
+    """Paused: a seek and, before the play loop has taken it, a burst of one: the burst waits for
+    the seek and publishes the message at the seek point (it returned 0 at once, seeing the seek
+    pending, on a CI run: `test_player_services`)."""
+    from microdubins_ros.bag.playback import PlaybackControl
+    stamps = [1_000 + k * 1_000_000_000 for k in range(20)]  # 1 s apart: nothing due by itself
+    clock = PlaybackClock(origin_ns=stamps[0])
+    control = PlaybackControl(clock, paused=True)
+    got: list[int] = []
+    thread = threading.Thread(target=play, daemon=True, kwargs=dict(
+        messages=lambda: iter(stamps), publish=got.append, log_time=lambda s: s, clock=clock,
+        control=control, seek_source=lambda ns: iter([s for s in stamps if s >= ns])))
+    thread.start()
+    try:
+        assert control.burst(2) == 2 and got == stamps[:2]
+        for k in (10, 5, 15):
+            control.seek(stamps[k])
+            assert control.burst(1) == 1, got     # at once: the seek is still pending here
+            assert got[-1] == stamps[k], got
+    finally:
+        control.stop()
+        thread.join(5)
+    assert not thread.is_alive()

@@ -93,6 +93,7 @@ class PlaybackControl:
         self.played = 0                 # messages published so far (set by play())
         self._on_change = on_change or (lambda text: None)
         self._seek_to: int | None = None   # a seek play() has not acted on yet
+        self._seeks = 0                     # seeks requested so far (a burst ends at a new one)
         self._stopped = False
         self.end_ns: int | None = None     # last bag time played (None: the end); the player reads it
 
@@ -160,12 +161,12 @@ class PlaybackControl:
             if not self._paused or self._finished or self._stopped:
                 return 0
             want = count if count > 0 else 1 << 62
-            before = self._served
+            before, seeks = self._served, self._seeks   # a seek still pending is served first
             target = self._served + self._next_wanted + want
             self._next_wanted += want
             self._changed()
             self._cond.wait_for(lambda: self._served >= target or self._finished or not self._paused
-                                or self._stopped or self._seek_to is not None, timeout)
+                                or self._stopped or self._seeks != seeks, timeout)
             self._next_wanted = max(0, self._next_wanted - max(0, target - self._served))
             return self._served - before
 
@@ -174,6 +175,7 @@ class PlaybackControl:
         bag time stands there; playing, it runs on from there."""
         with self._cond:
             self._seek_to = int(bag_ns)
+            self._seeks += 1
             self._next_wanted = 0
             if self._paused:
                 self._paused_at = int(bag_ns)
